@@ -1,0 +1,1 @@
+"""flexarm: dynamics and order reduction of planar flexible-link manipulators."""
