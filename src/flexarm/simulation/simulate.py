@@ -1,0 +1,344 @@
+"""Forward simulation: ``simulate(model, t_span, inputs, ...)`` → :class:`SimulationResult`.
+
+The contract follows :func:`scipy.integrate.solve_ivp`: ``t``, ``y`` (states × times), ``success``,
+``message``, ``nfev``/``njev``/``nlu``. The state is y = (q, q̇) of the model; the result adds the
+derived outputs (tip deflections, strains, tip position), the applied torques, and the energy
+balance (input work and damping losses integrated alongside the motion).
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.integrate import solve_ivp
+
+from ..equations.model import Model, ModelError
+
+__all__ = [
+    "simulate",
+    "SimulationResult",
+    "initial_state",
+    "SMALL_DEFLECTION_LIMIT",
+    "SimulationError",
+    "METHODS",
+]
+
+#: |w|/L above which the small-deflection (linear-curvature) model is no longer trustworthy.
+SMALL_DEFLECTION_LIMIT = 0.05
+#: |w|/L at which a run is stopped as diverged.
+DIVERGENCE_LIMIT = 1.0
+METHODS = ("RK45", "DOP853", "RK23", "Radau", "BDF", "LSODA")
+
+
+class SimulationError(ValueError):
+    """Bad simulation settings (method, tolerances, times, initial state)."""
+
+
+def _as_torque_law(model: Model, inputs: Any) -> Callable[[float, NDArray, NDArray], NDArray]:
+    """Normalize ``inputs`` to a function tau(t, theta, omega)."""
+    n = model.n_joints
+    if inputs is None:
+        zero = np.zeros(n)
+        return lambda t, th, om: zero
+    if hasattr(inputs, "torque"):
+        if getattr(inputs, "n", n) != n:
+            raise SimulationError(f"inputs: torque law drives {inputs.n} joints; the arm has {n}")
+        return inputs.torque
+    if callable(inputs):
+        def law(t, th, om):
+            return np.asarray(inputs(t, th, om), dtype=float).reshape(n)
+        return law
+    arr = np.asarray(inputs, dtype=float).reshape(-1)
+    if arr.size != n or not np.all(np.isfinite(arr)):
+        raise SimulationError(f"inputs = {inputs!r} is not allowed; expected {n} finite constant torques (N m)")
+    return lambda t, th, om: arr
+
+
+def initial_state(
+    model: Model,
+    theta: ArrayLike | None = None,
+    omega: ArrayLike | None = None,
+    modal: dict[int, ArrayLike] | None = None,
+    deflection: dict[int, Callable[[NDArray], NDArray] | float] | None = None,
+) -> NDArray:
+    """Initial state y0 = (q, q̇) of ``model``.
+
+    Parameters
+    ----------
+    theta, omega : joint angles (rad) and rates (rad/s), default zero.
+    modal : {link (1-based): modal coordinates} set directly.
+    deflection : {link (1-based): w0(x) or a constant}: a physical initial deflection projected on the
+        modes in the mass inner product (tip body included), e_k = ∫ρ φ_k w0 + tip terms, which is the
+        least-squares fit in kinetic-energy norm (seed 002 eq. 13 with mass weighting).
+    """
+    nj = model.n_joints
+    q = np.zeros(model.n_q)
+    qd = np.zeros(model.n_q)
+    for name, val, target in (("theta", theta, q), ("omega", omega, qd)):
+        if val is None:
+            continue
+        arr = np.asarray(val, dtype=float).reshape(-1)
+        if arr.size != nj or not np.all(np.isfinite(arr)):
+            raise SimulationError(f"initial.{name} = {val!r} is not allowed; expected {nj} finite numbers")
+        target[:nj] = arr
+    for link, e in (modal or {}).items():
+        ld = model._flex(int(link))
+        arr = np.asarray(e, dtype=float).reshape(-1)
+        if arr.size > ld.n_modes or not np.all(np.isfinite(arr)):
+            raise SimulationError(
+                f"initial.modal[{link}] = {e!r} is not allowed; expected at most {ld.n_modes} finite numbers"
+            )
+        q[ld.offset : ld.offset + arr.size] = arr
+    for link, w0 in (deflection or {}).items():
+        ld = model._flex(int(link))
+        bm = ld.modes
+        fn = (lambda x, c=float(w0): np.full_like(x, c)) if np.isscalar(w0) else w0
+        xq = bm.quadrature.x
+        wq = np.asarray(fn(xq), dtype=float)
+        L = bm.length
+        wL = float(np.asarray(fn(np.array([L])), dtype=float)[0])
+        h = 1e-6 * L
+        sL = float((np.asarray(fn(np.array([L])))[0] - np.asarray(fn(np.array([L - h])))[0]) / h)
+        if not (np.all(np.isfinite(wq)) and np.isfinite(wL) and np.isfinite(sL)):
+            raise SimulationError(f"initial.deflection[{link}]: w0(x) is not finite on 0 <= x <= {L}")
+        tip = bm.tip
+        proj = bm.shape(xq) @ (bm.mass_per_length * bm.quadrature.w * wq)
+        proj += bm.tip_value * (tip.mass * wL + tip.first_moment * sL)
+        proj += bm.tip_slope * (tip.first_moment * wL + tip.inertia * sL)
+        q[ld.modal] = np.linalg.solve(bm.integrals.gram_total, proj)
+    return np.concatenate([q, qd])
+
+
+@dataclass
+class SimulationResult:
+    """Outcome of a simulation, shaped like scipy's ``OdeResult``.
+
+    Attributes
+    ----------
+    t : (nt,) output times (s).
+    y : (n_state, nt) states y = (q, q̇) of the simulated model.
+    tau : (n_joints, nt) applied joint torques (N m).
+    success, status, message : solver outcome; on failure the results up to the failure are kept.
+    nfev, njev, nlu : right-hand-side / Jacobian evaluations and LU decompositions.
+    work_in : (nt,) ∫ τ·θ̇ dt (J); dissipated : (nt,) ∫ q̇ᵀ D q̇ dt (J).
+    max_deflection_ratio : largest |w(x)|/L reached by any flexible link at the output times.
+    warnings : messages about validity (small-deflection limit) raised during the run.
+    """
+
+    t: NDArray
+    y: NDArray
+    tau: NDArray
+    model: Model
+    success: bool
+    status: int
+    message: str
+    nfev: int
+    njev: int
+    nlu: int
+    work_in: NDArray
+    dissipated: NDArray
+    wall_time: float
+    method: str
+    max_deflection_ratio: float = 0.0
+    warnings: list[str] = field(default_factory=list)
+    attrs: dict[str, Any] = field(default_factory=dict)
+
+    # -- coordinates of the full model (reduced models reconstruct all modes)
+    @property
+    def q(self) -> NDArray:
+        """(nt, n_q) generalized coordinates of the physical (full) model."""
+        return self.model.coordinates(self.y)[0]
+
+    @property
+    def qd(self) -> NDArray:
+        """(nt, n_q) generalized velocities of the physical (full) model."""
+        return self.model.coordinates(self.y)[1]
+
+    @property
+    def physical(self) -> Model:
+        """The model whose coordinates ``q`` are (the full model for reduced ones)."""
+        return getattr(self.model, "full", self.model)
+
+    @property
+    def theta(self) -> NDArray:
+        """(n_joints, nt) joint angles (rad)."""
+        return self.q[:, : self.model.n_joints].T
+
+    @property
+    def omega(self) -> NDArray:
+        """(n_joints, nt) joint rates (rad/s)."""
+        return self.qd[:, : self.model.n_joints].T
+
+    def tip_deflection(self, link: int) -> NDArray:
+        """(nt,) tip deflection of flexible link ``link`` (1-based) in its base frame (m)."""
+        return self.physical.tip_deflection(self.q, link)
+
+    def strain(self, link: int, x: ArrayLike, y_c: float) -> NDArray:
+        """(nt, nx) surface strain −y_c w''(x) at gauge positions x (m) of link ``link``."""
+        return self.physical.strain(self.q, link, x, y_c)
+
+    def tip_position(self) -> NDArray:
+        """(nt, 2) end-effector position in the base frame (m)."""
+        return np.array([self.physical.tip_position(qi) for qi in self.q])
+
+    def energy(self) -> dict[str, NDArray]:
+        """Energies (J) of the physical model at the output times."""
+        q, qd = self.model.coordinates(self.y)
+        rows = [self.physical.energy(a, b) for a, b in zip(q, qd)]
+        return {k: np.array([r[k] for r in rows]) for k in rows[0]} if rows else {}
+
+    @property
+    def flexible_links(self) -> list[int]:
+        """1-based indices of the flexible links."""
+        return [ld.index + 1 for ld in self.physical.flexible]
+
+    def to_xarray(self):
+        """The result as an :class:`xarray.Dataset` with units and settings as attributes."""
+        from ..io import result_to_dataset
+
+        return result_to_dataset(self)
+
+
+def _deflection_ratio(model: Model, q: NDArray) -> float:
+    """max |w(x)|/L over flexible links, on 21 points per link, for q of shape (nt, n_q)."""
+    worst = 0.0
+    for ld in model.flexible:
+        x = np.linspace(0.0, ld.link.length, 21)
+        w = model.deflection(q, ld.index + 1, x)
+        if w.size:
+            worst = max(worst, float(np.nanmax(np.abs(w))) / ld.link.length)
+    return worst
+
+
+def simulate(
+    model: Model,
+    t_span: tuple[float, float] | Sequence[float],
+    inputs: Any = None,
+    y0: ArrayLike | None = None,
+    method: str = "Radau",
+    rtol: float = 1e-6,
+    atol: float = 1e-9,
+    t_eval: ArrayLike | None = None,
+    max_step: float = np.inf,
+    progress: bool = False,
+    deflection_limit: float = SMALL_DEFLECTION_LIMIT,
+) -> SimulationResult:
+    """Integrate the equations of motion of ``model``.
+
+    Parameters
+    ----------
+    model : a :class:`~flexarm.equations.model.Model` (full or reduced).
+    t_span : (t0, t1) in seconds.
+    inputs : None (no torque), constant torques (sequence of n_joints numbers), a torque law with
+        ``torque(t, theta, omega)`` (see :mod:`flexarm.simulation.inputs`), or a callable of the same
+        signature.
+    y0 : initial state (q, q̇) — see :func:`initial_state`; default at rest at zero.
+    method : one of RK45 (ode45), DOP853, RK23 (explicit) or Radau, BDF, LSODA (stiff).
+    rtol, atol : tolerances; t_eval : output times (default: the solver's steps).
+    progress : show a progress bar.
+    deflection_limit : warn when max |w|/L exceeds it.
+    """
+    if method not in METHODS:
+        raise SimulationError(f"method = {method!r} is not allowed; expected one of {', '.join(METHODS)}")
+    for name, v in (("rtol", rtol), ("atol", atol)):
+        if not (isinstance(v, (int, float)) and np.isfinite(v) and 0 < v < 1):
+            raise SimulationError(f"{name} = {v!r} is not allowed; expected a number in (0, 1)")
+    try:
+        t0, t1 = (float(v) for v in t_span)
+    except (TypeError, ValueError):
+        raise SimulationError(f"t_span = {t_span!r} is not allowed; expected (t0, t1)") from None
+    if not (np.isfinite(t0) and np.isfinite(t1) and t1 > t0):
+        raise SimulationError(f"t_span = {t_span!r} is not allowed; expected finite t0 < t1")
+    ns = model.n_state
+    y0 = np.zeros(ns) if y0 is None else np.asarray(y0, dtype=float).reshape(-1)
+    if y0.shape != (ns,) or not np.all(np.isfinite(y0)):
+        raise SimulationError(f"y0 has shape {y0.shape}; expected {ns} finite numbers (q, q̇)")
+    if t_eval is not None:
+        t_eval = np.asarray(t_eval, dtype=float)
+        if t_eval.ndim != 1 or np.any(np.diff(t_eval) <= 0) or t_eval[0] < t0 or t_eval[-1] > t1:
+            raise SimulationError("t_eval must be increasing and inside t_span")
+    law = _as_torque_law(model, inputs)
+    nj = model.n_joints
+
+    bar = None
+    if progress:
+        from rich.progress import Progress
+
+        bar = Progress(transient=True)
+        task = bar.add_task(f"simulating {model.describe()}", total=t1 - t0)
+        bar.start()
+    last = [t0]
+
+    def fun(t: float, z: NDArray) -> NDArray:
+        y = z[:ns]
+        theta, omega = model.joints(y)
+        tau = np.asarray(law(t, theta, omega), dtype=float)
+        try:
+            dy = model.rhs(t, y, tau)
+        except np.linalg.LinAlgError:
+            dy = np.full(ns, np.nan)
+        if bar is not None and t > last[0] + 1e-3 * (t1 - t0):
+            bar.update(task, completed=t - t0)
+            last[0] = t
+        return np.concatenate([dy, [float(tau @ omega), model.dissipation_power(y)]])
+
+    def diverged(t: float, z: NDArray) -> float:
+        return DIVERGENCE_LIMIT - model.tip_deflection_ratio(z[:ns])
+
+    diverged.terminal = True  # type: ignore[attr-defined]
+    start = time.perf_counter()
+    try:
+        with np.errstate(all="ignore"):
+            sol = solve_ivp(
+                fun, (t0, t1), np.concatenate([y0, [0.0, 0.0]]), method=method, t_eval=t_eval,
+                rtol=rtol, atol=atol, max_step=max_step, events=diverged if model.flexible else None,
+            )
+    finally:
+        if bar is not None:
+            bar.stop()
+    wall = time.perf_counter() - start
+    y = sol.y[:ns]
+    success, message = bool(sol.success), str(sol.message)
+    if sol.status == 1:
+        tev = float(sol.t_events[0][0])
+        success = False
+        message = (
+            f"diverged at t = {tev:.6g} s: a tip deflection reached {DIVERGENCE_LIMIT:g}×L "
+            "(far outside the small-deflection model)"
+        )
+    elif not sol.success:
+        message = f"{method} failed at t = {float(sol.t[-1]) if sol.t.size else t0:.6g} s: {sol.message}"
+    finite = np.all(np.isfinite(y), axis=0)
+    if not np.all(finite):
+        keep = np.argmax(~finite)
+        y, tt = y[:, :keep], sol.t[:keep]
+        success = False
+        message = f"state became non-finite after t = {float(tt[-1]) if tt.size else t0:.6g} s; " + message
+    else:
+        tt = sol.t
+    nt = tt.size
+    tau = np.zeros((nj, nt))
+    for k in range(nt):
+        theta, omega = model.joints(y[:, k])
+        tau[:, k] = law(tt[k], theta, omega)
+    res = SimulationResult(
+        t=tt, y=y, tau=tau, model=model, success=success, status=0 if success else -1, message=message,
+        nfev=int(sol.nfev), njev=int(sol.njev), nlu=int(sol.nlu),
+        work_in=sol.y[ns, :nt], dissipated=sol.y[ns + 1, :nt], wall_time=wall, method=method,
+        attrs={"rtol": rtol, "atol": atol, "t_span": (t0, t1)},
+    )
+    if nt and model.flexible:
+        res.max_deflection_ratio = _deflection_ratio(res.physical, res.q)
+        if res.max_deflection_ratio > deflection_limit:
+            msg = (
+                f"largest deflection |w|/L = {res.max_deflection_ratio:.3g} exceeds the small-deflection "
+                f"limit {deflection_limit:g}; the linear-curvature beam model is outside its validity"
+            )
+            res.warnings.append(msg)
+            warnings.warn(msg, RuntimeWarning, stacklevel=2)
+    return res
