@@ -28,6 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..description import Arm, FlexibleLink, RigidLink
 from ..modes.beam import BeamModes
 from ..modes.loads import link_modes
+from . import kernels
 
 __all__ = ["Model", "LinkData", "ModelError"]
 
@@ -98,7 +99,13 @@ class Model:
         arm: Arm,
         modes: Mapping[int, BeamModes] | None = None,
         theta_ref: ArrayLike | None = None,
+        backend: str = "auto",
     ) -> None:
+        if backend not in ("auto", "numba", "numpy"):
+            raise ModelError(f"backend = {backend!r} is not allowed; expected 'auto', 'numba' or 'numpy'")
+        if backend == "auto":
+            backend = "numba" if kernels.HAVE_NUMBA else "numpy"
+        self.backend = backend
         self.arm = arm
         self.n_joints = arm.n_links
         modes = dict(modes) if modes is not None else link_modes(arm, theta_ref)
@@ -128,6 +135,7 @@ class Model:
         self.K = self._stiffness()
         self.D = self._damping()
         self.B = np.vstack([np.eye(self.n_joints), np.zeros((self.n_q - self.n_joints, self.n_joints))])
+        self._packed = kernels.pack(self)
 
     # ------------------------------------------------------------------ constant matrices
     @property
@@ -289,13 +297,24 @@ class Model:
     def forces(self, q: ArrayLike, qd: ArrayLike) -> tuple[NDArray, NDArray]:
         """(M, h) with h = c + D q̇ + K q + g, so that M q̈ + h = B τ."""
         q, qd = self._check(q, qd)
+        if self.backend == "numba":
+            return kernels.forces(self._packed, q, qd)
         t = self._terms(q, qd)
         return t.M, t.c + self.D @ qd + self.K @ q + t.g
 
+    def generalized_force(self, tau: ArrayLike) -> NDArray:
+        """B τ: joint torques as generalized forces."""
+        f = np.zeros(self.n_q)
+        f[: self.n_joints] = np.asarray(tau, dtype=float)
+        return f
+
     def accelerations(self, q: ArrayLike, qd: ArrayLike, tau: ArrayLike) -> NDArray:
         """q̈ from the forward dynamics M q̈ = B τ − h."""
+        if self.backend == "numba":
+            q, qd = self._check(q, qd)
+            return kernels.accelerations(self._packed, q, qd, self.generalized_force(tau))
         M, h = self.forces(q, qd)
-        return np.linalg.solve(M, self.B @ np.asarray(tau, dtype=float) - h)
+        return np.linalg.solve(M, self.generalized_force(tau) - h)
 
     def rhs(self, t: float, y: NDArray, tau: NDArray) -> NDArray:
         """ẏ for y = (q, q̇) under joint torques ``tau``."""

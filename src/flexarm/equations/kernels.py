@@ -1,0 +1,317 @@
+"""Compiled (numba) evaluation of the equations of motion.
+
+The same base-to-tip pass as :meth:`flexarm.equations.model.Model._terms` (the readable NumPy
+reference), written as loops over links and Gauss nodes so that numba compiles it; tests hold the two
+equal to 1e-12. Data come packed in :class:`Packed` (padded arrays, one row per link).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+try:  # numba is a declared dependency; the NumPy path still works without it
+    from numba import njit
+
+    HAVE_NUMBA = True
+except ImportError:  # pragma: no cover
+    HAVE_NUMBA = False
+
+    def njit(*args, **kwargs):  # type: ignore[no-redef]
+        def wrap(f):
+            return f
+
+        return wrap if not (args and callable(args[0])) else args[0]
+
+
+__all__ = ["Packed", "pack", "terms", "forces", "accelerations", "HAVE_NUMBA"]
+
+
+@dataclass(frozen=True)
+class Packed:
+    """Model data as flat arrays for the compiled kernels."""
+
+    nq: int
+    grav: float
+    slope: bool
+    kind: NDArray  # 0 rigid, 1 flexible
+    length: NDArray
+    mass: NDArray
+    com: NDArray
+    inertia_c: NDArray
+    hub: NDArray
+    tip_mass: NDArray
+    tip_inertia: NDArray
+    offset: NDArray
+    nmodes: NDArray
+    nk: NDArray
+    X: NDArray
+    W: NDArray
+    PHI: NDArray
+    G: NDArray
+    GL: NDArray
+    TV: NDArray
+    TS: NDArray
+    has_G: bool
+    K: NDArray
+    D: NDArray
+
+
+def pack(model) -> Packed:
+    """Pack a :class:`~flexarm.equations.model.Model` for the kernels."""
+    links = model.links
+    nl = len(links)
+    nkmax = max([ld.x.size for ld in links if ld.modes is not None] or [1])
+    nmax = max([ld.n_modes for ld in links] or [1]) or 1
+    has_G = bool(model.arm.geometric_stiffening and model.flexible)
+    X = np.zeros((nl, nkmax))
+    W = np.zeros((nl, nkmax))
+    PHI = np.zeros((nl, nkmax, nmax))
+    G = np.zeros((nl, nkmax, nmax, nmax)) if has_G else np.zeros((1, 1, 1, 1))
+    GL = np.zeros((nl, nmax, nmax))
+    TV = np.zeros((nl, nmax))
+    TS = np.zeros((nl, nmax))
+    f = lambda name: np.array([float(getattr(ld.link, name)) for ld in links])
+    kind = np.array([0 if ld.modes is None else 1 for ld in links], dtype=np.int64)
+    mass = np.array([getattr(ld.link, "mass", 0.0) for ld in links], dtype=float)
+    com = np.array([getattr(ld.link, "com", 0.0) for ld in links], dtype=float)
+    inertia_c = np.array(
+        [ld.link.inertia - ld.link.mass * ld.link.com**2 if ld.modes is None else 0.0 for ld in links]
+    )
+    nk = np.zeros(nl, dtype=np.int64)
+    for r, ld in enumerate(links):
+        if ld.modes is None:
+            continue
+        n, k = ld.n_modes, ld.x.size
+        nk[r] = k
+        X[r, :k] = ld.x
+        W[r, :k] = ld.m
+        PHI[r, :k, :n] = ld.phi.T
+        TV[r, :n] = ld.tip_value
+        TS[r, :n] = ld.tip_slope
+        if has_G:
+            G[r, :k, :n, :n] = ld.G
+            GL[r, :n, :n] = ld.G_tip
+    return Packed(
+        nq=model.n_q, grav=float(model.arm.gravity), slope=bool(model.arm.tip_slope_coupling),
+        kind=kind, length=f("length"), mass=mass, com=com, inertia_c=inertia_c, hub=f("hub_inertia"),
+        tip_mass=f("tip_mass"), tip_inertia=f("tip_inertia"),
+        offset=np.array([ld.offset for ld in links], dtype=np.int64),
+        nmodes=np.array([ld.n_modes for ld in links], dtype=np.int64), nk=nk,
+        X=X, W=W, PHI=PHI, G=G, GL=GL, TV=TV, TS=TS, has_G=has_G,
+        K=np.ascontiguousarray(model.K), D=np.ascontiguousarray(model.D),
+    )
+
+
+@njit(cache=True, fastmath=False)
+def _point(m, J, bias, py, grav, M, c, gy, nq):
+    """Add a mass point with Jacobian J (2, nq) and bias acceleration; returns its gravity potential."""
+    if m == 0.0:
+        return 0.0
+    for i in range(nq):
+        j0, j1 = J[0, i], J[1, i]
+        if j0 == 0.0 and j1 == 0.0:
+            continue
+        c[i] += m * (j0 * bias[0] + j1 * bias[1])
+        gy[i] += m * j1
+        for j in range(i, nq):
+            M[i, j] += m * (j0 * J[0, j] + j1 * J[1, j])
+    return m * grav * py
+
+
+@njit(cache=True, fastmath=False)
+def _rotor(inertia, a, M, nq):
+    if inertia == 0.0:
+        return
+    for i in range(nq):
+        if a[i] == 0.0:
+            continue
+        for j in range(i, nq):
+            M[i, j] += inertia * a[i] * a[j]
+
+
+@njit(cache=True, fastmath=False)
+def _terms(q, qd, nq, grav, slope, kind, length, mass, com, inertia_c, hub, tip_mass, tip_inertia,
+           offset, nmodes, nk, X, W, PHI, G, GL, TV, TS, has_G, M, c, gy, tip):
+    nl = kind.size
+    M[:, :] = 0.0
+    c[:] = 0.0
+    gy[:] = 0.0
+    A = np.zeros((2, nq))
+    J = np.zeros((2, nq))
+    a = np.zeros(nq)
+    a_tip = np.zeros(nq)
+    b = np.zeros(2)
+    bias = np.zeros(2)
+    o = np.zeros(2)
+    nmax = PHI.shape[2]
+    Ge = np.zeros(nmax)
+    alpha = 0.0
+    Vg = 0.0
+    for li in range(nl):
+        a[li] += 1.0
+        alpha += q[li]
+        ad = 0.0
+        for j in range(nq):
+            ad += a[j] * qd[j]
+        ca, sa = np.cos(alpha), np.sin(alpha)
+        _rotor(hub[li], a, M, nq)
+        if kind[li] == 0:
+            rx = com[li]
+            for j in range(nq):
+                J[0, j] = A[0, j] - sa * rx * a[j]
+                J[1, j] = A[1, j] + ca * rx * a[j]
+            bias[0] = b[0] - ad * ad * ca * rx
+            bias[1] = b[1] - ad * ad * sa * rx
+            Vg += _point(mass[li], J, bias, o[1] + sa * rx, grav, M, c, gy, nq)
+            _rotor(inertia_c[li], a, M, nq)
+            L = length[li]
+            for j in range(nq):
+                A[0, j] += -sa * L * a[j]
+                A[1, j] += ca * L * a[j]
+            b[0] -= ad * ad * ca * L
+            b[1] -= ad * ad * sa * L
+            o[0] += ca * L
+            o[1] += sa * L
+            Vg += _point(tip_mass[li], A, b, o[1], grav, M, c, gy, nq)
+            _rotor(tip_inertia[li], a, M, nq)
+            continue
+        off = offset[li]
+        n = nmodes[li]
+        # Gauss nodes, then the tip (k == nk): same formulas, tip data from TV / GL
+        for k in range(nk[li] + 1):
+            at_tip = k == nk[li]
+            if at_tip:
+                x = length[li]
+                m = tip_mass[li]
+            else:
+                x = X[li, k]
+                m = W[li, k]
+            w = 0.0
+            wd = 0.0
+            for p in range(n):
+                phi = TV[li, p] if at_tip else PHI[li, k, p]
+                w += phi * q[off + p]
+                wd += phi * qd[off + p]
+            u = 0.0
+            ud = 0.0
+            ub = 0.0
+            if has_G:
+                for p in range(n):
+                    s = 0.0
+                    sd = 0.0
+                    for r in range(n):
+                        g = GL[li, p, r] if at_tip else G[li, k, p, r]
+                        s += g * q[off + r]
+                        sd += g * qd[off + r]
+                    Ge[p] = s
+                    u -= 0.5 * s * q[off + p]
+                    ud -= s * qd[off + p]
+                    ub -= sd * qd[off + p]
+            rx = x + u
+            ry = w
+            Rrx = ca * rx - sa * ry
+            Rry = sa * rx + ca * ry
+            REr0 = -sa * rx - ca * ry
+            REr1 = ca * rx - sa * ry
+            if at_tip:
+                for j in range(nq):
+                    A[0, j] += REr0 * a[j]
+                    A[1, j] += REr1 * a[j]
+                for p in range(n):
+                    dx = -Ge[p] if has_G else 0.0
+                    dy = TV[li, p]
+                    A[0, off + p] += ca * dx - sa * dy
+                    A[1, off + p] += sa * dx + ca * dy
+                b[0] += -ad * ad * Rrx + 2.0 * ad * (-sa * ud - ca * wd) + ub * ca
+                b[1] += -ad * ad * Rry + 2.0 * ad * (ca * ud - sa * wd) + ub * sa
+                o[0] += Rrx
+                o[1] += Rry
+                Vg += _point(m, A, b, o[1], grav, M, c, gy, nq)
+                for j in range(nq):
+                    a_tip[j] = a[j]
+                for p in range(n):
+                    a_tip[off + p] += TS[li, p]
+                _rotor(tip_inertia[li], a_tip, M, nq)
+            else:
+                for j in range(nq):
+                    J[0, j] = A[0, j] + REr0 * a[j]
+                    J[1, j] = A[1, j] + REr1 * a[j]
+                for p in range(n):
+                    dx = -Ge[p] if has_G else 0.0
+                    dy = PHI[li, k, p]
+                    J[0, off + p] += ca * dx - sa * dy
+                    J[1, off + p] += sa * dx + ca * dy
+                bias[0] = b[0] - ad * ad * Rrx + 2.0 * ad * (-sa * ud - ca * wd) + ub * ca
+                bias[1] = b[1] - ad * ad * Rry + 2.0 * ad * (ca * ud - sa * wd) + ub * sa
+                Vg += _point(m, J, bias, o[1] + Rry, grav, M, c, gy, nq)
+        if slope:
+            for p in range(n):
+                a[off + p] += TS[li, p]
+                alpha += TS[li, p] * q[off + p]
+    for i in range(nq):
+        for j in range(i + 1, nq):
+            M[j, i] = M[i, j]
+        gy[i] *= grav
+    tip[0] = o[0]
+    tip[1] = o[1]
+    return Vg
+
+
+def terms(P: Packed, q: NDArray, qd: NDArray):
+    """(M, c, g, V_gravity, tip) from the compiled kernel."""
+    nq = P.nq
+    M = np.zeros((nq, nq))
+    c = np.zeros(nq)
+    gy = np.zeros(nq)
+    tip = np.zeros(2)
+    Vg = _terms(q, qd, nq, P.grav, P.slope, P.kind, P.length, P.mass, P.com, P.inertia_c, P.hub,
+                P.tip_mass, P.tip_inertia, P.offset, P.nmodes, P.nk, P.X, P.W, P.PHI, P.G, P.GL,
+                P.TV, P.TS, P.has_G, M, c, gy, tip)
+    return M, c, gy, Vg, tip
+
+
+@njit(cache=True, fastmath=False)
+def _forces(q, qd, nq, grav, slope, kind, length, mass, com, inertia_c, hub, tip_mass, tip_inertia,
+            offset, nmodes, nk, X, W, PHI, G, GL, TV, TS, has_G, K, D, M, h, gy, tip):
+    _terms(q, qd, nq, grav, slope, kind, length, mass, com, inertia_c, hub, tip_mass, tip_inertia,
+           offset, nmodes, nk, X, W, PHI, G, GL, TV, TS, has_G, M, h, gy, tip)
+    for i in range(nq):
+        s = gy[i]
+        for j in range(nq):
+            s += D[i, j] * qd[j] + K[i, j] * q[j]
+        h[i] += s
+
+
+def forces(P: Packed, q: NDArray, qd: NDArray):
+    """(M, h) with h = c + D q̇ + K q + g, compiled."""
+    nq = P.nq
+    M = np.empty((nq, nq))
+    h = np.empty(nq)
+    gy = np.empty(nq)
+    tip = np.empty(2)
+    _forces(q, qd, nq, P.grav, P.slope, P.kind, P.length, P.mass, P.com, P.inertia_c, P.hub,
+            P.tip_mass, P.tip_inertia, P.offset, P.nmodes, P.nk, P.X, P.W, P.PHI, P.G, P.GL,
+            P.TV, P.TS, P.has_G, P.K, P.D, M, h, gy, tip)
+    return M, h
+
+
+@njit(cache=True, fastmath=False)
+def _accel(q, qd, f, nq, grav, slope, kind, length, mass, com, inertia_c, hub, tip_mass, tip_inertia,
+           offset, nmodes, nk, X, W, PHI, G, GL, TV, TS, has_G, K, D):
+    M = np.empty((nq, nq))
+    h = np.empty(nq)
+    gy = np.empty(nq)
+    tip = np.empty(2)
+    _forces(q, qd, nq, grav, slope, kind, length, mass, com, inertia_c, hub, tip_mass, tip_inertia,
+            offset, nmodes, nk, X, W, PHI, G, GL, TV, TS, has_G, K, D, M, h, gy, tip)
+    return np.linalg.solve(M, f - h)
+
+
+def accelerations(P: Packed, q: NDArray, qd: NDArray, f: NDArray) -> NDArray:
+    """q̈ = M⁻¹ (f − h) with f = B τ, compiled."""
+    return _accel(q, qd, f, P.nq, P.grav, P.slope, P.kind, P.length, P.mass, P.com, P.inertia_c,
+                  P.hub, P.tip_mass, P.tip_inertia, P.offset, P.nmodes, P.nk, P.X, P.W, P.PHI, P.G,
+                  P.GL, P.TV, P.TS, P.has_G, P.K, P.D)
