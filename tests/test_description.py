@@ -39,13 +39,14 @@ def seed000_python() -> Arm:
 
 
 def seed002_python() -> Arm:
-    # 0.5 m x 20 mm x 2 mm aluminium strips; the values are checked against
+    # 0.4 m x 25 mm x 6 mm aluminium bars; the values are checked against
     # density*b*h and E*b*h^3/12 in test_seed002_values
-    strip = dict(length=0.5, mass_per_length=0.108, EI=0.9333333333333333, modes=2)
+    bar = dict(length=0.4, mass_per_length=0.405, EI=31.5, modes=2)
+    bar1 = dict(bar, mass_per_length=1.08, EI=233.33333333333334)
     return Arm(
         links=(
-            FlexibleLink(**strip, hub_inertia=0.005, tip_mass=0.25, tip_inertia=1e-4),
-            FlexibleLink(**strip, hub_inertia=0.0005, tip_mass=0.1),
+            FlexibleLink(**bar1, mode_shapes="clamped-body", hub_inertia=0.005, tip_mass=0.25, tip_inertia=1e-4),
+            FlexibleLink(**bar, hub_inertia=0.0005, tip_mass=0.05),
         )
     )
 
@@ -75,12 +76,13 @@ def test_seed002_values() -> None:
     arm = Arm.from_toml(SEED002)
     assert arm.n_links == 2 and arm.flexible_indices == (0, 1)
     l1, l2 = arm.links
-    for link in arm.links:
-        assert link.length == 0.5 and link.modes == 2
-        assert link.mass_per_length == pytest.approx(2700 * 0.02 * 0.002, rel=1e-12)
-        assert link.EI == pytest.approx(70e9 * 0.02 * 0.002**3 / 12, rel=1e-12)
+    for link, (b, h) in zip(arm.links, [(0.04, 0.01), (0.025, 0.006)]):
+        assert link.length == 0.4 and link.modes == 2
+        assert link.mass_per_length == pytest.approx(2700 * b * h, rel=1e-12)
+        assert link.EI == pytest.approx(70e9 * b * h**3 / 12, rel=1e-12)
     assert (l1.hub_inertia, l1.tip_mass, l1.tip_inertia) == (0.005, 0.25, 1e-4)
-    assert (l2.hub_inertia, l2.tip_mass, l2.tip_inertia) == (0.0005, 0.1, 0.0)
+    assert (l2.hub_inertia, l2.tip_mass, l2.tip_inertia) == (0.0005, 0.05, 0.0)
+    assert (l1.mode_shapes, l2.mode_shapes) == ("clamped-body", "clamped-mass")
     assert arm.gravity == 0.0
 
 

@@ -263,16 +263,6 @@ def simulate(
         if t_eval.ndim != 1 or np.any(np.diff(t_eval) <= 0) or t_eval[0] < t0 or t_eval[-1] > t1:
             raise SimulationError("t_eval must be increasing and inside t_span")
     law = _as_torque_law(model, inputs)
-    nj = model.n_joints
-
-    bar = None
-    if progress:
-        from rich.progress import Progress
-
-        bar = Progress(transient=True)
-        task = bar.add_task(f"simulating {model.describe()}", total=t1 - t0)
-        bar.start()
-    last = [t0]
 
     def fun(t: float, z: NDArray) -> NDArray:
         y = z[:ns]
@@ -282,27 +272,54 @@ def simulate(
             dy = model.rhs(t, y, tau)
         except np.linalg.LinAlgError:
             dy = np.full(ns, np.nan)
-        if bar is not None and t > last[0] + 1e-3 * (t1 - t0):
-            bar.update(task, completed=t - t0)
-            last[0] = t
         return np.concatenate([dy, [float(tau @ omega), model.dissipation_power(y)]])
 
+    def torques(t: float, y: NDArray) -> NDArray:
+        theta, omega = model.joints(y)
+        return np.asarray(law(t, theta, omega), dtype=float)
+
+    sol, success, message, wall = _integrate(
+        model, fun, np.concatenate([y0, [0.0, 0.0]]), (t0, t1), method, t_eval, rtol, atol, max_step,
+        progress, lambda z: model.tip_deflection_ratio(z[:ns]),
+    )
+    return _result(model, sol, success, message, wall, method, ns, lambda t, y, z: torques(t, y),
+                   lambda t, z: z[:ns], {"rtol": rtol, "atol": atol, "t_span": (t0, t1)}, deflection_limit)
+
+
+def _integrate(model, fun, z0, t_span, method, t_eval, rtol, atol, max_step, progress, ratio):
+    """solve_ivp with a divergence event and progress bar; returns (sol, success, message, wall)."""
+    t0, t1 = t_span
+    bar = None
+    if progress:
+        from rich.progress import Progress
+
+        bar = Progress(transient=True)
+        task = bar.add_task(f"simulating {model.describe()}", total=t1 - t0)
+        bar.start()
+        last = [t0]
+        inner = fun
+
+        def fun(t, z):  # noqa: F811 - wraps the right-hand side with progress updates
+            if t > last[0] + 1e-3 * (t1 - t0):
+                bar.update(task, completed=t - t0)
+                last[0] = t
+            return inner(t, z)
+
     def diverged(t: float, z: NDArray) -> float:
-        return DIVERGENCE_LIMIT - model.tip_deflection_ratio(z[:ns])
+        return DIVERGENCE_LIMIT - ratio(z)
 
     diverged.terminal = True  # type: ignore[attr-defined]
     start = time.perf_counter()
     try:
         with np.errstate(all="ignore"):
             sol = solve_ivp(
-                fun, (t0, t1), np.concatenate([y0, [0.0, 0.0]]), method=method, t_eval=t_eval,
-                rtol=rtol, atol=atol, max_step=max_step, events=diverged if model.flexible else None,
+                fun, (t0, t1), z0, method=method, t_eval=t_eval, rtol=rtol, atol=atol,
+                max_step=max_step, events=diverged if model.flexible else None,
             )
     finally:
         if bar is not None:
             bar.stop()
     wall = time.perf_counter() - start
-    y = sol.y[:ns]
     success, message = bool(sol.success), str(sol.message)
     if sol.status == 1:
         tev = float(sol.t_events[0][0])
@@ -313,24 +330,26 @@ def simulate(
         )
     elif not sol.success:
         message = f"{method} failed at t = {float(sol.t[-1]) if sol.t.size else t0:.6g} s: {sol.message}"
-    finite = np.all(np.isfinite(y), axis=0)
+    return sol, success, message, wall
+
+
+def _result(model, sol, success, message, wall, method, nz, torques, states, attrs, deflection_limit):
+    """Assemble a SimulationResult from the solver output; non-finite tails are cut off."""
+    z = sol.y
+    tt = sol.t
+    finite = np.all(np.isfinite(z), axis=0)
     if not np.all(finite):
-        keep = np.argmax(~finite)
-        y, tt = y[:, :keep], sol.t[:keep]
+        keep = int(np.argmax(~finite))
+        z, tt = z[:, :keep], tt[:keep]
         success = False
-        message = f"state became non-finite after t = {float(tt[-1]) if tt.size else t0:.6g} s; " + message
-    else:
-        tt = sol.t
+        message = f"state became non-finite after t = {float(tt[-1]) if tt.size else 0.0:.6g} s; " + message
     nt = tt.size
-    tau = np.zeros((nj, nt))
-    for k in range(nt):
-        theta, omega = model.joints(y[:, k])
-        tau[:, k] = law(tt[k], theta, omega)
+    y = np.array([states(tt[k], z[:, k]) for k in range(nt)]).T if nt else np.zeros((model.n_state, 0))
+    tau = np.array([torques(tt[k], y[:, k], z[:, k]) for k in range(nt)]).T if nt else np.zeros((model.n_joints, 0))
     res = SimulationResult(
         t=tt, y=y, tau=tau, model=model, success=success, status=0 if success else -1, message=message,
         nfev=int(sol.nfev), njev=int(sol.njev), nlu=int(sol.nlu),
-        work_in=sol.y[ns, :nt], dissipated=sol.y[ns + 1, :nt], wall_time=wall, method=method,
-        attrs={"rtol": rtol, "atol": atol, "t_span": (t0, t1)},
+        work_in=z[nz, :nt], dissipated=z[nz + 1, :nt], wall_time=wall, method=method, attrs=attrs,
     )
     if nt and model.flexible:
         res.max_deflection_ratio = _deflection_ratio(res.physical, res.q)

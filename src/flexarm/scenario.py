@@ -1,0 +1,306 @@
+"""Scenario files: an arm, its inputs, initial state, simulation and reduction settings.
+
+```toml
+[arm]            # the arm description (flexarm.description), incl. geometric_stiffening, tip_slope_coupling
+[input]          torque = [0.412, "0.412*step(5 - t)"]   # or table = "file.csv", [input.pd], [input.prescribed]
+[initial]        theta = [0, 0]  omega = [0, 0]  deflection = {2 = "0.001*(x/0.3)^2"}  modal = {2 = [1e-4]}
+[simulation]     t_end = 20.0  t_start = 0.0  dt_output = 0.01  method = "Radau"  rtol = 1e-8  atol = 1e-10
+[reduction]      method = "full"   # "tgm" | "aim" (keep, of, variant)
+[[gauges]]       link = 2  x = 0.0  y_c = 0.0075   # strain gauges: position (m) and distance from neutral axis (m)
+```
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from .description import Arm, load_toml
+from .simulation.expr import ExpressionError, parse
+from .simulation.inputs import InputError, PrescribedMotion, input_from_dict
+from .simulation.simulate import METHODS
+
+__all__ = ["Scenario", "ScenarioError", "SimulationSettings", "Gauge", "ReductionSettings"]
+
+_TOP = ("arm", "input", "initial", "simulation", "reduction", "gauges", "name", "description")
+_SIM_KEYS = ("t_start", "t_end", "dt_output", "method", "rtol", "atol", "max_step")
+_INITIAL_KEYS = ("theta", "omega", "deflection", "modal")
+_REDUCTION_KEYS = ("method", "keep", "of", "variant", "tau")
+
+
+class ScenarioError(ValueError):
+    """A bad scenario file or value; the message names the file, the field and what is allowed."""
+
+
+def _num(value: Any, name: str, *, positive: bool = False, lo: float | None = None, hi: float | None = None) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value):
+        raise ScenarioError(f"{name} = {value!r} is not allowed; expected a finite number")
+    v = float(value)
+    if positive and v <= 0:
+        raise ScenarioError(f"{name} = {value!r} is not allowed; expected a number > 0")
+    if lo is not None and v < lo or hi is not None and v > hi:
+        raise ScenarioError(f"{name} = {value!r} is not allowed; expected {lo} <= value <= {hi}")
+    return v
+
+
+def _table(value: Any, name: str, allowed: tuple[str, ...]) -> Mapping[str, Any]:
+    if not isinstance(value, Mapping):
+        raise ScenarioError(f"[{name}] must be a table, got {value!r}")
+    unknown = [k for k in value if k not in allowed]
+    if unknown:
+        raise ScenarioError(f"[{name}]: unknown key {unknown[0]!r}; allowed: {', '.join(allowed)}")
+    return value
+
+
+@dataclass(frozen=True)
+class SimulationSettings:
+    """Time span, output step, integrator and tolerances."""
+
+    t_end: float = 1.0
+    t_start: float = 0.0
+    dt_output: float | None = 0.01
+    method: str = "Radau"
+    rtol: float = 1e-8
+    atol: float = 1e-10
+    max_step: float = float("inf")
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "SimulationSettings":
+        d = _table(d, "simulation", _SIM_KEYS)
+        kw: dict[str, Any] = {}
+        for k in ("t_end", "t_start", "rtol", "atol", "max_step", "dt_output"):
+            if k in d:
+                kw[k] = _num(d[k], f"simulation.{k}", positive=k not in ("t_start",))
+        for k in ("rtol", "atol"):
+            if k in kw and kw[k] >= 1:
+                raise ScenarioError(f"simulation.{k} = {kw[k]!r} is not allowed; expected 0 < {k} < 1")
+        if "method" in d:
+            if d["method"] not in METHODS:
+                raise ScenarioError(
+                    f"simulation.method = {d['method']!r} is not allowed; expected one of {', '.join(METHODS)}"
+                )
+            kw["method"] = d["method"]
+        s = cls(**kw)
+        if s.t_end <= s.t_start:
+            raise ScenarioError(f"simulation.t_end = {s.t_end!r} is not allowed; expected > t_start = {s.t_start!r}")
+        return s
+
+    def t_eval(self) -> np.ndarray | None:
+        """Output times t_start, t_start + dt, …, t_end."""
+        if self.dt_output is None:
+            return None
+        n = int(round((self.t_end - self.t_start) / self.dt_output))
+        t = self.t_start + self.dt_output * np.arange(n + 1)
+        return t[t <= self.t_end + 1e-12 * max(1.0, abs(self.t_end))].clip(max=self.t_end)
+
+
+@dataclass(frozen=True)
+class Gauge:
+    """A strain gauge on flexible link ``link`` (1-based) at x (m), y_c (m) from the neutral axis."""
+
+    link: int
+    x: float
+    y_c: float
+
+    @property
+    def name(self) -> str:
+        return f"strain_{self.link}_{self.x:g}"
+
+
+@dataclass(frozen=True)
+class ReductionSettings:
+    """Which model to simulate: the full model, a Galerkin truncation or an inertial manifold."""
+
+    method: str = "full"
+    keep: tuple[int, ...] | int | None = None
+    of: tuple[int, ...] | int | None = None
+    variant: str = "steady"
+    tau: float | None = None
+
+    @classmethod
+    def from_dict(cls, d: Mapping[str, Any]) -> "ReductionSettings":
+        d = _table(d, "reduction", _REDUCTION_KEYS)
+        method = d.get("method", "full")
+        if method not in ("full", "tgm", "aim"):
+            raise ScenarioError(f"reduction.method = {method!r} is not allowed; expected 'full', 'tgm' or 'aim'")
+        variant = d.get("variant", "steady")
+        if variant not in ("steady", "postprocessed", "euler"):
+            raise ScenarioError(
+                f"reduction.variant = {variant!r} is not allowed; expected 'steady', 'postprocessed' or 'euler'"
+            )
+
+        def counts(name: str) -> tuple[int, ...] | int | None:
+            v = d.get(name)
+            if v is None:
+                return None
+            vals = v if isinstance(v, list) else [v]
+            for x in vals:
+                if isinstance(x, bool) or not isinstance(x, int) or not 1 <= x <= 40:
+                    raise ScenarioError(f"reduction.{name} = {v!r} is not allowed; expected integers 1..40")
+            return tuple(vals) if isinstance(v, list) else int(v)
+
+        tau = _num(d["tau"], "reduction.tau", positive=True) if "tau" in d else None
+        return cls(method=method, keep=counts("keep"), of=counts("of"), variant=variant, tau=tau)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """An arm with inputs, initial state, settings; ``run()`` simulates it."""
+
+    arm: Arm
+    input: Mapping[str, Any] = field(default_factory=dict)
+    initial: Mapping[str, Any] = field(default_factory=dict)
+    simulation: SimulationSettings = field(default_factory=SimulationSettings)
+    reduction: ReductionSettings = field(default_factory=ReductionSettings)
+    gauges: tuple[Gauge, ...] = ()
+    name: str = "scenario"
+    base_dir: Path = field(default_factory=Path.cwd)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> "Scenario":
+        """Load and validate a scenario file (errors name the file and the field)."""
+        path = Path(path)
+        data = load_toml(path)  # DescriptionError with path:line for syntax errors
+        try:
+            return cls.from_dict(data, base_dir=path.parent, name=path.stem, arm=Arm.from_toml(path))
+        except (ScenarioError, InputError, ExpressionError) as exc:
+            raise ScenarioError(f"{path}: {exc}") from None
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], *, base_dir: Path | None = None, name: str = "scenario",
+                  arm: Arm | None = None) -> "Scenario":
+        """Build from the parsed TOML content."""
+        unknown = [k for k in data if k not in _TOP]
+        if unknown:
+            raise ScenarioError(f"unknown table {unknown[0]!r}; allowed: {', '.join(_TOP)}")
+        if arm is None:
+            if "arm" not in data:
+                raise ScenarioError("missing [arm] table")
+            arm = Arm.from_dict(data["arm"])
+        base_dir = base_dir or Path.cwd()
+        inp = data.get("input", {})
+        law = input_from_dict(inp, arm.n_links, base_dir=base_dir)  # validates now
+        del law
+        initial = _table(data.get("initial", {}), "initial", _INITIAL_KEYS)
+        gauges = []
+        for k, g in enumerate(data.get("gauges", [])):
+            g = _table(g, f"gauges[{k}]", ("link", "x", "y_c"))
+            link = g.get("link")
+            if link not in [i + 1 for i in arm.flexible_indices]:
+                raise ScenarioError(
+                    f"gauges[{k}].link = {link!r} is not allowed; flexible links are "
+                    f"{[i + 1 for i in arm.flexible_indices]}"
+                )
+            L = arm.links[link - 1].length
+            gauges.append(Gauge(int(link), _num(g.get("x", 0.0), f"gauges[{k}].x", lo=0.0, hi=L),
+                                _num(g.get("y_c", 1.0), f"gauges[{k}].y_c")))
+        sc = cls(
+            arm=arm, input=dict(inp), initial=dict(initial),
+            simulation=SimulationSettings.from_dict(data.get("simulation", {})),
+            reduction=ReductionSettings.from_dict(data.get("reduction", {})),
+            gauges=tuple(gauges), name=str(data.get("name", name)), base_dir=base_dir,
+        )
+        sc._initial_parts()  # validate the initial state
+        return sc
+
+    # ------------------------------------------------------------------ running
+    def torque_law(self):
+        """The torque law or prescribed motion of ``[input]``."""
+        return input_from_dict(self.input, self.arm.n_links, base_dir=self.base_dir)
+
+    @property
+    def is_inverse(self) -> bool:
+        """True when ``[input.prescribed]`` asks for inverse dynamics."""
+        return "prescribed" in self.input
+
+    def _initial_parts(self) -> dict[str, Any]:
+        ini = self.initial
+        flex = [i + 1 for i in self.arm.flexible_indices]
+        out: dict[str, Any] = {"theta": ini.get("theta"), "omega": ini.get("omega")}
+        for key in ("theta", "omega"):
+            v = out[key]
+            if v is not None:
+                if not isinstance(v, list) or len(v) != self.arm.n_links:
+                    raise ScenarioError(f"initial.{key} = {v!r} is not allowed; expected {self.arm.n_links} numbers")
+                out[key] = [_num(x, f"initial.{key}") for x in v]
+
+        def per_link(key: str) -> dict[int, Any]:
+            v = ini.get(key, {})
+            if not isinstance(v, Mapping):
+                if len(flex) == 1:
+                    v = {str(flex[0]): v}
+                else:
+                    raise ScenarioError(f"initial.{key} must be a table {{link = value}} for links {flex}")
+            res = {}
+            for k, val in v.items():
+                try:
+                    link = int(k)
+                except ValueError:
+                    raise ScenarioError(f"initial.{key}: key {k!r} is not a link number; flexible links are {flex}") from None
+                if link not in flex:
+                    raise ScenarioError(f"initial.{key}.{k}: link {k} is not flexible; flexible links are {flex}")
+                res[link] = val
+            return res
+
+        modal = per_link("modal")
+        for link, vals in modal.items():
+            if not isinstance(vals, list):
+                vals = [vals]
+            modal[link] = [_num(x, f"initial.modal.{link}") for x in vals]
+        deflection = {}
+        for link, val in per_link("deflection").items():
+            if isinstance(val, str):
+                text = re.sub(r"\bx\b", "t", val)
+                try:
+                    expr = parse(text)
+                except ExpressionError as exc:
+                    raise ScenarioError(f"initial.deflection.{link}: {exc} (the variable is x, in m)") from None
+                deflection[link] = lambda x, e=expr: np.broadcast_to(np.asarray(e(x), dtype=float), np.shape(x))
+            else:
+                deflection[link] = _num(val, f"initial.deflection.{link}")
+        out["modal"], out["deflection"] = modal, deflection
+        return out
+
+    def model(self, backend: str = "auto"):
+        """The model to simulate: full, or reduced per ``[reduction]``."""
+        from .equations.model import Model
+
+        full = Model(self.arm, backend=backend)
+        red = self.reduction
+        if red.method == "full":
+            return full
+        from . import reduction
+
+        return reduction.reduce(full, red)
+
+    def initial_state(self, model) -> np.ndarray:
+        """y0 for ``model`` from ``[initial]`` (projected on the modes of its full model)."""
+        from .simulation.simulate import initial_state
+
+        parts = self._initial_parts()
+        full = model.full
+        y_full = initial_state(full, theta=parts["theta"], omega=parts["omega"], modal=parts["modal"],
+                               deflection=parts["deflection"])
+        return model.restrict(y_full) if model is not full else y_full
+
+    def run(self, progress: bool = False, backend: str = "auto"):
+        """Simulate (forward or inverse dynamics) and return the :class:`SimulationResult`."""
+        from .simulation.inverse import inverse_dynamics
+        from .simulation.simulate import simulate
+
+        model = self.model(backend)
+        y0 = self.initial_state(model)
+        s = self.simulation
+        law = self.torque_law()
+        kw = dict(method=s.method, rtol=s.rtol, atol=s.atol, t_eval=s.t_eval(), max_step=s.max_step,
+                  progress=progress)
+        if isinstance(law, PrescribedMotion):
+            res = inverse_dynamics(model, (s.t_start, s.t_end), law, y0=y0, **kw)
+        else:
+            res = simulate(model, (s.t_start, s.t_end), law, y0=y0, **kw)
+        res.attrs["scenario"] = self.name
+        return res
