@@ -1,0 +1,247 @@
+"""Equations of motion and simulation, tested by physics: energy, textbook limits, frequencies."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.interpolate import CubicSpline
+
+from flexarm.description import Arm, FlexibleLink, RigidLink
+from flexarm.equations.model import Model
+from flexarm.modes.beam import frequency_roots
+from flexarm.simulation.inputs import ExpressionTorque, PDController, PrescribedMotion
+from flexarm.simulation.inverse import inverse_dynamics
+from flexarm.simulation.simulate import initial_state, simulate
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def seed000(**kw) -> Arm:
+    return Arm.from_toml(EXAMPLES / "seed000_rigid_flexible.toml").replace(**kw)
+
+
+def seed002(**kw) -> Arm:
+    return Arm.from_toml(EXAMPLES / "seed002_two_flexible.toml").replace(**kw)
+
+
+def mixed_arm(n_links: int, modes: int, rng) -> Arm:
+    links = []
+    for i in range(n_links):
+        if i % 2 == 1 or n_links == 1:
+            links.append(FlexibleLink(length=0.3 + 0.2 * rng.random(), mass_per_length=0.5 + rng.random(),
+                                      EI=10 + 40 * rng.random(), modes=modes, hub_inertia=1e-3,
+                                      tip_mass=0.2 * rng.random(), tip_inertia=1e-4,
+                                      mode_shapes=("clamped-mass", "clamped-body", "clamped-free")[i % 3]))
+        else:
+            links.append(RigidLink(length=0.3, mass=0.5, com=0.12, inertia=0.02, hub_inertia=2e-3,
+                                   tip_mass=0.3, tip_inertia=2e-4))
+    return Arm(links=tuple(links), gravity=9.81)
+
+
+def random_state(model: Model, rng, defl: float = 0.01):
+    q = rng.uniform(-np.pi, np.pi, model.n_q)
+    q[model.n_joints:] = defl * rng.normal(size=model.n_q - model.n_joints)
+    qd = rng.normal(size=model.n_q)
+    return q, qd
+
+
+@pytest.mark.parametrize("n_links,modes", [(1, 1), (2, 3), (3, 2), (4, 5)])
+def test_mass_matrix_symmetric_positive_definite(n_links, modes):
+    rng = np.random.default_rng(n_links * 10 + modes)
+    model = Model(mixed_arm(n_links, modes, rng))
+    for _ in range(20):
+        q, _ = random_state(model, rng, defl=0.05)
+        M = model.mass_matrix(q)
+        np.testing.assert_array_equal(M, M.T)
+        assert np.linalg.eigvalsh(M).min() > 0
+
+
+@pytest.mark.parametrize("n_links,modes", [(1, 1), (2, 4), (3, 7), (4, 10)])
+@pytest.mark.parametrize("stiffening", [True, False])
+def test_compiled_equals_numpy_reference(n_links, modes, stiffening):
+    rng = np.random.default_rng(n_links + modes)
+    arm = mixed_arm(n_links, modes, rng).replace(geometric_stiffening=stiffening)
+    ref, fast = Model(arm, backend="numpy"), Model(arm, backend="numba")
+    for _ in range(5):
+        q, qd = random_state(ref, rng)
+        M1, h1 = ref.forces(q, qd)
+        M2, h2 = fast.forces(q, qd)
+        assert np.abs(M1 - M2).max() <= 1e-12 * np.abs(M1).max()
+        assert np.abs(h1 - h2).max() <= 1e-12 * np.abs(h1).max()
+        tau = rng.normal(size=ref.n_joints)
+        a1, a2 = ref.accelerations(q, qd, tau), fast.accelerations(q, qd, tau)
+        assert np.abs(a1 - a2).max() <= 1e-10 * np.abs(a1).max()
+
+
+def test_rigid_two_link_matches_textbook():
+    m1, l1, lc1, I1 = 1.2, 0.5, 0.2, 0.08  # I about the joint
+    m2, l2, lc2, I2 = 0.7, 0.4, 0.15, 0.03
+    mt, g = 0.3, 9.81  # motor at the end of link 1
+    arm = Arm(links=(RigidLink(length=l1, mass=m1, com=lc1, inertia=I1, tip_mass=mt),
+                     RigidLink(length=l2, mass=m2, com=lc2, inertia=I2)), gravity=g)
+    model = Model(arm)
+    rng = np.random.default_rng(3)
+    for _ in range(10):
+        th = rng.uniform(-3, 3, 2)
+        w = rng.normal(size=2)
+        c2, s2 = np.cos(th[1]), np.sin(th[1])
+        Mref = np.array([[I1 + I2 + (m2 + mt) * l1**2 + 2 * m2 * l1 * lc2 * c2, I2 + m2 * l1 * lc2 * c2],
+                         [I2 + m2 * l1 * lc2 * c2, I2]])
+        hh = m2 * l1 * lc2 * s2
+        cref = np.array([-hh * (2 * w[0] * w[1] + w[1] ** 2), hh * w[0] ** 2])
+        gref = np.array([(m1 * lc1 + (m2 + mt) * l1) * g * np.cos(th[0]) + m2 * lc2 * g * np.cos(th[0] + th[1]),
+                         m2 * lc2 * g * np.cos(th[0] + th[1])])
+        M, h = model.forces(th, w)
+        np.testing.assert_allclose(M, Mref, rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(h, cref + gref, rtol=1e-12, atol=1e-13)
+
+
+def _energy(res):
+    E = res.energy()["total"]
+    return E
+
+
+def test_energy_conserved_without_damping_or_input():
+    model = Model(seed000().with_modes(2))
+    y0 = initial_state(model, omega=[1.0, -2.0], modal={2: [2e-3, -1e-4]})
+    res = simulate(model, (0, 2), None, y0=y0, method="DOP853", rtol=1e-12, atol=1e-14,
+                   t_eval=np.linspace(0, 2, 41))
+    assert res.success
+    E = _energy(res)
+    assert np.abs(E - E[0]).max() <= 1e-8 * E[0]
+    assert np.abs(res.work_in).max() == 0.0
+
+
+def test_work_equals_energy_gained_with_torques_and_damping():
+    arm = seed002(gravity=9.81)
+    links = list(arm.links)
+    links[1] = links[1].__class__(**{**{f: getattr(links[1], f) for f in
+                                       ("length", "mass_per_length", "EI", "modes", "hub_inertia", "tip_mass")},
+                                    "kelvin_voigt": 1e-3, "damping_ratio": 0.02})
+    model = Model(arm.replace(links=tuple(links)))
+    law = ExpressionTorque(["2*sin(3*t)", "0.5*step(t - 0.2)"])
+    res = simulate(model, (0, 1), law, method="DOP853", rtol=1e-12, atol=1e-14, t_eval=np.linspace(0, 1, 21))
+    assert res.success
+    E = _energy(res)
+    gained = E - E[0]
+    balance = res.work_in - res.dissipated
+    assert res.dissipated[-1] > 1e-6  # damping did work
+    assert np.abs(gained - balance).max() <= 1e-8 * np.abs(res.work_in).max()
+
+
+def test_fixed_hub_link_vibrates_at_its_natural_frequencies():
+    link = FlexibleLink(length=0.3, mass_per_length=0.4865, EI=26.055, modes=4, tip_mass=0.5, hub_inertia=0.138)
+    model = Model(Arm(links=(link,)))
+    bm = model.links[0].modes
+    # linear elastic block at rest: M_ee = I (mass-normalized modes), K = diag(ω²)
+    M = model.mass_matrix(np.zeros(model.n_q))
+    np.testing.assert_allclose(M[1:, 1:], np.eye(4), atol=1e-12)
+    lam = np.sqrt(np.linalg.eigvals(np.linalg.solve(M[1:, 1:], model.K[1:, 1:])).real)
+    np.testing.assert_allclose(np.sort(lam), bm.omega, rtol=1e-12)
+    a = 0.5 / (0.4865 * 0.3)
+    np.testing.assert_allclose(bm.lam, frequency_roots(4, a), rtol=1e-14)
+    # and in time: hub held still, released from mode-1 shape, period 2π/ω1
+    motion = PrescribedMotion([0.0])
+    y0 = initial_state(model, modal={1: [1e-4]})
+    T1 = 2 * np.pi / bm.omega[0]
+    t = np.linspace(0, 5 * T1, 2001)
+    res = inverse_dynamics(model, (0, t[-1]), motion, y0=y0, method="DOP853", rtol=1e-11, atol=1e-15, t_eval=t)
+    w = res.tip_deflection(1)
+    np.testing.assert_allclose(w, 1e-4 * bm.tip_value[0] * np.cos(bm.omega[0] * t), atol=1e-9 * bm.tip_value[0])
+    # the joint torque holding the hub balances the root bending moment: τ = −EI w''(0)
+    np.testing.assert_allclose(res.tau[0], -model.root_moment(res.q, 1), rtol=1e-6, atol=1e-9)
+
+
+def test_static_gravity_deflection_converges_to_cantilever_formula():
+    rho, EI, L, P, g = 0.4865, 26.055, 0.3, 0.5, 9.81
+    exact = P * g * L**3 / (3 * EI) + rho * g * L**4 / (8 * EI)
+    errors = []
+    for n in (1, 2, 4, 8):
+        link = FlexibleLink(length=L, mass_per_length=rho, EI=EI, modes=n, tip_mass=P)
+        model = Model(Arm(links=(link,), gravity=g))
+        q = np.zeros(model.n_q)
+        # static equilibrium of the elastic rows at θ = 0: K e + g_e(e) = 0 (gravity is linear in e here)
+        ge = model.gravity_terms(q)[1:]
+        e = np.linalg.solve(model.K[1:, 1:], -ge)
+        q[1:] = e
+        np.testing.assert_allclose(model.K[1:, 1:] @ e + model.gravity_terms(q)[1:], 0, atol=1e-12)
+        errors.append(abs(-model.tip_deflection(q, 1) - exact) / exact)
+    assert errors[0] < 2e-3
+    assert all(b < a for a, b in zip(errors, errors[1:]))
+    assert errors[-1] < 1e-5
+
+
+# ---------------------------------------------------------------- centrifugal stiffening
+# shared/reference: first flapwise frequency of a rotating uniform cantilever (Hamza-Cherif & Houmat)
+FLAP = {2: 4.1373, 4: 5.5850, 6: 7.3603, 8: 9.2568, 10: 11.2023}
+OMEGA0 = 3.516015
+
+
+def spinning_frequency_squared(model: Model, rate: float) -> float:
+    """Lowest in-plane ω² of the link spun at constant rate (hub prescribed), linearized at e = 0."""
+    n = model.n_q
+    q = np.zeros(n)
+    qd = np.zeros(n)
+    qd[0] = rate
+    M, _ = model.forces(q, qd)
+    h = 1e-6
+    Kc = np.zeros((n - 1, n - 1))
+    Cc = np.zeros((n - 1, n - 1))
+    for j in range(1, n):
+        dq = np.zeros(n)
+        dq[j] = h
+        Kc[:, j - 1] = (model.forces(q + dq, qd)[1] - model.forces(q - dq, qd)[1])[1:] / (2 * h)
+        Cc[:, j - 1] = (model.forces(q, qd + dq)[1] - model.forces(q, qd - dq)[1])[1:] / (2 * h)
+    assert np.abs(Cc).max() < 1e-6  # no gyroscopic coupling at linear order for in-plane bending
+    w2 = np.linalg.eigvals(np.linalg.solve(M[1:, 1:], Kc)).real
+    return float(np.min(w2))
+
+
+@pytest.mark.parametrize("mu", sorted(FLAP))
+def test_in_plane_frequency_follows_southwell_with_published_stiffening(mu):
+    rho, EI, L = 1.0, 1.0, 1.0  # dimensionless: ω* = ω, μ = Ω
+    errors = []
+    for n in (4, 8, 12):
+        link = FlexibleLink(length=L, mass_per_length=rho, EI=EI, modes=n, mode_shapes="clamped-free")
+        w2 = spinning_frequency_squared(Model(Arm(links=(link,))), float(mu))
+        # inextensible in-plane bending: ω_in*² = ω_flap*² − μ², so ω_flap* = sqrt(ω_in*² + μ²)
+        errors.append(abs(np.sqrt(w2 + mu**2) - FLAP[mu]) / FLAP[mu])
+    assert errors[-1] < 2e-5  # the table has 5 significant digits
+    assert errors[0] >= errors[-1]
+    # Southwell: ω_in² = ω0² + (κ − 1) Ω² with κ = (ω_flap² − ω0²)/Ω²; κ − 1 > 0 means no spin softening
+    kappa = (w2 + mu**2 - OMEGA0**2) / mu**2
+    assert kappa - 1 == pytest.approx((FLAP[mu] ** 2 - OMEGA0**2) / mu**2 - 1, abs=1e-3)
+    assert w2 > OMEGA0**2
+    # the plain linear model (no foreshortening) spin-softens: ω² = ω0² − Ω² (unstable beyond μ = ω0)
+    plain = Model(Arm(links=(link,), geometric_stiffening=False))
+    assert spinning_frequency_squared(plain, float(mu)) == pytest.approx(OMEGA0**2 - mu**2, abs=2e-5 * OMEGA0**2)
+
+
+def test_inverse_dynamics_torques_reproduce_the_motion():
+    model = Model(seed002())
+    motion = PrescribedMotion(["1*sin(2*pi*t/1)", "1*sin(2*pi*t/0.5)"])
+    t = np.linspace(0, 0.5, 1001)
+    inv = inverse_dynamics(model, (0, 0.5), motion, method="DOP853", rtol=1e-11, atol=1e-13, t_eval=t)
+    assert inv.success
+    spline = CubicSpline(inv.t, inv.tau, axis=1)
+    fwd = simulate(model, (0, 0.5), lambda tt, th, om: spline(tt), y0=inv.y[:, 0], method="DOP853",
+                   rtol=1e-11, atol=1e-13, t_eval=t)
+    assert fwd.success
+    np.testing.assert_allclose(fwd.theta, motion.theta(t), atol=2e-7)
+    for j in (1, 2):
+        np.testing.assert_allclose(fwd.tip_deflection(j), inv.tip_deflection(j), atol=2e-8)
+
+
+def test_pd_controller_settles_at_target():
+    model = Model(seed000(gravity=0.0).with_modes(2))
+    arm_d = seed000()
+    law = PDController(target=[0.5, -0.3], kp=[20.0, 10.0], kd=[5.0, 3.0])
+    res = simulate(Model(arm_d.with_modes(2).replace(links=(arm_d.links[0], FlexibleLink(
+        **{**{f: getattr(arm_d.links[1], f) for f in ("length", "mass_per_length", "EI", "hub_inertia", "tip_mass")},
+           "modes": 2, "kelvin_voigt": 1e-3})))), (0, 8), law, method="Radau", rtol=1e-8, atol=1e-10,
+        t_eval=np.linspace(0, 8, 81))
+    assert res.success and model.n_q == 4
+    np.testing.assert_allclose(res.theta[:, -1], [0.5, -0.3], atol=1e-4)
+    assert abs(res.tip_deflection(2)[-1]) < 1e-6
