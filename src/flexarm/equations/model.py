@@ -328,8 +328,12 @@ class Model:
         """The model whose coordinates the outputs are expressed in (itself)."""
         return self
 
-    def coordinates(self, y: ArrayLike) -> tuple[NDArray, NDArray]:
-        """(q, q̇) of the physical model for states y of shape (n_state,) → (n_q,) or (n_state, nt) → (nt, n_q)."""
+    def coordinates(self, y: ArrayLike, tau: ArrayLike | None = None) -> tuple[NDArray, NDArray]:
+        """(q, q̇) of the physical model for states y of shape (n_state,) → (n_q,) or (n_state, nt) → (nt, n_q).
+
+        ``tau`` (the joint torques at those states) is used by reduced models whose slaved modes depend
+        on the input; the full model ignores it.
+        """
         y = np.asarray(y, dtype=float)
         n = self.n_q
         if y.ndim == 1:
@@ -402,6 +406,10 @@ class Model:
         """Bending moment EI w''(0) at the root of flexible link ``link`` (N m)."""
         ld = self._flex(link)
         return ld.link.EI * self.deflection(q, link, [0.0], 2)[..., 0]
+
+    def restrict(self, y_full: ArrayLike) -> NDArray:
+        """A state of this model from a state of its full model (itself)."""
+        return np.asarray(y_full, dtype=float)
 
     def describe(self) -> str:
         """One-line summary of the coordinates."""

@@ -267,6 +267,12 @@ class BeamModes:
         """The modal integrals of the equations of motion."""
         return ModalIntegrals.of(self)
 
+    def truncated(self, k: int) -> "BeamModes":
+        """The first ``k`` of these modes (the same eigenfunctions, fewer of them)."""
+        if not 1 <= k <= self.n:
+            raise ValueError(f"keep = {k!r} is not allowed; expected 1..{self.n}")
+        return BeamModes(self.length, self.mass_per_length, self.EI, self.tip, self.lam[:k], self.coef[:k])
+
     def slope_gram_at(self, x: ArrayLike) -> NDArray[np.float64]:
         """G_ij(x) = ∫₀ˣ φi' φj' dξ at positions ``x``; shape (len(x), N, N).
 

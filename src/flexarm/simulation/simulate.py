@@ -152,12 +152,20 @@ class SimulationResult:
     @property
     def q(self) -> NDArray:
         """(nt, n_q) generalized coordinates of the physical (full) model."""
-        return self.model.coordinates(self.y)[0]
+        return self._coords()[0]
 
     @property
     def qd(self) -> NDArray:
         """(nt, n_q) generalized velocities of the physical (full) model."""
-        return self.model.coordinates(self.y)[1]
+        return self._coords()[1]
+
+    def _coords(self) -> tuple[NDArray, NDArray]:
+        key = (id(self.y), self.y.shape)
+        cache = self.__dict__.setdefault("_coord_cache", {})
+        if key not in cache:
+            cache.clear()
+            cache[key] = self.model.coordinates(self.y, self.tau)
+        return cache[key]
 
     @property
     def physical(self) -> Model:
@@ -188,7 +196,7 @@ class SimulationResult:
 
     def energy(self) -> dict[str, NDArray]:
         """Energies (J) of the physical model at the output times."""
-        q, qd = self.model.coordinates(self.y)
+        q, qd = self._coords()
         rows = [self.physical.energy(a, b) for a, b in zip(q, qd)]
         return {k: np.array([r[k] for r in rows]) for k in rows[0]} if rows else {}
 
