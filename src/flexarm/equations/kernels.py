@@ -315,3 +315,63 @@ def accelerations(P: Packed, q: NDArray, qd: NDArray, f: NDArray) -> NDArray:
     return _accel(q, qd, f, P.nq, P.grav, P.slope, P.kind, P.length, P.mass, P.com, P.inertia_c,
                   P.hub, P.tip_mass, P.tip_inertia, P.offset, P.nmodes, P.nk, P.X, P.W, P.PHI, P.G,
                   P.GL, P.TV, P.TS, P.has_G, P.K, P.D)
+
+
+@njit(cache=True, fastmath=False)
+def _aim(q, qd, fgen, slow, fast, inv_tau, steady, tol, max_sweeps, nq, grav, slope, kind, length, mass,
+         com, inertia_c, hub, tip_mass, tip_inertia, offset, nmodes, nk, X, W, PHI, G, GL, TV, TS, has_G, K, D):
+    ns, nf = slow.size, fast.size
+    M = np.empty((nq, nq))
+    h = np.empty(nq)
+    gy = np.empty(nq)
+    tip = np.empty(2)
+    Mss = np.empty((ns, ns))
+    rhs_s = np.empty(ns)
+    S = np.empty((nf, nf))
+    rhs_f = np.empty(nf)
+    a_dd = np.zeros(ns)
+    for sweep in range(max_sweeps):
+        _forces(q, qd, nq, grav, slope, kind, length, mass, com, inertia_c, hub, tip_mass, tip_inertia,
+                offset, nmodes, nk, X, W, PHI, G, GL, TV, TS, has_G, K, D, M, h, gy, tip)
+        for i in range(ns):
+            rhs_s[i] = fgen[slow[i]] - h[slow[i]]
+            for j in range(ns):
+                Mss[i, j] = M[slow[i], slow[j]]
+        a_dd = np.linalg.solve(Mss, rhs_s)
+        if nf == 0:
+            return a_dd, sweep + 1
+        dr = 0.0
+        rn = 0.0
+        for i in range(nf):
+            fi = fast[i]
+            acc = -h[fi]
+            for j in range(nf):
+                fj = fast[j]
+                Kij = K[fi, fj]
+                acc += Kij * q[fj]
+                S[i, j] = Kij
+                if not steady:
+                    S[i, j] += M[fi, fj] * inv_tau * inv_tau + D[fi, fj] * inv_tau
+            for j in range(ns):
+                acc -= M[fi, slow[j]] * a_dd[j]
+            rhs_f[i] = acc
+        r = np.linalg.solve(S, rhs_f)
+        for i in range(nf):
+            d = r[i] - q[fast[i]]
+            dr += d * d
+            rn += r[i] * r[i]
+            q[fast[i]] = r[i]
+        if np.sqrt(dr) <= tol * (np.sqrt(rn) + 1e-300):
+            return a_dd, sweep + 1
+    return a_dd, -1
+
+
+def aim_solve(P: Packed, q: NDArray, qd: NDArray, fgen: NDArray, slow: NDArray, fast: NDArray,
+              inv_tau: float, steady: bool, tol: float, max_sweeps: int) -> tuple[NDArray, int]:
+    """Joint/slow accelerations on the manifold; ``q[fast]`` holds the start r and returns the converged r.
+
+    Returns (ä, sweeps) with sweeps = −1 when the fixed point did not converge.
+    """
+    return _aim(q, qd, fgen, slow, fast, inv_tau, steady, tol, max_sweeps, P.nq, P.grav, P.slope, P.kind,
+                P.length, P.mass, P.com, P.inertia_c, P.hub, P.tip_mass, P.tip_inertia, P.offset, P.nmodes,
+                P.nk, P.X, P.W, P.PHI, P.G, P.GL, P.TV, P.TS, P.has_G, P.K, P.D)

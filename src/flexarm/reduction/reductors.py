@@ -8,6 +8,7 @@ from typing import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..equations import kernels
 from ..equations.model import Model, ModelError
 from ..modes.beam import beam_modes
 
@@ -205,6 +206,17 @@ class AIMModel(ReducedModel):
         s, f = self.slow, self.fast
         q, qd = self._embed(y, r0)
         Bt = full.generalized_force(tau)
+        if full.backend == "numba":
+            inv = 0.0 if steady or not np.isfinite(self.tau) else 1.0 / self.tau
+            a_dd, sweeps = kernels.aim_solve(full._packed, q, qd, Bt, s, f, inv, steady or inv == 0.0,
+                                             self.tol, self.max_sweeps)
+            if sweeps < 0:
+                raise ModelError(
+                    f"AIM: the fast-mode fixed point did not converge in {self.max_sweeps} sweeps "
+                    f"(‖Δr‖/‖r‖ > {self.tol:g}); the slow state is far from the manifold's validity"
+                )
+            self.sweeps += sweeps
+            return a_dd, q[f]
         Krr = full.K[np.ix_(f, f)]
         r = r0.copy()
         for sweep in range(self.max_sweeps):
