@@ -1,0 +1,396 @@
+"""Command line interface: ``flexarm modes`` and ``flexarm simulate``.
+
+Errors in the user's input (arm or scenario files, options) are reported as ONE line
+``error: <message>`` on stderr with exit status 2, never a traceback. A simulation that fails
+(diverges, the integrator gives up) still writes what it computed and exits with status 1.
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Annotated, Iterator, NoReturn
+
+import numpy as np
+import typer
+from numpy.typing import NDArray
+from rich.console import Console
+from rich.table import Table
+
+from .description import Arm, DescriptionError
+from .modes.beam import BeamModes
+from .modes.loads import link_modes
+from .scenario import ScenarioError
+from .simulation.expr import ExpressionError, parse
+from .simulation.inputs import InputError
+
+__all__ = [
+    "app",
+    "main",
+    "parse_theta",
+    "modes_json",
+    "modes_tables",
+    "modes_markdown",
+    "mode_plot_title",
+    "simulation_tables",
+    "link_statistics",
+]
+
+app = typer.Typer(
+    name="flexarm",
+    help="Dynamics of planar flexible-link robot arms: natural frequencies and simulations.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_show_locals=False,
+)
+
+#: Exceptions that are the user's to fix: reported as one line, exit status 2.
+USER_ERRORS: tuple[type[BaseException], ...] = (
+    DescriptionError,
+    ScenarioError,
+    InputError,
+    ExpressionError,
+    ValueError,
+    OSError,
+)
+
+
+def _one_line(exc: BaseException) -> str:
+    if isinstance(exc, OSError) and exc.filename is not None:
+        text = f"{exc.filename}: {exc.strerror or exc}"
+    else:
+        text = str(exc) or type(exc).__name__
+    return " ".join(text.split())
+
+
+def _fail(message: str, code: int = 2) -> NoReturn:
+    typer.echo(f"error: {message}", err=True)
+    raise typer.Exit(code)
+
+
+@contextmanager
+def _user_errors() -> Iterator[None]:
+    """Turn :data:`USER_ERRORS` into ``error: <message>`` on stderr and exit status 2."""
+    try:
+        yield
+    except typer.Exit:
+        raise
+    except USER_ERRORS as exc:
+        _fail(_one_line(exc))
+
+
+def _console() -> Console:
+    return Console(highlight=False)
+
+
+@app.callback()
+def _root() -> None:
+    """Dynamics of planar flexible-link robot arms (natural frequencies, simulations)."""
+
+
+# =========================================================================== modes
+
+
+def parse_theta(text: str, n: int) -> NDArray[np.float64]:
+    """Joint angles from ``"θ1,θ2,..."``: ``n`` numbers or constant expressions (``pi/2``), in rad."""
+    expected = f"expected {n} comma-separated joint angles (rad), e.g. {','.join(['0'] * n)}"
+    parts = [p.strip() for p in str(text).split(",")]
+    if len(parts) != n or any(not p for p in parts):
+        raise ValueError(f"--theta {text!r} is not allowed; {expected}")
+    out = []
+    for p in parts:
+        try:
+            expr = parse(p)
+        except ExpressionError as exc:
+            raise ValueError(f"--theta {text!r} is not allowed: {exc}; {expected}") from None
+        value = expr(0.0) if expr.is_constant() else float("nan")
+        if not np.isfinite(value):
+            raise ValueError(f"--theta {text!r} is not allowed; {expected}")
+        out.append(float(value))
+    return np.asarray(out)
+
+
+def modes_json(modes: dict[int, BeamModes]) -> dict:
+    """``{"links": [{"index", "lambda", "omega", "frequency_hz"}, ...]}`` with 1-based link indices."""
+    return {
+        "links": [
+            {
+                "index": i + 1,
+                "lambda": bm.lam.tolist(),
+                "omega": bm.omega.tolist(),
+                "frequency_hz": bm.frequency_hz.tolist(),
+            }
+            for i, bm in sorted(modes.items())
+        ]
+    }
+
+
+def _link_params(arm: Arm, i: int) -> str:
+    link = arm.links[i]
+    return f"L = {link.length:g} m, ρ = {link.mass_per_length:g} kg/m, EI = {link.EI:g} N m²"
+
+
+def _link_title(arm: Arm, i: int) -> str:
+    return f"link {i + 1} ({arm.links[i].mode_shapes}): {_link_params(arm, i)}"
+
+
+def mode_plot_title(arm: Arm, i: int, bm: BeamModes, name: str = "") -> str:
+    """Three-line title of a mode-shape plot: arm and link, beam data, tip load."""
+    head = f"{name}: " if name else ""
+    return f"{head}link {i + 1} ({arm.links[i].mode_shapes})\n{_link_params(arm, i)}\n{_tip_text(bm)}"
+
+
+def _tip_text(bm: BeamModes) -> str:
+    tip = bm.tip
+    return f"tip load: M = {tip.mass:.6g} kg, S = {tip.first_moment:.6g} kg m, J = {tip.inertia:.6g} kg m²"
+
+
+def modes_tables(arm: Arm, modes: dict[int, BeamModes]) -> list[Table]:
+    """One rich table per flexible link: n, λn, ωn (rad/s), fn (Hz), with the tip load in the caption."""
+    tables = []
+    for i, bm in sorted(modes.items()):
+        t = Table(title=_link_title(arm, i), caption=_tip_text(bm), title_justify="left", caption_justify="left",
+                  min_width=72)
+        t.add_column("mode n", justify="right")
+        t.add_column("λn = βn L", justify="right")
+        t.add_column("ωn (rad/s)", justify="right")
+        t.add_column("fn (Hz)", justify="right")
+        for k in range(bm.n):
+            t.add_row(str(k + 1), f"{bm.lam[k]:.6f}", f"{bm.omega[k]:.6g}", f"{bm.frequency_hz[k]:.6g}")
+        tables.append(t)
+    return tables
+
+
+def modes_markdown(arm: Arm, modes: dict[int, BeamModes], title: str | None = None) -> str:
+    """The modal tables as Markdown (one table per flexible link)."""
+    out = [f"## {title}\n"] if title else []
+    for i, bm in sorted(modes.items()):
+        out.append(f"### {_link_title(arm, i)}\n")
+        out.append(_tip_text(bm) + "\n")
+        out.append("| mode n | λn = βn L | ωn (rad/s) | fn (Hz) |")
+        out.append("|---:|---:|---:|---:|")
+        for k in range(bm.n):
+            out.append(f"| {k + 1} | {bm.lam[k]:.6f} | {bm.omega[k]:.6g} | {bm.frequency_hz[k]:.6g} |")
+        out.append("")
+    return "\n".join(out) + "\n"
+
+
+def _payload_table(study) -> Table:
+    t = Table(title="natural frequencies (Hz) vs payload (tip mass of the last link)", title_justify="left")
+    for h in study.headers():
+        t.add_column(h, justify="right")
+    for p, m in enumerate(study.payloads):
+        cells = [f"{m:g}"]
+        for j in study.links:
+            cells += [study.cell(j, p, k) for k in range(study.n_modes(j))]
+        t.add_row(*cells)
+    dep = [f"link {j}" for j in study.links if study.dependent[j]]
+    if dep:
+        t.caption = (
+            f"{', '.join(dep)}: min – max over the outer joint angles (all set to the same θ, "
+            f"{study.n_angles} samples of [0, 2π])"
+        )
+        t.caption_justify = "left"
+    return t
+
+
+@app.command()
+def modes(
+    arm_file: Annotated[Path, typer.Argument(metavar="ARM.toml", help="TOML file with an [arm] table.")],
+    n_modes: Annotated[int | None, typer.Option("--modes", help="Number of modes of every flexible link.")] = None,
+    theta: Annotated[
+        str | None,
+        typer.Option("--theta", help="Joint angles θ1,θ2,... (rad) for configuration-dependent tip loads; default 0."),
+    ] = None,
+    payload: Annotated[
+        str | None,
+        typer.Option(
+            "--payload",
+            help="Payload study start:stop:count (kg, linspace): tip mass of the last link; "
+            "min/max over the outer joint angles for configuration-dependent links.",
+        ),
+    ] = None,
+    plot: Annotated[
+        Path | None,
+        typer.Option("--plot", help="Directory for modes_link{j}.png (or payload.png with --payload)."),
+    ] = None,
+    json_output: Annotated[bool, typer.Option("--json", help="Print JSON instead of tables.")] = False,
+) -> None:
+    """Natural frequencies and mode shapes of the flexible links of an arm."""
+    with _user_errors():
+        arm = Arm.from_toml(arm_file)
+        if n_modes is not None:
+            arm = arm.with_modes(n_modes)
+        if not arm.flexible_indices:
+            raise ValueError(f"{arm_file}: the arm has no flexible link")
+        if payload is not None:
+            if theta is not None:
+                raise ValueError("--theta cannot be combined with --payload (the study sweeps the outer joint angles)")
+            _payload_command(arm, arm_file, payload, plot, json_output)
+            return
+        th = parse_theta(theta, arm.n_links) if theta is not None else None
+        found = link_modes(arm, th)
+        if plot is not None:
+            from .plots import plot_mode_shapes
+
+            for i, bm in found.items():
+                plot_mode_shapes(bm, Path(plot) / f"modes_link{i + 1}.png",
+                                 title=mode_plot_title(arm, i, bm, Path(arm_file).stem))
+        if json_output:
+            typer.echo(json.dumps(modes_json(found)))
+            return
+        console = _console()
+        if th is not None:
+            console.print(f"joint angles θ = {', '.join(f'{v:g}' for v in th)} rad")
+        for table in modes_tables(arm, found):
+            console.print(table)
+        if plot is not None:
+            console.print(f"mode-shape plots written to {plot}/")
+
+
+def _payload_command(arm: Arm, arm_file: Path, spec: str, plot: Path | None, json_output: bool) -> None:
+    from .studies.payload import parse_payloads, payload_study
+
+    payloads = parse_payloads(spec)
+    study = payload_study(arm, payloads, name=Path(arm_file).stem)
+    if plot is not None:
+        from .plots import plot_payload_study
+
+        plot_payload_study(study, Path(plot) / "payload.png")
+    if json_output:
+        typer.echo(json.dumps(study.to_dict()))
+        return
+    console = _console()
+    console.print(_payload_table(study))
+    if plot is not None:
+        console.print(f"payload plot written to {Path(plot) / 'payload.png'}")
+
+
+# =========================================================================== simulate
+
+
+def link_statistics(result) -> dict[int, dict[str, float]]:
+    """Per flexible link (1-based): peak |w_tip| (m), final w_tip (m), max |w(x)|/L over the run."""
+    model = result.physical
+    q = result.q
+    out: dict[int, dict[str, float]] = {}
+    for j in result.flexible_links:
+        w = result.tip_deflection(j)
+        L = model.links[j - 1].link.length
+        if w.size:
+            wx = model.deflection(q, j, np.linspace(0.0, L, 21))
+            ratio = float(np.nanmax(np.abs(wx))) / L
+            out[j] = {"peak": float(np.nanmax(np.abs(w))), "final": float(w[-1]), "ratio": ratio}
+        else:
+            out[j] = {"peak": float("nan"), "final": float("nan"), "ratio": float("nan")}
+    return out
+
+
+def simulation_tables(result, gauges=()) -> list[Table]:
+    """Rich tables summarizing a run: solver outcome, flexible links, joints (and strain gauges)."""
+    run = Table(title=f"simulation: {result.attrs.get('scenario', '')}", title_justify="left", show_header=False)
+    run.add_column("", style="bold")
+    run.add_column("")
+    run.add_row("success", "yes" if result.success else "[red]no[/red]")
+    run.add_row("message", str(result.message))
+    run.add_row("method", str(result.method))
+    run.add_row("model", result.model.describe())
+    run.add_row("output times", f"{result.t.size} ({result.t[0]:g} … {result.t[-1]:g} s)" if result.t.size else "0")
+    run.add_row("nfev", str(result.nfev))
+    run.add_row("wall time", f"{result.wall_time:.3g} s")
+    tables = [run]
+    stats = link_statistics(result)
+    if stats:
+        links = Table(title="flexible links", title_justify="left")
+        for h in ("link", "peak |w_tip| (mm)", "final w_tip (mm)", "max |w|/L"):
+            links.add_column(h, justify="right")
+        for j, s in stats.items():
+            links.add_row(str(j), f"{1e3 * s['peak']:.5g}", f"{1e3 * s['final']:.5g}", f"{s['ratio']:.4g}")
+        tables.append(links)
+    joints = Table(title="joints", title_justify="left")
+    for h in ("joint", "final θ (rad)", "peak |τ| (N m)"):
+        joints.add_column(h, justify="right")
+    for i in range(result.tau.shape[0]):
+        th = result.theta[i]
+        tau = result.tau[i]
+        joints.add_row(
+            str(i + 1),
+            f"{th[-1]:.6g}" if th.size else "-",
+            f"{np.nanmax(np.abs(tau)):.5g}" if tau.size else "-",
+        )
+    tables.append(joints)
+    if gauges and result.t.size:
+        gt = Table(title="strain gauges", title_justify="left")
+        for h in ("link", "x (m)", "y_c (m)", "peak |ε| (µε)", "final ε (µε)"):
+            gt.add_column(h, justify="right")
+        for g in gauges:
+            eps = result.strain(g.link, [g.x], g.y_c)[:, 0]
+            gt.add_row(str(g.link), f"{g.x:g}", f"{g.y_c:g}", f"{1e6 * np.nanmax(np.abs(eps)):.5g}",
+                       f"{1e6 * eps[-1]:.5g}")
+        tables.append(gt)
+    return tables
+
+
+@app.command()
+def simulate(
+    scenario_file: Annotated[Path, typer.Argument(metavar="SCENARIO.toml", help="Scenario TOML file.")],
+    out: Annotated[Path | None, typer.Option("--out", help="Write the results to NetCDF (e.g. results.nc).")] = None,
+    csv: Annotated[Path | None, typer.Option("--csv", help="Write the results to CSV (e.g. results.csv).")] = None,
+    plot: Annotated[
+        Path | None,
+        typer.Option("--plot", help="Directory for joints.png, tip_deflection.png, torques.png, snapshots.png."),
+    ] = None,
+    animate: Annotated[Path | None, typer.Option("--animate", help="Write a GIF of the moving arm.")] = None,
+    frames: Annotated[int, typer.Option("--frames", help="Frames of the --animate GIF (1..100).")] = 100,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bar.")] = False,
+) -> None:
+    """Simulate a scenario (forward or inverse dynamics) and summarize the run."""
+    from .io import write_csv, write_netcdf
+    from .scenario import Scenario
+
+    console = _console()
+    with _user_errors():
+        if not 1 <= frames <= 100:
+            raise ValueError(f"--frames {frames} is not allowed; expected an integer from 1 to 100")
+        sc = Scenario.from_toml(scenario_file)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            result = sc.run(progress=not quiet)
+        written: list[Path] = []
+        if out is not None:
+            written.append(write_netcdf(result, out, scenario=sc.name, source=str(scenario_file)))
+        if csv is not None:
+            written.append(write_csv(result, csv))
+        if result.t.size >= 2:
+            if plot is not None:
+                from .plots import plot_simulation
+
+                written += plot_simulation(result, plot)
+            if animate is not None:
+                from .animate import animate_result
+
+                written.append(animate_result(result, animate, max_frames=frames))
+        elif plot is not None or animate is not None:
+            console.print("[yellow]fewer than 2 output times: no plots or animation[/yellow]")
+    for table in simulation_tables(result, sc.gauges):
+        console.print(table)
+    notes = list(result.warnings)
+    notes += [str(w.message) for w in caught if str(w.message) not in notes]
+    for note in notes:
+        console.print(f"[yellow]warning:[/yellow] {note}")
+    for path in written:
+        console.print(f"wrote {path}")
+    if not result.success:
+        typer.echo(f"simulation failed: {' '.join(str(result.message).split())}", err=True)
+        raise typer.Exit(1)
+
+
+def main() -> None:
+    """Console-script entry point (``flexarm``)."""
+    app(prog_name="flexarm")
+
+
+if __name__ == "__main__":
+    main()
