@@ -22,7 +22,8 @@ from rich.table import Table
 from .description import Arm, DescriptionError
 from .modes.beam import BeamModes
 from .modes.loads import link_modes
-from .scenario import ScenarioError
+from .io import atomic_path
+from .scenario import Scenario, ScenarioError
 from .simulation.expr import ExpressionError, parse
 from .simulation.inputs import InputError
 
@@ -385,6 +386,69 @@ def simulate(
     if not result.success:
         typer.echo(f"simulation failed: {' '.join(str(result.message).split())}", err=True)
         raise typer.Exit(1)
+
+
+# =========================================================================== reduce
+
+
+def _int_list(text: str, name: str) -> list[int]:
+    try:
+        vals = [int(p) for p in str(text).split(",") if p.strip()]
+    except ValueError:
+        raise ValueError(f"--{name} {text!r} is not allowed; expected comma-separated integers 1..40") from None
+    if not vals or any(not 1 <= v <= 40 for v in vals):
+        raise ValueError(f"--{name} {text!r} is not allowed; expected comma-separated integers 1..40")
+    return vals
+
+
+def write_study(study, out: Path) -> list[Path]:
+    """Write the study table (Markdown), CSV and the two figures under ``out``; returns the paths."""
+    out.mkdir(parents=True, exist_ok=True)
+    stem = out / f"reduction_{study.scenario}"
+    md = Path(f"{stem}.md")
+    with atomic_path(md) as tmp:
+        tmp.write_text(study.to_markdown())
+    return [md, study.write_csv(f"{stem}.csv"), study.plot_seed_figure(f"{stem}_tip.png"),
+            study.plot_error_cost(f"{stem}_error_cost.png")]
+
+
+@app.command()
+def reduce(
+    scenario: Path = typer.Argument(..., help="Scenario TOML file (forward dynamics)."),
+    modes: str = typer.Option("5,10", "--modes", help="Full model sizes N, comma-separated."),
+    keep: str = typer.Option("1,2,3", "--keep", help="Kept modes k (< N), comma-separated."),
+    methods: str = typer.Option("RK45,Radau", "--methods", help="Integrators, comma-separated."),
+    t_end: float | None = typer.Option(None, "--t-end", help="Shorten the scenario's time span (s)."),
+    reference_modes: int = typer.Option(20, "--reference-modes", help="Modes of the converged reference."),
+    reference_rtol: float = typer.Option(1e-9, "--reference-rtol", help="Tolerance of the reference (DOP853)."),
+    repeats: int = typer.Option(3, "--repeats", help="Runs per case; the median wall time is reported."),
+    out: Path = typer.Option(Path("out"), "--out", help="Directory for the table, CSV and figures."),
+) -> None:
+    """Order-reduction study: full TGM(N), TGM(k) and AIM(k of N) against a converged reference."""
+    from .simulation.simulate import METHODS
+    from .studies.reduction import reduction_study
+
+    with _user_errors():
+        sc = Scenario.from_toml(scenario)
+        if sc.is_inverse:
+            raise ValueError(f"{scenario}: the reduction study needs forward dynamics ([input] torques)")
+        ms = [m.strip() for m in methods.split(",") if m.strip()]
+        bad = [m for m in ms if m not in METHODS]
+        if bad or not ms:
+            raise ValueError(f"--methods {methods!r} is not allowed; expected some of {', '.join(METHODS)}")
+        if repeats < 1:
+            raise ValueError(f"--repeats {repeats} is not allowed; expected >= 1")
+        if t_end is not None and not t_end > sc.simulation.t_start:
+            raise ValueError(f"--t-end {t_end} is not allowed; expected > t_start = {sc.simulation.t_start}")
+        Ns, ks = _int_list(modes, "modes"), _int_list(keep, "keep")
+        console = _console()
+        if not 0 < reference_rtol < 1e-3:
+            raise ValueError(f"--reference-rtol {reference_rtol} is not allowed; expected 0 < rtol < 1e-3")
+        study = reduction_study(sc, modes=Ns, keep=ks, methods=ms, reference_modes=reference_modes,
+                                reference_rtol=reference_rtol, repeats=repeats, t_end=t_end, log=lambda m: console.print(f"[dim]{m}[/dim]"))
+        console.print(study.to_markdown())
+        for p in write_study(study, out):
+            console.print(f"wrote {p}")
 
 
 def main() -> None:
