@@ -7,7 +7,9 @@
 * ``payload_seed002.md`` / ``.png`` — natural frequencies of the seed-002 arm vs payload 0 … 0.5 kg;
 * ``seed000_constant_torque.nc`` / ``.csv`` and the plots in ``seed000_constant_torque/`` — the
   20 s constant-torque run of seed 000, with a summary table (peak and final tip deflection,
-  dominant frequency of the tip deflection, max |w|/L, nfev, wall time).
+  dominant frequency of the tip deflection, max |w|/L, nfev, wall time);
+* ``reduction_seed000_constant_torque.md`` / ``.csv`` / ``_tip.png`` / ``_error_cost.png`` — the
+  TGM-vs-AIM reduction study at N = 5 and 10 over the first ``STUDY_T_END`` seconds.
 """
 
 from __future__ import annotations
@@ -36,6 +38,11 @@ __all__ = ["examples_dir", "dominant_frequency", "run", "main"]
 ARMS = {"seed000": "seed000_rigid_flexible.toml", "seed002": "seed002_two_flexible.toml"}
 SCENARIO = "seed000_constant_torque.toml"
 PAYLOADS = np.linspace(0.0, 0.5, 6)
+#: Time span (s) and reference size of the reduction study in the main job. The full 20 s study with a
+#: 20-mode reference takes hours on two cores (the reference must resolve ω20 ≈ 3e5 rad/s); the
+#: ``flexarm reduce`` command runs it at any length.
+STUDY_T_END = 0.5
+STUDY_REFERENCE_MODES = 12
 
 
 def examples_dir() -> Path:
@@ -154,6 +161,18 @@ def run(out_dir: str | Path = "out", console: Console | None = None) -> tuple[li
     console.print(summary)
     if not result.success:
         console.print(f"[red]the simulation failed:[/red] {result.message}")
+
+    # (d) the seed's TGM-vs-AIM reduction study at N = 5 and 10 (first STUDY_T_END s of the run)
+    from .cli import write_study
+    from .studies.reduction import reduction_study
+
+    console.rule(f"reduction study: TGM vs AIM, N = 5 and 10, first {STUDY_T_END:g} s")
+    study = reduction_study(
+        sc, modes=(5, 10), keep=(1, 2, 3), methods=("RK45", "Radau"), reference_modes=STUDY_REFERENCE_MODES,
+        reference_rtol=1e-9, repeats=1, t_end=STUDY_T_END, log=lambda m: console.print(f"[dim]  {m}[/dim]"),
+    )
+    console.print(study.to_markdown(), soft_wrap=True)
+    written += write_study(study, out)
 
     console.rule("files")
     console.print(f"written under {out.resolve()}/ in {time.perf_counter() - start:.1f} s:")
