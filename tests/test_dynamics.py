@@ -245,3 +245,31 @@ def test_pd_controller_settles_at_target():
     assert res.success and model.n_q == 4
     np.testing.assert_allclose(res.theta[:, -1], [0.5, -0.3], atol=1e-4)
     assert abs(res.tip_deflection(2)[-1]) < 1e-6
+
+
+def test_physical_initial_deflection_is_projected_on_the_modes():
+    model = Model(seed000().with_modes(4))
+    bm = model.links[1].modes
+    c = np.array([2e-3, -4e-4, 1e-4, 0.0])
+    w0 = lambda x: c @ bm.shape(x)  # noqa: E731 - a deflection inside the modal space
+    y0 = initial_state(model, deflection={2: w0})
+    np.testing.assert_allclose(y0[2:6], c, rtol=1e-10, atol=1e-15)
+    # a uniform offset (seed 002 eq. 13) is fitted in the mass inner product: the residual is
+    # orthogonal to every mode (beam and tip body)
+    y1 = initial_state(model, deflection={2: 1e-3})
+    x, w = bm.quadrature.x, bm.quadrature.w
+    resid = 1e-3 - y1[2:6] @ bm.shape(x)
+    resid_tip = 1e-3 - y1[2:6] @ bm.tip_value
+    inner = bm.shape(x) @ (bm.mass_per_length * w * resid) + bm.tip.mass * bm.tip_value * resid_tip
+    assert np.abs(inner).max() < 1e-12 * 1e-3
+
+
+def test_divergence_and_large_deflection_are_reported():
+    floppy = FlexibleLink(length=1.0, mass_per_length=0.1, EI=0.05, modes=2, tip_mass=0.05)
+    model = Model(Arm(links=(floppy,)))
+    with pytest.warns(RuntimeWarning, match="small-deflection"):
+        res = simulate(model, (0, 5), [2.0], method="RK45", t_eval=np.linspace(0, 5, 501))
+    assert not res.success
+    assert "diverged at t =" in res.message
+    assert 0 < res.t[-1] < 5 and res.y.shape[1] == res.t.size  # what was computed is kept
+    assert res.max_deflection_ratio > 0.05 and res.warnings

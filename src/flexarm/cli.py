@@ -361,7 +361,8 @@ def simulate(
             result = sc.run(progress=not quiet)
         written: list[Path] = []
         if out is not None:
-            written.append(write_netcdf(result, out, scenario=sc.name, source=str(scenario_file)))
+            written.append(write_netcdf(result, out, scenario=sc.name, source=str(scenario_file),
+                                            scenario_toml=Path(scenario_file).read_text()))
         if csv is not None:
             written.append(write_csv(result, csv))
         if result.t.size >= 2:

@@ -130,7 +130,8 @@ def run(out_dir: str | Path = "out", console: Console | None = None) -> tuple[li
         warnings.simplefilter("ignore", RuntimeWarning)  # result.warnings are printed below
         result = sc.run(progress=sys.stdout.isatty())
     stem = Path(SCENARIO).stem
-    written.append(write_netcdf(result, out / f"{stem}.nc", scenario=sc.name))
+    written.append(write_netcdf(result, out / f"{stem}.nc", scenario=sc.name,
+                                scenario_toml=(ex / SCENARIO).read_text()))
     written.append(write_csv(result, out / f"{stem}.csv"))
     if result.t.size >= 2:
         written += plot_simulation(result, out / stem)
