@@ -273,3 +273,30 @@ def test_divergence_and_large_deflection_are_reported():
     assert "diverged at t =" in res.message
     assert 0 < res.t[-1] < 5 and res.y.shape[1] == res.t.size  # what was computed is kept
     assert res.max_deflection_ratio > 0.05 and res.warnings
+
+
+@pytest.mark.parametrize("stiffening", [True, False])
+def test_complex_step_jacobian_matches_finite_differences(stiffening):
+    rng = np.random.default_rng(7)
+    model = Model(mixed_arm(3, 3, rng).replace(geometric_stiffening=stiffening))
+    q, qd = random_state(model, rng)
+    tau = rng.normal(size=model.n_joints)
+    y = np.concatenate([q, qd])
+    Jy, Atau = model.state_jacobian(y, tau)
+    h = 1e-6
+    fd = np.array([(model.rhs(0, y + h * e, tau) - model.rhs(0, y - h * e, tau)) / (2 * h)
+                   for e in np.eye(y.size)]).T
+    assert np.abs(Jy - fd).max() <= 1e-6 * np.abs(fd).max()
+    fd_tau = np.array([(model.accelerations(q, qd, tau + h * e) - model.accelerations(q, qd, tau - h * e)) / (2 * h)
+                       for e in np.eye(model.n_joints)]).T
+    np.testing.assert_allclose(Atau, fd_tau, rtol=1e-6, atol=1e-9 * np.abs(fd_tau).max())
+
+
+def test_stiff_solver_with_analytic_jacobian_agrees_with_differences():
+    model = Model(seed000().with_modes(3))
+    law = PDController(target=[0.5, 0.2], kp=5.0, kd=1.0)
+    t = np.linspace(0, 0.3, 31)
+    a = simulate(model, (0, 0.3), law, method="Radau", rtol=1e-8, atol=1e-11, t_eval=t, jacobian="analytic")
+    b = simulate(model, (0, 0.3), law, method="Radau", rtol=1e-8, atol=1e-11, t_eval=t, jacobian="fd")
+    assert a.success and b.success
+    np.testing.assert_allclose(a.y, b.y, rtol=0, atol=1e-7 * np.abs(b.y).max())

@@ -139,15 +139,16 @@ def _terms(q, qd, nq, grav, slope, kind, length, mass, com, inertia_c, hub, tip_
     M[:, :] = 0.0
     c[:] = 0.0
     gy[:] = 0.0
-    A = np.zeros((2, nq))
-    J = np.zeros((2, nq))
+    dt = q.dtype  # float64, or complex128 for complex-step differentiation
+    A = np.zeros((2, nq), dtype=dt)
+    J = np.zeros((2, nq), dtype=dt)
     a = np.zeros(nq)
     a_tip = np.zeros(nq)
-    b = np.zeros(2)
-    bias = np.zeros(2)
-    o = np.zeros(2)
+    b = np.zeros(2, dtype=dt)
+    bias = np.zeros(2, dtype=dt)
+    o = np.zeros(2, dtype=dt)
     nmax = PHI.shape[2]
-    Ge = np.zeros(nmax)
+    Ge = np.zeros(nmax, dtype=dt)
     alpha = 0.0
     Vg = 0.0
     for li in range(nl):
@@ -301,13 +302,46 @@ def forces(P: Packed, q: NDArray, qd: NDArray):
 @njit(cache=True, fastmath=False)
 def _accel(q, qd, f, nq, grav, slope, kind, length, mass, com, inertia_c, hub, tip_mass, tip_inertia,
            offset, nmodes, nk, X, W, PHI, G, GL, TV, TS, has_G, K, D):
-    M = np.empty((nq, nq))
-    h = np.empty(nq)
-    gy = np.empty(nq)
-    tip = np.empty(2)
+    M = np.empty((nq, nq), dtype=q.dtype)
+    h = np.empty(nq, dtype=q.dtype)
+    gy = np.empty(nq, dtype=q.dtype)
+    tip = np.empty(2, dtype=q.dtype)
     _forces(q, qd, nq, grav, slope, kind, length, mass, com, inertia_c, hub, tip_mass, tip_inertia,
             offset, nmodes, nk, X, W, PHI, G, GL, TV, TS, has_G, K, D, M, h, gy, tip)
     return np.linalg.solve(M, f - h)
+
+
+@njit(cache=True, fastmath=False)
+def _jacobian(q, qd, f, nq, grav, slope, kind, length, mass, com, inertia_c, hub, tip_mass, tip_inertia,
+              offset, nmodes, nk, X, W, PHI, G, GL, TV, TS, has_G, K, D):
+    """∂q̈/∂q and ∂q̈/∂q̇ by complex-step differentiation: exact to round-off, 2 n_q complex evaluations."""
+    step = 1e-30
+    qc = q.astype(np.complex128)
+    qdc = qd.astype(np.complex128)
+    fc = f.astype(np.complex128)
+    Jq = np.empty((nq, nq))
+    Jqd = np.empty((nq, nq))
+    for j in range(nq):
+        qc[j] += 1j * step
+        acc = _accel(qc, qdc, fc, nq, grav, slope, kind, length, mass, com, inertia_c, hub, tip_mass,
+                     tip_inertia, offset, nmodes, nk, X, W, PHI, G, GL, TV, TS, has_G, K, D)
+        qc[j] = q[j]
+        for i in range(nq):
+            Jq[i, j] = acc[i].imag / step
+        qdc[j] += 1j * step
+        acc = _accel(qc, qdc, fc, nq, grav, slope, kind, length, mass, com, inertia_c, hub, tip_mass,
+                     tip_inertia, offset, nmodes, nk, X, W, PHI, G, GL, TV, TS, has_G, K, D)
+        qdc[j] = qd[j]
+        for i in range(nq):
+            Jqd[i, j] = acc[i].imag / step
+    return Jq, Jqd
+
+
+def jacobian(P: Packed, q: NDArray, qd: NDArray, f: NDArray) -> tuple[NDArray, NDArray]:
+    """(∂q̈/∂q, ∂q̈/∂q̇) at fixed generalized force f = B τ (complex step, compiled)."""
+    return _jacobian(q, qd, f, P.nq, P.grav, P.slope, P.kind, P.length, P.mass, P.com, P.inertia_c,
+                     P.hub, P.tip_mass, P.tip_inertia, P.offset, P.nmodes, P.nk, P.X, P.W, P.PHI, P.G,
+                     P.GL, P.TV, P.TS, P.has_G, P.K, P.D)
 
 
 def accelerations(P: Packed, q: NDArray, qd: NDArray, f: NDArray) -> NDArray:

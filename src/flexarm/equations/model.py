@@ -316,6 +316,25 @@ class Model:
         M, h = self.forces(q, qd)
         return np.linalg.solve(M, self.generalized_force(tau) - h)
 
+    def state_jacobian(self, y: NDArray, tau: ArrayLike) -> tuple[NDArray, NDArray] | None:
+        """(∂ẏ/∂y at fixed τ, ∂q̈/∂τ) for the stiff integrators, or None (then scipy differences).
+
+        Compiled backend: complex-step differentiation of the compiled accelerations, exact to
+        round-off (2 n_q complex evaluations); ∂q̈/∂τ = M⁻¹B.
+        """
+        if self.backend != "numba":
+            return None
+        n = self.n_q
+        q, qd = self._check(y[:n], y[n:])
+        f = self.generalized_force(tau)
+        Jq, Jqd = kernels.jacobian(self._packed, q, qd, f)
+        M, _ = kernels.forces(self._packed, q, qd)
+        Jy = np.zeros((2 * n, 2 * n))
+        Jy[:n, n:] = np.eye(n)
+        Jy[n:, :n] = Jq
+        Jy[n:, n:] = Jqd
+        return Jy, np.linalg.solve(M, self.B)
+
     def rhs(self, t: float, y: NDArray, tau: NDArray) -> NDArray:
         """ẏ for y = (q, q̇) under joint torques ``tau``."""
         n = self.n_q

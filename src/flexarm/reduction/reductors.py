@@ -170,6 +170,10 @@ class TGMModel(ReducedModel):
     def rhs(self, t: float, y: NDArray, tau: NDArray) -> NDArray:
         return self.inner.rhs(t, y, tau)
 
+    def state_jacobian(self, y: NDArray, tau: NDArray):
+        """The truncated model's Jacobian (see :meth:`Model.state_jacobian`)."""
+        return self.inner.state_jacobian(y, tau)
+
     def forces(self, q: ArrayLike, qd: ArrayLike) -> tuple[NDArray, NDArray]:
         """(M, h) of the truncated model (for inverse dynamics and linearization)."""
         return self.inner.forces(q, qd)
@@ -239,6 +243,10 @@ class AIMModel(ReducedModel):
             f"AIM: the fast-mode fixed point did not converge in {self.max_sweeps} sweeps "
             f"(‖Δr‖/‖r‖ > {self.tol:g}); the slow state is far from the manifold's validity"
         )
+
+    def state_jacobian(self, y: NDArray, tau: NDArray):
+        """The post-processed variant integrates TGM(k); the slaved variants use scipy's differences."""
+        return self.galerkin.state_jacobian(y, tau) if self.galerkin is not None else None
 
     def rhs(self, t: float, y: NDArray, tau: NDArray) -> NDArray:
         if self.galerkin is not None:

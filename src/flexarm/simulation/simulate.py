@@ -235,6 +235,7 @@ def simulate(
     max_step: float = np.inf,
     progress: bool = False,
     deflection_limit: float = SMALL_DEFLECTION_LIMIT,
+    jacobian: str = "analytic",
 ) -> SimulationResult:
     """Integrate the equations of motion of ``model``.
 
@@ -250,7 +251,11 @@ def simulate(
     rtol, atol : tolerances; t_eval : output times (default: the solver's steps).
     progress : show a progress bar.
     deflection_limit : warn when max |w|/L exceeds it.
+    jacobian : for Radau/BDF/LSODA, "analytic" (the model's complex-step Jacobian where it has one)
+        or "fd" (scipy's finite differences).
     """
+    if jacobian not in ("analytic", "fd"):
+        raise SimulationError(f"jacobian = {jacobian!r} is not allowed; expected 'analytic' or 'fd'")
     if method not in METHODS:
         raise SimulationError(f"method = {method!r} is not allowed; expected one of {', '.join(METHODS)}")
     for name, v in (("rtol", rtol), ("atol", atol)):
@@ -286,15 +291,56 @@ def simulate(
         theta, omega = model.joints(y)
         return np.asarray(law(t, theta, omega), dtype=float)
 
+    jac = None
+    if method in ("Radau", "BDF", "LSODA") and jacobian == "analytic" and getattr(model, "state_jacobian", None):
+        if model.state_jacobian(y0, torques(t0, y0)) is not None:
+            jac = _jacobian_function(model, law, ns)
     sol, success, message, wall = _integrate(
         model, fun, np.concatenate([y0, [0.0, 0.0]]), (t0, t1), method, t_eval, rtol, atol, max_step,
-        progress, lambda z: model.tip_deflection_ratio(z[:ns]),
+        progress, lambda z: model.tip_deflection_ratio(z[:ns]), jac,
     )
     return _result(model, sol, success, message, wall, method, ns, lambda t, y, z: torques(t, y),
                    lambda t, z: z[:ns], {"rtol": rtol, "atol": atol, "t_span": (t0, t1)}, deflection_limit)
 
 
-def _integrate(model, fun, z0, t_span, method, t_eval, rtol, atol, max_step, progress, ratio):
+def _jacobian_function(model, law, ns: int):
+    """∂ż/∂z of the simulated system z = (y, W_in, W_diss) from the model's Jacobian and the torque law.
+
+    The law's dependence on (θ, ω) (a PD controller) is differenced (it is cheap); ∂q̈/∂τ = M⁻¹B.
+    """
+    nj = model.n_joints
+    nq = ns // 2
+    D = getattr(model, "D", None)
+
+    def jac(t: float, z: NDArray) -> NDArray:
+        y = z[:ns]
+        theta, omega = model.joints(y)
+        tau = np.asarray(law(t, theta, omega), dtype=float)
+        Jy, Atau = model.state_jacobian(y, tau)
+        dtau = np.zeros((nj, ns))
+        for k, (vec, col0) in enumerate(((theta, 0), (omega, nq))):
+            for j in range(nj):
+                h = 1e-7 * max(1.0, abs(vec[j]))
+                th, om = theta.copy(), omega.copy()
+                (th if k == 0 else om)[j] += h
+                tp = np.asarray(law(t, th, om), dtype=float)
+                (th if k == 0 else om)[j] -= 2 * h
+                tm = np.asarray(law(t, th, om), dtype=float)
+                dtau[:, col0 + j] = (tp - tm) / (2 * h)
+        out = np.zeros((ns + 2, ns + 2))
+        out[:ns, :ns] = Jy
+        if np.any(dtau):
+            out[nq:ns, :ns] += Atau @ dtau
+        out[ns, :ns] = omega @ dtau
+        out[ns, nq : nq + nj] += tau
+        if D is not None:
+            out[ns + 1, nq:ns] = 2.0 * (D @ y[nq:])
+        return out
+
+    return jac
+
+
+def _integrate(model, fun, z0, t_span, method, t_eval, rtol, atol, max_step, progress, ratio, jac=None):
     """solve_ivp with a divergence event and progress bar; returns (sol, success, message, wall)."""
     t0, t1 = t_span
     bar = None
@@ -320,9 +366,10 @@ def _integrate(model, fun, z0, t_span, method, t_eval, rtol, atol, max_step, pro
     start = time.perf_counter()
     try:
         with np.errstate(all="ignore"):
+            extra = {"jac": jac} if jac is not None else {}
             sol = solve_ivp(
                 fun, (t0, t1), z0, method=method, t_eval=t_eval, rtol=rtol, atol=atol,
-                max_step=max_step, events=diverged if model.flexible else None,
+                max_step=max_step, events=diverged if model.flexible else None, **extra,
             )
     finally:
         if bar is not None:
