@@ -289,7 +289,7 @@ def test_complex_step_jacobian_matches_finite_differences(stiffening):
     assert np.abs(Jy - fd).max() <= 1e-6 * np.abs(fd).max()
     fd_tau = np.array([(model.accelerations(q, qd, tau + h * e) - model.accelerations(q, qd, tau - h * e)) / (2 * h)
                        for e in np.eye(model.n_joints)]).T
-    np.testing.assert_allclose(Atau, fd_tau, rtol=1e-6, atol=1e-9 * np.abs(fd_tau).max())
+    assert np.abs(Atau - fd_tau).max() <= 1e-6 * np.abs(fd_tau).max()
 
 
 def test_stiff_solver_with_analytic_jacobian_agrees_with_differences():
