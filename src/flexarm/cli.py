@@ -421,7 +421,7 @@ def reduce(
     methods: str = typer.Option("RK45,Radau", "--methods", help="Integrators, comma-separated."),
     t_end: float | None = typer.Option(None, "--t-end", help="Shorten the scenario's time span (s)."),
     reference_modes: int = typer.Option(20, "--reference-modes", help="Modes of the converged reference."),
-    reference_rtol: float = typer.Option(1e-9, "--reference-rtol", help="Tolerance of the reference (DOP853)."),
+    reference_rtol: float = typer.Option(1e-9, "--reference-rtol", help="Tolerance of the reference."),
     repeats: int = typer.Option(3, "--repeats", help="Runs per case; the median wall time is reported."),
     out: Path = typer.Option(Path("out"), "--out", help="Directory for the table, CSV and figures."),
 ) -> None:

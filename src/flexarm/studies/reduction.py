@@ -9,7 +9,8 @@ with a reference (TGM with ``reference_modes`` modes, tight tolerance):
 * the joint torque reaction carried by the beam root, EI w''(0) (N m),
 
 as RMS and max errors relative to the reference signal's range, plus state dimension, right-hand-side
-evaluations, the median wall time of ``repeats`` runs and the energy drift where no energy enters.
+evaluations and the median wall time of up to ``repeats`` runs (fewer once a case's runs exceed
+``REPEAT_BUDGET`` seconds).
 """
 
 from __future__ import annotations
@@ -33,6 +34,8 @@ from ..simulation.simulate import SimulationResult, simulate
 __all__ = ["StudyCase", "ReductionStudy", "reduction_study"]
 
 VARIANTS = ("steady", "postprocessed", "euler")
+#: Repeats of a case stop once its runs took this long (s): slow cases report fewer repeats.
+REPEAT_BUDGET = 30.0
 
 
 @dataclass
@@ -184,7 +187,7 @@ def reduction_study(
     methods: Sequence[str] = ("RK45", "Radau"),
     variants: Sequence[str] = VARIANTS,
     reference_modes: int = 20,
-    reference_method: str = "DOP853",
+    reference_method: str | None = None,
     reference_rtol: float = 1e-9,
     rtol: float = 1e-6,
     atol: float = 1e-9,
@@ -192,7 +195,12 @@ def reduction_study(
     t_end: float | None = None,
     log: Callable[[str], None] | None = None,
 ) -> ReductionStudy:
-    """Run the reduction study on ``scenario`` (forward dynamics; the outer flexible link is studied)."""
+    """Run the reduction study on ``scenario`` (forward dynamics; the outer flexible link is studied).
+
+    The reference is TGM(``reference_modes``) at ``reference_rtol`` (atol = rtol·1e-3), integrated with
+    ``reference_method`` (default: Radau when the model is damped — the damped high modes are
+    overdamped and stiff — else DOP853).
+    """
     log = log or (lambda s: None)
     sim = scenario.simulation
     t1 = sim.t_end if t_end is None else float(t_end)
@@ -212,11 +220,14 @@ def reduction_study(
             res = simulate(model, (sim.t_start, t1), law, y0=y0, method=method, rtol=r_tol, atol=a_tol,
                            t_eval=t_eval, deflection_limit=np.inf)
             walls.append(time.perf_counter() - start)
-            if not res.success:
+            if not res.success or sum(walls) > REPEAT_BUDGET:
                 break
         return res, statistics.median(walls)
 
     ref_model = Model(arm.with_modes(reference_modes))
+    if reference_method is None:
+        # damped high modes are overdamped (eigenvalues ≈ −c ω²): stiff, Radau; undamped: DOP853
+        reference_method = "Radau" if np.any(ref_model.D) else "DOP853"
     log(f"reference: TGM({reference_modes}) with {reference_method}, rtol {reference_rtol:g}")
     ref, ref_wall = run(ref_model, reference_method, reference_rtol, reference_rtol * 1e-3, 1)
     if not ref.success:
