@@ -21,7 +21,7 @@ test: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m pytest -q
 
 bench: $(STAMP)
-	MPLBACKEND=Agg $(PY) benchmarks/run.py
+	MPLBACKEND=Agg $(PY) benchmarks/run.py $(BENCH_ARGS)
 
 clean:
 	rm -rf $(VENV) out build src/*.egg-info
