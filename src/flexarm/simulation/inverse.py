@@ -19,9 +19,9 @@ from numpy.typing import ArrayLike, NDArray
 from ..equations.model import Model
 from .simulate import (
     SMALL_DEFLECTION_LIMIT,
-    METHODS,
     SimulationError,
     SimulationResult,
+    _check_settings,
     _integrate,
     _result,
 )
@@ -82,20 +82,13 @@ def inverse_dynamics(
     -------
     SimulationResult with ``tau`` the joint torques that produce the motion, and ``y`` the full state.
     """
-    if method not in METHODS:
-        raise SimulationError(f"method = {method!r} is not allowed; expected one of {', '.join(METHODS)}")
     if getattr(motion, "n", None) != model.n_joints:
         raise SimulationError(
             f"prescribed motion has {getattr(motion, 'n', '?')} joints; the arm has {model.n_joints}"
         )
-    t0, t1 = (float(v) for v in t_span)
-    if not (np.isfinite(t0) and np.isfinite(t1) and t1 > t0):
-        raise SimulationError(f"t_span = {t_span!r} is not allowed; expected finite t0 < t1")
+    t0, t1, y0, t_eval = _check_settings(model, t_span, y0, method, rtol, atol, t_eval)
     nj, nq = model.n_joints, model.n_q
     ne = nq - nj
-    y0 = np.zeros(model.n_state) if y0 is None else np.asarray(y0, dtype=float).reshape(-1)
-    if y0.shape != (model.n_state,) or not np.all(np.isfinite(y0)):
-        raise SimulationError(f"y0 has shape {y0.shape}; expected {model.n_state} finite numbers (q, q̇)")
     z0 = np.concatenate([y0[nj:nq], y0[nq + nj :], [0.0, 0.0]])
 
     def fun(t: float, z: NDArray) -> NDArray:

@@ -256,25 +256,8 @@ def simulate(
     """
     if jacobian not in ("analytic", "fd"):
         raise SimulationError(f"jacobian = {jacobian!r} is not allowed; expected 'analytic' or 'fd'")
-    if method not in METHODS:
-        raise SimulationError(f"method = {method!r} is not allowed; expected one of {', '.join(METHODS)}")
-    for name, v in (("rtol", rtol), ("atol", atol)):
-        if not (isinstance(v, (int, float)) and np.isfinite(v) and 0 < v < 1):
-            raise SimulationError(f"{name} = {v!r} is not allowed; expected a number in (0, 1)")
-    try:
-        t0, t1 = (float(v) for v in t_span)
-    except (TypeError, ValueError):
-        raise SimulationError(f"t_span = {t_span!r} is not allowed; expected (t0, t1)") from None
-    if not (np.isfinite(t0) and np.isfinite(t1) and t1 > t0):
-        raise SimulationError(f"t_span = {t_span!r} is not allowed; expected finite t0 < t1")
+    t0, t1, y0, t_eval = _check_settings(model, t_span, y0, method, rtol, atol, t_eval)
     ns = model.n_state
-    y0 = np.zeros(ns) if y0 is None else np.asarray(y0, dtype=float).reshape(-1)
-    if y0.shape != (ns,) or not np.all(np.isfinite(y0)):
-        raise SimulationError(f"y0 has shape {y0.shape}; expected {ns} finite numbers (q, q̇)")
-    if t_eval is not None:
-        t_eval = np.asarray(t_eval, dtype=float)
-        if t_eval.ndim != 1 or np.any(np.diff(t_eval) <= 0) or t_eval[0] < t0 or t_eval[-1] > t1:
-            raise SimulationError("t_eval must be increasing and inside t_span")
     law = _as_torque_law(model, inputs)
 
     def fun(t: float, z: NDArray) -> NDArray:
@@ -301,6 +284,30 @@ def simulate(
     )
     return _result(model, sol, success, message, wall, method, ns, lambda t, y, z: torques(t, y),
                    lambda t, z: z[:ns], {"rtol": rtol, "atol": atol, "t_span": (t0, t1)}, deflection_limit)
+
+
+def _check_settings(model, t_span, y0, method, rtol, atol, t_eval):
+    """Validate the integration settings shared by forward and inverse dynamics; returns (t0, t1, y0, t_eval)."""
+    if method not in METHODS:
+        raise SimulationError(f"method = {method!r} is not allowed; expected one of {', '.join(METHODS)}")
+    for name, v in (("rtol", rtol), ("atol", atol)):
+        if not (isinstance(v, (int, float)) and np.isfinite(v) and 0 < v < 1):
+            raise SimulationError(f"{name} = {v!r} is not allowed; expected a number in (0, 1)")
+    try:
+        t0, t1 = (float(v) for v in t_span)
+    except (TypeError, ValueError):
+        raise SimulationError(f"t_span = {t_span!r} is not allowed; expected (t0, t1)") from None
+    if not (np.isfinite(t0) and np.isfinite(t1) and t1 > t0):
+        raise SimulationError(f"t_span = {t_span!r} is not allowed; expected finite t0 < t1")
+    ns = model.n_state
+    y0 = np.zeros(ns) if y0 is None else np.asarray(y0, dtype=float).reshape(-1)
+    if y0.shape != (ns,) or not np.all(np.isfinite(y0)):
+        raise SimulationError(f"y0 has shape {y0.shape}; expected {ns} finite numbers (q, q̇)")
+    if t_eval is not None:
+        t_eval = np.asarray(t_eval, dtype=float)
+        if t_eval.ndim != 1 or np.any(np.diff(t_eval) <= 0) or t_eval[0] < t0 or t_eval[-1] > t1:
+            raise SimulationError("t_eval must be increasing and inside t_span")
+    return t0, t1, y0, t_eval
 
 
 def _jacobian_function(model, law, ns: int):
