@@ -515,3 +515,11 @@ def test_toml_no_arm_table(tmp_path: Path) -> None:
     assert _error(p).startswith(f"{p}: no [arm] table")
     p = _write(tmp_path, "title = 'x'\narm = 3\n")
     assert _error(p).startswith(f"{p}:2: 'arm' must be a table")
+
+
+@pytest.mark.parametrize("cls,extra", [(RigidLink, {}), (FlexibleLink, {"mass_per_length": 1.0, "EI": 2.0, "modes": 2})])
+def test_joint_damping_field(cls, extra) -> None:
+    link = cls(length=0.5, joint_damping=0.2, **extra)
+    assert link.joint_damping == 0.2 and cls(length=0.5, **extra).joint_damping == 0.0
+    with pytest.raises(DescriptionError, match=r"field 'joint_damping' = -0.1 .*>= 0 \(N m s/rad\)"):
+        cls(length=0.5, joint_damping=-0.1, **extra)

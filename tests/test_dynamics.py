@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -120,7 +121,9 @@ def test_work_equals_energy_gained_with_torques_and_damping():
     links[1] = links[1].__class__(**{**{f: getattr(links[1], f) for f in
                                        ("length", "mass_per_length", "EI", "modes", "hub_inertia", "tip_mass")},
                                     "kelvin_voigt": 1e-3, "damping_ratio": 0.02})
+    links[0] = dataclasses.replace(links[0], joint_damping=0.05)  # viscous friction at joint 1
     model = Model(arm.replace(links=tuple(links)))
+    assert model.D[0, 0] == 0.05
     law = ExpressionTorque(["2*sin(3*t)", "0.5*step(t - 0.2)"])
     res = simulate(model, (0, 1), law, method="DOP853", rtol=1e-12, atol=1e-14, t_eval=np.linspace(0, 1, 21))
     assert res.success

@@ -244,6 +244,8 @@ class RigidLink:
         Body at the distal end, e.g. the next joint's motor or a payload (kg), >= 0.
     tip_inertia : float
         That body's inertia about its own centre, located at the tip (kg m^2), >= 0.
+    joint_damping : float
+        Viscous friction of the proximal joint (N m s/rad), >= 0: a torque −joint_damping·θ̇.
 
     Notes
     -----
@@ -258,6 +260,7 @@ class RigidLink:
     hub_inertia: float = 0.0
     tip_mass: float = 0.0
     tip_inertia: float = 0.0
+    joint_damping: float = 0.0
     kind: ClassVar[str] = "rigid"
 
     def __post_init__(self) -> None:
@@ -283,8 +286,8 @@ class RigidLink:
         set_(self, "mass", mass)
         set_(self, "com", com)
         set_(self, "inertia", inertia)
-        for name in ("hub_inertia", "tip_mass", "tip_inertia"):
-            unit = "kg" if name == "tip_mass" else "kg m^2"
+        for name in ("hub_inertia", "tip_mass", "tip_inertia", "joint_damping"):
+            unit = {"tip_mass": "kg", "joint_damping": "N m s/rad"}.get(name, "kg m^2")
             set_(self, name, _number(name, getattr(self, name), minimum=0.0, unit=unit, kind=k))
 
 
@@ -315,6 +318,8 @@ class FlexibleLink:
         Body at the distal end (kg), >= 0.
     tip_inertia : float
         That body's inertia about its own centre (kg m^2), >= 0.
+    joint_damping : float
+        Viscous friction of the proximal joint (N m s/rad), >= 0: a torque −joint_damping·θ̇.
     """
 
     length: float
@@ -327,6 +332,7 @@ class FlexibleLink:
     hub_inertia: float = 0.0
     tip_mass: float = 0.0
     tip_inertia: float = 0.0
+    joint_damping: float = 0.0
     kind: ClassVar[str] = "flexible"
 
     def __post_init__(self) -> None:
@@ -346,8 +352,8 @@ class FlexibleLink:
             raise _bad("mode_shapes", self.mode_shapes, f"expected one of {allowed}", kind=k)
         set_(self, "kelvin_voigt", _number("kelvin_voigt", self.kelvin_voigt, minimum=0.0, unit="s", kind=k))
         set_(self, "damping_ratio", _damping(self.damping_ratio, n, kind=k))
-        for name in ("hub_inertia", "tip_mass", "tip_inertia"):
-            unit = "kg" if name == "tip_mass" else "kg m^2"
+        for name in ("hub_inertia", "tip_mass", "tip_inertia", "joint_damping"):
+            unit = {"tip_mass": "kg", "joint_damping": "N m s/rad"}.get(name, "kg m^2")
             set_(self, name, _number(name, getattr(self, name), minimum=0.0, unit=unit, kind=k))
 
     @property

@@ -152,6 +152,8 @@ class Model:
 
     def _damping(self) -> NDArray:
         D = np.zeros((self.n_q, self.n_q))
+        for i, link in enumerate(self.arm.links):
+            D[i, i] = link.joint_damping  # viscous joint friction −b θ̇ᵢ
         for ld in self.flexible:
             link = ld.link
             block = link.kelvin_voigt * self.K[ld.modal, ld.modal]
