@@ -303,3 +303,27 @@ def test_stiff_solver_with_analytic_jacobian_agrees_with_differences():
     b = simulate(model, (0, 0.3), law, method="Radau", rtol=1e-8, atol=1e-11, t_eval=t, jacobian="fd")
     assert a.success and b.success
     np.testing.assert_allclose(a.y, b.y, rtol=0, atol=1e-7 * np.abs(b.y).max())
+
+
+@pytest.mark.parametrize("method", ["DOP853", "Radau"])
+def test_non_finite_torque_is_reported_not_raised(method):
+    model = Model(seed000())
+    res = simulate(model, (0, 0.05), lambda t, th, om: [np.nan, 0.0], method=method, t_eval=np.linspace(0, 0.05, 6))
+    assert not res.success
+    assert "torque law returned [nan, 0.0] at t = 0 s" in res.message
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    ({"t_eval": []}, "t_eval"),
+    ({"max_step": 0}, "max_step"),
+    ({"inputs": lambda t, a, b: [1.0]}, "returned 1 values"),
+    ({"method": "Euler"}, "method"),
+    ({"rtol": 2.0}, "rtol"),
+])
+def test_bad_simulation_settings_name_the_field(kwargs, match):
+    from flexarm.simulation.simulate import SimulationError
+
+    model = Model(seed000())
+    args = {"inputs": [0.1, 0.1], **kwargs}
+    with pytest.raises(SimulationError, match=match):
+        simulate(model, (0, 0.01), **args)

@@ -439,7 +439,7 @@ def reduce(
             raise ValueError(f"--methods {methods!r} is not allowed; expected some of {', '.join(METHODS)}")
         if repeats < 1:
             raise ValueError(f"--repeats {repeats} is not allowed; expected >= 1")
-        if t_end is not None and not t_end > sc.simulation.t_start:
+        if t_end is not None and not (np.isfinite(t_end) and t_end > sc.simulation.t_start):
             raise ValueError(f"--t-end {t_end} is not allowed; expected > t_start = {sc.simulation.t_start}")
         Ns, ks = _int_list(modes, "modes"), _int_list(keep, "keep")
         console = _console()

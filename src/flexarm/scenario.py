@@ -6,7 +6,8 @@
 [initial]        theta = [0, 0]  omega = [0, 0]  deflection = {2 = "0.001*(x/0.3)^2"}  modal = {2 = [1e-4]}
 [simulation]     t_end = 20.0  t_start = 0.0  dt_output = 0.01  method = "Radau"  rtol = 1e-8  atol = 1e-10
 [reduction]      method = "full"   # "tgm" | "aim" (keep, of, variant)
-[[gauges]]       link = 2  x = 0.0  y_c = 0.0075   # strain gauges: position (m) and distance from neutral axis (m)
+[[gauges]]       link = 2  x = 0.0  y_c = 0.0075   # strain gauges: position (m), distance from the neutral axis (m);
+                                                  # without y_c (default 1 m) the "strain" is the curvature −w''(x)
 ```
 """
 
@@ -87,7 +88,19 @@ class SimulationSettings:
         s = cls(**kw)
         if s.t_end <= s.t_start:
             raise ScenarioError(f"simulation.t_end = {s.t_end!r} is not allowed; expected > t_start = {s.t_start!r}")
+        s.check_output()
         return s
+
+    def check_output(self) -> None:
+        """Between 2 and 10⁷ output times."""
+        if self.dt_output is None:
+            return
+        n = (self.t_end - self.t_start) / self.dt_output
+        if not 1 <= n <= 1e7:
+            raise ScenarioError(
+                f"simulation.dt_output = {self.dt_output!r} is not allowed for a span of "
+                f"{self.t_end - self.t_start:g} s; expected between 2 and 10^7 output times"
+            )
 
     def t_eval(self) -> np.ndarray | None:
         """Output times t_start, t_start + dt, …, t_end."""
@@ -190,7 +203,7 @@ class Scenario:
         for k, g in enumerate(data.get("gauges", [])):
             g = _table(g, f"gauges[{k}]", ("link", "x", "y_c"))
             link = g.get("link")
-            if link not in [i + 1 for i in arm.flexible_indices]:
+            if isinstance(link, bool) or not isinstance(link, int) or link not in [i + 1 for i in arm.flexible_indices]:
                 raise ScenarioError(
                     f"gauges[{k}].link = {link!r} is not allowed; flexible links are "
                     f"{[i + 1 for i in arm.flexible_indices]}"
@@ -254,6 +267,8 @@ class Scenario:
         deflection = {}
         for link, val in per_link("deflection").items():
             if isinstance(val, str):
+                if re.search(r"\bt\b", val):
+                    raise ScenarioError(f"initial.deflection.{link} = {val!r}: the variable of a deflection is x (m), not t")
                 text = re.sub(r"\bx\b", "t", val)
                 try:
                     expr = parse(text)

@@ -318,6 +318,11 @@ class Model:
         M, h = self.forces(q, qd)
         return np.linalg.solve(M, self.generalized_force(tau) - h)
 
+    @property
+    def has_state_jacobian(self) -> bool:
+        """True when :meth:`state_jacobian` is available (the compiled backend)."""
+        return self.backend == "numba"
+
     def state_jacobian(self, y: NDArray, tau: ArrayLike) -> tuple[NDArray, NDArray] | None:
         """(∂ẏ/∂y at fixed τ, ∂q̈/∂τ) for the stiff integrators, or None (then scipy differences).
 
@@ -384,11 +389,6 @@ class Model:
         T = 0.5 * float(qd @ t.M @ qd)
         Ve = 0.5 * float(q @ self.K @ q)
         return {"kinetic": T, "elastic": Ve, "gravity": t.V_gravity, "total": T + Ve + t.V_gravity}
-
-    def dissipation(self, qd: ArrayLike) -> float:
-        """Power dissipated by damping, q̇ᵀ D q̇ (W)."""
-        qd = np.asarray(qd, dtype=float)
-        return float(qd @ self.D @ qd)
 
     # ------------------------------------------------------------------ outputs
     def tip_position(self, q: ArrayLike) -> NDArray:

@@ -166,9 +166,9 @@ def frequency_roots(n: int, a: float = 0.0, b: float = 0.0, s: float = 0.0) -> N
         if len(roots) == n:
             break
     if len(roots) < n:
-        raise RuntimeError(
+        raise ValueError(
             f"frequency equation: found {len(roots)} of {n} roots below λ = {lam_max:.3f} "
-            f"(a = {a!r}, b = {b!r}, s = {s!r})"
+            f"(tip ratios a = {a!r}, b = {b!r}, s = {s!r}; tip loads beyond ~1e12 beam masses are out of range)"
         )
     return np.asarray(roots)
 

@@ -26,7 +26,15 @@ def _per_link(value: int | Sequence[int] | None, model: Model, name: str, defaul
     flex = model.flexible
     if value is None:
         return list(default)
-    vals = [value] * len(flex) if isinstance(value, (int, np.integer)) else list(value)
+    if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+        vals = [value] * len(flex)
+    elif isinstance(value, (list, tuple)):
+        vals = list(value)
+    else:
+        raise ReductionError(
+            f"{name} = {value!r} is not allowed; expected an integer 1..40 or a list of one per flexible link "
+            f"{[ld.index + 1 for ld in flex]}"
+        )
     if len(vals) != len(flex):
         raise ReductionError(
             f"{name} = {value!r} is not allowed; expected one number or {len(flex)} (one per flexible link "
@@ -170,6 +178,10 @@ class TGMModel(ReducedModel):
     def rhs(self, t: float, y: NDArray, tau: NDArray) -> NDArray:
         return self.inner.rhs(t, y, tau)
 
+    @property
+    def has_state_jacobian(self) -> bool:
+        return self.inner.has_state_jacobian
+
     def state_jacobian(self, y: NDArray, tau: NDArray):
         """The truncated model's Jacobian (see :meth:`Model.state_jacobian`)."""
         return self.inner.state_jacobian(y, tau)
@@ -243,6 +255,10 @@ class AIMModel(ReducedModel):
             f"AIM: the fast-mode fixed point did not converge in {self.max_sweeps} sweeps "
             f"(‖Δr‖/‖r‖ > {self.tol:g}); the slow state is far from the manifold's validity"
         )
+
+    @property
+    def has_state_jacobian(self) -> bool:
+        return self.galerkin is not None and self.galerkin.has_state_jacobian
 
     def state_jacobian(self, y: NDArray, tau: NDArray):
         """The post-processed variant integrates TGM(k); the slaved variants use scipy's differences."""

@@ -51,7 +51,10 @@ def _as_torque_law(model: Model, inputs: Any) -> Callable[[float, NDArray, NDArr
         return inputs.torque
     if callable(inputs):
         def law(t, th, om):
-            return np.asarray(inputs(t, th, om), dtype=float).reshape(n)
+            tau = np.asarray(inputs(t, th, om), dtype=float).reshape(-1)
+            if tau.size != n:
+                raise SimulationError(f"inputs: the torque function returned {tau.size} values; the arm has {n} joints")
+            return tau
         return law
     arr = np.asarray(inputs, dtype=float).reshape(-1)
     if arr.size != n or not np.all(np.isfinite(arr)):
@@ -79,31 +82,62 @@ def initial_state(
     nj = model.n_joints
     q = np.zeros(model.n_q)
     qd = np.zeros(model.n_q)
+    flex = [ld.index + 1 for ld in model.flexible]
+
+    def numbers(val, name: str) -> NDArray:
+        try:
+            arr = np.asarray(val, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            arr = np.array([np.nan])
+        if not np.all(np.isfinite(arr)):
+            raise SimulationError(f"{name} = {val!r} is not allowed; expected finite numbers")
+        return arr
+
+    def links(table, name: str) -> list:
+        if table is None:
+            return []
+        if not isinstance(table, dict):
+            raise SimulationError(f"initial.{name} = {table!r} is not allowed; expected {{link: value}} for links {flex}")
+        out = []
+        for link, val in table.items():
+            try:
+                ld = model._flex(int(link))
+            except (TypeError, ValueError, ModelError):
+                raise SimulationError(f"initial.{name}: key {link!r} is not allowed; flexible links are {flex}") from None
+            out.append((link, ld, val))
+        return out
+
     for name, val, target in (("theta", theta, q), ("omega", omega, qd)):
         if val is None:
             continue
-        arr = np.asarray(val, dtype=float).reshape(-1)
-        if arr.size != nj or not np.all(np.isfinite(arr)):
+        arr = numbers(val, f"initial.{name}")
+        if arr.size != nj:
             raise SimulationError(f"initial.{name} = {val!r} is not allowed; expected {nj} finite numbers")
         target[:nj] = arr
-    for link, e in (modal or {}).items():
-        ld = model._flex(int(link))
-        arr = np.asarray(e, dtype=float).reshape(-1)
-        if arr.size > ld.n_modes or not np.all(np.isfinite(arr)):
+    for link, ld, e in links(modal, "modal"):
+        arr = numbers(e, f"initial.modal[{link}]")
+        if arr.size > ld.n_modes:
             raise SimulationError(
                 f"initial.modal[{link}] = {e!r} is not allowed; expected at most {ld.n_modes} finite numbers"
             )
         q[ld.offset : ld.offset + arr.size] = arr
-    for link, w0 in (deflection or {}).items():
-        ld = model._flex(int(link))
+    for link, ld, w0 in links(deflection, "deflection"):
         bm = ld.modes
-        fn = (lambda x, c=float(w0): np.full_like(x, c)) if np.isscalar(w0) else w0
+        if isinstance(w0, (int, float)) and not isinstance(w0, bool):
+            fn = lambda x, c=float(w0): np.full_like(x, c)  # noqa: E731
+        elif callable(w0):
+            fn = w0
+        else:
+            raise SimulationError(f"initial.deflection[{link}] = {w0!r} is not allowed; expected a number or w0(x)")
         xq = bm.quadrature.x
-        wq = np.asarray(fn(xq), dtype=float)
         L = bm.length
-        wL = float(np.asarray(fn(np.array([L])), dtype=float)[0])
         h = 1e-6 * L
-        sL = float((np.asarray(fn(np.array([L])))[0] - np.asarray(fn(np.array([L - h])))[0]) / h)
+        try:
+            wq = np.broadcast_to(np.asarray(fn(xq), dtype=float), xq.shape)
+            wL, wh = (float(np.asarray(fn(np.array([v])), dtype=float).reshape(-1)[0]) for v in (L, L - h))
+        except (TypeError, ValueError) as exc:
+            raise SimulationError(f"initial.deflection[{link}]: w0(x) must return one number per x ({exc})") from None
+        sL = (wL - wh) / h
         if not (np.all(np.isfinite(wq)) and np.isfinite(wL) and np.isfinite(sL)):
             raise SimulationError(f"initial.deflection[{link}]: w0(x) is not finite on 0 <= x <= {L}")
         tip = bm.tip
@@ -256,32 +290,42 @@ def simulate(
     """
     if jacobian not in ("analytic", "fd"):
         raise SimulationError(f"jacobian = {jacobian!r} is not allowed; expected 'analytic' or 'fd'")
+    if not (isinstance(max_step, (int, float)) and max_step > 0) or np.isnan(max_step):
+        raise SimulationError(f"max_step = {max_step!r} is not allowed; expected a number > 0 (s) or inf")
     t0, t1, y0, t_eval = _check_settings(model, t_span, y0, method, rtol, atol, t_eval)
     ns = model.n_state
     law = _as_torque_law(model, inputs)
+
+    trouble: list[str] = []
 
     def fun(t: float, z: NDArray) -> NDArray:
         y = z[:ns]
         theta, omega = model.joints(y)
         tau = np.asarray(law(t, theta, omega), dtype=float)
+        if not np.all(np.isfinite(tau)):
+            trouble.append(f"the torque law returned {tau.tolist()} at t = {t:.6g} s")
+            return np.full(ns + 2, np.nan)
         try:
             dy = model.rhs(t, y, tau)
-        except np.linalg.LinAlgError:
-            dy = np.full(ns, np.nan)
+        except (np.linalg.LinAlgError, ModelError) as exc:
+            trouble.append(f"the equations could not be solved at t = {t:.6g} s ({exc})")
+            return np.full(ns + 2, np.nan)
         return np.concatenate([dy, [float(tau @ omega), model.dissipation_power(y)]])
 
     def torques(t: float, y: NDArray) -> NDArray:
         theta, omega = model.joints(y)
         return np.asarray(law(t, theta, omega), dtype=float)
 
+    torques(t0, y0)  # a torque law of the wrong size fails here, before the integration
     jac = None
-    if method in ("Radau", "BDF", "LSODA") and jacobian == "analytic" and getattr(model, "state_jacobian", None):
-        if model.state_jacobian(y0, torques(t0, y0)) is not None:
-            jac = _jacobian_function(model, law, ns)
+    if method in ("Radau", "BDF", "LSODA") and jacobian == "analytic" and getattr(model, "has_state_jacobian", False):
+        jac = _jacobian_function(model, law, ns)
     sol, success, message, wall = _integrate(
         model, fun, np.concatenate([y0, [0.0, 0.0]]), (t0, t1), method, t_eval, rtol, atol, max_step,
         progress, lambda z: model.tip_deflection_ratio(z[:ns]), jac,
     )
+    if trouble and not success:
+        message = f"{trouble[0]}; {message}"
     return _result(model, sol, success, message, wall, method, ns, lambda t, y, z: torques(t, y),
                    lambda t, z: z[:ns], {"rtol": rtol, "atol": atol, "t_span": (t0, t1)}, deflection_limit)
 
@@ -305,8 +349,14 @@ def _check_settings(model, t_span, y0, method, rtol, atol, t_eval):
         raise SimulationError(f"y0 has shape {y0.shape}; expected {ns} finite numbers (q, q̇)")
     if t_eval is not None:
         t_eval = np.asarray(t_eval, dtype=float)
-        if t_eval.ndim != 1 or np.any(np.diff(t_eval) <= 0) or t_eval[0] < t0 or t_eval[-1] > t1:
-            raise SimulationError("t_eval must be increasing and inside t_span")
+        if (t_eval.ndim != 1 or t_eval.size == 0 or not np.all(np.isfinite(t_eval))
+                or np.any(np.diff(t_eval) <= 0) or t_eval[0] < t0 or t_eval[-1] > t1):
+            raise SimulationError("t_eval must be a non-empty, increasing array of times inside t_span")
+    ratio = model.tip_deflection_ratio(y0) if model.flexible else 0.0
+    if ratio >= DIVERGENCE_LIMIT:
+        raise SimulationError(
+            f"y0: the initial tip deflection is {ratio:.3g}×L; the small-deflection model needs |w|/L << 1"
+        )
     return t0, t1, y0, t_eval
 
 
@@ -323,7 +373,12 @@ def _jacobian_function(model, law, ns: int):
         y = z[:ns]
         theta, omega = model.joints(y)
         tau = np.asarray(law(t, theta, omega), dtype=float)
-        Jy, Atau = model.state_jacobian(y, tau)
+        if not (np.all(np.isfinite(tau)) and np.all(np.isfinite(y))):
+            return np.full((ns + 2, ns + 2), np.nan)
+        try:
+            Jy, Atau = model.state_jacobian(y, tau)
+        except np.linalg.LinAlgError:
+            return np.full((ns + 2, ns + 2), np.nan)
         dtau = np.zeros((nj, ns))
         for k, (vec, col0) in enumerate(((theta, 0), (omega, nq))):
             for j in range(nj):
@@ -374,14 +429,24 @@ def _integrate(model, fun, z0, t_span, method, t_eval, rtol, atol, max_step, pro
     try:
         with np.errstate(all="ignore"):
             extra = {"jac": jac} if jac is not None else {}
-            sol = solve_ivp(
-                fun, (t0, t1), z0, method=method, t_eval=t_eval, rtol=rtol, atol=atol,
-                max_step=max_step, events=diverged if model.flexible else None, **extra,
-            )
+            try:
+                sol = solve_ivp(
+                    fun, (t0, t1), z0, method=method, t_eval=t_eval, rtol=rtol, atol=atol,
+                    max_step=max_step, events=diverged if model.flexible else None, **extra,
+                )
+            except SimulationError:
+                raise
+            except (ValueError, np.linalg.LinAlgError) as exc:  # e.g. a non-finite Newton matrix
+                from scipy.integrate._ivp.ivp import OdeResult
+
+                sol = OdeResult(t=np.zeros(0), y=np.zeros((z0.size, 0)), status=-1, success=False,
+                                message=f"the solver stopped: {exc}", nfev=0, njev=0, nlu=0, t_events=None)
     finally:
         if bar is not None:
             bar.stop()
     wall = time.perf_counter() - start
+    sol.t = np.asarray(sol.t, dtype=float)
+    sol.y = np.asarray(sol.y, dtype=float).reshape(z0.size, sol.t.size)
     success, message = bool(sol.success), str(sol.message)
     if sol.status == 1:
         tev = float(sol.t_events[0][0])

@@ -41,7 +41,7 @@ def parse_payloads(spec: str) -> NDArray[np.float64]:
     ValueError
         Unless there are three fields, ``start >= 0``, ``stop > start`` (finite) and ``count >= 2``.
     """
-    expected = "expected start:stop:count with 0 <= start < stop (kg) and an integer count >= 2, e.g. 0:0.5:6"
+    expected = "expected start:stop:count with 0 <= start < stop (kg) and an integer count 2..1000, e.g. 0:0.5:6"
     parts = str(spec).split(":")
     if len(parts) != 3:
         raise ValueError(f"--payload {spec!r} is not allowed; {expected}")
@@ -50,7 +50,7 @@ def parse_payloads(spec: str) -> NDArray[np.float64]:
         count = int(parts[2].strip())
     except ValueError:
         raise ValueError(f"--payload {spec!r} is not allowed; {expected}") from None
-    if not (math.isfinite(start) and math.isfinite(stop)) or start < 0 or stop <= start or count < 2:
+    if not (math.isfinite(start) and math.isfinite(stop)) or start < 0 or stop <= start or not 2 <= count <= 1000:
         raise ValueError(f"--payload {spec!r} is not allowed; {expected}")
     return np.linspace(start, stop, count)
 

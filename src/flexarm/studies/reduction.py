@@ -204,7 +204,12 @@ def reduction_study(
     log = log or (lambda s: None)
     sim = scenario.simulation
     t1 = sim.t_end if t_end is None else float(t_end)
+    if not (np.isfinite(t1) and t1 > sim.t_start):
+        raise ValueError(f"t_end = {t_end!r} is not allowed; expected a finite time > t_start = {sim.t_start}")
+    if reference_modes <= max(modes):
+        raise ValueError(f"reference_modes = {reference_modes!r} is not allowed; expected more than N = {max(modes)}")
     sim = dataclasses.replace(sim, t_end=t1)
+    sim.check_output()
     t_eval = sim.t_eval()
     law = scenario.torque_law()
     arm = scenario.arm
