@@ -235,7 +235,7 @@ class AIMModel(ReducedModel):
             return a_dd, q[f]
         Krr = full.K[np.ix_(f, f)]
         r = r0.copy()
-        for sweep in range(self.max_sweeps):
+        for _ in range(self.max_sweeps):
             q[f] = r
             M, h = full.forces(q, qd)
             self.sweeps += 1
