@@ -57,6 +57,7 @@ class StudyCase:
     strain_max: float
     moment_rms: float
     moment_max: float
+    energy_balance: float = float("nan")
     message: str = ""
     result: SimulationResult | None = field(default=None, repr=False)
 
@@ -81,10 +82,11 @@ class ReductionStudy:
     def to_markdown(self) -> str:
         """The study table (errors in % of the reference signal's range)."""
         head = ("| case | N | k | method | states | tip RMS % | tip max % | strain RMS % | strain max % | "
-                "root moment RMS % | RHS evals | wall s |")
+                "root moment RMS % | energy balance | RHS evals | wall s |")
         lines = [
             f"Scenario `{self.scenario}`, link {self.link}; reference {self.reference_label} "
-            f"({self.reference_wall:.1f} s). Errors relative to the reference's range.",
+            f"({self.reference_wall:.1f} s). Errors relative to the reference's range; energy balance = "
+            "max|E − E0 − (W_in − W_damping)| / max|W_in| (exact for TGM, the AIM drift otherwise).",
             "",
             head,
             "|" + "---|" * (head.count("|") - 1),
@@ -94,7 +96,7 @@ class ReductionStudy:
             lines.append(
                 f"| {c.label}{ok} | {c.N} | {c.k} | {c.method} | {c.state_dim} | {100 * c.tip_rms:.3g} | "
                 f"{100 * c.tip_max:.3g} | {100 * c.strain_rms:.3g} | {100 * c.strain_max:.3g} | "
-                f"{100 * c.moment_rms:.3g} | {c.nfev} | {c.wall:.3g} |"
+                f"{100 * c.moment_rms:.3g} | {c.energy_balance:.2g} | {c.nfev} | {c.wall:.3g} |"
             )
         return "\n".join(lines) + "\n"
 
@@ -170,6 +172,15 @@ def _signals(res: SimulationResult, link: int, y_c: float) -> tuple[np.ndarray, 
     curv = model.deflection(res.q, link, [0.0], 2)[:, 0]
     EI = model.links[link - 1].link.EI
     return res.tip_deflection(link), -y_c * curv, EI * curv
+
+
+def _energy_balance(res: SimulationResult) -> float:
+    """max |E − E0 − (W_in − W_damping)| / max |W_in|: zero for an exact Lagrangian model (TGM)."""
+    if not res.success or res.t.size < 2 or not np.all(np.isfinite(res.work_in)):
+        return float("nan")
+    E = res.energy()["total"]
+    scale = float(np.max(np.abs(res.work_in))) or 1.0
+    return float(np.max(np.abs(E - E[0] - (res.work_in - res.dissipated))) / scale)
 
 
 def _errors(sig, ref) -> tuple[float, float]:
@@ -263,7 +274,8 @@ def reduction_study(
                     label=label, kind=kind, N=N, k=k, method=method, state_dim=model.n_state,
                     success=res.success, nfev=res.nfev, wall=wall,
                     tip_rms=errs[0][0], tip_max=errs[0][1], strain_rms=errs[1][0], strain_max=errs[1][1],
-                    moment_rms=errs[2][0], moment_max=errs[2][1], message=res.message, result=res,
+                    moment_rms=errs[2][0], moment_max=errs[2][1], energy_balance=_energy_balance(res),
+                    message=res.message, result=res,
                 )
                 cache[key] = case
                 cases.append(case)
