@@ -1,0 +1,63 @@
+"""The reduction study and `flexarm reduce`: cases, errors against the reference, files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from flexarm.cli import app
+from flexarm.scenario import Scenario
+from flexarm.studies.reduction import reduction_study
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+@pytest.fixture(scope="module")
+def study():
+    sc = Scenario.from_toml(EXAMPLES / "seed000_constant_torque_damped.toml")
+    return reduction_study(sc, modes=(3,), keep=(1, 2, 3), methods=("RK45",), reference_modes=5,
+                           reference_rtol=1e-10, repeats=1, t_end=0.1)
+
+
+def test_study_cases_and_errors(study):
+    labels = [c.label for c in study.cases]
+    # k >= N is skipped; per k: TGM and three AIM variants; plus the full TGM(3)
+    assert labels == ["TGM(3)", "TGM(1)", "AIM-steady(1 of 3)", "AIM-postprocessed(1 of 3)", "AIM-euler(1 of 3)",
+                      "TGM(2)", "AIM-steady(2 of 3)", "AIM-postprocessed(2 of 3)", "AIM-euler(2 of 3)"]
+    by = {c.label: c for c in study.cases}
+    assert all(c.success for c in study.cases)
+    # errors shrink as modes are added, and slaving the fast modes improves the root strain
+    assert by["TGM(3)"].strain_rms < by["TGM(2)"].strain_rms < by["TGM(1)"].strain_rms
+    assert by["AIM-steady(1 of 3)"].strain_rms < 0.5 * by["TGM(1)"].strain_rms
+    assert by["AIM-steady(1 of 3)"].state_dim == by["TGM(1)"].state_dim == 6
+    # TGM is a Lagrangian model: its energy balance holds to the integration tolerance
+    assert by["TGM(1)"].energy_balance < 1e-5
+    assert np.isfinite(by["AIM-steady(1 of 3)"].energy_balance)
+    md = study.to_markdown()
+    assert md.count("\n| ") == len(study.cases) + 1
+
+
+def test_reduce_command_writes_table_and_figures(tmp_path):
+    res = CliRunner().invoke(app, ["reduce", str(EXAMPLES / "seed000_constant_torque_damped.toml"), "--t-end", "0.05",
+                                   "--modes", "2", "--keep", "1", "--methods", "RK45", "--reference-modes", "3",
+                                   "--repeats", "1", "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    stem = tmp_path / "reduction_seed000_constant_torque_damped"
+    for suffix in (".md", ".csv", "_tip.png", "_error_cost.png"):
+        assert Path(f"{stem}{suffix}").is_file()
+    assert Path(f"{stem}_tip.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.parametrize("args,match", [
+    (["--t-end", "inf"], "--t-end"),
+    (["--methods", "Euler"], "--methods"),
+    (["--modes", "3", "--reference-modes", "2"], "reference_modes"),
+    (["--keep", "0"], "--keep"),
+])
+def test_reduce_command_rejects_bad_options(args, match):
+    res = CliRunner().invoke(app, ["reduce", str(EXAMPLES / "seed000_constant_torque.toml"), *args])
+    assert res.exit_code == 2
+    assert match in res.output and "Traceback" not in res.output
