@@ -61,3 +61,14 @@ def test_reduce_command_rejects_bad_options(args, match):
     res = CliRunner().invoke(app, ["reduce", str(EXAMPLES / "seed000_constant_torque.toml"), *args])
     assert res.exit_code == 2
     assert match in res.output and "Traceback" not in res.output
+
+
+def test_budget_stops_slow_cases_and_reports_them():
+    sc = Scenario.from_toml(EXAMPLES / "seed000_constant_torque_damped.toml")
+    st = reduction_study(sc, modes=(5,), keep=(1,), methods=("RK45",), variants=("steady",), reference_modes=6,
+                         repeats=1, t_end=0.2, budget=0.3)
+    full = st.cases[0]
+    assert full.label == "TGM(5)" and not full.success and full.message.startswith("stopped after 0.3 s")
+    assert full.nfev > 0 and np.isnan(full.tip_rms)
+    assert all(c.success for c in st.cases[1:])  # the cheap reduced models finish
+    assert "(stopped:" in st.to_markdown()

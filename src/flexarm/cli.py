@@ -423,6 +423,7 @@ def reduce(
     reference_modes: int = typer.Option(20, "--reference-modes", help="Modes of the converged reference."),
     reference_rtol: float = typer.Option(1e-9, "--reference-rtol", help="Tolerance of the reference."),
     repeats: int = typer.Option(3, "--repeats", help="Runs per case; the median wall time is reported."),
+    budget: float | None = typer.Option(None, "--budget", help="Stop a case after this many seconds (reported)."),
     out: Path = typer.Option(Path("out"), "--out", help="Directory for the table, CSV and figures."),
 ) -> None:
     """Order-reduction study: full TGM(N), TGM(k) and AIM(k of N) against a converged reference."""
@@ -439,6 +440,8 @@ def reduce(
             raise ValueError(f"--methods {methods!r} is not allowed; expected some of {', '.join(METHODS)}")
         if repeats < 1:
             raise ValueError(f"--repeats {repeats} is not allowed; expected >= 1")
+        if budget is not None and not (np.isfinite(budget) and budget > 0):
+            raise ValueError(f"--budget {budget} is not allowed; expected a number of seconds > 0")
         if t_end is not None and not (np.isfinite(t_end) and t_end > sc.simulation.t_start):
             raise ValueError(f"--t-end {t_end} is not allowed; expected > t_start = {sc.simulation.t_start}")
         Ns, ks = _int_list(modes, "modes"), _int_list(keep, "keep")
@@ -446,7 +449,7 @@ def reduce(
         if not 0 < reference_rtol < 1e-3:
             raise ValueError(f"--reference-rtol {reference_rtol} is not allowed; expected 0 < rtol < 1e-3")
         study = reduction_study(sc, modes=Ns, keep=ks, methods=ms, reference_modes=reference_modes,
-                                reference_rtol=reference_rtol, repeats=repeats, t_end=t_end, log=lambda m: console.print(f"[dim]{m}[/dim]"))
+                                reference_rtol=reference_rtol, repeats=repeats, budget=budget, t_end=t_end, log=lambda m: console.print(f"[dim]{m}[/dim]"))
         console.print(study.to_markdown())
         for p in write_study(study, out):
             console.print(f"wrote {p}")

@@ -34,6 +34,11 @@ from ..simulation.simulate import SimulationResult, simulate
 __all__ = ["StudyCase", "ReductionStudy", "reduction_study"]
 
 VARIANTS = ("steady", "postprocessed", "euler")
+
+
+class _OutOfTime(Exception):
+    """A study case ran past its wall-time budget."""
+
 #: Repeats of a case stop once its runs took this long (s): slow cases report fewer repeats.
 REPEAT_BUDGET = 30.0
 
@@ -92,7 +97,7 @@ class ReductionStudy:
             "|" + "---|" * (head.count("|") - 1),
         ]
         for c in self.cases:
-            ok = "" if c.success else " (failed)"
+            ok = "" if c.success else (" (stopped: " + c.message + ")" if c.message.startswith("stopped") else " (failed)")
             lines.append(
                 f"| {c.label}{ok} | {c.N} | {c.k} | {c.method} | {c.state_dim} | {100 * c.tip_rms:.3g} | "
                 f"{100 * c.tip_max:.3g} | {100 * c.strain_rms:.3g} | {100 * c.strain_max:.3g} | "
@@ -204,13 +209,15 @@ def reduction_study(
     atol: float = 1e-9,
     repeats: int = 3,
     t_end: float | None = None,
+    budget: float | None = None,
     log: Callable[[str], None] | None = None,
 ) -> ReductionStudy:
     """Run the reduction study on ``scenario`` (forward dynamics; the outer flexible link is studied).
 
     The reference is TGM(``reference_modes``) at ``reference_rtol`` (atol = rtol·1e-3), integrated with
     ``reference_method`` (default: Radau when the model is damped — the damped high modes are
-    overdamped and stiff — else DOP853).
+    overdamped and stiff — else DOP853). ``budget`` (s) stops a case whose run takes longer; it is
+    reported with the evaluations made and the time reached (the reference is never stopped).
     """
     log = log or (lambda s: None)
     sim = scenario.simulation
@@ -228,24 +235,37 @@ def reduction_study(
     gauge = [g for g in scenario.gauges if g.link == link and g.x == 0.0]
     y_c = gauge[0].y_c if gauge else 1.0
 
-    def run(model, method, r_tol, a_tol, n_rep):
+    def run(model, method, r_tol, a_tol, n_rep, limit=None):
+        """(result, median wall); (None, wall, evaluations, t reached) when ``limit`` seconds run out."""
         y0 = scenario.initial_state(model)
         walls, res = [], None
         for _ in range(max(1, n_rep)):
             start = time.perf_counter()
-            res = simulate(model, (sim.t_start, t1), law, y0=y0, method=method, rtol=r_tol, atol=a_tol,
-                           t_eval=t_eval, deflection_limit=np.inf)
+            count = [0, sim.t_start]
+
+            def timed(t, theta, omega):
+                count[0] += 1
+                count[1] = t
+                if limit is not None and time.perf_counter() - start > limit:
+                    raise _OutOfTime
+                return law.torque(t, theta, omega)
+
+            try:
+                res = simulate(model, (sim.t_start, t1), timed, y0=y0, method=method, rtol=r_tol, atol=a_tol,
+                               t_eval=t_eval, deflection_limit=np.inf)
+            except _OutOfTime:
+                return None, time.perf_counter() - start, count[0], count[1]
             walls.append(time.perf_counter() - start)
             if not res.success or sum(walls) > REPEAT_BUDGET:
                 break
-        return res, statistics.median(walls)
+        return res, statistics.median(walls), res.nfev, t1
 
     ref_model = Model(arm.with_modes(reference_modes))
     if reference_method is None:
         # damped high modes are overdamped (eigenvalues ≈ −c ω²): stiff, Radau; undamped: DOP853
         reference_method = "Radau" if np.any(ref_model.D) else "DOP853"
     log(f"reference: TGM({reference_modes}) with {reference_method}, rtol {reference_rtol:g}")
-    ref, ref_wall = run(ref_model, reference_method, reference_rtol, reference_rtol * 1e-3, 1)
+    ref, ref_wall, _, _ = run(ref_model, reference_method, reference_rtol, reference_rtol * 1e-3, 1)
     if not ref.success:
         raise RuntimeError(f"reduction study: the reference run failed: {ref.message}")
     ref_sig = _signals(ref, link, y_c)
@@ -267,7 +287,16 @@ def reduction_study(
                     cases.append(dataclasses.replace(cache[key], N=N))
                     continue
                 log(f"{label} with {method}")
-                res, wall = run(model, method, rtol, atol, repeats)
+                res, wall, nfev, reached = run(model, method, rtol, atol, repeats, budget)
+                if res is None:
+                    cases.append(StudyCase(
+                        label=label, kind=kind, N=N, k=k, method=method, state_dim=model.n_state, success=False,
+                        nfev=nfev, wall=wall, tip_rms=np.nan, tip_max=np.nan, strain_rms=np.nan,
+                        strain_max=np.nan, moment_rms=np.nan, moment_max=np.nan,
+                        message=f"stopped after {budget:g} s of wall time at t = {reached:.4g} s",
+                    ))
+                    cache[key] = cases[-1]
+                    continue
                 sig = _signals(res, link, y_c) if res.t.size == t_eval.size else None
                 errs = [_errors(s, r) for s, r in zip(sig, ref_sig)] if sig else [(np.nan, np.nan)] * 3
                 case = StudyCase(
