@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -56,15 +57,9 @@ def _with_modes(model: Model, of: list[int]) -> Model:
         modes[ld.index] = bm.truncated(n) if n <= bm.n else beam_modes(bm.length, bm.mass_per_length, bm.EI, n, bm.tip)
     links = list(model.arm.links)
     for ld, n in zip(model.flexible, of):
-        links[ld.index] = links[ld.index].__class__(**{**_fields(links[ld.index]), "modes": n,
-                                                       "damping_ratio": _resize(links[ld.index].damping_ratio, n)})
+        links[ld.index] = dataclasses.replace(links[ld.index], modes=n,
+                                              damping_ratio=_resize(links[ld.index].damping_ratio, n))
     return Model(model.arm.replace(links=tuple(links)), modes=modes, backend=model.backend)
-
-
-def _fields(link) -> dict:
-    import dataclasses
-
-    return {f.name: getattr(link, f.name) for f in dataclasses.fields(link)}
 
 
 def _resize(zeta, n):
