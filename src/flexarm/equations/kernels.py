@@ -26,7 +26,7 @@ except ImportError:  # pragma: no cover
         return wrap if not (args and callable(args[0])) else args[0]
 
 
-__all__ = ["Packed", "pack", "terms", "forces", "accelerations", "HAVE_NUMBA"]
+__all__ = ["Packed", "pack", "workspace", "terms", "forces", "accelerations", "jacobian", "aim_solve", "HAVE_NUMBA"]
 
 
 @dataclass(frozen=True)
@@ -57,6 +57,24 @@ class Packed:
     has_G: bool
     K: NDArray
     D: NDArray
+
+    @property
+    def data(self) -> tuple:
+        """The model arrays as one tuple, the argument the compiled kernels take."""
+        return (self.nq, self.grav, self.slope, self.kind, self.length, self.mass, self.com, self.inertia_c,
+                self.hub, self.tip_mass, self.tip_inertia, self.offset, self.nmodes, self.nk, self.X, self.W,
+                self.PHI, self.G, self.GL, self.TV, self.TS, self.has_G, self.K, self.D)
+
+    def workspace(self, dtype=np.float64) -> tuple:
+        """Scratch arrays for one evaluation, allocated once and reused (no allocation per call)."""
+        return workspace(self.nq, self.PHI.shape[2], dtype)
+
+
+def workspace(nq: int, nmax: int, dtype=np.float64) -> tuple:
+    """(M, h, gy, tip, ws, wr): the scratch of :func:`_forces` for n_q coordinates, ``dtype`` of q."""
+    return (np.zeros((nq, nq), dtype), np.zeros(nq, dtype), np.zeros(nq, dtype), np.zeros(2, dtype),
+            np.zeros(4 * nq + 6 + nmax, dtype), np.zeros(2 * nq))
+
 
 
 def pack(model) -> Packed:
@@ -133,22 +151,28 @@ def _rotor(inertia, a, M, nq):
 
 
 @njit(cache=True, fastmath=False)
-def _terms(q, qd, nq, grav, slope, kind, length, mass, com, inertia_c, hub, tip_mass, tip_inertia,
-           offset, nmodes, nk, X, W, PHI, G, GL, TV, TS, has_G, M, c, gy, tip):
+def _terms(q, qd, data, M, c, gy, tip, ws, wr):
+    """M, c (velocity terms), gy (gravity, /g) and the tip position; returns V_gravity.
+
+    ``ws`` (dtype of q, ≥ 4 n_q + 6 + n_modes_max) and ``wr`` (float, ≥ 2 n_q) are scratch.
+    """
+    (nq, grav, slope, kind, length, mass, com, inertia_c, hub, tip_mass, tip_inertia, offset, nmodes, nk,
+     X, W, PHI, G, GL, TV, TS, has_G, K, D) = data
     nl = kind.size
+    nmax = PHI.shape[2]
     M[:, :] = 0.0
     c[:] = 0.0
     gy[:] = 0.0
-    dt = q.dtype  # float64, or complex128 for complex-step differentiation
-    A = np.zeros((2, nq), dtype=dt)
-    J = np.zeros((2, nq), dtype=dt)
-    a = np.zeros(nq)
-    a_tip = np.zeros(nq)
-    b = np.zeros(2, dtype=dt)
-    bias = np.zeros(2, dtype=dt)
-    o = np.zeros(2, dtype=dt)
-    nmax = PHI.shape[2]
-    Ge = np.zeros(nmax, dtype=dt)
+    ws[:] = 0.0
+    wr[:] = 0.0
+    A = ws[0:2 * nq].reshape((2, nq))
+    J = ws[2 * nq:4 * nq].reshape((2, nq))
+    b = ws[4 * nq:4 * nq + 2]
+    bias = ws[4 * nq + 2:4 * nq + 4]
+    o = ws[4 * nq + 4:4 * nq + 6]
+    Ge = ws[4 * nq + 6:4 * nq + 6 + nmax]
+    a = wr[0:nq]
+    a_tip = wr[nq:2 * nq]
     alpha = 0.0
     Vg = 0.0
     for li in range(nl):
@@ -263,22 +287,16 @@ def _terms(q, qd, nq, grav, slope, kind, length, mass, com, inertia_c, hub, tip_
 
 def terms(P: Packed, q: NDArray, qd: NDArray):
     """(M, c, g, V_gravity, tip) from the compiled kernel."""
-    nq = P.nq
-    M = np.zeros((nq, nq))
-    c = np.zeros(nq)
-    gy = np.zeros(nq)
-    tip = np.zeros(2)
-    Vg = _terms(q, qd, nq, P.grav, P.slope, P.kind, P.length, P.mass, P.com, P.inertia_c, P.hub,
-                P.tip_mass, P.tip_inertia, P.offset, P.nmodes, P.nk, P.X, P.W, P.PHI, P.G, P.GL,
-                P.TV, P.TS, P.has_G, M, c, gy, tip)
+    M, c, gy, tip, ws, wr = P.workspace()
+    Vg = _terms(q, qd, P.data, M, c, gy, tip, ws, wr)
     return M, c, gy, Vg, tip
 
 
 @njit(cache=True, fastmath=False)
-def _forces(q, qd, nq, grav, slope, kind, length, mass, com, inertia_c, hub, tip_mass, tip_inertia,
-            offset, nmodes, nk, X, W, PHI, G, GL, TV, TS, has_G, K, D, M, h, gy, tip):
-    _terms(q, qd, nq, grav, slope, kind, length, mass, com, inertia_c, hub, tip_mass, tip_inertia,
-           offset, nmodes, nk, X, W, PHI, G, GL, TV, TS, has_G, M, h, gy, tip)
+def _forces(q, qd, data, M, h, gy, tip, ws, wr):
+    """M and h = c + D q̇ + K q + g into M, h."""
+    _terms(q, qd, data, M, h, gy, tip, ws, wr)
+    nq, K, D = data[0], data[22], data[23]
     for i in range(nq):
         s = gy[i]
         for j in range(nq):
@@ -288,49 +306,81 @@ def _forces(q, qd, nq, grav, slope, kind, length, mass, com, inertia_c, hub, tip
 
 def forces(P: Packed, q: NDArray, qd: NDArray):
     """(M, h) with h = c + D q̇ + K q + g, compiled."""
-    nq = P.nq
-    M = np.empty((nq, nq))
-    h = np.empty(nq)
-    gy = np.empty(nq)
-    tip = np.empty(2)
-    _forces(q, qd, nq, P.grav, P.slope, P.kind, P.length, P.mass, P.com, P.inertia_c, P.hub,
-            P.tip_mass, P.tip_inertia, P.offset, P.nmodes, P.nk, P.X, P.W, P.PHI, P.G, P.GL,
-            P.TV, P.TS, P.has_G, P.K, P.D, M, h, gy, tip)
+    M, h, gy, tip, ws, wr = P.workspace()
+    _forces(q, qd, P.data, M, h, gy, tip, ws, wr)
     return M, h
 
 
 @njit(cache=True, fastmath=False)
-def _accel(q, qd, f, nq, grav, slope, kind, length, mass, com, inertia_c, hub, tip_mass, tip_inertia,
-           offset, nmodes, nk, X, W, PHI, G, GL, TV, TS, has_G, K, D):
-    M = np.empty((nq, nq), dtype=q.dtype)
-    h = np.empty(nq, dtype=q.dtype)
-    gy = np.empty(nq, dtype=q.dtype)
-    tip = np.empty(2, dtype=q.dtype)
-    _forces(q, qd, nq, grav, slope, kind, length, mass, com, inertia_c, hub, tip_mass, tip_inertia,
-            offset, nmodes, nk, X, W, PHI, G, GL, TV, TS, has_G, K, D, M, h, gy, tip)
-    return np.linalg.solve(M, f - h)
+def _chol_solve(A, b):
+    """Solve A x = b in place for symmetric positive-definite A (x in b, the factor in A's lower half).
+
+    No conjugation, so that complex-step derivatives pass through. Returns False when A is not
+    positive definite (b is then left as NaN).
+    """
+    n = b.size
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= A[j, k] * A[j, k]
+        if not (s.real > 0.0):
+            b[:] = np.nan
+            return False
+        d = np.sqrt(s)
+        A[j, j] = d
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for k in range(j):
+                s -= A[i, k] * A[j, k]
+            A[i, j] = s / d
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s -= A[i, k] * b[k]
+        b[i] = s / A[i, i]
+    for i in range(n - 1, -1, -1):
+        s = b[i]
+        for k in range(i + 1, n):
+            s -= A[k, i] * b[k]
+        b[i] = s / A[i, i]
+    return True
 
 
 @njit(cache=True, fastmath=False)
-def _jacobian(q, qd, f, nq, grav, slope, kind, length, mass, com, inertia_c, hub, tip_mass, tip_inertia,
-              offset, nmodes, nk, X, W, PHI, G, GL, TV, TS, has_G, K, D):
+def _accel(q, qd, f, data, out, M, h, gy, tip, ws, wr):
+    """q̈ = M⁻¹ (f − h) into ``out``; False when M is not positive definite."""
+    _forces(q, qd, data, M, h, gy, tip, ws, wr)
+    for i in range(out.size):
+        out[i] = f[i] - h[i]
+    return _chol_solve(M, out)
+
+
+@njit(cache=True, fastmath=False)
+def _jacobian(q, qd, f, data):
     """∂q̈/∂q and ∂q̈/∂q̇ by complex-step differentiation: exact to round-off, 2 n_q complex evaluations."""
+    nq = data[0]
+    nmax = data[16].shape[2]
     step = 1e-30
     qc = q.astype(np.complex128)
     qdc = qd.astype(np.complex128)
     fc = f.astype(np.complex128)
+    M = np.empty((nq, nq), np.complex128)
+    h = np.empty(nq, np.complex128)
+    gy = np.empty(nq, np.complex128)
+    tip = np.empty(2, np.complex128)
+    ws = np.empty(4 * nq + 6 + nmax, np.complex128)
+    wr = np.empty(2 * nq)
+    acc = np.empty(nq, np.complex128)
     Jq = np.empty((nq, nq))
     Jqd = np.empty((nq, nq))
     for j in range(nq):
         qc[j] += 1j * step
-        acc = _accel(qc, qdc, fc, nq, grav, slope, kind, length, mass, com, inertia_c, hub, tip_mass,
-                     tip_inertia, offset, nmodes, nk, X, W, PHI, G, GL, TV, TS, has_G, K, D)
+        _accel(qc, qdc, fc, data, acc, M, h, gy, tip, ws, wr)
         qc[j] = q[j]
         for i in range(nq):
             Jq[i, j] = acc[i].imag / step
         qdc[j] += 1j * step
-        acc = _accel(qc, qdc, fc, nq, grav, slope, kind, length, mass, com, inertia_c, hub, tip_mass,
-                     tip_inertia, offset, nmodes, nk, X, W, PHI, G, GL, TV, TS, has_G, K, D)
+        _accel(qc, qdc, fc, data, acc, M, h, gy, tip, ws, wr)
         qdc[j] = qd[j]
         for i in range(nq):
             Jqd[i, j] = acc[i].imag / step
@@ -339,43 +389,44 @@ def _jacobian(q, qd, f, nq, grav, slope, kind, length, mass, com, inertia_c, hub
 
 def jacobian(P: Packed, q: NDArray, qd: NDArray, f: NDArray) -> tuple[NDArray, NDArray]:
     """(∂q̈/∂q, ∂q̈/∂q̇) at fixed generalized force f = B τ (complex step, compiled)."""
-    return _jacobian(q, qd, f, P.nq, P.grav, P.slope, P.kind, P.length, P.mass, P.com, P.inertia_c,
-                     P.hub, P.tip_mass, P.tip_inertia, P.offset, P.nmodes, P.nk, P.X, P.W, P.PHI, P.G,
-                     P.GL, P.TV, P.TS, P.has_G, P.K, P.D)
+    return _jacobian(q, qd, f, P.data)
 
 
 def accelerations(P: Packed, q: NDArray, qd: NDArray, f: NDArray) -> NDArray:
-    """q̈ = M⁻¹ (f − h) with f = B τ, compiled."""
-    return _accel(q, qd, f, P.nq, P.grav, P.slope, P.kind, P.length, P.mass, P.com, P.inertia_c,
-                  P.hub, P.tip_mass, P.tip_inertia, P.offset, P.nmodes, P.nk, P.X, P.W, P.PHI, P.G,
-                  P.GL, P.TV, P.TS, P.has_G, P.K, P.D)
+    """q̈ = M⁻¹ (f − h) with f = B τ, compiled (NaN when M is not positive definite)."""
+    M, h, gy, tip, ws, wr = P.workspace()
+    out = np.empty(P.nq)
+    _accel(q, qd, f, P.data, out, M, h, gy, tip, ws, wr)
+    return out
+
+
+def aim_workspace(ns: int, nf: int) -> NDArray:
+    """Scratch of :func:`_aim` for ns slow (joint + kept) and nf fast coordinates."""
+    return np.zeros(ns * ns + ns + nf * nf + nf)
 
 
 @njit(cache=True, fastmath=False)
-def _aim(q, qd, fgen, slow, fast, inv_tau, steady, tol, max_sweeps, nq, grav, slope, kind, length, mass,
-         com, inertia_c, hub, tip_mass, tip_inertia, offset, nmodes, nk, X, W, PHI, G, GL, TV, TS, has_G, K, D):
+def _aim(q, qd, fgen, slow, fast, inv_tau, steady, tol, max_sweeps, data, a_dd, M, h, gy, tip, ws, wr, wa):
+    """Steady/Euler manifold by fixed-point sweeps; ä into ``a_dd``, r into ``q[fast]``.
+
+    Returns the sweeps made, −1 when the fixed point did not converge, −2 when a matrix was not
+    positive definite.
+    """
+    K, D = data[22], data[23]
     ns, nf = slow.size, fast.size
-    M = np.empty((nq, nq))
-    h = np.empty(nq)
-    gy = np.empty(nq)
-    tip = np.empty(2)
-    Mss = np.empty((ns, ns))
-    rhs_s = np.empty(ns)
-    S = np.empty((nf, nf))
-    rhs_f = np.empty(nf)
-    a_dd = np.zeros(ns)
+    Mss = wa[0:ns * ns].reshape((ns, ns))
+    S = wa[ns * ns + ns:ns * ns + ns + nf * nf].reshape((nf, nf))
+    rhs_f = wa[ns * ns + ns + nf * nf:ns * ns + ns + nf * nf + nf]
     for sweep in range(max_sweeps):
-        _forces(q, qd, nq, grav, slope, kind, length, mass, com, inertia_c, hub, tip_mass, tip_inertia,
-                offset, nmodes, nk, X, W, PHI, G, GL, TV, TS, has_G, K, D, M, h, gy, tip)
+        _forces(q, qd, data, M, h, gy, tip, ws, wr)
         for i in range(ns):
-            rhs_s[i] = fgen[slow[i]] - h[slow[i]]
+            a_dd[i] = fgen[slow[i]] - h[slow[i]]
             for j in range(ns):
                 Mss[i, j] = M[slow[i], slow[j]]
-        a_dd = np.linalg.solve(Mss, rhs_s)
+        if not _chol_solve(Mss, a_dd):
+            return -2
         if nf == 0:
-            return a_dd, sweep + 1
-        dr = 0.0
-        rn = 0.0
+            return sweep + 1
         for i in range(nf):
             fi = fast[i]
             acc = -h[fi]
@@ -389,23 +440,29 @@ def _aim(q, qd, fgen, slow, fast, inv_tau, steady, tol, max_sweeps, nq, grav, sl
             for j in range(ns):
                 acc -= M[fi, slow[j]] * a_dd[j]
             rhs_f[i] = acc
-        r = np.linalg.solve(S, rhs_f)
+        if not _chol_solve(S, rhs_f):
+            return -2
+        dr = 0.0
+        rn = 0.0
         for i in range(nf):
-            d = r[i] - q[fast[i]]
+            d = rhs_f[i] - q[fast[i]]
             dr += d * d
-            rn += r[i] * r[i]
-            q[fast[i]] = r[i]
+            rn += rhs_f[i] * rhs_f[i]
+            q[fast[i]] = rhs_f[i]
         if np.sqrt(dr) <= tol * (np.sqrt(rn) + 1e-300):
-            return a_dd, sweep + 1
-    return a_dd, -1
+            return sweep + 1
+    return -1
 
 
 def aim_solve(P: Packed, q: NDArray, qd: NDArray, fgen: NDArray, slow: NDArray, fast: NDArray,
               inv_tau: float, steady: bool, tol: float, max_sweeps: int) -> tuple[NDArray, int]:
     """Joint/slow accelerations on the manifold; ``q[fast]`` holds the start r and returns the converged r.
 
-    Returns (ä, sweeps) with sweeps = −1 when the fixed point did not converge.
+    Returns (ä, sweeps) with sweeps = −1 when the fixed point did not converge (−2: a matrix was not
+    positive definite).
     """
-    return _aim(q, qd, fgen, slow, fast, inv_tau, steady, tol, max_sweeps, P.nq, P.grav, P.slope, P.kind,
-                P.length, P.mass, P.com, P.inertia_c, P.hub, P.tip_mass, P.tip_inertia, P.offset, P.nmodes,
-                P.nk, P.X, P.W, P.PHI, P.G, P.GL, P.TV, P.TS, P.has_G, P.K, P.D)
+    M, h, gy, tip, ws, wr = P.workspace()
+    a_dd = np.empty(slow.size)
+    sweeps = _aim(q, qd, fgen, slow, fast, inv_tau, steady, tol, max_sweeps, P.data, a_dd, M, h, gy, tip, ws,
+                  wr, aim_workspace(slow.size, fast.size))
+    return a_dd, sweeps

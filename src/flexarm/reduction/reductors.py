@@ -221,6 +221,8 @@ class AIMModel(ReducedModel):
             inv = 0.0 if steady or not np.isfinite(self.tau) else 1.0 / self.tau
             a_dd, sweeps = kernels.aim_solve(full._packed, q, qd, Bt, s, f, inv, steady or inv == 0.0,
                                              self.tol, self.max_sweeps)
+            if sweeps == -2:
+                raise ModelError("AIM: a mass or stiffness block is not positive definite at this state")
             if sweeps < 0:
                 raise ModelError(
                     f"AIM: the fast-mode fixed point did not converge in {self.max_sweeps} sweeps "

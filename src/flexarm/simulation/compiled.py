@@ -27,7 +27,7 @@ from .simulate import SimulationError, SimulationResult
 
 __all__ = ["simulate_compiled", "CompiledInput"]
 
-_A, _B, _C, _E, _P = (np.ascontiguousarray(a, dtype=float) for a in (RK45.A, RK45.B, RK45.C, RK45.E, RK45.P))
+_TABLEAU = tuple(np.ascontiguousarray(a, dtype=float) for a in (RK45.A, RK45.B, RK45.C, RK45.E, RK45.P))
 
 
 class CompiledInput:
@@ -63,15 +63,22 @@ class CompiledInput:
             "with constant target (or simulate() for any law)"
         )
 
+    @property
+    def data(self) -> tuple:
+        """The law as one tuple, the argument the compiled loop takes."""
+        return (self.tau0, self.has_table, self.table_t, self.table_tau, self.kp, self.kd, self.target)
+
     def torque(self, t: float, theta: NDArray, omega: NDArray) -> NDArray:
-        return _torque(t, theta, omega, self.tau0, self.has_table, self.table_t, self.table_tau, self.kp,
-                       self.kd, self.target)
+        out = np.empty(self.n)
+        _torque(t, theta, omega, self.data, out)
+        return out
 
 
 @njit(cache=True)
-def _torque(t, theta, omega, tau0, has_table, tt, tv, kp, kd, target):
+def _torque(t, theta, omega, law, out):
+    """τ(t, θ, ω) into ``out``."""
+    tau0, has_table, tt, tv, kp, kd, target = law
     n = tau0.size
-    out = np.empty(n)
     for i in range(n):
         out[i] = tau0[i] + kp[i] * (target[i] - theta[i]) - kd[i] * omega[i]
     if has_table:
@@ -87,78 +94,95 @@ def _torque(t, theta, omega, tau0, has_table, tt, tv, kp, kd, target):
             w = (t - tt[k]) / (tt[k + 1] - tt[k])
             for i in range(n):
                 out[i] += (1 - w) * tv[k, i] + w * tv[k + 1, i]
-    return out
 
 
 @njit(cache=True)
-def _rhs(t, y, nj, nqr, mode, slow, fast, r_state, inv_tau, steady, tol, tau0, has_table, tt, tv, kp, kd, target,
-         nq, grav, slope, kind, length, mass, com, inertia_c, hub, tip_mass, tip_inertia, offset, nmodes, nk, X,
-         W, PHI, G, GL, TV, TS, has_G, K, D):
-    """ẏ of the reduced state y = (q_r, q̇_r); mode 0: full/TGM model, mode 1: AIM (r in r_state)."""
-    theta = y[:nj]
-    omega = y[nqr:nqr + nj]
-    tau = _torque(t, theta, omega, tau0, has_table, tt, tv, kp, kd, target)
-    out = np.empty(2 * nqr)
-    out[:nqr] = y[nqr:]
-    f = np.zeros(nq)
+def _rhs(t, y, out, nj, reduced, law, data, work):
+    """ẏ of the reduced state y = (q_r, q̇_r) into ``out``; returns the AIM sweeps (1 for full/TGM).
+
+    ``reduced`` = (mode, slow, fast, inv_tau, steady, tol, r_state); mode 0: full/TGM model, mode 1: AIM
+    (r kept in r_state between calls, the start of the next fixed point). Returns < 0 on failure:
+    −2 mass matrix not positive definite, −4 AIM fixed point not converged.
+    """
+    mode, slow, fast, inv_tau, steady, tol, r_state = reduced
+    q, qd, f, tau, acc, M, h, gy, tip, ws, wr, wa = work
+    nqr = y.size // 2
+    for i in range(nqr):
+        out[i] = y[nqr + i]
+    _torque(t, y[:nj], y[nqr:nqr + nj], law, tau)
+    f[:] = 0.0
     f[:nj] = tau
     if mode == 0:
-        qdd = kernels._accel(y[:nqr].copy(), y[nqr:].copy(), f, nq, grav, slope, kind, length, mass, com,
-                             inertia_c, hub, tip_mass, tip_inertia, offset, nmodes, nk, X, W, PHI, G, GL, TV,
-                             TS, has_G, K, D)
-        out[nqr:] = qdd
-        return out, 1
-    q = np.zeros(nq)
-    qd = np.zeros(nq)
+        for i in range(nqr):
+            q[i] = y[i]
+            qd[i] = y[nqr + i]
+        ok = kernels._accel(q, qd, f, data, acc, M, h, gy, tip, ws, wr)
+        for i in range(nqr):
+            out[nqr + i] = acc[i]
+        return 1 if ok else -2
     for i in range(nqr):
         q[slow[i]] = y[i]
         qd[slow[i]] = y[nqr + i]
     for i in range(fast.size):
         q[fast[i]] = r_state[i]
-    a_dd, sweeps = kernels._aim(q, qd, f, slow, fast, inv_tau, steady, tol, 30, nq, grav, slope, kind, length,
-                                mass, com, inertia_c, hub, tip_mass, tip_inertia, offset, nmodes, nk, X, W, PHI,
-                                G, GL, TV, TS, has_G, K, D)
+        qd[fast[i]] = 0.0
+    a_dd = acc[:nqr]
+    sweeps = kernels._aim(q, qd, f, slow, fast, inv_tau, steady, tol, 30, data, a_dd, M, h, gy, tip, ws, wr, wa)
     for i in range(fast.size):
         r_state[i] = q[fast[i]]
-    out[nqr:] = a_dd
-    return out, sweeps
+    for i in range(nqr):
+        out[nqr + i] = a_dd[i]
+    return -4 if sweeps == -1 else sweeps
 
 
 @njit(cache=True)
-def _dopri(t0, t1, y0, t_eval, rtol, atol, max_step, A, B, C, E, P, nj, nqr, mode, slow, fast, inv_tau, steady,
-           tol, tau0, has_table, tt, tv, kp, kd, target, nq, grav, slope, kind, length, mass, com, inertia_c,
-           hub, tip_mass, tip_inertia, offset, nmodes, nk, X, W, PHI, G, GL, TV, TS, has_G, K, D):
+def _rms(v, scale):
+    s = 0.0
+    for i in range(v.size):
+        s += (v[i] / scale[i]) ** 2
+    return np.sqrt(s / v.size)
+
+
+@njit(cache=True)
+def _dopri(t0, t1, y0, t_eval, rtol, atol, max_step, tableau, nj, reduced, law, data, work):
+    """Dormand–Prince 5(4) with scipy's RK45 step control and dense output; all arrays allocated up front."""
+    A, B, C, E, P = tableau
     n = y0.size
     ne = t_eval.size
     Y = np.empty((n, ne))
-    r_state = np.zeros(fast.size)
     nfev = 0
-    status = 0
-    f, sw = _rhs(t0, y0, nj, nqr, mode, slow, fast, r_state, inv_tau, steady, tol, tau0, has_table, tt, tv, kp,
-                 kd, target, nq, grav, slope, kind, length, mass, com, inertia_c, hub, tip_mass, tip_inertia,
-                 offset, nmodes, nk, X, W, PHI, G, GL, TV, TS, has_G, K, D)
+    Kst = np.empty((7, n))
+    f = np.empty(n)
+    f1 = np.empty(n)
+    y = y0.copy()
+    y_new = np.empty(n)
+    ys = np.empty(n)
+    sc = np.empty(n)
+    err = np.empty(n)
+    sw = _rhs(t0, y0, f, nj, reduced, law, data, work)
     nfev += 1
     if sw < 0:
-        return Y, 0, t0, nfev, -2
+        return Y, 0, t0, nfev, sw
     # initial step (Hairer–Nørsett–Wanner, as scipy's select_initial_step)
-    scale = atol + np.abs(y0) * rtol
-    d0 = np.sqrt(np.mean((y0 / scale) ** 2))
-    d1 = np.sqrt(np.mean((f / scale) ** 2))
+    for i in range(n):
+        sc[i] = atol + abs(y0[i]) * rtol
+    d0 = _rms(y0, sc)
+    d1 = _rms(f, sc)
     h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
     h0 = min(h0, t1 - t0)
-    f1, sw = _rhs(t0 + h0, y0 + h0 * f, nj, nqr, mode, slow, fast, r_state, inv_tau, steady, tol, tau0,
-                  has_table, tt, tv, kp, kd, target, nq, grav, slope, kind, length, mass, com, inertia_c, hub,
-                  tip_mass, tip_inertia, offset, nmodes, nk, X, W, PHI, G, GL, TV, TS, has_G, K, D)
+    for i in range(n):
+        ys[i] = y0[i] + h0 * f[i]
+    sw = _rhs(t0 + h0, ys, f1, nj, reduced, law, data, work)
     nfev += 1
-    d2 = np.sqrt(np.mean(((f1 - f) / scale) ** 2)) / h0
+    for i in range(n):
+        err[i] = f1[i] - f[i]
+    d2 = _rms(err, sc) / h0
     if d1 <= 1e-15 and d2 <= 1e-15:
         h1 = max(1e-6, h0 * 1e-3)
     else:
         h1 = (0.01 / max(d1, d2)) ** (1.0 / 5.0)
     h_abs = min(100 * h0, h1, max_step)
     t = t0
-    y = y0.copy()
-    Kst = np.empty((7, n))
     k_out = 0
     while k_out < ne and t_eval[k_out] <= t0:
         Y[:, k_out] = y0
@@ -177,35 +201,32 @@ def _dopri(t0, t1, y0, t_eval, rtol, atol, max_step, A, B, C, E, P, nj, nqr, mod
             t_new = min(t + h_abs, t1)
             h = t_new - t
             h_abs = abs(h)
-            Kst[0] = f
+            Kst[0, :] = f
             for s in range(1, 6):
-                dy = np.zeros(n)
-                for j in range(s):
-                    dy += A[s, j] * Kst[j]
-                ks, sw = _rhs(t + C[s] * h, y + h * dy, nj, nqr, mode, slow, fast, r_state, inv_tau, steady,
-                                  tol, tau0, has_table, tt, tv, kp, kd, target, nq, grav, slope, kind, length,
-                                  mass, com, inertia_c, hub, tip_mass, tip_inertia, offset, nmodes, nk, X, W,
-                                  PHI, G, GL, TV, TS, has_G, K, D)
-                Kst[s] = ks
+                for i in range(n):
+                    acc = 0.0
+                    for j in range(s):
+                        acc += A[s, j] * Kst[j, i]
+                    ys[i] = y[i] + h * acc
+                sw = _rhs(t + C[s] * h, ys, Kst[s], nj, reduced, law, data, work)
                 if sw < 0:
-                    return Y, k_out, t, nfev, -2
-            y_new = y.copy()
-            for j in range(6):
-                y_new += h * B[j] * Kst[j]
-            f_new, sw = _rhs(t_new, y_new, nj, nqr, mode, slow, fast, r_state, inv_tau, steady, tol, tau0,
-                             has_table, tt, tv, kp, kd, target, nq, grav, slope, kind, length, mass, com,
-                             inertia_c, hub, tip_mass, tip_inertia, offset, nmodes, nk, X, W, PHI, G, GL, TV,
-                             TS, has_G, K, D)
+                    return Y, k_out, t, nfev + s, sw
+            for i in range(n):
+                acc = 0.0
+                for j in range(6):
+                    acc += B[j] * Kst[j, i]
+                y_new[i] = y[i] + h * acc
+            sw = _rhs(t_new, y_new, Kst[6], nj, reduced, law, data, work)
             nfev += 6
             if sw < 0:
-                return Y, k_out, t, nfev, -2
-            Kst[6] = f_new
-            err = np.zeros(n)
-            for j in range(7):
-                err += E[j] * Kst[j]
-            err *= h
-            sc = atol + np.maximum(np.abs(y), np.abs(y_new)) * rtol
-            en = np.sqrt(np.mean((err / sc) ** 2))
+                return Y, k_out, t, nfev, sw
+            for i in range(n):
+                acc = 0.0
+                for j in range(7):
+                    acc += E[j] * Kst[j, i]
+                err[i] = h * acc
+                sc[i] = atol + max(abs(y[i]), abs(y_new[i])) * rtol
+            en = _rms(err, sc)
             if not np.isfinite(en):
                 return Y, k_out, t, nfev, -3
             if en < 1:
@@ -230,9 +251,9 @@ def _dopri(t0, t1, y0, t_eval, rtol, atol, max_step, A, B, C, E, P, nj, nqr, mod
                 Y[i, k_out] = y[i] + h * acc
             k_out += 1
         t = t_new
-        y = y_new
-        f = f_new
-    return Y, k_out, t, nfev, status
+        y[:] = y_new
+        f[:] = Kst[6]
+    return Y, k_out, t, nfev, 0
 
 
 def simulate_compiled(
@@ -275,17 +296,17 @@ def simulate_compiled(
     t_eval = np.linspace(t0, t1, 101) if t_eval is None else np.asarray(t_eval, dtype=float)
     u = CompiledInput.from_law(inputs, model.n_joints)
     P = base._packed
+    slow, fast = np.asarray(slow, np.int64), np.asarray(fast, np.int64)
+    reduced = (mode, slow, fast, inv_tau, steady, float(getattr(model, "tol", 1e-12)), np.zeros(fast.size))
+    work = (np.zeros(P.nq), np.zeros(P.nq), np.zeros(P.nq), np.zeros(model.n_joints), np.zeros(P.nq),
+            *P.workspace(), kernels.aim_workspace(slow.size, fast.size))
     start = time.perf_counter()
-    Y, k, t_end, nfev, status = _dopri(
-        t0, t1, y0, t_eval, float(rtol), float(atol), float(max_step), _A, _B, _C, _E, _P, model.n_joints,
-        ns // 2, mode, np.asarray(slow, np.int64), np.asarray(fast, np.int64), inv_tau, steady,
-        getattr(model, "tol", 1e-12), u.tau0, u.has_table, u.table_t, u.table_tau, u.kp, u.kd, u.target,
-        P.nq, P.grav, P.slope, P.kind, P.length, P.mass, P.com, P.inertia_c, P.hub, P.tip_mass, P.tip_inertia,
-        P.offset, P.nmodes, P.nk, P.X, P.W, P.PHI, P.G, P.GL, P.TV, P.TS, P.has_G, P.K, P.D,
-    )
+    Y, k, t_end, nfev, status = _dopri(t0, t1, y0, t_eval, float(rtol), float(atol), float(max_step), _TABLEAU,
+                                       model.n_joints, reduced, u.data, P.data, work)
     wall = time.perf_counter() - start
     messages = {0: "The solver successfully reached the end of the integration interval.",
-                -1: f"step size collapsed at t = {t_end:.6g} s", -2: f"AIM fixed point did not converge at t = {t_end:.6g} s",
+                -1: f"step size collapsed at t = {t_end:.6g} s", -2: f"mass matrix not positive definite at t = {t_end:.6g} s",
+                -4: f"AIM fixed point did not converge at t = {t_end:.6g} s",
                 -3: f"state became non-finite at t = {t_end:.6g} s"}
     tt = t_eval[:k]
     Y = Y[:, :k]
