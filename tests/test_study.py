@@ -40,6 +40,21 @@ def test_study_cases_and_errors(study):
     assert md.count("\n| ") == len(study.cases) + 1
 
 
+def test_compiled_reference_agrees_with_dop853():
+    """The compiled Dormand–Prince reference and scipy's DOP853 give the same case errors (undamped arm)."""
+    sc = Scenario.from_toml(EXAMPLES / "seed000_constant_torque.toml")
+    kw = dict(modes=(2,), keep=(1,), methods=("RK45",), variants=("steady",), reference_modes=4,
+              reference_rtol=1e-10, repeats=1, t_end=0.1)
+    a = reduction_study(sc, reference_method="DOP853", **kw)
+    b = reduction_study(sc, reference_method="RK45-compiled", **kw)
+    assert np.max(np.abs(a.reference.y - b.reference.y)) < 1e-8 * np.max(np.abs(a.reference.y))
+    for ca, cb in zip(a.cases, b.cases):
+        assert ca.label == cb.label
+        # errors of ~1e-4 of the range, the references equal to ~1e-9 of it
+        assert abs(ca.tip_rms - cb.tip_rms) < 1e-3 * ca.tip_rms
+        assert abs(ca.strain_rms - cb.strain_rms) < 1e-3 * ca.strain_rms
+
+
 def test_reduce_command_writes_table_and_figures(tmp_path):
     res = CliRunner().invoke(app, ["reduce", str(EXAMPLES / "seed000_constant_torque_damped.toml"), "--t-end", "0.05",
                                    "--modes", "2", "--keep", "1", "--methods", "RK45", "--reference-modes", "3",
@@ -56,6 +71,7 @@ def test_reduce_command_writes_table_and_figures(tmp_path):
     (["--methods", "Euler"], "--methods"),
     (["--modes", "3", "--reference-modes", "2"], "reference_modes"),
     (["--keep", "0"], "--keep"),
+    (["--reference-method", "Euler"], "--reference-method"),
 ])
 def test_reduce_command_rejects_bad_options(args, match):
     res = CliRunner().invoke(app, ["reduce", str(EXAMPLES / "seed000_constant_torque.toml"), *args])

@@ -422,6 +422,9 @@ def reduce(
     t_end: float | None = typer.Option(None, "--t-end", help="Shorten the scenario's time span (s)."),
     reference_modes: int = typer.Option(20, "--reference-modes", help="Modes of the converged reference."),
     reference_rtol: float = typer.Option(1e-9, "--reference-rtol", help="Tolerance of the reference."),
+    reference_method: str | None = typer.Option(
+        None, "--reference-method",
+        help="Integrator of the reference (default Radau if damped, else DOP853; RK45-compiled: compiled loop)."),
     repeats: int = typer.Option(3, "--repeats", help="Runs per case; the median wall time is reported."),
     budget: float | None = typer.Option(None, "--budget", help="Stop a case after this many seconds (reported)."),
     out: Path = typer.Option(Path("out"), "--out", help="Directory for the table, CSV and figures."),
@@ -448,8 +451,12 @@ def reduce(
         console = _console()
         if not 0 < reference_rtol < 1e-3:
             raise ValueError(f"--reference-rtol {reference_rtol} is not allowed; expected 0 < rtol < 1e-3")
+        if reference_method is not None and reference_method not in (*METHODS, "RK45-compiled"):
+            raise ValueError(f"--reference-method {reference_method!r} is not allowed; expected one of "
+                             f"{', '.join(METHODS)}, RK45-compiled")
         study = reduction_study(sc, modes=Ns, keep=ks, methods=ms, reference_modes=reference_modes,
-                                reference_rtol=reference_rtol, repeats=repeats, budget=budget, t_end=t_end, log=lambda m: console.print(f"[dim]{m}[/dim]"))
+                                reference_method=reference_method, reference_rtol=reference_rtol, repeats=repeats,
+                                budget=budget, t_end=t_end, log=lambda m: console.print(f"[dim]{m}[/dim]"))
         console.print(study.to_markdown())
         for p in write_study(study, out):
             console.print(f"wrote {p}")

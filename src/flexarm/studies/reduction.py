@@ -216,7 +216,8 @@ def reduction_study(
 
     The reference is TGM(``reference_modes``) at ``reference_rtol`` (atol = rtol·1e-3), integrated with
     ``reference_method`` (default: Radau when the model is damped — the damped high modes are
-    overdamped and stiff — else DOP853). ``budget`` (s) stops a case whose run takes longer; it is
+    overdamped and stiff — else DOP853; ``"RK45-compiled"`` runs it in the compiled Dormand–Prince loop,
+    for torque laws that compile). ``budget`` (s) stops a case whose run takes longer; it is
     reported with the evaluations made and the time reached (the reference is never stopped).
     """
     log = log or (lambda s: None)
@@ -265,7 +266,15 @@ def reduction_study(
         # damped high modes are overdamped (eigenvalues ≈ −c ω²): stiff, Radau; undamped: DOP853
         reference_method = "Radau" if np.any(ref_model.D) else "DOP853"
     log(f"reference: TGM({reference_modes}) with {reference_method}, rtol {reference_rtol:g}")
-    ref, ref_wall, _, _ = run(ref_model, reference_method, reference_rtol, reference_rtol * 1e-3, 1)
+    if reference_method == "RK45-compiled":  # undamped: the explicit loop that resolves the top mode
+        from ..simulation.compiled import simulate_compiled
+
+        start = time.perf_counter()
+        ref = simulate_compiled(ref_model, (sim.t_start, t1), law, y0=scenario.initial_state(ref_model),
+                                rtol=reference_rtol, atol=reference_rtol * 1e-3, t_eval=t_eval)
+        ref_wall = time.perf_counter() - start
+    else:
+        ref, ref_wall, _, _ = run(ref_model, reference_method, reference_rtol, reference_rtol * 1e-3, 1)
     if not ref.success:
         raise RuntimeError(f"reduction study: the reference run failed: {ref.message}")
     ref_sig = _signals(ref, link, y_c)
