@@ -55,3 +55,37 @@ def test_compiled_rejects_what_it_cannot_compile(model):
         simulate_compiled(model, (0, 0.1), ExpressionTorque(["sin(t)", "0"]))
     with pytest.raises(SimulationError, match="no compiled integration"):
         simulate_compiled(AIM(1, variant="postprocessed").reduce(model), (0, 0.1), [0.1, 0.1])
+
+
+ALLOCATION_PROBE = """
+import numpy as np
+from numba.core.runtime import rtsys
+from flexarm import Arm, Model, AIM
+from flexarm.simulation.compiled import simulate_compiled
+arm = Arm.from_toml({path!r})
+for model in (Model(arm.with_modes(3)), AIM(1).reduce(Model(arm.with_modes(3)))):
+    simulate_compiled(model, (0, 0.01), [0.4, 0.4], t_eval=np.array([0.0, 0.01]))
+    counts = []
+    for t1 in (0.05, 0.5):
+        a0 = rtsys.get_allocation_stats().alloc
+        r = simulate_compiled(model, (0, t1), [0.4, 0.4], t_eval=np.array([0.0, t1]))
+        counts.append((r.nfev, rtsys.get_allocation_stats().alloc - a0))
+    print(counts)
+"""
+
+
+def test_compiled_loop_allocates_nothing_per_step():
+    """The number of heap allocations of a compiled run does not grow with its steps (numba NRT stats)."""
+    import ast
+    import os
+    import subprocess
+    import sys
+
+    path = str(Path(__file__).resolve().parents[1] / "examples" / "seed000_rigid_flexible.toml")
+    env = dict(os.environ, NUMBA_NRT_STATS="1")
+    out = subprocess.run([sys.executable, "-c", ALLOCATION_PROBE.format(path=path)], env=env, check=True,
+                         capture_output=True, text=True, timeout=600).stdout.strip().splitlines()
+    for line in out:
+        (n_short, a_short), (n_long, a_long) = ast.literal_eval(line)
+        assert n_long > 5 * n_short  # ten times the span, many more evaluations ...
+        assert a_long == a_short      # ... and not one more allocation
