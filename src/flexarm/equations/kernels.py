@@ -123,7 +123,7 @@ def pack(model) -> Packed:
     )
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, inline="always")
 def _point(m, J, bias, py, grav, M, c, gy, nq):
     """Add a mass point with Jacobian J (2, nq) and bias acceleration; returns its gravity potential."""
     if m == 0.0:
@@ -139,7 +139,7 @@ def _point(m, J, bias, py, grav, M, c, gy, nq):
     return m * grav * py
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, inline="always")
 def _rotor(inertia, a, M, nq):
     if inertia == 0.0:
         return
