@@ -1,0 +1,600 @@
+"""The arm rebuilt in Exudyn (nonlinear ANCF finite elements), and its comparison with flexarm.
+
+The peer model is built from the same :class:`~flexarm.description.Arm` but shares no equations with
+flexarm:
+
+- a rigid link is one ``ObjectRigidBody2D`` whose node sits on its proximal joint, carrying the
+  link, its hub (rotor) inertia and its tip body (mass, first moment and inertia about the joint);
+- a flexible link is a hub body (``hub_inertia``, no mass) at its joint, a chain of ``n_elements``
+  ``ObjectANCFCable2D`` elements (``NodePoint2DSlope1`` nodes, bending stiffness EI, axial
+  stiffness EA, bending damping c·EI for Kelvin–Voigt c) clamped in position AND slope to the hub
+  (``ObjectJointGeneric`` fixing x, y and the rotation), and, when it has a tip body or carries a
+  next link, a tip body clamped the same way to the cable's end;
+- joint i is an ``ObjectJointRevolute2D`` between the distal body of link i−1 (or ground) and the
+  base body of link i; its torque τi is a pair of equal and opposite ``LoadTorqueVector``; its
+  viscous friction b is an ``ObjectConnectorCoordinateSpringDamper`` on the two rotation
+  coordinates (torque −b·θ̇ᵢ on the relative rate); gravity is ``LoadMassProportional`` along −y;
+- the equations are integrated with Exudyn's generalized-α (index-3 constraints) at a fixed step.
+
+Joint angles are read as in flexarm (``docs/conventions.md``): θᵢ = angle of link i's hub frame
+minus the angle of the distal frame of link i−1 (for a flexible link, the clamped tip body, i.e.
+the cable's tangent at the tip). The tip deflection of a flexible link is the component of
+(tip − root) perpendicular to its hub frame. The peer is geometrically exact: it includes
+foreshortening, large rotations of the cross-sections and axial stretching; flexarm's
+``geometric_stiffening = false`` has no counterpart here (the peer always has the stiffening).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..description import Arm, FlexibleLink, RigidLink
+
+__all__ = [
+    "DEFAULT_EA_OVER_EI",
+    "PeerResult",
+    "Comparison",
+    "peer_simulate",
+    "peer_from_scenario",
+    "compare",
+    "compare_scenario",
+    "convergence_study",
+    "rms_max",
+]
+
+#: EA/EI (1/m²) used when no axial stiffness is given: 12/h² of a rectangular bar of depth
+#: h ≈ 11 mm; the arms of the examples have 12/h² from 5.3e4 to 3.3e5 (``docs/validation.md``).
+DEFAULT_EA_OVER_EI = 1.0e5
+
+#: Spectral radius ρ∞ of generalized-α: close to 1 for little numerical damping (0.9 is the
+#: Exudyn default); docs/validation.md measures the effect of 0.8 … 1.
+DEFAULT_SPECTRAL_RADIUS = 0.95
+
+#: Newton tolerances of each generalized-α step: 1e-8 (Exudyn's default) sits on the round-off floor
+#: of the stiff axial (EA) terms; the residual left is ~1e-8 N, far below any measured difference.
+NEWTON_RTOL = 1e-7
+NEWTON_ATOL = 1e-8
+
+def _exudyn():
+    try:
+        import exudyn as exu  # noqa: F401
+        from exudyn import itemInterface as items
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise ImportError(
+            "the Exudyn peer needs the 'exudyn' package (pip install 'exudyn>=1.9,<2')"
+        ) from exc
+    return exu, items
+
+# ============================================================================ results
+
+@dataclass
+class PeerResult:
+    """Exudyn run sampled at the output times.
+
+    Attributes
+    ----------
+    t : (nt,) output times (s).
+    theta : (n_joints, nt) joint angles θᵢ (rad), relative as flexarm defines them.
+    tip_deflection : (n_flexible, nt) tip deflection w(L) (m) of each flexible link in its hub frame.
+    flexible_links : 1-based indices of the flexible links (rows of ``tip_deflection``).
+    wall_time : seconds spent in Exudyn's solver (assembly excluded).
+    settings : elements, step, spectral radius, EA per flexible link, …
+    max_axial_strain : largest |(chord length)/L − 1| of the root-to-tip chord — a check on EA.
+    """
+
+    t: NDArray
+    theta: NDArray
+    tip_deflection: NDArray
+    flexible_links: list[int]
+    wall_time: float
+    settings: dict[str, Any]
+    success: bool = True
+    max_deflection_ratio: float = 0.0
+
+    def tip(self, link: int) -> NDArray:
+        """(nt,) tip deflection of flexible link ``link`` (1-based)."""
+        return self.tip_deflection[self.flexible_links.index(link)]
+
+# ============================================================================ inputs
+
+def _torque_function(torque: Any, n: int) -> tuple[NDArray | None, Callable[[float], NDArray] | None]:
+    """(constant torques, None) or (None, f(t) -> torques); state-dependent laws are refused."""
+    from ..simulation.inputs import ExpressionTorque, PDController, PrescribedMotion, TabulatedTorque, ZeroTorque
+
+    if torque is None or isinstance(torque, ZeroTorque):
+        return np.zeros(n), None
+    if isinstance(torque, PDController):
+        raise ValueError("input.pd: a state-dependent torque (PD controller) is not supported by the Exudyn peer")
+    if isinstance(torque, PrescribedMotion):
+        raise ValueError("input.prescribed: inverse dynamics is not supported by the Exudyn peer")
+    if isinstance(torque, ExpressionTorque):
+        if torque._constant is not None:
+            return np.asarray(torque._constant, dtype=float), None
+        zero = np.zeros(n)
+        return None, lambda t: torque.torque(t, zero, zero)
+    if isinstance(torque, TabulatedTorque):
+        zero = np.zeros(n)
+        return None, lambda t: torque.torque(t, zero, zero)
+    if hasattr(torque, "torque"):
+        raise ValueError(f"input: torque law {type(torque).__name__} is not supported by the Exudyn peer "
+                         "(use constant torques, expressions of t or a table)")
+    if callable(torque):
+        def f(t: float) -> NDArray:
+            tau = np.asarray(torque(t), dtype=float).reshape(-1)
+            if tau.size != n:
+                raise ValueError(f"input: the torque function returned {tau.size} values; the arm has {n} joints")
+            return tau
+        f(0.0)
+        return None, f
+    arr = np.asarray(torque, dtype=float).reshape(-1)
+    if arr.size != n or not np.all(np.isfinite(arr)):
+        raise ValueError(f"input.torque = {torque!r} is not allowed; expected {n} finite constant torques (N m)")
+    return arr, None
+
+def _check_arm(arm: Arm) -> None:
+    if not arm.tip_slope_coupling:
+        raise ValueError(
+            "arm.tip_slope_coupling = false is not supported by the Exudyn peer: a joint clamped to the "
+            "deformed tip turns with the tip slope (flexarm's false is a kinematic approximation)"
+        )
+    for i, link in enumerate(arm.links):
+        if isinstance(link, FlexibleLink) and link.damping_ratio is not None:
+            raise ValueError(
+                f"link {i + 1} (flexible): field 'damping_ratio' is not supported by the Exudyn peer "
+                "(modal damping has no finite-element counterpart; use kelvin_voigt)"
+            )
+
+def _per_link(value: Any, arm: Arm, name: str, default: Callable[[FlexibleLink], float]) -> dict[int, float]:
+    """A per-flexible-link number: None (default), one number, a sequence or {link (1-based): value}."""
+    flex = [i + 1 for i in arm.flexible_indices]
+    if value is None:
+        return {j: float(default(arm.links[j - 1])) for j in flex}
+    if isinstance(value, Mapping):
+        out = {j: float(default(arm.links[j - 1])) for j in flex}
+        for k, v in value.items():
+            if int(k) not in flex:
+                raise ValueError(f"{name}: link {k} is not flexible; flexible links are {flex}")
+            out[int(k)] = float(v)
+    elif isinstance(value, Sequence) and not isinstance(value, str):
+        if len(value) != len(flex):
+            raise ValueError(f"{name} = {value!r}: expected {len(flex)} values, one per flexible link {flex}")
+        out = {j: float(v) for j, v in zip(flex, value)}
+    else:
+        out = {j: float(value) for j in flex}
+    for j, v in out.items():
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"{name} = {v!r} for link {j} is not allowed; expected a finite number > 0")
+    return out
+
+# ============================================================================ the model
+
+def _set_solver(exu, settings, t_end: float, step: float, rho: float, verbose: int) -> None:
+    ti = settings.timeIntegration
+    ti.endTime = t_end
+    ti.numberOfSteps = int(round(t_end / step))
+    ti.verboseMode = verbose
+    ti.generalizedAlpha.spectralRadius = rho
+    ti.generalizedAlpha.computeInitialAccelerations = True
+    ti.newton.relativeTolerance = NEWTON_RTOL
+    ti.newton.absoluteTolerance = NEWTON_ATOL
+    ti.newton.useModifiedNewton = False
+    ti.adaptiveStep = False  # a fixed step: a Newton failure is reported, not hidden by step cuts
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        if hasattr(settings, "solution"):
+            settings.solution.file.write = False
+            settings.solution.sensors.writePeriod = step
+        else:  # pragma: no cover - Exudyn < 1.12
+            settings.solutionSettings.writeSolutionToFile = False
+            settings.solutionSettings.sensorsWritePeriod = step
+
+def peer_simulate(
+    arm: Arm,
+    torque: Any,
+    t_end: float,
+    *,
+    t_eval: ArrayLike | None = None,
+    theta0: ArrayLike | None = None,
+    omega0: ArrayLike | None = None,
+    n_elements: int = 8,
+    step: float = 5e-4,
+    spectral_radius: float = DEFAULT_SPECTRAL_RADIUS,
+    axial_stiffness: Any = None,
+    ea_over_ei: float = DEFAULT_EA_OVER_EI,
+    verbose: int = 0,
+) -> PeerResult:
+    """Simulate ``arm`` in Exudyn from an undeformed state and return the sampled outputs.
+
+    Parameters
+    ----------
+    arm : the arm (``tip_slope_coupling`` must be true; ``damping_ratio`` is refused).
+    torque : constant torques, an :class:`~flexarm.simulation.inputs.ExpressionTorque` /
+        ``TabulatedTorque`` / ``ZeroTorque``, or a callable f(t) -> torques.
+    t_end : end time (s); the run starts at t = 0.
+    t_eval : output times (default: every 0.01 s); linearly interpolated between solver steps.
+    theta0, omega0 : initial joint angles and rates (the links straight, moving rigidly).
+    n_elements : ANCF cable elements per flexible link.
+    step : fixed time step (s) of generalized-α.
+    spectral_radius : ρ∞ of generalized-α (1: no numerical damping).
+    axial_stiffness : EA (N) per flexible link: one number, one per flexible link, or
+        {link (1-based): EA}; default ``ea_over_ei * EI``.
+    """
+    exu, it = _exudyn()
+    _check_arm(arm)
+    n = arm.n_links
+    if not (isinstance(n_elements, int) and n_elements >= 1):
+        raise ValueError(f"--elements {n_elements!r} is not allowed; expected an integer >= 1")
+    if not (math.isfinite(step) and 0 < step <= t_end):
+        raise ValueError(f"--step {step!r} is not allowed; expected 0 < step <= t_end = {t_end!r} (s)")
+    if not 0.0 <= spectral_radius <= 1.0:
+        raise ValueError(f"spectral_radius = {spectral_radius!r} is not allowed; expected 0 <= rho <= 1")
+    const, tau_of_t = _torque_function(torque, n)
+    th0 = np.zeros(n) if theta0 is None else np.asarray(theta0, dtype=float).reshape(-1)
+    om0 = np.zeros(n) if omega0 is None else np.asarray(omega0, dtype=float).reshape(-1)
+    if th0.size != n or om0.size != n:
+        raise ValueError(f"initial.theta / initial.omega: expected {n} numbers")
+    EA = _per_link(axial_stiffness, arm, "axial_stiffness", lambda lk: ea_over_ei * lk.EI)
+
+    SC = exu.SystemContainer()
+    mbs = SC.AddSystem()
+    ground = mbs.AddObject(it.ObjectGround())
+    ground_node = mbs.AddNode(it.NodePointGround())
+    prev_marker = mbs.AddMarker(it.MarkerBodyRigid(bodyNumber=ground, localPosition=[0.0, 0.0, 0.0]))
+    prev_angle = mbs.AddMarker(it.MarkerNodeCoordinate(nodeNumber=ground_node, coordinate=0))
+    prev_body_is_ground = True
+    grav = arm.gravity
+
+    o = np.zeros(2)
+    alpha = 0.0
+    omega_abs = 0.0
+    joints: list[tuple[NDArray, float]] = []  # (joint position, θ̇ of that joint)
+    sensors: list[dict[str, Any]] = []  # per link: what to read back
+    torque_pairs: list[tuple[int, int | None]] = []  # (marker of link i, marker of link i-1)
+
+    def velocity(p: NDArray) -> NDArray:
+        v = np.zeros(2)
+        for oj, wj in joints:
+            d = p - oj
+            v += wj * np.array([-d[1], d[0]])
+        return v
+
+    def rigid_node(p: NDArray, angle: float) -> int:
+        v = velocity(p)
+        return mbs.AddNode(it.NodeRigidBody2D(referenceCoordinates=[p[0], p[1], angle],
+                                              initialVelocities=[v[0], v[1], omega_abs]))
+
+    def add_gravity(body: int, mass: float) -> None:
+        if grav != 0.0 and mass > 0.0:
+            mm = mbs.AddMarker(it.MarkerBodyMass(bodyNumber=body))
+            mbs.AddLoad(it.LoadMassProportional(markerNumber=mm, loadVector=[0.0, -grav, 0.0]))
+
+    def add_sensor(node: int) -> int:
+        return mbs.AddSensor(it.SensorNode(nodeNumber=node, outputVariableType=exu.OutputVariableType.Coordinates,
+                                           storeInternal=True, writeToFile=False))
+
+    for i, link in enumerate(arm.links):
+        alpha += th0[i]
+        omega_abs += om0[i]
+        joints.append((o.copy(), om0[i]))
+        ca, sa = math.cos(alpha), math.sin(alpha)
+        axis = np.array([ca, sa])
+        L = link.length
+        rec: dict[str, Any] = {"kind": link.kind, "alpha0": alpha, "o0": o.copy(), "L": L}
+        if isinstance(link, RigidLink):
+            m_tot = link.mass + link.tip_mass
+            first = link.mass * link.com + link.tip_mass * L
+            inertia = link.inertia + link.hub_inertia + link.tip_mass * L**2 + link.tip_inertia
+            node = rigid_node(o, alpha)
+            body = mbs.AddObject(it.ObjectRigidBody2D(mass=m_tot, inertia=inertia,
+                                                      centerOfMass=[first / m_tot if m_tot > 0 else 0.0, 0.0],
+                                                      nodeNumber=node))
+            add_gravity(body, m_tot)
+            base_marker = mbs.AddMarker(it.MarkerBodyRigid(bodyNumber=body, localPosition=[0.0, 0.0, 0.0]))
+            distal_marker = mbs.AddMarker(it.MarkerBodyRigid(bodyNumber=body, localPosition=[L, 0.0, 0.0]))
+            base_node = distal_node = node
+            rec.update(base_sensor=add_sensor(node), base_ref=np.array([o[0], o[1], alpha]))
+            o = o + L * axis
+        else:
+            node = rigid_node(o, alpha)
+            hub = mbs.AddObject(it.ObjectRigidBody2D(mass=0.0, inertia=link.hub_inertia, nodeNumber=node))
+            base_marker = mbs.AddMarker(it.MarkerBodyRigid(bodyNumber=hub, localPosition=[0.0, 0.0, 0.0]))
+            base_node = node
+            ne = n_elements
+            le = L / ne
+            cable_nodes = []
+            for k in range(ne + 1):
+                p = o + k * le * axis
+                v = velocity(p)
+                ds = omega_abs * np.array([-sa, ca])
+                cable_nodes.append(mbs.AddNode(it.NodePoint2DSlope1(
+                    referenceCoordinates=[p[0], p[1], ca, sa], initialVelocities=[v[0], v[1], ds[0], ds[1]])))
+            elems = []
+            for k in range(ne):
+                elems.append(mbs.AddObject(it.ObjectANCFCable2D(
+                    nodeNumbers=[cable_nodes[k], cable_nodes[k + 1]], length=le,
+                    massPerLength=link.mass_per_length, bendingStiffness=link.EI,
+                    axialStiffness=EA[i + 1], bendingDamping=link.kelvin_voigt * link.EI)))
+                add_gravity(elems[-1], link.mass_per_length * le)
+            root = mbs.AddMarker(it.MarkerBodyRigid(bodyNumber=elems[0], localPosition=[0.0, 0.0, 0.0]))
+            mbs.AddObject(it.ObjectJointGeneric(markerNumbers=[base_marker, root], constrainedAxes=[1, 1, 0, 0, 0, 1]))
+            tip_marker = mbs.AddMarker(it.MarkerBodyRigid(bodyNumber=elems[-1], localPosition=[le, 0.0, 0.0]))
+            rec.update(base_sensor=add_sensor(node), base_ref=np.array([o[0], o[1], alpha]),
+                       tip_sensor=add_sensor(cable_nodes[-1]),
+                       tip_ref=np.array([*(o + L * axis), ca, sa]))
+            o = o + L * axis
+            has_next = i + 1 < n
+            if link.tip_mass > 0 or link.tip_inertia > 0 or has_next:
+                tnode = rigid_node(o, alpha)
+                tbody = mbs.AddObject(it.ObjectRigidBody2D(mass=link.tip_mass, inertia=link.tip_inertia,
+                                                           nodeNumber=tnode))
+                add_gravity(tbody, link.tip_mass)
+                distal_marker = mbs.AddMarker(it.MarkerBodyRigid(bodyNumber=tbody, localPosition=[0.0, 0.0, 0.0]))
+                mbs.AddObject(it.ObjectJointGeneric(markerNumbers=[tip_marker, distal_marker],
+                                                    constrainedAxes=[1, 1, 0, 0, 0, 1]))
+                distal_node = tnode
+                rec.update(distal_sensor=add_sensor(tnode), distal_ref=np.array([o[0], o[1], alpha]))
+            else:
+                distal_marker = tip_marker
+                distal_node = None
+        # joint i: revolute, torque pair, viscous friction
+        mbs.AddObject(it.ObjectJointRevolute2D(markerNumbers=[prev_marker, base_marker]))
+        torque_pairs.append((base_marker, None if prev_body_is_ground else prev_marker))
+        if link.joint_damping > 0:
+            m_here = mbs.AddMarker(it.MarkerNodeCoordinate(nodeNumber=base_node, coordinate=2))
+            mbs.AddObject(it.ObjectConnectorCoordinateSpringDamper(markerNumbers=[prev_angle, m_here],
+                                                                   stiffness=0.0, damping=link.joint_damping))
+        sensors.append(rec)
+        prev_marker = distal_marker
+        prev_body_is_ground = False
+        if distal_node is not None:
+            prev_angle = mbs.AddMarker(it.MarkerNodeCoordinate(nodeNumber=distal_node, coordinate=2))
+
+    # torques: +τi on link i, −τi on link i−1
+    cache: dict[str, Any] = {"t": None, "tau": None}
+
+    def tau_at(t: float) -> NDArray:
+        if cache["t"] != t:
+            cache["t"], cache["tau"] = t, np.asarray(tau_of_t(t), dtype=float)
+        return cache["tau"]
+
+    for i, (mk, mk_prev) in enumerate(torque_pairs):
+        for marker, sign in ((mk, 1.0), (mk_prev, -1.0)):
+            if marker is None:
+                continue
+            if tau_of_t is None:
+                if const[i] != 0.0:
+                    mbs.AddLoad(it.LoadTorqueVector(markerNumber=marker, loadVector=[0.0, 0.0, sign * const[i]]))
+            else:
+                def uf(mbs_, t, load, i=i, sign=sign):
+                    return [0.0, 0.0, sign * float(tau_at(t)[i])]
+                mbs.AddLoad(it.LoadTorqueVector(markerNumber=marker, loadVector=[0.0, 0.0, 0.0],
+                                                loadVectorUserFunction=uf))
+
+    mbs.Assemble()
+    settings = exu.SimulationSettings()
+    _set_solver(exu, settings, t_end, step, spectral_radius, verbose)
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        success = bool(mbs.SolveDynamic(settings, solverType=exu.DynamicSolverType.GeneralizedAlpha)
+                       if hasattr(mbs, "SolveDynamic")
+                       else exu.SolveDynamic(mbs, settings, solverType=exu.DynamicSolverType.GeneralizedAlpha))
+    wall = time.perf_counter() - t0
+
+    t_out = np.arange(0.0, t_end + 1e-12, 0.01) if t_eval is None else np.asarray(t_eval, dtype=float)
+
+    def read(sensor: int, ref: NDArray) -> tuple[NDArray, NDArray]:
+        data = np.asarray(mbs.GetSensorStoredData(sensor))
+        ts, vals = data[:, 0], data[:, 1:] + ref[None, :]
+        return ts, np.stack([np.interp(t_out, ts, v) for v in vals.T], axis=0)
+
+    theta = np.zeros((n, t_out.size))
+    tips = []
+    flex_links = []
+    prev_distal = np.zeros(t_out.size)
+    ratio = 0.0
+    t_last = 0.0
+    for i, rec in enumerate(sensors):
+        ts, base = read(rec["base_sensor"], rec["base_ref"])
+        t_last = float(ts[-1])
+        phi = base[2]
+        theta[i] = phi - prev_distal
+        if rec["kind"] == "rigid":
+            prev_distal = phi
+            continue
+        _, tip = read(rec["tip_sensor"], rec["tip_ref"])
+        d = tip[:2] - base[:2]
+        c, s = np.cos(phi), np.sin(phi)
+        w = -s * d[0] + c * d[1]
+        tips.append(w)
+        flex_links.append(i + 1)
+        ratio = max(ratio, float(np.max(np.abs(w))) / rec["L"]) if w.size else ratio
+        if "distal_sensor" in rec:
+            _, dist = read(rec["distal_sensor"], rec["distal_ref"])
+            prev_distal = dist[2]
+        else:  # tangent of the cable at the tip, relative to the hub frame
+            sx, sy = tip[2], tip[3]
+            prev_distal = phi + np.arctan2(c * sy - s * sx, c * sx + s * sy)
+    used = dict(n_elements=n_elements, step=step, spectral_radius=spectral_radius,
+                axial_stiffness={j: EA[j] for j in EA}, integrator="generalized-alpha (index 3)",
+                newton_rtol=NEWTON_RTOL, newton_atol=NEWTON_ATOL, exudyn=getattr(exu, "__version__", "?"))
+    ok = success and t_last >= t_end - 0.5 * step
+    return PeerResult(t=t_out, theta=theta, tip_deflection=np.array(tips).reshape(len(tips), t_out.size),
+                      flexible_links=flex_links, wall_time=wall, settings=used, success=ok,
+                      max_deflection_ratio=ratio)
+
+def peer_from_scenario(scenario, *, t_end: float | None = None, t_eval: ArrayLike | None = None,
+                       **kw: Any) -> PeerResult:
+    """:func:`peer_simulate` for a :class:`~flexarm.scenario.Scenario` (forward dynamics from rest
+    or from a rigid motion; an initial deflection or modal state is refused)."""
+    parts = scenario._initial_parts()
+    for key in ("modal", "deflection"):
+        if parts[key]:
+            raise ValueError(f"initial.{key}: an initial deflection is not supported by the Exudyn peer")
+    if scenario.is_inverse:
+        raise ValueError("input.prescribed: inverse dynamics is not supported by the Exudyn peer")
+    s = scenario.simulation
+    if s.t_start != 0.0:
+        raise ValueError(f"simulation.t_start = {s.t_start!r} is not supported by the Exudyn peer; expected 0")
+    t_end = s.t_end if t_end is None else float(t_end)
+    return peer_simulate(scenario.arm, scenario.torque_law(), t_end, t_eval=t_eval, theta0=parts["theta"],
+                         omega0=parts["omega"], **kw)
+
+# ============================================================================ comparison
+
+def rms_max(a: NDArray, b: NDArray) -> tuple[float, float, float]:
+    """(RMS of a − b, max |a − b|, range of b = max − min) over the window."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    d = a - b
+    return float(np.sqrt(np.mean(d**2))), float(np.max(np.abs(d))), float(np.ptp(b))
+
+@dataclass
+class Comparison:
+    """Differences of flexarm runs (one per mode count) from one Exudyn run.
+
+    ``rows`` are dicts: modes, signal (``w_tip_j`` or ``theta_i``), rms, max, range, rms_rel, max_rel
+    (relative to the Exudyn signal's range over the window), and flexarm's wall time.
+    """
+
+    scenario: str
+    peer: PeerResult
+    flexarm: dict[int, Any]
+    rows: list[dict[str, Any]] = field(default_factory=list)
+
+    def worst(self, modes: int, kind: str) -> dict[str, float]:
+        """Largest rms_rel / max_rel over the signals of one kind ('w_tip' or 'theta')."""
+        rs = [r for r in self.rows if r["modes"] == modes and r["signal"].startswith(kind)]
+        return {"rms_rel": max(r["rms_rel"] for r in rs), "max_rel": max(r["max_rel"] for r in rs)}
+
+    def to_markdown(self) -> str:
+        s = self.peer.settings
+        out = [f"### {self.scenario}: flexarm vs Exudyn ({s['n_elements']} elements, h = {s['step']:g} s, "
+               f"ρ∞ = {s['spectral_radius']:g}; Exudyn {self.peer.wall_time:.2f} s)", "",
+               "| modes | signal | RMS diff | max diff | range (Exudyn) | RMS / range | max / range | flexarm wall (s) |",
+               "|---:|:---|---:|---:|---:|---:|---:|---:|"]
+        for r in self.rows:
+            out.append(f"| {r['modes']} | {r['signal']} | {r['rms']:.3e} | {r['max']:.3e} | {r['range']:.4g} | "
+                       f"{100 * r['rms_rel']:.3f} % | {100 * r['max_rel']:.3f} % | {r['wall']:.2f} |")
+        return "\n".join(out) + "\n"
+
+    def to_csv_columns(self) -> dict[str, NDArray]:
+        """Time series for the CSV: t, Exudyn θ/w, and flexarm θ/w per mode count."""
+        p = self.peer
+        cols: dict[str, NDArray] = {"t": p.t}
+        for i in range(p.theta.shape[0]):
+            cols[f"theta_{i + 1}_exudyn"] = p.theta[i]
+        for j in p.flexible_links:
+            cols[f"w_tip_{j}_exudyn"] = p.tip(j)
+        for m, res in self.flexarm.items():
+            for i in range(p.theta.shape[0]):
+                cols[f"theta_{i + 1}_flexarm_{m}"] = res.theta[i]
+            for j in p.flexible_links:
+                cols[f"w_tip_{j}_flexarm_{m}"] = res.tip_deflection(j)
+        return cols
+
+def compare(arm: Arm, peer: PeerResult, run_flexarm: Callable[[Arm], Any], modes: Sequence[int],
+            name: str = "scenario") -> Comparison:
+    """Run flexarm with each mode count (``run_flexarm(arm.with_modes(m))`` sampled at ``peer.t``)
+    and tabulate the differences from ``peer``."""
+    cmp = Comparison(scenario=name, peer=peer, flexarm={})
+    for m in modes:
+        res = run_flexarm(arm.with_modes(m))
+        if not res.success or res.t.size != peer.t.size:
+            raise RuntimeError(f"flexarm with {m} modes failed: {res.message}")
+        cmp.flexarm[m] = res
+        for j in peer.flexible_links:
+            rms, mx, rg = rms_max(res.tip_deflection(j), peer.tip(j))
+            cmp.rows.append(dict(modes=m, signal=f"w_tip_{j}", rms=rms, max=mx, range=rg, rms_rel=rms / rg,
+                                 max_rel=mx / rg, wall=res.wall_time))
+        for i in range(peer.theta.shape[0]):
+            rms, mx, rg = rms_max(res.theta[i], peer.theta[i])
+            cmp.rows.append(dict(modes=m, signal=f"theta_{i + 1}", rms=rms, max=mx, range=rg, rms_rel=rms / rg,
+                                 max_rel=mx / rg, wall=res.wall_time))
+    return cmp
+
+def flexarm_runner(scenario, t_end: float, t_eval: NDArray, method: str | None = None,
+                   rtol: float | None = None, atol: float | None = None):
+    """A function arm -> flexarm result for ``scenario``'s input and initial state over [0, t_end]."""
+    from ..equations.model import Model
+    from ..simulation.simulate import simulate
+
+    s = scenario.simulation
+    law = scenario.torque_law()
+
+    def run(arm: Arm):
+        sc = _replace_arm(scenario, arm)
+        model = Model(arm)
+        y0 = sc.initial_state(model)
+        return simulate(model, (0.0, t_end), law, y0=y0, method=method or s.method, rtol=rtol or s.rtol,
+                        atol=atol or s.atol, t_eval=t_eval, max_step=s.max_step)
+
+    return run
+
+def _replace_arm(scenario, arm: Arm):
+    import dataclasses
+
+    return dataclasses.replace(scenario, arm=arm)
+
+def compare_scenario(scenario, *, modes: Sequence[int] = (1, 2, 3, 5), t_end: float | None = None,
+                     dt_output: float = 0.01, flexarm_method: str | None = None, peer: PeerResult | None = None,
+                     **peer_kw: Any) -> Comparison:
+    """Exudyn run of ``scenario`` (or the given ``peer``) against flexarm with each mode count."""
+    t_end = scenario.simulation.t_end if t_end is None else float(t_end)
+    t_eval = np.round(np.arange(0.0, t_end + 0.5 * dt_output, dt_output), 12).clip(max=t_end)
+    if peer is None:
+        peer = peer_from_scenario(scenario, t_end=t_end, t_eval=t_eval, **peer_kw)
+    run = flexarm_runner(scenario, t_end, peer.t, method=flexarm_method)
+    return compare(scenario.arm, peer, run, modes, name=scenario.name)
+
+def convergence_study(scenario, *, elements: Sequence[int] = (4, 8, 16), steps: Sequence[float] = (1e-3, 5e-4, 2.5e-4),
+                      t_end: float | None = None, dt_output: float = 0.01, log: Callable[[str], None] | None = None,
+                      **peer_kw: Any) -> list[dict[str, Any]]:
+    """Refine elements and step together (level k uses elements[k], steps[k]) and report the
+    change from the previous level: RMS and max of Δw_tip and Δθ, relative to the signal's range.
+
+    Returns one dict per level: elements, step, wall, and per signal ``d_rms_rel``/``d_max_rel``
+    (None on the first level); the last level's :class:`PeerResult` is under ``"result"``.
+    """
+    if len(elements) != len(steps):
+        raise ValueError("elements and steps must have the same length (one refinement level each)")
+    t_end = scenario.simulation.t_end if t_end is None else float(t_end)
+    t_eval = np.round(np.arange(0.0, t_end + 0.5 * dt_output, dt_output), 12).clip(max=t_end)
+    levels: list[dict[str, Any]] = []
+    prev: PeerResult | None = None
+    for ne, h in zip(elements, steps):
+        res = peer_from_scenario(scenario, t_end=t_end, t_eval=t_eval, n_elements=int(ne), step=float(h), **peer_kw)
+        row: dict[str, Any] = {"elements": int(ne), "step": float(h), "wall": res.wall_time, "result": res,
+                               "changes": {}}
+        if prev is not None:
+            for j in res.flexible_links:
+                rms, mx, rg = rms_max(prev.tip(j), res.tip(j))
+                row["changes"][f"w_tip_{j}"] = (rms / rg, mx / rg)
+            for i in range(res.theta.shape[0]):
+                rms, mx, rg = rms_max(prev.theta[i], res.theta[i])
+                row["changes"][f"theta_{i + 1}"] = (rms / rg, mx / rg)
+        levels.append(row)
+        if log:
+            log(f"{scenario.name}: {ne} elements, h = {h:g} s: {res.wall_time:.2f} s")
+        prev = res
+    return levels
+
+def convergence_markdown(name: str, levels: list[dict[str, Any]]) -> str:
+    """The convergence levels as a Markdown table (change from the previous level / range)."""
+    signals = list(levels[-1]["changes"]) or []
+    out = [f"### {name}: Exudyn convergence (change from the previous level, relative to the range)", "",
+           "| elements | step (s) | Exudyn wall (s) | " + " | ".join(f"{s} RMS / max" for s in signals) + " |",
+           "|---:|---:|---:|" + "---:|" * len(signals)]
+    for lv in levels:
+        cells = [f"{100 * lv['changes'][s][0]:.3f} % / {100 * lv['changes'][s][1]:.3f} %" if s in lv["changes"]
+                 else "–" for s in signals]
+        out.append(f"| {lv['elements']} | {lv['step']:g} | {lv['wall']:.2f} | " + " | ".join(cells) + " |")
+    return "\n".join(out) + "\n"
+
