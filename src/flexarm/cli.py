@@ -1,4 +1,4 @@
-"""Command line interface: ``flexarm modes`` and ``flexarm simulate``.
+"""Command line interface: ``flexarm modes``, ``simulate``, ``reduce`` and ``validate``.
 
 Errors in the user's input (arm or scenario files, options) are reported as ONE line
 ``error: <message>`` on stderr with exit status 2, never a traceback. A simulation that fails
@@ -453,6 +453,102 @@ def reduce(
         console.print(study.to_markdown())
         for p in write_study(study, out):
             console.print(f"wrote {p}")
+
+
+# =========================================================================== validate
+
+
+def _float_list(text: str, name: str) -> list[float]:
+    try:
+        vals = [float(p) for p in str(text).split(",") if p.strip()]
+    except ValueError:
+        raise ValueError(f"--{name} {text!r} is not allowed; expected comma-separated numbers > 0") from None
+    if not vals or any(not (np.isfinite(v) and v > 0) for v in vals):
+        raise ValueError(f"--{name} {text!r} is not allowed; expected comma-separated numbers > 0")
+    return vals
+
+
+@app.command()
+def validate(
+    scenario_file: Annotated[Path, typer.Argument(metavar="SCENARIO.toml", help="Scenario TOML file (forward dynamics).")],
+    t_end: Annotated[float | None, typer.Option("--t-end", help="Shorten the scenario's time span (s).")] = None,
+    elements: Annotated[int, typer.Option("--elements", help="ANCF cable elements per flexible link.")] = 16,
+    step: Annotated[float, typer.Option("--step", help="Generalized-alpha time step (s).")] = 2.5e-4,
+    modes: Annotated[str, typer.Option("--modes", help="flexarm mode counts to compare, comma-separated.")] = "1,2,3,5",
+    axial_stiffness: Annotated[
+        str | None,
+        typer.Option("--axial-stiffness", help="EA (N) per flexible link, comma-separated; default: the example's "
+                     "bar, else EA/EI = 1e5 1/m^2."),
+    ] = None,
+    convergence: Annotated[
+        bool, typer.Option("--convergence", help="Also run Exudyn at 1/4 and 1/2 of the elements with 4x and 2x the step.")
+    ] = False,
+    dt_output: Annotated[float, typer.Option("--dt", help="Output spacing of the comparison (s).")] = 0.01,
+    out: Annotated[Path, typer.Option("--out", help="Directory for the table (Markdown), CSV and overlay plot.")] = Path(
+        "out/validate"
+    ),
+) -> None:
+    """Compare flexarm (several mode counts) with an independent Exudyn ANCF finite-element model."""
+    from .validation.exudyn_peer import (
+        compare_scenario,
+        convergence_markdown,
+        convergence_study,
+        plot_comparison,
+        write_comparison_csv,
+    )
+
+    console = _console()
+    with _user_errors():
+        try:
+            import exudyn  # noqa: F401
+        except ImportError:
+            raise ValueError("flexarm validate needs the 'exudyn' package (pip install 'exudyn>=1.9,<2')") from None
+        sc = Scenario.from_toml(scenario_file)
+        if sc.is_inverse:
+            raise ValueError(f"{scenario_file}: validate needs forward dynamics ([input] torques)")
+        if not sc.arm.flexible_indices:
+            raise ValueError(f"{scenario_file}: the arm has no flexible link")
+        if t_end is not None and not (np.isfinite(t_end) and t_end > sc.simulation.t_start):
+            raise ValueError(f"--t-end {t_end} is not allowed; expected > t_start = {sc.simulation.t_start}")
+        if elements < 1:
+            raise ValueError(f"--elements {elements} is not allowed; expected an integer >= 1")
+        if not (np.isfinite(step) and step > 0):
+            raise ValueError(f"--step {step} is not allowed; expected a number of seconds > 0")
+        if not (np.isfinite(dt_output) and dt_output >= step):
+            raise ValueError(f"--dt {dt_output} is not allowed; expected a number of seconds >= --step")
+        ms = _int_list(modes, "modes")
+        ea = None
+        if axial_stiffness is not None:
+            ea = _float_list(axial_stiffness, "axial-stiffness")
+            if len(ea) != len(sc.arm.flexible_indices):
+                raise ValueError(f"--axial-stiffness {axial_stiffness!r} is not allowed; expected "
+                                 f"{len(sc.arm.flexible_indices)} values, one per flexible link")
+        span = sc.simulation.t_end if t_end is None else t_end
+        md = []
+        peer = None
+        if convergence:
+            levels = [(max(1, elements // 4), 4 * step), (max(1, elements // 2), 2 * step), (elements, step)]
+            lv = convergence_study(sc, elements=[e for e, _ in levels], steps=[h for _, h in levels], t_end=span,
+                                   dt_output=dt_output, axial_stiffness=ea,
+                                   log=lambda m: console.print(f"[dim]{m}[/dim]"))
+            md.append(convergence_markdown(sc.name, lv))
+            peer = lv[-1]["result"]
+        cmp = compare_scenario(sc, modes=ms, t_end=span, dt_output=dt_output, peer=peer, n_elements=elements,
+                               step=step, axial_stiffness=ea)
+        if not cmp.peer.success:
+            raise ValueError(f"{scenario_file}: the Exudyn run did not reach t_end = {span:g} s")
+        md.append(cmp.to_markdown())
+        text = "\n".join(md)
+        stem = Path(out) / f"validate_{sc.name}"
+        written = []
+        with atomic_path(f"{stem}.md") as tmp:
+            tmp.write_text(text)
+        written.append(Path(f"{stem}.md"))
+        written.append(write_comparison_csv(cmp, f"{stem}.csv"))
+        written.append(plot_comparison(cmp, f"{stem}.png"))
+    typer.echo(text)  # Markdown tables, unwrapped
+    for path in written:
+        console.print(f"wrote {path}")
 
 
 def main() -> None:

@@ -40,6 +40,10 @@ from ..description import Arm, FlexibleLink, RigidLink
 
 __all__ = [
     "DEFAULT_EA_OVER_EI",
+    "EXAMPLE_AXIAL_STIFFNESS",
+    "axial_stiffness_for",
+    "convergence_markdown",
+    "flexarm_runner",
     "PeerResult",
     "Comparison",
     "peer_simulate",
@@ -48,20 +52,48 @@ __all__ = [
     "compare_scenario",
     "convergence_study",
     "rms_max",
+    "plot_comparison",
+    "write_comparison_csv",
 ]
 
 #: EA/EI (1/m²) used when no axial stiffness is given: 12/h² of a rectangular bar of depth
 #: h ≈ 11 mm; the arms of the examples have 12/h² from 5.3e4 to 3.3e5 (``docs/validation.md``).
 DEFAULT_EA_OVER_EI = 1.0e5
 
+#: EA (N) of the example arms whose scenario files give the bar's cross-section (scenario name ->
+#: {flexible link (1-based): EA}); used by :func:`axial_stiffness_for` before the EA/EI default.
+EXAMPLE_AXIAL_STIFFNESS: dict[str, dict[int, float]] = {
+    # seed 000: 300 x 20 x 15 mm bar bending about its 15 mm side: EA/EI = A/I = 12/h^2, h = 15 mm
+    "seed000_constant_torque": {2: 26.055 * 12.0 / 0.015**2},
+    "seed000_pulse": {2: 26.055 * 12.0 / 0.015**2},
+    "seed000_pulse_short": {2: 26.055 * 12.0 / 0.015**2},
+    "seed000_constant_torque_damped": {2: 26.055 * 12.0 / 0.015**2},
+    # seed 002: aluminium bars 40 x 10 mm and 25 x 6 mm, E = 70 GPa
+    "seed002_forward": {1: 70e9 * 0.04 * 0.01, 2: 70e9 * 0.025 * 0.006},
+    "seed002_two_flexible": {1: 70e9 * 0.04 * 0.01, 2: 70e9 * 0.025 * 0.006},
+    # spinning strip 40 x 3 mm, E = 70 GPa
+    "spinning_beam": {1: 70e9 * 0.04 * 0.003},
+}
+
+
+def axial_stiffness_for(scenario) -> dict[int, float] | None:
+    """EA per flexible link for a scenario: the documented bar of an example, else None (default ratio)."""
+    known = EXAMPLE_AXIAL_STIFFNESS.get(getattr(scenario, "name", ""))
+    flex = [i + 1 for i in scenario.arm.flexible_indices]
+    if known is None or sorted(known) != flex:
+        return None
+    return dict(known)
+
+
 #: Spectral radius ρ∞ of generalized-α: close to 1 for little numerical damping (0.9 is the
 #: Exudyn default); docs/validation.md measures the effect of 0.8 … 1.
 DEFAULT_SPECTRAL_RADIUS = 0.95
 
-#: Newton tolerances of each generalized-α step: 1e-8 (Exudyn's default) sits on the round-off floor
-#: of the stiff axial (EA) terms; the residual left is ~1e-8 N, far below any measured difference.
+#: Newton tolerances of each generalized-α step. Exudyn's defaults (1e-8 relative, 1e-10 absolute)
+#: sit on the round-off floor of the stiff axial (EA) terms and fail at 16–32 elements; a residual of
+#: 1e-6 (N, N m) moves the tip by ~1e-11 m here (checked: the same tip deflection to 1e-12 m).
 NEWTON_RTOL = 1e-7
-NEWTON_ATOL = 1e-8
+NEWTON_ATOL = 1e-6
 
 def _exudyn():
     try:
@@ -445,6 +477,8 @@ def peer_from_scenario(scenario, *, t_end: float | None = None, t_eval: ArrayLik
     if s.t_start != 0.0:
         raise ValueError(f"simulation.t_start = {s.t_start!r} is not supported by the Exudyn peer; expected 0")
     t_end = s.t_end if t_end is None else float(t_end)
+    if kw.get("axial_stiffness") is None:
+        kw["axial_stiffness"] = axial_stiffness_for(scenario)
     return peer_simulate(scenario.arm, scenario.torque_law(), t_end, t_eval=t_eval, theta0=parts["theta"],
                          omega0=parts["omega"], **kw)
 
@@ -598,3 +632,51 @@ def convergence_markdown(name: str, levels: list[dict[str, Any]]) -> str:
         out.append(f"| {lv['elements']} | {lv['step']:g} | {lv['wall']:.2f} | " + " | ".join(cells) + " |")
     return "\n".join(out) + "\n"
 
+
+
+# ============================================================================ files
+
+
+def plot_comparison(cmp: Comparison, path) -> Any:
+    """Overlay of tip deflections and joint angles, flexarm (each mode count) vs Exudyn; PNG, atomic."""
+    from ..plots import new_figure, save_figure
+
+    p = cmp.peer
+    signals = [("w", j) for j in p.flexible_links] + [("theta", i + 1) for i in range(p.theta.shape[0])]
+    fig = new_figure(8.0, 2.4 * len(signals))
+    axes = fig.subplots(len(signals), 1, sharex=True, squeeze=False)[:, 0]
+    for ax, (kind, k) in zip(axes, signals):
+        if kind == "w":
+            ax.plot(p.t, 1e3 * p.tip(k), "k-", lw=2.2, label="Exudyn")
+            for m, res in cmp.flexarm.items():
+                ax.plot(res.t, 1e3 * res.tip_deflection(k), "--", lw=1.0, label=f"flexarm, {m} modes")
+            ax.set_ylabel(f"w_tip link {k} (mm)")
+        else:
+            ax.plot(p.t, p.theta[k - 1], "k-", lw=2.2, label="Exudyn")
+            for m, res in cmp.flexarm.items():
+                ax.plot(res.t, res.theta[k - 1], "--", lw=1.0, label=f"flexarm, {m} modes")
+            ax.set_ylabel(f"θ{k} (rad)")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=8, ncol=3)
+    axes[0].set_title(f"{cmp.scenario}: flexarm vs Exudyn ({p.settings['n_elements']} ANCF elements, "
+                      f"h = {p.settings['step']:g} s)", fontsize=10)
+    axes[-1].set_xlabel("t (s)")
+    return save_figure(fig, path)
+
+
+def write_comparison_csv(cmp: Comparison, path) -> Any:
+    """The overlay's time series as CSV (columns of :meth:`Comparison.to_csv_columns`), atomic."""
+    import csv
+    from pathlib import Path
+
+    from ..io import atomic_path
+
+    cols = cmp.to_csv_columns()
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        with open(tmp, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(list(cols))
+            for row in zip(*cols.values()):
+                w.writerow([f"{v:.10g}" for v in row])
+    return path
