@@ -93,6 +93,9 @@ DEFAULT_SPECTRAL_RADIUS = 0.95
 #: sit on the round-off floor of the stiff axial (EA) terms and fail at 16–32 elements; a residual of
 #: 1e-6 (N, N m) moves the tip by ~1e-11 m here (checked: the same tip deflection to 1e-12 m).
 NEWTON_RTOL = 1e-7
+#: Sparse linear solver (Eigen) for the Newton steps: same result as the dense one, faster from
+#: ~16 elements on.
+SPARSE = True
 NEWTON_ATOL = 1e-6
 
 def _exudyn():
@@ -208,7 +211,7 @@ def _per_link(value: Any, arm: Arm, name: str, default: Callable[[FlexibleLink],
 
 # ============================================================================ the model
 
-def _set_solver(exu, settings, t_end: float, step: float, rho: float, verbose: int) -> None:
+def _set_solver(exu, settings, t_end: float, step: float, rho: float, verbose: int, atol: float) -> None:
     ti = settings.timeIntegration
     ti.endTime = t_end
     ti.numberOfSteps = int(round(t_end / step))
@@ -216,11 +219,16 @@ def _set_solver(exu, settings, t_end: float, step: float, rho: float, verbose: i
     ti.generalizedAlpha.spectralRadius = rho
     ti.generalizedAlpha.computeInitialAccelerations = True
     ti.newton.relativeTolerance = NEWTON_RTOL
-    ti.newton.absoluteTolerance = NEWTON_ATOL
+    ti.newton.absoluteTolerance = atol
     ti.newton.useModifiedNewton = False
     ti.adaptiveStep = False  # a fixed step: a Newton failure is reported, not hidden by step cuts
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
+        if SPARSE:
+            if hasattr(settings, "linearSolver"):
+                settings.linearSolver.solverType = exu.LinearSolverType.EigenSparse
+            else:  # pragma: no cover - Exudyn < 1.12
+                settings.linearSolverType = exu.LinearSolverType.EigenSparse
         if hasattr(settings, "solution"):
             settings.solution.file.write = False
             settings.solution.sensors.writePeriod = step
@@ -275,150 +283,159 @@ def peer_simulate(
         raise ValueError(f"initial.theta / initial.omega: expected {n} numbers")
     EA = _per_link(axial_stiffness, arm, "axial_stiffness", lambda lk: ea_over_ei * lk.EI)
 
-    SC = exu.SystemContainer()
-    mbs = SC.AddSystem()
-    ground = mbs.AddObject(it.ObjectGround())
-    ground_node = mbs.AddNode(it.NodePointGround())
-    prev_marker = mbs.AddMarker(it.MarkerBodyRigid(bodyNumber=ground, localPosition=[0.0, 0.0, 0.0]))
-    prev_angle = mbs.AddMarker(it.MarkerNodeCoordinate(nodeNumber=ground_node, coordinate=0))
-    prev_body_is_ground = True
-    grav = arm.gravity
+    # Newton's residual floor grows with EA and the number of elements: when a step does not
+    # converge at NEWTON_ATOL, the run is repeated with a 100x looser absolute tolerance (recorded).
+    for atol in (NEWTON_ATOL, 100 * NEWTON_ATOL, 1e4 * NEWTON_ATOL):
+        SC = exu.SystemContainer()
+        mbs = SC.AddSystem()
+        ground = mbs.AddObject(it.ObjectGround())
+        ground_node = mbs.AddNode(it.NodePointGround())
+        prev_marker = mbs.AddMarker(it.MarkerBodyRigid(bodyNumber=ground, localPosition=[0.0, 0.0, 0.0]))
+        prev_angle = mbs.AddMarker(it.MarkerNodeCoordinate(nodeNumber=ground_node, coordinate=0))
+        prev_body_is_ground = True
+        grav = arm.gravity
 
-    o = np.zeros(2)
-    alpha = 0.0
-    omega_abs = 0.0
-    joints: list[tuple[NDArray, float]] = []  # (joint position, θ̇ of that joint)
-    sensors: list[dict[str, Any]] = []  # per link: what to read back
-    torque_pairs: list[tuple[int, int | None]] = []  # (marker of link i, marker of link i-1)
+        o = np.zeros(2)
+        alpha = 0.0
+        omega_abs = 0.0
+        joints: list[tuple[NDArray, float]] = []  # (joint position, θ̇ of that joint)
+        sensors: list[dict[str, Any]] = []  # per link: what to read back
+        torque_pairs: list[tuple[int, int | None]] = []  # (marker of link i, marker of link i-1)
 
-    def velocity(p: NDArray) -> NDArray:
-        v = np.zeros(2)
-        for oj, wj in joints:
-            d = p - oj
-            v += wj * np.array([-d[1], d[0]])
-        return v
+        def velocity(p: NDArray) -> NDArray:
+            v = np.zeros(2)
+            for oj, wj in joints:
+                d = p - oj
+                v += wj * np.array([-d[1], d[0]])
+            return v
 
-    def rigid_node(p: NDArray, angle: float) -> int:
-        v = velocity(p)
-        return mbs.AddNode(it.NodeRigidBody2D(referenceCoordinates=[p[0], p[1], angle],
-                                              initialVelocities=[v[0], v[1], omega_abs]))
+        def rigid_node(p: NDArray, angle: float) -> int:
+            v = velocity(p)
+            return mbs.AddNode(it.NodeRigidBody2D(referenceCoordinates=[p[0], p[1], angle],
+                                                  initialVelocities=[v[0], v[1], omega_abs]))
 
-    def add_gravity(body: int, mass: float) -> None:
-        if grav != 0.0 and mass > 0.0:
-            mm = mbs.AddMarker(it.MarkerBodyMass(bodyNumber=body))
-            mbs.AddLoad(it.LoadMassProportional(markerNumber=mm, loadVector=[0.0, -grav, 0.0]))
+        def add_gravity(body: int, mass: float) -> None:
+            if grav != 0.0 and mass > 0.0:
+                mm = mbs.AddMarker(it.MarkerBodyMass(bodyNumber=body))
+                mbs.AddLoad(it.LoadMassProportional(markerNumber=mm, loadVector=[0.0, -grav, 0.0]))
 
-    def add_sensor(node: int) -> int:
-        return mbs.AddSensor(it.SensorNode(nodeNumber=node, outputVariableType=exu.OutputVariableType.Coordinates,
-                                           storeInternal=True, writeToFile=False))
+        def add_sensor(node: int) -> int:
+            return mbs.AddSensor(it.SensorNode(nodeNumber=node, outputVariableType=exu.OutputVariableType.Coordinates,
+                                               storeInternal=True, writeToFile=False))
 
-    for i, link in enumerate(arm.links):
-        alpha += th0[i]
-        omega_abs += om0[i]
-        joints.append((o.copy(), om0[i]))
-        ca, sa = math.cos(alpha), math.sin(alpha)
-        axis = np.array([ca, sa])
-        L = link.length
-        rec: dict[str, Any] = {"kind": link.kind, "alpha0": alpha, "o0": o.copy(), "L": L}
-        if isinstance(link, RigidLink):
-            m_tot = link.mass + link.tip_mass
-            first = link.mass * link.com + link.tip_mass * L
-            inertia = link.inertia + link.hub_inertia + link.tip_mass * L**2 + link.tip_inertia
-            node = rigid_node(o, alpha)
-            body = mbs.AddObject(it.ObjectRigidBody2D(mass=m_tot, inertia=inertia,
-                                                      centerOfMass=[first / m_tot if m_tot > 0 else 0.0, 0.0],
-                                                      nodeNumber=node))
-            add_gravity(body, m_tot)
-            base_marker = mbs.AddMarker(it.MarkerBodyRigid(bodyNumber=body, localPosition=[0.0, 0.0, 0.0]))
-            distal_marker = mbs.AddMarker(it.MarkerBodyRigid(bodyNumber=body, localPosition=[L, 0.0, 0.0]))
-            base_node = distal_node = node
-            rec.update(base_sensor=add_sensor(node), base_ref=np.array([o[0], o[1], alpha]))
-            o = o + L * axis
-        else:
-            node = rigid_node(o, alpha)
-            hub = mbs.AddObject(it.ObjectRigidBody2D(mass=0.0, inertia=link.hub_inertia, nodeNumber=node))
-            base_marker = mbs.AddMarker(it.MarkerBodyRigid(bodyNumber=hub, localPosition=[0.0, 0.0, 0.0]))
-            base_node = node
-            ne = n_elements
-            le = L / ne
-            cable_nodes = []
-            for k in range(ne + 1):
-                p = o + k * le * axis
-                v = velocity(p)
-                ds = omega_abs * np.array([-sa, ca])
-                cable_nodes.append(mbs.AddNode(it.NodePoint2DSlope1(
-                    referenceCoordinates=[p[0], p[1], ca, sa], initialVelocities=[v[0], v[1], ds[0], ds[1]])))
-            elems = []
-            for k in range(ne):
-                elems.append(mbs.AddObject(it.ObjectANCFCable2D(
-                    nodeNumbers=[cable_nodes[k], cable_nodes[k + 1]], length=le,
-                    massPerLength=link.mass_per_length, bendingStiffness=link.EI,
-                    axialStiffness=EA[i + 1], bendingDamping=link.kelvin_voigt * link.EI)))
-                add_gravity(elems[-1], link.mass_per_length * le)
-            root = mbs.AddMarker(it.MarkerBodyRigid(bodyNumber=elems[0], localPosition=[0.0, 0.0, 0.0]))
-            mbs.AddObject(it.ObjectJointGeneric(markerNumbers=[base_marker, root], constrainedAxes=[1, 1, 0, 0, 0, 1]))
-            tip_marker = mbs.AddMarker(it.MarkerBodyRigid(bodyNumber=elems[-1], localPosition=[le, 0.0, 0.0]))
-            rec.update(base_sensor=add_sensor(node), base_ref=np.array([o[0], o[1], alpha]),
-                       tip_sensor=add_sensor(cable_nodes[-1]),
-                       tip_ref=np.array([*(o + L * axis), ca, sa]))
-            o = o + L * axis
-            has_next = i + 1 < n
-            if link.tip_mass > 0 or link.tip_inertia > 0 or has_next:
-                tnode = rigid_node(o, alpha)
-                tbody = mbs.AddObject(it.ObjectRigidBody2D(mass=link.tip_mass, inertia=link.tip_inertia,
-                                                           nodeNumber=tnode))
-                add_gravity(tbody, link.tip_mass)
-                distal_marker = mbs.AddMarker(it.MarkerBodyRigid(bodyNumber=tbody, localPosition=[0.0, 0.0, 0.0]))
-                mbs.AddObject(it.ObjectJointGeneric(markerNumbers=[tip_marker, distal_marker],
-                                                    constrainedAxes=[1, 1, 0, 0, 0, 1]))
-                distal_node = tnode
-                rec.update(distal_sensor=add_sensor(tnode), distal_ref=np.array([o[0], o[1], alpha]))
+        for i, link in enumerate(arm.links):
+            alpha += th0[i]
+            omega_abs += om0[i]
+            joints.append((o.copy(), om0[i]))
+            ca, sa = math.cos(alpha), math.sin(alpha)
+            axis = np.array([ca, sa])
+            L = link.length
+            rec: dict[str, Any] = {"kind": link.kind, "alpha0": alpha, "o0": o.copy(), "L": L}
+            if isinstance(link, RigidLink):
+                m_tot = link.mass + link.tip_mass
+                first = link.mass * link.com + link.tip_mass * L
+                inertia = link.inertia + link.hub_inertia + link.tip_mass * L**2 + link.tip_inertia
+                node = rigid_node(o, alpha)
+                body = mbs.AddObject(it.ObjectRigidBody2D(mass=m_tot, inertia=inertia,
+                                                          centerOfMass=[first / m_tot if m_tot > 0 else 0.0, 0.0],
+                                                          nodeNumber=node))
+                add_gravity(body, m_tot)
+                base_marker = mbs.AddMarker(it.MarkerBodyRigid(bodyNumber=body, localPosition=[0.0, 0.0, 0.0]))
+                distal_marker = mbs.AddMarker(it.MarkerBodyRigid(bodyNumber=body, localPosition=[L, 0.0, 0.0]))
+                base_node = distal_node = node
+                rec.update(base_sensor=add_sensor(node), base_ref=np.array([o[0], o[1], alpha]))
+                o = o + L * axis
             else:
-                distal_marker = tip_marker
-                distal_node = None
-        # joint i: revolute, torque pair, viscous friction
-        mbs.AddObject(it.ObjectJointRevolute2D(markerNumbers=[prev_marker, base_marker]))
-        torque_pairs.append((base_marker, None if prev_body_is_ground else prev_marker))
-        if link.joint_damping > 0:
-            m_here = mbs.AddMarker(it.MarkerNodeCoordinate(nodeNumber=base_node, coordinate=2))
-            mbs.AddObject(it.ObjectConnectorCoordinateSpringDamper(markerNumbers=[prev_angle, m_here],
-                                                                   stiffness=0.0, damping=link.joint_damping))
-        sensors.append(rec)
-        prev_marker = distal_marker
-        prev_body_is_ground = False
-        if distal_node is not None:
-            prev_angle = mbs.AddMarker(it.MarkerNodeCoordinate(nodeNumber=distal_node, coordinate=2))
+                node = rigid_node(o, alpha)
+                hub = mbs.AddObject(it.ObjectRigidBody2D(mass=0.0, inertia=link.hub_inertia, nodeNumber=node))
+                base_marker = mbs.AddMarker(it.MarkerBodyRigid(bodyNumber=hub, localPosition=[0.0, 0.0, 0.0]))
+                base_node = node
+                ne = n_elements
+                le = L / ne
+                cable_nodes = []
+                for k in range(ne + 1):
+                    p = o + k * le * axis
+                    v = velocity(p)
+                    ds = omega_abs * np.array([-sa, ca])
+                    cable_nodes.append(mbs.AddNode(it.NodePoint2DSlope1(
+                        referenceCoordinates=[p[0], p[1], ca, sa], initialVelocities=[v[0], v[1], ds[0], ds[1]])))
+                elems = []
+                for k in range(ne):
+                    elems.append(mbs.AddObject(it.ObjectANCFCable2D(
+                        nodeNumbers=[cable_nodes[k], cable_nodes[k + 1]], length=le,
+                        massPerLength=link.mass_per_length, bendingStiffness=link.EI,
+                        axialStiffness=EA[i + 1], bendingDamping=link.kelvin_voigt * link.EI)))
+                    add_gravity(elems[-1], link.mass_per_length * le)
+                root = mbs.AddMarker(it.MarkerBodyRigid(bodyNumber=elems[0], localPosition=[0.0, 0.0, 0.0]))
+                mbs.AddObject(it.ObjectJointGeneric(markerNumbers=[base_marker, root], constrainedAxes=[1, 1, 0, 0, 0, 1]))
+                tip_marker = mbs.AddMarker(it.MarkerBodyRigid(bodyNumber=elems[-1], localPosition=[le, 0.0, 0.0]))
+                rec.update(base_sensor=add_sensor(node), base_ref=np.array([o[0], o[1], alpha]),
+                           tip_sensor=add_sensor(cable_nodes[-1]),
+                           tip_ref=np.array([*(o + L * axis), ca, sa]))
+                o = o + L * axis
+                has_next = i + 1 < n
+                if link.tip_mass > 0 or link.tip_inertia > 0 or has_next:
+                    tnode = rigid_node(o, alpha)
+                    tbody = mbs.AddObject(it.ObjectRigidBody2D(mass=link.tip_mass, inertia=link.tip_inertia,
+                                                               nodeNumber=tnode))
+                    add_gravity(tbody, link.tip_mass)
+                    distal_marker = mbs.AddMarker(it.MarkerBodyRigid(bodyNumber=tbody, localPosition=[0.0, 0.0, 0.0]))
+                    mbs.AddObject(it.ObjectJointGeneric(markerNumbers=[tip_marker, distal_marker],
+                                                        constrainedAxes=[1, 1, 0, 0, 0, 1]))
+                    distal_node = tnode
+                    rec.update(distal_sensor=add_sensor(tnode), distal_ref=np.array([o[0], o[1], alpha]))
+                else:
+                    distal_marker = tip_marker
+                    distal_node = None
+            # joint i: revolute, torque pair, viscous friction
+            mbs.AddObject(it.ObjectJointRevolute2D(markerNumbers=[prev_marker, base_marker]))
+            torque_pairs.append((base_marker, None if prev_body_is_ground else prev_marker))
+            if link.joint_damping > 0:
+                m_here = mbs.AddMarker(it.MarkerNodeCoordinate(nodeNumber=base_node, coordinate=2))
+                mbs.AddObject(it.ObjectConnectorCoordinateSpringDamper(markerNumbers=[prev_angle, m_here],
+                                                                       stiffness=0.0, damping=link.joint_damping))
+            sensors.append(rec)
+            prev_marker = distal_marker
+            prev_body_is_ground = False
+            if distal_node is not None:
+                prev_angle = mbs.AddMarker(it.MarkerNodeCoordinate(nodeNumber=distal_node, coordinate=2))
 
-    # torques: +τi on link i, −τi on link i−1
-    cache: dict[str, Any] = {"t": None, "tau": None}
+        # torques: +τi on link i, −τi on link i−1
+        cache: dict[str, Any] = {"t": None, "tau": None}
 
-    def tau_at(t: float) -> NDArray:
-        if cache["t"] != t:
-            cache["t"], cache["tau"] = t, np.asarray(tau_of_t(t), dtype=float)
-        return cache["tau"]
+        def tau_at(t: float) -> NDArray:
+            if cache["t"] != t:
+                cache["t"], cache["tau"] = t, np.asarray(tau_of_t(t), dtype=float)
+            return cache["tau"]
 
-    for i, (mk, mk_prev) in enumerate(torque_pairs):
-        for marker, sign in ((mk, 1.0), (mk_prev, -1.0)):
-            if marker is None:
-                continue
-            if tau_of_t is None:
-                if const[i] != 0.0:
-                    mbs.AddLoad(it.LoadTorqueVector(markerNumber=marker, loadVector=[0.0, 0.0, sign * const[i]]))
-            else:
-                def uf(mbs_, t, load, i=i, sign=sign):
-                    return [0.0, 0.0, sign * float(tau_at(t)[i])]
-                mbs.AddLoad(it.LoadTorqueVector(markerNumber=marker, loadVector=[0.0, 0.0, 0.0],
-                                                loadVectorUserFunction=uf))
+        for i, (mk, mk_prev) in enumerate(torque_pairs):
+            for marker, sign in ((mk, 1.0), (mk_prev, -1.0)):
+                if marker is None:
+                    continue
+                if tau_of_t is None:
+                    if const[i] != 0.0:
+                        mbs.AddLoad(it.LoadTorqueVector(markerNumber=marker, loadVector=[0.0, 0.0, sign * const[i]]))
+                else:
+                    def uf(mbs_, t, load, i=i, sign=sign):
+                        return [0.0, 0.0, sign * float(tau_at(t)[i])]
+                    mbs.AddLoad(it.LoadTorqueVector(markerNumber=marker, loadVector=[0.0, 0.0, 0.0],
+                                                    loadVectorUserFunction=uf))
 
-    mbs.Assemble()
-    settings = exu.SimulationSettings()
-    _set_solver(exu, settings, t_end, step, spectral_radius, verbose)
-    t0 = time.perf_counter()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        success = bool(mbs.SolveDynamic(settings, solverType=exu.DynamicSolverType.GeneralizedAlpha)
-                       if hasattr(mbs, "SolveDynamic")
-                       else exu.SolveDynamic(mbs, settings, solverType=exu.DynamicSolverType.GeneralizedAlpha))
+        mbs.Assemble()
+        settings = exu.SimulationSettings()
+        _set_solver(exu, settings, t_end, step, spectral_radius, verbose, atol)
+        t0 = time.perf_counter()
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            try:
+                success = bool(exu.SolveDynamic(mbs, settings, solverType=exu.DynamicSolverType.GeneralizedAlpha))
+            except getattr(exu, "SolverError", RuntimeError):
+                success = False
+        if success:
+            break
+    if not success:
+        raise RuntimeError(f"Exudyn's Newton iteration did not converge ({n_elements} elements, h = {step:g} s, "
+                           f"absolute tolerance up to {atol:g})")
     wall = time.perf_counter() - t0
 
     t_out = np.arange(0.0, t_end + 1e-12, 0.01) if t_eval is None else np.asarray(t_eval, dtype=float)
@@ -456,8 +473,8 @@ def peer_simulate(
             sx, sy = tip[2], tip[3]
             prev_distal = phi + np.arctan2(c * sy - s * sx, c * sx + s * sy)
     used = dict(n_elements=n_elements, step=step, spectral_radius=spectral_radius,
-                axial_stiffness={j: EA[j] for j in EA}, integrator="generalized-alpha (index 3)",
-                newton_rtol=NEWTON_RTOL, newton_atol=NEWTON_ATOL, exudyn=getattr(exu, "__version__", "?"))
+                axial_stiffness={j: EA[j] for j in EA}, integrator="generalized-alpha (index 3)", linear_solver="EigenSparse" if SPARSE else "dense",
+                newton_rtol=NEWTON_RTOL, newton_atol=atol, exudyn=getattr(exu, "__version__", "?"))
     ok = success and t_last >= t_end - 0.5 * step
     return PeerResult(t=t_out, theta=theta, tip_deflection=np.array(tips).reshape(len(tips), t_out.size),
                       flexible_links=flex_links, wall_time=wall, settings=used, success=ok,

@@ -1,0 +1,92 @@
+"""Exudyn peer vs flexarm wall time, side by side in one run (seed 000 constant torque, 2 s).
+
+``peer_benchmark(repeats=3)`` times Exudyn at its converged level (16 ANCF elements, h = 2.5e-4 s,
+docs/validation.md) and flexarm with each candidate (mode count × method), measures each
+candidate's tip-deflection RMS difference from that Exudyn run (relative to the range), and marks
+the fastest candidate within 1 %. Medians of ``repeats`` runs; compilation (numba) and Exudyn's
+model assembly are outside the timing of the solvers' runs only where stated.
+
+    PYTHONPATH=src python benchmarks/peer.py [--repeats R]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "src"))
+
+from flexarm import Model, simulate  # noqa: E402
+from flexarm.scenario import Scenario  # noqa: E402
+from flexarm.simulation.compiled import simulate_compiled  # noqa: E402
+from flexarm.validation.exudyn_peer import peer_from_scenario  # noqa: E402
+
+SCENARIO = ROOT / "examples" / "seed000_constant_torque.toml"
+T_END = 2.0
+ELEMENTS, STEP = 16, 2.5e-4
+CANDIDATES = [(m, meth) for m in (1, 2, 3) for meth in ("RK45", "DOP853", "Radau", "RK45-compiled")]
+
+
+def _median(fn, repeats: int) -> tuple[float, object]:
+    times, out = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times), out
+
+
+def peer_benchmark(repeats: int = 3) -> list[dict]:
+    """Rows: one for Exudyn, one per flexarm candidate; ``best`` marks the fastest within 1 %."""
+    sc = Scenario.from_toml(SCENARIO)
+    t_eval = np.round(np.arange(0.0, T_END + 0.005, 0.01), 12)
+    wall_total, peer = _median(lambda: peer_from_scenario(sc, t_end=T_END, t_eval=t_eval, n_elements=ELEMENTS,
+                                                          step=STEP), repeats)
+    solver = statistics.median([peer.wall_time] + [
+        peer_from_scenario(sc, t_end=T_END, t_eval=t_eval, n_elements=ELEMENTS, step=STEP).wall_time
+        for _ in range(max(0, repeats - 1))])
+    w_ref = peer.tip(2)
+    rows = [{"code": "Exudyn", "model": f"{ELEMENTS} ANCF elements", "method": f"generalized-α, h = {STEP:g} s",
+             "wall_s": wall_total, "solver_s": solver, "tip_rms_rel": 0.0, "best": False}]
+    law = sc.torque_law()
+    for m, meth in CANDIDATES:
+        model = Model(sc.arm.with_modes(m))
+        y0 = sc.initial_state(model)
+        if meth == "RK45-compiled":
+            simulate_compiled(model, (0, 0.01), law, y0=y0)  # compile outside the timing
+
+            def run():
+                return simulate_compiled(model, (0, T_END), law, y0=y0, t_eval=t_eval, rtol=1e-6, atol=1e-9)
+        else:
+            def run():
+                return simulate(model, (0, T_END), law, y0=y0, method=meth, rtol=1e-6, atol=1e-9, t_eval=t_eval)
+        wall, res = _median(run, repeats)
+        err = float(np.sqrt(np.mean((res.tip_deflection(2) - w_ref) ** 2)) / np.ptp(w_ref)) if res.success else np.nan
+        rows.append({"code": "flexarm", "model": f"{m} modes", "method": f"{meth}, rtol 1e-6", "wall_s": wall,
+                     "solver_s": wall, "tip_rms_rel": err, "best": False})
+    ok = [r for r in rows[1:] if r["tip_rms_rel"] <= 0.01]
+    if ok:
+        min(ok, key=lambda r: r["wall_s"])["best"] = True
+    return rows
+
+
+def markdown(rows: list[dict]) -> str:
+    out = ["| code | model | method | wall (s) | solver (s) | tip RMS diff / range | |",
+           "|:---|:---|:---|---:|---:|---:|:---|"]
+    for r in rows:
+        out.append(f"| {r['code']} | {r['model']} | {r['method']} | {r['wall_s']:.3f} | {r['solver_s']:.3f} | "
+                   f"{100 * r['tip_rms_rel']:.3f} % | {'fastest within 1 %' if r['best'] else ''} |")
+    return "\n".join(out)
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    print(markdown(peer_benchmark(args.repeats)))
