@@ -483,7 +483,9 @@ def validate(
     convergence: Annotated[
         bool, typer.Option("--convergence", help="Also run Exudyn at 1/4 and 1/2 of the elements with 4x and 2x the step.")
     ] = False,
-    dt_output: Annotated[float, typer.Option("--dt", help="Output spacing of the comparison (s).")] = 0.01,
+    dt_output: Annotated[
+        float | None, typer.Option("--dt", help="Output spacing of the comparison (s); default the scenario's, else 0.01.")
+    ] = None,
     out: Annotated[Path, typer.Option("--out", help="Directory for the table (Markdown), CSV and overlay plot.")] = Path(
         "out/validate"
     ),
@@ -514,6 +516,8 @@ def validate(
             raise ValueError(f"--elements {elements} is not allowed; expected an integer >= 1")
         if not (np.isfinite(step) and step > 0):
             raise ValueError(f"--step {step} is not allowed; expected a number of seconds > 0")
+        if dt_output is None:
+            dt_output = sc.simulation.dt_output or 0.01
         if not (np.isfinite(dt_output) and dt_output >= step):
             raise ValueError(f"--dt {dt_output} is not allowed; expected a number of seconds >= --step")
         ms = _int_list(modes, "modes")

@@ -501,6 +501,11 @@ def peer_from_scenario(scenario, *, t_end: float | None = None, t_eval: ArrayLik
 
 # ============================================================================ comparison
 
+def _pct(x: float) -> str:
+    """A relative difference as a percentage with 3 significant digits (small values readable)."""
+    return f"{100 * x:.3g} %"
+
+
 def rms_max(a: NDArray, b: NDArray) -> tuple[float, float, float]:
     """(RMS of a − b, max |a − b|, range of b = max − min) over the window."""
     a, b = np.asarray(a, float), np.asarray(b, float)
@@ -533,7 +538,7 @@ class Comparison:
                "|---:|:---|---:|---:|---:|---:|---:|---:|"]
         for r in self.rows:
             out.append(f"| {r['modes']} | {r['signal']} | {r['rms']:.3e} | {r['max']:.3e} | {r['range']:.4g} | "
-                       f"{100 * r['rms_rel']:.3f} % | {100 * r['max_rel']:.3f} % | {r['wall']:.2f} |")
+                       f"{_pct(r['rms_rel'])} | {_pct(r['max_rel'])} | {r['wall']:.2f} |")
         return "\n".join(out) + "\n"
 
     def to_csv_columns(self) -> dict[str, NDArray]:
@@ -644,7 +649,7 @@ def convergence_markdown(name: str, levels: list[dict[str, Any]]) -> str:
            "| elements | step (s) | Exudyn wall (s) | " + " | ".join(f"{s} RMS / max" for s in signals) + " |",
            "|---:|---:|---:|" + "---:|" * len(signals)]
     for lv in levels:
-        cells = [f"{100 * lv['changes'][s][0]:.3f} % / {100 * lv['changes'][s][1]:.3f} %" if s in lv["changes"]
+        cells = [f"{_pct(lv['changes'][s][0])} / {_pct(lv['changes'][s][1])}" if s in lv["changes"]
                  else "–" for s in signals]
         out.append(f"| {lv['elements']} | {lv['step']:g} | {lv['wall']:.2f} | " + " | ".join(cells) + " |")
     return "\n".join(out) + "\n"

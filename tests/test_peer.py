@@ -1,0 +1,163 @@
+"""flexarm against an independent nonlinear finite-element model of the same arm (Exudyn, ANCF cables).
+
+The Exudyn runs use the coarsest level that docs/validation.md shows converged to well below the
+tolerances asserted here; the full convergence study is `benchmarks/peer_study.py`. Targets: tip
+deflection within 1 % RMS of its range, joint angles within 0.1 % RMS of their range (the range is
+max − min of the Exudyn signal over the window).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("exudyn", reason="the Exudyn peer needs the 'exudyn' package (pip install 'exudyn>=1.9,<2'), "
+                    "which has no wheel for this platform/Python")
+
+from typer.testing import CliRunner  # noqa: E402
+
+from flexarm.cli import app  # noqa: E402
+from flexarm.description import Arm, FlexibleLink, RigidLink  # noqa: E402
+from flexarm.scenario import Scenario  # noqa: E402
+from flexarm.simulation.inputs import PDController  # noqa: E402
+from flexarm.validation.exudyn_peer import (  # noqa: E402
+    compare_scenario,
+    peer_from_scenario,
+    peer_simulate,
+    rms_max,
+)
+
+pytestmark = pytest.mark.peer
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+TIP_TARGET = 0.01  # RMS / range
+ANGLE_TARGET = 0.001
+
+
+def scenario(name: str) -> Scenario:
+    return Scenario.from_toml(EXAMPLES / f"{name}.toml")
+
+
+def check(cmp, modes: int, tip: float = TIP_TARGET, angle: float = ANGLE_TARGET) -> None:
+    w = cmp.worst(modes, "w_tip")
+    th = cmp.worst(modes, "theta")
+    assert w["rms_rel"] < tip, cmp.to_markdown()
+    assert th["rms_rel"] < angle, cmp.to_markdown()
+
+
+@pytest.fixture(scope="module")
+def spinning_peer():
+    sc = scenario("spinning_beam")
+    t = np.round(np.arange(0.0, 1.0 + 1e-9, 0.002), 12)
+    return sc, peer_from_scenario(sc, t_eval=t, n_elements=8, step=2.5e-4)
+
+
+# ------------------------------------------------------------------------------------ cases
+
+
+def test_seed000_constant_torque():
+    """Rigid link + flexible link with a 0.5 kg payload, 0.412 N m on both joints, 2 s."""
+    sc = scenario("seed000_constant_torque")
+    cmp = compare_scenario(sc, modes=(3,), t_end=2.0, n_elements=8, step=2.5e-4)
+    assert cmp.peer.success
+    check(cmp, 3)
+
+
+def test_seed000_pulse_short():
+    """Torque for 0.5 s then released; Kelvin–Voigt (bendingDamping = c EI) and joint friction."""
+    sc = scenario("seed000_pulse_short")
+    cmp = compare_scenario(sc, modes=(3,), n_elements=8, step=2.5e-4)
+    check(cmp, 3)
+    # the release is in the window: the arm slows down under joint friction after 0.5 s
+    w = cmp.peer.tip(2)
+    assert np.ptp(w[cmp.peer.t > 0.6]) > 0.1 * np.ptp(w)
+
+
+def test_seed002_forward():
+    """Two flexible links (clamped-body modes), τ = 0.011 / 0.007 N m.
+
+    The joint angles meet the 0.1 % target. The tip deflections do not meet 1 %: they are an
+    undamped vibration of ~10 µm (|w|/L ~ 3e-5) whose content reaches the higher modes, so both
+    discretizations matter (measured over 0.5 s, docs/validation.md): flexarm's 2 modes (the
+    scenario's) differ from Exudyn (16 elements, h = 1.25e-4 s) by 28 % / 16 % RMS of the range,
+    5 modes by 2.4 % / 3.7 %, and Exudyn itself still moves by several % between 8 elements at
+    h = 5e-4 s and 16 elements at 1.25e-4 s. The bound asserted is the measured one with margin.
+    """
+    sc = scenario("seed002_forward")
+    cmp = compare_scenario(sc, modes=(2, 5), t_end=0.5, dt_output=0.001, n_elements=16, step=1.25e-4)
+    check(cmp, 5, tip=0.05)  # measured 2.4 % (link 1), 3.7 % (link 2); angles 0.007 %
+    # two modes do not resolve the tip vibration (measured 28 % / 16 %; angles 0.08 % / 0.02 %)
+    assert cmp.worst(2, "w_tip")["rms_rel"] > 3 * cmp.worst(5, "w_tip")["rms_rel"]
+
+
+def test_spinning_beam_needs_geometric_stiffening(spinning_peer):
+    """At 30 rad/s (μ = 1.7) only the foreshortening model agrees with the finite elements."""
+    sc, peer = spinning_peer
+    on = compare_scenario(sc, modes=(3,), peer=peer, dt_output=0.002)
+    check(on, 3)
+    off_sc = dataclasses.replace(sc, arm=dataclasses.replace(sc.arm, geometric_stiffening=False))
+    with pytest.warns(RuntimeWarning):  # the spin-softened link leaves the small-deflection range
+        off = compare_scenario(off_sc, modes=(3,), peer=peer, dt_output=0.002)
+    d_on = on.worst(3, "w_tip")["rms_rel"]
+    d_off = off.worst(3, "w_tip")["rms_rel"]
+    assert d_off >= 5 * d_on
+    assert d_off > 0.2  # visibly different: a fifth of the deflection range
+
+
+def test_peer_rigid_chain_matches_flexarm():
+    """A rigid two-link arm has no beam at all: the two codes must agree to the integrator's accuracy."""
+    from flexarm import Model, simulate
+
+    arm = Arm(links=(RigidLink(length=0.4, mass=1.0, inertia=0.06, tip_mass=0.3, hub_inertia=0.01),
+                     RigidLink(length=0.3, mass=0.5, com=0.1, tip_mass=0.2, tip_inertia=1e-3, joint_damping=0.05)),
+              gravity=9.81)
+    t = np.linspace(0.0, 1.0, 101)
+    peer = peer_simulate(arm, [0.3, -0.1], 1.0, t_eval=t, step=2.5e-4, theta0=[0.2, -0.5])
+    model = Model(arm)
+    from flexarm.simulation.simulate import initial_state
+
+    ref = simulate(model, (0, 1.0), [0.3, -0.1], y0=initial_state(model, theta=[0.2, -0.5]), method="DOP853",
+                   rtol=1e-10, atol=1e-12, t_eval=t)
+    for i in range(2):
+        rms, mx, rg = rms_max(ref.theta[i], peer.theta[i])
+        assert rms / rg < 1e-4
+
+
+# ------------------------------------------------------------------------------------ refusals
+
+
+def test_unsupported_features_are_refused():
+    flex = dict(length=0.3, mass_per_length=0.5, EI=20.0, modes=2)
+    with pytest.raises(ValueError, match="tip_slope_coupling"):
+        peer_simulate(Arm(links=(FlexibleLink(**flex), FlexibleLink(**flex)), tip_slope_coupling=False),
+                      [0.1, 0.1], 0.1)
+    with pytest.raises(ValueError, match="damping_ratio"):
+        peer_simulate(Arm(links=(FlexibleLink(**flex, damping_ratio=0.01),)), [0.1], 0.1)
+    with pytest.raises(ValueError, match="input.pd"):
+        peer_simulate(Arm(links=(FlexibleLink(**flex),)), PDController([0.0], 1.0, 0.1), 0.1)
+    with pytest.raises(ValueError, match="axial_stiffness"):
+        peer_simulate(Arm(links=(FlexibleLink(**flex),)), [0.1], 0.1, axial_stiffness=-1.0)
+    sc = Scenario.from_dict({"arm": {"links": [{"type": "flexible", **flex}]}, "input": {"torque": [0.0]},
+                             "initial": {"deflection": {"1": 0.001}}})
+    with pytest.raises(ValueError, match="initial.deflection"):
+        peer_from_scenario(sc, t_end=0.1)
+
+
+# ------------------------------------------------------------------------------------ command line
+
+
+def test_cli_validate_writes_table_plot_csv(tmp_path):
+    runner = CliRunner()
+    res = runner.invoke(app, ["validate", str(EXAMPLES / "spinning_beam.toml"), "--t-end", "0.2", "--elements", "4",
+                              "--step", "1e-3", "--modes", "1,2", "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    assert "| 2 | w_tip_1 |" in res.output
+    for ext in ("md", "csv", "png"):
+        assert (tmp_path / f"validate_spinning_beam.{ext}").stat().st_size > 0
+    header = (tmp_path / "validate_spinning_beam.csv").read_text().splitlines()[0].split(",")
+    assert header[:3] == ["t", "theta_1_exudyn", "w_tip_1_exudyn"]
+    bad = runner.invoke(app, ["validate", str(EXAMPLES / "seed002_inverse.toml"), "--out", str(tmp_path)])
+    assert bad.exit_code == 2 and "forward dynamics" in bad.output
