@@ -72,8 +72,11 @@ def study(name: str, spec: dict) -> str:
     if stiff is None:
         from flexarm.validation.exudyn_peer import DEFAULT_EA_OVER_EI
         stiff = {j + 1: 100.0 * DEFAULT_EA_OVER_EI * sc.arm.links[j].EI for j in sc.arm.flexible_indices}
-    v = peer_from_scenario(sc, t_end=t_end, t_eval=t_eval, n_elements=32, step=1.25e-4, axial_stiffness=stiff)
-    out.append(diff_line("EA x 100", v, ref))
+    try:
+        v = peer_from_scenario(sc, t_end=t_end, t_eval=t_eval, n_elements=32, step=1.25e-4, axial_stiffness=stiff)
+        out.append(diff_line("EA x 100", v, ref))
+    except RuntimeError as exc:  # Newton's round-off floor of a 100x stiffer bar
+        out.append(f"| EA x 100 | {exc} |")
     for rho in (0.8, 1.0):
         v = peer_from_scenario(sc, t_end=t_end, t_eval=t_eval, n_elements=32, step=1.25e-4, spectral_radius=rho)
         out.append(diff_line(f"spectral radius {rho:g} (reference 0.95)", v, ref))
@@ -95,7 +98,7 @@ def main(names):
         t0 = time.perf_counter()
         parts.append(study(n, CASES[n]))
         parts.append(f"(case wall time {time.perf_counter() - t0:.0f} s)\n")
-        path = ROOT / "out" / "peer_study.md"
+        path = ROOT / "out" / ("peer_study.md" if not names else f"peer_study_{'_'.join(names)}.md")
         with atomic_path(path) as tmp:
             tmp.write_text("\n".join(parts))
         print(parts[-2], flush=True)

@@ -83,8 +83,9 @@ def test_seed002_forward():
     undamped vibration of ~10 µm (|w|/L ~ 3e-5) whose content reaches the higher modes, so both
     discretizations matter (measured over 0.5 s, docs/validation.md): flexarm's 2 modes (the
     scenario's) differ from Exudyn (16 elements, h = 1.25e-4 s) by 28 % / 16 % RMS of the range,
-    5 modes by 2.4 % / 3.7 %, and Exudyn itself still moves by several % between 8 elements at
-    h = 5e-4 s and 16 elements at 1.25e-4 s. The bound asserted is the measured one with margin.
+    5 modes by 2.4 % / 3.7 %. The cause is the time step of the reference: over 2 s Exudyn's tip
+    deflection still changes by 26 % / 16 % RMS when h is halved from 2.5e-4 to 1.25e-4 s, while 16
+    to 32 elements changes it by 0.01–0.02 %. The bound asserted is the measured one with margin.
     """
     sc = scenario("seed002_forward")
     cmp = compare_scenario(sc, modes=(2, 5), t_end=0.5, dt_output=0.001, n_elements=16, step=1.25e-4)
