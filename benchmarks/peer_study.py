@@ -78,8 +78,11 @@ def study(name: str, spec: dict) -> str:
     except RuntimeError as exc:  # Newton's round-off floor of a 100x stiffer bar
         out.append(f"| EA x 100 | {exc} |")
     for rho in (0.8, 1.0):
-        v = peer_from_scenario(sc, t_end=t_end, t_eval=t_eval, n_elements=32, step=1.25e-4, spectral_radius=rho)
-        out.append(diff_line(f"spectral radius {rho:g} (reference 0.95)", v, ref))
+        try:
+            v = peer_from_scenario(sc, t_end=t_end, t_eval=t_eval, n_elements=32, step=1.25e-4, spectral_radius=rho)
+            out.append(diff_line(f"spectral radius {rho:g} (reference 0.95)", v, ref))
+        except RuntimeError as exc:
+            out.append(f"| spectral radius {rho:g} | {exc} |")
     out.append("")
     cmp = compare_scenario(sc, modes=(1, 2, 3, 5), t_end=t_end, dt_output=dt, peer=ref)
     out.append(cmp.to_markdown())
