@@ -77,21 +77,27 @@ def test_seed000_pulse_short():
 
 
 def test_seed002_forward():
-    """Two flexible links (clamped-body modes), τ = 0.011 / 0.007 N m.
+    """Two flexible links (clamped-body modes), τ = 0.011 / 0.007 N m, first 0.5 s.
 
-    The joint angles meet the 0.1 % target. The tip deflections do not meet 1 %: they are an
-    undamped vibration of ~10 µm (|w|/L ~ 3e-5) whose content reaches the higher modes, so both
-    discretizations matter (measured over 0.5 s, docs/validation.md): flexarm's 2 modes (the
-    scenario's) differ from Exudyn (16 elements, h = 1.25e-4 s) by 28 % / 16 % RMS of the range,
-    5 modes by 2.4 % / 3.7 %. The cause is the time step of the reference: over 2 s Exudyn's tip
-    deflection still changes by 26 % / 16 % RMS when h is halved from 2.5e-4 to 1.25e-4 s, while 16
-    to 32 elements changes it by 0.01–0.02 %. The bound asserted is the measured one with margin.
+    The tip deflections are an undamped vibration of ~10–20 µm (|w|/L ~ 3e-5) with high-mode content,
+    so Exudyn's time step, not its element count, limits the reference (docs/validation.md: over 2 s,
+    halving h from 6.25e-5 to 3.125e-5 s still moves the tips by 1.7 % / 2.8 % RMS of the range, second
+    order; 16 → 32 elements by 0.01–0.02 %). The comparison is therefore against the Richardson
+    extrapolation of h = 6.25e-5 and 3.125e-5 s, which removes that leading step error.
     """
+    from flexarm.validation.exudyn_peer import compare, flexarm_runner, richardson
+
     sc = scenario("seed002_forward")
-    cmp = compare_scenario(sc, modes=(2, 5), t_end=0.5, dt_output=0.001, n_elements=16, step=1.25e-4)
-    check(cmp, 5, tip=0.05)  # measured 2.4 % (link 1), 3.7 % (link 2); angles 0.007 %
-    # two modes do not resolve the tip vibration (measured 28 % / 16 %; angles 0.08 % / 0.02 %)
-    assert cmp.worst(2, "w_tip")["rms_rel"] > 3 * cmp.worst(5, "w_tip")["rms_rel"]
+    t = np.round(np.arange(0.0, 0.5 + 1e-9, 0.001), 12)
+    coarse, fine = (peer_from_scenario(sc, t_eval=t, n_elements=16, step=h) for h in (6.25e-5, 3.125e-5))
+    peer = richardson(coarse, fine)
+    cmp = compare(sc.arm, peer, flexarm_runner(sc, 0.5, t), (2, 5), name=sc.name)
+    check(cmp, 5)
+    # the scenario's two modes do not resolve the tip vibration
+    assert cmp.worst(2, "w_tip")["rms_rel"] > 5 * cmp.worst(5, "w_tip")["rms_rel"]
+    # and the extrapolation matters: the fine run alone is further from flexarm than the extrapolated one
+    alone = compare(sc.arm, fine, lambda arm: cmp.flexarm[5], (5,), name=sc.name)
+    assert alone.worst(5, "w_tip")["rms_rel"] > cmp.worst(5, "w_tip")["rms_rel"]
 
 
 def test_spinning_beam_needs_geometric_stiffening(spinning_peer):

@@ -499,6 +499,31 @@ def peer_from_scenario(scenario, *, t_end: float | None = None, t_eval: ArrayLik
     return peer_simulate(scenario.arm, scenario.torque_law(), t_end, t_eval=t_eval, theta0=parts["theta"],
                          omega0=parts["omega"], **kw)
 
+def richardson(coarse: PeerResult, fine: PeerResult, order: int = 2) -> PeerResult:
+    """Extrapolate two Exudyn runs with steps h and h/2 to h → 0: fine + (fine − coarse)/(2^order − 1).
+
+    Generalized-α is second order, so the extrapolated signals remove the leading step error of the
+    fine run (``settings["step_error_removed"]`` records its size, RMS of fine − extrapolated per
+    signal). Both runs must share the output times, element count and everything but the step.
+    """
+    if coarse.t.shape != fine.t.shape or not np.allclose(coarse.t, fine.t):
+        raise ValueError("richardson: the two runs must share their output times")
+    if not np.isclose(coarse.settings["step"], 2.0 * fine.settings["step"]):
+        raise ValueError(f"richardson: expected steps h and h/2, got {coarse.settings['step']:g} and "
+                         f"{fine.settings['step']:g} s")
+    f = 1.0 / (2**order - 1)
+    theta = fine.theta + f * (fine.theta - coarse.theta)
+    tips = fine.tip_deflection + f * (fine.tip_deflection - coarse.tip_deflection)
+    removed = {f"w_tip_{j}": float(np.sqrt(np.mean((tips[k] - fine.tip_deflection[k]) ** 2)) / np.ptp(tips[k]))
+               for k, j in enumerate(fine.flexible_links)}
+    settings = dict(fine.settings, step=f"{fine.settings['step']:g} and {coarse.settings['step']:g}, extrapolated",
+                    step_error_removed=removed)
+    return PeerResult(t=fine.t, theta=theta, tip_deflection=tips, flexible_links=list(fine.flexible_links),
+                      wall_time=fine.wall_time + coarse.wall_time, settings=settings,
+                      success=coarse.success and fine.success,
+                      max_deflection_ratio=max(coarse.max_deflection_ratio, fine.max_deflection_ratio))
+
+
 # ============================================================================ comparison
 
 def _pct(x: float) -> str:
@@ -532,7 +557,8 @@ class Comparison:
 
     def to_markdown(self) -> str:
         s = self.peer.settings
-        out = [f"### {self.scenario}: flexarm vs Exudyn ({s['n_elements']} elements, h = {s['step']:g} s, "
+        step = s["step"] if isinstance(s["step"], str) else f"{s['step']:g}"
+        out = [f"### {self.scenario}: flexarm vs Exudyn ({s['n_elements']} elements, h = {step} s, "
                f"ρ∞ = {s['spectral_radius']:g}; Exudyn {self.peer.wall_time:.2f} s)", "",
                "| modes | signal | RMS diff | max diff | range (Exudyn) | RMS / range | max / range | flexarm wall (s) |",
                "|---:|:---|---:|---:|---:|---:|---:|---:|"]
