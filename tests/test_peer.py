@@ -168,3 +168,27 @@ def test_cli_validate_writes_table_plot_csv(tmp_path):
     assert header[:3] == ["t", "theta_1_exudyn", "w_tip_1_exudyn"]
     bad = runner.invoke(app, ["validate", str(EXAMPLES / "seed002_inverse.toml"), "--out", str(tmp_path)])
     assert bad.exit_code == 2 and "forward dynamics" in bad.output
+
+
+def test_cli_validate_richardson(tmp_path):
+    res = CliRunner().invoke(app, ["validate", str(EXAMPLES / "spinning_beam.toml"), "--t-end", "0.2", "--elements",
+                                   "4", "--step", "5e-4", "--modes", "2", "--richardson", "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    assert "Richardson extrapolation of h = 0.001 and 0.0005 s" in res.output
+    assert "| 2 | w_tip_1 |" in res.output
+
+
+def test_richardson_removes_the_second_order_step_error():
+    """Extrapolating h = 1e-3 and 5e-4 s lands closer to the h = 1.25e-4 s run than h = 5e-4 s does."""
+    from flexarm.validation.exudyn_peer import richardson
+
+    sc = scenario("spinning_beam")
+    t = np.round(np.arange(0.0, 0.2 + 1e-9, 0.002), 12)
+    runs = {h: peer_from_scenario(sc, t_eval=t, n_elements=4, step=h) for h in (1e-3, 5e-4, 1.25e-4)}
+    extrapolated = richardson(runs[1e-3], runs[5e-4])
+    fine = runs[1.25e-4].tip(1)
+    err_plain = rms_max(runs[5e-4].tip(1), fine)[0]
+    err_rich = rms_max(extrapolated.tip(1), fine)[0]
+    assert err_rich < 0.5 * err_plain
+    with pytest.raises(ValueError, match="steps h and h/2"):
+        richardson(runs[1e-3], runs[1.25e-4])

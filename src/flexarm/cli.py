@@ -493,6 +493,9 @@ def validate(
     dt_output: Annotated[
         float | None, typer.Option("--dt", help="Output spacing of the comparison (s); default the scenario's, else 0.01.")
     ] = None,
+    richardson: Annotated[
+        bool, typer.Option("--richardson", help="Compare against the Richardson extrapolation of Exudyn at 2x and 1x the step.")
+    ] = False,
     out: Annotated[Path, typer.Option("--out", help="Directory for the table (Markdown), CSV and overlay plot.")] = Path(
         "out/validate"
     ),
@@ -502,7 +505,9 @@ def validate(
         compare_scenario,
         convergence_markdown,
         convergence_study,
+        peer_from_scenario,
         plot_comparison,
+        richardson as extrapolate,
         write_comparison_csv,
     )
 
@@ -544,6 +549,16 @@ def validate(
                                    log=lambda m: console.print(f"[dim]{m}[/dim]"))
             md.append(convergence_markdown(sc.name, lv))
             peer = lv[-1]["result"]
+        if richardson:
+            t_out = np.round(np.arange(0.0, span + 0.5 * dt_output, dt_output), 12).clip(max=span)
+            fine = peer or peer_from_scenario(sc, t_end=span, t_eval=t_out, n_elements=elements, step=step,
+                                              axial_stiffness=ea)
+            coarse = peer_from_scenario(sc, t_end=span, t_eval=t_out, n_elements=elements, step=2 * step,
+                                        axial_stiffness=ea)
+            peer = extrapolate(coarse, fine)
+            removed = ", ".join(f"{k} {100 * v:.3g} %" for k, v in peer.settings["step_error_removed"].items())
+            md.append(f"Richardson extrapolation of h = {2 * step:g} and {step:g} s; step error of the finer run "
+                      f"(RMS / range): {removed}\n")
         cmp = compare_scenario(sc, modes=ms, t_end=span, dt_output=dt_output, peer=peer, n_elements=elements,
                                step=step, axial_stiffness=ea)
         if not cmp.peer.success:

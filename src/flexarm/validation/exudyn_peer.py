@@ -503,7 +503,7 @@ def richardson(coarse: PeerResult, fine: PeerResult, order: int = 2) -> PeerResu
     """Extrapolate two Exudyn runs with steps h and h/2 to h → 0: fine + (fine − coarse)/(2^order − 1).
 
     Generalized-α is second order, so the extrapolated signals remove the leading step error of the
-    fine run (``settings["step_error_removed"]`` records its size, RMS of fine − extrapolated per
+    fine run (``settings["richardson"]`` holds the two steps, ``settings["step_error_removed"]`` its size, RMS of fine − extrapolated per
     signal). Both runs must share the output times, element count and everything but the step.
     """
     if coarse.t.shape != fine.t.shape or not np.allclose(coarse.t, fine.t):
@@ -516,7 +516,7 @@ def richardson(coarse: PeerResult, fine: PeerResult, order: int = 2) -> PeerResu
     tips = fine.tip_deflection + f * (fine.tip_deflection - coarse.tip_deflection)
     removed = {f"w_tip_{j}": float(np.sqrt(np.mean((tips[k] - fine.tip_deflection[k]) ** 2)) / np.ptp(tips[k]))
                for k, j in enumerate(fine.flexible_links)}
-    settings = dict(fine.settings, step=f"{fine.settings['step']:g} and {coarse.settings['step']:g}, extrapolated",
+    settings = dict(fine.settings, richardson=(coarse.settings["step"], fine.settings["step"]),
                     step_error_removed=removed)
     return PeerResult(t=fine.t, theta=theta, tip_deflection=tips, flexible_links=list(fine.flexible_links),
                       wall_time=fine.wall_time + coarse.wall_time, settings=settings,
@@ -557,7 +557,7 @@ class Comparison:
 
     def to_markdown(self) -> str:
         s = self.peer.settings
-        step = s["step"] if isinstance(s["step"], str) else f"{s['step']:g}"
+        step = f"{s['step']:g}" if "richardson" not in s else "{:g} and {:g} extrapolated".format(*s["richardson"])
         out = [f"### {self.scenario}: flexarm vs Exudyn ({s['n_elements']} elements, h = {step} s, "
                f"ρ∞ = {s['spectral_radius']:g}; Exudyn {self.peer.wall_time:.2f} s)", "",
                "| modes | signal | RMS diff | max diff | range (Exudyn) | RMS / range | max / range | flexarm wall (s) |",
