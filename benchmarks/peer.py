@@ -3,8 +3,9 @@
 ``peer_benchmark(repeats=3)`` times Exudyn at its converged level (16 ANCF elements, h = 2.5e-4 s,
 docs/validation.md) and flexarm with each candidate (mode count × method), measures each
 candidate's tip-deflection RMS difference from that Exudyn run (relative to the range), and marks
-the fastest candidate within 1 %. Medians of ``repeats`` runs; compilation (numba) and Exudyn's
-model assembly are outside the timing of the solvers' runs only where stated.
+the fastest candidate within 1 %. Medians of ``repeats`` runs. Exudyn's "wall" includes building
+and assembling its model, "solver" only its time integration; flexarm's compilation (numba, cached)
+is done before the timing.
 
     PYTHONPATH=src python benchmarks/peer.py [--repeats R]
 """
@@ -30,7 +31,8 @@ from flexarm.validation.exudyn_peer import peer_from_scenario  # noqa: E402
 SCENARIO = ROOT / "examples" / "seed000_constant_torque.toml"
 T_END = 2.0
 ELEMENTS, STEP = 16, 2.5e-4
-CANDIDATES = [(m, meth) for m in (1, 2, 3) for meth in ("RK45", "DOP853", "Radau", "RK45-compiled")]
+CANDIDATES = ([(m, meth, 1e-6) for m in (1, 2, 3) for meth in ("RK45", "DOP853", "Radau", "RK45-compiled")]
+              + [(m, "RK45-compiled", rtol) for m in (1, 2) for rtol in (1e-4, 1e-3)])
 
 
 def _median(fn, repeats: int) -> tuple[float, object]:
@@ -46,34 +48,46 @@ def peer_benchmark(repeats: int = 3) -> list[dict]:
     """Rows: one for Exudyn, one per flexarm candidate; ``best`` marks the fastest within 1 %."""
     sc = Scenario.from_toml(SCENARIO)
     t_eval = np.round(np.arange(0.0, T_END + 0.005, 0.01), 12)
-    wall_total, peer = _median(lambda: peer_from_scenario(sc, t_end=T_END, t_eval=t_eval, n_elements=ELEMENTS,
-                                                          step=STEP), repeats)
-    solver = statistics.median([peer.wall_time] + [
-        peer_from_scenario(sc, t_end=T_END, t_eval=t_eval, n_elements=ELEMENTS, step=STEP).wall_time
-        for _ in range(max(0, repeats - 1))])
+    solver_walls = []
+
+    def exudyn_run():
+        p = peer_from_scenario(sc, t_end=T_END, t_eval=t_eval, n_elements=ELEMENTS, step=STEP)
+        solver_walls.append(p.wall_time)
+        return p
+
+    wall_total, peer = _median(exudyn_run, repeats)
+    solver = statistics.median(solver_walls)
     w_ref = peer.tip(2)
     rows = [{"code": "Exudyn", "model": f"{ELEMENTS} ANCF elements", "method": f"generalized-α, h = {STEP:g} s",
              "wall_s": wall_total, "solver_s": solver, "tip_rms_rel": 0.0, "best": False}]
     law = sc.torque_law()
-    for m, meth in CANDIDATES:
+    for m, meth, rtol in CANDIDATES:
         model = Model(sc.arm.with_modes(m))
         y0 = sc.initial_state(model)
         if meth == "RK45-compiled":
             simulate_compiled(model, (0, 0.01), law, y0=y0)  # compile outside the timing
 
             def run():
-                return simulate_compiled(model, (0, T_END), law, y0=y0, t_eval=t_eval, rtol=1e-6, atol=1e-9)
+                return simulate_compiled(model, (0, T_END), law, y0=y0, t_eval=t_eval, rtol=rtol, atol=rtol * 1e-3)
         else:
+            simulate(model, (0, 0.01), law, y0=y0, method=meth)  # compile (Jacobian kernel) outside the timing
+
             def run():
-                return simulate(model, (0, T_END), law, y0=y0, method=meth, rtol=1e-6, atol=1e-9, t_eval=t_eval)
+                return simulate(model, (0, T_END), law, y0=y0, method=meth, rtol=rtol, atol=rtol * 1e-3, t_eval=t_eval)
         wall, res = _median(run, repeats)
         err = float(np.sqrt(np.mean((res.tip_deflection(2) - w_ref) ** 2)) / np.ptp(w_ref)) if res.success else np.nan
-        rows.append({"code": "flexarm", "model": f"{m} modes", "method": f"{meth}, rtol 1e-6", "wall_s": wall,
+        rows.append({"code": "flexarm", "model": f"{m} modes", "method": f"{meth}, rtol {rtol:g}", "wall_s": wall,
                      "solver_s": wall, "tip_rms_rel": err, "best": False})
     ok = [r for r in rows[1:] if r["tip_rms_rel"] <= 0.01]
     if ok:
         min(ok, key=lambda r: r["wall_s"])["best"] = True
     return rows
+
+
+def speedup(rows: list[dict]) -> float:
+    """Exudyn solver time over the fastest flexarm run within 1 % tip-deflection difference."""
+    best = [r for r in rows if r["best"]]
+    return rows[0]["solver_s"] / best[0]["wall_s"] if best else float("nan")
 
 
 def markdown(rows: list[dict]) -> str:
@@ -89,4 +103,6 @@ if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
-    print(markdown(peer_benchmark(args.repeats)))
+    rows = peer_benchmark(args.repeats)
+    print(markdown(rows))
+    print(f"\nflexarm (fastest within 1 %) is {speedup(rows):.0f}x faster than Exudyn's solver (target >= 100x)")

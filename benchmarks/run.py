@@ -15,7 +15,9 @@ timing and reported separately.
    accuracy for the targets;
 3. the plain SciPy baseline (NumPy right-hand side, finite-difference Jacobian) for TGM(3) and TGM(10);
 4. scaling: wall time per simulated second (Radau) and one right-hand side vs links × modes, chains of
-   1–10 flexible links with 1–10 modes each, with the fitted exponents.
+   1–10 flexible links with 1–10 modes each, with the fitted exponents;
+5. the Exudyn peer (benchmarks/peer.py, when exudyn is installed): its wall time at the accuracy
+   reached against flexarm's fastest run within 1 % tip-deflection difference.
 """
 
 from __future__ import annotations
@@ -273,7 +275,22 @@ def main() -> int:
                 {"rhs_us": ".1f", "s_per_simulated_s": ".3g"}))
     print(f"fitted: time per simulated second ∝ (links·modes)^{slope_time:.2f} (target ≤ 2.5); "
           f"one right-hand side ∝ n_q^{slope_rhs:.2f}\n")
+    peer_rows = None
+    try:
+        import exudyn  # noqa: F401
+    except ImportError:
+        print("## 5. Exudyn peer: skipped (the 'exudyn' package is not installed)\n")
+    else:
+        from peer import markdown as peer_markdown, peer_benchmark, speedup
+
+        peer_rows = peer_benchmark(max(1, min(args.repeats, 3)))
+        targets["flexarm_vs_exudyn"] = speedup(peer_rows)
+        print("## 5. Exudyn peer vs flexarm, seed 000 constant torque, 2 s\n")
+        print(peer_markdown(peer_rows))
+        print(f"\nflexarm (fastest within 1 % tip difference) vs Exudyn's solver: "
+              f"{targets['flexarm_vs_exudyn']:.0f}× (target ≥ 100×)\n")
     result = {"compile_s": compile_s, "rhs": rhs, "reference": ref, "seed000": seed, "targets": targets,
+              "peer": peer_rows,
               "t_end": args.t_end, "stiff_window": args.stiff_window, "scaling": scaling,
               "scaling_exponent_time": slope_time, "scaling_exponent_rhs": slope_rhs}
     with atomic_path(args.out) as tmp:
