@@ -114,6 +114,27 @@ def test_spinning_beam_needs_geometric_stiffening(spinning_peer):
     assert d_off > 0.2  # visibly different: a fifth of the deflection range
 
 
+def test_spinning_beam_difference_is_the_large_deflection_nonlinearity(spinning_peer):
+    """flexarm's second-order beam vs the exact cable: at a tenth of the torque (|w|/L 0.27 % instead of
+    2.7 %) the difference falls by an order of magnitude (measured 0.51 % -> 0.038 % with 3 modes)."""
+    import tomllib
+
+    from flexarm.validation.exudyn_peer import compare, flexarm_runner, richardson
+
+    sc, peer = spinning_peer
+    full = compare_scenario(sc, modes=(3,), peer=peer, dt_output=0.002).worst(3, "w_tip")["rms_rel"]
+    data = tomllib.loads((EXAMPLES / "spinning_beam.toml").read_text())
+    data["input"]["torque"] = ["0.1*sin(pi*t/0.05)*step(0.05 - t)"]
+    small = Scenario.from_dict(data)
+    t = peer.t
+    coarse, fine = (peer_from_scenario(small, t_eval=t, n_elements=8, step=h) for h in (2.5e-4, 1.25e-4))
+    ref = richardson(coarse, fine)
+    assert ref.max_deflection_ratio < 0.003
+    d = compare(small.arm, ref, flexarm_runner(small, 1.0, t), (3,)).worst(3, "w_tip")["rms_rel"]
+    assert d < 0.001
+    assert d < 0.25 * full
+
+
 def test_peer_rigid_chain_matches_flexarm():
     """A rigid two-link arm has no beam at all: the two codes must agree to the integrator's accuracy."""
     from flexarm import Model, simulate
