@@ -14,7 +14,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 
 from flexarm.io import atomic_path
 from flexarm.scenario import Scenario

@@ -98,6 +98,7 @@ NEWTON_RTOL = 1e-7
 SPARSE = True
 NEWTON_ATOL = 1e-6
 
+
 def _exudyn():
     try:
         import exudyn as exu  # noqa: F401
@@ -109,6 +110,7 @@ def _exudyn():
     return exu, items
 
 # ============================================================================ results
+
 
 @dataclass
 class PeerResult:
@@ -139,6 +141,7 @@ class PeerResult:
         return self.tip_deflection[self.flexible_links.index(link)]
 
 # ============================================================================ inputs
+
 
 def _torque_function(torque: Any, n: int) -> tuple[NDArray | None, Callable[[float], NDArray] | None]:
     """(constant torques, None) or (None, f(t) -> torques); state-dependent laws are refused."""
@@ -174,6 +177,7 @@ def _torque_function(torque: Any, n: int) -> tuple[NDArray | None, Callable[[flo
         raise ValueError(f"input.torque = {torque!r} is not allowed; expected {n} finite constant torques (N m)")
     return arr, None
 
+
 def _check_arm(arm: Arm) -> None:
     if not arm.tip_slope_coupling:
         raise ValueError(
@@ -186,6 +190,7 @@ def _check_arm(arm: Arm) -> None:
                 f"link {i + 1} (flexible): field 'damping_ratio' is not supported by the Exudyn peer "
                 "(modal damping has no finite-element counterpart; use kelvin_voigt)"
             )
+
 
 def _per_link(value: Any, arm: Arm, name: str, default: Callable[[FlexibleLink], float]) -> dict[int, float]:
     """A per-flexible-link number: None (default), one number, a sequence or {link (1-based): value}."""
@@ -211,6 +216,7 @@ def _per_link(value: Any, arm: Arm, name: str, default: Callable[[FlexibleLink],
 
 # ============================================================================ the model
 
+
 def _set_solver(exu, settings, t_end: float, step: float, rho: float, verbose: int, atol: float) -> None:
     ti = settings.timeIntegration
     ti.endTime = t_end
@@ -235,6 +241,7 @@ def _set_solver(exu, settings, t_end: float, step: float, rho: float, verbose: i
         else:  # pragma: no cover - Exudyn < 1.12
             settings.solutionSettings.writeSolutionToFile = False
             settings.solutionSettings.sensorsWritePeriod = step
+
 
 def peer_simulate(
     arm: Arm,
@@ -480,6 +487,7 @@ def peer_simulate(
                       flexible_links=flex_links, wall_time=wall, settings=used, success=ok,
                       max_deflection_ratio=ratio)
 
+
 def peer_from_scenario(scenario, *, t_end: float | None = None, t_eval: ArrayLike | None = None,
                        **kw: Any) -> PeerResult:
     """:func:`peer_simulate` for a :class:`~flexarm.scenario.Scenario` (forward dynamics from rest
@@ -498,6 +506,7 @@ def peer_from_scenario(scenario, *, t_end: float | None = None, t_eval: ArrayLik
         kw["axial_stiffness"] = axial_stiffness_for(scenario)
     return peer_simulate(scenario.arm, scenario.torque_law(), t_end, t_eval=t_eval, theta0=parts["theta"],
                          omega0=parts["omega"], **kw)
+
 
 def richardson(coarse: PeerResult, fine: PeerResult, order: int = 2) -> PeerResult:
     """Extrapolate two Exudyn runs with steps h and h/2 to h → 0: fine + (fine − coarse)/(2^order − 1).
@@ -536,6 +545,7 @@ def rms_max(a: NDArray, b: NDArray) -> tuple[float, float, float]:
     a, b = np.asarray(a, float), np.asarray(b, float)
     d = a - b
     return float(np.sqrt(np.mean(d**2))), float(np.max(np.abs(d))), float(np.ptp(b))
+
 
 @dataclass
 class Comparison:
@@ -582,6 +592,7 @@ class Comparison:
                 cols[f"w_tip_{j}_flexarm_{m}"] = res.tip_deflection(j)
         return cols
 
+
 def compare(arm: Arm, peer: PeerResult, run_flexarm: Callable[[Arm], Any], modes: Sequence[int],
             name: str = "scenario") -> Comparison:
     """Run flexarm with each mode count (``run_flexarm(arm.with_modes(m))`` sampled at ``peer.t``)
@@ -602,6 +613,7 @@ def compare(arm: Arm, peer: PeerResult, run_flexarm: Callable[[Arm], Any], modes
                                  max_rel=mx / rg, wall=res.wall_time))
     return cmp
 
+
 def flexarm_runner(scenario, t_end: float, t_eval: NDArray, method: str | None = None,
                    rtol: float | None = None, atol: float | None = None):
     """A function arm -> flexarm result for ``scenario``'s input and initial state over [0, t_end]."""
@@ -620,10 +632,12 @@ def flexarm_runner(scenario, t_end: float, t_eval: NDArray, method: str | None =
 
     return run
 
+
 def _replace_arm(scenario, arm: Arm):
     import dataclasses
 
     return dataclasses.replace(scenario, arm=arm)
+
 
 def compare_scenario(scenario, *, modes: Sequence[int] = (1, 2, 3, 5), t_end: float | None = None,
                      dt_output: float = 0.01, flexarm_method: str | None = None, peer: PeerResult | None = None,
@@ -635,6 +649,7 @@ def compare_scenario(scenario, *, modes: Sequence[int] = (1, 2, 3, 5), t_end: fl
         peer = peer_from_scenario(scenario, t_end=t_end, t_eval=t_eval, **peer_kw)
     run = flexarm_runner(scenario, t_end, peer.t, method=flexarm_method)
     return compare(scenario.arm, peer, run, modes, name=scenario.name)
+
 
 def convergence_study(scenario, *, elements: Sequence[int] = (4, 8, 16), steps: Sequence[float] = (1e-3, 5e-4, 2.5e-4),
                       t_end: float | None = None, dt_output: float = 0.01, log: Callable[[str], None] | None = None,
@@ -668,6 +683,7 @@ def convergence_study(scenario, *, elements: Sequence[int] = (4, 8, 16), steps: 
         prev = res
     return levels
 
+
 def convergence_markdown(name: str, levels: list[dict[str, Any]]) -> str:
     """The convergence levels as a Markdown table (change from the previous level / range)."""
     signals = list(levels[-1]["changes"]) or []
@@ -679,7 +695,6 @@ def convergence_markdown(name: str, levels: list[dict[str, Any]]) -> str:
                  else "–" for s in signals]
         out.append(f"| {lv['elements']} | {lv['step']:g} | {lv['wall']:.2f} | " + " | ".join(cells) + " |")
     return "\n".join(out) + "\n"
-
 
 
 # ============================================================================ files
