@@ -174,6 +174,54 @@ def cheapest(rows: list[dict], model: str, max_error: float) -> dict | None:
     return min(ok, key=lambda r: r["wall_s"]) if ok else None
 
 
+def seed_targets(seed: list[dict], t_end: float) -> dict:
+    """Print and return the targets of benchmarks 2–3 (also when an accuracy is never reached)."""
+    targets: dict = {}
+    floor = {m: min((r for r in seed if r["model"] == m and r["success"]), key=lambda r: r["tip_rms_error"],
+                    default=None) for m in ("AIM(1 of 3)", "AIM(2 of 10)")}
+    a13 = cheapest(seed, "AIM(1 of 3)", 1e-3)
+    if a13:
+        targets["aim13_real_time_factor"] = a13["real_time_factor"]
+        print(f"AIM(1 of 3) at ≤ 0.1 % tip error: {1e3 * a13['wall_s']:.1f} ms for {t_end:g} s, "
+              f"{a13['real_time_factor']:.0f}× real time ({a13['method']}, rtol {a13['rtol']:g}; target ≥ 1000×)")
+    elif floor["AIM(1 of 3)"]:
+        f = floor["AIM(1 of 3)"]
+        fast = cheapest(seed, "AIM(1 of 3)", 1.5 * f["tip_rms_error"])
+        targets["aim13_error_floor"] = f["tip_rms_error"]
+        targets["aim13_real_time_factor_at_floor"] = fast["real_time_factor"]
+        print(f"AIM(1 of 3) never reaches 0.1 % tip error over {t_end:g} s: its model error is "
+              f"{100 * f['tip_rms_error']:.2g} %; within 1.5× of it, the fastest run ({fast['method']}, rtol "
+              f"{fast['rtol']:g}) takes {1e3 * fast['wall_s']:.0f} ms, {fast['real_time_factor']:.0f}× real time "
+              "(target ≥ 1000× at ≤ 0.1 %)")
+    f = floor["AIM(2 of 10)"]
+    if f:
+        level = max(1e-4, 1.1 * f["tip_rms_error"])
+        a210, t10 = cheapest(seed, "AIM(2 of 10)", level), cheapest(seed, "TGM(10)", level)
+        if a210 and t10:
+            targets["aim210_vs_tgm10"] = t10["wall_s"] / a210["wall_s"]
+            targets["aim210_vs_tgm10_level"] = level
+            print(f"at ≤ {level:.2g} tip error (AIM(2 of 10)'s best is {f['tip_rms_error']:.2g}): AIM(2 of 10) "
+                  f"{a210['wall_s']:.3g} s ({a210['method']}, rtol {a210['rtol']:g}) vs fastest TGM(10) "
+                  f"{t10['wall_s']:.3g} s ({t10['method']}, rtol {t10['rtol']:g}): TGM(10) / AIM = "
+                  f"{targets['aim210_vs_tgm10']:.2f} (target ≥ 10)")
+    plain = [r for r in seed if r["model"] == "TGM(10)" and "plain" in r["method"]]
+    fast10 = [r for r in seed if r["model"] == "TGM(10)" and "plain" not in r["method"] and r["rtol"] == 1e-6]
+    if plain and fast10:
+        best_plain = min(plain, key=lambda r: r["wall_s"])
+        best = min(fast10, key=lambda r: r["wall_s"])
+        targets["compiled_vs_plain_tgm10"] = best_plain["wall_s"] / best["wall_s"]
+        same = {r["method"].split(" ")[0]: r["wall_s"] for r in plain}
+        ratios = {k: same[k] / next(r["wall_s"] for r in fast10 if r["method"] == k) for k in same}
+        loop = next((r["wall_s"] for r in fast10 if r["method"] == "RK45-compiled"), None)
+        if loop and "RK45" in same:
+            ratios["RK45 compiled loop vs plain RK45"] = same["RK45"] / loop
+        targets["compiled_vs_plain_tgm10_same_method"] = ratios
+        print(f"TGM(10), rtol 1e-6: fastest compiled ({best['method']}, {best['wall_s']:.3g} s) vs fastest plain "
+              f"SciPy ({best_plain['method']}, {best_plain['wall_s']:.3g} s): {targets['compiled_vs_plain_tgm10']:.1f}× "
+              "(target ≥ 20×); " + ", ".join(f"{k} {v:.1f}×" for k, v in ratios.items()))
+    return targets
+
+
 def flexible_chain(n_links: int, modes: int) -> Arm:
     """n identical flexible links (0.4 m aluminium-like bars), hub and tip bodies at every joint."""
     return Arm(links=tuple(
@@ -221,7 +269,11 @@ def main() -> int:
     ap.add_argument("--scaling-window", type=float, default=0.05, help="simulated time of benchmark 4 (s)")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--out", type=Path, default=ROOT / "out" / "bench.json")
+    ap.add_argument("--from-json", type=Path, default=None,
+                    help="print the tables and targets of a saved run (its bench.json) without measuring")
     args = ap.parse_args()
+    if args.from_json is not None:
+        return report(json.loads(args.from_json.read_text()))
 
     t = time.perf_counter()
     m = Model(Arm.from_toml(SEED))
@@ -244,30 +296,7 @@ def main() -> int:
     print(f"## 2–3. seed 000 constant torque, {args.t_end:g} s, output every 0.01 s\n")
     print(table(seed, ["model", "method", "rtol", "states", "wall_s", "nfev", "real_time_factor", "tip_rms_error",
                        "note"], {"rtol": ".0e", "wall_s": ".4g", "real_time_factor": ".3g", "tip_rms_error": ".2e"}))
-    targets = {}
-    a13 = cheapest(seed, "AIM(1 of 3)", 1e-3)
-    if a13:
-        targets["aim13_real_time_factor"] = a13["real_time_factor"]
-        print(f"AIM(1 of 3) at ≤ 0.1 % tip error: {1e3 * a13['wall_s']:.1f} ms for {args.t_end:g} s, "
-              f"{a13['real_time_factor']:.0f}× real time ({a13['method']}, rtol {a13['rtol']:g}; target ≥ 1000×)")
-    a210 = cheapest(seed, "AIM(2 of 10)", 1e-4)
-    t10 = cheapest(seed, "TGM(10)", 1e-4)
-    if a210 and t10:
-        targets["aim210_vs_tgm10"] = t10["wall_s"] / a210["wall_s"]
-        print(f"at ≤ 1e-4 tip error: AIM(2 of 10) {a210['wall_s']:.3g} s ({a210['method']}, rtol {a210['rtol']:g}) "
-              f"vs fastest TGM(10) {t10['wall_s']:.3g} s ({t10['method']}, rtol {t10['rtol']:g}): "
-              f"{targets['aim210_vs_tgm10']:.1f}× (target ≥ 10×)")
-    plain = [r for r in seed if r["model"] == "TGM(10)" and "plain" in r["method"]]
-    fast10 = [r for r in seed if r["model"] == "TGM(10)" and "plain" not in r["method"] and r["rtol"] == 1e-6]
-    if plain and fast10:
-        best_plain = min(plain, key=lambda r: r["wall_s"])
-        best = min(fast10, key=lambda r: r["wall_s"])
-        targets["compiled_vs_plain_tgm10"] = best_plain["wall_s"] / best["wall_s"]
-        same = {r["method"].split(" ")[0]: r["wall_s"] for r in plain}
-        print(f"TGM(10), rtol 1e-6: fastest compiled ({best['method']}, {best['wall_s']:.3g} s) vs fastest plain "
-              f"SciPy ({best_plain['method']}, {best_plain['wall_s']:.3g} s): {targets['compiled_vs_plain_tgm10']:.1f}× "
-              "(target ≥ 20×); same method: " + ", ".join(
-                  f"{k} {same[k] / next(r['wall_s'] for r in fast10 if r['method'] == k):.1f}×" for k in same))
+    targets = seed_targets(seed, args.t_end)
     print()
     scaling, slope_time, slope_rhs = bench_scaling(args.scaling_window)
     print(f"## 4. scaling: chains of 1–10 flexible links × 1–10 modes, Radau over {args.scaling_window:g} s\n")
@@ -296,6 +325,37 @@ def main() -> int:
     with atomic_path(args.out) as tmp:
         tmp.write_text(json.dumps(result, indent=2))
     print(f"wrote {args.out}")
+    return 0
+
+
+def report(result: dict) -> int:
+    """Re-print a saved run."""
+    print(f"compilation / cache load (not in the timings): {result['compile_s']:.2f} s\n")
+    print("## 1. one right-hand-side evaluation\n")
+    print(table(result["rhs"], ["case", "n_q", "numpy_us", "compiled_us", "speedup"],
+                {"numpy_us": ".1f", "compiled_us": ".2f", "speedup": ".1f"}))
+    ref = result["reference"]
+    print(f"reference: TGM(8), compiled RK45 at rtol 1e-10 ({ref['TGM(8)_wall_s']:.1f} s, "
+          f"{ref['TGM(8)_nfev']} evaluations); TGM(6) differs from it by {ref['tgm6_vs_tgm8']:.1e} of the "
+          f"tip range ({1e3 * ref['tip_range_m']:.1f} mm)\n")
+    print(f"## 2–3. seed 000 constant torque, {result['t_end']:g} s, output every 0.01 s\n")
+    print(table(result["seed000"], ["model", "method", "rtol", "states", "wall_s", "nfev", "real_time_factor",
+                                    "tip_rms_error", "note"],
+                {"rtol": ".0e", "wall_s": ".4g", "real_time_factor": ".3g", "tip_rms_error": ".2e"}))
+    seed_targets(result["seed000"], result["t_end"])
+    print()
+    print("## 4. scaling (compiled, Radau)\n")
+    print(table(result["scaling"], ["links", "modes", "n_q", "rhs_us", "nfev", "njev", "s_per_simulated_s"],
+                {"rhs_us": ".1f", "s_per_simulated_s": ".3g"}))
+    slope_time = result.get("scaling_exponent_time", result.get("scaling_exponent", float("nan")))
+    print(f"fitted: time per simulated second ∝ (links·modes)^{slope_time:.2f} (target ≤ 2.5); one right-hand "
+          f"side ∝ n_q^{result.get('scaling_exponent_rhs', float('nan')):.2f}\n")
+    if result.get("peer"):
+        from peer import markdown as peer_markdown, speedup
+
+        print("## 5. Exudyn peer vs flexarm, seed 000 constant torque, 2 s\n")
+        print(peer_markdown(result["peer"]))
+        print(f"\nflexarm (fastest within 1 % tip difference) vs Exudyn's solver: {speedup(result['peer']):.0f}×\n")
     return 0
 
 
