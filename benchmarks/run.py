@@ -261,6 +261,40 @@ def table(rows: list[dict], cols: list[str], fmt: dict[str, str]) -> str:
     return head + body
 
 
+def print_rhs(rows: list[dict]) -> None:
+    print("## 1. one right-hand-side evaluation\n")
+    print(table(rows, ["case", "n_q", "numpy_us", "compiled_us", "speedup"],
+                {"numpy_us": ".1f", "compiled_us": ".2f", "speedup": ".1f"}))
+
+
+def print_reference(ref: dict) -> None:
+    print(f"reference: TGM(8), compiled RK45 at rtol 1e-10 ({ref['TGM(8)_wall_s']:.1f} s, "
+          f"{ref['TGM(8)_nfev']} evaluations); TGM(6) differs from it by {ref['tgm6_vs_tgm8']:.1e} of the "
+          f"tip range ({1e3 * ref['tip_range_m']:.1f} mm)\n")
+
+
+def print_seed(rows: list[dict], t_end: float) -> None:
+    print(f"## 2–3. seed 000 constant torque, {t_end:g} s, output every 0.01 s\n")
+    print(table(rows, ["model", "method", "rtol", "states", "wall_s", "nfev", "real_time_factor", "tip_rms_error",
+                       "note"], {"rtol": ".0e", "wall_s": ".4g", "real_time_factor": ".3g", "tip_rms_error": ".2e"}))
+
+
+def print_scaling(rows: list[dict], window: float, slope_time: float, slope_rhs: float) -> None:
+    print(f"## 4. scaling: chains of 1–10 flexible links × 1–10 modes, Radau over {window:g} s\n")
+    print(table(rows, ["links", "modes", "n_q", "rhs_us", "nfev", "njev", "s_per_simulated_s"],
+                {"rhs_us": ".1f", "s_per_simulated_s": ".3g"}))
+    print(f"fitted: time per simulated second ∝ (links·modes)^{slope_time:.2f} (target ≤ 2.5); "
+          f"one right-hand side ∝ n_q^{slope_rhs:.2f}\n")
+
+
+def print_peer(rows: list[dict]) -> None:
+    from peer import markdown as peer_markdown, speedup
+
+    print("## 5. Exudyn peer vs flexarm, seed 000 constant torque, 2 s\n")
+    print(peer_markdown(rows))
+    print(f"\nflexarm (fastest within 1 % tip difference) vs Exudyn's solver: {speedup(rows):.0f}× (target ≥ 100×)\n")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--t-end", type=float, default=20.0, help="simulated time of benchmarks 2–3 (s)")
@@ -285,42 +319,30 @@ def main() -> int:
     print(f"compilation / cache load (not in the timings): {compile_s:.2f} s\n")
 
     rhs = bench_rhs(args.repeats)
-    print("## 1. one right-hand-side evaluation\n")
-    print(table(rhs, ["case", "n_q", "numpy_us", "compiled_us", "speedup"],
-                {"numpy_us": ".1f", "compiled_us": ".2f", "speedup": ".1f"}))
+    print_rhs(rhs)
     w_ref, ref = bench_reference(args.t_end)
-    print(f"reference: TGM(8), compiled RK45 at rtol 1e-10 ({ref['TGM(8)_wall_s']:.1f} s, "
-          f"{ref['TGM(8)_nfev']} evaluations); TGM(6) differs from it by {ref['tgm6_vs_tgm8']:.1e} of the "
-          f"tip range ({1e3 * ref['tip_range_m']:.1f} mm)\n")
+    print_reference(ref)
     seed = bench_seed(args.t_end, args.repeats, w_ref, args.stiff_window)
-    print(f"## 2–3. seed 000 constant torque, {args.t_end:g} s, output every 0.01 s\n")
-    print(table(seed, ["model", "method", "rtol", "states", "wall_s", "nfev", "real_time_factor", "tip_rms_error",
-                       "note"], {"rtol": ".0e", "wall_s": ".4g", "real_time_factor": ".3g", "tip_rms_error": ".2e"}))
+    print_seed(seed, args.t_end)
     targets = seed_targets(seed, args.t_end)
     print()
     scaling, slope_time, slope_rhs = bench_scaling(args.scaling_window)
-    print(f"## 4. scaling: chains of 1–10 flexible links × 1–10 modes, Radau over {args.scaling_window:g} s\n")
-    print(table(scaling, ["links", "modes", "n_q", "rhs_us", "nfev", "njev", "s_per_simulated_s"],
-                {"rhs_us": ".1f", "s_per_simulated_s": ".3g"}))
-    print(f"fitted: time per simulated second ∝ (links·modes)^{slope_time:.2f} (target ≤ 2.5); "
-          f"one right-hand side ∝ n_q^{slope_rhs:.2f}\n")
+    print_scaling(scaling, args.scaling_window, slope_time, slope_rhs)
     peer_rows = None
     try:
         import exudyn  # noqa: F401
     except ImportError:
         print("## 5. Exudyn peer: skipped (the 'exudyn' package is not installed)\n")
     else:
-        from peer import markdown as peer_markdown, peer_benchmark, speedup
+        from peer import peer_benchmark, speedup
 
         peer_rows = peer_benchmark(max(1, min(args.repeats, 3)))
         targets["flexarm_vs_exudyn"] = speedup(peer_rows)
-        print("## 5. Exudyn peer vs flexarm, seed 000 constant torque, 2 s\n")
-        print(peer_markdown(peer_rows))
-        print(f"\nflexarm (fastest within 1 % tip difference) vs Exudyn's solver: "
-              f"{targets['flexarm_vs_exudyn']:.0f}× (target ≥ 100×)\n")
+        print_peer(peer_rows)
     result = {"compile_s": compile_s, "rhs": rhs, "reference": ref, "seed000": seed, "targets": targets,
               "peer": peer_rows,
               "t_end": args.t_end, "stiff_window": args.stiff_window, "scaling": scaling,
+              "scaling_window": args.scaling_window,
               "scaling_exponent_time": slope_time, "scaling_exponent_rhs": slope_rhs}
     with atomic_path(args.out) as tmp:
         tmp.write_text(json.dumps(result, indent=2))
@@ -331,31 +353,15 @@ def main() -> int:
 def report(result: dict) -> int:
     """Re-print a saved run."""
     print(f"compilation / cache load (not in the timings): {result['compile_s']:.2f} s\n")
-    print("## 1. one right-hand-side evaluation\n")
-    print(table(result["rhs"], ["case", "n_q", "numpy_us", "compiled_us", "speedup"],
-                {"numpy_us": ".1f", "compiled_us": ".2f", "speedup": ".1f"}))
-    ref = result["reference"]
-    print(f"reference: TGM(8), compiled RK45 at rtol 1e-10 ({ref['TGM(8)_wall_s']:.1f} s, "
-          f"{ref['TGM(8)_nfev']} evaluations); TGM(6) differs from it by {ref['tgm6_vs_tgm8']:.1e} of the "
-          f"tip range ({1e3 * ref['tip_range_m']:.1f} mm)\n")
-    print(f"## 2–3. seed 000 constant torque, {result['t_end']:g} s, output every 0.01 s\n")
-    print(table(result["seed000"], ["model", "method", "rtol", "states", "wall_s", "nfev", "real_time_factor",
-                                    "tip_rms_error", "note"],
-                {"rtol": ".0e", "wall_s": ".4g", "real_time_factor": ".3g", "tip_rms_error": ".2e"}))
+    print_rhs(result["rhs"])
+    print_reference(result["reference"])
+    print_seed(result["seed000"], result["t_end"])
     seed_targets(result["seed000"], result["t_end"])
     print()
-    print("## 4. scaling (compiled, Radau)\n")
-    print(table(result["scaling"], ["links", "modes", "n_q", "rhs_us", "nfev", "njev", "s_per_simulated_s"],
-                {"rhs_us": ".1f", "s_per_simulated_s": ".3g"}))
-    slope_time = result.get("scaling_exponent_time", result.get("scaling_exponent", float("nan")))
-    print(f"fitted: time per simulated second ∝ (links·modes)^{slope_time:.2f} (target ≤ 2.5); one right-hand "
-          f"side ∝ n_q^{result.get('scaling_exponent_rhs', float('nan')):.2f}\n")
+    print_scaling(result["scaling"], result.get("scaling_window", 0.05),
+                  result.get("scaling_exponent_time", float("nan")), result.get("scaling_exponent_rhs", float("nan")))
     if result.get("peer"):
-        from peer import markdown as peer_markdown, speedup
-
-        print("## 5. Exudyn peer vs flexarm, seed 000 constant torque, 2 s\n")
-        print(peer_markdown(result["peer"]))
-        print(f"\nflexarm (fastest within 1 % tip difference) vs Exudyn's solver: {speedup(result['peer']):.0f}×\n")
+        print_peer(result["peer"])
     return 0
 
 

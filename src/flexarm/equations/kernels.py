@@ -8,6 +8,7 @@ equal to 1e-12. Data come packed in :class:`Packed` (padded arrays, one row per 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -58,9 +59,9 @@ class Packed:
     K: NDArray
     D: NDArray
 
-    @property
+    @cached_property
     def data(self) -> tuple:
-        """The model arrays as one tuple, the argument the compiled kernels take."""
+        """The model arrays as one tuple, the argument the compiled kernels take (built once)."""
         return (self.nq, self.grav, self.slope, self.kind, self.length, self.mass, self.com, self.inertia_c,
                 self.hub, self.tip_mass, self.tip_inertia, self.offset, self.nmodes, self.nk, self.X, self.W,
                 self.PHI, self.G, self.GL, self.TV, self.TS, self.has_G, self.K, self.D)
@@ -402,7 +403,7 @@ def accelerations(P: Packed, q: NDArray, qd: NDArray, f: NDArray) -> NDArray:
 
 def aim_workspace(ns: int, nf: int) -> NDArray:
     """Scratch of :func:`_aim` for ns slow (joint + kept) and nf fast coordinates."""
-    return np.zeros(ns * ns + ns + nf * nf + nf)
+    return np.zeros(ns * ns + nf * nf + nf)
 
 
 @njit(cache=True, fastmath=False)
@@ -415,8 +416,8 @@ def _aim(q, qd, fgen, slow, fast, inv_tau, steady, tol, max_sweeps, data, a_dd, 
     K, D = data[22], data[23]
     ns, nf = slow.size, fast.size
     Mss = wa[0:ns * ns].reshape((ns, ns))
-    S = wa[ns * ns + ns:ns * ns + ns + nf * nf].reshape((nf, nf))
-    rhs_f = wa[ns * ns + ns + nf * nf:ns * ns + ns + nf * nf + nf]
+    S = wa[ns * ns:ns * ns + nf * nf].reshape((nf, nf))
+    rhs_f = wa[ns * ns + nf * nf:ns * ns + nf * nf + nf]
     for sweep in range(max_sweeps):
         _forces(q, qd, data, M, h, gy, tip, ws, wr)
         for i in range(ns):

@@ -23,7 +23,7 @@ from ..equations import kernels
 from ..equations.kernels import njit
 from ..equations.model import Model
 from .inputs import ExpressionTorque, PDController, TabulatedTorque, ZeroTorque
-from .simulate import SimulationError, SimulationResult
+from .simulate import SimulationError, SimulationResult, _check_settings
 
 __all__ = ["simulate_compiled", "CompiledInput"]
 
@@ -273,9 +273,7 @@ def simulate_compiled(
     """
     from ..reduction.reductors import AIMModel, TGMModel
 
-    t0, t1 = (float(v) for v in t_span)
-    if not (np.isfinite(t0) and np.isfinite(t1) and t1 > t0):
-        raise SimulationError(f"t_span = {t_span!r} is not allowed; expected finite t0 < t1")
+    t0, t1, y0, t_eval = _check_settings(model, t_span, y0, "RK45", rtol, atol, t_eval)
     if isinstance(model, Model):
         base, mode, slow, fast, inv_tau, steady = model, 0, np.arange(model.n_q), np.zeros(0, np.int64), 0.0, True
     elif isinstance(model, TGMModel):
@@ -290,10 +288,7 @@ def simulate_compiled(
     if base.backend != "numba" or not kernels.HAVE_NUMBA:
         raise SimulationError("simulate_compiled needs the numba backend (Model(..., backend='numba'))")
     ns = model.n_state
-    y0 = np.zeros(ns) if y0 is None else np.asarray(y0, dtype=float).reshape(-1)
-    if y0.shape != (ns,) or not np.all(np.isfinite(y0)):
-        raise SimulationError(f"y0 has shape {y0.shape}; expected {ns} finite numbers")
-    t_eval = np.linspace(t0, t1, 101) if t_eval is None else np.asarray(t_eval, dtype=float)
+    t_eval = np.linspace(t0, t1, 101) if t_eval is None else t_eval
     u = CompiledInput.from_law(inputs, model.n_joints)
     P = base._packed
     slow, fast = np.asarray(slow, np.int64), np.asarray(fast, np.int64)
