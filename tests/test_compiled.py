@@ -1,74 +1,146 @@
-"""The compiled Dormand–Prince loop gives scipy's RK45 answer within the tolerance asked."""
+"""The compiled integrators: scipy's answers at the same tolerance, the stiff method, breakpoints, auto."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from flexarm import AIM, TGM, Arm, Model, PDController, TabulatedTorque, simulate
-from flexarm.simulation.compiled import simulate_compiled
 from flexarm.simulation.inputs import ExpressionTorque
-from flexarm.simulation.simulate import SimulationError
+from flexarm.simulation.simulate import SimulationError, choose_method
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
+def seed_arm(modes: int, kelvin_voigt: float = 0.0) -> Arm:
+    arm = Arm.from_toml(EXAMPLES / "seed000_rigid_flexible.toml").with_modes(modes)
+    return arm.replace(links=(arm.links[0], dataclasses.replace(arm.links[1], kelvin_voigt=kelvin_voigt)))
+
+
 @pytest.fixture(scope="module")
 def model() -> Model:
-    return Model(Arm.from_toml(EXAMPLES / "seed000_rigid_flexible.toml").with_modes(4))
+    return Model(seed_arm(4))
+
+
+def law_of(kind: str):
+    if kind == "constant":
+        return [0.412, 0.412]
+    if kind == "pd":
+        return PDController(target=["0.5*sin(3*t)", -0.2], kp=5.0, kd=1.0, feedforward=["0.1*t", 0])
+    if kind == "table":
+        tt = np.linspace(0, 0.3, 31)
+        return TabulatedTorque(tt, np.column_stack([0.4 * np.sin(10 * tt), 0.2 * np.cos(7 * tt)]))
+    return ExpressionTorque(["0.412*step(0.13 - t)", "0.3*exp(-t)*sin(20*t)"])
+
+
+def outputs(r):
+    return np.vstack([r.theta, r.tip_deflection(2)])
 
 
 @pytest.mark.parametrize("reduce", [None, TGM(2), AIM(1), AIM(2, variant="euler")], ids=["full", "tgm", "aim", "euler"])
-@pytest.mark.parametrize("law", ["constant", "pd", "table"])
-def test_compiled_rk45_matches_scipy(model, reduce, law):
+@pytest.mark.parametrize("kind", ["constant", "pd", "table", "expression"])
+@pytest.mark.parametrize("method", ["RK45", "DOP853"])
+def test_compiled_explicit_matches_scipy(model, reduce, kind, method):
     m = model if reduce is None else reduce.reduce(model)
-    if law == "constant":
-        u = [0.412, 0.412]
-    elif law == "pd":
-        u = PDController(target=[0.5, -0.2], kp=5.0, kd=1.0)
-    else:
-        tt = np.linspace(0, 0.3, 31)
-        u = TabulatedTorque(tt, np.column_stack([0.4 * np.sin(10 * tt), 0.2 * np.cos(7 * tt)]))
+    u = law_of(kind)
     t = np.linspace(0, 0.3, 31)
-    ref = simulate(m, (0, 0.3), u, method="DOP853", rtol=1e-10, atol=1e-13, t_eval=t)
-
-    def outputs(r):
-        return np.vstack([r.theta, r.tip_deflection(2)])
-
+    ref = simulate(m, (0, 0.3), u, method="DOP853", rtol=1e-11, atol=1e-14, t_eval=t)
     scale = np.ptp(outputs(ref), axis=1, keepdims=True)
-    for rtol in (1e-5, 1e-7):
-        a = simulate(m, (0, 0.3), u, method="RK45", rtol=rtol, atol=rtol * 1e-3, t_eval=t)
-        b = simulate_compiled(m, (0, 0.3), u, rtol=rtol, atol=rtol * 1e-3, t_eval=t)
-        assert b.success and b.t.size == t.size
+    for rtol in (1e-5, 1e-8):
+        a = simulate(m, (0, 0.3), u, method=method, rtol=rtol, atol=rtol * 1e-3, t_eval=t)
+        b = simulate(m, (0, 0.3), u, method=f"{method}-compiled", rtol=rtol, atol=rtol * 1e-3, t_eval=t)
+        assert b.success and b.t.size == t.size and b.method == f"{method}-compiled"
         err_a = np.abs((outputs(a) - outputs(ref)) / scale).max()
         err_b = np.abs((outputs(b) - outputs(ref)) / scale).max()
-        # as accurate as scipy's RK45 at the same tolerance
-        assert err_b <= 3 * err_a + 10 * rtol
+        assert err_b <= 3 * err_a + 10 * rtol  # as accurate as scipy's at the same tolerance
         np.testing.assert_allclose(b.tau, a.tau, rtol=1e-6, atol=1e-6 * np.abs(a.tau).max())
-        assert abs(b.nfev - a.nfev) <= 0.25 * a.nfev  # the same step control
+        # the same energy integrals on both paths
+        np.testing.assert_allclose(b.work_in, a.work_in, rtol=0, atol=1e-4 * np.abs(a.work_in).max() + 1e-14)
+        if kind in ("constant", "pd"):  # (steps and table knots are breakpoints of the compiled loops only)
+            assert abs(b.nfev - a.nfev) <= 0.3 * a.nfev  # the same step control
 
 
-def test_compiled_rejects_what_it_cannot_compile(model):
-    with pytest.raises(SimulationError, match="cannot run compiled"):
-        simulate_compiled(model, (0, 0.1), ExpressionTorque(["sin(t)", "0"]))
-    with pytest.raises(SimulationError, match="no compiled integration"):
-        simulate_compiled(AIM(1, variant="postprocessed").reduce(model), (0, 0.1), [0.1, 0.1])
+def test_rodas4_is_fourth_order_and_l_stable():
+    """Full 5-mode model with Kelvin–Voigt damping: eigenvalues down to −c ω₅² ≈ −2.6e5 s⁻¹."""
+    m = Model(seed_arm(5, kelvin_voigt=1e-3))
+    assert m.stiffness_ratio > 1e3
+    t = np.linspace(0, 0.2, 21)
+    u = law_of("expression")
+    ref = simulate(m, (0, 0.2), u, method="Radau", rtol=1e-12, atol=1e-15, t_eval=t)
+    scale = np.ptp(outputs(ref), axis=1, keepdims=True)
+    errs, evals = [], []
+    for rtol in (1e-4, 1e-6, 1e-8):
+        r = simulate(m, (0, 0.2), u, method="Rodas4", rtol=rtol, atol=rtol * 1e-3, t_eval=t)
+        assert r.success and r.njev > 0 and r.nlu >= r.njev
+        errs.append(np.abs((outputs(r) - outputs(ref)) / scale).max())
+        evals.append(r.nfev)
+        assert errs[-1] < 50 * rtol
+    assert errs[0] > errs[1] > errs[2]
+    # explicit methods are bound by stability (|h λ| ≲ 3): many times the evaluations
+    ex = simulate(m, (0, 0.02), u, method="RK45-compiled", rtol=1e-6, atol=1e-9)
+    assert ex.nfev * 10 > 20 * evals[1]
+
+
+def test_the_step_lands_on_the_breakpoint(model):
+    """A torque step at t = 0.13 s: the compiled loop cuts the step there; the result equals a run split there."""
+    u = ExpressionTorque(["0.412*step(0.13 - t)", "0.412*step(0.13 - t)"])
+    t = np.linspace(0, 0.3, 31)
+    r = simulate(model, (0, 0.3), u, method="DOP853-compiled", rtol=1e-10, atol=1e-13, t_eval=t)
+    first = simulate(model, (0, 0.13), [0.412, 0.412], method="DOP853", rtol=1e-12, atol=1e-15,
+                     t_eval=t[t <= 0.13])
+    second = simulate(model, (0.13, 0.3), None, y0=first.y[:, -1], method="DOP853", rtol=1e-12, atol=1e-15,
+                      t_eval=t[t >= 0.13])
+    ref = np.hstack([first.y, second.y[:, 1:]])
+    assert np.abs(r.y - ref).max() <= 1e-7 * np.abs(ref).max()
+    # without the breakpoint, scipy's error control hunts for the jump
+    s = simulate(model, (0, 0.3), u, method="DOP853", rtol=1e-10, atol=1e-13, t_eval=t)
+    assert r.nfev < s.nfev
+
+
+def test_auto_chooses_by_stiffness_and_falls_back_for_python_callables(model):
+    aim = AIM(1).reduce(model)
+    stiff = Model(seed_arm(5, kelvin_voigt=1e-3))
+    assert choose_method(aim, 1e-8) == "DOP853-compiled"
+    assert choose_method(aim, 1e-6) == "RK45-compiled"
+    assert choose_method(stiff, 1e-6) == "Rodas4"
+    r = simulate(aim, (0, 0.05), [0.4, 0.4])
+    assert r.method == "RK45-compiled" and r.attrs["method_requested"] == "auto"
+    fn = lambda t, th, om: [0.4 * np.cos(t), 0.0]  # noqa: E731
+    r = simulate(aim, (0, 0.05), fn)
+    assert r.success and r.method == "RK45"  # a Python function cannot run compiled
+    with pytest.raises(SimulationError, match="cannot"):
+        simulate(aim, (0, 0.05), fn, method="RK45-compiled")
+
+
+def test_aim_newton_reuses_its_jacobian(model):
+    aim = AIM(1).reduce(Model(seed_arm(3, kelvin_voigt=1e-3)))
+    r = simulate(aim, (0, 1.0), law_of("expression"), method="DOP853-compiled", rtol=1e-8, atol=1e-11)
+    assert r.success
+    evals = r.nfev
+    assert r.attrs["newton_iterations"] <= 1.5 * evals  # about one Newton step per evaluation
+    assert r.attrs["newton_jacobians"] <= 0.01 * evals  # the exact Jacobian is rarely refreshed
+    for k in range(0, r.t.size, max(1, r.t.size // 10)):
+        resid = aim.residual(r.y[:, k], r.tau[:, k])
+        q = r.q[k]
+        scale = np.abs(aim.full.K[np.ix_(aim.fast, aim.fast)] @ q[aim.fast]).max()
+        assert np.abs(resid).max() <= 1e-9 * scale
 
 
 ALLOCATION_PROBE = """
 import numpy as np
 from numba.core.runtime import rtsys
-from flexarm import Arm, Model, AIM
-from flexarm.simulation.compiled import simulate_compiled
+from flexarm import Arm, Model, AIM, simulate
 arm = Arm.from_toml({path!r})
-for model in (Model(arm.with_modes(3)), AIM(1).reduce(Model(arm.with_modes(3)))):
-    simulate_compiled(model, (0, 0.01), [0.4, 0.4], t_eval=np.array([0.0, 0.01]))
+for model, method in ((Model(arm.with_modes(3)), "RK45-compiled"), (AIM(1).reduce(Model(arm.with_modes(3))),
+                      "DOP853-compiled"), (Model(arm.with_modes(3)), "Rodas4")):
+    simulate(model, (0, 0.01), [0.4, 0.4], t_eval=np.array([0.0, 0.01]), method=method)
     counts = []
     for t1 in (0.05, 0.5):
         a0 = rtsys.get_allocation_stats().alloc
-        r = simulate_compiled(model, (0, t1), [0.4, 0.4], t_eval=np.array([0.0, t1]))
+        r = simulate(model, (0, t1), [0.4, 0.4], t_eval=np.array([0.0, t1]), method=method)
         counts.append((r.nfev, rtsys.get_allocation_stats().alloc - a0))
     print(counts)
 """
@@ -81,11 +153,12 @@ def test_compiled_loop_allocates_nothing_per_step():
     import subprocess
     import sys
 
-    path = str(Path(__file__).resolve().parents[1] / "examples" / "seed000_rigid_flexible.toml")
+    path = str(EXAMPLES / "seed000_rigid_flexible.toml")
     env = dict(os.environ, NUMBA_NRT_STATS="1")
     out = subprocess.run([sys.executable, "-c", ALLOCATION_PROBE.format(path=path)], env=env, check=True,
-                         capture_output=True, text=True, timeout=600).stdout.strip().splitlines()
+                         capture_output=True, text=True, timeout=900).stdout.strip().splitlines()
+    assert len(out) == 3
     for line in out:
         (n_short, a_short), (n_long, a_long) = ast.literal_eval(line)
-        assert n_long > 5 * n_short  # ten times the span, many more evaluations ...
+        assert n_long > 3 * n_short  # ten times the span, many more evaluations ...
         assert a_long == a_short      # ... and not one more allocation

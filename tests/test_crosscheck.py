@@ -5,8 +5,8 @@ sums over beam nodes) are compared with a second formulation derived from the en
 the positions of every mass of the arm with the beam integrals done per monomial of the mode
 functions, V_g = Σ m g p_y, then M = ∂²T/∂q̇², c = (∂²T/∂q̇∂q) q̇ − ∂T/∂q, g = ∂V_g/∂q.
 Agreement is required to 1e-10 relative to the largest entry, at random states with angles
-O(1), modal coordinates O(1e-2) and rates O(1); the compiled backend must agree with the NumPy
-one to 1e-12.
+O(1), modal coordinates O(1e-2) and rates O(1); the kernel must agree with the node-sum oracle
+(tests/oracle.py) to 1e-13.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ import pytest
 from flexarm.description import Arm, FlexibleLink, RigidLink
 from flexarm.equations.model import Model
 
+from oracle import node_sum_terms
 from symbolic_lagrange import SymbolicModel, derive
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
@@ -28,7 +29,7 @@ SEED000 = EXAMPLES / "seed000_rigid_flexible.toml"
 SEED002 = EXAMPLES / "seed002_two_flexible.toml"
 
 RTOL = 1e-10  # symbolic Lagrange vs flexarm
-RTOL_BACKEND = 1e-12  # numba vs numpy
+RTOL_ORACLE = 1e-13  # modal-tensor kernel vs node sums
 N_STATES = 4
 
 
@@ -65,7 +66,7 @@ CASES = list(ARMS)
 @dataclass(frozen=True)
 class Case:
     arm: Arm
-    model: Model  # backend="numpy"
+    model: Model
     symbolic: SymbolicModel
     states: tuple[tuple[np.ndarray, np.ndarray], ...]
 
@@ -74,7 +75,7 @@ class Case:
 def case(name: str) -> Case:
     """The arm, its flexarm model, its symbolic Lagrange model and random states (cached)."""
     arm = ARMS[name]()
-    model = Model(arm, backend="numpy")
+    model = Model(arm)
     modes = {ld.index: ld.modes for ld in model.links if ld.modes is not None}
     symbolic = derive(arm, modes)
     assert symbolic.n_q == model.n_q
@@ -86,11 +87,6 @@ def case(name: str) -> Case:
         for _ in range(N_STATES)
     )
     return Case(arm, model, symbolic, states)
-
-
-@lru_cache(maxsize=None)
-def numba_model(name: str) -> Model:
-    return Model(case(name).arm, backend="numba")
 
 
 def rel(a, b) -> float:
@@ -149,15 +145,13 @@ def test_mass_matrix_symmetric_positive_definite(name: str) -> None:
 
 
 @pytest.mark.parametrize("name", CASES)
-def test_numba_backend_matches_numpy(name: str) -> None:
+def test_kernel_matches_node_sum_oracle(name: str) -> None:
     cs = case(name)
-    fast = numba_model(name)
-    assert fast.backend == "numba"
     for q, qd in cs.states:
-        M_n, h_n = cs.model.forces(q, qd)
-        M_c, h_c = fast.forces(q, qd)
-        assert rel(M_c, M_n) <= RTOL_BACKEND
-        assert rel(h_c, h_n) <= RTOL_BACKEND
+        ref = node_sum_terms(cs.model, q, qd)
+        M_c, h_c = cs.model.forces(q, qd)
+        assert rel(M_c, ref.M) <= RTOL_ORACLE
+        assert rel(h_c, ref.c + cs.model.D @ qd + cs.model.K @ q + ref.g) <= RTOL_ORACLE
 
 
 @pytest.mark.parametrize(

@@ -16,6 +16,8 @@ from flexarm.simulation.inputs import ExpressionTorque, PDController, Prescribed
 from flexarm.simulation.inverse import inverse_dynamics
 from flexarm.simulation.simulate import initial_state, simulate
 
+from oracle import node_sum_terms
+
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 
@@ -59,21 +61,28 @@ def test_mass_matrix_symmetric_positive_definite(n_links, modes):
         assert np.linalg.eigvalsh(M).min() > 0
 
 
-@pytest.mark.parametrize("n_links,modes", [(1, 1), (2, 4), (3, 7), (4, 10)])
+@pytest.mark.parametrize("n_links,modes", [(1, 1), (1, 10), (2, 4), (3, 7), (4, 10), (6, 3), (10, 1), (10, 5)])
 @pytest.mark.parametrize("stiffening", [True, False])
-def test_compiled_equals_numpy_reference(n_links, modes, stiffening):
+@pytest.mark.parametrize("slope", [True, False])
+def test_kernel_equals_node_sum_oracle(n_links, modes, stiffening, slope):
+    """The modal-tensor kernel equals the Gauss-node sums (tests/oracle.py) to round-off."""
     rng = np.random.default_rng(n_links + modes)
-    arm = mixed_arm(n_links, modes, rng).replace(geometric_stiffening=stiffening)
-    ref, fast = Model(arm, backend="numpy"), Model(arm, backend="numba")
-    for _ in range(5):
-        q, qd = random_state(ref, rng)
-        M1, h1 = ref.forces(q, qd)
-        M2, h2 = fast.forces(q, qd)
-        assert np.abs(M1 - M2).max() <= 1e-12 * np.abs(M1).max()
-        assert np.abs(h1 - h2).max() <= 1e-12 * np.abs(h1).max()
-        tau = rng.normal(size=ref.n_joints)
-        a1, a2 = ref.accelerations(q, qd, tau), fast.accelerations(q, qd, tau)
-        assert np.abs(a1 - a2).max() <= 1e-10 * np.abs(a1).max()
+    arm = mixed_arm(n_links, modes, rng).replace(geometric_stiffening=stiffening, tip_slope_coupling=slope)
+    model = Model(arm)
+    for _ in range(3):
+        q, qd = random_state(model, rng)
+        ref = node_sum_terms(model, q, qd)
+        M, h = model.forces(q, qd)
+        h_ref = ref.c + model.D @ qd + model.K @ q + ref.g
+        assert np.abs(M - ref.M).max() <= 1e-13 * np.abs(ref.M).max()
+        assert np.abs(h - h_ref).max() <= 1e-13 * np.abs(h_ref).max()
+        assert np.abs(model.velocity_terms(q, qd) - ref.c).max() <= 1e-13 * np.abs(ref.c).max()
+        assert np.abs(model.gravity_terms(q) - ref.g).max() <= 1e-13 * np.abs(ref.g).max()
+        assert abs(model.energy(q, qd)["gravity"] - ref.V_gravity) <= 1e-13 * abs(ref.V_gravity)
+        np.testing.assert_allclose(model.tip_position(q), ref.tip, rtol=0, atol=1e-14 * np.abs(ref.tip).max())
+        tau = rng.normal(size=model.n_joints)
+        a_ref = np.linalg.solve(ref.M, model.generalized_force(tau) - h_ref)
+        assert np.abs(model.accelerations(q, qd, tau) - a_ref).max() <= 1e-9 * np.abs(a_ref).max()
 
 
 def test_rigid_two_link_matches_textbook():

@@ -19,10 +19,10 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 TAU = [0.412, 0.412]
 
 
-def seed000(modes: int, kelvin_voigt: float = 0.0, backend: str = "auto") -> Model:
+def seed000(modes: int, kelvin_voigt: float = 0.0) -> Model:
     arm = Arm.from_toml(EXAMPLES / "seed000_rigid_flexible.toml").with_modes(modes)
     flex = dataclasses.replace(arm.links[1], kelvin_voigt=kelvin_voigt)
-    return Model(arm.replace(links=(arm.links[0], flex)), backend=backend)
+    return Model(arm.replace(links=(arm.links[0], flex)))
 
 
 def test_tgm_keeping_all_modes_is_the_full_model():

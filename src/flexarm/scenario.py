@@ -4,7 +4,7 @@
 [arm]            # the arm description (flexarm.description), incl. geometric_stiffening, tip_slope_coupling
 [input]          torque = [0.412, "0.412*step(5 - t)"]   # or table = "file.csv", [input.pd], [input.prescribed]
 [initial]        theta = [0, 0]  omega = [0, 0]  deflection = {2 = "0.001*(x/0.3)^2"}  modal = {2 = [1e-4]}
-[simulation]     t_end = 20.0  t_start = 0.0  dt_output = 0.01  method = "Radau"  rtol = 1e-8  atol = 1e-10
+[simulation]     t_end = 20.0  t_start = 0.0  dt_output = 0.01  method = "auto"  rtol = 1e-8  atol = 1e-10
 [reduction]      method = "full"   # "tgm" | "aim" (keep, of, variant)
 [[gauges]]       link = 2  x = 0.0  y_c = 0.0075   # strain gauges: position (m), distance from the neutral axis (m);
                                                   # without y_c (default 1 m) the "strain" is the curvature −w''(x)
@@ -64,7 +64,7 @@ class SimulationSettings:
     t_end: float = 1.0
     t_start: float = 0.0
     dt_output: float | None = 0.01
-    method: str = "Radau"
+    method: str = "auto"
     rtol: float = 1e-8
     atol: float = 1e-10
     max_step: float = float("inf")
@@ -280,11 +280,11 @@ class Scenario:
         out["modal"], out["deflection"] = modal, deflection
         return out
 
-    def model(self, backend: str = "auto"):
+    def model(self):
         """The model to simulate: full, or reduced per ``[reduction]``."""
         from .equations.model import Model
 
-        full = Model(self.arm, backend=backend)
+        full = Model(self.arm)
         red = self.reduction
         if red.method == "full":
             return full
@@ -302,12 +302,12 @@ class Scenario:
                                deflection=parts["deflection"])
         return model.restrict(y_full) if model is not full else y_full
 
-    def run(self, progress: bool = False, backend: str = "auto"):
+    def run(self, progress: bool = False):
         """Simulate (forward or inverse dynamics) and return the :class:`SimulationResult`."""
         from .simulation.inverse import inverse_dynamics
         from .simulation.simulate import simulate
 
-        model = self.model(backend)
+        model = self.model()
         y0 = self.initial_state(model)
         s = self.simulation
         law = self.torque_law()

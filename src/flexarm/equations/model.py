@@ -1,16 +1,12 @@
-"""The equations of motion of a planar arm of rigid and Euler–Bernoulli links.
+"""The equations of motion of a planar arm of rigid and Euler–Bernoulli links, and the model protocol.
 
     M(q) q̈ + c(q, q̇) + D q̇ + K q + g(q) = B τ,      q = (θ1 … θn, e_1 …, e_2 …)
 
-Every body of the arm is a set of mass points (the Gauss nodes of a beam, the centre of a rigid
-link, a tip body) and rotary inertias. For a mass point at p(q) with Jacobian J = ∂p/∂q and
-velocity-product acceleration a = J̇ q̇ (the acceleration of the point when q̈ = 0),
-
-    M = Σ m JᵀJ + Σ I aₐ aₐᵀ,     c = Σ m Jᵀ a,     g = Σ m g Jᵀ ŷ,
-
-which is Lagrange's equation written for a system of particles (Kane's form), exact for the
-kinematics below. The beam integrals are Gauss sums that integrate the mode products to machine
-precision, so these sums are the modal integrals of the assumed-mode method.
+:class:`Model` is immutable data: the arm, its modes, K, D, B and the modal tensors of the one
+compiled kernel (:mod:`flexarm.equations.kernel`). Every model — full, Galerkin-truncated, slaved on
+an inertial manifold — offers the same :class:`DynamicsModel` protocol: its sizes, its compiled
+:class:`~flexarm.equations.dynamics.Form`, ẏ and its exact Jacobian, and the map back to the full
+model's coordinates. Simulation, inverse dynamics and linearization use only the protocol.
 
 Kinematics (docs/conventions.md): link i's base frame is at angle αᵢ = αᵢ₋₁ + θᵢ (+ w'ᵢ₋₁(L) when
 ``tip_slope_coupling``); a beam point at x is at oᵢ + R(αᵢ)[x + u(x), w(x)] with
@@ -19,8 +15,8 @@ w = Σ φₖ eₖ and, with ``geometric_stiffening``, the axial foreshortening u
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Mapping
+from dataclasses import dataclass
+from typing import Mapping, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -28,11 +24,10 @@ from numpy.typing import ArrayLike, NDArray
 from ..description import Arm, FlexibleLink, RigidLink
 from ..modes.beam import BeamModes
 from ..modes.loads import link_modes
-from . import kernels
+from . import dynamics as dy
+from . import kernel as kn
 
-__all__ = ["Model", "LinkData", "ModelError"]
-
-_E = np.array([[0.0, -1.0], [1.0, 0.0]])  # rotation by +90°: dR/dα = R E
+__all__ = ["Model", "LinkData", "ModelError", "DynamicsModel", "Evaluator"]
 
 
 class ModelError(ValueError):
@@ -41,23 +36,12 @@ class ModelError(ValueError):
 
 @dataclass(frozen=True)
 class LinkData:
-    """Per-link data cached on the model (computed once).
-
-    For flexible links: the modes, the Gauss nodes ``x`` with masses ``m`` (ρ·weight), the shapes
-    ``phi`` (N, nk) and slopes at the nodes, the cumulative slope Gram G(x) (nk, N, N) and at the tip.
-    """
+    """Per-link data of a model: the link, its modes (None for a rigid link) and its first modal index."""
 
     index: int
     link: RigidLink | FlexibleLink
     modes: BeamModes | None = None
     offset: int = 0  # first modal coordinate in q
-    x: NDArray | None = field(default=None, repr=False)
-    m: NDArray | None = field(default=None, repr=False)
-    phi: NDArray | None = field(default=None, repr=False)
-    G: NDArray | None = field(default=None, repr=False)
-    G_tip: NDArray | None = field(default=None, repr=False)
-    tip_value: NDArray | None = field(default=None, repr=False)
-    tip_slope: NDArray | None = field(default=None, repr=False)
 
     @property
     def n_modes(self) -> int:
@@ -67,19 +51,217 @@ class LinkData:
     def modal(self) -> slice:
         return slice(self.offset, self.offset + self.n_modes)
 
+    @property
+    def tip_value(self) -> NDArray:
+        """φ(L) of the link's modes."""
+        return self.modes.tip_value
 
-@dataclass(frozen=True)
-class _Terms:
-    """What one pass over the arm gives: M, c, g and the gravity potential."""
-
-    M: NDArray
-    c: NDArray
-    g: NDArray
-    V_gravity: float
-    tip: NDArray  # end-effector position (2,)
+    @property
+    def tip_slope(self) -> NDArray:
+        """φ'(L) of the link's modes."""
+        return self.modes.tip_slope
 
 
-class Model:
+@runtime_checkable
+class DynamicsModel(Protocol):
+    """What every flexarm model offers (full, TGM and AIM alike)."""
+
+    arm: Arm
+    n_joints: int
+    n_q: int  # coordinates of the model's own state
+    n_state: int  # 2 n_q
+
+    @property
+    def full(self) -> "Model": ...  # the model whose coordinates outputs are expressed in
+
+    @property
+    def form(self) -> dy.Form: ...  # the compiled evaluation of ẏ
+
+    @property
+    def flexible(self) -> tuple[LinkData, ...]: ...
+
+    @property
+    def D(self) -> NDArray: ...  # damping of the model's own coordinates
+
+    @property
+    def K(self) -> NDArray: ...
+
+    @property
+    def stiffness_ratio(self) -> float: ...  # fastest / slowest retained time scale (method "auto")
+
+    def rhs(self, t: float, y: NDArray, tau: ArrayLike) -> NDArray: ...
+
+    def state_jacobian(self, y: NDArray, tau: ArrayLike) -> tuple[NDArray, NDArray]: ...
+
+    def coordinates(self, y: ArrayLike, tau: ArrayLike | None = None) -> tuple[NDArray, NDArray]: ...
+
+    def restrict(self, y_full: ArrayLike) -> NDArray: ...
+
+    def joints(self, y: NDArray) -> tuple[NDArray, NDArray]: ...
+
+    def describe(self) -> str: ...
+
+
+class Evaluator:
+    """A per-run workspace bound to a model's compiled form: ẏ and its Jacobian without allocation."""
+
+    def __init__(self, model: "DynamicsModel") -> None:
+        self.model = model
+        self.form = model.form
+        self.scratch = dy.scratch(self.form)
+        n = model.n_state
+        self._Jy = np.zeros((n, n))
+        self._Jtau = np.zeros((n, model.n_joints))
+
+    def rhs(self, y: NDArray, tau: NDArray) -> tuple[NDArray, int]:
+        """(ẏ, status); status < 0 names a failure in :data:`flexarm.equations.dynamics.STATUS`."""
+        out = np.empty(self.model.n_state)
+        status = dy.dynamics(np.ascontiguousarray(y, dtype=float), np.ascontiguousarray(tau, dtype=float), out,
+                             self.form, self.scratch)
+        return out, status
+
+    def jacobian(self, y: NDArray, tau: NDArray) -> tuple[NDArray, NDArray, int]:
+        """(∂ẏ/∂y at fixed τ, ∂ẏ/∂τ, status), exact to round-off."""
+        if self.form.manifold:
+            return _manifold_jacobian(self, y, tau)
+        status = dy.state_jacobian(np.ascontiguousarray(y, dtype=float), np.ascontiguousarray(tau, dtype=float),
+                                   self._Jy, self._Jtau, self.form, self.scratch)
+        return self._Jy.copy(), self._Jtau.copy(), status
+
+
+def _manifold_jacobian(ev: Evaluator, y: NDArray, tau: NDArray) -> tuple[NDArray, NDArray, int]:
+    """Jacobian of a slaved model by central differences of the converged manifold (tolerance 1e-12)."""
+    y = np.asarray(y, dtype=float)
+    tau = np.asarray(tau, dtype=float)
+    f0, st = ev.rhs(y, tau)
+    if st < 0:
+        return np.full((y.size, y.size), np.nan), np.full((y.size, tau.size), np.nan), st
+    cols = []
+    for vec, other, which in ((y, tau, 0), (tau, y, 1)):
+        J = np.zeros((y.size, vec.size))
+        for j in range(vec.size):
+            hstep = 1e-6 * max(1.0, abs(vec[j]))
+            vp, vm = vec.copy(), vec.copy()
+            vp[j] += hstep
+            vm[j] -= hstep
+            fp, s1 = ev.rhs(vp, other) if which == 0 else ev.rhs(other, vp)
+            fm, s2 = ev.rhs(vm, other) if which == 0 else ev.rhs(other, vm)
+            if min(s1, s2) < 0:
+                return np.full((y.size, y.size), np.nan), np.full((y.size, tau.size), np.nan), min(s1, s2)
+            J[:, j] = (fp - fm) / (2 * hstep)
+        cols.append(J)
+    return cols[0], cols[1], 0
+
+
+class _Dynamics:
+    """The protocol's shared implementation: everything follows from ``form`` and the index maps."""
+
+    arm: Arm
+    n_joints: int
+    n_q: int
+    n_state: int
+
+    def _status(self, status: int) -> None:
+        if status < 0:
+            raise ModelError(f"{self.describe()}: {dy.STATUS.get(status, f'status {status}')}")
+
+    def evaluator(self) -> Evaluator:
+        """A fresh per-run workspace for repeated evaluations."""
+        return Evaluator(self)
+
+    def rhs(self, t: float, y: NDArray, tau: ArrayLike) -> NDArray:
+        """ẏ for y = (q, q̇) under joint torques ``tau`` (a fresh workspace per call; use :meth:`evaluator`
+        for repeated calls)."""
+        out, status = self.evaluator().rhs(y, np.asarray(tau, dtype=float).reshape(self.n_joints))
+        self._status(status)
+        return out
+
+    def state_jacobian(self, y: NDArray, tau: ArrayLike) -> tuple[NDArray, NDArray]:
+        """(∂ẏ/∂y at fixed τ, ∂q̈/∂τ): exact complex-step derivatives of the compiled evaluation."""
+        Jy, Jtau, status = self.evaluator().jacobian(y, np.asarray(tau, dtype=float).reshape(self.n_joints))
+        self._status(status)
+        return Jy, Jtau[self.n_q:]
+
+    def joints(self, y: NDArray) -> tuple[NDArray, NDArray]:
+        """Joint angles and rates from a state y."""
+        return y[: self.n_joints], y[self.n_q : self.n_q + self.n_joints]
+
+    def dissipation_power(self, y: NDArray) -> float:
+        """q̇ᵀ D q̇ for a state y (W)."""
+        qd = np.asarray(y)[self.n_q :]
+        return float(qd @ self.D @ qd)
+
+    def tip_deflection_ratio(self, y: NDArray) -> float:
+        """max over flexible links of |w(L)|/L for a state y (slaved modes at zero)."""
+        q, _ = self._embed(np.asarray(y, dtype=float))
+        return self.full._tip_ratio(q)
+
+    def _embed(self, y: NDArray) -> tuple[NDArray, NDArray]:
+        """(q, q̇) of the full model from the state's own coordinates (other coordinates zero)."""
+        nf = self.full.n_q
+        q, qd = np.zeros(nf), np.zeros(nf)
+        idx = self._full_index
+        q[idx] = y[: self.n_q]
+        qd[idx] = y[self.n_q :]
+        return q, qd
+
+    def restrict(self, y_full: ArrayLike) -> NDArray:
+        """A state of this model from a state (q, q̇) of its full model."""
+        y_full = np.asarray(y_full, dtype=float)
+        n = self.full.n_q
+        return np.concatenate([y_full[:n][self._full_index], y_full[n:][self._full_index]])
+
+    def coordinates(self, y: ArrayLike, tau: ArrayLike | None = None) -> tuple[NDArray, NDArray]:
+        """(q, q̇) of the full model for states y of shape (n_state,) → (n_q,) or (n_state, nt) → (nt, n_q).
+
+        Slaved coordinates come from the model's manifold at the torques ``tau`` (ṙ = 0); dropped
+        ones are zero.
+        """
+        y = np.asarray(y, dtype=float)
+        one = y.ndim == 1
+        Y = y[:, None] if one else y
+        nt = Y.shape[1]
+        T = np.zeros((self.n_joints, nt)) if tau is None else np.asarray(tau, dtype=float).reshape(self.n_joints, nt)
+        form = self._output_form
+        kq = form.kd.nq
+        Q, QD = np.zeros((nt, kq)), np.zeros((nt, kq))
+        status = dy.reconstruct(np.ascontiguousarray(self._output_state(Y).T), np.ascontiguousarray(T.T), form,
+                                dy.scratch(form), Q, QD)
+        self._status(status)
+        nf = self.full.n_q
+        q, qd = np.zeros((nt, nf)), np.zeros((nt, nf))
+        q[:, self._kernel_index] = Q
+        qd[:, self._kernel_index] = QD
+        return (q[0], qd[0]) if one else (q, qd)
+
+    # hooks with defaults for models whose state is evaluated by their own form
+    @property
+    def _output_form(self) -> dy.Form:
+        return self.form
+
+    def _output_state(self, Y: NDArray) -> NDArray:
+        return Y
+
+    @property
+    def stiffness_ratio(self) -> float:
+        """Fastest over slowest time scale of the retained linear modal dynamics (1 without modes).
+
+        Each retained mode with stiffness ω² and damping d has the eigenvalues of s² + d s + ω² = 0;
+        the ratio of the largest to the smallest |s| over all retained modes measures stiffness.
+        """
+        K, D = self.K, self.D
+        nj = self.n_joints
+        if self.n_q == nj:
+            return 1.0
+        w2 = np.diag(K)[nj:]
+        d = np.diag(D)[nj:]
+        disc = np.sqrt((d * d - 4 * w2).astype(complex))
+        s = np.abs(np.concatenate([(-d + disc) / 2, (-d - disc) / 2]))
+        s = s[s > 0]
+        return float(s.max() / s.min()) if s.size else 1.0
+
+
+class Model(_Dynamics):
     """Equations of motion of a planar flexible arm (immutable once built).
 
     Parameters
@@ -99,13 +281,7 @@ class Model:
         arm: Arm,
         modes: Mapping[int, BeamModes] | None = None,
         theta_ref: ArrayLike | None = None,
-        backend: str = "auto",
     ) -> None:
-        if backend not in ("auto", "numba", "numpy"):
-            raise ModelError(f"backend = {backend!r} is not allowed; expected 'auto', 'numba' or 'numpy'")
-        if backend == "auto":
-            backend = "numba" if kernels.HAVE_NUMBA else "numpy"
-        self.backend = backend
         self.arm = arm
         self.n_joints = arm.n_links
         modes = dict(modes) if modes is not None else link_modes(arm, theta_ref)
@@ -115,29 +291,40 @@ class Model:
             if isinstance(link, FlexibleLink):
                 if i not in modes:
                     raise ModelError(f"link {i + 1} (flexible): no modes given")
-                bm = modes[i]
-                quad = bm.quadrature
-                G = bm.slope_gram_at(quad.x) if arm.geometric_stiffening else None
-                G_tip = bm.integrals.slope_gram if arm.geometric_stiffening else None
-                links.append(
-                    LinkData(
-                        index=i, link=link, modes=bm, offset=offset, x=quad.x,
-                        m=link.mass_per_length * quad.w, phi=bm.shape(quad.x),
-                        G=G, G_tip=G_tip, tip_value=bm.tip_value, tip_slope=bm.tip_slope,
-                    )
-                )
-                offset += bm.n
+                links.append(LinkData(index=i, link=link, modes=modes[i], offset=offset))
+                offset += modes[i].n
             else:
                 links.append(LinkData(index=i, link=link))
         self.links: tuple[LinkData, ...] = tuple(links)
         self.n_q = offset
         self.n_state = 2 * offset
-        self.K = self._stiffness()
-        self.D = self._damping()
+        self._K = self._stiffness()
+        self._D = self._damping()
         self.B = np.vstack([np.eye(self.n_joints), np.zeros((self.n_q - self.n_joints, self.n_joints))])
-        self._packed = kernels.pack(self)
+        self._kd = kn.kernel_data(arm, self.links, self._K, self._D, self.n_q)
+        self._form = dy.Form(kd=self._kd, slow=np.arange(self.n_q, dtype=np.int64), fast=np.zeros(0, np.int64),
+                             manifold=dy.NONE, inv_tau=0.0, tol=0.0, max_iter=1)
+        self._full_index = np.arange(self.n_q)
+        self._kernel_index = self._full_index
 
-    # ------------------------------------------------------------------ constant matrices
+    # ------------------------------------------------------------------ protocol
+    @property
+    def full(self) -> "Model":
+        """The model whose coordinates the outputs are expressed in (itself)."""
+        return self
+
+    @property
+    def form(self) -> dy.Form:
+        return self._form
+
+    @property
+    def K(self) -> NDArray:
+        return self._K
+
+    @property
+    def D(self) -> NDArray:
+        return self._D
+
     @property
     def flexible(self) -> tuple[LinkData, ...]:
         """The flexible links' data, inner to outer."""
@@ -156,153 +343,43 @@ class Model:
             D[i, i] = link.joint_damping  # viscous joint friction −b θ̇ᵢ
         for ld in self.flexible:
             link = ld.link
-            block = link.kelvin_voigt * self.K[ld.modal, ld.modal]
+            block = link.kelvin_voigt * self._K[ld.modal, ld.modal]
             if link.damping_ratio is not None:
                 zeta = np.asarray(link.damping_ratio, dtype=float)[: ld.n_modes]
                 block = block + np.diag(2.0 * zeta * ld.modes.omega)
             D[ld.modal, ld.modal] = block
         return D
 
-    # ------------------------------------------------------------------ the one assembly
+    # ------------------------------------------------------------------ evaluation (the one kernel)
     def _check(self, q: ArrayLike, qd: ArrayLike | None) -> tuple[NDArray, NDArray]:
-        q = np.asarray(q, dtype=float)
-        qd = np.zeros(self.n_q) if qd is None else np.asarray(qd, dtype=float)
+        q = np.ascontiguousarray(q, dtype=float)
+        qd = np.zeros(self.n_q) if qd is None else np.ascontiguousarray(qd, dtype=float)
         if q.shape != (self.n_q,) or qd.shape != (self.n_q,):
             raise ModelError(f"q and qd must have shape ({self.n_q},); got {q.shape} and {qd.shape}")
         return q, qd
 
-    def _terms(self, q: NDArray, qd: NDArray) -> _Terms:
-        """One pass from base to tip: mass matrix, velocity terms, gravity (Kane's form)."""
-        nq = self.n_q
-        M = np.zeros((nq, nq))
-        c = np.zeros(nq)
-        gy = np.zeros(nq)  # Σ m ∂p_y/∂q
-        Vg = 0.0
-        grav = self.arm.gravity
-        o = np.zeros(2)
-        A = np.zeros((2, nq))  # ∂o/∂q
-        b = np.zeros(2)  # ö at q̈ = 0
-        alpha = 0.0
-        a = np.zeros(nq)  # ∂α/∂q (constant)
+    def _terms(self, q: ArrayLike, qd: ArrayLike | None) -> tuple[kn.Work, float]:
+        q, qd = self._check(q, qd)
+        w = kn.work(self._kd)
+        Vg = kn.forces(q, qd, self._kd, w)
+        return w, float(Vg)
 
-        def point(mass: float, J: NDArray, bias: NDArray, p: NDArray) -> None:
-            nonlocal Vg
-            if mass == 0.0:
-                return
-            M[:] += mass * (J.T @ J)
-            c[:] += mass * (J.T @ bias)
-            gy[:] += mass * J[1]
-            Vg += mass * grav * p[1]
-
-        def rotor(inertia: float, av: NDArray) -> None:
-            if inertia != 0.0:
-                M[:] += inertia * np.outer(av, av)
-
-        for ld in self.links:
-            link = ld.link
-            i = ld.index
-            a = a.copy()
-            a[i] += 1.0
-            alpha = alpha + q[i]
-            ad = float(a @ qd)
-            ca, sa = np.cos(alpha), np.sin(alpha)
-            R = np.array([[ca, -sa], [sa, ca]])
-            RE = R @ _E
-            rotor(link.hub_inertia, a)
-            if ld.modes is None:  # rigid link
-                rigid_inertia = link.inertia - link.mass * link.com**2
-                r = np.array([link.com, 0.0])
-                pc = o + R @ r
-                point(link.mass, A + np.outer(RE @ r, a), b - ad**2 * (R @ r), pc)
-                rotor(rigid_inertia, a)
-                rt = np.array([link.length, 0.0])
-                o = o + R @ rt
-                A = A + np.outer(RE @ rt, a)
-                b = b - ad**2 * (R @ rt)
-                point(link.tip_mass, A, b, o)
-                rotor(link.tip_inertia, a)
-                continue
-            # flexible link: Gauss nodes of the beam
-            s = ld.modal
-            e, ed = q[s], qd[s]
-            w = e @ ld.phi
-            wd = ed @ ld.phi
-            nk = ld.x.size
-            Dr = np.zeros((nk, 2, ld.n_modes))
-            Dr[:, 1, :] = ld.phi.T
-            if ld.G is not None:
-                Ge = ld.G @ e  # (nk, N)
-                u = -0.5 * (Ge @ e)
-                ud = -(Ge @ ed)
-                ub = -((ld.G @ ed) @ ed)
-                Dr[:, 0, :] = -Ge
-            else:
-                u = ud = ub = np.zeros(nk)
-            r = np.stack([ld.x + u, w], axis=1)  # (nk, 2)
-            rd = np.stack([ud, wd], axis=1)
-            J = np.broadcast_to(A, (nk, 2, nq)).copy()
-            J += (r @ RE.T)[:, :, None] * a[None, None, :]
-            J[:, :, s] += R @ Dr
-            bias = (
-                b[None, :]
-                - ad**2 * (r @ R.T)
-                + 2.0 * ad * (rd @ RE.T)
-                + np.outer(ub, R[:, 0])
-            )
-            m = ld.m
-            mJ = (J * m[:, None, None]).reshape(2 * nk, nq)
-            M += mJ.T @ J.reshape(2 * nk, nq)
-            c += mJ.T @ bias.reshape(2 * nk)
-            gy += mJ[1::2].sum(axis=0)
-            Vg += grav * float(m @ (o[1] + r @ R[1]))
-            # tip point (x = L): the next joint and the tip body
-            wL, wLd = float(ld.tip_value @ e), float(ld.tip_value @ ed)
-            DrL = np.zeros((2, ld.n_modes))
-            DrL[1] = ld.tip_value
-            if ld.G_tip is not None:
-                GLe = ld.G_tip @ e
-                uL, uLd, uLb = -0.5 * float(GLe @ e), -float(GLe @ ed), -float(ed @ ld.G_tip @ ed)
-                DrL[0] = -GLe
-            else:
-                uL = uLd = uLb = 0.0
-            rL = np.array([link.length + uL, wL])
-            rLd = np.array([uLd, wLd])
-            A = A + np.outer(RE @ rL, a)
-            A[:, s] += R @ DrL
-            b = b - ad**2 * (R @ rL) + 2.0 * ad * (RE @ rLd) + uLb * R[:, 0]
-            o = o + R @ rL
-            a_tip = a.copy()
-            a_tip[s] += ld.tip_slope
-            point(link.tip_mass, A, b, o)
-            rotor(link.tip_inertia, a_tip)
-            if self.arm.tip_slope_coupling:
-                a = a_tip
-                alpha = alpha + float(ld.tip_slope @ e)
-        return _Terms(M=0.5 * (M + M.T), c=c, g=grav * gy, V_gravity=Vg, tip=o)
-
-    # ------------------------------------------------------------------ public evaluation
     def mass_matrix(self, q: ArrayLike) -> NDArray:
         """M(q), symmetric positive definite (n_q, n_q)."""
-        q, qd = self._check(q, None)
-        return self._terms(q, qd).M
+        return self._terms(q, None)[0].M.copy()
 
     def velocity_terms(self, q: ArrayLike, qd: ArrayLike) -> NDArray:
         """c(q, q̇): Coriolis, centrifugal and (with stiffening) foreshortening terms."""
-        q, qd = self._check(q, qd)
-        return self._terms(q, qd).c
+        return self._terms(q, qd)[0].c.copy()
 
     def gravity_terms(self, q: ArrayLike) -> NDArray:
         """g(q) = ∂V_gravity/∂q."""
-        q, qd = self._check(q, None)
-        return self._terms(q, qd).g
+        return self.arm.gravity * self._terms(q, None)[0].gy
 
     def forces(self, q: ArrayLike, qd: ArrayLike) -> tuple[NDArray, NDArray]:
         """(M, h) with h = c + D q̇ + K q + g, so that M q̈ + h = B τ."""
-        q, qd = self._check(q, qd)
-        if self.backend == "numba":
-            return kernels.forces(self._packed, q, qd)
-        t = self._terms(q, qd)
-        return t.M, t.c + self.D @ qd + self.K @ q + t.g
+        w, _ = self._terms(q, qd)
+        return w.M.copy(), w.h.copy()
 
     def generalized_force(self, tau: ArrayLike) -> NDArray:
         """B τ: joint torques as generalized forces."""
@@ -312,90 +389,28 @@ class Model:
 
     def accelerations(self, q: ArrayLike, qd: ArrayLike, tau: ArrayLike) -> NDArray:
         """q̈ from the forward dynamics M q̈ = B τ − h."""
-        if self.backend == "numba":
-            q, qd = self._check(q, qd)
-            return kernels.accelerations(self._packed, q, qd, self.generalized_force(tau))
-        M, h = self.forces(q, qd)
-        return np.linalg.solve(M, self.generalized_force(tau) - h)
-
-    @property
-    def has_state_jacobian(self) -> bool:
-        """True when :meth:`state_jacobian` is available (the compiled backend)."""
-        return self.backend == "numba"
-
-    def state_jacobian(self, y: NDArray, tau: ArrayLike) -> tuple[NDArray, NDArray] | None:
-        """(∂ẏ/∂y at fixed τ, ∂q̈/∂τ) for the stiff integrators, or None (then scipy differences).
-
-        Compiled backend: complex-step differentiation of the compiled accelerations, exact to
-        round-off (2 n_q complex evaluations); ∂q̈/∂τ = M⁻¹B.
-        """
-        if self.backend != "numba":
-            return None
-        n = self.n_q
-        q, qd = self._check(y[:n], y[n:])
-        f = self.generalized_force(tau)
-        Jq, Jqd = kernels.jacobian(self._packed, q, qd, f)
-        M, _ = kernels.forces(self._packed, q, qd)
-        Jy = np.zeros((2 * n, 2 * n))
-        Jy[:n, n:] = np.eye(n)
-        Jy[n:, :n] = Jq
-        Jy[n:, n:] = Jqd
-        return Jy, np.linalg.solve(M, self.B)
-
-    def rhs(self, t: float, y: NDArray, tau: NDArray) -> NDArray:
-        """ẏ for y = (q, q̇) under joint torques ``tau``."""
-        n = self.n_q
-        qdd = self.accelerations(y[:n], y[n:], tau)
-        return np.concatenate([y[n:], qdd])
-
-    # ------------------------------------------------------------------ state helpers (shared by reduced models)
-    @property
-    def full(self) -> "Model":
-        """The model whose coordinates the outputs are expressed in (itself)."""
-        return self
-
-    def coordinates(self, y: ArrayLike, tau: ArrayLike | None = None) -> tuple[NDArray, NDArray]:
-        """(q, q̇) of the physical model for states y of shape (n_state,) → (n_q,) or (n_state, nt) → (nt, n_q).
-
-        ``tau`` (the joint torques at those states) is used by reduced models whose slaved modes depend
-        on the input; the full model ignores it.
-        """
-        y = np.asarray(y, dtype=float)
-        n = self.n_q
-        if y.ndim == 1:
-            return y[:n], y[n:]
-        return y[:n].T, y[n:].T
-
-    def joints(self, y: NDArray) -> tuple[NDArray, NDArray]:
-        """Joint angles and rates from a state y."""
-        return y[: self.n_joints], y[self.n_q : self.n_q + self.n_joints]
-
-    def dissipation_power(self, y: NDArray) -> float:
-        """q̇ᵀ D q̇ for a state y (W)."""
-        qd = y[self.n_q :]
-        return float(qd @ self.D @ qd)
-
-    def tip_deflection_ratio(self, y: NDArray) -> float:
-        """max over flexible links of |w(L)|/L for a state y."""
-        worst = 0.0
-        for ld in self.flexible:
-            worst = max(worst, abs(float(ld.tip_value @ y[ld.modal]) / ld.link.length))
-        return worst
+        q, qd = self._check(q, qd)
+        return self.rhs(0.0, np.concatenate([q, qd]), tau)[self.n_q :]
 
     def energy(self, q: ArrayLike, qd: ArrayLike) -> dict[str, float]:
         """Kinetic, elastic and gravitational energy (J), and their sum ``total``."""
         q, qd = self._check(q, qd)
-        t = self._terms(q, qd)
-        T = 0.5 * float(qd @ t.M @ qd)
-        Ve = 0.5 * float(q @ self.K @ q)
-        return {"kinetic": T, "elastic": Ve, "gravity": t.V_gravity, "total": T + Ve + t.V_gravity}
+        w, Vg = self._terms(q, qd)
+        T = 0.5 * float(qd @ w.M @ qd)
+        Ve = 0.5 * float(q @ self._K @ q)
+        return {"kinetic": T, "elastic": Ve, "gravity": Vg, "total": T + Ve + Vg}
 
-    # ------------------------------------------------------------------ outputs
     def tip_position(self, q: ArrayLike) -> NDArray:
         """End-effector position in the base frame (m)."""
-        q, qd = self._check(q, None)
-        return self._terms(q, qd).tip
+        return self._terms(q, None)[0].v2[:2].copy()
 
+    def _tip_ratio(self, q: NDArray) -> float:
+        worst = 0.0
+        for ld in self.flexible:
+            worst = max(worst, abs(float(ld.tip_value @ q[ld.modal])) / ld.link.length)
+        return worst
+
+    # ------------------------------------------------------------------ outputs
     def modal(self, q: ArrayLike, link: int) -> NDArray:
         """Modal coordinates of flexible link ``link`` (1-based) from q (or a (…, n_q) array)."""
         return np.asarray(q)[..., self._flex(link).modal]
@@ -427,10 +442,6 @@ class Model:
         """Bending moment EI w''(0) at the root of flexible link ``link`` (N m)."""
         ld = self._flex(link)
         return ld.link.EI * self.deflection(q, link, [0.0], 2)[..., 0]
-
-    def restrict(self, y_full: ArrayLike) -> NDArray:
-        """A state of this model from a state of its full model (itself)."""
-        return np.asarray(y_full, dtype=float)
 
     def describe(self) -> str:
         """One-line summary of the coordinates."""

@@ -9,8 +9,9 @@ from typing import Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..equations import kernels
-from ..equations.model import Model, ModelError
+from ..equations import dynamics as dy
+from ..equations.dynamics import Form
+from ..equations.model import Model, _Dynamics
 from ..modes.beam import beam_modes
 
 __all__ = ["TGM", "AIM", "reduce", "ReducedModel", "TGMModel", "AIMModel", "ReductionError"]
@@ -59,7 +60,7 @@ def _with_modes(model: Model, of: list[int]) -> Model:
     for ld, n in zip(model.flexible, of):
         links[ld.index] = dataclasses.replace(links[ld.index], modes=n,
                                               damping_ratio=_resize(links[ld.index].damping_ratio, n))
-    return Model(model.arm.replace(links=tuple(links)), modes=modes, backend=model.backend)
+    return Model(model.arm.replace(links=tuple(links)), modes=modes)
 
 
 def _resize(zeta, n):
@@ -69,8 +70,8 @@ def _resize(zeta, n):
     return tuple((z + [z[-1]] * n)[:n])
 
 
-class ReducedModel:
-    """Common plumbing of reduced models: index sets, state maps, outputs through the full model.
+class ReducedModel(_Dynamics):
+    """Common plumbing of reduced models: the slow/fast partition of the full model's coordinates.
 
     Attributes
     ----------
@@ -82,7 +83,7 @@ class ReducedModel:
     kind = "reduced"
 
     def __init__(self, full: Model, keep: list[int]) -> None:
-        self.full = full
+        self._full = full
         self.keep = keep
         self.arm = full.arm
         self.n_joints = full.n_joints
@@ -96,90 +97,56 @@ class ReducedModel:
             idx = list(range(ld.offset, ld.offset + ld.n_modes))
             slow += idx[:k]
             fast += idx[k:]
-        self.slow = np.array(slow, dtype=int)
-        self.fast = np.array(fast, dtype=int)
+        self.slow = np.array(slow, dtype=np.int64)
+        self.fast = np.array(fast, dtype=np.int64)
         self.n_q = self.slow.size
         self.n_state = 2 * self.n_q
+        self._full_index = self.slow
+        self._K = full.K[np.ix_(self.slow, self.slow)]
+        self._D = full.D[np.ix_(self.slow, self.slow)]
 
-    # ---- interface shared with Model
+    @property
+    def full(self) -> Model:
+        return self._full
+
     @property
     def flexible(self):
-        return self.full.flexible
+        return self._full.flexible
 
     @property
-    def backend(self) -> str:
-        return self.full.backend
+    def K(self) -> NDArray:
+        return self._K
 
-    def joints(self, y: NDArray) -> tuple[NDArray, NDArray]:
-        return y[: self.n_joints], y[self.n_q : self.n_q + self.n_joints]
-
-    def restrict(self, y_full: ArrayLike) -> NDArray:
-        """Reduced state (θ, s, θ̇, ṡ) from a full state (q, q̇)."""
-        y_full = np.asarray(y_full, dtype=float)
-        n = self.full.n_q
-        return np.concatenate([y_full[:n][self.slow], y_full[n:][self.slow]])
-
-    def _embed(self, y: NDArray, r: NDArray | None = None) -> tuple[NDArray, NDArray]:
-        q = np.zeros(self.full.n_q)
-        qd = np.zeros(self.full.n_q)
-        q[self.slow] = y[: self.n_q]
-        qd[self.slow] = y[self.n_q :]
-        if r is not None:
-            q[self.fast] = r
-        return q, qd
+    @property
+    def D(self) -> NDArray:
+        return self._D
 
     def fast_coordinates(self, y: NDArray, tau: NDArray) -> NDArray:
-        """r for a reduced state (zero for TGM)."""
-        return np.zeros(self.fast.size)
-
-    def coordinates(self, y: ArrayLike, tau: ArrayLike | None = None) -> tuple[NDArray, NDArray]:
-        """Full (q, q̇) for reduced states: r from the manifold (ṙ = 0), zero for TGM."""
-        y = np.asarray(y, dtype=float)
-        if y.ndim == 1:
-            t1 = np.zeros(self.n_joints) if tau is None else np.asarray(tau, dtype=float)
-            return self._embed(y, self.fast_coordinates(y, t1))
-        nt = y.shape[1]
-        tau = np.zeros((self.n_joints, nt)) if tau is None else np.asarray(tau, dtype=float)
-        qs, qds = zip(*(self._embed(y[:, k], self.fast_coordinates(y[:, k], tau[:, k])) for k in range(nt))) if nt else ((), ())
-        return (np.array(qs).reshape(nt, self.full.n_q), np.array(qds).reshape(nt, self.full.n_q))
-
-    def dissipation_power(self, y: NDArray) -> float:
-        _, qd = self._embed(y)
-        return float(qd @ self.full.D @ qd)
-
-    def tip_deflection_ratio(self, y: NDArray) -> float:
-        q, _ = self._embed(y)
-        return self.full.tip_deflection_ratio(np.concatenate([q, np.zeros_like(q)]))
+        """r for a reduced state (zero for TGM; on the manifold for AIM)."""
+        return self.coordinates(y, tau)[0][self.fast]
 
     def describe(self) -> str:
-        parts = [f"link {ld.index + 1}: {k} of {ld.n_modes}" for ld, k in zip(self.full.flexible, self.keep)]
+        parts = [f"link {ld.index + 1}: {k} of {ld.n_modes}" for ld, k in zip(self._full.flexible, self.keep)]
         return f"{self.kind}(" + ", ".join(parts) + f") (n_state = {self.n_state})"
 
 
 class TGMModel(ReducedModel):
-    """Galerkin truncation: the model of the first k modes (the same assembly, fewer modes)."""
+    """Galerkin truncation: the model of the first k modes (its own kernel, fewer modes)."""
 
     kind = "TGM"
 
     def __init__(self, full: Model, keep: list[int]) -> None:
         super().__init__(full, keep)
-        modes = {ld.index: ld.modes.truncated(k) for ld, k in zip(full.flexible, keep)}
         if all(k == ld.n_modes for ld, k in zip(full.flexible, keep)):
             self.inner = full
         else:
-            self.inner = Model(full.arm, modes=modes, backend=full.backend)
-        self.K, self.D = self.inner.K, self.inner.D
-
-    def rhs(self, t: float, y: NDArray, tau: NDArray) -> NDArray:
-        return self.inner.rhs(t, y, tau)
+            modes = {ld.index: ld.modes.truncated(k) for ld, k in zip(full.flexible, keep)}
+            self.inner = Model(full.arm, modes=modes)
+        self._kernel_index = self.slow
 
     @property
-    def has_state_jacobian(self) -> bool:
-        return self.inner.has_state_jacobian
-
-    def state_jacobian(self, y: NDArray, tau: NDArray):
-        """The truncated model's Jacobian (see :meth:`Model.state_jacobian`)."""
-        return self.inner.state_jacobian(y, tau)
+    def form(self) -> Form:
+        return self.inner.form
 
     def forces(self, q: ArrayLike, qd: ArrayLike) -> tuple[NDArray, NDArray]:
         """(M, h) of the truncated model (for inverse dynamics and linearization)."""
@@ -190,8 +157,8 @@ class AIMModel(ReducedModel):
     """Approximate inertial manifold: fast modes slaved to (θ, s, θ̇, ṡ) and the input."""
 
     kind = "AIM"
-    max_sweeps = 30
     tol = 1e-12
+    max_iter = 20
 
     def __init__(self, full: Model, keep: list[int], variant: str = "steady", tau: float | None = None) -> None:
         super().__init__(full, keep)
@@ -205,82 +172,41 @@ class AIMModel(ReducedModel):
         elif not (np.isfinite(tau) and tau > 0) and tau != np.inf:
             raise ReductionError(f"tau = {tau!r} is not allowed; expected a step length > 0 (s)")
         self.tau = float(tau)
+        euler = variant == "euler" and np.isfinite(self.tau)
+        self._steady = self._manifold_form(dy.STEADY, 0.0)
+        self._slaved = self._manifold_form(dy.EULER, 1.0 / self.tau) if euler else self._steady
         self.galerkin = TGMModel(full, keep) if variant == "postprocessed" else None
-        self.K = full.K[np.ix_(self.slow, self.slow)]
-        self.D = full.D[np.ix_(self.slow, self.slow)]
-        self._r_last = np.zeros(self.fast.size)
-        self.sweeps = 0  # total fixed-point sweeps (a cost counter)
+        self._kernel_index = np.arange(full.n_q)
 
-    def _solve(self, y: NDArray, tau: NDArray, r0: NDArray, steady: bool) -> tuple[NDArray, NDArray]:
-        """(ä, r) on the manifold for reduced state y under torque tau."""
-        full = self.full
-        s, f = self.slow, self.fast
-        q, qd = self._embed(y, r0)
-        Bt = full.generalized_force(tau)
-        if full.backend == "numba":
-            inv = 0.0 if steady or not np.isfinite(self.tau) else 1.0 / self.tau
-            a_dd, sweeps = kernels.aim_solve(full._packed, q, qd, Bt, s, f, inv, steady or inv == 0.0,
-                                             self.tol, self.max_sweeps)
-            if sweeps == -2:
-                raise ModelError("AIM: a mass or stiffness block is not positive definite at this state")
-            if sweeps < 0:
-                raise ModelError(
-                    f"AIM: the fast-mode fixed point did not converge in {self.max_sweeps} sweeps "
-                    f"(‖Δr‖/‖r‖ > {self.tol:g}); the slow state is far from the manifold's validity"
-                )
-            self.sweeps += sweeps
-            return a_dd, q[f]
-        Krr = full.K[np.ix_(f, f)]
-        r = r0.copy()
-        for _ in range(self.max_sweeps):
-            q[f] = r
-            M, h = full.forces(q, qd)
-            self.sweeps += 1
-            a_dd = np.linalg.solve(M[np.ix_(s, s)], Bt[s] - h[s])
-            if f.size == 0:
-                return a_dd, r
-            n_r = h[f] - Krr @ r
-            S = Krr
-            if not steady and np.isfinite(self.tau):
-                S = Krr + M[np.ix_(f, f)] / self.tau**2 + full.D[np.ix_(f, f)] / self.tau
-            r_new = np.linalg.solve(S, -M[np.ix_(f, s)] @ a_dd - n_r)
-            done = np.linalg.norm(r_new - r) <= self.tol * (np.linalg.norm(r_new) + 1e-300)
-            r = r_new
-            if done:  # ä was computed with the previous r, equal to 1e-12 relative
-                return a_dd, r
-        raise ModelError(
-            f"AIM: the fast-mode fixed point did not converge in {self.max_sweeps} sweeps "
-            f"(‖Δr‖/‖r‖ > {self.tol:g}); the slow state is far from the manifold's validity"
-        )
+    def _manifold_form(self, manifold: int, inv_tau: float) -> Form:
+        kd = self._full.form.kd
+        if self.fast.size == 0:
+            manifold = dy.NONE
+        return Form(kd=kd, slow=self.slow, fast=self.fast, manifold=manifold, inv_tau=inv_tau, tol=self.tol,
+                    max_iter=self.max_iter)
 
     @property
-    def has_state_jacobian(self) -> bool:
-        return self.galerkin is not None and self.galerkin.has_state_jacobian
+    def form(self) -> Form:
+        """The integrated dynamics: TGM(k) for 'postprocessed', else the slaved model."""
+        return self.galerkin.form if self.galerkin is not None else self._slaved
 
-    def state_jacobian(self, y: NDArray, tau: NDArray):
-        """The post-processed variant integrates TGM(k); the slaved variants use scipy's differences."""
-        return self.galerkin.state_jacobian(y, tau) if self.galerkin is not None else None
-
-    def rhs(self, t: float, y: NDArray, tau: NDArray) -> NDArray:
-        if self.galerkin is not None:
-            return self.galerkin.rhs(t, y, tau)
-        a_dd, r = self._solve(y, tau, self._r_last, steady=self.variant == "steady")
-        self._r_last = r
-        return np.concatenate([y[self.n_q :], a_dd])
-
-    def fast_coordinates(self, y: NDArray, tau: NDArray) -> NDArray:
-        """r on the manifold (steady for 'steady' and 'postprocessed', Euler for 'euler')."""
-        _, r = self._solve(y, np.asarray(tau, dtype=float), self._r_last.copy(), steady=self.variant != "euler")
-        return r
+    @property
+    def _output_form(self) -> Form:
+        return self._slaved
 
     def residual(self, y: NDArray, tau: NDArray) -> NDArray:
-        """Fast rows of the full equations with r̈ = ṙ = 0 at the manifold point (zero for 'steady')."""
-        a_dd, r = self._solve(y, tau, self._r_last.copy(), steady=True)
-        q, qd = self._embed(y, r)
-        M, h = self.full.forces(q, qd)
-        qdd = np.zeros(self.full.n_q)
-        qdd[self.slow] = a_dd
-        return (M @ qdd + h - self.full.generalized_force(tau))[self.fast]
+        """Fast rows of the full equations with r̈ = ṙ = 0 at the steady manifold point (zero when solved)."""
+        y = np.ascontiguousarray(y, dtype=float)
+        tau = np.ascontiguousarray(tau, dtype=float)
+        ws = dy.scratch(self._steady)
+        out = np.empty(self.n_state)
+        status = dy.dynamics(y, tau, out, self._steady, ws)
+        self._status(status)
+        q, qd = ws.q.copy(), ws.qd.copy()
+        M, h = self._full.forces(q, qd)
+        qdd = np.zeros(self._full.n_q)
+        qdd[self.slow] = out[self.n_q :]
+        return (M @ qdd + h - self._full.generalized_force(tau))[self.fast]
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.integrate import solve_ivp
 
-from ..equations.model import Model, ModelError
+from ..equations import dynamics as dy
+from ..equations.model import DynamicsModel, Model, ModelError
+from . import integrators as ig
+from . import laws
 
 __all__ = [
     "simulate",
@@ -32,7 +35,14 @@ __all__ = [
 SMALL_DEFLECTION_LIMIT = 0.05
 #: |w|/L at which a run is stopped as diverged.
 DIVERGENCE_LIMIT = 1.0
-METHODS = ("RK45", "DOP853", "RK23", "Radau", "BDF", "LSODA")
+#: scipy's methods (``solve_ivp``), available by name; any ``OdeSolver`` subclass may be passed too.
+SCIPY_METHODS = ("RK45", "DOP853", "RK23", "Radau", "BDF", "LSODA")
+#: every method name ``simulate`` takes: "auto" (the default), the compiled ones, scipy's.
+METHODS = ("auto",) + ig.METHODS + SCIPY_METHODS
+#: stiffness ratio (fastest over slowest retained time scale) above which "auto" integrates implicitly.
+STIFF_RATIO = 200.0
+#: accepted steps per call of a compiled loop (between calls: progress, Ctrl-C).
+CHUNK_STEPS = 2000
 
 
 class SimulationError(ValueError):
@@ -257,12 +267,24 @@ def _deflection_ratio(model: Model, q: NDArray) -> float:
     return worst
 
 
+def choose_method(model: DynamicsModel, rtol: float) -> str:
+    """The method ``method="auto"`` runs: compiled and explicit unless the retained dynamics are stiff.
+
+    Stiff (``model.stiffness_ratio`` > :data:`STIFF_RATIO`, e.g. the high modes of a full model under
+    Kelvin–Voigt damping): the L-stable Rosenbrock ``Rodas4`` with the exact Jacobian. Otherwise
+    Dormand–Prince: 8(5,3) for rtol < 1e-7, where its higher order takes far fewer steps, else 5(4).
+    """
+    if model.stiffness_ratio > STIFF_RATIO:
+        return "Rodas4"
+    return "DOP853-compiled" if rtol < 1e-7 else "RK45-compiled"
+
+
 def simulate(
-    model: Model,
+    model: DynamicsModel,
     t_span: tuple[float, float] | Sequence[float],
     inputs: Any = None,
     y0: ArrayLike | None = None,
-    method: str = "Radau",
+    method: Any = "auto",
     rtol: float = 1e-6,
     atol: float = 1e-9,
     t_eval: ArrayLike | None = None,
@@ -275,27 +297,58 @@ def simulate(
 
     Parameters
     ----------
-    model : a :class:`~flexarm.equations.model.Model` (full or reduced).
+    model : any flexarm model (full, TGM, AIM: the :class:`~flexarm.equations.model.DynamicsModel`
+        protocol).
     t_span : (t0, t1) in seconds.
     inputs : None (no torque), constant torques (sequence of n_joints numbers), a torque law with
         ``torque(t, theta, omega)`` (see :mod:`flexarm.simulation.inputs`), or a callable of the same
-        signature.
+        signature (a Python callable cannot run compiled: "auto" then uses scipy's RK45/Radau).
     y0 : initial state (q, q̇) — see :func:`initial_state`; default at rest at zero.
-    method : one of RK45 (ode45), DOP853, RK23 (explicit) or Radau, BDF, LSODA (stiff).
+    method : "auto" (default, see :func:`choose_method`); the compiled "RK45-compiled",
+        "DOP853-compiled", "Rodas4"; scipy's RK45, DOP853, RK23, Radau, BDF, LSODA or an ``OdeSolver``
+        subclass.
     rtol, atol : tolerances; t_eval : output times (default: the solver's steps).
     progress : show a progress bar.
     deflection_limit : warn when max |w|/L exceeds it.
-    jacobian : for Radau/BDF/LSODA, "analytic" (the model's complex-step Jacobian where it has one)
-        or "fd" (scipy's finite differences).
+    jacobian : for scipy's Radau/BDF/LSODA, "analytic" (the model's exact Jacobian) or "fd" (scipy's
+        finite differences).
     """
     if jacobian not in ("analytic", "fd"):
         raise SimulationError(f"jacobian = {jacobian!r} is not allowed; expected 'analytic' or 'fd'")
     if not (isinstance(max_step, (int, float)) and max_step > 0) or np.isnan(max_step):
         raise SimulationError(f"max_step = {max_step!r} is not allowed; expected a number > 0 (s) or inf")
     t0, t1, y0, t_eval = _check_settings(model, t_span, y0, method, rtol, atol, t_eval)
-    ns = model.n_state
     law = _as_torque_law(model, inputs)
+    law(t0, *model.joints(y0))  # a torque law of the wrong size fails here, before the integration
+    requested = method
+    compiled = None
+    if isinstance(method, str) and method not in SCIPY_METHODS:
+        try:
+            compiled = laws.compile_law(inputs, model.n_joints)
+        except laws.LawError as exc:
+            if method != "auto":
+                raise SimulationError(f"method = {method!r}: {exc}") from None
+            method = "Radau" if model.stiffness_ratio > STIFF_RATIO else "RK45"
+        else:
+            if method == "auto":
+                method = choose_method(model, rtol)
+    attrs = {"rtol": rtol, "atol": atol, "t_span": (t0, t1), "method_requested": _method_name(requested)}
+    if compiled is not None:
+        return _simulate_compiled(model, (t0, t1), inputs, compiled, y0, method, rtol, atol, t_eval, max_step,
+                                  progress, deflection_limit, attrs)
+    return _simulate_scipy(model, (t0, t1), law, y0, method, rtol, atol, t_eval, max_step, progress,
+                           deflection_limit, jacobian, attrs)
 
+
+def _method_name(method: Any) -> str:
+    return method if isinstance(method, str) else getattr(method, "__name__", repr(method))
+
+
+def _simulate_scipy(model, t_span, law, y0, method, rtol, atol, t_eval, max_step, progress, deflection_limit,
+                    jacobian, attrs):
+    """solve_ivp over the compiled evaluation (one workspace for the run)."""
+    ns = model.n_state
+    ev = model.evaluator()
     trouble: list[str] = []
 
     def fun(t: float, z: NDArray) -> NDArray:
@@ -305,35 +358,148 @@ def simulate(
         if not np.all(np.isfinite(tau)):
             trouble.append(f"the torque law returned {tau.tolist()} at t = {t:.6g} s")
             return np.full(ns + 2, np.nan)
-        try:
-            dy = model.rhs(t, y, tau)
-        except (np.linalg.LinAlgError, ModelError) as exc:
-            trouble.append(f"the equations could not be solved at t = {t:.6g} s ({exc})")
+        dy_, status = ev.rhs(y, tau)
+        if status < 0:
+            trouble.append(f"{dy.STATUS.get(status, status)} at t = {t:.6g} s")
             return np.full(ns + 2, np.nan)
-        return np.concatenate([dy, [float(tau @ omega), model.dissipation_power(y)]])
+        return np.concatenate([dy_, [float(tau @ omega), model.dissipation_power(y)]])
 
     def torques(t: float, y: NDArray) -> NDArray:
         theta, omega = model.joints(y)
         return np.asarray(law(t, theta, omega), dtype=float)
 
-    torques(t0, y0)  # a torque law of the wrong size fails here, before the integration
     jac = None
-    if method in ("Radau", "BDF", "LSODA") and jacobian == "analytic" and getattr(model, "has_state_jacobian", False):
-        jac = _jacobian_function(model, law, ns)
+    if method in ("Radau", "BDF", "LSODA") and jacobian == "analytic":
+        jac = _jacobian_function(model, ev, law, ns)
+    t0, t1 = t_span
     sol, success, message, wall = _integrate(
         model, fun, np.concatenate([y0, [0.0, 0.0]]), (t0, t1), method, t_eval, rtol, atol, max_step,
         progress, lambda z: model.tip_deflection_ratio(z[:ns]), jac,
     )
     if trouble and not success:
         message = f"{trouble[0]}; {message}"
-    return _result(model, sol, success, message, wall, method, ns, lambda t, y, z: torques(t, y),
-                   lambda t, z: z[:ns], {"rtol": rtol, "atol": atol, "t_span": (t0, t1)}, deflection_limit)
+    return _result(model, sol, success, message, wall, _method_name(method), ns, lambda t, y, z: torques(t, y),
+                   lambda t, z: z[:ns], attrs, deflection_limit)
+
+
+def _simulate_compiled(model, t_span, inputs, law, y0, method, rtol, atol, t_eval, max_step, progress,
+                       deflection_limit, attrs):
+    """One of the compiled integrators over the model's form; progress and Ctrl-C between chunks."""
+    t0, t1 = t_span
+    form = model.form
+    ws = dy.scratch(form)
+    ns = model.n_state
+    nj = model.n_joints
+    n = ns + 2
+    stack = np.zeros(laws.stack_size(law))
+    tau = np.zeros(nj)
+    breaks = np.ascontiguousarray(laws.breakpoints(inputs, t0, t1), dtype=float)
+    z = np.concatenate([y0, [0.0, 0.0]])
+    f = np.zeros(n)
+    start = time.perf_counter()
+    status = ig.system_rhs(t0, z, f, form, law, stack, ws, tau)
+    tmp = np.zeros((8, n))
+    h0 = 0.0
+    if status == 0:
+        order = 3 if method == "Rodas4" else ig.TABLEAUS[method].order
+        h0, status = ig.initial_step(t0, z.copy(), f, t1, order, rtol, atol, float(max_step), form, law, stack, ws,
+                                     tau, tmp[0], tmp[1])
+    carry = ig.Carry(z=z, f=f, s=np.array([t0, h0, 2.0, 0.0, 0.0, 0.0]))
+    store_steps = t_eval is None
+    chunks: list[tuple[NDArray, NDArray]] = []
+    cap = 4096 if store_steps else t_eval.size
+    Y, TT = np.zeros((n, cap)), np.zeros(cap)
+    k = 0
+    te = np.zeros(0) if store_steps else t_eval
+    if store_steps:
+        TT[0], Y[:, 0] = t0, z
+        k = 1
+    else:
+        while k < te.size and te[k] <= t0:
+            TT[k], Y[:, k] = te[k], z
+            k += 1
+    if method == "Rodas4":
+        K = np.zeros((6, n))
+        extra = (np.zeros((n, n)), np.zeros((n, n)), np.zeros(n, np.int64), np.zeros((ns, ns)),
+                 np.zeros((ns, nj)), np.zeros(nj))
+    else:
+        K = np.zeros((ig.TABLEAUS[method].stages + 4, n))
+    bar = _Progress(progress, model, t0, t1)
+    try:
+        while status == 0 or status == 1:
+            if method == "Rodas4":
+                status, k = ig.advance_rodas(ig.RODAS4, carry, t1, te, k, Y, TT, store_steps, breaks, rtol, atol,
+                                             float(max_step), CHUNK_STEPS, form, law, stack, ws, tau, K, tmp, *extra)
+            else:
+                status, k = ig.advance_explicit(ig.TABLEAUS[method], carry, t1, te, k, Y, TT, store_steps, breaks,
+                                                rtol, atol, float(max_step), CHUNK_STEPS, form, law, stack, ws, tau,
+                                                K, tmp)
+            bar.update(carry.s[0])
+            if status != 1:
+                break
+            if store_steps and k >= cap:
+                chunks.append((TT[:k].copy(), Y[:, :k].copy()))
+                k = 0
+    finally:
+        bar.close()
+    wall = time.perf_counter() - start
+    if store_steps:
+        chunks.append((TT[:k].copy(), Y[:, :k].copy()))
+        TT = np.concatenate([c[0] for c in chunks])
+        Y = np.concatenate([c[1] for c in chunks], axis=1)
+    else:
+        TT, Y = TT[:k], Y[:, :k]
+    t_reached = float(carry.s[0])
+    if status == 0:
+        success, message = True, "The solver successfully reached the end of the integration interval."
+    elif status == 2:
+        success = False
+        message = (f"diverged at t = {t_reached:.6g} s: a tip deflection reached {DIVERGENCE_LIMIT:g}×L "
+                   "(far outside the small-deflection model)")
+    else:
+        success = False
+        message = f"{method} failed at t = {t_reached:.6g} s: {ig.STATUS.get(status, f'status {status}')}"
+    from scipy.integrate._ivp.ivp import OdeResult
+
+    sol = OdeResult(t=TT, y=Y, status=0 if success else -1, success=success, message=message,
+                    nfev=int(carry.s[2]), njev=int(carry.s[3]), nlu=int(carry.s[4]))
+    attrs = {**attrs, "steps": int(carry.s[5]), "newton_iterations": int(ws.stats[1]),
+             "newton_jacobians": int(ws.stats[2])}
+    torque_law = _as_torque_law(model, inputs)
+    return _result(model, sol, success, message, wall, method, ns,
+                   lambda t, y, zz: np.asarray(torque_law(t, *model.joints(y)), dtype=float),
+                   lambda t, zz: zz[:ns], attrs, deflection_limit)
+
+
+class _Progress:
+    """A rich progress bar over simulated time (a no-op unless asked for)."""
+
+    def __init__(self, on: bool, model, t0: float, t1: float) -> None:
+        self.bar = None
+        if on:
+            from rich.progress import Progress
+
+            self.bar = Progress(transient=True)
+            self.task = self.bar.add_task(f"simulating {model.describe()}", total=t1 - t0)
+            self.t0 = t0
+            self.bar.start()
+
+    def update(self, t: float) -> None:
+        if self.bar is not None:
+            self.bar.update(self.task, completed=t - self.t0)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.stop()
 
 
 def _check_settings(model, t_span, y0, method, rtol, atol, t_eval):
     """Validate the integration settings shared by forward and inverse dynamics; returns (t0, t1, y0, t_eval)."""
-    if method not in METHODS:
-        raise SimulationError(f"method = {method!r} is not allowed; expected one of {', '.join(METHODS)}")
+    from scipy.integrate import OdeSolver
+
+    if not (method in METHODS or (isinstance(method, type) and issubclass(method, OdeSolver))):
+        raise SimulationError(f"method = {method!r} is not allowed; expected one of {', '.join(METHODS)} "
+                              "or an OdeSolver subclass")
     for name, v in (("rtol", rtol), ("atol", atol)):
         if not (isinstance(v, (int, float)) and np.isfinite(v) and 0 < v < 1):
             raise SimulationError(f"{name} = {v!r} is not allowed; expected a number in (0, 1)")
@@ -360,14 +526,14 @@ def _check_settings(model, t_span, y0, method, rtol, atol, t_eval):
     return t0, t1, y0, t_eval
 
 
-def _jacobian_function(model, law, ns: int):
-    """∂ż/∂z of the simulated system z = (y, W_in, W_diss) from the model's Jacobian and the torque law.
+def _jacobian_function(model, ev, law, ns: int):
+    """∂ż/∂z of the simulated system z = (y, W_in, W_diss) from the model's exact Jacobian and the torque law.
 
-    The law's dependence on (θ, ω) (a PD controller) is differenced (it is cheap); ∂q̈/∂τ = M⁻¹B.
+    The law's dependence on (θ, ω) (a PD controller) is differenced (it is cheap).
     """
     nj = model.n_joints
     nq = ns // 2
-    D = getattr(model, "D", None)
+    D = model.D
 
     def jac(t: float, z: NDArray) -> NDArray:
         y = z[:ns]
@@ -375,10 +541,10 @@ def _jacobian_function(model, law, ns: int):
         tau = np.asarray(law(t, theta, omega), dtype=float)
         if not (np.all(np.isfinite(tau)) and np.all(np.isfinite(y))):
             return np.full((ns + 2, ns + 2), np.nan)
-        try:
-            Jy, Atau = model.state_jacobian(y, tau)
-        except np.linalg.LinAlgError:
+        Jy, Jtau, status = ev.jacobian(y, tau)
+        if status < 0:
             return np.full((ns + 2, ns + 2), np.nan)
+        Atau = Jtau[nq:]
         dtau = np.zeros((nj, ns))
         for k, (vec, col0) in enumerate(((theta, 0), (omega, nq))):
             for j in range(nj):
@@ -395,8 +561,7 @@ def _jacobian_function(model, law, ns: int):
             out[nq:ns, :ns] += Atau @ dtau
         out[ns, :ns] = omega @ dtau
         out[ns, nq : nq + nj] += tau
-        if D is not None:
-            out[ns + 1, nq:ns] = 2.0 * (D @ y[nq:])
+        out[ns + 1, nq:ns] = (D + D.T) @ y[nq:]
         return out
 
     return jac

@@ -267,11 +267,9 @@ def reduction_study(
         reference_method = "Radau" if np.any(ref_model.D) else "DOP853"
     log(f"reference: TGM({reference_modes}) with {reference_method}, rtol {reference_rtol:g}")
     if reference_method == "RK45-compiled":  # undamped: the explicit loop that resolves the top mode
-        from ..simulation.compiled import simulate_compiled
-
         start = time.perf_counter()
-        ref = simulate_compiled(ref_model, (sim.t_start, t1), law, y0=scenario.initial_state(ref_model),
-                                rtol=reference_rtol, atol=reference_rtol * 1e-3, t_eval=t_eval)
+        ref = simulate(ref_model, (sim.t_start, t1), law, y0=scenario.initial_state(ref_model),
+                       method="RK45-compiled", rtol=reference_rtol, atol=reference_rtol * 1e-3, t_eval=t_eval)
         ref_wall = time.perf_counter() - start
     else:
         ref, ref_wall, _, _ = run(ref_model, reference_method, reference_rtol, reference_rtol * 1e-3, 1)
