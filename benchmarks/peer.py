@@ -25,14 +25,13 @@ sys.path.insert(0, str(ROOT / "src"))
 
 from flexarm import Model, simulate  # noqa: E402
 from flexarm.scenario import Scenario  # noqa: E402
-from flexarm.simulation.compiled import simulate_compiled  # noqa: E402
 from flexarm.validation.exudyn_peer import peer_from_scenario  # noqa: E402
 
 SCENARIO = ROOT / "examples" / "seed000_constant_torque.toml"
 T_END = 2.0
 ELEMENTS, STEP = 16, 2.5e-4
-CANDIDATES = ([(m, meth, 1e-6) for m in (1, 2, 3) for meth in ("RK45", "DOP853", "Radau", "RK45-compiled")]
-              + [(m, "RK45-compiled", rtol) for m in (1, 2) for rtol in (1e-4, 1e-3)])
+CANDIDATES = ([(m, "auto", rtol) for m in (1, 2, 3, 5) for rtol in (1e-8, 1e-6, 1e-4)]
+              + [(m, "Radau", 1e-6) for m in (1, 3)])
 
 
 def _median(fn, repeats: int) -> tuple[float, object]:
@@ -64,17 +63,12 @@ def peer_benchmark(repeats: int = 3) -> list[dict]:
     for m, meth, rtol in CANDIDATES:
         model = Model(sc.arm.with_modes(m))
         y0 = sc.initial_state(model)
-        if meth == "RK45-compiled":
-            simulate_compiled(model, (0, 0.01), law, y0=y0)  # compile outside the timing
+        simulate(model, (0, 0.01), law, y0=y0, method=meth, rtol=rtol)  # compile outside the timing
 
-            def run():
-                return simulate_compiled(model, (0, T_END), law, y0=y0, t_eval=t_eval, rtol=rtol, atol=rtol * 1e-3)
-        else:
-            simulate(model, (0, 0.01), law, y0=y0, method=meth)  # compile (Jacobian kernel) outside the timing
-
-            def run():
-                return simulate(model, (0, T_END), law, y0=y0, method=meth, rtol=rtol, atol=rtol * 1e-3, t_eval=t_eval)
+        def run():
+            return simulate(model, (0, T_END), law, y0=y0, method=meth, rtol=rtol, atol=rtol * 1e-3, t_eval=t_eval)
         wall, res = _median(run, repeats)
+        meth = res.method if meth == "auto" else meth
         err = float(np.sqrt(np.mean((res.tip_deflection(2) - w_ref) ** 2)) / np.ptp(w_ref)) if res.success else np.nan
         rows.append({"code": "flexarm", "model": f"{m} modes", "method": f"{meth}, rtol {rtol:g}", "wall_s": wall,
                      "solver_s": wall, "tip_rms_rel": err, "best": False})

@@ -166,7 +166,7 @@ def test_error_bad_modes():
 
 def test_error_bad_scenario_value(tmp_path):
     path = short_scenario(tmp_path)
-    path.write_text(path.read_text().replace('method = "DOP853"', 'method = "Euler"'))
+    path.write_text(path.read_text().replace('method = "auto"', 'method = "Euler"'))
     assert_user_error(invoke("simulate", path, "-q"), "simulation.method", "Euler")
     path.write_text(short_scenario(tmp_path).read_text().replace("torque = [0.011, 0.007]", 'torque = ["0.1*", 0]'))
     assert_user_error(invoke("simulate", path, "-q"), str(path))

@@ -418,13 +418,13 @@ def reduce(
     scenario: Path = typer.Argument(..., help="Scenario TOML file (forward dynamics)."),
     modes: str = typer.Option("5,10", "--modes", help="Full model sizes N, comma-separated."),
     keep: str = typer.Option("1,2,3", "--keep", help="Kept modes k (< N), comma-separated."),
-    methods: str = typer.Option("RK45,Radau", "--methods", help="Integrators, comma-separated."),
+    methods: str = typer.Option("auto", "--methods", help="Integrators, comma-separated (auto, RK45-compiled, Radau, ...)."),
     t_end: float | None = typer.Option(None, "--t-end", help="Shorten the scenario's time span (s)."),
     reference_modes: int = typer.Option(20, "--reference-modes", help="Modes of the converged reference."),
     reference_rtol: float = typer.Option(1e-9, "--reference-rtol", help="Tolerance of the reference."),
     reference_method: str | None = typer.Option(
         None, "--reference-method",
-        help="Integrator of the reference (default Radau if damped, else DOP853; RK45-compiled: compiled loop)."),
+        help="Integrator of the reference (default auto: Rodas4 if the damped model is stiff, else compiled DOP853)."),
     repeats: int = typer.Option(3, "--repeats", help="Runs per case; the median wall time is reported."),
     budget: float | None = typer.Option(None, "--budget", help="Stop a case after this many seconds (reported)."),
     out: Path = typer.Option(Path("out"), "--out", help="Directory for the table, CSV and figures."),
@@ -451,9 +451,9 @@ def reduce(
         console = _console()
         if not 0 < reference_rtol < 1e-3:
             raise ValueError(f"--reference-rtol {reference_rtol} is not allowed; expected 0 < rtol < 1e-3")
-        if reference_method is not None and reference_method not in (*METHODS, "RK45-compiled"):
+        if reference_method is not None and reference_method not in METHODS:
             raise ValueError(f"--reference-method {reference_method!r} is not allowed; expected one of "
-                             f"{', '.join(METHODS)}, RK45-compiled")
+                             f"{', '.join(METHODS)}")
         study = reduction_study(sc, modes=Ns, keep=ks, methods=ms, reference_modes=reference_modes,
                                 reference_method=reference_method, reference_rtol=reference_rtol, repeats=repeats,
                                 budget=budget, t_end=t_end, log=lambda m: console.print(f"[dim]{m}[/dim]"))

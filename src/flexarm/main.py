@@ -1,14 +1,14 @@
-"""The ``make run`` job: modal tables, the payload study and the seed-000 constant-torque run.
+"""The ``make run`` job: modal tables, the payload study, the seed-000 experiment and TGM vs AIM.
 
 ``python -m flexarm.main [OUT_DIR]`` writes under ``out/`` (default):
 
 * ``modes.md`` — modal tables of the two seed arms (also printed), with the mode-shape plots
   ``modes_seed000_link2.png``, ``modes_seed002_link1.png``, ``modes_seed002_link2.png``;
 * ``payload_seed002.md`` / ``.png`` — natural frequencies of the seed-002 arm vs payload 0 … 0.5 kg;
-* ``seed000_constant_torque.nc`` / ``.csv`` and the plots in ``seed000_constant_torque/`` — the
-  20 s constant-torque run of seed 000, with a summary table (peak and final tip deflection,
-  dominant frequency of the tip deflection, max |w|/L, nfev, wall time);
-* ``reduction_seed000_constant_torque.md`` / ``.csv`` / ``_tip.png`` / ``_error_cost.png`` — the
+* ``seed000_pulse.nc`` / ``.csv`` and the plots in ``seed000_pulse/`` — the seed-000 experiment
+  (0.412 N m on both joints for 5 s, then released; 10 s), with a summary table (peak and final tip
+  deflection, dominant frequency of the tip deflection, max |w|/L, nfev, wall time);
+* ``reduction_seed000_pulse.md`` / ``.csv`` / ``_tip.png`` / ``_error_cost.png`` — the
   TGM-vs-AIM reduction study at N = 5 and 10 over the first ``STUDY_T_END`` seconds.
 """
 
@@ -36,7 +36,7 @@ from .studies.payload import payload_study
 __all__ = ["examples_dir", "dominant_frequency", "run", "main"]
 
 ARMS = {"seed000": "seed000_rigid_flexible.toml", "seed002": "seed002_two_flexible.toml"}
-SCENARIO = "seed000_constant_torque.toml"
+SCENARIO = "seed000_pulse.toml"
 PAYLOADS = np.linspace(0.0, 0.5, 6)
 #: Time span (s) and reference size of the reduction study in the main job. The full 20 s study with a
 #: 20-mode reference takes hours on two cores (the reference must resolve ω20 ≈ 3e5 rad/s); the
@@ -124,7 +124,7 @@ def run(out_dir: str | Path = "out", console: Console | None = None) -> tuple[li
     written.append(plot_payload_study(study, out / "payload_seed002.png"))
 
     # (c) the seed 000 constant-torque run ----------------------------------------------------
-    console.rule("seed000: constant torque 0.412 N m on both joints, 20 s")
+    console.rule("seed000: the experiment — 0.412 N m on both joints for 5 s, then released, 10 s")
     sc = Scenario.from_toml(ex / SCENARIO)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # result.warnings are printed below
@@ -169,7 +169,7 @@ def run(out_dir: str | Path = "out", console: Console | None = None) -> tuple[li
 
     console.rule(f"reduction study: TGM vs AIM, N = 5 and 10, first {STUDY_T_END:g} s")
     study = reduction_study(
-        sc, modes=(5, 10), keep=(1, 2, 3), methods=("RK45", "Radau"), reference_modes=STUDY_REFERENCE_MODES,
+        sc, modes=(5, 10), keep=(1, 2, 3), methods=("auto",), reference_modes=STUDY_REFERENCE_MODES,
         reference_rtol=1e-9, repeats=1, t_end=STUDY_T_END, log=lambda m: console.print(f"[dim]  {m}[/dim]"),
     )
     console.print(study.to_markdown(), soft_wrap=True)

@@ -29,7 +29,7 @@ from ..equations.model import Model
 from ..io import atomic_path
 from ..reduction import AIM, TGM
 from ..scenario import Scenario
-from ..simulation.simulate import SimulationResult, simulate
+from ..simulation.simulate import SCIPY_METHODS, SimulationResult, simulate
 
 __all__ = ["StudyCase", "ReductionStudy", "reduction_study"]
 
@@ -215,9 +215,8 @@ def reduction_study(
     """Run the reduction study on ``scenario`` (forward dynamics; the outer flexible link is studied).
 
     The reference is TGM(``reference_modes``) at ``reference_rtol`` (atol = rtol·1e-3), integrated with
-    ``reference_method`` (default: Radau when the model is damped — the damped high modes are
-    overdamped and stiff — else DOP853; ``"RK45-compiled"`` runs it in the compiled Dormand–Prince loop,
-    for torque laws that compile). ``budget`` (s) stops a case whose run takes longer; it is
+    ``reference_method`` (default "auto": the compiled Rodas4 when the damped high modes make the
+    model stiff, else the compiled Dormand–Prince). ``budget`` (s) stops a case whose run takes longer; it is
     reported with the evaluations made and the time reached (the reference is never stopped).
     """
     log = log or (lambda s: None)
@@ -237,9 +236,14 @@ def reduction_study(
     y_c = gauge[0].y_c if gauge else 1.0
 
     def run(model, method, r_tol, a_tol, n_rep, limit=None):
-        """(result, median wall); (None, wall, evaluations, t reached) when ``limit`` seconds run out."""
+        """(result, median wall); (None, wall, evaluations, t reached) when ``limit`` seconds run out.
+
+        scipy's methods call the torque law through a timer that stops the run at ``limit``; the
+        compiled methods take the law itself (a run that exceeds ``limit`` is reported after it ends).
+        """
         y0 = scenario.initial_state(model)
         walls, res = [], None
+        scipy_method = method in SCIPY_METHODS
         for _ in range(max(1, n_rep)):
             start = time.perf_counter()
             count = [0, sim.t_start]
@@ -252,8 +256,8 @@ def reduction_study(
                 return law.torque(t, theta, omega)
 
             try:
-                res = simulate(model, (sim.t_start, t1), timed, y0=y0, method=method, rtol=r_tol, atol=a_tol,
-                               t_eval=t_eval, deflection_limit=np.inf)
+                res = simulate(model, (sim.t_start, t1), timed if scipy_method else law, y0=y0, method=method,
+                               rtol=r_tol, atol=a_tol, t_eval=t_eval, deflection_limit=np.inf)
             except _OutOfTime:
                 return None, time.perf_counter() - start, count[0], count[1]
             walls.append(time.perf_counter() - start)
@@ -263,16 +267,9 @@ def reduction_study(
 
     ref_model = Model(arm.with_modes(reference_modes))
     if reference_method is None:
-        # damped high modes are overdamped (eigenvalues ≈ −c ω²): stiff, Radau; undamped: DOP853
-        reference_method = "Radau" if np.any(ref_model.D) else "DOP853"
+        reference_method = "auto"  # damped high modes are overdamped and stiff: auto takes Rodas4
     log(f"reference: TGM({reference_modes}) with {reference_method}, rtol {reference_rtol:g}")
-    if reference_method == "RK45-compiled":  # undamped: the explicit loop that resolves the top mode
-        start = time.perf_counter()
-        ref = simulate(ref_model, (sim.t_start, t1), law, y0=scenario.initial_state(ref_model),
-                       method="RK45-compiled", rtol=reference_rtol, atol=reference_rtol * 1e-3, t_eval=t_eval)
-        ref_wall = time.perf_counter() - start
-    else:
-        ref, ref_wall, _, _ = run(ref_model, reference_method, reference_rtol, reference_rtol * 1e-3, 1)
+    ref, ref_wall, _, _ = run(ref_model, reference_method, reference_rtol, reference_rtol * 1e-3, 1)
     if not ref.success:
         raise RuntimeError(f"reduction study: the reference run failed: {ref.message}")
     ref_sig = _signals(ref, link, y_c)
