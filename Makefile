@@ -10,6 +10,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m flexarm.precompile
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -25,3 +26,4 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) out build src/*.egg-info
+	find src -name "*.nbi" -delete -o -name "*.nbc" -delete

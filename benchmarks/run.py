@@ -64,7 +64,7 @@ def seed_models(sc: Scenario, kelvin_voigt: float | None = None) -> dict[str, ob
         arm = arm.replace(links=(arm.links[0], dataclasses.replace(arm.links[1], kelvin_voigt=kelvin_voigt)))
     full3, full10 = Model(arm.with_modes(3)), Model(arm.with_modes(10))
     return {"TGM(1)": TGM(1).reduce(full3), "TGM(3)": full3, "AIM(1 of 3)": AIM(1).reduce(full3),
-            "TGM(10)": full10, "AIM(2 of 10)": AIM(2).reduce(full10)}
+            "TGM(10)": full10, "AIM(2 of 10)": AIM(2).reduce(full10), "TGM(2)": TGM(2).reduce(full10)}
 
 
 def run(model, sc: Scenario, t_end: float, method: str = "auto", rtol: float = 1e-8, atol: float | None = None,
@@ -88,6 +88,8 @@ def tip_errors(res, ref) -> tuple[float, float]:
 def per_evaluation(sc: Scenario, repeats: int) -> list[dict]:
     rows = []
     for name, model in seed_models(sc).items():
+        if name == "TGM(2)":
+            continue
         stiff = name == "TGM(10)"
         method = "RK45-compiled" if stiff else "DOP853-compiled"
         t_end = 0.2 if stiff else 20.0
@@ -132,7 +134,9 @@ def baseline(rev: str, repeats: int, t_end: float) -> list[dict]:
                                  capture_output=True).stdout
         subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
         env = dict(os.environ, PYTHONPATH=str(Path(tmp) / "src"))
-        out = subprocess.run([sys.executable, "-c", BASELINE_SCRIPT, str(REALTIME), str(t_end), str(repeats)],
+        scenario_file = Path(tmp) / "scenario.toml"  # that revision knows no method "auto"
+        scenario_file.write_text(REALTIME.read_text().replace('method = "auto"', 'method = "RK45"'))
+        out = subprocess.run([sys.executable, "-c", BASELINE_SCRIPT, str(scenario_file), str(t_end), str(repeats)],
                              env=env, capture_output=True, text=True, timeout=3600)
         if out.returncode != 0:
             raise RuntimeError(f"baseline {rev} failed: {out.stderr[-2000:]}")
@@ -172,6 +176,8 @@ def p1(sc: Scenario, repeats: int) -> dict:
 
 # ---------------------------------------------------------------------------------------------- 3
 def p2(sc: Scenario, repeats: int) -> list[dict]:
+    """Explicit runs of TGM(10) are bound by stability (a constant step): they cover the first 0.2 s and
+    their wall time and evaluations are scaled ×10 (marked)."""
     out = []
     for label, kv in (("Kelvin–Voigt 1e-3 s", None), ("undamped link (joint friction only)", 0.0)):
         models = seed_models(sc, kv)
@@ -181,11 +187,16 @@ def p2(sc: Scenario, repeats: int) -> list[dict]:
         cases += [("TGM(2)", "auto")]
         for name, method in cases:
             m = models[name]
+            short = name == "TGM(10)" and method.endswith("-compiled") and kv is None
+            t_end = 0.2 if short else 2.0
             run(m, sc, 0.002, method, rtol=1e-6)
-            wall, res = median_time(lambda: run(m, sc, 2.0, method, rtol=1e-6), 1 if method == "Radau" else repeats)
+            n_rep = 1 if (method == "Radau" or short) else repeats
+            wall, res = median_time(lambda: run(m, sc, t_end, method, rtol=1e-6), n_rep)
             e_max, e_rms = tip_errors(res, ref) if res.success else (np.nan, np.nan)
-            out.append({"arm": label, "model": name, "method": method, "ran": res.method, "nfev": res.nfev,
-                        "wall_s": res.wall_time, "tip_err_max": e_max, "tip_err_rms": e_rms})
+            scale = 2.0 / t_end
+            out.append({"arm": label, "model": name, "method": method, "ran": res.method,
+                        "nfev": int(res.nfev * scale), "wall_s": res.wall_time * scale, "scaled": short,
+                        "tip_err_max": e_max, "tip_err_rms": e_rms})
     return out
 
 
@@ -288,7 +299,8 @@ def tables(res: dict) -> str:
     out.append("| arm | model | method | ran | evaluations | wall (ms) | tip max err / range | tip RMS err / range |")
     out.append("|---|---|---|---|---:|---:|---:|---:|")
     for r in res["p2"]:
-        out.append(f"| {r['arm']} | {r['model']} | {r['method']} | {r['ran']} | {r['nfev']:,} | {1e3 * r['wall_s']:.1f} | "
+        mark = " (first 0.2 s ×10)" if r.get("scaled") else ""
+        out.append(f"| {r['arm']} | {r['model']} | {r['method']}{mark} | {r['ran']} | {r['nfev']:,} | {1e3 * r['wall_s']:.1f} | "
                    f"{r['tip_err_max']:.2e} | {r['tip_err_rms']:.2e} |")
     f = res["full10"]
     out.append(f"\n### 4. Full 10-mode model, 2 s, `flexarm simulate` (auto = {f['method']})\n")
@@ -313,22 +325,31 @@ def main() -> None:
     ap.add_argument("--baseline", default=None, help="git revision to measure side by side (table 1)")
     ap.add_argument("--quick", action="store_true", help="fewer scaling cases")
     ap.add_argument("--from-json", type=Path, default=None, help="re-print a saved run")
+    ap.add_argument("--reuse", type=Path, default=None, help="keep the sections already in this saved run")
     args = ap.parse_args()
     if args.from_json:
         print(tables(json.loads(args.from_json.read_text())))
         return
     OUT.mkdir(exist_ok=True)
     sc = scenario()
-    res: dict = {"repeats": args.repeats}
+    res: dict = json.loads(args.reuse.read_text()) if args.reuse else {}
+    res["repeats"] = args.repeats
     t = time.perf_counter()
-    res["per_evaluation"] = per_evaluation(sc, args.repeats)
+
+    def section(key, fn):
+        if key not in res:
+            res[key] = fn()
+            with atomic_path(OUT / "bench.json") as tmp:  # what is measured is kept, section by section
+                Path(tmp).write_text(json.dumps(res, indent=1))
+
+    section("per_evaluation", lambda: per_evaluation(sc, args.repeats))
     if args.baseline:
         res["baseline_rev"] = args.baseline
-        res["baseline"] = baseline(args.baseline, args.repeats, 20.0)
-    res["p1"] = p1(sc, args.repeats)
-    res["p2"] = p2(sc, args.repeats)
-    res["full10"] = full10_cli(args.repeats)
-    res["scaling"] = scaling(args.repeats, args.quick)
+        section("baseline", lambda: baseline(args.baseline, args.repeats, 20.0))
+    section("p1", lambda: p1(sc, args.repeats))
+    section("p2", lambda: p2(sc, args.repeats))
+    section("full10", lambda: full10_cli(args.repeats))
+    section("scaling", lambda: scaling(args.repeats, args.quick))
     res["exp_eval"] = fit_exponent(res["scaling"], "us_per_eval")
     res["exp_sim"] = fit_exponent(res["scaling"], "s_per_sim_s")
     res["total_s"] = time.perf_counter() - t

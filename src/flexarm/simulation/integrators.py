@@ -188,7 +188,33 @@ def _store(Y, TT, k, t, z):
 
 
 @njit(cache=True, _nrt=False)
-def advance_explicit(tab, carry, t1, t_eval, k_out, Y, TT, store_steps, breaks, rtol, atol, max_step, max_steps,
+def _output_torque(TT, Y, k, Tau, form, law, stack, tau):
+    """τ at the output (TT[k], Y[:, k]) into Tau[:, k]: the applied torques, from the output state."""
+    ns = (Y.shape[0] - 2) // 2
+    nj = form.kd.nj
+    lw.torque(TT[k], Y[:nj, k], Y[ns:ns + nj, k], law, stack, tau)
+    for i in range(nj):
+        Tau[i, k] = tau[i]
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _start(t, z, f, st, t1, order, rtol, atol, max_step, form, law, stack, ws, tau, tmp):
+    """First slope and step of a run (when carry.s[1] is still 0); returns the status."""
+    code = system_rhs(t, z, f, form, law, stack, ws, tau)
+    st[2] += 1
+    if code < 0:
+        return code
+    for i in range(z.size):
+        tmp[6, i] = z[i]
+    h0, code = initial_step(t, tmp[6], f, t1, order, rtol, atol, max_step, form, law, stack, ws, tau, tmp[0],
+                            tmp[7])
+    st[2] += 1
+    st[1] = h0
+    return code
+
+
+@njit(cache=True, _nrt=False)
+def advance_explicit(tab, carry, t1, t_eval, k_out, Y, TT, Tau, store_steps, breaks, rtol, atol, max_step, max_steps,
                      form, law, stack, ws, tau, K, tmp):
     """Advance an explicit Runge–Kutta pair from carry.s[0] towards t1.
 
@@ -200,6 +226,10 @@ def advance_explicit(tab, carry, t1, t_eval, k_out, Y, TT, store_steps, breaks, 
     z, f, st = carry.z, carry.f, carry.s
     n = z.size
     t = st[0]
+    if st[1] <= 0.0:
+        code = _start(t, z, f, st, t1, tab.order, rtol, atol, max_step, form, law, stack, ws, tau, tmp)
+        if code < 0:
+            return code, k_out
     h_abs = st[1]
     ne = t_eval.size
     cap = TT.size
@@ -227,16 +257,18 @@ def advance_explicit(tab, carry, t1, t_eval, k_out, Y, TT, store_steps, breaks, 
         t_end = t1
         if ib < breaks.size and breaks[ib] < t1:
             t_end = breaks[ib]
+        failed = 0
         while True:
             if h_abs < min_step:
                 st[0] = t
-                return -1, k_out
+                return (failed if failed < 0 else -1), k_out
             t_new = t + h_abs
             if t_new >= t_end:
                 t_new = t_end
             h = t_new - t
             for i in range(n):
                 K[0, i] = f[i]
+            code = 0
             for s in range(1, S):
                 for i in range(n):
                     acc = 0.0
@@ -244,20 +276,22 @@ def advance_explicit(tab, carry, t1, t_eval, k_out, Y, TT, store_steps, breaks, 
                         acc += A[s, j] * K[j, i]
                     ys[i] = z[i] + h * acc
                 code = system_rhs(t + C[s] * h, ys, K[s], form, law, stack, ws, tau)
+                st[2] += 1
                 if code < 0:
-                    st[0] = t
-                    st[2] += s
-                    return code, k_out
-            for i in range(n):
-                acc = 0.0
-                for j in range(S):
-                    acc += B[j] * K[j, i]
-                zn[i] = z[i] + h * acc
-            code = system_rhs(t_new, zn, K[S], form, law, stack, ws, tau)
-            st[2] += S
-            if code < 0:
-                st[0] = t
-                return code, k_out
+                    break
+            if code >= 0:
+                for i in range(n):
+                    acc = 0.0
+                    for j in range(S):
+                        acc += B[j] * K[j, i]
+                    zn[i] = z[i] + h * acc
+                code = system_rhs(t_new, zn, K[S], form, law, stack, ws, tau)
+                st[2] += 1
+            if code < 0:  # a stage the equations cannot take (a step far too long): reject, shorten
+                failed = code
+                h_abs *= 0.2
+                rejected = True
+                continue
             for i in range(n):
                 sc[i] = atol + max(abs(z[i]), abs(zn[i])) * rtol
             if tab.kind == 0:
@@ -283,8 +317,10 @@ def advance_explicit(tab, carry, t1, t_eval, k_out, Y, TT, store_steps, breaks, 
                 else:
                     en = abs(h) * e5 / np.sqrt((e5 + 0.01 * e3) * n)
             if not np.isfinite(en):
-                st[0] = t
-                return -3, k_out
+                failed = -3
+                h_abs *= 0.2
+                rejected = True
+                continue
             if en < 1:
                 factor = 10.0 if en == 0 else min(10.0, 0.9 * en ** expo)
                 if rejected:
@@ -307,7 +343,7 @@ def advance_explicit(tab, carry, t1, t_eval, k_out, Y, TT, store_steps, breaks, 
                     if code < 0:
                         st[0] = t
                         return code, k_out
-                # F rows 0..6 into tmp[1:8]... reuse K rows S+4.. is not available: use tmp rows 5..7 + err/err3
+                # the interpolant's coefficients F0..F6 into tmp[1:8] (the stage scratch is free now)
                 for i in range(n):
                     dz = zn[i] - z[i]
                     tmp[1, i] = dz
@@ -318,7 +354,6 @@ def advance_explicit(tab, carry, t1, t_eval, k_out, Y, TT, store_steps, breaks, 
                         for j in range(S + 4):
                             acc += D[r, j] * K[j, i]
                         tmp[4 + r, i] = h * acc
-                # (evaluating the dense output again below re-runs the stages: leave after re-evaluation)
             while k_out < ne and t_eval[k_out] <= t_new:
                 x = (t_eval[k_out] - t) / h
                 TT[k_out] = t_eval[k_out]
@@ -342,6 +377,7 @@ def advance_explicit(tab, carry, t1, t_eval, k_out, Y, TT, store_steps, breaks, 
                             else:
                                 v *= 1 - x
                         Y[i, k_out] = z[i] + v
+                _output_torque(TT, Y, k_out, Tau, form, law, stack, tau)
                 k_out += 1
         t = t_new
         for i in range(n):
@@ -351,6 +387,7 @@ def advance_explicit(tab, carry, t1, t_eval, k_out, Y, TT, store_steps, breaks, 
         st[5] += 1
         if store_steps:
             _store(Y, TT, k_out, t, z)
+            _output_torque(TT, Y, k_out, Tau, form, law, stack, tau)
             k_out += 1
         if _deflected(form, ws):
             st[0] = t
@@ -410,7 +447,7 @@ def _system_jacobian(t, z, Jz, fdt, form, law, stack, ws, tau, Jy, Jtau, rate):
 
 
 @njit(cache=True, _nrt=False)
-def advance_rodas(tab, carry, t1, t_eval, k_out, Y, TT, store_steps, breaks, rtol, atol, max_step, max_steps,
+def advance_rodas(tab, carry, t1, t_eval, k_out, Y, TT, Tau, store_steps, breaks, rtol, atol, max_step, max_steps,
                   form, law, stack, ws, tau, K, tmp, Jz, G, piv, Jy, Jtau, rate):
     """Advance RODAS4 from carry.s[0] towards t1 (arguments as :func:`advance_explicit`)."""
     Ar, Cr, Mr, alpha, gamma = tab
@@ -418,6 +455,10 @@ def advance_rodas(tab, carry, t1, t_eval, k_out, Y, TT, store_steps, breaks, rto
     z, f, st = carry.z, carry.f, carry.s
     n = z.size
     t = st[0]
+    if st[1] <= 0.0:
+        code = _start(t, z, f, st, t1, 3, rtol, atol, max_step, form, law, stack, ws, tau, tmp)
+        if code < 0:
+            return code, k_out
     h_abs = st[1]
     ne = t_eval.size
     cap = TT.size
@@ -447,14 +488,16 @@ def advance_rodas(tab, carry, t1, t_eval, k_out, Y, TT, store_steps, breaks, rto
             st[0] = t
             return code, k_out
         rejected = False
+        failed = 0
         while True:
             if h_abs < min_step:
                 st[0] = t
-                return -1, k_out
+                return (failed if failed < 0 else -1), k_out
             t_new = t + h_abs
             if t_new >= t_end:
                 t_new = t_end
             h = t_new - t
+            code = 0
             for i in range(n):
                 for j in range(n):
                     G[i, j] = -Jz[i, j]
@@ -477,8 +520,7 @@ def advance_rodas(tab, carry, t1, t_eval, k_out, Y, TT, store_steps, breaks, rto
                     code = system_rhs(t + alpha[s] * h, ys, rhs, form, law, stack, ws, tau)
                     st[2] += 1
                     if code < 0:
-                        st[0] = t
-                        return code, k_out
+                        break
                 for i in range(n):
                     acc = 0.0
                     for j in range(s):
@@ -486,6 +528,11 @@ def advance_rodas(tab, carry, t1, t_eval, k_out, Y, TT, store_steps, breaks, rto
                     rhs[i] += acc / h + gamma[s] * h * fdt[i]
                     K[s, i] = rhs[i]
                 kn.lu_solve(G, piv, K[s])
+            if code < 0:  # a stage the equations cannot take: reject, shorten
+                failed = code
+                h_abs *= 0.25
+                rejected = True
+                continue
             for i in range(n):
                 acc = 0.0
                 for j in range(6):
@@ -494,11 +541,9 @@ def advance_rodas(tab, carry, t1, t_eval, k_out, Y, TT, store_steps, breaks, rto
                 sc[i] = atol + max(abs(z[i]), abs(zn[i])) * rtol
             en = _rms(K[5], sc)
             if not np.isfinite(en):
+                failed = -3
                 h_abs *= 0.25
                 rejected = True
-                if h_abs < min_step:
-                    st[0] = t
-                    return -3, k_out
                 continue
             fac = min(6.0, max(0.2, 0.9 * en ** (-0.25))) if en > 0 else 6.0
             if en <= 1.0:
@@ -523,6 +568,7 @@ def advance_rodas(tab, carry, t1, t_eval, k_out, Y, TT, store_steps, breaks, rto
                 TT[k_out] = t_eval[k_out]
                 for i in range(n):
                     Y[i, k_out] = h00 * z[i] + h10 * h * f[i] + h01 * zn[i] + h11 * h * fn[i]
+                _output_torque(TT, Y, k_out, Tau, form, law, stack, tau)
                 k_out += 1
         t = t_new
         for i in range(n):
@@ -533,6 +579,7 @@ def advance_rodas(tab, carry, t1, t_eval, k_out, Y, TT, store_steps, breaks, rto
         st[5] += 1
         if store_steps:
             _store(Y, TT, k_out, t, z)
+            _output_torque(TT, Y, k_out, Tau, form, law, stack, tau)
             k_out += 1
         if _deflected(form, ws):
             st[0] = t

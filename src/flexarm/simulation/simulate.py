@@ -397,26 +397,22 @@ def _simulate_compiled(model, t_span, inputs, law, y0, method, rtol, atol, t_eva
     z = np.concatenate([y0, [0.0, 0.0]])
     f = np.zeros(n)
     start = time.perf_counter()
-    status = ig.system_rhs(t0, z, f, form, law, stack, ws, tau)
     tmp = np.zeros((8, n))
-    h0 = 0.0
-    if status == 0:
-        order = 3 if method == "Rodas4" else ig.TABLEAUS[method].order
-        h0, status = ig.initial_step(t0, z.copy(), f, t1, order, rtol, atol, float(max_step), form, law, stack, ws,
-                                     tau, tmp[0], tmp[1])
-    carry = ig.Carry(z=z, f=f, s=np.array([t0, h0, 2.0, 0.0, 0.0, 0.0]))
+    status = 0
+    carry = ig.Carry(z=z, f=f, s=np.array([t0, 0.0, 0.0, 0.0, 0.0, 0.0]))  # s[1] = 0: first step to choose
     store_steps = t_eval is None
     chunks: list[tuple[NDArray, NDArray]] = []
     cap = 4096 if store_steps else t_eval.size
-    Y, TT = np.zeros((n, cap)), np.zeros(cap)
+    Y, TT, Tau = np.zeros((n, cap)), np.zeros(cap), np.zeros((nj, cap))
     k = 0
     te = np.zeros(0) if store_steps else t_eval
+    tau0 = np.asarray(_as_torque_law(model, inputs)(t0, *model.joints(y0)), dtype=float)
     if store_steps:
-        TT[0], Y[:, 0] = t0, z
+        TT[0], Y[:, 0], Tau[:, 0] = t0, z, tau0
         k = 1
     else:
         while k < te.size and te[k] <= t0:
-            TT[k], Y[:, k] = te[k], z
+            TT[k], Y[:, k], Tau[:, k] = te[k], z, tau0
             k += 1
     if method == "Rodas4":
         K = np.zeros((6, n))
@@ -428,27 +424,28 @@ def _simulate_compiled(model, t_span, inputs, law, y0, method, rtol, atol, t_eva
     try:
         while status == 0 or status == 1:
             if method == "Rodas4":
-                status, k = ig.advance_rodas(ig.RODAS4, carry, t1, te, k, Y, TT, store_steps, breaks, rtol, atol,
+                status, k = ig.advance_rodas(ig.RODAS4, carry, t1, te, k, Y, TT, Tau, store_steps, breaks, rtol, atol,
                                              float(max_step), CHUNK_STEPS, form, law, stack, ws, tau, K, tmp, *extra)
             else:
-                status, k = ig.advance_explicit(ig.TABLEAUS[method], carry, t1, te, k, Y, TT, store_steps, breaks,
+                status, k = ig.advance_explicit(ig.TABLEAUS[method], carry, t1, te, k, Y, TT, Tau, store_steps, breaks,
                                                 rtol, atol, float(max_step), CHUNK_STEPS, form, law, stack, ws, tau,
                                                 K, tmp)
             bar.update(carry.s[0])
             if status != 1:
                 break
             if store_steps and k >= cap:
-                chunks.append((TT[:k].copy(), Y[:, :k].copy()))
+                chunks.append((TT[:k].copy(), Y[:, :k].copy(), Tau[:, :k].copy()))
                 k = 0
     finally:
         bar.close()
     wall = time.perf_counter() - start
     if store_steps:
-        chunks.append((TT[:k].copy(), Y[:, :k].copy()))
+        chunks.append((TT[:k].copy(), Y[:, :k].copy(), Tau[:, :k].copy()))
         TT = np.concatenate([c[0] for c in chunks])
         Y = np.concatenate([c[1] for c in chunks], axis=1)
+        Tau = np.concatenate([c[2] for c in chunks], axis=1)
     else:
-        TT, Y = TT[:k], Y[:, :k]
+        TT, Y, Tau = TT[:k], Y[:, :k], Tau[:, :k]
     t_reached = float(carry.s[0])
     if status == 0:
         success, message = True, "The solver successfully reached the end of the integration interval."
@@ -465,10 +462,8 @@ def _simulate_compiled(model, t_span, inputs, law, y0, method, rtol, atol, t_eva
                     nfev=int(carry.s[2]), njev=int(carry.s[3]), nlu=int(carry.s[4]))
     attrs = {**attrs, "steps": int(carry.s[5]), "newton_iterations": int(ws.stats[1]),
              "newton_jacobians": int(ws.stats[2])}
-    torque_law = _as_torque_law(model, inputs)
-    return _result(model, sol, success, message, wall, method, ns,
-                   lambda t, y, zz: np.asarray(torque_law(t, *model.joints(y)), dtype=float),
-                   lambda t, zz: zz[:ns], attrs, deflection_limit)
+    return _result(model, sol, success, message, wall, method, ns, None, lambda t, zz: zz[:ns], attrs,
+                   deflection_limit, tau=Tau)
 
 
 class _Progress:
@@ -625,8 +620,11 @@ def _integrate(model, fun, z0, t_span, method, t_eval, rtol, atol, max_step, pro
     return sol, success, message, wall
 
 
-def _result(model, sol, success, message, wall, method, nz, torques, states, attrs, deflection_limit):
-    """Assemble a SimulationResult from the solver output; non-finite tails are cut off."""
+def _result(model, sol, success, message, wall, method, nz, torques, states, attrs, deflection_limit, tau=None):
+    """Assemble a SimulationResult from the solver output; non-finite tails are cut off.
+
+    ``tau``: the torques at the outputs when the integrator computed them (else ``torques(t, y, z)``).
+    """
     z = sol.y
     tt = sol.t
     finite = np.all(np.isfinite(z), axis=0)
@@ -637,7 +635,11 @@ def _result(model, sol, success, message, wall, method, nz, torques, states, att
         message = f"state became non-finite after t = {float(tt[-1]) if tt.size else 0.0:.6g} s; " + message
     nt = tt.size
     y = np.array([states(tt[k], z[:, k]) for k in range(nt)]).T if nt else np.zeros((model.n_state, 0))
-    tau = np.array([torques(tt[k], y[:, k], z[:, k]) for k in range(nt)]).T if nt else np.zeros((model.n_joints, 0))
+    if tau is not None:
+        tau = np.asarray(tau, dtype=float)[:, :nt]
+    else:
+        tau = (np.array([torques(tt[k], y[:, k], z[:, k]) for k in range(nt)]).T if nt
+               else np.zeros((model.n_joints, 0)))
     res = SimulationResult(
         t=tt, y=y, tau=tau, model=model, success=success, status=0 if success else -1, message=message,
         nfev=int(sol.nfev), njev=int(sol.njev), nlu=int(sol.nlu),
