@@ -75,6 +75,8 @@ def peer_benchmark(repeats: int = 3) -> list[dict]:
     ok = [r for r in rows[1:] if r["tip_rms_rel"] <= 0.01]
     if ok:
         min(ok, key=lambda r: r["wall_s"])["best"] = True
+    closest = min(rows[1:], key=lambda r: r["tip_rms_rel"])
+    closest["closest"] = True
     return rows
 
 
@@ -89,7 +91,8 @@ def markdown(rows: list[dict]) -> str:
            "|:---|:---|:---|---:|---:|---:|:---|"]
     for r in rows:
         out.append(f"| {r['code']} | {r['model']} | {r['method']} | {r['wall_s']:.3f} | {r['solver_s']:.3f} | "
-                   f"{100 * r['tip_rms_rel']:.3f} % | {'fastest within 1 %' if r['best'] else ''} |")
+                   f"{100 * r['tip_rms_rel']:.4f} % | {'fastest within 1 %' if r['best'] else ''}"
+                   f"{' closest' if r.get('closest') else ''} |")
     return "\n".join(out)
 
 

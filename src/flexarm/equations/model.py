@@ -160,6 +160,18 @@ class _Dynamics:
     n_joints: int
     n_q: int
     n_state: int
+    _K: NDArray
+    _D: NDArray
+
+    @property
+    def K(self) -> NDArray:
+        """Stiffness of the model's own coordinates."""
+        return self._K
+
+    @property
+    def D(self) -> NDArray:
+        """Damping of the model's own coordinates."""
+        return self._D
 
     def _status(self, status: int) -> None:
         if status < 0:
@@ -316,14 +328,6 @@ class Model(_Dynamics):
     @property
     def form(self) -> dy.Form:
         return self._form
-
-    @property
-    def K(self) -> NDArray:
-        return self._K
-
-    @property
-    def D(self) -> NDArray:
-        return self._D
 
     @property
     def flexible(self) -> tuple[LinkData, ...]:

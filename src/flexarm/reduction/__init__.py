@@ -15,8 +15,9 @@ Partition of each flexible link's modal coordinates: slow s = modes 1..k (states
         M_aa(q) ä + h_a(q, q̇) = B_a τ,        M_ra(q) ä + K_rr r + n_r(q, q̇) = 0,
 
     q = (a, r), q̇ = (ȧ, 0), n_r = h_r − K_rr r (the nonlinear and coupling terms). The pair is made
-    consistent by fixed-point iteration on r (warm-started from the previous evaluation) until
-    ‖Δr‖ ≤ 1e-12 (‖r‖ + 1e-300); each sweep is one evaluation of the full equations.
+    consistent by Newton's method on r with the exact Jacobian of the fast rows, warm-started from
+    the previous evaluation (:mod:`flexarm.equations.dynamics`); about one evaluation of the full
+    equations per right-hand side.
 ``AIM(..., variant="euler", tau=δ)``
     Euler–Galerkin manifold: r from one implicit Euler step of length δ from rest, i.e. the fast rows
     with r̈ = r/δ², ṙ = r/δ:  (M_rr/δ² + D_rr/δ + K_rr) r = −M_ra ä − n_r. δ → ∞ gives the steady

@@ -113,14 +113,6 @@ class ReducedModel(_Dynamics):
     def flexible(self):
         return self._full.flexible
 
-    @property
-    def K(self) -> NDArray:
-        return self._K
-
-    @property
-    def D(self) -> NDArray:
-        return self._D
-
     def fast_coordinates(self, y: NDArray, tau: NDArray) -> NDArray:
         """r for a reduced state (zero for TGM; on the manifold for AIM)."""
         return self.coordinates(y, tau)[0][self.fast]

@@ -184,15 +184,15 @@ class Carry(NamedTuple):
 def _store(Y, TT, k, t, z):
     TT[k] = t
     for i in range(z.size):
-        Y[i, k] = z[i]
+        Y[k, i] = z[i]
 
 
 @njit(cache=True, _nrt=False)
 def _output_torque(TT, Y, k, Tau, form, law, stack, tau):
-    """τ at the output (TT[k], Y[:, k]) into Tau[:, k]: the applied torques, from the output state."""
-    ns = (Y.shape[0] - 2) // 2
+    """τ at the output (TT[k], Y[k]) into Tau[:, k]: the applied torques, from the output state."""
+    ns = (Y.shape[1] - 2) // 2
     nj = form.kd.nj
-    lw.torque(TT[k], Y[:nj, k], Y[ns:ns + nj, k], law, stack, tau)
+    lw.torque(TT[k], Y[k, :nj], Y[k, ns:ns + nj], law, stack, tau)
     for i in range(nj):
         Tau[i, k] = tau[i]
 
@@ -213,13 +213,36 @@ def _start(t, z, f, st, t1, order, rtol, atol, max_step, form, law, stack, ws, t
     return code
 
 
+@njit(cache=True, _nrt=False, inline="always")
+def _accepted(t, z, f, st, k_out, Y, TT, Tau, store_steps, breaks, ib, form, law, stack, ws, tau):
+    """Bookkeeping after an accepted step: store it, check the deflection, restart after a breakpoint.
+
+    Returns (code, k_out, ib): code 0 to go on, 2 when a tip deflection reached its link length, < 0 on
+    a failure of the slope just after a breakpoint.
+    """
+    st[5] += 1
+    if store_steps:
+        _store(Y, TT, k_out, t, z)
+        _output_torque(TT, Y, k_out, Tau, form, law, stack, tau)
+        k_out += 1
+    if _deflected(form, ws):
+        return 2, k_out, ib
+    if ib < breaks.size and t >= breaks[ib]:
+        ib += 1
+        code = system_rhs(np.nextafter(t, np.inf), z, f, form, law, stack, ws, tau)
+        st[2] += 1
+        if code < 0:
+            return code, k_out, ib
+    return 0, k_out, ib
+
+
 @njit(cache=True, _nrt=False)
 def advance_explicit(tab, carry, t1, t_eval, k_out, Y, TT, Tau, store_steps, breaks, rtol, atol, max_step, max_steps,
                      form, law, stack, ws, tau, K, tmp):
     """Advance an explicit Runge–Kutta pair from carry.s[0] towards t1.
 
-    Outputs go to Y[:, k] / TT[k] at the times t_eval[k] (dense output) or, with ``store_steps``, at
-    every accepted step. Returns (status, k_out). ``K`` is (stages + 4, n) scratch, ``tmp`` (8, n).
+    Outputs go to Y[k] / TT[k] / Tau[:, k] (state, time, torques) at the times t_eval[k] (dense output) or,
+    with ``store_steps``, at every accepted step. Returns (status, k_out). ``K`` is (stages + 4, n) scratch, ``tmp`` (8, n).
     """
     A, B, C, E, E3, P, D = tab.A, tab.B, tab.C, tab.E, tab.E3, tab.P, tab.D
     S = tab.stages
@@ -366,7 +389,7 @@ def advance_explicit(tab, carry, t1, t_eval, k_out, Y, TT, Tau, store_steps, bre
                         acc = 0.0
                         for j in range(S + 1):
                             acc += K[j, i] * (P[j, 0] * p1 + P[j, 1] * p2 + P[j, 2] * p3 + P[j, 3] * p4)
-                        Y[i, k_out] = z[i] + h * acc
+                        Y[k_out, i] = z[i] + h * acc
                 else:
                     for i in range(n):
                         v = 0.0
@@ -376,7 +399,7 @@ def advance_explicit(tab, carry, t1, t_eval, k_out, Y, TT, Tau, store_steps, bre
                                 v *= x
                             else:
                                 v *= 1 - x
-                        Y[i, k_out] = z[i] + v
+                        Y[k_out, i] = z[i] + v
                 _output_torque(TT, Y, k_out, Tau, form, law, stack, tau)
                 k_out += 1
         t = t_new
@@ -384,22 +407,12 @@ def advance_explicit(tab, carry, t1, t_eval, k_out, Y, TT, Tau, store_steps, bre
             z[i] = zn[i]
             f[i] = K[S, i]
         steps += 1
-        st[5] += 1
-        if store_steps:
-            _store(Y, TT, k_out, t, z)
-            _output_torque(TT, Y, k_out, Tau, form, law, stack, tau)
-            k_out += 1
-        if _deflected(form, ws):
+        code, k_out, ib = _accepted(t, z, f, st, k_out, Y, TT, Tau, store_steps, breaks, ib, form, law, stack, ws,
+                                    tau)
+        if code != 0:
             st[0] = t
             st[1] = h_abs
-            return 2, k_out
-        if ib < breaks.size and t >= breaks[ib]:
-            ib += 1
-            code = system_rhs(np.nextafter(t, np.inf), z, f, form, law, stack, ws, tau)
-            st[2] += 1
-            if code < 0:
-                st[0] = t
-                return code, k_out
+            return code, k_out
     st[0] = t
     st[1] = h_abs
     return 0, k_out
@@ -567,7 +580,7 @@ def advance_rodas(tab, carry, t1, t_eval, k_out, Y, TT, Tau, store_steps, breaks
                 h11 = x * x * (x - 1)
                 TT[k_out] = t_eval[k_out]
                 for i in range(n):
-                    Y[i, k_out] = h00 * z[i] + h10 * h * f[i] + h01 * zn[i] + h11 * h * fn[i]
+                    Y[k_out, i] = h00 * z[i] + h10 * h * f[i] + h01 * zn[i] + h11 * h * fn[i]
                 _output_torque(TT, Y, k_out, Tau, form, law, stack, tau)
                 k_out += 1
         t = t_new
@@ -576,22 +589,12 @@ def advance_rodas(tab, carry, t1, t_eval, k_out, Y, TT, Tau, store_steps, breaks
             f[i] = fn[i]
         h_abs *= fac
         steps += 1
-        st[5] += 1
-        if store_steps:
-            _store(Y, TT, k_out, t, z)
-            _output_torque(TT, Y, k_out, Tau, form, law, stack, tau)
-            k_out += 1
-        if _deflected(form, ws):
+        code, k_out, ib = _accepted(t, z, f, st, k_out, Y, TT, Tau, store_steps, breaks, ib, form, law, stack, ws,
+                                    tau)
+        if code != 0:
             st[0] = t
             st[1] = h_abs
-            return 2, k_out
-        if ib < breaks.size and t >= breaks[ib]:
-            ib += 1
-            code = system_rhs(np.nextafter(t, np.inf), z, f, form, law, stack, ws, tau)
-            st[2] += 1
-            if code < 0:
-                st[0] = t
-                return code, k_out
+            return code, k_out
     st[0] = t
     st[1] = h_abs
     return 0, k_out

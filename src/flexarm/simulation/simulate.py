@@ -403,16 +403,16 @@ def _simulate_compiled(model, t_span, inputs, law, y0, method, rtol, atol, t_eva
     store_steps = t_eval is None
     chunks: list[tuple[NDArray, NDArray]] = []
     cap = 4096 if store_steps else t_eval.size
-    Y, TT, Tau = np.zeros((n, cap)), np.zeros(cap), np.zeros((nj, cap))
+    Y, TT, Tau = np.zeros((cap, n)), np.zeros(cap), np.zeros((nj, cap))  # Y: one output per row
     k = 0
     te = np.zeros(0) if store_steps else t_eval
     tau0 = np.asarray(_as_torque_law(model, inputs)(t0, *model.joints(y0)), dtype=float)
     if store_steps:
-        TT[0], Y[:, 0], Tau[:, 0] = t0, z, tau0
+        TT[0], Y[0], Tau[:, 0] = t0, z, tau0
         k = 1
     else:
         while k < te.size and te[k] <= t0:
-            TT[k], Y[:, k], Tau[:, k] = te[k], z, tau0
+            TT[k], Y[k], Tau[:, k] = te[k], z, tau0
             k += 1
     if method == "Rodas4":
         K = np.zeros((6, n))
@@ -434,18 +434,18 @@ def _simulate_compiled(model, t_span, inputs, law, y0, method, rtol, atol, t_eva
             if status != 1:
                 break
             if store_steps and k >= cap:
-                chunks.append((TT[:k].copy(), Y[:, :k].copy(), Tau[:, :k].copy()))
+                chunks.append((TT[:k].copy(), Y[:k].copy(), Tau[:, :k].copy()))
                 k = 0
     finally:
         bar.close()
     wall = time.perf_counter() - start
     if store_steps:
-        chunks.append((TT[:k].copy(), Y[:, :k].copy(), Tau[:, :k].copy()))
+        chunks.append((TT[:k].copy(), Y[:k].copy(), Tau[:, :k].copy()))
         TT = np.concatenate([c[0] for c in chunks])
-        Y = np.concatenate([c[1] for c in chunks], axis=1)
+        Y = np.ascontiguousarray(np.concatenate([c[1] for c in chunks], axis=0).T)
         Tau = np.concatenate([c[2] for c in chunks], axis=1)
     else:
-        TT, Y, Tau = TT[:k], Y[:, :k], Tau[:, :k]
+        TT, Y, Tau = TT[:k], np.ascontiguousarray(Y[:k].T), Tau[:, :k]
     t_reached = float(carry.s[0])
     if status == 0:
         success, message = True, "The solver successfully reached the end of the integration interval."
