@@ -396,7 +396,6 @@ def _simulate_compiled(model, t_span, inputs, law, y0, method, rtol, atol, t_eva
     breaks = np.ascontiguousarray(laws.breakpoints(inputs, t0, t1), dtype=float)
     z = np.concatenate([y0, [0.0, 0.0]])
     f = np.zeros(n)
-    start = time.perf_counter()
     tmp = np.zeros((8, n))
     status = 0
     carry = ig.Carry(z=z, f=f, s=np.array([t0, 0.0, 0.0, 0.0, 0.0, 0.0]))  # s[1] = 0: first step to choose
@@ -421,15 +420,21 @@ def _simulate_compiled(model, t_span, inputs, law, y0, method, rtol, atol, t_eva
     else:
         K = np.zeros((ig.TABLEAUS[method].stages + 4, n))
     bar = _Progress(progress, model, t0, t1)
+
+    def advance(max_steps: int):
+        if method == "Rodas4":
+            return ig.advance_rodas(ig.RODAS4, carry, t1, te, k, Y, TT, Tau, store_steps, breaks, rtol, atol,
+                                    float(max_step), max_steps, form, law, stack, ws, tau, K, tmp, *extra)
+        return ig.advance_explicit(ig.TABLEAUS[method], carry, t1, te, k, Y, TT, Tau, store_steps, breaks, rtol,
+                                   atol, float(max_step), max_steps, form, law, stack, ws, tau, K, tmp)
+
+    load = time.perf_counter()
+    status, k = advance(0)  # loads the compiled loop (from numba's cache) and takes the first slope and step
+    start = time.perf_counter()
+    load = start - load
     try:
         while status == 0 or status == 1:
-            if method == "Rodas4":
-                status, k = ig.advance_rodas(ig.RODAS4, carry, t1, te, k, Y, TT, Tau, store_steps, breaks, rtol, atol,
-                                             float(max_step), CHUNK_STEPS, form, law, stack, ws, tau, K, tmp, *extra)
-            else:
-                status, k = ig.advance_explicit(ig.TABLEAUS[method], carry, t1, te, k, Y, TT, Tau, store_steps, breaks,
-                                                rtol, atol, float(max_step), CHUNK_STEPS, form, law, stack, ws, tau,
-                                                K, tmp)
+            status, k = advance(CHUNK_STEPS)
             bar.update(carry.s[0])
             if status != 1:
                 break
@@ -460,7 +465,7 @@ def _simulate_compiled(model, t_span, inputs, law, y0, method, rtol, atol, t_eva
 
     sol = OdeResult(t=TT, y=Y, status=0 if success else -1, success=success, message=message,
                     nfev=int(carry.s[2]), njev=int(carry.s[3]), nlu=int(carry.s[4]))
-    attrs = {**attrs, "steps": int(carry.s[5]), "newton_iterations": int(ws.stats[1]),
+    attrs = {**attrs, "steps": int(carry.s[5]), "load_s": load, "newton_iterations": int(ws.stats[1]),
              "newton_jacobians": int(ws.stats[2])}
     return _result(model, sol, success, message, wall, method, ns, None, lambda t, zz: zz[:ns], attrs,
                    deflection_limit, tau=Tau)
