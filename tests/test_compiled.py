@@ -113,6 +113,11 @@ def test_auto_chooses_by_stiffness_and_falls_back_for_python_callables(model):
     assert r.success and r.method == "RK45"  # a Python function cannot run compiled
     with pytest.raises(SimulationError, match="cannot"):
         simulate(aim, (0, 0.05), fn, method="RK45-compiled")
+    # a slaved model is integrated explicitly even when its kept modes are far apart
+    aim3 = AIM(3).reduce(Model(seed_arm(5, kelvin_voigt=1e-3)))
+    assert aim3.stiffness_ratio > 200 and choose_method(aim3, 1e-6) == "RK45-compiled"
+    with pytest.raises(SimulationError, match="Rodas4"):
+        simulate(aim3, (0, 0.01), [0.4, 0.4], method="Rodas4")
 
 
 def test_aim_newton_reuses_its_jacobian(model):

@@ -11,8 +11,9 @@ equations of motion,
 are solved for r by Newton's method with the exact Jacobian dF/dr (complex step through the
 kernel, s̈'s dependence on r included), warm-started from the previous evaluation of the same run.
 The implicit-Euler manifold adds (M_ff/τ² + D_ff/τ) r to F (r̈ ≈ r/τ², ṙ ≈ r/τ over one step τ).
-The Jacobian is refreshed only when Newton's contraction degrades (factor > 0.1), so most
-evaluations reuse it; the iteration stops when the correction is below ``tol`` relative to ‖r‖.
+The Jacobian is refreshed only when Newton's contraction degrades (factor > 0.01), so most
+evaluations reuse it; the iteration stops when the estimated remaining error of s̈ is below ``tol``
+relative to ‖s̈‖ (or the correction is at round-off of ‖r‖).
 
 :class:`Form` is immutable model data, :class:`Scratch` the per-run workspace (warm start, the
 Newton matrix, counters); nothing is allocated per evaluation.
@@ -46,7 +47,7 @@ class Form(NamedTuple):
     fast: NDArray  # (nf,) int64: kernel coordinates slaved on the manifold (empty: none)
     manifold: int  # 0 none, 1 steady, 2 implicit Euler
     inv_tau: float  # 1/τ of the Euler manifold
-    tol: float  # Newton tolerance on ‖Δr‖/‖r‖
+    tol: float  # Newton tolerance: remaining error of s̈ relative to ‖s̈‖
     max_iter: int
 
 
@@ -166,9 +167,11 @@ def _manifold(form, ws):
         stats[1] += 1.0
         kn.lu_solve(ws.J, ws.piv, F)  # F becomes −Δr
         dn = 0.0
+        rn = 0.0
         for i in range(nf):
             r[i] -= F[i]
             dn += F[i] * F[i]
+            rn += r[i] * r[i]
         dn = np.sqrt(dn)
         ds = 0.0
         sn = 0.0
@@ -183,7 +186,7 @@ def _manifold(form, ws):
             stats[4] = dn / prev if prev > 0.0 else 0.0
             if stats[4] > 0.01:
                 stats[0] = 0.0  # slow contraction: a fresh Jacobian for the next step
-        if ds == 0.0 or dn == 0.0 or (stats[4] * ds <= form.tol * sn and (it > 0 or not verify)):
+        if ds == 0.0 or dn <= 1e-14 * np.sqrt(rn) or (stats[4] * ds <= form.tol * sn and (it > 0 or not verify)):
             for i in range(nf):
                 q[fast[i]] = r[i]
             stats[5] = 0.0 if it > 0 else stats[5] + 1.0
@@ -226,7 +229,8 @@ def dynamics(y, tau, out, form, ws):
 def state_jacobian(y, tau, Jy, Jtau, form, ws):
     """∂ẏ/∂y (at fixed τ) into Jy (2ns, 2ns) and ∂ẏ/∂τ into Jtau (2ns, nj), exact by complex steps.
 
-    Models without a manifold only (the manifold's dependence on y is not differentiated here).
+    Models without a manifold only (slow = all kernel coordinates; a slaved model's Jacobian is taken
+    by :class:`flexarm.equations.model.Evaluator` from the converged manifold).
     Returns the status (0 ok).
     """
     slow = form.slow
@@ -254,8 +258,6 @@ def state_jacobian(y, tau, Jy, Jtau, form, ws):
             ws.cqd[slow[col - ns]] += 1j * h
         else:
             ws.cf[col - 2 * ns] += 1j * h
-        for i in range(ns):
-            ws.csdd[i] = ws.cf[i]
         if not kn.accel(ws.cq, ws.cqd, ws.cf, form.kd, ws.ckw, ws.csdd):
             return -2
         for i in range(ns):

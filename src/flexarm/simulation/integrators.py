@@ -131,9 +131,15 @@ def _rms(v, scale):
 
 
 @njit(cache=True, _nrt=False)
-def _deflected(form, ws):
-    """True when a tip deflection of the last evaluated state reached its link length."""
+def _deflected(form, ws, z):
+    """True when a tip deflection of the state z reached its link length (slaved modes at zero, as the
+    scipy path's event). ws.q serves as scratch: every evaluation rewrites it."""
     kd = form.kd
+    slow = form.slow
+    for i in range(ws.q.size):
+        ws.q[i] = 0.0
+    for i in range(slow.size):
+        ws.q[slow[i]] = z[i]
     for li in range(kd.nj):
         n = kd.nmodes[li]
         if n == 0:
@@ -225,7 +231,7 @@ def _accepted(t, z, f, st, k_out, Y, TT, Tau, store_steps, breaks, ib, form, law
         _store(Y, TT, k_out, t, z)
         _output_torque(TT, Y, k_out, Tau, form, law, stack, tau)
         k_out += 1
-    if _deflected(form, ws):
+    if _deflected(form, ws, z):
         return 2, k_out, ib
     if ib < breaks.size and t >= breaks[ib]:
         ib += 1
@@ -289,6 +295,7 @@ def advance_explicit(tab, carry, t1, t_eval, k_out, Y, TT, Tau, store_steps, bre
             if t_new >= t_end:
                 t_new = t_end
             h = t_new - t
+            h_abs = abs(h)
             for i in range(n):
                 K[0, i] = f[i]
             code = 0
@@ -510,6 +517,7 @@ def advance_rodas(tab, carry, t1, t_eval, k_out, Y, TT, Tau, store_steps, breaks
             if t_new >= t_end:
                 t_new = t_end
             h = t_new - t
+            h_abs = abs(h)
             code = 0
             for i in range(n):
                 for j in range(n):
@@ -517,6 +525,7 @@ def advance_rodas(tab, carry, t1, t_eval, k_out, Y, TT, Tau, store_steps, breaks
                 G[i, i] += 1.0 / (h * g)
             st[4] += 1
             if not kn.lu_factor(G, piv):
+                failed = -7
                 h_abs *= 0.25
                 rejected = True
                 continue

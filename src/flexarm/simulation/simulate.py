@@ -271,10 +271,11 @@ def choose_method(model: DynamicsModel, rtol: float) -> str:
     """The method ``method="auto"`` runs: compiled and explicit unless the retained dynamics are stiff.
 
     Stiff (``model.stiffness_ratio`` > :data:`STIFF_RATIO`, e.g. the high modes of a full model under
-    Kelvin–Voigt damping): the L-stable Rosenbrock ``Rodas4`` with the exact Jacobian. Otherwise
+    Kelvin–Voigt damping): the L-stable Rosenbrock ``Rodas4`` with the exact Jacobian. Otherwise, and
+    always for models slaved on a manifold (their fast modes are what the manifold removes),
     Dormand–Prince: 8(5,3) for rtol < 1e-7, where its higher order takes far fewer steps, else 5(4).
     """
-    if model.stiffness_ratio > STIFF_RATIO:
+    if model.stiffness_ratio > STIFF_RATIO and not model.form.manifold:
         return "Rodas4"
     return "DOP853-compiled" if rtol < 1e-7 else "RK45-compiled"
 
@@ -332,6 +333,9 @@ def simulate(
         else:
             if method == "auto":
                 method = choose_method(model, rtol)
+    if method == "Rodas4" and model.form.manifold:
+        raise SimulationError(f"method = 'Rodas4' is not allowed for {model.describe()}: its exact Jacobian is "
+                              "available for full and TGM models; a slaved model is not stiff (use 'auto')")
     attrs = {"rtol": rtol, "atol": atol, "t_span": (t0, t1), "method_requested": _method_name(requested)}
     if compiled is not None:
         return _simulate_compiled(model, (t0, t1), inputs, compiled, y0, method, rtol, atol, t_eval, max_step,
@@ -397,7 +401,6 @@ def _simulate_compiled(model, t_span, inputs, law, y0, method, rtol, atol, t_eva
     z = np.concatenate([y0, [0.0, 0.0]])
     f = np.zeros(n)
     tmp = np.zeros((8, n))
-    status = 0
     carry = ig.Carry(z=z, f=f, s=np.array([t0, 0.0, 0.0, 0.0, 0.0, 0.0]))  # s[1] = 0: first step to choose
     store_steps = t_eval is None
     chunks: list[tuple[NDArray, NDArray]] = []
