@@ -267,7 +267,6 @@ def advance_explicit(tab, carry, t1, t_eval, k_out, Y, TT, Tau, store_steps, bre
     ys = tmp[1]
     sc = tmp[2]
     err = tmp[3]
-    err3 = tmp[4]
     ib = 0
     while ib < breaks.size and breaks[ib] <= t:
         ib += 1

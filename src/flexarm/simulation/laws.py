@@ -39,21 +39,11 @@ from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 from .expr import Expression, _Bin, _Call, _eval, _has_t, _Neg, _Node, _Var
 from .inputs import ExpressionTorque, PDController, TabulatedTorque, ZeroTorque
-
-try:
-    from numba import njit
-except ImportError:  # pragma: no cover - numba is a dependency; plain Python fallback
-
-    def njit(*args, **kwargs):  # type: ignore[no-redef]
-        def wrap(f):
-            return f
-
-        return wrap if not (args and callable(args[0])) else args[0]
-
 
 __all__ = ["LawData", "LawError", "breakpoints", "compile_law", "stack_size", "torque", "torque_rate"]
 
