@@ -135,3 +135,80 @@ def node_sum_terms(model, q: NDArray, qd: NDArray) -> Terms:
             a = a_tip
             alpha = alpha + float(ts @ e)
     return Terms(M=0.5 * (M + M.T), c=c, g=grav * gy, V_gravity=Vg, tip=o)
+
+
+def _points(model, q):
+    """Every mass point of the arm (positions (k, 2)), its masses (k,), and every rotor: (inertia, angle)."""
+    arm = model.arm
+    kin = arm.centreline
+    o = np.zeros(2, dtype=q.dtype)
+    alpha = q[0] * 0.0
+    pts, masses, rotors = [], [], []
+    for ld in model.links:
+        link = ld.link
+        alpha = alpha + q[ld.index]
+        R = np.array([[np.cos(alpha), -np.sin(alpha)], [np.sin(alpha), np.cos(alpha)]])
+        rotors.append((link.hub_inertia, alpha))
+        if ld.modes is None:
+            pts.append(o + R @ np.array([link.com, 0.0]))
+            masses.append(link.mass)
+            rotors.append((link.inertia - link.mass * link.com**2, alpha))
+            o = o + R @ np.array([link.length, 0.0])
+            pts.append(o)
+            masses.append(link.tip_mass)
+            rotors.append((link.tip_inertia, alpha))
+            continue
+        bm = ld.modes
+        e = q[ld.modal]
+        x = np.append(bm.quadrature.x, link.length)
+        rx, ry = bm.centreline(e[None, :], x, kin)
+        local = np.stack([rx[0], ry[0]])  # (2, k)
+        world = o[:, None] + R @ local
+        pts.extend(world[:, :-1].T)
+        masses.extend(link.mass_per_length * bm.quadrature.w)
+        o = world[:, -1]
+        pts.append(o)
+        masses.append(link.tip_mass)
+        tip_angle = alpha + bm.tip_slope @ e
+        rotors.append((link.tip_inertia, tip_angle))
+        if arm.tip_slope_coupling:
+            alpha = tip_angle
+    return np.array(pts), np.array(masses), rotors
+
+
+def lagrangian_terms(model, q: NDArray, qd: NDArray, h: float = 1e-4) -> Terms:
+    """M, c, g by differentiating the positions of the mass points (any ``arm.centreline``).
+
+    The positions come from :meth:`BeamModes.centreline` (a Gauss rule on [0, x] for every node, not the
+    kernel's running-integral matrix); M = Σ m JᵀJ + Σ I aᵀa with J by complex steps; c = Σ m Jᵀ p̈|q̈=0
+    where p̈|q̈=0 = d²p(q + s q̇)/ds² at s = 0 (complex step in s of the first derivative, central
+    differences of steps ``h`` and h/2 for the second, Richardson-extrapolated: error O(h⁴)).
+    """
+    q = np.asarray(q, dtype=float)
+    qd = np.asarray(qd, dtype=float)
+    nq = q.size
+    cs = 1e-30
+    p0, m, rot0 = _points(model, q)
+    J = np.zeros((p0.shape[0], 2, nq))
+    Ja = np.zeros((len(rot0), nq))
+    for j in range(nq):
+        dq = np.zeros(nq, complex)
+        dq[j] = 1j * cs
+        p, _, rot = _points(model, q + dq)
+        J[:, :, j] = p.imag / cs
+        Ja[:, j] = [np.imag(a) / cs for _, a in rot]
+    inert = np.array([i for i, _ in rot0])
+
+    def velocity(s):
+        p, _, rot = _points(model, q + s * qd + 1j * cs * qd)
+        return p.imag / cs
+
+    def second(step):
+        return (velocity(step) - velocity(-step)) / (2 * step)
+
+    bias = (4.0 * second(0.5 * h) - second(h)) / 3.0  # d²p/ds² along q̇ (rotor angles are linear in q)
+    M = np.einsum("k,kai,kaj->ij", m, J, J) + np.einsum("r,ri,rj->ij", inert, Ja, Ja)
+    c = np.einsum("k,kai,ka->i", m, J, bias)
+    g = model.arm.gravity * np.einsum("k,ki->i", m, J[:, 1, :])
+    Vg = model.arm.gravity * float(m @ p0[:, 1])
+    return Terms(M=M, c=c, g=g, V_gravity=Vg, tip=p0[-1])

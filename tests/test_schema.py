@@ -25,7 +25,7 @@ from flexarm import schema
 from flexarm import scenario as scn
 from flexarm.control import experiment, shaping
 from flexarm.description import DescriptionError, FlexibleLink, RigidLink, load_toml
-from flexarm.description import MAX_MODES, MODE_SHAPES, _ARM_KEYS
+from flexarm.description import BEAM_KINEMATICS, MAX_MODES, MODE_SHAPES, _ARM_KEYS
 from flexarm.scenario import Scenario, ScenarioError
 from flexarm.simulation import expr, inputs
 from flexarm.simulation.inputs import InputError, PrescribedMotion, TabulatedTorque
@@ -318,6 +318,7 @@ def test_choices_and_bounds_of_the_code():
 
     flex = schema.section("arm.links", "flexible")
     assert flex.key("mode_shapes").choices == MODE_SHAPES
+    assert schema.section("arm").key("beam_kinematics").choices == BEAM_KINEMATICS
     assert flex.key("modes").range == schema.Range(lo=1, hi=MAX_MODES)
     assert schema.section("simulation").key("method").choices == METHODS
     assert schema.section("reduction").key("variant").choices == VARIANTS

@@ -52,6 +52,7 @@ __all__ = [
     "Link",
     "MAX_MODES",
     "MODE_SHAPES",
+    "BEAM_KINEMATICS",
     "RigidLink",
     "load_toml",
 ]
@@ -66,6 +67,9 @@ MODE_SHAPES: tuple[str, ...] = (
     "clamped-free",
     "projected-mass",
 )
+
+#: Allowed values of :attr:`Arm.beam_kinematics` (docs/derivation.md, "Exact beam kinematics").
+BEAM_KINEMATICS: tuple[str, ...] = ("second-order", "exact")
 
 # Relative slack of the parallel-axis check, so that an inertia typed as the
 # rounded value of mass*com**2 is not rejected for the last bit.
@@ -467,7 +471,7 @@ def _link_from_dict(data: Any, index: int) -> Link:
 # Arm
 # --------------------------------------------------------------------------
 
-_ARM_KEYS: tuple[str, ...] = ("links", "gravity", "geometric_stiffening", "tip_slope_coupling")
+_ARM_KEYS: tuple[str, ...] = ("links", "gravity", "geometric_stiffening", "tip_slope_coupling", "beam_kinematics")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -484,12 +488,17 @@ class Arm:
         Include the centrifugal (geometric) stiffening of flexible links.
     tip_slope_coupling : bool
         Let the elastic slope at a link's tip rotate the next link's base.
+    beam_kinematics : str
+        Centreline of a flexible link, one of :data:`BEAM_KINEMATICS`: ``"second-order"`` (transverse
+        w = φ·e and foreshortening u = −½∫w'²) or ``"exact"`` (slope angle ψ = φ'·e, centreline
+        ∫(cos ψ, sin ψ)), for large deflections. ``"exact"`` needs ``geometric_stiffening``.
     """
 
     links: tuple[Link, ...]
     gravity: float = 0.0
     geometric_stiffening: bool = True
     tip_slope_coupling: bool = True
+    beam_kinematics: str = "second-order"
 
     def __post_init__(self) -> None:
         links = self.links
@@ -512,8 +521,20 @@ class Arm:
                 _flag(name, getattr(self, name))
             except DescriptionError as err:
                 raise err.with_context(scope="arm") from None
+        if not (isinstance(self.beam_kinematics, str) and self.beam_kinematics in BEAM_KINEMATICS):
+            allowed = ", ".join(repr(s) for s in BEAM_KINEMATICS)
+            raise _bad("beam_kinematics", self.beam_kinematics, f"expected one of {allowed}").with_context(scope="arm")
+        if self.beam_kinematics == "exact" and not self.geometric_stiffening:
+            raise _bad("beam_kinematics", self.beam_kinematics,
+                       "the exact centreline includes the foreshortening; it needs geometric_stiffening = true "
+                       "(geometric_stiffening = false is the linear beam)").with_context(scope="arm")
 
     # ---- derived ---------------------------------------------------------
+
+    @property
+    def centreline(self) -> str:
+        """The beam geometry in effect: ``"linear"`` (no stiffening), ``"second-order"`` or ``"exact"``."""
+        return self.beam_kinematics if self.geometric_stiffening else "linear"
 
     @property
     def n_links(self) -> int:
@@ -579,6 +600,7 @@ class Arm:
             "gravity": self.gravity,
             "geometric_stiffening": self.geometric_stiffening,
             "tip_slope_coupling": self.tip_slope_coupling,
+            "beam_kinematics": self.beam_kinematics,
             "links": [_link_to_dict(link) for link in self.links],
         }
 

@@ -260,6 +260,7 @@ _POS = Range(lo=0.0, lo_open=True)
 _MODES = Range(lo=1, hi=40)
 
 MODE_SHAPES: tuple[str, ...] = ("clamped-mass", "clamped-body", "clamped-free", "projected-mass")
+BEAM_KINEMATICS: tuple[str, ...] = ("second-order", "exact")
 METHODS: tuple[str, ...] = (
     "auto", "RK45-compiled", "DOP853-compiled", "Rodas4", "RK45", "DOP853", "RK23", "Radau", "BDF", "LSODA",
 )
@@ -330,6 +331,12 @@ _ARM = Section(
         Key("tip_slope_coupling", "boolean", default=True, example=False, description=(
             "Rotate the next link's base by the elastic slope w'(L) at a flexible link's tip "
             "(false: the next joint sits at the deflected tip but its angle ignores the slope).")),
+        Key("beam_kinematics", "string", default="second-order", choices=BEAM_KINEMATICS, example="exact",
+            description=(
+                "Centreline of the flexible links. `second-order`: transverse deflection w = φ·e and the "
+                "foreshortening above (good to |w|/L of about 1 %). `exact`: the modes give the slope angle "
+                "ψ = φ'·e and the centreline is ∫₀ˣ (cos ψ, sin ψ) dξ, exact for any deflection of an "
+                "inextensible beam (docs/derivation.md); it needs `geometric_stiffening = true`.")),
     ),
 )
 

@@ -41,7 +41,8 @@ class KernelData(NamedTuple):
     nj: int
     grav: float
     slope: bool  # tip-slope coupling
-    stiff: bool  # geometric stiffening (foreshortening terms present)
+    stiff: bool  # second-order foreshortening tensors present (geometric stiffening, second-order beam)
+    exact: bool  # flexible links with the exact centreline (node data below)
     kind: NDArray  # (nl,) 0 rigid, 1 flexible
     length: NDArray  # (nl,)
     offset: NDArray  # (nl,) first modal coordinate of the link in q
@@ -60,6 +61,16 @@ class KernelData(NamedTuple):
     TV: NDArray  # (nl, N) φ(L)
     TS: NDArray  # (nl, N) φ'(L)
     GL: NDArray  # (nl, N, N) G(L)
+    mtip: NDArray  # (nl,) tip point mass
+    Jtip: NDArray  # (nl,) tip body inertia about its centre
+    I0: NDArray  # (nl,) hub + tip inertia (the rotary part of Iaa)
+    npan: NDArray  # (nl,) int64 quadrature panels of the exact beam
+    xg: NDArray  # (nl, G) quadrature nodes (exact beam; G = panels × points)
+    mg: NDArray  # (nl, G) ρ × weight
+    phig: NDArray  # (nl, N, G) φ at the nodes
+    dphig: NDArray  # (nl, N, G) φ' at the nodes
+    Sp: NDArray  # (nl, P, P) running-integral matrix of one panel
+    Wp: NDArray  # (nl, P) weights of one panel
     K: NDArray  # (nq, nq)
     D: NDArray  # (nq, nq)
 
@@ -79,6 +90,13 @@ class Work(NamedTuple):
     X: NDArray  # (2, N, N)
     W3: NDArray  # (N, N, N)
     act: NDArray  # (nq,) int64 active columns
+    md: NDArray  # (8, N) per-mode link sums: Σm D, Σm (Er)·D, Σm D·r, Σm D·Eṙ, Σm D·β, D(L)
+    Mb: NDArray  # (N, N) modal block Σm DᵀD (+ tip inertia)
+    gp: NDArray  # (2, N, P) exact beam: integrands of D over one panel
+    gv: NDArray  # (6, P) exact beam: integrands of r, ṙ, β over one panel
+    dn: NDArray  # (2, N) D at the current node
+    dst: NDArray  # (2, N) D's running integral at the panel start
+    acc: NDArray  # (9,) the link's scalar sums
 
 
 def _pad(rows: list[NDArray], shape: tuple[int, ...]) -> NDArray:
@@ -93,9 +111,13 @@ def kernel_data(arm, links, K: NDArray, D: NDArray, nq: int) -> KernelData:
     """Modal tensors of every link of ``arm`` (``links``: the model's per-link data with modes or None)."""
     nl = len(links)
     N = max([ld.n_modes for ld in links] + [1])
-    stiff = bool(arm.geometric_stiffening and any(ld.modes is not None for ld in links))
-    rows = {k: [None] * nl for k in ("P", "Qa", "Mphi", "Mee", "Gam", "Gamx", "Lam", "T", "TV", "TS", "GL")}
+    flexible = any(ld.modes is not None for ld in links)
+    exact = bool(arm.centreline == "exact" and flexible)
+    stiff = bool(arm.centreline == "second-order" and flexible)
+    rows = {k: [None] * nl for k in ("P", "Qa", "Mphi", "Mee", "Gam", "Gamx", "Lam", "T", "TV", "TS", "GL",
+                                     "xg", "mg", "phig", "dphig", "Sp", "Wp")}
     m0, m1, Iaa = np.zeros(nl), np.zeros(nl), np.zeros(nl)
+    mtip, Jtip, I0, npan = np.zeros(nl), np.zeros(nl), np.zeros(nl), np.zeros(nl, np.int64)
     for i, ld in enumerate(links):
         link = ld.link
         Mt, Jt, L = float(link.tip_mass), float(link.tip_inertia), float(link.length)
@@ -114,6 +136,7 @@ def kernel_data(arm, links, K: NDArray, D: NDArray, nq: int) -> KernelData:
         m0[i] = float(m.sum())
         m1[i] = float(m @ x)
         Iaa[i] = float(m @ x**2) + link.hub_inertia + Jt
+        mtip[i], Jtip[i], I0[i] = Mt, Jt, link.hub_inertia + Jt
         rows["P"][i] = phi @ m
         rows["Qa"][i] = phi @ (m * x) + Jt * psi
         Mphi = (phi * m) @ phi.T
@@ -128,26 +151,328 @@ def kernel_data(arm, links, K: NDArray, D: NDArray, nq: int) -> KernelData:
             rows["Gamx"][i] = np.einsum("k,kab->ab", m * x, G)
             rows["Lam"][i] = np.einsum("k,pk,kab->pab", m, phi, G)
             rows["T"][i] = np.einsum("k,kab,kcd->abcd", m, G, G)
+        if exact:
+            npan[i] = quad.panels
+            rows["xg"][i] = quad.x
+            rows["mg"][i] = link.mass_per_length * quad.w
+            rows["phig"][i] = bm.shape(quad.x)
+            rows["dphig"][i] = bm.shape(quad.x, 1)
+            rows["Sp"][i] = quad.panel_integration()
+            rows["Wp"][i] = quad.w[: quad.points]
+    G = max([r.size for r in rows["xg"] if r is not None] + [1])
+    P = max([r.size for r in rows["Wp"] if r is not None] + [1])
     shapes = {"P": (N,), "Qa": (N,), "TV": (N,), "TS": (N,), "Mphi": (N, N), "Mee": (N, N), "Gam": (N, N),
-              "Gamx": (N, N), "GL": (N, N), "Lam": (N, N, N), "T": (N, N, N, N)}
+              "Gamx": (N, N), "GL": (N, N), "Lam": (N, N, N), "T": (N, N, N, N), "xg": (G,), "mg": (G,),
+              "phig": (N, G), "dphig": (N, G), "Sp": (P, P), "Wp": (P,)}
     arrays = {k: _pad(v, shapes[k]) for k, v in rows.items()}
     return KernelData(
-        nq=int(nq), nj=nl, grav=float(arm.gravity), slope=bool(arm.tip_slope_coupling), stiff=stiff,
+        nq=int(nq), nj=nl, grav=float(arm.gravity), slope=bool(arm.tip_slope_coupling), stiff=stiff, exact=exact,
         kind=np.array([0 if ld.modes is None else 1 for ld in links], dtype=np.int64),
         length=np.array([float(ld.link.length) for ld in links]),
         offset=np.array([ld.offset for ld in links], dtype=np.int64),
         nmodes=np.array([ld.n_modes for ld in links], dtype=np.int64),
-        m0=m0, m1=m1, Iaa=Iaa, K=np.ascontiguousarray(K, dtype=float), D=np.ascontiguousarray(D, dtype=float),
+        m0=m0, m1=m1, Iaa=Iaa, mtip=mtip, Jtip=Jtip, I0=I0, npan=npan,
+        K=np.ascontiguousarray(K, dtype=float), D=np.ascontiguousarray(D, dtype=float),
         **arrays,
     )
 
 
 def work(kd: KernelData, dtype=np.float64) -> Work:
     """Scratch for :func:`terms` / :func:`forces` (``dtype`` of the state)."""
-    nq, N = kd.nq, kd.P.shape[1]
+    nq, N, P = kd.nq, kd.P.shape[1], kd.Sp.shape[1]
     z = lambda *s: np.zeros(s, dtype)  # noqa: E731
     return Work(M=z(nq, nq), c=z(nq), gy=z(nq), h=z(nq), A=z(2, nq), Ah=z(2, nq), a=z(nq), v2=z(8),
-                lin=z(16, N), X=z(2, N, N), W3=z(N, N, N), act=np.zeros(nq, np.int64))
+                lin=z(16, N), X=z(2, N, N), W3=z(N, N, N), act=np.zeros(nq, np.int64), md=z(8, N), Mb=z(N, N),
+                gp=z(2, N, P), gv=z(6, P), dn=z(2, N), dst=z(2, N), acc=z(9))
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _second_order_link(li, q, qd, kd, w, z):
+    """Link sums of a rigid link or a second-order beam, polynomials in e through the modal tensors.
+
+    Returns (s1, s1d, sub, Iaa, rrd, wub, r(L), ṙ(L), β(L)) as 15 scalars (2-vectors flattened); the
+    per-mode sums go into w.md, the modal block of M into w.Mb (upper triangle).
+    """
+    n = kd.nmodes[li]
+    off = kd.offset[li]
+    L = kd.length[li]
+    lin, X, W3, md, Mb = w.lin, w.X, w.W3, w.md, w.Mb
+    # ---- link sums as functions of the link's own modal coordinates
+    s1x = kd.m1[li] + z
+    s1y = z
+    s1dx = z
+    s1dy = z
+    sub = z
+    Iaa = kd.Iaa[li] + z
+    rrd = z
+    wub = z
+    uL = z
+    uLd = z
+    uLb = z
+    wL = z
+    wLd = z
+    # lin rows: 0 Ge, 1 Ged, 2 Gxe, 3 me, 4 med, 5 ca, 6 Dr, 7 DEr, 8 Dub, 9 GLe, 10 T1, 11 T3, 12 LA, 13 LB
+    if n > 0:
+        for p in range(n):
+            ep = q[off + p]
+            edp = qd[off + p]
+            s1y += kd.P[li, p] * ep
+            s1dy += kd.P[li, p] * edp
+            wL += kd.TV[li, p] * ep
+            wLd += kd.TV[li, p] * edp
+            me = z
+            med = z
+            for r in range(n):
+                me += kd.Mphi[li, p, r] * q[off + r]
+                med += kd.Mphi[li, p, r] * qd[off + r]
+            lin[3, p] = me
+            lin[4, p] = med
+        for p in range(n):
+            Iaa += q[off + p] * lin[3, p]
+            rrd += q[off + p] * lin[4, p]
+        if kd.stiff:
+            for p in range(n):
+                ge = z
+                ged = z
+                gxe = z
+                gle = z
+                gled = z
+                for r in range(n):
+                    er = q[off + r]
+                    edr = qd[off + r]
+                    ge += kd.Gam[li, p, r] * er
+                    ged += kd.Gam[li, p, r] * edr
+                    gxe += kd.Gamx[li, p, r] * er
+                    gle += kd.GL[li, p, r] * er
+                    gled += kd.GL[li, p, r] * edr
+                lin[0, p] = ge
+                lin[1, p] = ged
+                lin[2, p] = gxe
+                lin[9, p] = gle
+                ep = q[off + p]
+                edp = qd[off + p]
+                s1x -= 0.5 * ep * ge
+                s1dx -= ep * ged
+                sub -= edp * ged
+                Iaa -= ep * gxe
+                rrd -= edp * gxe
+                uL -= 0.5 * ep * gle
+                uLd -= ep * gled
+                uLb -= edp * gled
+            # Λ contractions: X[0][k, a] = Σ_b Λ[k,a,b] e_b, X[1][k, a] = Σ_b Λ[k,a,b] ė_b
+            for k in range(n):
+                for aa in range(n):
+                    x0 = z
+                    x1 = z
+                    for bb in range(n):
+                        lam = kd.Lam[li, k, aa, bb]
+                        x0 += lam * q[off + bb]
+                        x1 += lam * qd[off + bb]
+                    X[0, k, aa] = x0
+                    X[1, k, aa] = x1
+            # T contractions: W3[k, a, l] = Σ_b T[k,a,l,b] e_b (symmetric in k, a)
+            for k in range(n):
+                for aa in range(k, n):
+                    for l in range(n):
+                        s = z
+                        for bb in range(n):
+                            s += kd.T[li, k, aa, l, bb] * q[off + bb]
+                        W3[k, aa, l] = s
+                        W3[aa, k, l] = s
+            eT1 = z
+            edT1 = z
+            for k in range(n):
+                t1 = z
+                t3 = z
+                la = z
+                lb = z
+                lc = z
+                ldd = z
+                le = z
+                for l in range(n):
+                    hkl = z
+                    for aa in range(n):
+                        hkl += W3[k, aa, l] * q[off + aa]
+                        t3 += W3[l, aa, k] * qd[off + l] * qd[off + aa]
+                    t1 += hkl * q[off + l]
+                    la += q[off + l] * X[0, l, k]
+                    lb += X[0, k, l] * q[off + l]
+                    lc += qd[off + l] * X[0, l, k]
+                    ldd += X[0, k, l] * qd[off + l]
+                    le += X[1, k, l] * qd[off + l]
+                lin[10, k] = t1
+                lin[11, k] = t3
+                lin[12, k] = la
+                lin[13, k] = lb
+                lin[14, k] = lc - ldd
+                wub += q[off + k] * le
+                eT1 += q[off + k] * t1
+                edT1 += qd[off + k] * t1
+            Iaa += 0.25 * eT1
+            rrd += 0.5 * edT1
+    for p in range(n):
+        stiff = kd.stiff
+        md[0, p] = -lin[0, p] if stiff else z
+        md[1, p] = kd.P[li, p] + z
+        md[2, p] = kd.Qa[li, p] + (lin[12, p] - 0.5 * lin[13, p] if stiff else z)
+        md[3, p] = lin[3, p] + (-lin[2, p] + 0.5 * lin[10, p] if stiff else z)
+        md[4, p] = lin[14, p] if stiff else z
+        md[5, p] = lin[11, p] if stiff else z
+        md[6, p] = -lin[9, p] if stiff else z
+        md[7, p] = kd.TV[li, p] + z
+        for r in range(p, n):
+            mpr = kd.Mee[li, p, r] + z
+            if stiff:
+                for aa in range(n):
+                    mpr += W3[p, aa, r] * q[off + aa]
+            Mb[p, r] = mpr
+    return s1x, s1y, s1dx, s1dy, sub, z, Iaa, rrd, wub, L + uL, wL, uLd, wLd, uLb, z
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _mass_point(m, rx, ry, vx, vy, bx, by, n, dn, md, Mb, acc):
+    """Add a point of mass m at r with velocity v, velocity-product acceleration β and ∂r/∂e = dn to the
+    link sums (acc: s1, s1d, sub, Iaa, rrd, wub; md: per-mode sums; Mb: Σ m DᵀD)."""
+    acc[0] += m * rx
+    acc[1] += m * ry
+    acc[2] += m * vx
+    acc[3] += m * vy
+    acc[4] += m * bx
+    acc[5] += m * by
+    acc[6] += m * (rx * rx + ry * ry)
+    acc[7] += m * (rx * vx + ry * vy)
+    acc[8] += m * (rx * by - ry * bx)
+    for p in range(n):
+        dx = dn[0, p]
+        dy = dn[1, p]
+        md[0, p] += m * dx
+        md[1, p] += m * dy
+        md[2, p] += m * (rx * dy - ry * dx)
+        md[3, p] += m * (rx * dx + ry * dy)
+        md[4, p] += m * (vx * dy - vy * dx)
+        md[5, p] += m * (bx * dx + by * dy)
+        for r in range(p, n):
+            Mb[p, r] += m * (dx * dn[0, r] + dy * dn[1, r])
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _exact_link(li, q, qd, kd, w, z):
+    """Link sums of an exact (inextensible, slope-angle) beam by its quadrature nodes.
+
+    The slope angle is ψ = φ'·e; a point is r(x) = (x + ∫₀ˣ(cos ψ − 1), w(x) + ∫₀ˣ(sin ψ − ψ)) with
+    w = φ·e, so that only the nonlinear remainders are integrated numerically (panel by panel, with the
+    running-integral matrix of the Gauss rule). ṙ = ∫(−sin ψ, cos ψ) ψ̇, β = −∫(cos ψ, sin ψ) ψ̇², and
+    ∂r/∂eₚ = (−∫φₚ' sin ψ, φₚ + ∫φₚ'(cos ψ − 1)). Same returns as :func:`_second_order_link`.
+    """
+    n = kd.nmodes[li]
+    off = kd.offset[li]
+    L = kd.length[li]
+    md, Mb, gp, gv, dn, dst, acc = w.md, w.Mb, w.gp, w.gv, w.dn, w.dst, w.acc
+    npt = kd.Sp.shape[1]
+    for k in range(9):
+        acc[k] = z
+    for p in range(n):
+        for k in range(8):
+            md[k, p] = z
+        for r in range(p, n):
+            Mb[p, r] = z
+        dst[0, p] = z
+        dst[1, p] = z
+    # running integrals at the current panel's start: position remainders, velocity, β
+    r0x = z
+    r0y = z
+    v0x = z
+    v0y = z
+    b0x = z
+    b0y = z
+    for k in range(kd.npan[li]):
+        base = k * npt
+        for j in range(npt):
+            i = base + j
+            psi = z
+            psid = z
+            for p in range(n):
+                psi += kd.dphig[li, p, i] * q[off + p]
+                psid += kd.dphig[li, p, i] * qd[off + p]
+            sn = np.sin(psi)
+            cs = np.cos(psi)
+            hs = np.sin(0.5 * psi)
+            c1 = -2.0 * hs * hs  # cos ψ − 1 without cancellation
+            gv[0, j] = c1
+            gv[1, j] = sn - psi
+            gv[2, j] = -sn * psid
+            gv[3, j] = c1 * psid
+            gv[4, j] = -cs * psid * psid
+            gv[5, j] = -sn * psid * psid
+            for p in range(n):
+                dp = kd.dphig[li, p, i]
+                gp[0, p, j] = -sn * dp
+                gp[1, p, j] = c1 * dp
+        for j in range(npt):
+            i = base + j
+            ix = r0x
+            iy = r0y
+            ivx = v0x
+            ivy = v0y
+            ibx = b0x
+            iby = b0y
+            for l in range(npt):
+                sjl = kd.Sp[li, j, l]
+                ix += sjl * gv[0, l]
+                iy += sjl * gv[1, l]
+                ivx += sjl * gv[2, l]
+                ivy += sjl * gv[3, l]
+                ibx += sjl * gv[4, l]
+                iby += sjl * gv[5, l]
+            wv = z
+            wd = z
+            for p in range(n):
+                ph = kd.phig[li, p, i]
+                wv += ph * q[off + p]
+                wd += ph * qd[off + p]
+                dx = dst[0, p]
+                dy = dst[1, p] + ph
+                for l in range(npt):
+                    sjl = kd.Sp[li, j, l]
+                    dx += sjl * gp[0, p, l]
+                    dy += sjl * gp[1, p, l]
+                dn[0, p] = dx
+                dn[1, p] = dy
+            _mass_point(kd.mg[li, i], kd.xg[li, i] + ix, wv + iy, ivx, wd + ivy, ibx, iby, n, dn, md, Mb, acc)
+        # advance the running integrals to the next panel's start
+        for l in range(npt):
+            wl = kd.Wp[li, l]
+            r0x += wl * gv[0, l]
+            r0y += wl * gv[1, l]
+            v0x += wl * gv[2, l]
+            v0y += wl * gv[3, l]
+            b0x += wl * gv[4, l]
+            b0y += wl * gv[5, l]
+            for p in range(n):
+                dst[0, p] += wl * gp[0, p, l]
+                dst[1, p] += wl * gp[1, p, l]
+    # the tip: the point mass, the tip body's rotation ψ(L) = φ'(L)·e (linear in e)
+    wL = z
+    wLd = z
+    for p in range(n):
+        wL += kd.TV[li, p] * q[off + p]
+        wLd += kd.TV[li, p] * qd[off + p]
+        dn[0, p] = dst[0, p]
+        dn[1, p] = dst[1, p] + kd.TV[li, p]
+    rLx = L + r0x
+    rLy = wL + r0y
+    rLdx = v0x
+    rLdy = wLd + v0y
+    _mass_point(kd.mtip[li] + z, rLx, rLy, rLdx, rLdy, b0x, b0y, n, dn, md, Mb, acc)
+    Jt = kd.Jtip[li]
+    for p in range(n):
+        md[6, p] = dn[0, p]
+        md[7, p] = dn[1, p]
+        md[2, p] += Jt * kd.TS[li, p]
+        for r in range(p, n):
+            Mb[p, r] += Jt * kd.TS[li, p] * kd.TS[li, r]
+    return (acc[0], acc[1], acc[2], acc[3], acc[4], acc[5], acc[6] + kd.I0[li], acc[7], acc[8],
+            rLx, rLy, rLdx, rLdy, b0x, b0y)
 
 
 @njit(cache=True, _nrt=False, inline="always")
@@ -155,7 +480,7 @@ def terms(q, qd, kd, w):
     """M, c and gy (Σ m ∂p_y/∂q) into ``w``; returns the gravity potential. The tip position is w.v2[0:2]."""
     nq = kd.nq
     nj = kd.nj
-    M, c, gy, A, Ah, a, v2, lin, X, W3, act = w.M, w.c, w.gy, w.A, w.Ah, w.a, w.v2, w.lin, w.X, w.W3, w.act
+    M, c, gy, A, Ah, a, v2, md, Mb, act = w.M, w.c, w.gy, w.A, w.Ah, w.a, w.v2, w.md, w.Mb, w.act
     M[:, :] = 0.0
     c[:] = 0.0
     gy[:] = 0.0
@@ -163,6 +488,7 @@ def terms(q, qd, kd, w):
     a[:] = 0.0
     v2[:] = 0.0
     alpha = q[0] * 0.0
+    z = q[0] * 0.0
     Vg = q[0] * 0.0
     nact = 0
     for li in range(nj):
@@ -178,7 +504,7 @@ def terms(q, qd, kd, w):
                     act[s] = act[s - 1]
                     act[s - 1] = t_
         alpha = alpha + q[li]
-        ad = q[0] * 0.0
+        ad = z
         for s in range(nact):
             ad += a[act[s]] * qd[act[s]]
         ca = np.cos(alpha)
@@ -192,127 +518,20 @@ def terms(q, qd, kd, w):
             Ah[1, j] = -sa * A[0, j] + ca * A[1, j]
         n = kd.nmodes[li]
         off = kd.offset[li]
-        L = kd.length[li]
         m0 = kd.m0[li]
-        # ---- link sums as functions of the link's own modal coordinates
-        s1x = kd.m1[li] + 0.0 * alpha
-        s1y = 0.0 * alpha
-        s1dx = 0.0 * alpha
-        s1dy = 0.0 * alpha
-        sub = 0.0 * alpha
-        Iaa = kd.Iaa[li] + 0.0 * alpha
-        rrd = 0.0 * alpha
-        wub = 0.0 * alpha
-        uL = 0.0 * alpha
-        uLd = 0.0 * alpha
-        uLb = 0.0 * alpha
-        wL = 0.0 * alpha
-        wLd = 0.0 * alpha
-        # lin rows: 0 Ge, 1 Ged, 2 Gxe, 3 me, 4 med, 5 ca, 6 Dr, 7 DEr, 8 Dub, 9 GLe, 10 T1, 11 T3, 12 LA, 13 LB
-        if n > 0:
-            for p in range(n):
-                ep = q[off + p]
-                edp = qd[off + p]
-                s1y += kd.P[li, p] * ep
-                s1dy += kd.P[li, p] * edp
-                wL += kd.TV[li, p] * ep
-                wLd += kd.TV[li, p] * edp
-                me = 0.0 * alpha
-                med = 0.0 * alpha
-                for r in range(n):
-                    me += kd.Mphi[li, p, r] * q[off + r]
-                    med += kd.Mphi[li, p, r] * qd[off + r]
-                lin[3, p] = me
-                lin[4, p] = med
-            for p in range(n):
-                Iaa += q[off + p] * lin[3, p]
-                rrd += q[off + p] * lin[4, p]
-            if kd.stiff:
-                for p in range(n):
-                    ge = 0.0 * alpha
-                    ged = 0.0 * alpha
-                    gxe = 0.0 * alpha
-                    gle = 0.0 * alpha
-                    gled = 0.0 * alpha
-                    for r in range(n):
-                        er = q[off + r]
-                        edr = qd[off + r]
-                        ge += kd.Gam[li, p, r] * er
-                        ged += kd.Gam[li, p, r] * edr
-                        gxe += kd.Gamx[li, p, r] * er
-                        gle += kd.GL[li, p, r] * er
-                        gled += kd.GL[li, p, r] * edr
-                    lin[0, p] = ge
-                    lin[1, p] = ged
-                    lin[2, p] = gxe
-                    lin[9, p] = gle
-                    ep = q[off + p]
-                    edp = qd[off + p]
-                    s1x -= 0.5 * ep * ge
-                    s1dx -= ep * ged
-                    sub -= edp * ged
-                    Iaa -= ep * gxe
-                    rrd -= edp * gxe
-                    uL -= 0.5 * ep * gle
-                    uLd -= ep * gled
-                    uLb -= edp * gled
-                # Λ contractions: X[0][k, a] = Σ_b Λ[k,a,b] e_b, X[1][k, a] = Σ_b Λ[k,a,b] ė_b
-                for k in range(n):
-                    for aa in range(n):
-                        x0 = 0.0 * alpha
-                        x1 = 0.0 * alpha
-                        for bb in range(n):
-                            lam = kd.Lam[li, k, aa, bb]
-                            x0 += lam * q[off + bb]
-                            x1 += lam * qd[off + bb]
-                        X[0, k, aa] = x0
-                        X[1, k, aa] = x1
-                # T contractions: W3[k, a, l] = Σ_b T[k,a,l,b] e_b (symmetric in k, a)
-                for k in range(n):
-                    for aa in range(k, n):
-                        for l in range(n):
-                            s = 0.0 * alpha
-                            for bb in range(n):
-                                s += kd.T[li, k, aa, l, bb] * q[off + bb]
-                            W3[k, aa, l] = s
-                            W3[aa, k, l] = s
-                eT1 = 0.0 * alpha
-                edT1 = 0.0 * alpha
-                for k in range(n):
-                    t1 = 0.0 * alpha
-                    t3 = 0.0 * alpha
-                    la = 0.0 * alpha
-                    lb = 0.0 * alpha
-                    lc = 0.0 * alpha
-                    ldd = 0.0 * alpha
-                    le = 0.0 * alpha
-                    for l in range(n):
-                        hkl = 0.0 * alpha
-                        for aa in range(n):
-                            hkl += W3[k, aa, l] * q[off + aa]
-                            t3 += W3[l, aa, k] * qd[off + l] * qd[off + aa]
-                        t1 += hkl * q[off + l]
-                        la += q[off + l] * X[0, l, k]
-                        lb += X[0, k, l] * q[off + l]
-                        lc += qd[off + l] * X[0, l, k]
-                        ldd += X[0, k, l] * qd[off + l]
-                        le += X[1, k, l] * qd[off + l]
-                    lin[10, k] = t1
-                    lin[11, k] = t3
-                    lin[12, k] = la
-                    lin[13, k] = lb
-                    lin[14, k] = lc - ldd
-                    wub += q[off + k] * le
-                    eT1 += q[off + k] * t1
-                    edT1 += qd[off + k] * t1
-                Iaa += 0.25 * eT1
-                rrd += 0.5 * edT1
+        # ---- link sums as functions of the link's own modal coordinates (link frame)
+        if kd.exact and n > 0:
+            s1x, s1y, s1dx, s1dy, subx, suby, Iaa, rrd, wub, rLx, rLy, rLdx, rLdy, bLx, bLy = _exact_link(
+                li, q, qd, kd, w, z)
+        else:
+            s1x, s1y, s1dx, s1dy, subx, suby, Iaa, rrd, wub, rLx, rLy, rLdx, rLdy, bLx, bLy = _second_order_link(
+                li, q, qd, kd, w, z)
         # ---- 2-vectors of the link sums
         Es1x, Es1y = -s1y, s1x
         Es1dx, Es1dy = -s1dy, s1dx
         ad2 = ad * ad
-        Fx = m0 * bhx - ad2 * s1x + 2.0 * ad * Es1dx + sub
-        Fy = m0 * bhy - ad2 * s1y + 2.0 * ad * Es1dy
+        Fx = m0 * bhx - ad2 * s1x + 2.0 * ad * Es1dx + subx
+        Fy = m0 * bhy - ad2 * s1y + 2.0 * ad * Es1dy + suby
         cas = Es1x * bhx + Es1y * bhy + 2.0 * ad * rrd + wub
         # ---- joint/earlier-mode block
         for s in range(nact):
@@ -327,36 +546,18 @@ def terms(q, qd, kd, w):
             c[j] += Ahx * Fx + Ahy * Fy + aj * cas
             gy[j] += sa * (m0 * Ahx + Es1x * aj) + ca * (m0 * Ahy + Es1y * aj)
         Vg += kd.grav * (m0 * v2[1] + sa * s1x + ca * s1y)
-        if n > 0:
-            for p in range(n):
-                dx = -lin[0, p] if kd.stiff else 0.0 * alpha
-                dy = kd.P[li, p]
-                cap = kd.Qa[li, p] + 0.0 * alpha
-                drp = lin[3, p]
-                dep = 0.0 * alpha
-                dub = 0.0 * alpha
-                if kd.stiff:
-                    cap += lin[12, p] - 0.5 * lin[13, p]
-                    drp += -lin[2, p] + 0.5 * lin[10, p]
-                    dep = lin[14, p]
-                    dub = lin[11, p]
-                op = off + p
-                for s in range(nact):
-                    j = act[s]
-                    M[j, op] += Ah[0, j] * dx + Ah[1, j] * dy + a[j] * cap
-                for r in range(p, n):
-                    mpr = kd.Mee[li, p, r] + 0.0 * alpha
-                    if kd.stiff:
-                        hpr = 0.0 * alpha
-                        for aa in range(n):
-                            hpr += W3[p, aa, r] * q[off + aa]
-                        mpr += hpr
-                    M[op, off + r] += mpr
-                c[op] += dx * bhx + dy * bhy - ad2 * drp + 2.0 * ad * dep + dub
-                gy[op] += sa * dx + ca * dy
+        for p in range(n):
+            dx = md[0, p]
+            dy = md[1, p]
+            op = off + p
+            for s in range(nact):
+                j = act[s]
+                M[j, op] += Ah[0, j] * dx + Ah[1, j] * dy + a[j] * md[2, p]
+            for r in range(p, n):
+                M[op, off + r] += Mb[p, r]
+            c[op] += dx * bhx + dy * bhy - ad2 * md[3, p] + 2.0 * ad * md[4, p] + md[5, p]
+            gy[op] += sa * dx + ca * dy
         # ---- the next link's origin: the (deflected) tip
-        rLx = L + uL
-        rLy = wL
         ErLx, ErLy = -rLy, rLx
         for s in range(nact):
             j = act[s]
@@ -364,12 +565,12 @@ def terms(q, qd, kd, w):
             A[0, j] += (ca * ErLx - sa * ErLy) * aj
             A[1, j] += (sa * ErLx + ca * ErLy) * aj
         for p in range(n):
-            dx = -lin[9, p] if kd.stiff else 0.0 * alpha
-            dy = kd.TV[li, p]
+            dx = md[6, p]
+            dy = md[7, p]
             A[0, off + p] += ca * dx - sa * dy
             A[1, off + p] += sa * dx + ca * dy
-        blx = -ad2 * rLx + 2.0 * ad * (-wLd) + uLb
-        bly = -ad2 * rLy + 2.0 * ad * uLd
+        blx = -ad2 * rLx - 2.0 * ad * rLdy + bLx
+        bly = -ad2 * rLy + 2.0 * ad * rLdx + bLy
         v2[2] += ca * blx - sa * bly
         v2[3] += sa * blx + ca * bly
         v2[0] += ca * rLx - sa * rLy

@@ -10,7 +10,9 @@ model's coordinates. Simulation, inverse dynamics and linearization use only the
 
 Kinematics (docs/conventions.md): link i's base frame is at angle αᵢ = αᵢ₋₁ + θᵢ (+ w'ᵢ₋₁(L) when
 ``tip_slope_coupling``); a beam point at x is at oᵢ + R(αᵢ)[x + u(x), w(x)] with
-w = Σ φₖ eₖ and, with ``geometric_stiffening``, the axial foreshortening u = −½∫₀ˣ w'² dξ.
+w = Σ φₖ eₖ and, with ``geometric_stiffening``, the axial foreshortening u = −½∫₀ˣ w'² dξ
+(``beam_kinematics = "second-order"``), or at oᵢ + R(αᵢ)∫₀ˣ (cos ψ, sin ψ) dξ with the slope angle
+ψ = Σ φₖ' eₖ (``"exact"``).
 """
 
 from __future__ import annotations
@@ -422,7 +424,7 @@ class Model(_Dynamics):
     def _tip_ratio(self, q: NDArray) -> float:
         worst = 0.0
         for ld in self.flexible:
-            worst = max(worst, abs(float(ld.tip_value @ q[ld.modal])) / ld.link.length)
+            worst = max(worst, abs(float(self.tip_deflection(q, ld.index + 1))) / ld.link.length)
         return worst
 
     # ------------------------------------------------------------------ outputs
@@ -437,20 +439,31 @@ class Model(_Dynamics):
         return self.links[link - 1]
 
     def deflection(self, q: ArrayLike, link: int, x: ArrayLike, derivative: int = 0) -> NDArray:
-        """d^k w/dx^k of flexible link ``link`` (1-based) at positions x, for q of shape (n_q,) or (m, n_q)."""
+        """The deflection of flexible link ``link`` (1-based) at positions x, for q of shape (n_q,) or (m, n_q).
+
+        ``derivative`` 0: the transverse coordinate w(x) of the centreline in the link's base frame (φ·e;
+        for the exact beam ∫₀ˣ sin ψ). k ≥ 1: Σ φ⁽ᵏ⁾ e, the slope (k = 1; for the exact beam the slope
+        angle ψ) and the curvature (k = 2; exact for the exact beam).
+        """
         ld = self._flex(link)
         x = np.atleast_1d(np.asarray(x, dtype=float))
         if np.any((x < 0) | (x > ld.link.length)) or not np.all(np.isfinite(x)):
             raise ModelError(f"x = {x.tolist()!r} is not allowed; expected 0 <= x <= {ld.link.length} (link {link})")
-        return self.modal(q, link) @ ld.modes.shape(x, derivative)
+        e = self.modal(q, link)
+        if derivative == 0 and self.arm.centreline == "exact":
+            ry = ld.modes.centreline(np.reshape(e, (-1, ld.n_modes)), x, "exact")[1]
+            return ry.reshape(np.shape(e)[:-1] + (x.size,))
+        return e @ ld.modes.shape(x, derivative)
 
     def tip_deflection(self, q: ArrayLike, link: int) -> NDArray:
-        """w(L) of flexible link ``link`` (1-based), in its base frame (m)."""
+        """w(L) of flexible link ``link`` (1-based), in its base frame (m), for q of shape (n_q,) or (m, n_q):
+        φ(L)·e, or with the exact beam the transverse coordinate ∫₀ᴸ sin ψ of its tip."""
         ld = self._flex(link)
-        return self.modal(q, link) @ ld.tip_value
+        return self.deflection(q, link, [ld.link.length])[..., 0]
 
     def strain(self, q: ArrayLike, link: int, x: ArrayLike, y_c: float) -> NDArray:
-        """Surface strain ε = −y_c w''(x) at gauges x on link ``link``, y_c from the neutral axis (m)."""
+        """Surface strain ε = −y_c κ(x) at gauges x on link ``link``, y_c from the neutral axis (m); the
+        curvature κ = Σ φₖ'' eₖ is w'' of the second-order beam and exactly ψ' of the exact one."""
         return -float(y_c) * self.deflection(q, link, x, 2)
 
     def root_moment(self, q: ArrayLike, link: int) -> NDArray:

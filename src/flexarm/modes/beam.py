@@ -192,10 +192,13 @@ def clamped_free_roots(n: int) -> NDArray[np.float64]:
 
 @dataclass(frozen=True)
 class Quadrature:
-    """Composite Gauss–Legendre rule on [0, L]: nodes ``x`` and weights ``w``."""
+    """Composite Gauss–Legendre rule on [0, L]: nodes ``x`` and weights ``w``, ``panels`` equal panels of
+    ``points`` nodes each (node k·points + j is node j of panel k)."""
 
     x: NDArray[np.float64]
     w: NDArray[np.float64]
+    panels: int = 1
+    points: int = 16
 
     @classmethod
     def for_modes(cls, length: float, lam_max: float, points: int = 16) -> "Quadrature":
@@ -206,7 +209,21 @@ class Quadrature:
         h = np.diff(edges)
         x = (edges[:-1, None] + 0.5 * h[:, None] * (g[None, :] + 1.0)).ravel()
         w = (0.5 * h[:, None] * gw[None, :]).ravel()
-        return cls(x=x, w=w)
+        return cls(x=x, w=w, panels=panels, points=points)
+
+    @property
+    def panel_width(self) -> float:
+        """Width of one panel (m)."""
+        return float(self.w.sum()) / self.panels
+
+    def panel_integration(self) -> NDArray[np.float64]:
+        """(points, points) matrix S of the running integral inside a panel: ∫ from the panel's start to
+        its node i of f ≈ Σⱼ S[i, j] f(node j), exact for polynomials of degree < ``points``."""
+        leg = np.polynomial.legendre
+        g, _ = leg.leggauss(self.points)
+        lagrange = np.linalg.inv(leg.legvander(g, self.points - 1))  # column j: Legendre coefficients of ℓⱼ
+        running = leg.legint(lagrange, lbnd=-1.0, axis=0)
+        return 0.5 * self.panel_width * leg.legvander(g, self.points) @ running
 
 
 @dataclass(frozen=True)
@@ -285,29 +302,66 @@ class BeamModes:
             raise ValueError(f"keep = {k!r} is not allowed; expected 1..{self.n}")
         return BeamModes(self.length, self.mass_per_length, self.EI, self.tip, self.lam[:k], self.coef[:k])
 
+    def integral_to(self, x: ArrayLike, f) -> NDArray:
+        """∫₀ˣ f(ξ) dξ at positions ``x`` on the nodes of :attr:`quadrature` (full panels) and of a Gauss
+        rule on the partial panel [edge, x]; ``f`` maps nodes (m,) to values (..., m). Shape (..., len(x))."""
+        x = np.atleast_1d(np.asarray(x, dtype=float))
+        quad = self.quadrature
+        panels, npt = quad.panels, quad.points
+        g, gw = np.polynomial.legendre.leggauss(npt)
+        edges = np.linspace(0.0, self.length, panels + 1)
+        fq = f(quad.x)
+        full = (fq.reshape(*fq.shape[:-1], panels, npt) * quad.w.reshape(panels, npt)).sum(-1)
+        cum = np.concatenate([np.zeros(full.shape[:-1] + (1,), full.dtype), np.cumsum(full, axis=-1)], axis=-1)
+        p = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, panels - 1)
+        a = edges[p]
+        hx = x - a
+        xs = (a[:, None] + 0.5 * hx[:, None] * (g[None, :] + 1.0)).ravel()
+        fs = f(xs)
+        part = (fs.reshape(*fs.shape[:-1], x.size, npt) * (0.5 * hx[:, None] * gw[None, :])).sum(-1)
+        return cum[..., p] + part
+
     def slope_gram_at(self, x: ArrayLike) -> NDArray[np.float64]:
         """G_ij(x) = ∫₀ˣ φi' φj' dξ at positions ``x``; shape (len(x), N, N).
 
         The axial foreshortening of the beam is u(x) = −½ Σ G_ij(x) e_i e_j.
         """
+        def prod(nodes):
+            d1 = self.shape(nodes, 1)
+            return d1[:, None, :] * d1[None, :, :]
+
+        return np.moveaxis(self.integral_to(x, prod), -1, 0)
+
+    def centreline(self, e: ArrayLike, x: ArrayLike, kinematics: str = "second-order") -> tuple[NDArray, NDArray]:
+        """Position (x + u(x), w(x)) of the points ``x`` in the link's base frame for modal coordinates e.
+
+        Parameters
+        ----------
+        e : (nt, N) modal coordinates (complex allowed: complex steps pass through).
+        x : positions along the beam (m).
+        kinematics : ``"linear"`` (x, φ·e); ``"second-order"`` (x − ½ eᵀG(x)e, φ·e); ``"exact"``: the slope
+            angle is ψ = φ'·e and the point is ∫₀ˣ (cos ψ, sin ψ) dξ = (x + ∫(cos ψ − 1), φ·e + ∫(sin ψ − ψ)).
+
+        Returns
+        -------
+        (nt, len(x)) arrays of the two coordinates (m).
+        """
+        e = np.atleast_2d(np.asarray(e))
         x = np.atleast_1d(np.asarray(x, dtype=float))
-        panels = max(2, int(np.ceil(2.0 * float(self.lam[-1]) / 8.0)))
-        edges = np.linspace(0.0, self.length, panels + 1)
-        g, gw = np.polynomial.legendre.leggauss(16)
-        h = edges[1] - edges[0]
-        # full panels
-        xp = (edges[:-1, None] + 0.5 * h * (g[None, :] + 1.0)).ravel()
-        d1 = self.shape(xp, 1).reshape(self.n, panels, g.size)
-        full = np.einsum("ipk,jpk,k->pij", d1, d1, 0.5 * h * gw)
-        cum = np.concatenate([np.zeros((1, self.n, self.n)), np.cumsum(full, axis=0)])
-        # partial panel [edge_p, x]
-        p = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, panels - 1)
-        a = edges[p]
-        hx = x - a
-        xs = (a[:, None] + 0.5 * hx[:, None] * (g[None, :] + 1.0)).ravel()
-        ds = self.shape(xs, 1).reshape(self.n, x.size, g.size)
-        part = np.einsum("ixk,jxk,xk->xij", ds, ds, 0.5 * hx[:, None] * gw[None, :])
-        return cum[p] + part
+        w = e @ self.shape(x)
+        if kinematics == "linear":
+            return np.broadcast_to(x, w.shape).astype(w.dtype), w
+        if kinematics == "second-order":
+            return x[None, :] - 0.5 * np.einsum("ti,xij,tj->tx", e, self.slope_gram_at(x), e), w
+        if kinematics != "exact":
+            raise ValueError(f"kinematics = {kinematics!r} is not allowed; expected 'linear', 'second-order' or 'exact'")
+
+        def remainders(nodes):
+            psi = e @ self.shape(nodes, 1)
+            return np.stack([-2.0 * np.sin(0.5 * psi) ** 2, np.sin(psi) - psi])
+
+        u, v = self.integral_to(x, remainders)
+        return x[None, :] + u, w + v
 
     def nodes(self) -> NDArray[np.float64]:
         """Number of sign changes of each shape inside (0, L): mode n has n − 1."""

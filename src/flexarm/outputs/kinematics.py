@@ -2,8 +2,10 @@
 
 Conventions (docs/conventions.md): link i's base frame has origin oᵢ and angle
 αᵢ = αᵢ₋₁ + θᵢ (+ w'ᵢ₋₁(L) with ``tip_slope_coupling``). A point of link i at x (m from its base) is
-at oᵢ + R(αᵢ)[x + u(x), w(x)], w = φ(x)·e and, with ``geometric_stiffening``, the foreshortening
-u = −½ eᵀG(x)e (G(x) = ∫₀ˣ φ'φ'ᵀ). The next link's base is the (deflected) tip of the previous one.
+at oᵢ + R(αᵢ)[x + u(x), w(x)] (:meth:`~flexarm.modes.beam.BeamModes.centreline`): with the
+second-order beam w = φ(x)·e and, with ``geometric_stiffening``, the foreshortening u = −½ eᵀG(x)e
+(G(x) = ∫₀ˣ φ'φ'ᵀ); with ``beam_kinematics = "exact"`` the point is ∫₀ˣ (cos ψ, sin ψ) dξ, ψ = φ'·e.
+The next link's base is the (deflected) tip of the previous one.
 
 The compiled kernel evaluates the same geometry inside the equations of motion (with its
 Jacobians); the tests check that both give the same end-effector position.
@@ -30,23 +32,19 @@ def local_points(model: "Model", q: NDArray, link: int, x: ArrayLike) -> tuple[N
     nt = q.shape[0]
     if ld.modes is None:
         return np.broadcast_to(x, (nt, x.size)).copy(), np.zeros((nt, x.size))
-    e = q[:, ld.modal]
-    w = e @ ld.modes.shape(x)
-    u = np.zeros_like(w)
-    if model.arm.geometric_stiffening:
-        G = ld.modes.slope_gram_at(x)  # (nx, n, n)
-        u = -0.5 * np.einsum("ti,xij,tj->tx", e, G, e)
-    return x[None, :] + u, w
+    return ld.modes.centreline(q[:, ld.modal], x, model.arm.centreline)
 
 
 class Kinematics:
     """The link-to-link geometry of a model, precomputed: each link's length, tip value φ(L), tip slope
-    φ'(L) and, with stiffening, G(L) = ∫₀ᴸ φ'φ'ᵀ (so the tips need no quadrature)."""
+    φ'(L) and, for the second-order beam, G(L) = ∫₀ᴸ φ'φ'ᵀ (so its tips need no quadrature; the exact
+    beam's tips come from :meth:`~flexarm.modes.beam.BeamModes.centreline`)."""
 
     def __init__(self, model: "Model") -> None:
         self.model = model
         arm = model.arm
         self.slope = bool(arm.tip_slope_coupling)
+        self.exact = arm.centreline == "exact"
         self.links = []
         for ld in model.links:
             if ld.modes is None:
@@ -54,6 +52,16 @@ class Kinematics:
             else:
                 GL = ld.modes.integrals.slope_gram if arm.geometric_stiffening else None
                 self.links.append((ld.index, float(ld.link.length), ld.modal, ld.tip_value, ld.tip_slope, GL))
+        self._modes = {ld.index: ld.modes for ld in model.links}
+
+    def _local_tip(self, i: int, L: float, e: NDArray, tv: NDArray, GL: NDArray | None) -> tuple[NDArray, NDArray]:
+        """(x + u(L), w(L)) of link i for e of shape (nt, n)."""
+        if self.exact:
+            rx, ry = self._modes[i].centreline(e, [L], "exact")
+            return rx[:, 0], ry[:, 0]
+        ry = e @ tv
+        rx = L - 0.5 * np.einsum("ti,ij,tj->t", e, GL, e) if GL is not None else np.full(e.shape[0], L, e.dtype)
+        return rx, ry
 
     def frames(self, q: NDArray) -> tuple[NDArray, NDArray]:
         """(origins (nt, n_links + 1, 2), angles (nt, n_links)) for q of shape (nt, n_q)."""
@@ -69,8 +77,7 @@ class Kinematics:
                 rx, ry = np.full(nt, L, q.dtype), np.zeros(nt, q.dtype)
             else:
                 e = q[:, modal]
-                ry = e @ tv
-                rx = L - 0.5 * np.einsum("ti,ij,tj->t", e, GL, e) if GL is not None else np.full(nt, L, q.dtype)
+                rx, ry = self._local_tip(i, L, e, tv, GL)
             c, s = np.cos(alpha), np.sin(alpha)
             origins[:, i + 1, 0] = origins[:, i, 0] + c * rx - s * ry
             origins[:, i + 1, 1] = origins[:, i, 1] + s * rx + c * ry
@@ -86,9 +93,8 @@ class Kinematics:
             rx, ry = L, 0.0
             if modal is not None:
                 e = q[modal]
-                ry = float(e @ tv)
-                if GL is not None:
-                    rx = L - 0.5 * float(e @ GL @ e)
+                rxs, rys = self._local_tip(i, L, e[None, :], tv, GL)
+                rx, ry = float(rxs[0]), float(rys[0])
             c, s = math.cos(alpha), math.sin(alpha)
             x += c * rx - s * ry
             y += s * rx + c * ry

@@ -180,7 +180,7 @@ class OutputMap:
         for i in range(n):
             out[f"tau_{i + 1}"] = tau[i].copy()
         for ld in m.flexible:
-            out[f"w_tip_{ld.index + 1}"] = q[:, ld.modal] @ ld.tip_value
+            out[f"w_tip_{ld.index + 1}"] = m.tip_deflection(q, ld.index + 1)
         for ld in m.flexible:
             for k in range(ld.n_modes):
                 out[f"e_{ld.index + 1}_{k + 1}"] = q[:, ld.offset + k].copy()

@@ -228,10 +228,11 @@ def build_result(model: "DynamicsModel", outputs: OutputMap | None, t: NDArray, 
     if t.size and full.flexible:
         res.peak_deflection = _peak_deflection(full, q)
         res.max_deflection_ratio = max(res.peak_deflection[ld.index + 1] / ld.link.length for ld in full.flexible)
-        if res.max_deflection_ratio > deflection_limit:
+        if res.max_deflection_ratio > deflection_limit and full.arm.centreline != "exact":
             msg = (
                 f"largest deflection |w|/L = {res.max_deflection_ratio:.3g} exceeds the small-deflection "
-                f"limit {deflection_limit:g}; the linear-curvature beam model is outside its validity"
+                f"limit {deflection_limit:g}; the linear-curvature beam model is outside its validity "
+                "(beam_kinematics = \"exact\" holds for large deflections)"
             )
             res.warnings.append(msg)
             warnings.warn(msg, RuntimeWarning, stacklevel=3)
