@@ -213,3 +213,46 @@ def test_richardson_removes_the_second_order_step_error():
     assert err_rich < 0.5 * err_plain
     with pytest.raises(ValueError, match="steps h and h/2"):
         richardson(runs[1e-3], runs[1.25e-4])
+
+
+# ------------------------------------------------------------------------------------ large deflections
+
+
+def _exact_vs_second_order(sc, ref, modes, t_end):
+    """{beam kinematics: {signal: RMS / range}} of flexarm with ``modes`` modes against the reference."""
+    from flexarm.validation.exudyn_peer import flexarm_runner
+
+    out = {}
+    for kin in ("exact", "second-order"):
+        arm = dataclasses.replace(sc.arm, beam_kinematics=kin).with_modes(modes)
+        res = flexarm_runner(dataclasses.replace(sc, arm=arm), t_end, ref.t)(arm)
+        assert res.success
+        d = {f"theta_{i + 1}": rms_max(res.theta[i], ref.theta[i]) for i in range(ref.theta.shape[0])}
+        d.update({f"w_tip_{j}": rms_max(res.tip_deflection(j), ref.tip(j)) for j in ref.flexible_links})
+        out[kin] = {k: v[0] / v[2] for k, v in d.items()}
+    return out
+
+
+def test_exact_kinematics_spinning_beam(spinning_peer):
+    """30 rad/s, |w|/L = 2.7 %: the exact beam's tip within 0.05 % of the finite elements' range with 4 modes
+    (the second-order beam: 0.5 %). Reference: 8 elements, h = 2.5e-4 s (docs/validation.md: 4e-5 from the
+    32-element Richardson level)."""
+    sc, peer = spinning_peer
+    d = _exact_vs_second_order(sc, peer, 4, 1.0)
+    assert d["exact"]["w_tip_1"] < 5e-4, d
+    assert d["second-order"]["w_tip_1"] > 10 * d["exact"]["w_tip_1"], d
+    assert d["exact"]["theta_1"] < 1e-4
+
+
+def test_exact_kinematics_flexible_pendulum():
+    """A link sagging under gravity to |w|/L = 10 %: the exact beam within 1e-3 of the range (second-order:
+    3e-2). Reference: 8 elements, Richardson of h = 5e-4 and 2.5e-4 s (4e-5 from 32 elements)."""
+    from flexarm.validation.exudyn_peer import richardson
+
+    sc = scenario("flexible_pendulum")
+    t = np.round(np.arange(0.0, 2.0 + 1e-9, 0.005), 12)
+    ref = richardson(*(peer_from_scenario(sc, t_eval=t, n_elements=8, step=h) for h in (5e-4, 2.5e-4)))
+    assert ref.max_deflection_ratio > 0.09
+    d = _exact_vs_second_order(sc, ref, 4, 2.0)
+    assert d["exact"]["w_tip_1"] < 1e-3 and d["exact"]["theta_1"] < 1e-4, d
+    assert d["second-order"]["w_tip_1"] > 10 * d["exact"]["w_tip_1"], d
