@@ -20,25 +20,37 @@ import numpy as np
 
 from flexarm.io import atomic_path
 from flexarm.scenario import Scenario
-from flexarm.validation.exudyn_peer import PeerResult, compare, flexarm_runner, peer_from_scenario, richardson, rms_max
+from flexarm.validation.exudyn_peer import (
+    PeerResult,
+    axial_stiffness_for,
+    compare,
+    flexarm_runner,
+    peer_from_scenario,
+    richardson,
+    rms_max,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 STORE = ROOT / "out" / "large_deflection"
 
 CASES = {
     # name: scenario file, output step, Exudyn (elements, coarse step) levels, flexarm mode counts
-    "deluca_bang_bang": dict(file="examples/deluca_bang_bang.toml", dt=0.005,
-                             levels=((8, 5e-4), (16, 2.5e-4), (32, 2.5e-4)), modes=(2, 4, 6, 8)),
-    "spinning_beam": dict(file="examples/spinning_beam.toml", dt=0.002,
+    # the torque steps make generalized-α first order in h here (measured: ×2.03 per halving), so the
+    # extrapolation in h is of order 1
+    "deluca_bang_bang": dict(file="examples/deluca_bang_bang.toml", dt=0.005, order=1,
+                             levels=((8, 6.25e-5), (16, 1.25e-4), (16, 6.25e-5)), modes=(2, 4, 6, 8)),
+    "spinning_beam": dict(file="examples/spinning_beam.toml", dt=0.002, order=2,
                           levels=((8, 2.5e-4), (16, 2.5e-4), (32, 2.5e-4)), modes=(2, 3, 4, 6)),
-    "flexible_pendulum": dict(file="examples/flexible_pendulum.toml", dt=0.005,
+    "flexible_pendulum": dict(file="examples/flexible_pendulum.toml", dt=0.005, order=2,
                               levels=((8, 5e-4), (16, 2.5e-4), (32, 2.5e-4)), modes=(2, 4, 6, 8)),
 }
 
 
 def peer(sc: Scenario, t: np.ndarray, n_elements: int, step: float) -> PeerResult:
-    """One Exudyn run, cached in out/large_deflection/."""
-    path = STORE / f"{sc.name}_{n_elements}_{step:g}.npz"
+    """One Exudyn run, cached in out/large_deflection/ (keyed by elements, step and the bars' EA)."""
+    ea = axial_stiffness_for(sc) or {}
+    key = "_".join(f"{v:.6g}" for _, v in sorted(ea.items())) or "default-EA"
+    path = STORE / f"{sc.name}_{n_elements}_{step:g}_{key}.npz"
     if path.exists():
         d = np.load(path, allow_pickle=False)
         return PeerResult(t=d["t"], theta=d["theta"], tip_deflection=d["tip"], flexible_links=list(d["links"]),
@@ -53,10 +65,10 @@ def peer(sc: Scenario, t: np.ndarray, n_elements: int, step: float) -> PeerResul
     return r
 
 
-def reference(sc: Scenario, t: np.ndarray, n_elements: int, step: float, log) -> PeerResult:
+def reference(sc: Scenario, t: np.ndarray, n_elements: int, step: float, log, order: int = 2) -> PeerResult:
     coarse, fine = peer(sc, t, n_elements, step), peer(sc, t, n_elements, step / 2)
     log(f"  Exudyn {n_elements} elements, h = {step:g}/{step / 2:g} s: {coarse.wall_time + fine.wall_time:.1f} s")
-    return richardson(coarse, fine)
+    return richardson(coarse, fine, order=order)
 
 
 def cells(a: PeerResult | object, b: PeerResult) -> str:
@@ -74,12 +86,14 @@ def study(name: str, spec: dict, log) -> str:
     sc = Scenario.from_toml(ROOT / spec["file"])
     t_end = sc.simulation.t_end
     t = np.round(np.arange(0.0, t_end + 0.5 * spec["dt"], spec["dt"]), 12).clip(max=t_end)
-    refs = [(n, h, reference(sc, t, n, h, log)) for n, h in spec["levels"]]
+    refs = [(n, h, reference(sc, t, n, h, log, spec["order"])) for n, h in spec["levels"]]
     ref = refs[-1][2]
     sig = [f"θ{i + 1}" for i in range(ref.theta.shape[0])] + [f"w{j}" for j in ref.flexible_links]
     head = "| " + " | ".join(sig) + " |"
     out = [f"## {name} ({t_end:g} s, largest |w|/L {ref.max_deflection_ratio:.3f})", "",
-           "Exudyn levels (each Richardson-extrapolated in the step) against the finest, RMS / range:", "",
+           f"EA (N): {axial_stiffness_for(sc)}", "",
+           f"Exudyn levels (each extrapolated from h and h/2, order {spec['order']}) against the finest, RMS / range:",
+           "",
            "| elements | steps (s) | " + " | ".join(sig) + " |", "|---:|---:|" + "---:|" * len(sig)]
     for n, h, r in refs[:-1]:
         out.append(f"| {n} | {h:g}, {h / 2:g} | {cells(r, ref)} |")

@@ -246,13 +246,34 @@ def test_exact_kinematics_spinning_beam(spinning_peer):
 
 def test_exact_kinematics_flexible_pendulum():
     """A link sagging under gravity to |w|/L = 10 %: the exact beam within 1e-3 of the range (second-order:
-    3e-2). Reference: 8 elements, Richardson of h = 5e-4 and 2.5e-4 s (4e-5 from 32 elements)."""
+    3e-2). Reference: 16 elements with the strip's EA, Richardson of h = 2.5e-4 and 1.25e-4 s (1.1e-5 of range
+    from 32 elements)."""
     from flexarm.validation.exudyn_peer import richardson
 
     sc = scenario("flexible_pendulum")
     t = np.round(np.arange(0.0, 2.0 + 1e-9, 0.005), 12)
-    ref = richardson(*(peer_from_scenario(sc, t_eval=t, n_elements=8, step=h) for h in (5e-4, 2.5e-4)))
+    ref = richardson(*(peer_from_scenario(sc, t_eval=t, n_elements=16, step=h) for h in (2.5e-4, 1.25e-4)))
     assert ref.max_deflection_ratio > 0.09
     d = _exact_vs_second_order(sc, ref, 4, 2.0)
     assert d["exact"]["w_tip_1"] < 1e-3 and d["exact"]["theta_1"] < 1e-4, d
     assert d["second-order"]["w_tip_1"] > 10 * d["exact"]["w_tip_1"], d
+
+
+@pytest.mark.slow
+def test_exact_kinematics_two_flexible_links_bang_bang():
+    """De Luca & Siciliano's arm under bang-bang torques, |w|/L = 3.5 %: with 6 modes per link the exact beam
+    puts θ1 and both tips within 1e-4 of their range from converged ANCF (the second-order beam: 1.1e-3,
+    a floor that more modes do not lower). Reference: 16 elements with the strips' EA, extrapolated at first
+    order from h = 1.25e-4 and 6.25e-5 s (the torque steps make generalized-α first order here;
+    docs/validation.md: 1.0e-5, 1.2e-5 and 5.9e-5 of range from the h = 6.25e-5 / 3.125e-5 s level)."""
+    from flexarm.validation.exudyn_peer import richardson
+
+    sc = scenario("deluca_bang_bang")
+    t = np.round(np.arange(0.0, 3.0 + 1e-9, 0.005), 12)
+    runs = [peer_from_scenario(sc, t_eval=t, n_elements=16, step=h) for h in (1.25e-4, 6.25e-5)]
+    ref = richardson(*runs, order=1)
+    assert 0.03 < ref.max_deflection_ratio < 0.04
+    d = _exact_vs_second_order(sc, ref, 6, 3.0)
+    for signal in ("theta_1", "w_tip_1", "w_tip_2"):
+        assert d["exact"][signal] < 1e-4, d
+        assert d["second-order"][signal] > 5 * d["exact"][signal], d

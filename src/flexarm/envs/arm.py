@@ -89,7 +89,9 @@ class FlexibleArmEnv(gym.Env):
         full = self.model.full
         self._flex = [ld for ld in full.flexible]
         self._kin = Kinematics(full)
-        self._tipmat = np.zeros((len(self._flex), full.n_q))  # w_tip = T q for every flexible link
+        # w_tip = T q for every flexible link: φ(L)·e, the second-order beam's tip deflection and the exact
+        # beam's to first order (∫ sin ψ = φ(L)·e + O(ψ³)); kept linear for the per-step reward and observation
+        self._tipmat = np.zeros((len(self._flex), full.n_q))
         for k, ld in enumerate(self._flex):
             self._tipmat[k, ld.modal] = ld.tip_value
         self._tipmat_kernel = np.ascontiguousarray(self._tipmat[:, np.asarray(self.model._kernel_index)])

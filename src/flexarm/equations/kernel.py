@@ -394,10 +394,11 @@ def _exact_link(li, q, qd, kd, w, z):
             for p in range(n):
                 psi += kd.dphig[li, p, i] * q[off + p]
                 psid += kd.dphig[li, p, i] * qd[off + p]
-            sn = np.sin(psi)
-            cs = np.cos(psi)
             hs = np.sin(0.5 * psi)
+            hc = np.cos(0.5 * psi)
+            sn = 2.0 * hs * hc
             c1 = -2.0 * hs * hs  # cos ψ − 1 without cancellation
+            cs = 1.0 + c1
             gv[0, j] = c1
             gv[1, j] = sn - psi
             gv[2, j] = -sn * psid

@@ -21,7 +21,9 @@ minus the angle of the distal frame of link i−1 (for a flexible link, the clam
 the cable's tangent at the tip). The tip deflection of a flexible link is the component of
 (tip − root) perpendicular to its hub frame. The peer is geometrically exact: it includes
 foreshortening, large rotations of the cross-sections and axial stretching; flexarm's
-``geometric_stiffening = false`` has no counterpart here (the peer always has the stiffening).
+``geometric_stiffening = false`` has no counterpart here (the peer always has the stiffening). Its
+geometry is that of flexarm's ``beam_kinematics = "exact"`` (inextensible but for EA); flexarm's
+second-order beam agrees with it to second order in |w|/L.
 """
 
 from __future__ import annotations
@@ -73,6 +75,12 @@ EXAMPLE_AXIAL_STIFFNESS: dict[str, dict[int, float]] = {
     "seed002_two_flexible": {1: 70e9 * 0.04 * 0.01, 2: 70e9 * 0.025 * 0.006},
     # spinning strip 40 x 3 mm, E = 70 GPa
     "spinning_beam": {1: 70e9 * 0.04 * 0.003},
+    # large deflections: aluminium strips (E = 70 GPa, 2700 kg/m^3) with the links' rho and EI, A = rho/2700,
+    # I = EI/E: De Luca's links (0.2 kg/m, 1 N m^2) are 48.7 x 1.52 mm, the pendulum (0.3 kg/m, 2.55 N m^2)
+    # 54.2 x 2.05 mm; EA/EI = A/I = 5.2e6 and 3.0e6 1/m^2, beside which the default 1e5 is 2e-4 of range
+    # too compliant for the bang-bang case (docs/validation.md, "Large deflections")
+    "deluca_bang_bang": {1: 70e9 * 0.2 / 2700, 2: 70e9 * 0.2 / 2700},
+    "flexible_pendulum": {1: 70e9 * 0.3 / 2700},
 }
 
 
