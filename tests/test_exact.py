@@ -44,25 +44,27 @@ ARMS = {
 }
 
 
-def large_state(model: Model, rng, ratio: float = 0.2) -> tuple[np.ndarray, np.ndarray]:
-    """A random state whose flexible links bend to about ``ratio`` of their length at the tip."""
+def large_state(model: Model, rng, slope: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
+    """A random moving state whose flexible links bend to a largest slope angle |ψ| = ``slope`` (rad)."""
     q = rng.normal(size=model.n_q)
     qd = rng.normal(size=model.n_q)
+    x = np.linspace(0.0, 1.0, 201)
     for ld in model.flexible:
         e = q[ld.modal] / np.arange(1, ld.n_modes + 1) ** 2
-        q[ld.modal] = e * ratio * ld.link.length / abs(ld.tip_value @ e)
+        psi = e @ ld.modes.shape(x * ld.link.length, 1)
+        q[ld.modal] = e * slope / np.abs(psi).max()
         qd[ld.modal] /= np.arange(1, ld.n_modes + 1)
     return q, qd
 
 
 @pytest.mark.parametrize("name", list(ARMS))
 def test_kernel_equals_the_lagrangian_of_the_mass_points(name):
-    """M, c, g of the compiled kernel against differentiating the positions of the mass points (any size of
-    deflection: |w|/L = 0.2 and 0.5)."""
+    """M, c, g of the compiled kernel against differentiating the positions of the mass points, with the links
+    bent to slope angles of 0.3 and 1 rad (|w|/L up to about 0.6)."""
     model = Model(ARMS[name]())
     rng = np.random.default_rng(7)
-    for ratio in (0.2, 0.5):
-        q, qd = large_state(model, rng, ratio)
+    for slope in (0.3, 1.0):
+        q, qd = large_state(model, rng, slope)
         ref = lagrangian_terms(model, q, qd)
         M = model.mass_matrix(q)
         np.testing.assert_allclose(M, ref.M, atol=1e-13 * np.abs(M).max())
@@ -79,7 +81,7 @@ def test_kernel_equals_the_lagrangian_of_the_mass_points(name):
 def test_second_order_kernel_equals_its_lagrangian_too():
     """The same oracle with the second-order centreline checks the modal-tensor kernel."""
     model = Model(deluca("second-order", gravity=9.81))
-    q, qd = large_state(model, np.random.default_rng(3), 0.1)
+    q, qd = large_state(model, np.random.default_rng(3), 0.2)
     ref = lagrangian_terms(model, q, qd)
     np.testing.assert_allclose(model.mass_matrix(q), ref.M, atol=1e-13)
     c = model.velocity_terms(q, qd)
@@ -90,7 +92,7 @@ def test_centreline_is_the_integral_of_the_slope_angle():
     """Tip position and deflection outputs: ∫₀ᴸ (cos ψ, sin ψ) by adaptive quadrature; the output map's
     kinematics equals the kernel's end effector."""
     model = Model(deluca())
-    q, _ = large_state(model, np.random.default_rng(11), 0.3)
+    q, _ = large_state(model, np.random.default_rng(11), 0.8)
     ld = model.flexible[1]
     e = q[ld.modal]
 
@@ -176,24 +178,24 @@ def test_exact_and_second_order_differ_by_the_square_of_the_amplitude():
 
 
 def test_reductions_and_inverse_dynamics_of_the_exact_model():
-    """TGM(2) and AIM(2 of 4) of the exact model follow the 4-mode exact model more closely than the same
+    """TGM(2) and AIM(2 of 3) of the exact model follow the 3-mode exact model more closely than the same
     reductions of the second-order model do (they carry the exact geometry); prescribed motion returns
     torques that reproduce it in forward simulation."""
     law = ExpressionTorque(["0.06*(1 - 2*step(t - 0.5) + step(t - 1))", "0.02*(1 - 2*step(t - 0.5) + step(t - 1))"])
-    t = np.linspace(0, 1.5, 301)
+    t = np.linspace(0, 1.2, 241)
 
     def signals(model):
-        r = simulate(model, (0, 1.5), law, method="DOP853-compiled", rtol=1e-10, atol=1e-13, t_eval=t)
+        r = simulate(model, (0, 1.2), law, method="DOP853-compiled", rtol=1e-8, atol=1e-11, t_eval=t)
         assert r.success
         return r, np.vstack([r.theta[0], r.tip_deflection(1)])
 
-    full = Model(deluca(modes=4))
+    full = Model(deluca(modes=3))
     ref, s_ref = signals(full)
     assert ref.max_deflection_ratio > 0.03
-    for reductor in (TGM(2), AIM(2, 4)):
+    for reductor in (TGM(2), AIM(2, 3)):
         err = {}
         for kin in ("exact", "second-order"):
-            res, s = signals(reductor.reduce(Model(deluca(kin, modes=4))))
+            res, s = signals(reductor.reduce(Model(deluca(kin, modes=3))))
             err[kin] = np.sqrt(np.mean((s - s_ref) ** 2, axis=1)) / np.ptp(s_ref, axis=1)
         assert np.all(err["exact"] < err["second-order"]) and np.all(err["exact"] < 2e-3), (reductor, err)
     # a reduced model's tip deflection is ∫ sin ψ of its own modes

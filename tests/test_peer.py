@@ -219,13 +219,20 @@ def test_richardson_removes_the_second_order_step_error():
 
 
 def _exact_vs_second_order(sc, ref, modes, t_end):
-    """{beam kinematics: {signal: RMS / range}} of flexarm with ``modes`` modes against the reference."""
+    """{beam kinematics: {signal: RMS / range}} of flexarm with ``modes`` modes against the reference (the
+    second-order run warns when it leaves its small-deflection range; the exact one never does)."""
+    import warnings
+
     from flexarm.validation.exudyn_peer import flexarm_runner
 
     out = {}
     for kin in ("exact", "second-order"):
         arm = dataclasses.replace(sc.arm, beam_kinematics=kin).with_modes(modes)
-        res = flexarm_runner(dataclasses.replace(sc, arm=arm), t_end, ref.t)(arm)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            res = flexarm_runner(dataclasses.replace(sc, arm=arm), t_end, ref.t)(arm)
+        assert (kin == "second-order" and res.max_deflection_ratio > 0.05) == bool(res.warnings), res.warnings
+        assert len(caught) == len(res.warnings)
         assert res.success
         d = {f"theta_{i + 1}": rms_max(res.theta[i], ref.theta[i]) for i in range(ref.theta.shape[0])}
         d.update({f"w_tip_{j}": rms_max(res.tip_deflection(j), ref.tip(j)) for j in ref.flexible_links})
@@ -233,11 +240,15 @@ def _exact_vs_second_order(sc, ref, modes, t_end):
     return out
 
 
-def test_exact_kinematics_spinning_beam(spinning_peer):
+def test_exact_kinematics_spinning_beam():
     """30 rad/s, |w|/L = 2.7 %: the exact beam's tip within 0.05 % of the finite elements' range with 4 modes
-    (the second-order beam: 0.5 %). Reference: 8 elements, h = 2.5e-4 s (docs/validation.md: 4e-5 from the
-    32-element Richardson level)."""
-    sc, peer = spinning_peer
+    (the second-order beam: 0.5 %). Reference: 8 elements, Richardson of h = 2.5e-4 and 1.25e-4 s
+    (docs/validation.md: 3.9e-5 of range from the 32-element level)."""
+    from flexarm.validation.exudyn_peer import richardson
+
+    sc = scenario("spinning_beam")
+    t = np.round(np.arange(0.0, 1.0 + 1e-9, 0.002), 12)
+    peer = richardson(*(peer_from_scenario(sc, t_eval=t, n_elements=8, step=h) for h in (2.5e-4, 1.25e-4)))
     d = _exact_vs_second_order(sc, peer, 4, 1.0)
     assert d["exact"]["w_tip_1"] < 5e-4, d
     assert d["second-order"]["w_tip_1"] > 10 * d["exact"]["w_tip_1"], d

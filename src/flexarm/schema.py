@@ -488,7 +488,8 @@ _INITIAL = Section(
                      "flexible link the value may be given without the table"),
             description=(
                 "Initial deflection w0(x), projected on the link's modes in the mass inner product "
-                "(tip body included).")),
+                "(tip body included); with `beam_kinematics = \"exact\"` its slope w0' becomes the slope angle, "
+                "so the transverse shape is w0 to first order.")),
         Key("modal", "table {link = float or array of float}", "kg^(1/2) m", default_text="all 0",
             example={"2": [1e-4, 0.0]},
             allowed=("per flexible link: at most `modes` numbers (checked when the run starts), a single "

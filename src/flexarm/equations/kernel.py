@@ -17,6 +17,12 @@ products exactly (`docs/derivation.md`); an evaluation is then a polynomial of d
 link's modal coordinates and its cost does not depend on the number of quadrature nodes. The
 node-sum assembly the tensors replace is kept in the tests as an oracle (`tests/oracle.py`).
 
+With ``beam_kinematics = "exact"`` a flexible link's modes are the slope angle ψ = φ'·e and its points
+are r(x) = ∫₀ˣ (cos ψ, sin ψ); the same link sums are then no longer polynomials in e and are evaluated
+on the beam's quadrature nodes (:func:`_exact_link`) instead of from the tensors
+(:func:`_second_order_link`). Both return the same sums, which one base-to-tip assembly turns into M,
+c and g (``docs/derivation.md``, "Exact beam kinematics").
+
 Data and scratch are named tuples (:class:`KernelData`, :class:`Work`): the model is immutable data,
 a :class:`Work` is per-run scratch (allocated once; the compiled functions never allocate). The
 functions are dtype-generic, so complex-step derivatives pass through them.
