@@ -67,16 +67,10 @@ class KernelData(NamedTuple):
     TV: NDArray  # (nl, N) φ(L)
     TS: NDArray  # (nl, N) φ'(L)
     GL: NDArray  # (nl, N, N) G(L)
-    mtip: NDArray  # (nl,) tip point mass
-    Jtip: NDArray  # (nl,) tip body inertia about its centre
-    I0: NDArray  # (nl,) hub + tip inertia (the rotary part of Iaa)
-    npan: NDArray  # (nl,) int64 quadrature panels of the exact beam
-    xg: NDArray  # (nl, G) quadrature nodes (exact beam; G = panels × points)
-    mg: NDArray  # (nl, G) ρ × weight
-    phig: NDArray  # (nl, N, G) φ at the nodes
-    dphig: NDArray  # (nl, N, G) φ' at the nodes
-    Sp: NDArray  # (nl, P, P) running-integral matrix of one panel
-    Wp: NDArray  # (nl, P) weights of one panel
+    # the exact beam's data, packed in few arrays (every field is an argument of each compiled call):
+    tipd: NDArray  # (nl, 4) tip point mass, tip body inertia, hub + tip inertia, quadrature panels
+    xnode: NDArray  # (nl, 2 + 2N, G) per node (G = panels × points): x, ρ·weight, φ (N rows), φ' (N rows)
+    xpanel: NDArray  # (nl, P + 1, P) the running-integral matrix of one panel (P rows), its weights
     K: NDArray  # (nq, nq)
     D: NDArray  # (nq, nq)
 
@@ -92,17 +86,12 @@ class Work(NamedTuple):
     Ah: NDArray  # (2, nq) the same in the link frame
     a: NDArray  # (nq,) ∂α/∂q
     v2: NDArray  # (8,) o, b, and 2-vectors
-    lin: NDArray  # (16, N) per-link modal vectors
-    X: NDArray  # (2, N, N)
+    lin: NDArray  # (24, N) per-link modal vectors; rows 16–23 the per-mode link sums (MD below)
+    X: NDArray  # (3, N, N); X[2] the modal block Σm DᵀD (+ tip inertia)
     W3: NDArray  # (N, N, N)
     act: NDArray  # (nq,) int64 active columns
-    md: NDArray  # (8, N) per-mode link sums: Σm D, Σm (Er)·D, Σm D·r, Σm D·Eṙ, Σm D·β, D(L)
-    Mb: NDArray  # (N, N) modal block Σm DᵀD (+ tip inertia)
-    gp: NDArray  # (2, N, P) exact beam: integrands of D over one panel
-    gv: NDArray  # (6, P) exact beam: integrands of r, ṙ, β over one panel
-    dn: NDArray  # (2, N) D at the current node
-    dst: NDArray  # (2, N) D's running integral at the panel start
-    acc: NDArray  # (9,) the link's scalar sums
+    xs: NDArray  # (2N + 6, P) exact beam, one panel: integrands of D (2N rows), of r, ṙ, β (6 rows)
+    xv: NDArray  # (5, max(N, 9)) exact beam: D at the node (2 rows), D at the panel start (2), scalar sums
 
 
 def _pad(rows: list[NDArray], shape: tuple[int, ...]) -> NDArray:
@@ -121,9 +110,9 @@ def kernel_data(arm, links, K: NDArray, D: NDArray, nq: int) -> KernelData:
     exact = bool(arm.centreline == "exact" and flexible)
     stiff = bool(arm.centreline == "second-order" and flexible)
     rows = {k: [None] * nl for k in ("P", "Qa", "Mphi", "Mee", "Gam", "Gamx", "Lam", "T", "TV", "TS", "GL",
-                                     "xg", "mg", "phig", "dphig", "Sp", "Wp")}
+                                     "xnode", "xpanel")}
     m0, m1, Iaa = np.zeros(nl), np.zeros(nl), np.zeros(nl)
-    mtip, Jtip, I0, npan = np.zeros(nl), np.zeros(nl), np.zeros(nl), np.zeros(nl, np.int64)
+    tipd = np.zeros((nl, 4))
     for i, ld in enumerate(links):
         link = ld.link
         Mt, Jt, L = float(link.tip_mass), float(link.tip_inertia), float(link.length)
@@ -142,7 +131,7 @@ def kernel_data(arm, links, K: NDArray, D: NDArray, nq: int) -> KernelData:
         m0[i] = float(m.sum())
         m1[i] = float(m @ x)
         Iaa[i] = float(m @ x**2) + link.hub_inertia + Jt
-        mtip[i], Jtip[i], I0[i] = Mt, Jt, link.hub_inertia + Jt
+        tipd[i, :3] = Mt, Jt, link.hub_inertia + Jt
         rows["P"][i] = phi @ m
         rows["Qa"][i] = phi @ (m * x) + Jt * psi
         Mphi = (phi * m) @ phi.T
@@ -158,18 +147,22 @@ def kernel_data(arm, links, K: NDArray, D: NDArray, nq: int) -> KernelData:
             rows["Lam"][i] = np.einsum("k,pk,kab->pab", m, phi, G)
             rows["T"][i] = np.einsum("k,kab,kcd->abcd", m, G, G)
         if exact:
-            npan[i] = quad.panels
-            rows["xg"][i] = quad.x
-            rows["mg"][i] = link.mass_per_length * quad.w
-            rows["phig"][i] = bm.shape(quad.x)
-            rows["dphig"][i] = bm.shape(quad.x, 1)
-            rows["Sp"][i] = quad.panel_integration()
-            rows["Wp"][i] = quad.w[: quad.points]
-    G = max([r.size for r in rows["xg"] if r is not None] + [1])
-    P = max([r.size for r in rows["Wp"] if r is not None] + [1])
+            tipd[i, 3] = quad.panels
+            rows["xnode"][i] = (quad.x, link.mass_per_length * quad.w, bm.shape(quad.x), bm.shape(quad.x, 1))
+            rows["xpanel"][i] = np.vstack([quad.panel_integration(), quad.w[None, : quad.points]])
+    G = max([r[0].size for r in rows["xnode"] if r is not None] + [1])
+    P = max([r.shape[1] for r in rows["xpanel"] if r is not None] + [1])
+    for i, r in enumerate(rows["xnode"]):
+        if r is not None:  # rows x, ρw, φ (padded to N), φ' (padded to N)
+            packed = np.zeros((2 + 2 * N, G))
+            x, m, ph, dph = r
+            packed[0, : x.size], packed[1, : x.size] = x, m
+            packed[2 : 2 + ph.shape[0], : x.size] = ph
+            packed[2 + N : 2 + N + dph.shape[0], : x.size] = dph
+            rows["xnode"][i] = packed
     shapes = {"P": (N,), "Qa": (N,), "TV": (N,), "TS": (N,), "Mphi": (N, N), "Mee": (N, N), "Gam": (N, N),
-              "Gamx": (N, N), "GL": (N, N), "Lam": (N, N, N), "T": (N, N, N, N), "xg": (G,), "mg": (G,),
-              "phig": (N, G), "dphig": (N, G), "Sp": (P, P), "Wp": (P,)}
+              "Gamx": (N, N), "GL": (N, N), "Lam": (N, N, N), "T": (N, N, N, N),
+              "xnode": (2 + 2 * N, G), "xpanel": (P + 1, P)}
     arrays = {k: _pad(v, shapes[k]) for k, v in rows.items()}
     return KernelData(
         nq=int(nq), nj=nl, grav=float(arm.gravity), slope=bool(arm.tip_slope_coupling), stiff=stiff, exact=exact,
@@ -177,7 +170,7 @@ def kernel_data(arm, links, K: NDArray, D: NDArray, nq: int) -> KernelData:
         length=np.array([float(ld.link.length) for ld in links]),
         offset=np.array([ld.offset for ld in links], dtype=np.int64),
         nmodes=np.array([ld.n_modes for ld in links], dtype=np.int64),
-        m0=m0, m1=m1, Iaa=Iaa, mtip=mtip, Jtip=Jtip, I0=I0, npan=npan,
+        m0=m0, m1=m1, Iaa=Iaa, tipd=tipd,
         K=np.ascontiguousarray(K, dtype=float), D=np.ascontiguousarray(D, dtype=float),
         **arrays,
     )
@@ -185,11 +178,11 @@ def kernel_data(arm, links, K: NDArray, D: NDArray, nq: int) -> KernelData:
 
 def work(kd: KernelData, dtype=np.float64) -> Work:
     """Scratch for :func:`terms` / :func:`forces` (``dtype`` of the state)."""
-    nq, N, P = kd.nq, kd.P.shape[1], kd.Sp.shape[1]
+    nq, N, P = kd.nq, kd.P.shape[1], kd.xpanel.shape[2]
     z = lambda *s: np.zeros(s, dtype)  # noqa: E731
     return Work(M=z(nq, nq), c=z(nq), gy=z(nq), h=z(nq), A=z(2, nq), Ah=z(2, nq), a=z(nq), v2=z(8),
-                lin=z(16, N), X=z(2, N, N), W3=z(N, N, N), act=np.zeros(nq, np.int64), md=z(8, N), Mb=z(N, N),
-                gp=z(2, N, P), gv=z(6, P), dn=z(2, N), dst=z(2, N), acc=z(9))
+                lin=z(24, N), X=z(3, N, N), W3=z(N, N, N), act=np.zeros(nq, np.int64),
+                xs=z(2 * N + 6, P), xv=z(5, max(N, 9)))
 
 
 @njit(cache=True, _nrt=False, inline="always")
@@ -197,12 +190,12 @@ def _second_order_link(li, q, qd, kd, w, z):
     """Link sums of a rigid link or a second-order beam, polynomials in e through the modal tensors.
 
     Returns (s1, s1d, sub, Iaa, rrd, wub, r(L), ṙ(L), β(L)) as 15 scalars (2-vectors flattened); the
-    per-mode sums go into w.md, the modal block of M into w.Mb (upper triangle).
+    per-mode sums go into rows 16–23 of w.lin, the modal block of M into w.X[2] (upper triangle).
     """
     n = kd.nmodes[li]
     off = kd.offset[li]
     L = kd.length[li]
-    lin, X, W3, md, Mb = w.lin, w.X, w.W3, w.md, w.Mb
+    lin, X, W3 = w.lin, w.X, w.W3
     # ---- link sums as functions of the link's own modal coordinates
     s1x = kd.m1[li] + z
     s1y = z
@@ -318,47 +311,47 @@ def _second_order_link(li, q, qd, kd, w, z):
             rrd += 0.5 * edT1
     for p in range(n):
         stiff = kd.stiff
-        md[0, p] = -lin[0, p] if stiff else z
-        md[1, p] = kd.P[li, p] + z
-        md[2, p] = kd.Qa[li, p] + (lin[12, p] - 0.5 * lin[13, p] if stiff else z)
-        md[3, p] = lin[3, p] + (-lin[2, p] + 0.5 * lin[10, p] if stiff else z)
-        md[4, p] = lin[14, p] if stiff else z
-        md[5, p] = lin[11, p] if stiff else z
-        md[6, p] = -lin[9, p] if stiff else z
-        md[7, p] = kd.TV[li, p] + z
+        lin[16 + 0, p] = -lin[0, p] if stiff else z
+        lin[16 + 1, p] = kd.P[li, p] + z
+        lin[16 + 2, p] = kd.Qa[li, p] + (lin[12, p] - 0.5 * lin[13, p] if stiff else z)
+        lin[16 + 3, p] = lin[3, p] + (-lin[2, p] + 0.5 * lin[10, p] if stiff else z)
+        lin[16 + 4, p] = lin[14, p] if stiff else z
+        lin[16 + 5, p] = lin[11, p] if stiff else z
+        lin[16 + 6, p] = -lin[9, p] if stiff else z
+        lin[16 + 7, p] = kd.TV[li, p] + z
         for r in range(p, n):
             mpr = kd.Mee[li, p, r] + z
             if stiff:
                 for aa in range(n):
                     mpr += W3[p, aa, r] * q[off + aa]
-            Mb[p, r] = mpr
+            X[2, p, r] = mpr
     return s1x, s1y, s1dx, s1dy, sub, z, Iaa, rrd, wub, L + uL, wL, uLd, wLd, uLb, z
 
 
 @njit(cache=True, _nrt=False, inline="always")
-def _mass_point(m, rx, ry, vx, vy, bx, by, n, dn, md, Mb, acc):
-    """Add a point of mass m at r with velocity v, velocity-product acceleration β and ∂r/∂e = dn to the
-    link sums (acc: s1, s1d, sub, Iaa, rrd, wub; md: per-mode sums; Mb: Σ m DᵀD)."""
-    acc[0] += m * rx
-    acc[1] += m * ry
-    acc[2] += m * vx
-    acc[3] += m * vy
-    acc[4] += m * bx
-    acc[5] += m * by
-    acc[6] += m * (rx * rx + ry * ry)
-    acc[7] += m * (rx * vx + ry * vy)
-    acc[8] += m * (rx * by - ry * bx)
+def _mass_point(m, rx, ry, vx, vy, bx, by, n, xv, lin, X):
+    """Add a point of mass m at r with velocity v, velocity-product acceleration β and ∂r/∂e = xv[0:2] to the
+    link sums (xv[4]: s1, s1d, sub, Iaa, rrd, wub; lin[16:22]: per-mode sums; X[2]: Σ m DᵀD)."""
+    xv[4, 0] += m * rx
+    xv[4, 1] += m * ry
+    xv[4, 2] += m * vx
+    xv[4, 3] += m * vy
+    xv[4, 4] += m * bx
+    xv[4, 5] += m * by
+    xv[4, 6] += m * (rx * rx + ry * ry)
+    xv[4, 7] += m * (rx * vx + ry * vy)
+    xv[4, 8] += m * (rx * by - ry * bx)
     for p in range(n):
-        dx = dn[0, p]
-        dy = dn[1, p]
-        md[0, p] += m * dx
-        md[1, p] += m * dy
-        md[2, p] += m * (rx * dy - ry * dx)
-        md[3, p] += m * (rx * dx + ry * dy)
-        md[4, p] += m * (vx * dy - vy * dx)
-        md[5, p] += m * (bx * dx + by * dy)
+        dx = xv[0, p]
+        dy = xv[1, p]
+        lin[16 + 0, p] += m * dx
+        lin[16 + 1, p] += m * dy
+        lin[16 + 2, p] += m * (rx * dy - ry * dx)
+        lin[16 + 3, p] += m * (rx * dx + ry * dy)
+        lin[16 + 4, p] += m * (vx * dy - vy * dx)
+        lin[16 + 5, p] += m * (bx * dx + by * dy)
         for r in range(p, n):
-            Mb[p, r] += m * (dx * dn[0, r] + dy * dn[1, r])
+            X[2, p, r] += m * (dx * xv[0, r] + dy * xv[1, r])
 
 
 @njit(cache=True, _nrt=False, inline="always")
@@ -373,17 +366,18 @@ def _exact_link(li, q, qd, kd, w, z):
     n = kd.nmodes[li]
     off = kd.offset[li]
     L = kd.length[li]
-    md, Mb, gp, gv, dn, dst, acc = w.md, w.Mb, w.gp, w.gv, w.dn, w.dst, w.acc
-    npt = kd.Sp.shape[1]
+    lin, X, xs, xv = w.lin, w.X, w.xs, w.xv
+    npt = kd.xpanel.shape[2]
+    N = kd.P.shape[1]
     for k in range(9):
-        acc[k] = z
+        xv[4, k] = z
     for p in range(n):
         for k in range(8):
-            md[k, p] = z
+            lin[16 + k, p] = z
         for r in range(p, n):
-            Mb[p, r] = z
-        dst[0, p] = z
-        dst[1, p] = z
+            X[2, p, r] = z
+        xv[2, p] = z
+        xv[3, p] = z
     # running integrals at the current panel's start: position remainders, velocity, β
     r0x = z
     r0y = z
@@ -391,30 +385,30 @@ def _exact_link(li, q, qd, kd, w, z):
     v0y = z
     b0x = z
     b0y = z
-    for k in range(kd.npan[li]):
+    for k in range(int(kd.tipd[li, 3])):
         base = k * npt
         for j in range(npt):
             i = base + j
             psi = z
             psid = z
             for p in range(n):
-                psi += kd.dphig[li, p, i] * q[off + p]
-                psid += kd.dphig[li, p, i] * qd[off + p]
+                psi += kd.xnode[li, 2 + N + p, i] * q[off + p]
+                psid += kd.xnode[li, 2 + N + p, i] * qd[off + p]
             hs = np.sin(0.5 * psi)
             hc = np.cos(0.5 * psi)
             sn = 2.0 * hs * hc
             c1 = -2.0 * hs * hs  # cos ψ − 1 without cancellation
             cs = 1.0 + c1
-            gv[0, j] = c1
-            gv[1, j] = sn - psi
-            gv[2, j] = -sn * psid
-            gv[3, j] = c1 * psid
-            gv[4, j] = -cs * psid * psid
-            gv[5, j] = -sn * psid * psid
+            xs[2 * N + 0, j] = c1
+            xs[2 * N + 1, j] = sn - psi
+            xs[2 * N + 2, j] = -sn * psid
+            xs[2 * N + 3, j] = c1 * psid
+            xs[2 * N + 4, j] = -cs * psid * psid
+            xs[2 * N + 5, j] = -sn * psid * psid
             for p in range(n):
-                dp = kd.dphig[li, p, i]
-                gp[0, p, j] = -sn * dp
-                gp[1, p, j] = c1 * dp
+                dp = kd.xnode[li, 2 + N + p, i]
+                xs[p, j] = -sn * dp
+                xs[N + p, j] = c1 * dp
         for j in range(npt):
             i = base + j
             ix = r0x
@@ -424,61 +418,61 @@ def _exact_link(li, q, qd, kd, w, z):
             ibx = b0x
             iby = b0y
             for l in range(npt):
-                sjl = kd.Sp[li, j, l]
-                ix += sjl * gv[0, l]
-                iy += sjl * gv[1, l]
-                ivx += sjl * gv[2, l]
-                ivy += sjl * gv[3, l]
-                ibx += sjl * gv[4, l]
-                iby += sjl * gv[5, l]
+                sjl = kd.xpanel[li, j, l]
+                ix += sjl * xs[2 * N + 0, l]
+                iy += sjl * xs[2 * N + 1, l]
+                ivx += sjl * xs[2 * N + 2, l]
+                ivy += sjl * xs[2 * N + 3, l]
+                ibx += sjl * xs[2 * N + 4, l]
+                iby += sjl * xs[2 * N + 5, l]
             wv = z
             wd = z
             for p in range(n):
-                ph = kd.phig[li, p, i]
+                ph = kd.xnode[li, 2 + p, i]
                 wv += ph * q[off + p]
                 wd += ph * qd[off + p]
-                dx = dst[0, p]
-                dy = dst[1, p] + ph
+                dx = xv[2, p]
+                dy = xv[3, p] + ph
                 for l in range(npt):
-                    sjl = kd.Sp[li, j, l]
-                    dx += sjl * gp[0, p, l]
-                    dy += sjl * gp[1, p, l]
-                dn[0, p] = dx
-                dn[1, p] = dy
-            _mass_point(kd.mg[li, i], kd.xg[li, i] + ix, wv + iy, ivx, wd + ivy, ibx, iby, n, dn, md, Mb, acc)
+                    sjl = kd.xpanel[li, j, l]
+                    dx += sjl * xs[p, l]
+                    dy += sjl * xs[N + p, l]
+                xv[0, p] = dx
+                xv[1, p] = dy
+            _mass_point(kd.xnode[li, 1, i], kd.xnode[li, 0, i] + ix, wv + iy, ivx, wd + ivy, ibx, iby, n, xv, lin, X)
         # advance the running integrals to the next panel's start
         for l in range(npt):
-            wl = kd.Wp[li, l]
-            r0x += wl * gv[0, l]
-            r0y += wl * gv[1, l]
-            v0x += wl * gv[2, l]
-            v0y += wl * gv[3, l]
-            b0x += wl * gv[4, l]
-            b0y += wl * gv[5, l]
+            wl = kd.xpanel[li, npt, l]
+            r0x += wl * xs[2 * N + 0, l]
+            r0y += wl * xs[2 * N + 1, l]
+            v0x += wl * xs[2 * N + 2, l]
+            v0y += wl * xs[2 * N + 3, l]
+            b0x += wl * xs[2 * N + 4, l]
+            b0y += wl * xs[2 * N + 5, l]
             for p in range(n):
-                dst[0, p] += wl * gp[0, p, l]
-                dst[1, p] += wl * gp[1, p, l]
+                xv[2, p] += wl * xs[p, l]
+                xv[3, p] += wl * xs[N + p, l]
     # the tip: the point mass, the tip body's rotation ψ(L) = φ'(L)·e (linear in e)
     wL = z
     wLd = z
     for p in range(n):
         wL += kd.TV[li, p] * q[off + p]
         wLd += kd.TV[li, p] * qd[off + p]
-        dn[0, p] = dst[0, p]
-        dn[1, p] = dst[1, p] + kd.TV[li, p]
+        xv[0, p] = xv[2, p]
+        xv[1, p] = xv[3, p] + kd.TV[li, p]
     rLx = L + r0x
     rLy = wL + r0y
     rLdx = v0x
     rLdy = wLd + v0y
-    _mass_point(kd.mtip[li] + z, rLx, rLy, rLdx, rLdy, b0x, b0y, n, dn, md, Mb, acc)
-    Jt = kd.Jtip[li]
+    _mass_point(kd.tipd[li, 0] + z, rLx, rLy, rLdx, rLdy, b0x, b0y, n, xv, lin, X)
+    Jt = kd.tipd[li, 1]
     for p in range(n):
-        md[6, p] = dn[0, p]
-        md[7, p] = dn[1, p]
-        md[2, p] += Jt * kd.TS[li, p]
+        lin[16 + 6, p] = xv[0, p]
+        lin[16 + 7, p] = xv[1, p]
+        lin[16 + 2, p] += Jt * kd.TS[li, p]
         for r in range(p, n):
-            Mb[p, r] += Jt * kd.TS[li, p] * kd.TS[li, r]
-    return (acc[0], acc[1], acc[2], acc[3], acc[4], acc[5], acc[6] + kd.I0[li], acc[7], acc[8],
+            X[2, p, r] += Jt * kd.TS[li, p] * kd.TS[li, r]
+    return (xv[4, 0], xv[4, 1], xv[4, 2], xv[4, 3], xv[4, 4], xv[4, 5], xv[4, 6] + kd.tipd[li, 2], xv[4, 7], xv[4, 8],
             rLx, rLy, rLdx, rLdy, b0x, b0y)
 
 
@@ -487,7 +481,7 @@ def terms(q, qd, kd, w):
     """M, c and gy (Σ m ∂p_y/∂q) into ``w``; returns the gravity potential. The tip position is w.v2[0:2]."""
     nq = kd.nq
     nj = kd.nj
-    M, c, gy, A, Ah, a, v2, md, Mb, act = w.M, w.c, w.gy, w.A, w.Ah, w.a, w.v2, w.md, w.Mb, w.act
+    M, c, gy, A, Ah, a, v2, lin, X, act = w.M, w.c, w.gy, w.A, w.Ah, w.a, w.v2, w.lin, w.X, w.act
     M[:, :] = 0.0
     c[:] = 0.0
     gy[:] = 0.0
@@ -554,15 +548,15 @@ def terms(q, qd, kd, w):
             gy[j] += sa * (m0 * Ahx + Es1x * aj) + ca * (m0 * Ahy + Es1y * aj)
         Vg += kd.grav * (m0 * v2[1] + sa * s1x + ca * s1y)
         for p in range(n):
-            dx = md[0, p]
-            dy = md[1, p]
+            dx = lin[16 + 0, p]
+            dy = lin[16 + 1, p]
             op = off + p
             for s in range(nact):
                 j = act[s]
-                M[j, op] += Ah[0, j] * dx + Ah[1, j] * dy + a[j] * md[2, p]
+                M[j, op] += Ah[0, j] * dx + Ah[1, j] * dy + a[j] * lin[16 + 2, p]
             for r in range(p, n):
-                M[op, off + r] += Mb[p, r]
-            c[op] += dx * bhx + dy * bhy - ad2 * md[3, p] + 2.0 * ad * md[4, p] + md[5, p]
+                M[op, off + r] += X[2, p, r]
+            c[op] += dx * bhx + dy * bhy - ad2 * lin[16 + 3, p] + 2.0 * ad * lin[16 + 4, p] + lin[16 + 5, p]
             gy[op] += sa * dx + ca * dy
         # ---- the next link's origin: the (deflected) tip
         ErLx, ErLy = -rLy, rLx
@@ -572,8 +566,8 @@ def terms(q, qd, kd, w):
             A[0, j] += (ca * ErLx - sa * ErLy) * aj
             A[1, j] += (sa * ErLx + ca * ErLy) * aj
         for p in range(n):
-            dx = md[6, p]
-            dy = md[7, p]
+            dx = lin[16 + 6, p]
+            dy = lin[16 + 7, p]
             A[0, off + p] += ca * dx - sa * dy
             A[1, off + p] += sa * dx + ca * dy
         blx = -ad2 * rLx - 2.0 * ad * rLdy + bLx
