@@ -11,7 +11,6 @@ out/exact_kernel.json.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import statistics
 import sys
