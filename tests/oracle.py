@@ -137,6 +137,47 @@ def node_sum_terms(model, q: NDArray, qd: NDArray) -> Terms:
     return Terms(M=0.5 * (M + M.T), c=c, g=grav * gy, V_gravity=Vg, tip=o)
 
 
+def centreline(bm, e, x, kinematics: str = "second-order"):
+    """Positions (x + u(x), w(x)) of the points ``x`` of a beam in its base frame, for modal coordinates e
+    (nt, N) — an independent geometry: "linear" (x, φ·e); "second-order" (x − ½ eᵀG(x)e, φ·e) with G(x) by the
+    modes' own quadrature; "exact" ∫₀ˣ (cos ψ, sin ψ), ψ = φ'·e, by a Gauss rule on [0, x] for every x."""
+    e = np.atleast_2d(np.asarray(e))
+    x = np.atleast_1d(np.asarray(x, dtype=float))
+    w = e @ bm.shape(x)
+    if kinematics == "linear":
+        return np.broadcast_to(x, w.shape).astype(w.dtype), w
+    if kinematics == "second-order":
+        return x[None, :] - 0.5 * np.einsum("ti,xij,tj->tx", e, bm.slope_gram_at(x), e), w
+
+    def remainders(nodes):
+        psi = e @ bm.shape(nodes, 1)
+        return np.stack([-2.0 * np.sin(0.5 * psi) ** 2, np.sin(psi) - psi])
+
+    u, v = bm.integral_to(x, remainders)
+    return x[None, :] + u, w + v
+
+
+def link_origins(model, q):
+    """The base of every link and the end effector (n_links + 1, 2) for one q, chained with :func:`centreline`
+    (numpy, independent of the kernel's geometry)."""
+    o = np.zeros(2, dtype=q.dtype)
+    alpha = q[0] * 0.0
+    out = [o]
+    for ld in model.links:
+        alpha = alpha + q[ld.index]
+        R = np.array([[np.cos(alpha), -np.sin(alpha)], [np.sin(alpha), np.cos(alpha)]])
+        if ld.modes is None:
+            o = o + R @ np.array([ld.link.length, 0.0])
+        else:
+            e = q[ld.modal]
+            rx, ry = centreline(ld.modes, e[None, :], [ld.link.length], model.arm.centreline)
+            o = o + R @ np.array([rx[0, 0], ry[0, 0]])
+            if model.arm.tip_slope_coupling:
+                alpha = alpha + ld.modes.tip_slope @ e
+        out.append(o)
+    return np.array(out)
+
+
 def _points(model, q):
     """Every mass point of the arm (positions (k, 2)), its masses (k,), and every rotor: (inertia, angle)."""
     arm = model.arm
@@ -161,7 +202,7 @@ def _points(model, q):
         bm = ld.modes
         e = q[ld.modal]
         x = np.append(bm.quadrature.x, link.length)
-        rx, ry = bm.centreline(e[None, :], x, kin)
+        rx, ry = centreline(bm, e[None, :], x, kin)
         local = np.stack([rx[0], ry[0]])  # (2, k)
         world = o[:, None] + R @ local
         pts.extend(world[:, :-1].T)
@@ -179,7 +220,7 @@ def _points(model, q):
 def lagrangian_terms(model, q: NDArray, qd: NDArray, h: float = 1e-4) -> Terms:
     """M, c, g by differentiating the positions of the mass points (any ``arm.centreline``).
 
-    The positions come from :meth:`BeamModes.centreline` (a Gauss rule on [0, x] for every node, not the
+    The positions come from :func:`centreline` (a Gauss rule on [0, x] for every node, not the
     kernel's running-integral matrix); M = Σ m JᵀJ + Σ I aᵀa with J by complex steps; c = Σ m Jᵀ p̈|q̈=0
     where p̈|q̈=0 = d²p(q + s q̇)/ds² at s = 0 (complex step in s of the first derivative, central
     differences of steps ``h`` and h/2 for the second, Richardson-extrapolated: error O(h⁴)).

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from flexarm import AIM, TGM, Arm, Model, PDController, TabulatedTorque, simulate
-from flexarm.simulation.inputs import ExpressionTorque
-from flexarm.simulation.simulate import SimulationError, choose_method
+from flexarm.inputs.torques import ExpressionTorque
+from flexarm.simulation.simulate import SimulationError
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -100,14 +100,12 @@ def test_the_step_lands_on_the_breakpoint(model):
     assert r.nfev < s.nfev
 
 
-def test_auto_chooses_by_stiffness_and_falls_back_for_python_callables(model):
+def test_auto_switches_by_cost_and_falls_back_for_python_callables(model):
     aim = AIM(1).reduce(model)
-    stiff = Model(seed_arm(5, kelvin_voigt=1e-3))
-    assert choose_method(aim, 1e-8) == "DOP853-compiled"
-    assert choose_method(aim, 1e-6) == "RK45-compiled"
-    assert choose_method(stiff, 1e-6) == "Rodas4"
     r = simulate(aim, (0, 0.05), [0.4, 0.4])
     assert r.method == "RK45-compiled" and r.attrs["method_requested"] == "auto"
+    r = simulate(aim, (0, 0.05), [0.4, 0.4], rtol=1e-8, atol=1e-11)
+    assert r.method == "DOP853-compiled" and r.attrs["method_switches"] == 0
     fn = lambda t, th, om: [0.4 * np.cos(t), 0.0]  # noqa: E731
     r = simulate(aim, (0, 0.05), fn)
     assert r.success and r.method == "RK45"  # a Python function cannot run compiled
@@ -115,9 +113,40 @@ def test_auto_chooses_by_stiffness_and_falls_back_for_python_callables(model):
         simulate(aim, (0, 0.05), fn, method="RK45-compiled")
     # a slaved model is integrated explicitly even when its kept modes are far apart
     aim3 = AIM(3).reduce(Model(seed_arm(5, kelvin_voigt=1e-3)))
-    assert aim3.stiffness_ratio > 200 and choose_method(aim3, 1e-6) == "RK45-compiled"
+    assert aim3.stiffness_ratio > 200
+    r = simulate(aim3, (0, 0.01), [0.4, 0.4])
+    assert r.method == "RK45-compiled" and r.attrs["method_switches"] == 0
     with pytest.raises(SimulationError, match="Rodas4"):
         simulate(aim3, (0, 0.01), [0.4, 0.4], method="Rodas4")
+
+
+def test_auto_goes_implicit_on_a_stiff_arm_and_matches_rodas4():
+    """Kelvin–Voigt damping over-damps the high modes of a full 5-mode model (eigenvalues to −2.6e5 s⁻¹): the
+    explicit pair detects it from its own stages and hands over to Rodas4, which then takes nearly all steps."""
+    m = Model(seed_arm(5, kelvin_voigt=1e-3))
+    u = law_of("expression")
+    t = np.linspace(0, 0.2, 21)
+    auto = simulate(m, (0, 0.2), u, rtol=1e-6, atol=1e-9, t_eval=t)
+    ro = simulate(m, (0, 0.2), u, method="Rodas4", rtol=1e-6, atol=1e-9, t_eval=t)
+    ref = simulate(m, (0, 0.2), u, method="Radau", rtol=1e-12, atol=1e-15, t_eval=t)
+    assert auto.success and auto.method == "RK45-compiled + Rodas4" and auto.attrs["method_switches"] >= 1
+    from flexarm.simulation.integrators import STIFF_STEPS
+
+    assert auto.attrs["steps"] - auto.attrs["rodas_steps"] <= 3 * STIFF_STEPS  # detected within a few tiny steps
+    assert auto.nfev <= 1.5 * ro.nfev  # explicit detection costs a few tiny steps, then the same method
+    scale = np.ptp(outputs(ref), axis=1, keepdims=True)
+    assert np.abs((outputs(auto) - outputs(ref)) / scale).max() < 50e-6
+
+
+def test_auto_stays_explicit_where_rodas4_would_resolve_the_same_oscillations():
+    """Undamped: the high modes are oscillations an implicit method must resolve too; auto keeps the explicit
+    pair (any trial of Rodas4 is short) and costs about what DOP853 costs."""
+    m = Model(seed_arm(4))
+    u = ExpressionTorque(["0.412*step(0.05 - t)", "-0.2*step(0.05 - t)"])
+    auto = simulate(m, (0, 0.1), u, rtol=1e-8, atol=1e-11)
+    ex = simulate(m, (0, 0.1), u, method="DOP853-compiled", rtol=1e-8, atol=1e-11)
+    assert auto.success and auto.attrs["rodas_steps"] <= 0.1 * auto.attrs["steps"]
+    assert auto.nfev <= 1.5 * ex.nfev + 200
 
 
 def test_aim_newton_reuses_its_jacobian(model):

@@ -17,7 +17,7 @@ from flexarm.control import make, shape_expression, vibration
 from flexarm.control.design import bandwidth, closed_loop_poles, lqr, lqr_joint_bandwidth
 from flexarm.control.experiment import run_controller
 from flexarm.scenario import Scenario, ScenarioError
-from flexarm.simulation.inputs import PDController
+from flexarm.inputs.torques import PDController
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"

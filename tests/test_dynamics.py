@@ -12,7 +12,7 @@ from scipy.interpolate import CubicSpline
 from flexarm.description import Arm, FlexibleLink, RigidLink
 from flexarm.equations.model import Model
 from flexarm.modes.beam import frequency_roots
-from flexarm.simulation.inputs import ExpressionTorque, PDController, PrescribedMotion
+from flexarm.inputs.torques import ExpressionTorque, PDController, PrescribedMotion
 from flexarm.simulation.inverse import inverse_dynamics
 from flexarm.simulation.simulate import initial_state, simulate
 

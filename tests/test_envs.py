@@ -13,7 +13,7 @@ import flexarm.envs  # noqa: E402  (registers flexarm/FlexibleArm-v0)
 from flexarm import simulate  # noqa: E402
 from flexarm.envs.arm import FlexibleArmEnv  # noqa: E402
 from flexarm.envs.policies import PDPolicy  # noqa: E402
-from flexarm.simulation.inputs import ExpressionTorque  # noqa: E402
+from flexarm.inputs.torques import ExpressionTorque  # noqa: E402
 
 
 def test_the_gymnasium_checker_passes_without_warnings():
@@ -53,7 +53,7 @@ def test_an_episode_equals_flexarm_simulate_of_its_torques():
                    atol=env.atol, t_eval=dt * np.arange(1, n + 1))
     assert res.success
     assert np.max(np.abs(res.y.T - states) / np.max(np.abs(states), axis=0)) < 1e-13
-    assert res.nfev == int(env._carry.s[2])  # the same evaluations
+    assert res.nfev == int(env._run.stats()["nfev"])  # the same evaluations
 
 
 def test_the_pd_baseline_solves_reach_and_a_random_policy_does_not():

@@ -14,9 +14,8 @@ from scipy.integrate import quad
 from flexarm.analysis.linear import linearize
 from flexarm.description import Arm, DescriptionError, FlexibleLink, RigidLink
 from flexarm.equations.model import Model
-from flexarm.outputs.kinematics import Kinematics, link_points
 from flexarm.reduction.reductors import AIM, TGM
-from flexarm.simulation.inputs import ExpressionTorque, PrescribedMotion
+from flexarm.inputs.torques import ExpressionTorque, PrescribedMotion
 from flexarm.simulation.inverse import inverse_dynamics
 from flexarm.simulation.simulate import initial_state, simulate
 
@@ -105,12 +104,10 @@ def test_centreline_is_the_integral_of_the_slope_angle():
     assert abs(model.tip_deflection(q, 2) / 0.5) > 0.2  # a large deflection
     # the tip is exactly one arc length of centreline from the root: a chord shorter than L
     assert ux**2 + wy**2 < 0.5**2
-    kin = Kinematics(model)
-    np.testing.assert_allclose(kin.tip(q), model.tip_position(q), atol=1e-15)
-    np.testing.assert_allclose(link_points(model, q, 2, [0.5])[0, 0], model.tip_position(q), atol=1e-15)
+    np.testing.assert_allclose(model.points(q, [(2, 0.5)])[1][0], model.tip_position(q), atol=1e-15)
     # inextensible: the points of a link are one arc length apart along the centreline
     x = np.linspace(0, 0.5, 2001)
-    p = link_points(model, q, 1, x)[0]
+    p = model.points(q, [(1, xk) for xk in x])[1]
     assert np.sum(np.hypot(*np.diff(p, axis=0).T)) == pytest.approx(0.5, rel=1e-6)
     # strain is the exact curvature ψ' = Σ φ'' e
     strain = model.strain(q, 2, [0.1], 1e-3)
@@ -144,7 +141,7 @@ def test_energy_is_conserved_at_large_deflection():
     """No damping, no input, gravity on, released bent to |w|/L ≈ 0.25: total energy constant to 1e-8."""
     model = Model(deluca(gravity=2.0, modes=2))
     y0 = initial_state(model, theta=[0.3, -0.5], omega=[1.0, -2.0], modal={1: [0.05, 0.0], 2: [0.04, 0.0]})
-    assert model.tip_deflection_ratio(y0) > 0.2
+    assert max(abs(float(model.tip_deflection(y0[: model.n_q], j))) for j in (1, 2)) / 0.5 > 0.2
     res = simulate(model, (0, 1.5), None, y0=y0, method="DOP853", rtol=1e-12, atol=1e-14,
                    t_eval=np.linspace(0, 1.5, 31))
     assert res.success

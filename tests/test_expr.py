@@ -1,4 +1,4 @@
-"""Tests for flexarm.simulation.expr (safe expressions of t)."""
+"""Tests for flexarm.inputs.expr (safe expressions of t)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import warnings
 import numpy as np
 import pytest
 
-from flexarm.simulation.expr import Expression, ExpressionError, as_function, parse
+from flexarm.inputs.expr import Expression, ExpressionError, as_function, parse
 
 T = np.linspace(-2.0, 3.0, 41)
 TPOS = np.linspace(0.1, 3.0, 30)

@@ -1,4 +1,4 @@
-"""Tests for flexarm.simulation.inputs (torque laws and prescribed motion)."""
+"""Tests for flexarm.inputs.torques (torque laws and prescribed motion)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from flexarm.simulation.inputs import (
+from flexarm.inputs.torques import (
     ExpressionTorque,
     InputError,
     PDController,

@@ -1,4 +1,4 @@
-"""Compiled torque laws (flexarm.simulation.laws) reproduce the Python laws exactly, as data."""
+"""Compiled torque laws (flexarm.inputs.laws) reproduce the Python laws exactly, as data."""
 
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ import pytest
 from numba import njit
 from numba.core.runtime import _nrt_python, rtsys
 
-from flexarm.simulation.expr import Expression
-from flexarm.simulation.inputs import ExpressionTorque, PDController, TabulatedTorque, ZeroTorque
-from flexarm.simulation.laws import (
+from flexarm.inputs.expr import Expression
+from flexarm.inputs.torques import ExpressionTorque, PDController, TabulatedTorque, ZeroTorque
+from flexarm.inputs.laws import (
     LawData,
     LawError,
     breakpoints,
@@ -356,6 +356,9 @@ def test_law_data_is_plain_read_only_arrays():
         if name == "depth":
             assert isinstance(value, int) and stack_size(data) == max(1, value)
             continue
+        if name == "held":  # the one flag: the law adds the run's held input (an environment's action)
+            assert value is False
+            continue
         assert isinstance(value, np.ndarray) and value.dtype in (np.float64, np.int64), name
         assert value.flags.c_contiguous and not value.flags.writeable, name
     assert stack_size(compile_law(None, 2)) == 1
@@ -392,8 +395,8 @@ def test_breakpoints_snap_to_the_switch_and_steps_do_not_hunt_at_an_upward_jump(
     """step(t - c) switches at c itself (step(0) = 1): the breakpoint is c exactly, and a compiled run stops
     there and reads the left limit, so it needs no more steps than the downward step(c - t) pulse."""
     from flexarm import Arm, FlexibleLink, Model, simulate
-    from flexarm.simulation.inputs import ExpressionTorque
-    from flexarm.simulation.laws import breakpoints
+    from flexarm.inputs.torques import ExpressionTorque
+    from flexarm.inputs.laws import breakpoints
 
     times = [float(i * 0.002) for i in range(1, 60)]
     law = ExpressionTorque(["0.1" + "".join(f" + 0.1*step(t - {c!r})" for c in times)])

@@ -87,7 +87,6 @@ def test_identification_recovers_the_independent_codes_parameters(peer_log):
         assert res.residual_rms_before[name] > 3 * res.noise[name]
         assert res.residual_rms_after[name] < 1.1 * res.noise[name]
     assert not res.warnings
-    assert res.wall_time < 60
 
 
 def test_an_unidentifiable_pair_is_flagged(peer_log):

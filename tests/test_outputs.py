@@ -9,7 +9,6 @@ import pytest
 
 from flexarm import AIM, TGM, Arm, ExpressionTorque, FlexibleLink, Model, RigidLink, simulate
 from flexarm.outputs import OutputMap, Sensor, SensorError, outputs_markdown, sensors_from_list
-from flexarm.outputs.kinematics import link_points
 from flexarm.scenario import Scenario, ScenarioError
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -69,28 +68,41 @@ def test_tip_positions_equal_closed_form_rigid_kinematics():
     np.testing.assert_allclose(out["y_tip_2"], 0.4 * np.sin(q[:, 0]) + 0.25 * np.sin(q[:, 0] + q[:, 1]), atol=1e-15)
 
 
-@pytest.mark.parametrize("stiffening", [False, True])
+@pytest.mark.parametrize("kinematics", ["linear", "second-order", "exact"])
 @pytest.mark.parametrize("slope", [False, True])
-def test_end_effector_equals_the_kernel(stiffening, slope):
-    """The output kinematics and the compiled kernel's own tip position agree on random deflected states."""
+def test_the_one_geometry_against_an_independent_chain(kinematics, slope):
+    """The kernel's frames (every output position) against a numpy chain of the links' centrelines (the tests'
+    oracle), and the frames that the kernel writes while it assembles M against its own frames()."""
+    from oracle import link_origins
+
     arm = Arm(links=(FlexibleLink(length=0.5, mass_per_length=0.8, EI=30.0, modes=3, tip_mass=0.3),
                      RigidLink(length=0.2, mass=0.4),
                      FlexibleLink(length=0.4, mass_per_length=0.5, EI=15.0, modes=2, tip_mass=0.2)),
-              geometric_stiffening=stiffening, tip_slope_coupling=slope)
+              geometric_stiffening=kinematics != "linear", tip_slope_coupling=slope,
+              beam_kinematics="exact" if kinematics == "exact" else "second-order")
     m = Model(arm)
     rng = np.random.default_rng(2)
     q = rng.normal(size=(5, m.n_q)) * 0.05
     q[:, :3] = rng.uniform(-3, 3, size=(5, 3))
     out = OutputMap(m).evaluate(np.arange(5.0), q, np.zeros_like(q), np.zeros((3, 5)))
-    kernel = np.array([m.tip_position(qk) for qk in q])
-    np.testing.assert_allclose(np.column_stack([out["x_tip_3"], out["y_tip_3"]]), kernel, atol=1e-14)
+    ref = np.array([link_origins(m, qk) for qk in q])
+    for i in range(3):
+        np.testing.assert_allclose(out[f"x_tip_{i + 1}"], ref[:, i + 1, 0], atol=1e-14)
+        np.testing.assert_allclose(out[f"y_tip_{i + 1}"], ref[:, i + 1, 1], atol=1e-14)
+    fr = m.frames(q)
+    for k in range(5):  # the frames terms() writes during an evaluation are the frames of frames()
+        w = m._terms(q[k], None)[0]
+        np.testing.assert_allclose(w.frame[:, :2], fr.origins[k], atol=1e-15)
+        np.testing.assert_allclose(w.frame[:-1, 3:], fr.tips[k], atol=1e-15)
     # a flexible link's tip in its base frame is (L + u(L), w(L)): the distance from its base
-    base = link_points(m, q, 3, [0.0])[:, 0]
     tip = np.column_stack([out["x_tip_3"], out["y_tip_3"]])
-    w = out["w_tip_3"]
-    u = -0.5 * np.einsum("ti,ij,tj->t", q[:, m.links[2].modal], m.links[2].modes.integrals.slope_gram,
-                         q[:, m.links[2].modal]) if stiffening else 0.0
-    np.testing.assert_allclose(np.linalg.norm(tip - base, axis=1), np.hypot(0.4 + u, w), rtol=1e-13)
+    base = ref[:, 2]
+    e = q[:, m.links[2].modal]
+    u = {"linear": 0.0, "second-order": -0.5 * np.einsum("ti,ij,tj->t", e, m.links[2].modes.integrals.slope_gram, e)}
+    if kinematics != "exact":
+        np.testing.assert_allclose(out["w_tip_3"], e @ m.links[2].tip_value, atol=1e-15)  # w(L) = φ(L)·e
+        np.testing.assert_allclose(np.linalg.norm(tip - base, axis=1), np.hypot(0.4 + u[kinematics], out["w_tip_3"]),
+                                   rtol=1e-13)
 
 
 def test_encoder_quantization():

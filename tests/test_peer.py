@@ -22,7 +22,7 @@ from typer.testing import CliRunner  # noqa: E402
 from flexarm.cli import app  # noqa: E402
 from flexarm.description import Arm, FlexibleLink, RigidLink  # noqa: E402
 from flexarm.scenario import Scenario  # noqa: E402
-from flexarm.simulation.inputs import PDController  # noqa: E402
+from flexarm.inputs.torques import PDController  # noqa: E402
 from flexarm.validation.exudyn_peer import (  # noqa: E402
     compare_scenario,
     peer_from_scenario,

@@ -18,7 +18,7 @@ from typer.testing import CliRunner
 from flexarm import AIM, TGM, Model
 from flexarm.cli import app
 from flexarm.scenario import Scenario, ScenarioError
-from flexarm.simulation.inputs import PrescribedMotion
+from flexarm.inputs.torques import PrescribedMotion
 from flexarm.simulation.inverse import inverse_dynamics
 from flexarm.simulation.simulate import METHODS
 
@@ -28,10 +28,13 @@ runner = CliRunner()
 
 
 def _long_scenario(tmp_path: Path, method: str = "auto") -> Path:
-    """The seed pulse, 10⁴ s long: it runs far longer than any test waits."""
+    """The seed arm driven by a torque that never stops (the pulse's arm comes to rest, and then a run of any
+    length takes a few long steps), 10⁴ s long: it runs far longer than any test waits."""
     text = (EXAMPLES / "seed000_pulse.toml").read_text()
-    text = text.replace("t_end = 10.0", "t_end = 10000.0").replace('method = "auto"', f'method = "{method}"')
-    assert "t_end = 10000.0" in text
+    text = text.replace("t_end = 10.0", "t_end = 1e4").replace('method = "auto"', f'method = "{method}"')
+    text = text.replace("dt_output = 0.01", "dt_output = 0.1")
+    text = text.replace('torque = ["0.412*step(5 - t)", "0.412*step(5 - t)"]', 'torque = ["0.2*sin(3*t)", "0.2*cos(5*t)"]')
+    assert "t_end = 1e4" in text and "dt_output = 0.1" in text and "sin(3*t)" in text
     path = tmp_path / "long.toml"
     path.write_text(text)
     return path
@@ -74,7 +77,7 @@ def test_a_signal_stops_a_run_and_keeps_its_results(tmp_path, sig, method, code)
     with xr.open_dataset(nc, engine="scipy") as ds:
         assert ds.attrs["success"] == 0 and ds.attrs["message"].startswith("interrupted at t = ")
         t = ds["t"].values
-        assert t.size > 2 and 0 < t[-1] < 10000.0
+        assert t.size > 2 and 0 < t[-1] < 1e4
         assert np.all(np.isfinite(ds["w_tip_2"].values))
     data = np.loadtxt(csv, delimiter=",", skiprows=1)
     assert data.shape[0] == t.size and np.allclose(data[:, 0], t, rtol=1e-11)
@@ -82,6 +85,42 @@ def test_a_signal_stops_a_run_and_keeps_its_results(tmp_path, sig, method, code)
     assert record["success"] is False and record["interrupted"] is True
     assert record["message"].startswith(f"interrupted at t = ") and signal.Signals(sig).name in record["message"]
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []  # no temporary debris
+
+
+LIBRARY_SCRIPT = """
+import sys
+from flexarm import Scenario
+from flexarm.simulation.monitor import Terminated
+sc = Scenario.from_toml(sys.argv[1])
+print("first run", flush=True)
+if sys.argv[2] == "catch":
+    try:
+        sc.run(progress="lines")
+    except Terminated as exc:
+        print("partial result to", exc.result.t[-1], exc.result.message, flush=True)
+        raise
+else:
+    sc.run(progress="lines")
+print("second run", flush=True)
+sc.run()
+"""
+
+
+@pytest.mark.parametrize("mode", ["plain", "catch"])
+def test_the_library_hands_sigterm_back_to_the_script(tmp_path, mode):
+    """A script's run stopped by SIGTERM does not carry on with its next run: the library raises Terminated
+    (a SystemExit, status 143) once the partial result is built, and a script may catch it to keep that result."""
+    scenario = _long_scenario(tmp_path)
+    proc = subprocess.Popen([sys.executable, "-c", LIBRARY_SCRIPT, str(scenario), mode], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env={**os.environ, "MPLBACKEND": "Agg"}, cwd=ROOT)
+    _wait_running(proc)
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143, err
+    assert "first run" in out and "second run" not in out
+    if mode == "catch":
+        assert "partial result to" in out and "interrupted at t = " in out and "SIGTERM" in out
 
 
 def test_progress_lines_when_not_a_terminal_and_quiet_silences_them(tmp_path):

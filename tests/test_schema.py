@@ -27,8 +27,9 @@ from flexarm.control import experiment, shaping
 from flexarm.description import DescriptionError, FlexibleLink, RigidLink, load_toml
 from flexarm.description import BEAM_KINEMATICS, MAX_MODES, MODE_SHAPES, _ARM_KEYS
 from flexarm.scenario import Scenario, ScenarioError
-from flexarm.simulation import expr, inputs
-from flexarm.simulation.inputs import InputError, PrescribedMotion, TabulatedTorque
+from flexarm.inputs import expr
+from flexarm.inputs import torques as inputs
+from flexarm.inputs.torques import InputError, PrescribedMotion, TabulatedTorque
 from flexarm.simulation.simulate import METHODS
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -10,7 +10,7 @@ from scipy.integrate import solve_ivp
 from scipy.optimize import minimize_scalar
 
 from flexarm.control.shaping import KINDS, Shaper, ei, insensitivity, make, shape_expression, zv, zvd
-from flexarm.simulation.expr import ExpressionError, parse
+from flexarm.inputs.expr import ExpressionError, parse
 
 W0 = 2.0  # design natural frequency (rad/s)
 

@@ -6,7 +6,7 @@ from .modes.beam import BeamModes, TipBody, beam_modes, frequency_roots
 from .modes.loads import frequency_range, link_modes, tip_load
 from .reduction import AIM, TGM
 from .scenario import Scenario
-from .simulation.inputs import ExpressionTorque, PDController, PrescribedMotion, TabulatedTorque
+from .inputs.torques import ExpressionTorque, PDController, PrescribedMotion, TabulatedTorque
 from .simulation.inverse import inverse_dynamics
 from .simulation.simulate import SimulationResult, initial_state, simulate
 

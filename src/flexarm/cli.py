@@ -28,8 +28,8 @@ from .modes.beam import BeamModes
 from .modes.loads import link_modes
 from .io import atomic_path
 from .scenario import Scenario, ScenarioError
-from .simulation.expr import ExpressionError, parse
-from .simulation.inputs import InputError
+from .inputs.expr import ExpressionError, parse
+from .inputs.torques import InputError
 
 __all__ = [
     "app",
@@ -78,11 +78,17 @@ def _fail(message: str, code: int = 2) -> NoReturn:
 
 @contextmanager
 def _user_errors() -> Iterator[None]:
-    """Turn :data:`USER_ERRORS` into ``error: <message>`` on stderr and exit status 2."""
+    """Turn :data:`USER_ERRORS` into ``error: <message>`` on stderr and exit status 2; a run stopped by Ctrl-C or
+    SIGTERM into a line saying where, and exit status 130 or 143."""
+    from .simulation.monitor import Interrupted, Terminated
+
     try:
         yield
     except typer.Exit:
         raise
+    except (Interrupted, Terminated) as exc:
+        typer.echo(f"stopped: {exc.result.message}; nothing more was computed", err=True)
+        raise typer.Exit(143 if isinstance(exc, Terminated) else 130) from None
     except USER_ERRORS as exc:
         _fail(_one_line(exc))
 
@@ -423,7 +429,7 @@ def simulate(
         _progress_logging(quiet)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            result = sc.run(progress=False if quiet else ("lines" if progress else True))
+            result = sc.run(progress=False if quiet else ("lines" if progress else True), on_signal="return")
         written: list[Path] = []
         nothing = result.t.size <= 1 and not result.success
         if nothing and (out or csv or plot or animate):

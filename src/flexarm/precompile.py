@@ -1,9 +1,9 @@
 """Compile flexarm's numba kernels into the on-disk cache: ``python -m flexarm.precompile``.
 
-Run once after installing (``make install`` does): it integrates a tiny arm with every compiled
-path — the Dormand–Prince loops, Rodas4 and its complex-step Jacobian, the AIM manifold, the output
-reconstruction — so that the first real run does not pay the compilation (about a minute on a
-laptop-class machine; loading the cache afterwards takes well under a second).
+Run once after installing (``make install`` does): it integrates a tiny arm through every compiled
+path — the one integration loop (explicit pairs, Rodas4 and its complex-step Jacobian, the switch of
+``auto``), the AIM manifold, the output reconstruction, the geometry and energy series — so that the
+first real run does not pay the compilation; loading the cache afterwards takes well under a second.
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ import numpy as np
 
 from .description import Arm, FlexibleLink, RigidLink
 from .equations.model import Model
+from .inputs.torques import ExpressionTorque
 from .reduction import AIM
-from .simulation.inputs import ExpressionTorque
 from .simulation.simulate import simulate
 
 
@@ -28,14 +28,12 @@ def precompile() -> float:
     model = Model(arm)
     law = ExpressionTorque(["0.1*step(0.005 - t)", "0.05"])
     t = np.linspace(0.0, 0.01, 3)
-    for m, method in ((model, "RK45-compiled"), (model, "DOP853-compiled"), (model, "Rodas4"),
-                      (AIM(1).reduce(model), "DOP853-compiled")):
+    for m, method in ((model, "auto"), (AIM(1).reduce(model), "auto")):
         simulate(m, (0.0, 0.01), law, method=method, t_eval=t)
     model.mass_matrix(np.zeros(model.n_q))
-    model.energies(np.zeros((1, model.n_q)), np.zeros((1, model.n_q)))
     from .analysis import linearize
 
-    linearize(model, [0.0, 0.0])  # the complex-step kernel of the linearization
+    linearize(model, [0.0, 0.0])  # the complex-step kernel of the linearization and the output map
     return time.perf_counter() - start
 
 

@@ -26,8 +26,8 @@ import numpy as np
 
 from .description import Arm, load_toml
 from .outputs import OutputMap, Sensor, SensorError, builtin_names, sensors_from_list
-from .simulation.expr import ExpressionError, parse
-from .simulation.inputs import InputError, PDController, PrescribedMotion, input_from_dict
+from .inputs.expr import ExpressionError, parse
+from .inputs.torques import InputError, PDController, PrescribedMotion, input_from_dict
 from .simulation.simulate import METHODS
 
 __all__ = ["Scenario", "ScenarioError", "SimulationSettings", "Gauge", "ReductionSettings"]
@@ -360,11 +360,11 @@ class Scenario:
         setpoint = law.setpoint if isinstance(law, PDController) else None
         return OutputMap(model.full, gauges + self.sensors, setpoint=setpoint, energies=energies)
 
-    def run(self, progress=False, energies: bool = True):
+    def run(self, progress=False, energies: bool = True, on_signal: str = "raise"):
         """Simulate (forward or inverse dynamics) and return the :class:`SimulationResult`.
 
         ``progress``: as :func:`~flexarm.simulation.simulate.simulate` (False, True, "bar", "lines");
-        ``energies=False`` leaves the energy outputs out.
+        ``energies=False`` leaves the energy outputs out; ``on_signal``: as for ``simulate``.
         """
         from .simulation.inverse import inverse_dynamics
         from .simulation.simulate import simulate
@@ -374,7 +374,7 @@ class Scenario:
         s = self.simulation
         law = self.torque_law()
         kw = dict(method=s.method, rtol=s.rtol, atol=s.atol, t_eval=s.t_eval(), max_step=s.max_step,
-                  progress=progress, outputs=self.output_map(model, energies))
+                  progress=progress, outputs=self.output_map(model, energies), on_signal=on_signal)
         if isinstance(law, PrescribedMotion):
             res = inverse_dynamics(model, (s.t_start, s.t_end), law, y0=y0, **kw)
         else:

@@ -2,7 +2,7 @@
 
 The registry is data: :data:`SECTIONS` holds one :class:`Section` per TOML table, each with its
 :class:`Key` entries (type, SI unit, default, allowed values, meaning) as the validators in
-:mod:`flexarm.scenario`, :mod:`flexarm.description` and :mod:`flexarm.simulation.inputs` enforce
+:mod:`flexarm.scenario`, :mod:`flexarm.description` and :mod:`flexarm.inputs.torques` enforce
 them (``[controller]``: :mod:`flexarm.control.experiment`). ``docs/scenario.md`` is generated from it and tests/test_schema.py checks both the page and
 the registry against those validators::
 

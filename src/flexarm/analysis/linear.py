@@ -301,7 +301,7 @@ def _h_derivatives(full: Model, q: NDArray, qd: NDArray) -> tuple[NDArray, NDArr
             qc, qdc = q.astype(complex), qd.astype(complex)
             (qc if target == 0 else qdc)[j] += 1j * step
             kn.forces(qc, qdc, kd, w)
-            out[:, j] = w.h.imag / step
+            out[:, j] = w.vq[kn.VH].imag / step
     return full.mass_matrix(q), Kq, Kv
 
 
@@ -344,21 +344,20 @@ def linearize(model: DynamicsModel, theta: ArrayLike, omega: ArrayLike | None = 
         raise LinearizationError("outputs must be an OutputMap of model.full")
     y0, tau0 = operating_point(model, theta, omega)
     nq = model.n_q
-    form = model.form
     q_full, qd_full = model.coordinates(y0, tau0)
     Mf, Kf, Ef = _h_derivatives(full, q_full, qd_full)
-    a = np.asarray(model._full_index)  # the model's own coordinates in the full q (joints first)
+    a = np.asarray(model.own_index)  # the model's own coordinates in the full q (joints first)
     r = np.setdiff1d(np.arange(full.n_q), a)
     exact = True
     # ---- second-order form over the model's own coordinates
-    if form.manifold == dy.EULER:
+    if model.slaved == "euler":
         Ad, Bd = _differences(model, y0, tau0)
         M, E, K, B2 = np.eye(nq), -Ad[nq:, nq:], -Ad[nq:, :nq], Bd[nq:]
         exact = False
     else:
         M, E, K = Mf[np.ix_(a, a)], Ef[np.ix_(a, a)], Kf[np.ix_(a, a)]
         B2 = np.eye(full.n_q, nj)[a]
-        if form.manifold == dy.STEADY and r.size:
+        if model.slaved == "steady" and r.size:
             S = np.linalg.solve(Kf[np.ix_(r, r)], np.hstack([Kf[np.ix_(r, a)], Ef[np.ix_(r, a)], Mf[np.ix_(r, a)]]))
             Kar = Kf[np.ix_(a, r)]
             n = a.size
@@ -382,14 +381,13 @@ def linearize(model: DynamicsModel, theta: ArrayLike, omega: ArrayLike | None = 
     Tv = np.zeros((full.n_q, 2 * n + nu))
     Tq[a, :n] = P
     Tv[a, n : 2 * n] = P
-    out_form = model._output_form
-    if out_form.manifold == dy.STEADY and r.size and form.manifold != dy.EULER:
+    if model.reconstruction == "steady" and r.size and model.slaved != "euler":
         # δr from the fast rows with r̈ = ṙ = 0; δä from the retained dynamics
         acc = np.hstack([-Minv @ K, -Minv @ E, Minv @ B2])  # δp̈ in (δp, δṗ, δu)
         Sr = np.linalg.solve(Kf[np.ix_(r, r)], np.hstack([Kf[np.ix_(r, a)], Ef[np.ix_(r, a)], Mf[np.ix_(r, a)]]))
         m = a.size
         Tq[r] = -(Sr[:, :m] @ Tq[a] + Sr[:, m : 2 * m] @ Tv[a] + Sr[:, 2 * m :] @ (P @ acc))
-    elif out_form.manifold == dy.EULER and r.size:
+    elif model.reconstruction == "euler" and r.size:
         Tq[r] = _reconstruction_differences(model, y0, tau0, keep, nu)[r]
         exact = False
     names = [s.name for s in omap.signals if s.name not in NOT_LINEARIZED and not s.name.startswith("theta_ref_")
@@ -417,7 +415,7 @@ def _own_names(model: DynamicsModel) -> list[str]:
     full = model.full
     names = [f"theta_{i + 1}" for i in range(full.n_joints)]
     names += [f"e_{ld.index + 1}_{k + 1}" for ld in full.flexible for k in range(ld.n_modes)]
-    return [names[i] for i in model._full_index]
+    return [names[i] for i in model.own_index]
 
 
 def output_jacobian(omap: OutputMap, names: list[str], q: NDArray, qd: NDArray, tau: NDArray) -> NDArray:

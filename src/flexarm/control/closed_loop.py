@@ -112,12 +112,12 @@ def simulate_closed_loop(
         Gm, steps = _measurement_rows(omap, observer.measurements, full.n_q, nj)
         y_op = np.zeros(ns)
         y_op[sel] = x0
-        m_op = Gm @ np.concatenate(plant._embed(y_op))  # the measurements at the operating point
+        m_op = Gm @ np.concatenate(plant.embed(y_op))  # the measurements at the operating point
         if not quantize:
             steps = [0.0] * len(steps)
 
         def measure(y):
-            q, qd = plant._embed(y) if plant.form.manifold == 0 else plant.coordinates(y)
+            q, qd = plant.embed(y) if plant.slaved == "none" else plant.coordinates(y)
             m = Gm @ np.concatenate([q, qd])
             for k, h in enumerate(steps):
                 if h:
@@ -153,8 +153,14 @@ def simulate_closed_loop(
     t0, t1 = float(t_span[0]), float(t_span[1])
     t_eval = None if t_eval is None else np.asarray(t_eval, dtype=float)
     monitor = RunMonitor(progress, f"closed loop, {plant.describe()}", t0, t1)
+    margin_ev = plant.evaluator()
+
+    def margin(t, z):
+        m = margin_ev.margin(z[:ns], control(t, z))
+        return m if np.isfinite(m) else 1.0
+
     sol, status, message, wall = _integrate(plant, fun, z0, (t0, t1), method, t_eval, rtol, atol, np.inf, monitor,
-                                            lambda z: plant.tip_deflection_ratio(z[:ns]))
+                                            margin)
     if trouble and status == FAILED:
         message = f"{trouble[0]}; {message}"
     Z = sol.y

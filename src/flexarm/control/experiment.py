@@ -29,7 +29,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..description import Arm
-from ..simulation.expr import parse
+from ..inputs.expr import parse
 from .design import ControlError
 
 __all__ = ["ControllerSettings", "CONTROLLER_KEYS", "CONTROLLER_TYPES", "run_controller", "ControlReport"]
@@ -170,7 +170,7 @@ def run_controller(scenario, progress=False) -> ControlReport:
     """Design the scenario's controller and run it, and its PD baseline, on the full plant."""
     from ..analysis import linearize
     from ..equations.model import Model
-    from ..simulation.inputs import PDController
+    from ..inputs.torques import PDController
     from ..simulation.simulate import simulate
     from .closed_loop import joint_reference, settling_time, simulate_closed_loop, step_metrics, vibration
     from .design import kalman, lqr, lqr_joint_bandwidth, pd_equal_bandwidth

@@ -42,7 +42,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import root
 
-from ..simulation import expr as _expr
+from ..inputs import expr as _expr
 
 __all__ = ["Shaper", "zv", "zvd", "ei", "make", "insensitivity", "shape_expression", "KINDS"]
 
@@ -458,22 +458,8 @@ def _num(x: float) -> str:
     return format(float(x), ".17g")
 
 
-def _substitute_t(text: str, replacement: str) -> str:
-    """Replace each whole token ``t`` of a valid expression (names such as ``tan`` are kept)."""
-    out: list[str] = []
-    pos = 0
-    while pos < len(text):
-        m = _expr._TOKEN.match(text, pos)
-        if m is None:  # pragma: no cover - the text has been parsed already
-            raise _expr.ExpressionError(f"expression {text!r}: unexpected character at column {pos + 1}")
-        token = m.group()
-        out.append(replacement if m.lastgroup == "name" and token == "t" else token)
-        pos = m.end()
-    return "".join(out)
-
-
 def shape_expression(text: str | _expr.Expression, shaper: Shaper, kind: str = "reference") -> str:
-    """Shape an expression of ``t`` (see :mod:`flexarm.simulation.expr`): ``Σ A_i f(t − t_i)``.
+    """Shape an expression of ``t`` (see :mod:`flexarm.inputs.expr`): ``Σ A_i f(t − t_i)``.
 
     Parameters
     ----------
@@ -509,12 +495,12 @@ def shape_expression(text: str | _expr.Expression, shaper: Shaper, kind: str = "
     for a_i, t_i in zip(shaper.amplitudes, shaper.times):
         if kind == "reference":
             arg = "max(t, 0)" if t_i == 0 else f"max(t - {_num(t_i)}, 0)"
-            term = f"{_num(abs(a_i))}*({_substitute_t(src, arg)})"
+            term = f"{_num(abs(a_i))}*({_expr.replace_t(src, arg)})"
         elif t_i == 0:
             term = f"{_num(abs(a_i))}*step(t)*({src})"
         else:
             delayed = f"(t - {_num(t_i)})"
-            term = f"{_num(abs(a_i))}*step(t - {_num(t_i)})*({_substitute_t(src, delayed)})"
+            term = f"{_num(abs(a_i))}*step(t - {_num(t_i)})*({_expr.replace_t(src, delayed)})"
         if not parts:
             parts.append(("-" if a_i < 0 else "") + term)
         else:

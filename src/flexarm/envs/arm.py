@@ -30,10 +30,11 @@ import gymnasium as gym
 from gymnasium import spaces
 
 from ..equations import dynamics as dy
-from ..outputs.kinematics import Kinematics, arm_points
+from ..inputs.torques import HeldTorque
+from ..outputs.kinematics import arm_points
 from ..scenario import Scenario
+from ..inputs import laws
 from ..simulation import integrators as ig
-from ..simulation import laws
 
 __all__ = ["FlexibleArmEnv", "DEFAULT_SCENARIO", "TASKS"]
 
@@ -88,15 +89,7 @@ class FlexibleArmEnv(gym.Env):
         self.model = sc.model()
         full = self.model.full
         self._flex = [ld for ld in full.flexible]
-        self._kin = Kinematics(full)
-        # w_tip = T q for every flexible link: φ(L)·e, the second-order beam's tip deflection and the exact
-        # beam's to first order (∫ sin ψ = φ(L)·e + O(ψ³)); kept linear for the per-step reward and observation
-        self._tipmat = np.zeros((len(self._flex), full.n_q))
-        for k, ld in enumerate(self._flex):
-            self._tipmat[k, ld.modal] = ld.tip_value
-        self._tipmat_kernel = np.ascontiguousarray(self._tipmat[:, np.asarray(self.model._kernel_index)])
-        idx = np.asarray(self.model._full_index)
-        self._own = idx  # the model's coordinates in the full q
+        self._flex_rows = np.array([ld.index for ld in self._flex], dtype=np.int64)  # rows of the kernel's frame
         omap = sc.output_map(self.model)
         from ..analysis.linear import output_jacobian
         from ..control.closed_loop import LINEAR_SENSORS
@@ -104,56 +97,31 @@ class FlexibleArmEnv(gym.Env):
         names = [c for s in omap.sensors if s.type in LINEAR_SENSORS and s.type != "encoder" for c in s.columns]
         G = (output_jacobian(omap, names, np.zeros(full.n_q), np.zeros(full.n_q), np.zeros(self.n))
              if names else np.zeros((0, 2 * full.n_q + self.n)))
-        self._C = G[:, : full.n_q][:, np.asarray(self.model._full_index)]  # the sensors on the model's own q
+        self._C = G[:, : full.n_q][:, np.asarray(self.model.own_index)]  # the sensors on the model's own q
         self._sensor_names = names
+        self._law = laws.compile_law(HeldTorque(self.n), self.n)  # the action is the run's held input
+        self._z0 = np.zeros(self.model.n_state + 2)
+        self._run = None
+
+    def _new_run(self, z0: np.ndarray) -> None:
+        """A fresh compiled run from z0 (the manifold's warm start and the counters are per episode)."""
         form = self.model.form
-        self._form = form
-        ns = self.model.n_state
-        n = ns + 2
-        law = laws.compile_law([0.0] * self.n, self.n)
-        # the held torques are set in place at every action, through a writable buffer behind the law's
-        # read-only array: the law keeps compile_law's numba type, so no loop is compiled for the environment
-        self._held = np.zeros(self.n)
-        view = self._held.view()
-        view.flags.writeable = False
-        self._law = law._replace(tau0=view)
-        self._stack = np.zeros(laws.stack_size(self._law))
-        self._tau = np.zeros(self.n)
-        self._ws = dy.scratch(form)
-        self._tab = ig.TABLEAUS["RK45-compiled"]
-        self._K = np.zeros((self._tab.stages + 4, n))
-        self._tmp = np.zeros((8, n))
-        self._Y, self._TT, self._Tau = np.zeros((1, n)), np.zeros(1), np.zeros((self.n, 1))
-        self._te = np.zeros(1)
-        self._breaks = np.zeros(0)
-        self._z = np.zeros(n)
-        self._f = np.zeros(n)
-        self._carry = ig.Carry(z=self._z, f=self._f, s=np.zeros(6))
-        self._entry = None
-        self._rhs = ig.system_rhs
+        entry = self._run._entry if self._run is not None and self._run.form is form else None
+        self._run = ig.CompiledRun(form, dy.scratch(form), self._law, "RK45-compiled", z0, 0.0, rtol=self.rtol,
+                                   atol=self.atol, t_eval=np.zeros(1))
+        self._run._entry = entry  # the same compiled loop: no argument typing at every step
+        self._z = self._run.carry.z
 
     def _advance(self, t1: float) -> int:
-        self._te[0] = t1
-        args = (self._tab, self._carry, t1, self._te, 0, self._Y, self._TT, self._Tau, False, self._breaks, self.rtol,
-                self.atol, np.inf, 1_000_000, self._form, self._law, self._stack, self._ws, self._tau, self._K,
-                self._tmp)
-        if self._entry is None:  # the compiled loop's own entry point: no argument typing at every step
-            status, _ = ig.advance_explicit(*args)
-            types = tuple(ig.advance_explicit.typeof_pyval(a) for a in args)
-            cres = ig.advance_explicit.overloads.get(types)
-            self._entry = cres.entry_point if cres is not None else ig.advance_explicit
-            rargs = (self._t, self._z, self._f, self._form, self._law, self._stack, self._ws, self._tau)
-            rres = ig.system_rhs.overloads.get(tuple(ig.system_rhs.typeof_pyval(a) for a in rargs))
-            self._rhs = rres.entry_point if rres is not None else ig.system_rhs
-            return status
-        status, _ = self._entry(*args)
-        return status
+        run = self._run
+        run.buf.t_eval[0] = t1
+        run.reset_outputs()
+        return run.advance(t1, 1_000_000)
 
     # ------------------------------------------------------------------ kinematics and observation
     def _tip(self, y: np.ndarray) -> np.ndarray:
-        q = np.zeros(self.model.full.n_q)
-        q[self._own] = y[: self.model.n_q]
-        return np.array(self._kin.tip(q))
+        q, _ = self.model.embed(y)
+        return self.model.full.tip_position(q)
 
     def _target_at(self, t: float) -> np.ndarray:
         if self.task == "reach":
@@ -168,10 +136,9 @@ class FlexibleArmEnv(gym.Env):
         return self._tip(y)
 
     def _deflections(self, y: np.ndarray) -> np.ndarray:
-        """Tip deflections from the model's own coordinates (slaved modes at zero: before any evaluation)."""
-        q = np.zeros(self.model.full.n_q)
-        q[self._own] = y[: self.model.n_q]
-        return self._tipmat @ q
+        """Tip deflections of the state y from the kernel's geometry (slaved modes on the manifold at rest)."""
+        q, _ = self.model.coordinates(y[: self.model.n_state])
+        return self.model.full.frames(q).tips[self._flex_rows, 1]
 
     def _observation(self, target: np.ndarray | None = None, w: np.ndarray | None = None) -> np.ndarray:
         y = self._z
@@ -211,12 +178,9 @@ class FlexibleArmEnv(gym.Env):
         goal = np.asarray(options.get("theta_goal", th0 + self.np_random.uniform(-0.6, 0.6, self.n)), dtype=float)
         self._theta_start, self._theta_goal = th0, goal
         self._target = np.asarray(options.get("target", self._rigid_tip(goal)), dtype=float)
-        self._z[:] = 0.0
-        self._z[: self.n] = th0
-        self._carry.s[:] = 0.0  # the first advance chooses its first step
-        self._ws = dy.scratch(self._form)  # a fresh workspace: the manifold's warm start is per episode
-        self._entry = None
-        self._held[:] = 0.0
+        z0 = np.zeros(self.model.n_state + 2)
+        z0[: self.n] = th0
+        self._new_run(z0)  # the first advance chooses its first step
         self._t = 0.0
         self._k = 0
         del nq
@@ -225,22 +189,19 @@ class FlexibleArmEnv(gym.Env):
     def step(self, action):
         a = np.asarray(action, dtype=float).reshape(self.n)
         a = np.minimum(np.maximum(a, -1.0), 1.0)
-        law = self._law
-        self._held[:] = a * self.max_torque
-        if self._carry.s[1] > 0.0:  # the torque changed: restart the slope (as after a breakpoint)
-            self._rhs(self._t, self._z, self._f, self._form, law, self._stack, self._ws, self._tau)
-            self._carry.s[2] += 1
+        self._run.buf.hold[:] = a * self.max_torque
+        self._run.restart()  # the torque changed: the slope again (as after a breakpoint)
         t1 = (self._k + 1) * self.dt
         status = self._advance(t1)
         self._k += 1
         self._t = t1
-        # the last evaluation of the step (Dormand–Prince's last stage) was at the new state: its kinematics are
+        # the last evaluation of the step (Dormand–Prince's last stage) was at the new state: its frames are
         # the kernel's own, slaved modes included
-        kw = self._ws.kw
+        frame = self._run.ws.kw.frame
         target = self._target if self.task == "reach" else self._target_at(t1)
-        dx, dy_ = kw.v2[0] - target[0], kw.v2[1] - target[1]
+        dx, dy_ = frame[self.n, 0] - target[0], frame[self.n, 1] - target[1]
         d = math.sqrt(dx * dx + dy_ * dy_)
-        w = self._tipmat_kernel @ self._ws.q  # the kernel's coordinates (a TGM kernel has fewer)
+        w = frame[self._flex_rows, 4]  # every flexible link's tip deflection w(L)
         reward = -self.dt * ((d / 0.01) ** 2 + 0.1 * float(w @ w) / 1e-6 + 0.01 * float(a @ a))
         y = self._z
         nq = self.model.n_q
@@ -251,7 +212,7 @@ class FlexibleArmEnv(gym.Env):
         truncated = bool(self._k >= self._steps or failed)
         info = self._info(d)
         if failed:
-            info["failure"] = ig.STATUS.get(status, "diverged") if status != 2 else "a tip deflection reached L"
+            info["failure"] = ig.STATUS.get(status, f"status {status}")
         return self._observation(target, w), float(reward), terminated, truncated, info
 
     def _info(self, d: float | None = None) -> dict[str, Any]:
@@ -279,7 +240,7 @@ class FlexibleArmEnv(gym.Env):
             return None
         from ..plots import draw_arm, new_figure
 
-        q, _ = self.model._embed(self._z[: self.model.n_state])
+        q, _ = self.model.coordinates(self._z[: self.model.n_state], self._run.buf.hold)
         full = self.model.full
         fig = new_figure(4.0, 4.0)
         ax = fig.add_subplot()

@@ -8,12 +8,15 @@ equations of motion,
 
     F(r) = M_fs(q) s̈ + h_f(q, q̇) − f_f = 0,      s̈ = M_ss(q)⁻¹ (f_s − h_s(q, q̇)),   q = (s, r),
 
-are solved for r by Newton's method with the exact Jacobian dF/dr (complex step through the
-kernel, s̈'s dependence on r included), warm-started from the previous evaluation of the same run.
+are solved for r by Newton's method with the Jacobian dF/dr (central differences through the kernel,
+s̈'s dependence on r included; F is nearly linear in r, so they are exact to ~1e-10, and the converged
+r does not depend on them), warm-started from the previous evaluation of the same run.
 The implicit-Euler manifold adds (M_ff/τ² + D_ff/τ) r to F (r̈ ≈ r/τ², ṙ ≈ r/τ over one step τ).
-The Jacobian is refreshed only when Newton's contraction degrades (factor > 0.01), so most
-evaluations reuse it; the iteration stops when the estimated remaining error of s̈ is below ``tol``
-relative to ‖s̈‖ (or the correction is at round-off of ‖r‖).
+Inside an integration step every stage takes one (or two) Newton steps from the same base r
+(:func:`_manifold`), so that ẏ is a smooth function of the stage state; after each accepted step
+:func:`end_step` measures the error one Newton step leaves against the integrator's share, chooses the
+iterations of the next step, refreshes the Jacobian when needed and sets the next base.
+Elsewhere (a single evaluation from Python, a restart) the solve converges to round-off.
 
 :class:`Form` is immutable model data, :class:`Scratch` the per-run workspace (warm start, the
 Newton matrix, counters); nothing is allocated per evaluation.
@@ -56,33 +59,35 @@ class Scratch(NamedTuple):
 
     kw: Work
     ckw: Work  # complex twin for complex-step derivatives
-    q: NDArray
-    qd: NDArray
-    f: NDArray
-    cq: NDArray
-    cqd: NDArray
-    cf: NDArray
+    y3: NDArray  # (3, nq): q, q̇, f of the kernel (the last evaluation's coordinates, slaved ones included)
+    cy3: NDArray  # (3, nq) complex
     Mss: NDArray  # (ns, ns)
-    sdd: NDArray  # (ns,) slow accelerations
     cMss: NDArray
-    csdd: NDArray
-    r: NDArray  # (nf,) manifold amplitudes: the warm start of the next evaluation
-    F: NDArray  # (nf,)
-    cF: NDArray
+    sv: NDArray  # (4, ns): slow accelerations s̈, s̈ as predicted by the last Newton step, two scratch rows
+    csdd: NDArray  # (ns,) complex
+    rv: NDArray  # (8, nf): manifold amplitudes r, residual F, two scratch rows, the base r of one-step solves,
+    #              its rate ṙ and r̈ (the base at time t is rv[4] + δt rv[5] + ½δt² rv[6], δt = t − t_base), and
+    #              the mean rate over the last step
     J: NDArray  # (nf, nf) LU factors of dF/dr
     piv: NDArray  # (nf,) int64
     Sd: NDArray  # (ns, nf) ds̈/dr
-    stats: NDArray  # [Jacobian valid, Newton steps, Jacobian refreshes, evaluations, contraction θ, since check]
+    stats: NDArray  # (15,) counters and the state of the stages' solves, by the STAT_* indices below
+
+
+#: indices of Scratch.stats
+(STAT_JVALID, STAT_STEPS, STAT_JACOBIANS, STAT_EVALS, STAT_ONE, STAT_ITERS, STAT_DEV, STAT_DEVMAX, STAT_T,
+ STAT_TBASE, STAT_DTOLD, STAT_WAIT, STAT_FRESH, STAT_BACKOFF, STAT_STALE) = range(15)
 
 
 def scratch(form: Form) -> Scratch:
     """A fresh workspace for ``form`` (a new run starts from r = 0 and no Jacobian)."""
     nq, ns, nf = form.kd.nq, form.slow.size, form.fast.size
     z, zc = (lambda *s: np.zeros(s)), (lambda *s: np.zeros(s, np.complex128))
-    return Scratch(kw=kn.work(form.kd), ckw=kn.work(form.kd, np.complex128), q=z(nq), qd=z(nq), f=z(nq),
-                   cq=zc(nq), cqd=zc(nq), cf=zc(nq), Mss=z(ns, ns), sdd=z(ns), cMss=zc(ns, ns), csdd=zc(ns),
-                   r=z(nf), F=z(nf), cF=zc(nf), J=z(nf, nf), piv=np.zeros(nf, np.int64), Sd=z(ns, nf),
-                   stats=np.array([0.0, 0.0, 0.0, 0.0, 1.0, 0.0]))
+    stats = np.zeros(15)
+    stats[STAT_BACKOFF] = stats[STAT_ITERS] = 1.0
+    return Scratch(kw=kn.work(form.kd), ckw=kn.work(form.kd, np.complex128), y3=z(3, nq), cy3=zc(3, nq),
+                   Mss=z(ns, ns), cMss=zc(ns, ns), sv=z(4, ns), csdd=zc(ns), rv=z(8, nf), J=z(nf, nf),
+                   piv=np.zeros(nf, np.int64), Sd=z(ns, nf), stats=stats)
 
 
 @njit(cache=True, _nrt=False, inline="always")
@@ -91,7 +96,8 @@ def _slow_and_fast(q, qd, f, form, w, Mss, sdd, F):
     slow, fast = form.slow, form.fast
     ns, nf = slow.size, fast.size
     kn.forces(q, qd, form.kd, w)
-    M, h = w.M, w.h
+    M = w.M
+    h = w.vq[kn.VH]
     for i in range(ns):
         si = slow[i]
         sdd[i] = f[si] - h[si]
@@ -108,91 +114,209 @@ def _slow_and_fast(q, qd, f, form, w, Mss, sdd, F):
             it2 = form.inv_tau * form.inv_tau
             for j in range(nf):
                 fj = fast[j]
-                s += (M[fi, fj] * it2 + form.kd.D[fi, fj] * form.inv_tau) * q[fj]
+                s += (M[fi, fj] * it2 + form.kd.KD[1, fi, fj] * form.inv_tau) * q[fj]
         F[i] = s
     return True
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, inline="always")
 def _newton_matrix(form, ws):
-    """dF/dr and ds̈/dr at the current (q, q̇) by complex steps; LU of dF/dr into ws.J. False if singular."""
-    fast, slow = form.fast, form.slow
-    nq, ns, nf = form.kd.nq, slow.size, fast.size
-    h = 1e-30
-    for i in range(nq):
-        ws.cq[i] = ws.q[i]
-        ws.cqd[i] = ws.qd[i]
-        ws.cf[i] = ws.f[i]
+    """dF/dr and ds̈/dr at the current (q, q̇) by central differences of the kernel (step 1e-6·(1 + |r|): F is
+    nearly linear in r, so they are exact to ~1e-10); LU of dF/dr into ws.J. False if singular."""
+    fast = form.fast
+    ns, nf = form.slow.size, fast.size
+    q = ws.y3[0]
+    Fp, Fm, sp, sm = ws.rv[2], ws.rv[3], ws.sv[2], ws.sv[3]
     for j in range(nf):
-        ws.cq[fast[j]] = ws.q[fast[j]] + 1j * h
-        _slow_and_fast(ws.cq, ws.cqd, ws.cf, form, ws.ckw, ws.cMss, ws.csdd, ws.cF)
-        ws.cq[fast[j]] = ws.q[fast[j]]
+        rj = q[fast[j]]
+        h = 1e-6 * (1.0 + abs(rj))
+        q[fast[j]] = rj + h
+        _slow_and_fast(q, ws.y3[1], ws.y3[2], form, ws.kw, ws.Mss, sp, Fp)
+        q[fast[j]] = rj - h
+        _slow_and_fast(q, ws.y3[1], ws.y3[2], form, ws.kw, ws.Mss, sm, Fm)
+        q[fast[j]] = rj
         for i in range(nf):
-            ws.J[i, j] = ws.cF[i].imag / h
+            ws.J[i, j] = (Fp[i] - Fm[i]) / (2.0 * h)
         for i in range(ns):
-            ws.Sd[i, j] = ws.csdd[i].imag / h
-    ws.stats[2] += 1.0
+            ws.Sd[i, j] = (sp[i] - sm[i]) / (2.0 * h)
+    ws.stats[STAT_JACOBIANS] += 1.0
+    ws.stats[STAT_FRESH] = 1.0
     return kn.lu_factor(ws.J, ws.piv)
 
 
-#: a Newton iteration that needed no second step is verified by one every VERIFY_EVERY evaluations.
-VERIFY_EVERY = 8
+#: the Jacobian is refreshed when Newton's contraction θ exceeds this.
+REFRESH = 1e-2
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, inline="always")
+def _newton_step(form, ws):
+    """One Newton step at the kernel's current (q, q̇, f), with the Jacobian as it is: r −= J⁻¹F and s̈ −= ds̈/dr
+    J⁻¹F (the prediction kept in ws.sv[1]); returns ‖Δr‖ (NaN if the Jacobian is singular)."""
+    fast = form.fast
+    nf = fast.size
+    ns = ws.sv.shape[1]
+    stats = ws.stats
+    r, F = ws.rv[0], ws.rv[1]
+    sdd, pred = ws.sv[0], ws.sv[1]
+    if stats[STAT_JVALID] == 0.0:
+        if not _newton_matrix(form, ws):
+            return np.nan
+        stats[STAT_JVALID] = 1.0
+    stats[STAT_STEPS] += 1.0
+    kn.lu_solve(ws.J, ws.piv, F)  # F becomes −Δr
+    dn = 0.0
+    for i in range(nf):
+        r[i] -= F[i]
+        dn += F[i] * F[i]
+        ws.y3[0, fast[i]] = r[i]
+    for i in range(ns):
+        acc = 0.0
+        for j in range(nf):
+            acc += ws.Sd[i, j] * F[j]
+        sdd[i] -= acc
+        pred[i] = sdd[i]
+    return np.sqrt(dn)
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _prediction_error(ws):
+    """|s̈ − prediction|: the kernel's s̈ at the r of the last Newton step (just evaluated, ws.sv[0]) against that
+    step's linear prediction (ws.sv[1]) — the error a stage with one Newton step would have left."""
+    dev = 0.0
+    for i in range(ws.sv.shape[1]):
+        dev = max(dev, abs(ws.sv[0, i] - ws.sv[1, i]))
+    return dev
+
+
+@njit(cache=True, _nrt=False, inline="always")
 def _manifold(form, ws):
-    """Solve the manifold for r (warm start ws.r) and the slow accelerations (ws.sdd). Returns the status.
+    """Solve the manifold for r and the slow accelerations (ws.sv[0]). Returns the status.
 
-    Each Newton step also updates s̈ to first order (s̈ += ds̈/dr Δr), so the remaining error of s̈ is
-    about θ‖ds̈/dr Δr‖ with θ the contraction of the iteration (measured whenever two steps are taken,
-    kept in ws.stats[4]). The iteration stops when that estimate is below tol·‖s̈‖ — usually after one
-    step from the warm start; a second step is forced every VERIFY_EVERY evaluations to re-measure θ,
-    and the Jacobian is refreshed when θ exceeds 0.01.
+    Two modes (``ws.stats[STAT_ONE]``):
+
+    - converge (0, the default): Newton's method from the last r until the correction is at round-off;
+      the result is also the base of the stages' solves (ws.rv[4]);
+    - stage (1, inside an integration step): ``ws.stats[STAT_ITERS]`` (1 or 2) Newton steps from the base r
+      carried to the evaluation's time (by the rate and curvature of r over the last steps), with the Jacobian
+      as it is. Every stage of a step starts from the same base and takes the same path, so ẏ is a smooth
+      function of the stage state: its small error cannot look like noise to the step-size control. After
+      each accepted step the integrator sets the next base and chooses the iterations of the next step
+      (:func:`end_step`).
     """
     fast = form.fast
     nf = fast.size
-    ns = ws.sdd.size
-    q, F, r, stats = ws.q, ws.F, ws.r, ws.stats
-    verify = stats[5] >= VERIFY_EVERY or stats[4] > 0.01
+    ns = ws.sv.shape[1]
+    q, stats = ws.y3[0], ws.stats
+    r = ws.rv[0]
+    sdd = ws.sv[0]
+    stage = stats[STAT_ONE] != 0.0
+    if stage:
+        dt = stats[STAT_T] - stats[STAT_TBASE]
+        for i in range(nf):
+            r[i] = ws.rv[4, i] + dt * (ws.rv[5, i] + 0.5 * dt * ws.rv[6, i])
+    iters = int(stats[STAT_ITERS]) if stage else form.max_iter
     prev = 0.0
-    for it in range(form.max_iter):
+    for it in range(iters):
         for i in range(nf):
             q[fast[i]] = r[i]
-        if not _slow_and_fast(q, ws.qd, ws.f, form, ws.kw, ws.Mss, ws.sdd, F):
+        if not _slow_and_fast(q, ws.y3[1], ws.y3[2], form, ws.kw, ws.Mss, sdd, ws.rv[1]):
             return -2
-        if stats[0] == 0.0:
-            if not _newton_matrix(form, ws):
-                return -5
-            stats[0] = 1.0
-        stats[1] += 1.0
-        kn.lu_solve(ws.J, ws.piv, F)  # F becomes −Δr
-        dn = 0.0
+        if it == 1 and stage:  # what one Newton step would have left: the next step's choice of iterations
+            stats[STAT_DEVMAX] = max(stats[STAT_DEVMAX], _prediction_error(ws))
+        dn = _newton_step(form, ws)
+        if not np.isfinite(dn):
+            return -5
+        if it > 0 and prev > 0.0 and dn / prev > REFRESH:
+            stats[STAT_STALE] = 1.0  # slow contraction: a fresh Jacobian (at the end of the step: ẏ stays smooth)
+        if stage:
+            prev = dn
+            continue
         rn = 0.0
         for i in range(nf):
-            r[i] -= F[i]
-            dn += F[i] * F[i]
             rn += r[i] * r[i]
-        dn = np.sqrt(dn)
-        ds = 0.0
-        sn = 0.0
-        for i in range(ns):
-            s = 0.0
-            for j in range(nf):
-                s += ws.Sd[i, j] * F[j]
-            ws.sdd[i] -= s
-            ds = max(ds, abs(s))
-            sn = max(sn, abs(ws.sdd[i]))
-        if it > 0:
-            stats[4] = dn / prev if prev > 0.0 else 0.0
-            if stats[4] > 0.01:
-                stats[0] = 0.0  # slow contraction: a fresh Jacobian for the next step
-        if ds == 0.0 or dn <= 1e-14 * np.sqrt(rn) or (stats[4] * ds <= form.tol * sn and (it > 0 or not verify)):
+        if dn <= 1e-13 * np.sqrt(rn) or (it > 0 and dn <= 1e-3 * prev):
             for i in range(nf):
-                q[fast[i]] = r[i]
-            stats[5] = 0.0 if it > 0 else stats[5] + 1.0
+                ws.rv[4, i] = r[i]
+                ws.rv[5, i] = 0.0
+                ws.rv[6, i] = 0.0
+                ws.rv[7, i] = 0.0
+            stats[STAT_TBASE] = stats[STAT_T]
+            stats[STAT_DTOLD] = 0.0
+            if stats[STAT_STALE] != 0.0:
+                stats[STAT_JVALID] = 0.0
+                stats[STAT_STALE] = 0.0
             return 0
         prev = dn
+    if stage:
+        return 0
     return -4
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _new_base(form, ws):
+    """ws.rv[0] (at the last evaluation's time) becomes the base; its rate and curvature from the mean rates of
+    this step and the last one."""
+    nf = form.fast.size
+    stats = ws.stats
+    dt = stats[STAT_T] - stats[STAT_TBASE]
+    dto = stats[STAT_DTOLD]
+    for i in range(nf):
+        ri = ws.rv[0, i]
+        v = (ri - ws.rv[4, i]) / dt if dt > 0.0 else 0.0  # the mean rate over the step: ṙ at its middle
+        acc = (v - ws.rv[7, i]) / (0.5 * (dt + dto)) if (dto > 0.0 and dt > 0.0) else 0.0
+        ws.rv[6, i] = acc
+        ws.rv[5, i] = v + 0.5 * dt * acc
+        ws.rv[7, i] = v
+        ws.rv[4, i] = ri
+    stats[STAT_TBASE] = stats[STAT_T]
+    stats[STAT_DTOLD] = dt
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def end_step(form, ws, allowed):
+    """After an accepted integration step, at the state of its last evaluation (a stage solve at the new state):
+    set the base of the next step and choose its Newton iterations per stage.
+
+    One iteration when its error (the prediction error, below) stays under ``allowed`` (|δs̈|, the integrator's
+    share), else two. With one iteration the error is measured here, by one kernel evaluation at the updated
+    r, which also gives r and s̈ to second order (returns 1: ws.sv[0] holds the refined s̈); with two it was
+    measured at every stage. An error over the tolerance asks for a fresh Jacobian, held back (doubling)
+    while fresh ones do not bring it under. Returns the status (< 0), 0, or 1 when s̈ was refined.
+    """
+    fast = form.fast
+    nf = fast.size
+    stats = ws.stats
+    refined = 0
+    if stats[STAT_ITERS] == 1.0:
+        q = ws.y3[0]
+        stats[STAT_EVALS] += 1.0
+        if not _slow_and_fast(q, ws.y3[1], ws.y3[2], form, ws.kw, ws.Mss, ws.sv[0], ws.rv[1]):
+            return -2
+        dev = _prediction_error(ws)
+        if not np.isfinite(_newton_step(form, ws)):
+            return -5
+        refined = 1
+    else:
+        dev = stats[STAT_DEVMAX]
+    stats[STAT_DEVMAX] = 0.0
+    stats[STAT_DEV] = dev
+    over = dev > allowed
+    if stats[STAT_FRESH] != 0.0:  # the first step after a refresh: did the fresh Jacobian bring it under?
+        stats[STAT_FRESH] = 0.0
+        stats[STAT_BACKOFF] = min(256.0, 2.0 * stats[STAT_BACKOFF]) if over else 1.0
+        stats[STAT_WAIT] = stats[STAT_BACKOFF]
+    elif over:
+        stats[STAT_WAIT] -= 1.0
+        if stats[STAT_WAIT] <= 0.0:
+            stats[STAT_STALE] = 1.0
+    stats[STAT_ITERS] = 2.0 if over else 1.0
+    if stats[STAT_STALE] != 0.0:
+        stats[STAT_JVALID] = 0.0  # computed at the next stage, the start of the next step
+        stats[STAT_STALE] = 0.0
+    _new_base(form, ws)
+    for i in range(nf):
+        ws.y3[0, fast[i]] = ws.rv[0, i]
+    return refined
 
 
 @njit(cache=True, _nrt=False)
@@ -201,8 +325,9 @@ def dynamics(y, tau, out, form, ws):
     slow, fast = form.slow, form.fast
     ns = slow.size
     nj = form.kd.nj
-    q, qd, f = ws.q, ws.qd, ws.f
-    ws.stats[3] += 1.0
+    q, qd, f = ws.y3[0], ws.y3[1], ws.y3[2]
+    sdd = ws.sv[0]
+    ws.stats[STAT_EVALS] += 1.0
     for i in range(ns):
         q[slow[i]] = y[i]
         qd[slow[i]] = y[ns + i]
@@ -214,14 +339,14 @@ def dynamics(y, tau, out, form, ws):
     for i in range(nj):
         f[i] = tau[i]
     if form.manifold == NONE:
-        if not kn.accel(q, qd, f, form.kd, ws.kw, ws.sdd):
+        if not kn.accel(q, qd, f, form.kd, ws.kw, sdd):
             return -2
     else:
         st = _manifold(form, ws)
         if st < 0:
             return st
     for i in range(ns):
-        out[ns + i] = ws.sdd[i]
+        out[ns + i] = sdd[i]
     return 0
 
 
@@ -238,27 +363,28 @@ def state_jacobian(y, tau, Jy, Jtau, form, ws):
     nj = form.kd.nj
     nq = form.kd.nq
     h = 1e-30
+    cq, cqd, cf = ws.cy3[0], ws.cy3[1], ws.cy3[2]
     Jy[:, :] = 0.0
     Jtau[:, :] = 0.0
     for i in range(ns):
         Jy[i, ns + i] = 1.0
     for i in range(nq):
-        ws.cq[i] = 0.0
-        ws.cqd[i] = 0.0
-        ws.cf[i] = 0.0
+        cq[i] = 0.0
+        cqd[i] = 0.0
+        cf[i] = 0.0
     for i in range(ns):
-        ws.cq[slow[i]] = y[i]
-        ws.cqd[slow[i]] = y[ns + i]
+        cq[slow[i]] = y[i]
+        cqd[slow[i]] = y[ns + i]
     for i in range(nj):
-        ws.cf[i] = tau[i]
+        cf[i] = tau[i]
     for col in range(2 * ns + nj):
         if col < ns:
-            ws.cq[slow[col]] += 1j * h
+            cq[slow[col]] += 1j * h
         elif col < 2 * ns:
-            ws.cqd[slow[col - ns]] += 1j * h
+            cqd[slow[col - ns]] += 1j * h
         else:
-            ws.cf[col - 2 * ns] += 1j * h
-        if not kn.accel(ws.cq, ws.cqd, ws.cf, form.kd, ws.ckw, ws.csdd):
+            cf[col - 2 * ns] += 1j * h
+        if not kn.accel(cq, cqd, cf, form.kd, ws.ckw, ws.csdd):
             return -2
         for i in range(ns):
             d = ws.csdd[i].imag / h
@@ -267,11 +393,11 @@ def state_jacobian(y, tau, Jy, Jtau, form, ws):
             else:
                 Jtau[ns + i, col - 2 * ns] = d
         if col < ns:
-            ws.cq[slow[col]] = y[col]
+            cq[slow[col]] = y[col]
         elif col < 2 * ns:
-            ws.cqd[slow[col - ns]] = y[col]
+            cqd[slow[col - ns]] = y[col]
         else:
-            ws.cf[col - 2 * ns] = tau[col - 2 * ns]
+            cf[col - 2 * ns] = tau[col - 2 * ns]
     return 0
 
 
@@ -288,6 +414,6 @@ def reconstruct(Y, T, form, ws, Q, QD):
         if st < 0:
             return st
         for i in range(Q.shape[1]):
-            Q[k, i] = ws.q[i]
-            QD[k, i] = ws.qd[i]
+            Q[k, i] = ws.y3[0, i]
+            QD[k, i] = ws.y3[1, i]
     return 0

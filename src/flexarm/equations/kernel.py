@@ -1,4 +1,4 @@
-"""The one evaluation of the equations of motion: modal tensors and a compiled base-to-tip pass.
+"""The one evaluation of the equations of motion and of the arm's geometry: a compiled base-to-tip pass.
 
     M(q) q̈ + c(q, q̇) + D q̇ + K q + g(q) = B τ
 
@@ -23,9 +23,18 @@ on the beam's quadrature nodes (:func:`_exact_link`) instead of from the tensors
 (:func:`_second_order_link`). Both return the same sums, which one base-to-tip assembly turns into M,
 c and g (``docs/derivation.md``, "Exact beam kinematics").
 
-Data and scratch are named tuples (:class:`KernelData`, :class:`Work`): the model is immutable data,
-a :class:`Work` is per-run scratch (allocated once; the compiled functions never allocate). The
-functions are dtype-generic, so complex-step derivatives pass through them.
+**Geometry.** :func:`link_point` is the one formula for a point of a link in its base frame (rigid,
+linear, second-order or exact beam); :func:`frames` chains the links' tips from the base to the end
+effector, and :func:`points` places arbitrary points of the links. :func:`terms` writes the same
+frames into ``Work.frame`` as it assembles M; the tests check that both agree to round-off and
+against closed forms. :func:`divergence_margin` is the one test of a state the model can no longer
+describe (``docs/conventions.md``).
+
+Data and scratch are named tuples with few arrays (:class:`KernelData`, :class:`Work`): each field is
+an argument of every compiled call, so related rows are packed into one array and addressed by the
+named row constants below. The model is immutable data, a :class:`Work` is per-run scratch
+(allocated once; the compiled functions never allocate). The functions are dtype-generic, so
+complex-step derivatives pass through them.
 """
 
 from __future__ import annotations
@@ -36,12 +45,33 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-__all__ = ["KernelData", "Work", "kernel_data", "work", "terms", "forces", "accel", "chol_solve", "lu_factor",
-           "lu_solve", "energy_series"]
+__all__ = ["KernelData", "Work", "PointSet", "kernel_data", "work", "point_set", "terms", "forces", "accel",
+           "chol_solve", "lu_factor", "lu_solve", "energy_series", "frames", "frames_series", "points_series",
+           "divergence_margin", "FRAME_COLUMNS", "PANEL_TURN_LIMIT"]
+
+# rows of KernelData.ilink
+KIND, OFFSET, NMODES, PANELS = 0, 1, 2, 3
+# rows of KernelData.link
+LEN, M0, M1, IAA, TIPM, TIPJ, HUBJ = 0, 1, 2, 3, 4, 5, 6
+# rows of KernelData.vec (per mode)
+VP, VQA, VTV, VTS = 0, 1, 2, 3
+# rows of KernelData.mat (per pair of modes)
+XMPHI, XMEE, XGAM, XGAMX, XGL = 0, 1, 2, 3, 4
+# rows of Work.vq
+VC, VGY, VH, VA = 0, 1, 2, 3
+# columns of Work.frame (one row per link, then the end effector)
+FOX, FOY, FALPHA, FTX, FTY = 0, 1, 2, 3, 4
+FRAME_COLUMNS = ("origin_x", "origin_y", "angle", "tip_x", "tip_y")
+# rows of Work.lin beyond the per-link modal vectors (0-15): per-mode link sums (16-23), exact-beam D (24-27),
+# exact-beam scalar sums (28)
+LS, XD, XS = 16, 24, 28
+#: the exact beam's slope angle may turn by at most this much (rad) across one 16-node quadrature panel: the
+#: limit of the states the node set integrates to 1e-10 (``docs/conventions.md``, divergence).
+PANEL_TURN_LIMIT = 12.0
 
 
 class KernelData(NamedTuple):
-    """The model as arrays (one row per link, modal axes padded to the largest mode count)."""
+    """The model as arrays (one row per link, modal axes padded to the largest mode count N)."""
 
     nq: int
     nj: int
@@ -49,49 +79,41 @@ class KernelData(NamedTuple):
     slope: bool  # tip-slope coupling
     stiff: bool  # second-order foreshortening tensors present (geometric stiffening, second-order beam)
     exact: bool  # flexible links with the exact centreline (node data below)
-    kind: NDArray  # (nl,) 0 rigid, 1 flexible
-    length: NDArray  # (nl,)
-    offset: NDArray  # (nl,) first modal coordinate of the link in q
-    nmodes: NDArray  # (nl,)
-    m0: NDArray  # (nl,) mass moving with the link frame (beam + tip point, or rigid + tip point)
-    m1: NDArray  # (nl,) its first moment along the link axis
-    Iaa: NDArray  # (nl,) constant part of the inertia about the joint (hub, rigid, tip inertia; beam/tip x² terms)
-    P: NDArray  # (nl, N) ∫φ dμ
-    Qa: NDArray  # (nl, N) ∫xφ dμ + J_tip φ'(L)
-    Mphi: NDArray  # (nl, N, N) ∫φφᵀ dμ
-    Mee: NDArray  # (nl, N, N) ∫φφᵀ dμ + J_tip φ'(L)φ'(L)ᵀ
-    Gam: NDArray  # (nl, N, N) ∫G dμ
-    Gamx: NDArray  # (nl, N, N) ∫xG dμ
+    ilink: NDArray  # (nl, 4) int64: kind (0 rigid, 1 flexible), first modal coordinate in q, modes, panels
+    link: NDArray  # (nl, 7): length, m0 (mass moving with the link frame), m1 (its first moment), Iaa (constant
+    #                part of the inertia about the joint), tip point mass, tip body inertia, hub + tip inertia
+    vec: NDArray  # (nl, 4, N): P = ∫φ dμ, Qa = ∫xφ dμ + J_tip φ'(L), φ(L), φ'(L)
+    mat: NDArray  # (nl, 5, N, N): Mφ = ∫φφᵀ dμ, Mee = Mφ + J_tip φ'(L)φ'(L)ᵀ, Γ = ∫G dμ, Γx = ∫xG dμ, G(L)
     Lam: NDArray  # (nl, N, N, N) ∫φₖ Gₐᵦ dμ
     T: NDArray  # (nl, N, N, N, N) ∫Gₐᵦ G꜀ₔ dμ
-    TV: NDArray  # (nl, N) φ(L)
-    TS: NDArray  # (nl, N) φ'(L)
-    GL: NDArray  # (nl, N, N) G(L)
-    # the exact beam's data, packed in few arrays (every field is an argument of each compiled call):
-    tipd: NDArray  # (nl, 4) tip point mass, tip body inertia, hub + tip inertia, quadrature panels
-    xnode: NDArray  # (nl, 2 + 2N, G) per node (G = panels × points): x, ρ·weight, φ (N rows), φ' (N rows)
-    xpanel: NDArray  # (nl, P + 1, P) the running-integral matrix of one panel (P rows), its weights
-    K: NDArray  # (nq, nq)
-    D: NDArray  # (nq, nq)
+    xnode: NDArray  # (nl, 2 + 2N, G) exact beam, per node (G = panels × points): x, ρ·weight, φ (N rows), φ' (N rows)
+    xpanel: NDArray  # (nl, P + 1, P) exact beam: the running-integral matrix of one panel (P rows), its weights
+    xrule: NDArray  # (nl, 1 + N, G) exact beam: the tip's rule for :func:`link_point` (node weights, φ' at nodes)
+    KD: NDArray  # (2, nq, nq): K, D
 
 
 class Work(NamedTuple):
     """Scratch of one evaluation (dtype of the state: float64, or complex128 for complex steps)."""
 
     M: NDArray  # (nq, nq)
-    c: NDArray  # (nq,) velocity terms
-    gy: NDArray  # (nq,) Σ m ∂p_y/∂q
-    h: NDArray  # (nq,) c + D q̇ + K q + g
-    A: NDArray  # (2, nq) ∂o/∂q of the current link origin (base frame)
-    Ah: NDArray  # (2, nq) the same in the link frame
-    a: NDArray  # (nq,) ∂α/∂q
-    v2: NDArray  # (8,) o, b, and 2-vectors
-    lin: NDArray  # (24, N) per-link modal vectors; rows 16–23 the per-mode link sums (MD below)
-    X: NDArray  # (3, N, N); X[2] the modal block Σm DᵀD (+ tip inertia)
-    W3: NDArray  # (N, N, N)
+    vq: NDArray  # (4, nq): c (velocity terms), gy (Σ m ∂p_y/∂q), h = c + D q̇ + K q + g, a = ∂α/∂q
+    A: NDArray  # (2, 2, nq): ∂o/∂q of the current link origin in the base frame, and in the link frame
+    lin: NDArray  # (29, max(N, 9)): per-link modal vectors (0-15), per-mode link sums (16-23), exact beam (24-28)
+    X: NDArray  # (N + 3, N, N): Λ contractions (0, 1), the modal block Σm DᵀD (2), T contractions (3 + k)
     act: NDArray  # (nq,) int64 active columns
     xs: NDArray  # (2N + 6, P) exact beam, one panel: integrands of D (2N rows), of r, ṙ, β (6 rows)
-    xv: NDArray  # (5, max(N, 9)) exact beam: D at the node (2 rows), D at the panel start (2), scalar sums
+    s: NDArray  # (4,): bias acceleration of the current link origin (2), spare
+    frame: NDArray  # (nl + 1, 5): per link origin, angle and local tip (FRAME_COLUMNS); last row the end effector
+
+
+class PointSet(NamedTuple):
+    """Points of the links, precomputed from the modes for :func:`points_series` (second-order and exact)."""
+
+    link: NDArray  # (np,) int64 link index (0-based)
+    x: NDArray  # (np,) distance from the link's base (m)
+    phi: NDArray  # (np, N) φ(x)
+    G: NDArray  # (np, N, N) G(x) = ∫₀ˣ φ'φ'ᵀ (second-order beam)
+    rule: NDArray  # (np, 1 + N, S) exact beam: weights of a Gauss rule on [0, x] (zero padded), φ' at its nodes
 
 
 def _pad(rows: list[NDArray], shape: tuple[int, ...]) -> NDArray:
@@ -109,49 +131,54 @@ def kernel_data(arm, links, K: NDArray, D: NDArray, nq: int) -> KernelData:
     flexible = any(ld.modes is not None for ld in links)
     exact = bool(arm.centreline == "exact" and flexible)
     stiff = bool(arm.centreline == "second-order" and flexible)
-    rows = {k: [None] * nl for k in ("P", "Qa", "Mphi", "Mee", "Gam", "Gamx", "Lam", "T", "TV", "TS", "GL",
-                                     "xnode", "xpanel")}
-    m0, m1, Iaa = np.zeros(nl), np.zeros(nl), np.zeros(nl)
-    tipd = np.zeros((nl, 4))
+    ilink = np.zeros((nl, 4), np.int64)
+    link = np.zeros((nl, 7))
+    vec = np.zeros((nl, 4, N))
+    mat = np.zeros((nl, 5, N, N))
+    rows = {k: [None] * nl for k in ("Lam", "T", "xnode", "xpanel")}
     for i, ld in enumerate(links):
-        link = ld.link
-        Mt, Jt, L = float(link.tip_mass), float(link.tip_inertia), float(link.length)
+        lk = ld.link
+        Mt, Jt, L = float(lk.tip_mass), float(lk.tip_inertia), float(lk.length)
+        ilink[i] = (0 if ld.modes is None else 1, ld.offset, ld.n_modes, 0)
+        link[i, LEN] = L
         if ld.modes is None:
-            m0[i] = link.mass + Mt
-            m1[i] = link.mass * link.com + Mt * L
-            Iaa[i] = link.inertia + link.hub_inertia + Mt * L * L + Jt
+            link[i, M0] = lk.mass + Mt
+            link[i, M1] = lk.mass * lk.com + Mt * L
+            link[i, IAA] = lk.inertia + lk.hub_inertia + Mt * L * L + Jt
             continue
         bm = ld.modes
+        n = bm.n
         quad = bm.quadrature
         # the mass measure: Gauss nodes with ρ·weight, then the tip point mass at x = L
         x = np.append(quad.x, L)
-        m = np.append(link.mass_per_length * quad.w, Mt)
+        m = np.append(lk.mass_per_length * quad.w, Mt)
         phi = np.concatenate([bm.shape(quad.x), bm.tip_value[:, None]], axis=1)  # (n, nodes)
         psi = bm.tip_slope
-        m0[i] = float(m.sum())
-        m1[i] = float(m @ x)
-        Iaa[i] = float(m @ x**2) + link.hub_inertia + Jt
-        tipd[i, :3] = Mt, Jt, link.hub_inertia + Jt
-        rows["P"][i] = phi @ m
-        rows["Qa"][i] = phi @ (m * x) + Jt * psi
+        link[i, M0] = float(m.sum())
+        link[i, M1] = float(m @ x)
+        link[i, IAA] = float(m @ x**2) + lk.hub_inertia + Jt
+        link[i, TIPM], link[i, TIPJ], link[i, HUBJ] = Mt, Jt, lk.hub_inertia + Jt
+        vec[i, VP, :n] = phi @ m
+        vec[i, VQA, :n] = phi @ (m * x) + Jt * psi
+        vec[i, VTV, :n] = bm.tip_value
+        vec[i, VTS, :n] = psi
         Mphi = (phi * m) @ phi.T
-        rows["Mphi"][i] = Mphi
-        rows["Mee"][i] = Mphi + Jt * np.outer(psi, psi)
-        rows["TV"][i] = bm.tip_value
-        rows["TS"][i] = psi
+        mat[i, XMPHI, :n, :n] = Mphi
+        mat[i, XMEE, :n, :n] = Mphi + Jt * np.outer(psi, psi)
         if stiff:
+            mat[i, XGL, :n, :n] = bm.integrals.slope_gram  # G(L): the tip's foreshortening
             G = np.concatenate([bm.slope_gram_at(quad.x), bm.integrals.slope_gram[None]], axis=0)  # (nodes, n, n)
-            rows["GL"][i] = bm.integrals.slope_gram
-            rows["Gam"][i] = np.einsum("k,kab->ab", m, G)
-            rows["Gamx"][i] = np.einsum("k,kab->ab", m * x, G)
+            mat[i, XGAM, :n, :n] = np.einsum("k,kab->ab", m, G)
+            mat[i, XGAMX, :n, :n] = np.einsum("k,kab->ab", m * x, G)
             rows["Lam"][i] = np.einsum("k,pk,kab->pab", m, phi, G)
             rows["T"][i] = np.einsum("k,kab,kcd->abcd", m, G, G)
         if exact:
-            tipd[i, 3] = quad.panels
-            rows["xnode"][i] = (quad.x, link.mass_per_length * quad.w, bm.shape(quad.x), bm.shape(quad.x, 1))
+            ilink[i, PANELS] = quad.panels
+            rows["xnode"][i] = (quad.x, lk.mass_per_length * quad.w, bm.shape(quad.x), bm.shape(quad.x, 1))
             rows["xpanel"][i] = np.vstack([quad.panel_integration(), quad.w[None, : quad.points]])
     G = max([r[0].size for r in rows["xnode"] if r is not None] + [1])
     P = max([r.shape[1] for r in rows["xpanel"] if r is not None] + [1])
+    xrule = np.zeros((nl, 1 + N, G))
     for i, r in enumerate(rows["xnode"]):
         if r is not None:  # rows x, ρw, φ (padded to N), φ' (padded to N)
             packed = np.zeros((2 + 2 * N, G))
@@ -160,29 +187,201 @@ def kernel_data(arm, links, K: NDArray, D: NDArray, nq: int) -> KernelData:
             packed[2 : 2 + ph.shape[0], : x.size] = ph
             packed[2 + N : 2 + N + dph.shape[0], : x.size] = dph
             rows["xnode"][i] = packed
-    shapes = {"P": (N,), "Qa": (N,), "TV": (N,), "TS": (N,), "Mphi": (N, N), "Mee": (N, N), "Gam": (N, N),
-              "Gamx": (N, N), "GL": (N, N), "Lam": (N, N, N), "T": (N, N, N, N),
-              "xnode": (2 + 2 * N, G), "xpanel": (P + 1, P)}
-    arrays = {k: _pad(v, shapes[k]) for k, v in rows.items()}
+            xrule[i, 0, : x.size] = links[i].modes.quadrature.w
+            xrule[i, 1 : 1 + dph.shape[0], : x.size] = dph
+    N3 = N if stiff else 1  # the tensors exist for the second-order beam only
     return KernelData(
         nq=int(nq), nj=nl, grav=float(arm.gravity), slope=bool(arm.tip_slope_coupling), stiff=stiff, exact=exact,
-        kind=np.array([0 if ld.modes is None else 1 for ld in links], dtype=np.int64),
-        length=np.array([float(ld.link.length) for ld in links]),
-        offset=np.array([ld.offset for ld in links], dtype=np.int64),
-        nmodes=np.array([ld.n_modes for ld in links], dtype=np.int64),
-        m0=m0, m1=m1, Iaa=Iaa, tipd=tipd,
-        K=np.ascontiguousarray(K, dtype=float), D=np.ascontiguousarray(D, dtype=float),
-        **arrays,
+        ilink=ilink, link=link, vec=vec, mat=mat,
+        Lam=_pad(rows["Lam"], (N3, N3, N3)), T=_pad(rows["T"], (N3, N3, N3, N3)),
+        xnode=_pad(rows["xnode"], (2 + 2 * N, G)), xpanel=_pad(rows["xpanel"], (P + 1, P)), xrule=xrule,
+        KD=np.ascontiguousarray(np.stack([K, D]), dtype=float),
     )
 
 
 def work(kd: KernelData, dtype=np.float64) -> Work:
-    """Scratch for :func:`terms` / :func:`forces` (``dtype`` of the state)."""
-    nq, N, P = kd.nq, kd.P.shape[1], kd.xpanel.shape[2]
+    """Scratch for :func:`terms` / :func:`forces` / :func:`frames` (``dtype`` of the state)."""
+    nq, N, P, nl = kd.nq, kd.vec.shape[2], kd.xpanel.shape[2], kd.nj
     z = lambda *s: np.zeros(s, dtype)  # noqa: E731
-    return Work(M=z(nq, nq), c=z(nq), gy=z(nq), h=z(nq), A=z(2, nq), Ah=z(2, nq), a=z(nq), v2=z(8),
-                lin=z(24, N), X=z(3, N, N), W3=z(N, N, N), act=np.zeros(nq, np.int64),
-                xs=z(2 * N + 6, P), xv=z(5, max(N, 9)))
+    return Work(M=z(nq, nq), vq=z(4, nq), A=z(2, 2, nq), lin=z(29, max(N, 9)), X=z(N + 3, N, N),
+                act=np.zeros(nq, np.int64), xs=z(2 * N + 6, P), s=z(4), frame=z(nl + 1, 5))
+
+
+def point_set(model, where) -> PointSet:
+    """The :class:`PointSet` of the points ``where`` = [(link (0-based), x (m)), ...] of ``model``'s links.
+
+    The exact beam's points get the Gauss rule of :meth:`~flexarm.modes.beam.BeamModes.integral_rule` on
+    [0, x]: at x = L it is the kernel's own node set, so a tip placed here is the kernel's tip.
+    """
+    kd = model.form.kd
+    N = kd.vec.shape[2]
+    where = [(int(li), float(x)) for li, x in where]
+    npt = len(where)
+    rules = []
+    for li, x in where:
+        bm = model.links[li].modes
+        rules.append(bm.integral_rule(x) if (kd.exact and bm is not None) else (np.zeros(0), np.zeros(0)))
+    S = max([r[0].size for r in rules] + [1])
+    phi, G, rule = np.zeros((npt, N)), np.zeros((npt, N, N)), np.zeros((npt, 1 + N, S))
+    for k, (li, x) in enumerate(where):
+        bm = model.links[li].modes
+        if bm is None:
+            continue
+        n = bm.n
+        phi[k, :n] = bm.shape([x])[:, 0]
+        if kd.stiff:
+            G[k, :n, :n] = bm.slope_gram_at([x])[0]
+        nodes, weights = rules[k]
+        rule[k, 0, : nodes.size] = weights
+        rule[k, 1 : 1 + n, : nodes.size] = bm.shape(nodes, 1)
+    return PointSet(link=np.array([li for li, _ in where], np.int64).reshape(npt),
+                    x=np.array([x for _, x in where], float).reshape(npt), phi=phi, G=G, rule=rule)
+
+
+# ====================================================================== geometry
+
+
+@njit(cache=True, _nrt=False)
+def link_point(li, q, kd, x, phi, G, rule):
+    """(x + u(x), w(x)): the point at x of link li in its base frame — the one geometry of a link.
+
+    Rigid (x, 0); linear beam (x, φ·e); second-order (x − ½ eᵀG(x)e, φ·e); exact (x + ∫₀ˣ(cos ψ − 1),
+    φ·e + ∫₀ˣ(sin ψ − ψ)), ψ = φ'·e. The point is described by ``phi`` (N,) = φ(x), ``G`` (N, N) = G(x) and
+    ``rule`` (1 + N, S): the weights of a Gauss rule on [0, x] and φ' at its nodes (the exact beam).
+    """
+    z = q[0] * 0.0
+    if kd.ilink[li, KIND] == 0:
+        return x + z, z
+    n = kd.ilink[li, NMODES]
+    off = kd.ilink[li, OFFSET]
+    w = z
+    u = z
+    for p in range(n):
+        w += phi[p] * q[off + p]
+    if kd.exact:
+        v = z
+        for i in range(rule.shape[1]):
+            wgt = rule[0, i]
+            if wgt == 0.0:
+                continue
+            psi = z
+            for p in range(n):
+                psi += rule[1 + p, i] * q[off + p]
+            hs = np.sin(0.5 * psi)
+            u += wgt * (-2.0 * hs * hs)  # cos ψ − 1 without cancellation
+            v += wgt * (2.0 * hs * np.cos(0.5 * psi) - psi)
+        return x + u, w + v
+    if kd.stiff:
+        for p in range(n):
+            gp = z
+            for r in range(n):
+                gp += G[p, r] * q[off + r]
+            u -= 0.5 * q[off + p] * gp
+    return x + u, w
+
+
+@njit(cache=True, _nrt=False)
+def frames(q, kd, w):
+    """Base frames of every link from q into w.frame: origin, angle, local tip (FRAME_COLUMNS); the last row is
+    the end effector (origin) and the angle of its frame. The recursion of :func:`terms`, positions only."""
+    nj = kd.nj
+    F = w.frame
+    z = q[0] * 0.0
+    ox = z
+    oy = z
+    alpha = z
+    for li in range(nj):
+        alpha = alpha + q[li]
+        rx, ry = link_point(li, q, kd, kd.link[li, LEN], kd.vec[li, VTV], kd.mat[li, XGL], kd.xrule[li])
+        F[li, FOX] = ox
+        F[li, FOY] = oy
+        F[li, FALPHA] = alpha
+        F[li, FTX] = rx
+        F[li, FTY] = ry
+        ca = np.cos(alpha)
+        sa = np.sin(alpha)
+        ox = ox + ca * rx - sa * ry
+        oy = oy + sa * rx + ca * ry
+        if kd.slope and kd.ilink[li, KIND] == 1:
+            off = kd.ilink[li, OFFSET]
+            for p in range(kd.ilink[li, NMODES]):
+                alpha = alpha + kd.vec[li, VTS, p] * q[off + p]
+    F[nj, FOX] = ox
+    F[nj, FOY] = oy
+    F[nj, FALPHA] = alpha
+    F[nj, FTX] = z
+    F[nj, FTY] = z
+
+
+@njit(cache=True, _nrt=False)
+def frames_series(Q, kd, w, out):
+    """:func:`frames` for every row of Q (nt, nq) into out (nt, nl + 1, 5)."""
+    for k in range(Q.shape[0]):
+        frames(Q[k], kd, w)
+        for i in range(out.shape[1]):
+            for j in range(5):
+                out[k, i, j] = w.frame[i, j]
+
+
+@njit(cache=True, _nrt=False)
+def points_series(Q, kd, pts, w, out):
+    """Positions of the points ``pts`` for every row of Q (nt, nq) into out (nt, np, 4): local x, y in the link's
+    base frame, then base-frame x, y."""
+    for k in range(Q.shape[0]):
+        q = Q[k]
+        frames(q, kd, w)
+        for j in range(pts.link.size):
+            li = pts.link[j]
+            rx, ry = link_point(li, q, kd, pts.x[j], pts.phi[j], pts.G[j], pts.rule[j])
+            a = w.frame[li, FALPHA]
+            ca = np.cos(a)
+            sa = np.sin(a)
+            out[k, j, 0] = rx
+            out[k, j, 1] = ry
+            out[k, j, 2] = w.frame[li, FOX] + ca * rx - sa * ry
+            out[k, j, 3] = w.frame[li, FOY] + sa * rx + ca * ry
+
+
+@njit(cache=True, _nrt=False)
+def divergence_margin(q, kd):
+    """How far the state q is from the limit of the model (> 0 inside, ≤ 0 diverged); the smallest over the
+    flexible links of
+
+    - the second-order and linear beam: 1 − |w(L)|/L (a tip deflection as large as the link);
+    - the exact beam: 1 − (largest turn of the slope angle across one quadrature panel)/:data:`PANEL_TURN_LIMIT`
+      (the node set no longer integrates the centreline; its tip can never leave |r(L)| ≤ L).
+    """
+    best = 1.0
+    z = q[0] * 0.0
+    npt = kd.xpanel.shape[2]
+    N = kd.vec.shape[2]
+    for li in range(kd.nj):
+        if kd.ilink[li, KIND] == 0:
+            continue
+        n = kd.ilink[li, NMODES]
+        off = kd.ilink[li, OFFSET]
+        if kd.exact:
+            for pn in range(int(kd.ilink[li, PANELS])):
+                lo = np.inf
+                hi = -np.inf
+                for j in range(npt):
+                    i = pn * npt + j
+                    psi = z
+                    for p in range(n):
+                        psi += kd.xnode[li, 2 + N + p, i] * q[off + p]
+                    pr = psi.real
+                    lo = min(lo, pr)
+                    hi = max(hi, pr)
+                best = min(best, 1.0 - (hi - lo) / PANEL_TURN_LIMIT)
+        else:
+            w = z
+            for p in range(n):
+                w += kd.vec[li, VTV, p] * q[off + p]
+            best = min(best, 1.0 - abs(w.real) / kd.link[li, LEN])
+    return best
+
+
+# ====================================================================== the equations of motion
 
 
 @njit(cache=True, _nrt=False, inline="always")
@@ -192,17 +391,18 @@ def _second_order_link(li, q, qd, kd, w, z):
     Returns (s1, s1d, sub, Iaa, rrd, wub, r(L), ṙ(L), β(L)) as 15 scalars (2-vectors flattened); the
     per-mode sums go into rows 16–23 of w.lin, the modal block of M into w.X[2] (upper triangle).
     """
-    n = kd.nmodes[li]
-    off = kd.offset[li]
-    L = kd.length[li]
-    lin, X, W3 = w.lin, w.X, w.W3
+    n = kd.ilink[li, NMODES]
+    off = kd.ilink[li, OFFSET]
+    L = kd.link[li, LEN]
+    lin, X = w.lin, w.X
+    vec, mat = kd.vec, kd.mat
     # ---- link sums as functions of the link's own modal coordinates
-    s1x = kd.m1[li] + z
+    s1x = kd.link[li, M1] + z
     s1y = z
     s1dx = z
     s1dy = z
     sub = z
-    Iaa = kd.Iaa[li] + z
+    Iaa = kd.link[li, IAA] + z
     rrd = z
     wub = z
     uL = z
@@ -215,15 +415,15 @@ def _second_order_link(li, q, qd, kd, w, z):
         for p in range(n):
             ep = q[off + p]
             edp = qd[off + p]
-            s1y += kd.P[li, p] * ep
-            s1dy += kd.P[li, p] * edp
-            wL += kd.TV[li, p] * ep
-            wLd += kd.TV[li, p] * edp
+            s1y += vec[li, VP, p] * ep
+            s1dy += vec[li, VP, p] * edp
+            wL += vec[li, VTV, p] * ep
+            wLd += vec[li, VTV, p] * edp
             me = z
             med = z
             for r in range(n):
-                me += kd.Mphi[li, p, r] * q[off + r]
-                med += kd.Mphi[li, p, r] * qd[off + r]
+                me += mat[li, XMPHI, p, r] * q[off + r]
+                med += mat[li, XMPHI, p, r] * qd[off + r]
             lin[3, p] = me
             lin[4, p] = med
         for p in range(n):
@@ -239,11 +439,11 @@ def _second_order_link(li, q, qd, kd, w, z):
                 for r in range(n):
                     er = q[off + r]
                     edr = qd[off + r]
-                    ge += kd.Gam[li, p, r] * er
-                    ged += kd.Gam[li, p, r] * edr
-                    gxe += kd.Gamx[li, p, r] * er
-                    gle += kd.GL[li, p, r] * er
-                    gled += kd.GL[li, p, r] * edr
+                    ge += mat[li, XGAM, p, r] * er
+                    ged += mat[li, XGAM, p, r] * edr
+                    gxe += mat[li, XGAMX, p, r] * er
+                    gle += mat[li, XGL, p, r] * er
+                    gled += mat[li, XGL, p, r] * edr
                 lin[0, p] = ge
                 lin[1, p] = ged
                 lin[2, p] = gxe
@@ -269,15 +469,15 @@ def _second_order_link(li, q, qd, kd, w, z):
                         x1 += lam * qd[off + bb]
                     X[0, k, aa] = x0
                     X[1, k, aa] = x1
-            # T contractions: W3[k, a, l] = Σ_b T[k,a,l,b] e_b (symmetric in k, a)
+            # T contractions: W3[k, a, l] = X[3 + k, a, l] = Σ_b T[k,a,l,b] e_b (symmetric in k, a)
             for k in range(n):
                 for aa in range(k, n):
                     for l in range(n):
                         s = z
                         for bb in range(n):
                             s += kd.T[li, k, aa, l, bb] * q[off + bb]
-                        W3[k, aa, l] = s
-                        W3[aa, k, l] = s
+                        X[3 + k, aa, l] = s
+                        X[3 + aa, k, l] = s
             eT1 = z
             edT1 = z
             for k in range(n):
@@ -291,8 +491,8 @@ def _second_order_link(li, q, qd, kd, w, z):
                 for l in range(n):
                     hkl = z
                     for aa in range(n):
-                        hkl += W3[k, aa, l] * q[off + aa]
-                        t3 += W3[l, aa, k] * qd[off + l] * qd[off + aa]
+                        hkl += X[3 + k, aa, l] * q[off + aa]
+                        t3 += X[3 + l, aa, k] * qd[off + l] * qd[off + aa]
                     t1 += hkl * q[off + l]
                     la += q[off + l] * X[0, l, k]
                     lb += X[0, k, l] * q[off + l]
@@ -309,52 +509,52 @@ def _second_order_link(li, q, qd, kd, w, z):
                 edT1 += qd[off + k] * t1
             Iaa += 0.25 * eT1
             rrd += 0.5 * edT1
+    stiff = kd.stiff
     for p in range(n):
-        stiff = kd.stiff
-        lin[16 + 0, p] = -lin[0, p] if stiff else z
-        lin[16 + 1, p] = kd.P[li, p] + z
-        lin[16 + 2, p] = kd.Qa[li, p] + (lin[12, p] - 0.5 * lin[13, p] if stiff else z)
-        lin[16 + 3, p] = lin[3, p] + (-lin[2, p] + 0.5 * lin[10, p] if stiff else z)
-        lin[16 + 4, p] = lin[14, p] if stiff else z
-        lin[16 + 5, p] = lin[11, p] if stiff else z
-        lin[16 + 6, p] = -lin[9, p] if stiff else z
-        lin[16 + 7, p] = kd.TV[li, p] + z
+        lin[LS + 0, p] = -lin[0, p] if stiff else z
+        lin[LS + 1, p] = vec[li, VP, p] + z
+        lin[LS + 2, p] = vec[li, VQA, p] + (lin[12, p] - 0.5 * lin[13, p] if stiff else z)
+        lin[LS + 3, p] = lin[3, p] + (-lin[2, p] + 0.5 * lin[10, p] if stiff else z)
+        lin[LS + 4, p] = lin[14, p] if stiff else z
+        lin[LS + 5, p] = lin[11, p] if stiff else z
+        lin[LS + 6, p] = -lin[9, p] if stiff else z
+        lin[LS + 7, p] = vec[li, VTV, p] + z
         for r in range(p, n):
-            mpr = kd.Mee[li, p, r] + z
+            mpr = mat[li, XMEE, p, r] + z
             if stiff:
                 for aa in range(n):
-                    mpr += W3[p, aa, r] * q[off + aa]
+                    mpr += X[3 + p, aa, r] * q[off + aa]
             X[2, p, r] = mpr
     return s1x, s1y, s1dx, s1dy, sub, z, Iaa, rrd, wub, L + uL, wL, uLd, wLd, uLb, z
 
 
 @njit(cache=True, _nrt=False, inline="always")
-def _mass_point(m, rx, ry, vx, vy, bx, by, n, xv, lin, X):
-    """Add a point of mass m at r with velocity v, velocity-product acceleration β and ∂r/∂e = xv[0:2] to the
-    link sums (xv[4]: s1, s1d, sub, Iaa, rrd, wub; lin[16:22]: per-mode sums; X[2]: Σ m DᵀD)."""
-    xv[4, 0] += m * rx
-    xv[4, 1] += m * ry
-    xv[4, 2] += m * vx
-    xv[4, 3] += m * vy
-    xv[4, 4] += m * bx
-    xv[4, 5] += m * by
-    xv[4, 6] += m * (rx * rx + ry * ry)
-    xv[4, 7] += m * (rx * vx + ry * vy)
-    xv[4, 8] += m * (rx * by - ry * bx)
+def _mass_point(m, rx, ry, vx, vy, bx, by, n, lin, X):
+    """Add a point of mass m at r with velocity v, velocity-product acceleration β and ∂r/∂e = lin[XD:XD+2] to
+    the link sums (lin[XS]: s1, s1d, sub, Iaa, rrd, wub; lin[LS:LS+6]: per-mode sums; X[2]: Σ m DᵀD)."""
+    lin[XS, 0] += m * rx
+    lin[XS, 1] += m * ry
+    lin[XS, 2] += m * vx
+    lin[XS, 3] += m * vy
+    lin[XS, 4] += m * bx
+    lin[XS, 5] += m * by
+    lin[XS, 6] += m * (rx * rx + ry * ry)
+    lin[XS, 7] += m * (rx * vx + ry * vy)
+    lin[XS, 8] += m * (rx * by - ry * bx)
     for p in range(n):
-        dx = xv[0, p]
-        dy = xv[1, p]
-        lin[16 + 0, p] += m * dx
-        lin[16 + 1, p] += m * dy
-        lin[16 + 2, p] += m * (rx * dy - ry * dx)
-        lin[16 + 3, p] += m * (rx * dx + ry * dy)
-        lin[16 + 4, p] += m * (vx * dy - vy * dx)
-        lin[16 + 5, p] += m * (bx * dx + by * dy)
+        dx = lin[XD, p]
+        dy = lin[XD + 1, p]
+        lin[LS + 0, p] += m * dx
+        lin[LS + 1, p] += m * dy
+        lin[LS + 2, p] += m * (rx * dy - ry * dx)
+        lin[LS + 3, p] += m * (rx * dx + ry * dy)
+        lin[LS + 4, p] += m * (vx * dy - vy * dx)
+        lin[LS + 5, p] += m * (bx * dx + by * dy)
         for r in range(p, n):
-            X[2, p, r] += m * (dx * xv[0, r] + dy * xv[1, r])
+            X[2, p, r] += m * (dx * lin[XD, r] + dy * lin[XD + 1, r])
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@njit(cache=True, _nrt=False)
 def _exact_link(li, q, qd, kd, w, z):
     """Link sums of an exact (inextensible, slope-angle) beam by its quadrature nodes.
 
@@ -363,21 +563,21 @@ def _exact_link(li, q, qd, kd, w, z):
     running-integral matrix of the Gauss rule). ṙ = ∫(−sin ψ, cos ψ) ψ̇, β = −∫(cos ψ, sin ψ) ψ̇², and
     ∂r/∂eₚ = (−∫φₚ' sin ψ, φₚ + ∫φₚ'(cos ψ − 1)). Same returns as :func:`_second_order_link`.
     """
-    n = kd.nmodes[li]
-    off = kd.offset[li]
-    L = kd.length[li]
-    lin, X, xs, xv = w.lin, w.X, w.xs, w.xv
+    n = kd.ilink[li, NMODES]
+    off = kd.ilink[li, OFFSET]
+    L = kd.link[li, LEN]
+    lin, X, xs = w.lin, w.X, w.xs
     npt = kd.xpanel.shape[2]
-    N = kd.P.shape[1]
+    N = kd.vec.shape[2]
     for k in range(9):
-        xv[4, k] = z
+        lin[XS, k] = z
     for p in range(n):
         for k in range(8):
-            lin[16 + k, p] = z
+            lin[LS + k, p] = z
         for r in range(p, n):
             X[2, p, r] = z
-        xv[2, p] = z
-        xv[3, p] = z
+        lin[XD + 2, p] = z
+        lin[XD + 3, p] = z
     # running integrals at the current panel's start: position remainders, velocity, β
     r0x = z
     r0y = z
@@ -385,7 +585,7 @@ def _exact_link(li, q, qd, kd, w, z):
     v0y = z
     b0x = z
     b0y = z
-    for k in range(int(kd.tipd[li, 3])):
+    for k in range(int(kd.ilink[li, PANELS])):
         base = k * npt
         for j in range(npt):
             i = base + j
@@ -431,15 +631,15 @@ def _exact_link(li, q, qd, kd, w, z):
                 ph = kd.xnode[li, 2 + p, i]
                 wv += ph * q[off + p]
                 wd += ph * qd[off + p]
-                dx = xv[2, p]
-                dy = xv[3, p] + ph
+                dx = lin[XD + 2, p]
+                dy = lin[XD + 3, p] + ph
                 for l in range(npt):
                     sjl = kd.xpanel[li, j, l]
                     dx += sjl * xs[p, l]
                     dy += sjl * xs[N + p, l]
-                xv[0, p] = dx
-                xv[1, p] = dy
-            _mass_point(kd.xnode[li, 1, i], kd.xnode[li, 0, i] + ix, wv + iy, ivx, wd + ivy, ibx, iby, n, xv, lin, X)
+                lin[XD, p] = dx
+                lin[XD + 1, p] = dy
+            _mass_point(kd.xnode[li, 1, i], kd.xnode[li, 0, i] + ix, wv + iy, ivx, wd + ivy, ibx, iby, n, lin, X)
         # advance the running integrals to the next panel's start
         for l in range(npt):
             wl = kd.xpanel[li, npt, l]
@@ -450,47 +650,53 @@ def _exact_link(li, q, qd, kd, w, z):
             b0x += wl * xs[2 * N + 4, l]
             b0y += wl * xs[2 * N + 5, l]
             for p in range(n):
-                xv[2, p] += wl * xs[p, l]
-                xv[3, p] += wl * xs[N + p, l]
+                lin[XD + 2, p] += wl * xs[p, l]
+                lin[XD + 3, p] += wl * xs[N + p, l]
     # the tip: the point mass, the tip body's rotation ψ(L) = φ'(L)·e (linear in e)
     wL = z
     wLd = z
     for p in range(n):
-        wL += kd.TV[li, p] * q[off + p]
-        wLd += kd.TV[li, p] * qd[off + p]
-        xv[0, p] = xv[2, p]
-        xv[1, p] = xv[3, p] + kd.TV[li, p]
+        wL += kd.vec[li, VTV, p] * q[off + p]
+        wLd += kd.vec[li, VTV, p] * qd[off + p]
+        lin[XD, p] = lin[XD + 2, p]
+        lin[XD + 1, p] = lin[XD + 3, p] + kd.vec[li, VTV, p]
     rLx = L + r0x
     rLy = wL + r0y
     rLdx = v0x
     rLdy = wLd + v0y
-    _mass_point(kd.tipd[li, 0] + z, rLx, rLy, rLdx, rLdy, b0x, b0y, n, xv, lin, X)
-    Jt = kd.tipd[li, 1]
+    _mass_point(kd.link[li, TIPM] + z, rLx, rLy, rLdx, rLdy, b0x, b0y, n, lin, X)
+    Jt = kd.link[li, TIPJ]
     for p in range(n):
-        lin[16 + 6, p] = xv[0, p]
-        lin[16 + 7, p] = xv[1, p]
-        lin[16 + 2, p] += Jt * kd.TS[li, p]
+        lin[LS + 6, p] = lin[XD, p]
+        lin[LS + 7, p] = lin[XD + 1, p]
+        lin[LS + 2, p] += Jt * kd.vec[li, VTS, p]
         for r in range(p, n):
-            X[2, p, r] += Jt * kd.TS[li, p] * kd.TS[li, r]
-    return (xv[4, 0], xv[4, 1], xv[4, 2], xv[4, 3], xv[4, 4], xv[4, 5], xv[4, 6] + kd.tipd[li, 2], xv[4, 7], xv[4, 8],
-            rLx, rLy, rLdx, rLdy, b0x, b0y)
+            X[2, p, r] += Jt * kd.vec[li, VTS, p] * kd.vec[li, VTS, r]
+    return (lin[XS, 0], lin[XS, 1], lin[XS, 2], lin[XS, 3], lin[XS, 4], lin[XS, 5], lin[XS, 6] + kd.link[li, HUBJ],
+            lin[XS, 7], lin[XS, 8], rLx, rLy, rLdx, rLdy, b0x, b0y)
 
 
 @njit(cache=True, _nrt=False, inline="always")
 def terms(q, qd, kd, w):
-    """M, c and gy (Σ m ∂p_y/∂q) into ``w``; returns the gravity potential. The tip position is w.v2[0:2]."""
+    """M, c and gy (Σ m ∂p_y/∂q) into ``w``; the link frames into w.frame; returns the gravity potential."""
     nq = kd.nq
     nj = kd.nj
-    M, c, gy, A, Ah, a, v2, lin, X, act = w.M, w.c, w.gy, w.A, w.Ah, w.a, w.v2, w.lin, w.X, w.act
+    M, A, act, F = w.M, w.A, w.act, w.frame
+    c = w.vq[VC]
+    gy = w.vq[VGY]
+    a = w.vq[VA]
+    lin, X, s2 = w.lin, w.X, w.s
     M[:, :] = 0.0
     c[:] = 0.0
     gy[:] = 0.0
-    A[:, :] = 0.0
+    A[:, :, :] = 0.0
     a[:] = 0.0
-    v2[:] = 0.0
-    alpha = q[0] * 0.0
+    s2[:] = 0.0
     z = q[0] * 0.0
-    Vg = q[0] * 0.0
+    alpha = z
+    ox = z
+    oy = z
+    Vg = z
     nact = 0
     for li in range(nj):
         # active columns: joints 0..li and the modes of the links before li
@@ -510,16 +716,16 @@ def terms(q, qd, kd, w):
             ad += a[act[s]] * qd[act[s]]
         ca = np.cos(alpha)
         sa = np.sin(alpha)
-        bx, by = v2[2], v2[3]
+        bx, by = s2[0], s2[1]
         bhx = ca * bx + sa * by
         bhy = -sa * bx + ca * by
         for s in range(nact):
             j = act[s]
-            Ah[0, j] = ca * A[0, j] + sa * A[1, j]
-            Ah[1, j] = -sa * A[0, j] + ca * A[1, j]
-        n = kd.nmodes[li]
-        off = kd.offset[li]
-        m0 = kd.m0[li]
+            A[1, 0, j] = ca * A[0, 0, j] + sa * A[0, 1, j]
+            A[1, 1, j] = -sa * A[0, 0, j] + ca * A[0, 1, j]
+        n = kd.ilink[li, NMODES]
+        off = kd.ilink[li, OFFSET]
+        m0 = kd.link[li, M0]
         # ---- link sums as functions of the link's own modal coordinates (link frame)
         if kd.exact and n > 0:
             s1x, s1y, s1dx, s1dy, subx, suby, Iaa, rrd, wub, rLx, rLy, rLdx, rLdy, bLx, bLy = _exact_link(
@@ -537,67 +743,80 @@ def terms(q, qd, kd, w):
         # ---- joint/earlier-mode block
         for s in range(nact):
             j = act[s]
-            Ahx, Ahy, aj = Ah[0, j], Ah[1, j], a[j]
+            Ahx, Ahy, aj = A[1, 0, j], A[1, 1, j], a[j]
             uj = Ahx * Es1x + Ahy * Es1y
-            for s2 in range(s, nact):
-                k = act[s2]
-                Akx, Aky, ak = Ah[0, k], Ah[1, k], a[k]
+            for s_ in range(s, nact):
+                k = act[s_]
+                Akx, Aky, ak = A[1, 0, k], A[1, 1, k], a[k]
                 uk = Akx * Es1x + Aky * Es1y
                 M[j, k] += m0 * (Ahx * Akx + Ahy * Aky) + uj * ak + aj * uk + Iaa * aj * ak
             c[j] += Ahx * Fx + Ahy * Fy + aj * cas
             gy[j] += sa * (m0 * Ahx + Es1x * aj) + ca * (m0 * Ahy + Es1y * aj)
-        Vg += kd.grav * (m0 * v2[1] + sa * s1x + ca * s1y)
+        Vg += kd.grav * (m0 * oy + sa * s1x + ca * s1y)
         for p in range(n):
-            dx = lin[16 + 0, p]
-            dy = lin[16 + 1, p]
+            dx = lin[LS + 0, p]
+            dy = lin[LS + 1, p]
             op = off + p
             for s in range(nact):
                 j = act[s]
-                M[j, op] += Ah[0, j] * dx + Ah[1, j] * dy + a[j] * lin[16 + 2, p]
+                M[j, op] += A[1, 0, j] * dx + A[1, 1, j] * dy + a[j] * lin[LS + 2, p]
             for r in range(p, n):
                 M[op, off + r] += X[2, p, r]
-            c[op] += dx * bhx + dy * bhy - ad2 * lin[16 + 3, p] + 2.0 * ad * lin[16 + 4, p] + lin[16 + 5, p]
+            c[op] += dx * bhx + dy * bhy - ad2 * lin[LS + 3, p] + 2.0 * ad * lin[LS + 4, p] + lin[LS + 5, p]
             gy[op] += sa * dx + ca * dy
-        # ---- the next link's origin: the (deflected) tip
+        # ---- the frame of this link, then the next link's origin: the (deflected) tip
+        F[li, FOX] = ox
+        F[li, FOY] = oy
+        F[li, FALPHA] = alpha
+        F[li, FTX] = rLx
+        F[li, FTY] = rLy
         ErLx, ErLy = -rLy, rLx
         for s in range(nact):
             j = act[s]
             aj = a[j]
-            A[0, j] += (ca * ErLx - sa * ErLy) * aj
-            A[1, j] += (sa * ErLx + ca * ErLy) * aj
+            A[0, 0, j] += (ca * ErLx - sa * ErLy) * aj
+            A[0, 1, j] += (sa * ErLx + ca * ErLy) * aj
         for p in range(n):
-            dx = lin[16 + 6, p]
-            dy = lin[16 + 7, p]
-            A[0, off + p] += ca * dx - sa * dy
-            A[1, off + p] += sa * dx + ca * dy
+            dx = lin[LS + 6, p]
+            dy = lin[LS + 7, p]
+            A[0, 0, off + p] += ca * dx - sa * dy
+            A[0, 1, off + p] += sa * dx + ca * dy
         blx = -ad2 * rLx - 2.0 * ad * rLdy + bLx
         bly = -ad2 * rLy + 2.0 * ad * rLdx + bLy
-        v2[2] += ca * blx - sa * bly
-        v2[3] += sa * blx + ca * bly
-        v2[0] += ca * rLx - sa * rLy
-        v2[1] += sa * rLx + ca * rLy
+        s2[0] += ca * blx - sa * bly
+        s2[1] += sa * blx + ca * bly
+        ox = ox + ca * rLx - sa * rLy
+        oy = oy + sa * rLx + ca * rLy
         for p in range(n):
             act[nact] = off + p
             nact += 1
             if kd.slope:
-                a[off + p] += kd.TS[li, p]
-                alpha = alpha + kd.TS[li, p] * q[off + p]
+                a[off + p] += kd.vec[li, VTS, p]
+                alpha = alpha + kd.vec[li, VTS, p] * q[off + p]
+    F[nj, FOX] = ox
+    F[nj, FOY] = oy
+    F[nj, FALPHA] = alpha
+    F[nj, FTX] = z
+    F[nj, FTY] = z
     for i in range(nq):
         for j in range(i + 1, nq):
             M[j, i] = M[i, j]
     return Vg
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@njit(cache=True, _nrt=False)
 def forces(q, qd, kd, w):
-    """M into w.M and h = c + D q̇ + K q + g into w.h; returns the gravity potential."""
+    """M into w.M and h = c + D q̇ + K q + g into w.vq[VH]; returns the gravity potential."""
     Vg = terms(q, qd, kd, w)
     nq = kd.nq
+    c = w.vq[VC]
+    gy = w.vq[VGY]
+    h = w.vq[VH]
     for i in range(nq):
-        s = w.c[i] + kd.grav * w.gy[i]
+        s = c[i] + kd.grav * gy[i]
         for j in range(nq):
-            s += kd.D[i, j] * qd[j] + kd.K[i, j] * q[j]
-        w.h[i] = s
+            s += kd.KD[1, i, j] * qd[j] + kd.KD[0, i, j] * q[j]
+        h[i] = s
     return Vg
 
 
@@ -606,7 +825,7 @@ def energy_series(Q, QD, kd, w, T, Vg):
     """Kinetic energy ½ q̇ᵀM(q)q̇ into T[k] and the gravity potential into Vg[k] for every row of Q, QD."""
     nq = kd.nq
     for k in range(Q.shape[0]):
-        Vg[k] = terms(Q[k], QD[k], kd, w)
+        Vg[k] = forces(Q[k], QD[k], kd, w)
         s = 0.0
         for i in range(nq):
             for j in range(nq):
@@ -653,8 +872,9 @@ def chol_solve(A, b):
 def accel(q, qd, f, kd, w, out):
     """q̈ = M⁻¹ (f − h) into ``out``; False when M is not positive definite. Leaves M's factor in w.M."""
     forces(q, qd, kd, w)
+    h = w.vq[VH]
     for i in range(out.size):
-        out[i] = f[i] - w.h[i]
+        out[i] = f[i] - h[i]
     return chol_solve(w.M, out)
 
 

@@ -18,7 +18,7 @@ w = Σ φₖ eₖ and, with ``geometric_stiffening``, the axial foreshortening u
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Mapping, Protocol, runtime_checkable
+from typing import Mapping, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -29,7 +29,7 @@ from ..modes.loads import link_modes
 from . import dynamics as dy
 from . import kernel as kn
 
-__all__ = ["Model", "LinkData", "ModelError", "DynamicsModel", "Evaluator"]
+__all__ = ["Model", "ModelBase", "LinkData", "ModelError", "DynamicsModel", "Evaluator", "Frames", "SLAVING"]
 
 
 class ModelError(ValueError):
@@ -64,9 +64,26 @@ class LinkData:
         return self.modes.tip_slope
 
 
+#: how a model's fast coordinates follow its state (:attr:`DynamicsModel.slaved`).
+SLAVING = ("none", "steady", "euler")
+
+
+class Frames(NamedTuple):
+    """The geometry of the arm at each row of q (from :func:`~flexarm.equations.kernel.frames`)."""
+
+    origins: NDArray  # (nt, n_links + 1, 2) base of every link (m); the last row is the end effector
+    angles: NDArray  # (nt, n_links + 1) angle of every link's base frame (rad); the last: the end effector's frame
+    tips: NDArray  # (nt, n_links, 2) every link's tip in its own base frame (x + u(L), w(L)) (m)
+
+
 @runtime_checkable
 class DynamicsModel(Protocol):
-    """What every flexarm model offers (full, TGM and AIM alike)."""
+    """What every flexarm model offers (full, TGM and AIM alike): the only door between the layers.
+
+    Simulation, inverse dynamics, linearization, outputs, control and the environment use these members
+    and nothing else of a model. A new reductor returns an object with them (usually a subclass of
+    :class:`ModelBase`, which implements the generic ones from ``form`` and the index maps).
+    """
 
     arm: Arm
     n_joints: int
@@ -80,6 +97,21 @@ class DynamicsModel(Protocol):
     def form(self) -> dy.Form: ...  # the compiled evaluation of ẏ
 
     @property
+    def output_form(self) -> dy.Form: ...  # the evaluation that reconstructs the full coordinates
+
+    @property
+    def own_index(self) -> NDArray: ...  # the model's coordinates in the full q (joints first)
+
+    @property
+    def kernel_index(self) -> NDArray: ...  # the coordinates of the form's kernel in the full q
+
+    @property
+    def slaved(self) -> str: ...  # "none", "steady" or "euler": how fast coordinates follow the state
+
+    @property
+    def reconstruction(self) -> str: ...  # the same for the output_form (a post-processed AIM: "steady")
+
+    @property
     def flexible(self) -> tuple[LinkData, ...]: ...
 
     @property
@@ -89,13 +121,17 @@ class DynamicsModel(Protocol):
     def K(self) -> NDArray: ...
 
     @property
-    def stiffness_ratio(self) -> float: ...  # fastest / slowest retained time scale (method "auto")
+    def stiffness_ratio(self) -> float: ...  # fastest / slowest retained time scale
+
+    def evaluator(self) -> "Evaluator": ...
 
     def rhs(self, t: float, y: NDArray, tau: ArrayLike) -> NDArray: ...
 
     def state_jacobian(self, y: NDArray, tau: ArrayLike) -> tuple[NDArray, NDArray]: ...
 
     def coordinates(self, y: ArrayLike, tau: ArrayLike | None = None) -> tuple[NDArray, NDArray]: ...
+
+    def embed(self, y: NDArray) -> tuple[NDArray, NDArray]: ...
 
     def restrict(self, y_full: ArrayLike) -> NDArray: ...
 
@@ -105,7 +141,11 @@ class DynamicsModel(Protocol):
 
 
 class Evaluator:
-    """A per-run workspace bound to a model's compiled form: ẏ and its Jacobian without allocation."""
+    """A per-run workspace bound to a model's compiled form: ẏ, its Jacobian and the divergence test.
+
+    Warm-started: a slaved model's manifold is solved from the previous call's amplitudes, to the
+    form's tolerance (the answer depends on the call history only below it).
+    """
 
     def __init__(self, model: "DynamicsModel") -> None:
         self.model = model
@@ -122,9 +162,17 @@ class Evaluator:
                              self.form, self.scratch)
         return out, status
 
+    def margin(self, y: NDArray, tau: NDArray) -> float:
+        """:func:`~flexarm.equations.kernel.divergence_margin` of the state y under τ (slaved coordinates on the
+        manifold): > 0 inside the model's range; NaN when the state cannot be evaluated."""
+        _, status = self.rhs(y, tau)
+        if status < 0:
+            return float("nan")
+        return float(kn.divergence_margin(self.scratch.y3[0], self.form.kd))
+
     def jacobian(self, y: NDArray, tau: NDArray) -> tuple[NDArray, NDArray, int]:
         """(∂ẏ/∂y at fixed τ, ∂ẏ/∂τ, status), exact to round-off."""
-        if self.form.manifold:
+        if self.model.slaved != "none":
             return _manifold_jacobian(self, y, tau)
         status = dy.state_jacobian(np.ascontiguousarray(y, dtype=float), np.ascontiguousarray(tau, dtype=float),
                                    self._Jy, self._Jtau, self.form, self.scratch)
@@ -155,8 +203,13 @@ def _manifold_jacobian(ev: Evaluator, y: NDArray, tau: NDArray) -> tuple[NDArray
     return cols[0], cols[1], 0
 
 
-class _Dynamics:
-    """The protocol's shared implementation: everything follows from ``form`` and the index maps."""
+class ModelBase:
+    """The protocol's shared implementation: everything follows from ``form`` and the index maps.
+
+    Subclasses set ``arm``, ``n_joints``, ``n_q``, ``n_state``, the stiffness and damping of their own
+    coordinates (``_K``, ``_D``) and provide ``full``, ``form``, ``own_index``, ``kernel_index`` and
+    ``flexible``; ``output_form`` and ``slaved`` default to the model's own form.
+    """
 
     arm: Arm
     n_joints: int
@@ -174,6 +227,21 @@ class _Dynamics:
     def D(self) -> NDArray:
         """Damping of the model's own coordinates."""
         return self._D
+
+    @property
+    def output_form(self) -> dy.Form:
+        """The evaluation that reconstructs the full model's coordinates from a state (its own form)."""
+        return self.form
+
+    @property
+    def slaved(self) -> str:
+        """How the fast coordinates follow the state: "none", "steady" or "euler" (:data:`SLAVING`)."""
+        return SLAVING[self.form.manifold]
+
+    @property
+    def reconstruction(self) -> str:
+        """How :meth:`coordinates` finds the fast coordinates: "none", "steady" or "euler" (of ``output_form``)."""
+        return SLAVING[self.output_form.manifold]
 
     def _status(self, status: int) -> None:
         if status < 0:
@@ -205,16 +273,19 @@ class _Dynamics:
         qd = np.asarray(y)[self.n_q :]
         return float(qd @ self.D @ qd)
 
-    def tip_deflection_ratio(self, y: NDArray) -> float:
-        """max over flexible links of |w(L)|/L for a state y (slaved modes at zero)."""
-        q, _ = self._embed(np.asarray(y, dtype=float))
-        return self.full._tip_ratio(q)
+    def divergence_margin(self, y: NDArray, tau: ArrayLike | None = None) -> float:
+        """How far the state y (under torques τ, default zero) is from the limit of the model: > 0 inside
+        (:func:`~flexarm.equations.kernel.divergence_margin`, on the kernel's coordinates)."""
+        tau = np.zeros(self.n_joints) if tau is None else np.asarray(tau, dtype=float).reshape(self.n_joints)
+        return self.evaluator().margin(np.asarray(y, dtype=float), tau)
 
-    def _embed(self, y: NDArray) -> tuple[NDArray, NDArray]:
-        """(q, q̇) of the full model from the state's own coordinates (other coordinates zero)."""
+    def embed(self, y: NDArray) -> tuple[NDArray, NDArray]:
+        """(q, q̇) of the full model from the state's own coordinates (the others zero; for slaved
+        coordinates on the manifold use :meth:`coordinates`)."""
         nf = self.full.n_q
         q, qd = np.zeros(nf), np.zeros(nf)
-        idx = self._full_index
+        idx = self.own_index
+        y = np.asarray(y, dtype=float)
         q[idx] = y[: self.n_q]
         qd[idx] = y[self.n_q :]
         return q, qd
@@ -223,7 +294,7 @@ class _Dynamics:
         """A state of this model from a state (q, q̇) of its full model."""
         y_full = np.asarray(y_full, dtype=float)
         n = self.full.n_q
-        return np.concatenate([y_full[:n][self._full_index], y_full[n:][self._full_index]])
+        return np.concatenate([y_full[:n][self.own_index], y_full[n:][self.own_index]])
 
     def coordinates(self, y: ArrayLike, tau: ArrayLike | None = None) -> tuple[NDArray, NDArray]:
         """(q, q̇) of the full model for states y of shape (n_state,) → (n_q,) or (n_state, nt) → (nt, n_q).
@@ -236,7 +307,7 @@ class _Dynamics:
         Y = y[:, None] if one else y
         nt = Y.shape[1]
         T = np.zeros((self.n_joints, nt)) if tau is None else np.asarray(tau, dtype=float).reshape(self.n_joints, nt)
-        form = self._output_form
+        form = self.output_form
         kq = form.kd.nq
         Q, QD = np.zeros((nt, kq)), np.zeros((nt, kq))
         status = dy.reconstruct(np.ascontiguousarray(self._output_state(Y).T), np.ascontiguousarray(T.T), form,
@@ -244,14 +315,9 @@ class _Dynamics:
         self._status(status)
         nf = self.full.n_q
         q, qd = np.zeros((nt, nf)), np.zeros((nt, nf))
-        q[:, self._kernel_index] = Q
-        qd[:, self._kernel_index] = QD
+        q[:, self.kernel_index] = Q
+        qd[:, self.kernel_index] = QD
         return (q[0], qd[0]) if one else (q, qd)
-
-    # hooks with defaults for models whose state is evaluated by their own form
-    @property
-    def _output_form(self) -> dy.Form:
-        return self.form
 
     def _output_state(self, Y: NDArray) -> NDArray:
         return Y
@@ -275,7 +341,7 @@ class _Dynamics:
         return float(s.max() / s.min()) if s.size else 1.0
 
 
-class Model(_Dynamics):
+class Model(ModelBase):
     """Equations of motion of a planar flexible arm (immutable once built).
 
     Parameters
@@ -318,8 +384,7 @@ class Model(_Dynamics):
         self._kd = kn.kernel_data(arm, self.links, self._K, self._D, self.n_q)
         self._form = dy.Form(kd=self._kd, slow=np.arange(self.n_q, dtype=np.int64), fast=np.zeros(0, np.int64),
                              manifold=dy.NONE, inv_tau=0.0, tol=0.0, max_iter=1)
-        self._full_index = np.arange(self.n_q)
-        self._kernel_index = self._full_index
+        self._index = np.arange(self.n_q)
 
     # ------------------------------------------------------------------ protocol
     @property
@@ -330,6 +395,15 @@ class Model(_Dynamics):
     @property
     def form(self) -> dy.Form:
         return self._form
+
+    @property
+    def own_index(self) -> NDArray:
+        """The model's coordinates in the full q: all of them."""
+        return self._index
+
+    @property
+    def kernel_index(self) -> NDArray:
+        return self._index
 
     @property
     def flexible(self) -> tuple[LinkData, ...]:
@@ -376,16 +450,16 @@ class Model(_Dynamics):
 
     def velocity_terms(self, q: ArrayLike, qd: ArrayLike) -> NDArray:
         """c(q, q̇): Coriolis, centrifugal and (with stiffening) foreshortening terms."""
-        return self._terms(q, qd)[0].c.copy()
+        return self._terms(q, qd)[0].vq[kn.VC].copy()
 
     def gravity_terms(self, q: ArrayLike) -> NDArray:
         """g(q) = ∂V_gravity/∂q."""
-        return self.arm.gravity * self._terms(q, None)[0].gy
+        return self.arm.gravity * self._terms(q, None)[0].vq[kn.VGY]
 
     def forces(self, q: ArrayLike, qd: ArrayLike) -> tuple[NDArray, NDArray]:
         """(M, h) with h = c + D q̇ + K q + g, so that M q̈ + h = B τ."""
         w, _ = self._terms(q, qd)
-        return w.M.copy(), w.h.copy()
+        return w.M.copy(), w.vq[kn.VH].copy()
 
     def generalized_force(self, tau: ArrayLike) -> NDArray:
         """B τ: joint torques as generalized forces."""
@@ -417,49 +491,80 @@ class Model(_Dynamics):
         Ve = 0.5 * np.einsum("ti,ij,tj->t", Q, self._K, Q)
         return {"energy_kinetic": T, "energy_elastic": Ve, "energy_gravity": Vg, "energy_total": T + Ve + Vg}
 
+    # ------------------------------------------------------------------ geometry (the kernel's)
+    def _rows(self, q: ArrayLike) -> tuple[NDArray, bool]:
+        q = np.asarray(q)
+        one = q.ndim == 1
+        kind = np.complex128 if np.iscomplexobj(q) else np.float64
+        Q = np.ascontiguousarray(np.atleast_2d(q), dtype=kind)
+        if Q.shape[1] != self.n_q:
+            raise ModelError(f"q has {Q.shape[1]} coordinates; the model has n_q = {self.n_q}")
+        return Q, one
+
+    def frames(self, q: ArrayLike) -> Frames:
+        """The base frames of every link and the end effector for q of shape (n_q,) or (nt, n_q) (complex
+        allowed: complex steps pass through): :func:`~flexarm.equations.kernel.frames_series`."""
+        Q, one = self._rows(q)
+        F = np.zeros((Q.shape[0], self.n_joints + 1, 5), Q.dtype)
+        kn.frames_series(Q, self._kd, kn.work(self._kd, Q.dtype), F)
+        out = Frames(origins=F[:, :, kn.FOX:kn.FOY + 1], angles=F[:, :, kn.FALPHA], tips=F[:, :-1, kn.FTX:kn.FTY + 1])
+        return Frames(*(a[0] for a in out)) if one else out
+
+    def points(self, q: ArrayLike, where) -> tuple[NDArray, NDArray]:
+        """Points of the links, ``where`` = [(link (1-based), x (m)), ...], for q (n_q,) or (nt, n_q):
+        (local, positions), each (nt, n_points, 2): in the link's base frame and in the base frame (m)."""
+        where = [(int(link) - 1, float(x)) for link, x in where]
+        for li, x in where:
+            if not 0 <= li < self.n_joints:
+                raise ModelError(f"link = {li + 1!r} is not allowed; expected 1..{self.n_joints}")
+            L = self.links[li].link.length
+            if not (np.isfinite(x) and 0.0 <= x <= L):
+                raise ModelError(f"x = {x!r} is not allowed; expected 0 <= x <= {L} (link {li + 1})")
+        Q, one = self._rows(q)
+        out = np.zeros((Q.shape[0], len(where), 4), Q.dtype)
+        if where:
+            kn.points_series(Q, self._kd, kn.point_set(self, where), kn.work(self._kd, Q.dtype), out)
+        local, pos = out[..., :2], out[..., 2:]
+        return (local[0], pos[0]) if one else (local, pos)
+
     def tip_position(self, q: ArrayLike) -> NDArray:
         """End-effector position in the base frame (m)."""
-        return self._terms(q, None)[0].v2[:2].copy()
-
-    def _tip_ratio(self, q: NDArray) -> float:
-        worst = 0.0
-        for ld in self.flexible:
-            worst = max(worst, abs(float(self.tip_deflection(q, ld.index + 1))) / ld.link.length)
-        return worst
+        return self.frames(q).origins[..., -1, :]
 
     # ------------------------------------------------------------------ outputs
     def modal(self, q: ArrayLike, link: int) -> NDArray:
         """Modal coordinates of flexible link ``link`` (1-based) from q (or a (…, n_q) array)."""
-        return np.asarray(q)[..., self._flex(link).modal]
+        return np.asarray(q)[..., self.flexible_link(link).modal]
 
-    def _flex(self, link: int) -> LinkData:
-        if not (1 <= link <= self.n_joints) or self.links[link - 1].modes is None:
+    def flexible_link(self, link: int) -> LinkData:
+        """The data of flexible link ``link`` (1-based); a clear error naming the flexible links otherwise."""
+        if isinstance(link, bool) or not isinstance(link, (int, np.integer)) or not (1 <= link <= self.n_joints) \
+                or self.links[link - 1].modes is None:
             flex = [ld.index + 1 for ld in self.flexible]
             raise ModelError(f"link = {link!r} is not allowed; flexible links are {flex}")
-        return self.links[link - 1]
+        return self.links[int(link) - 1]
 
     def deflection(self, q: ArrayLike, link: int, x: ArrayLike, derivative: int = 0) -> NDArray:
         """The deflection of flexible link ``link`` (1-based) at positions x, for q of shape (n_q,) or (m, n_q).
 
         ``derivative`` 0: the transverse coordinate w(x) of the centreline in the link's base frame (φ·e;
-        for the exact beam ∫₀ˣ sin ψ). k ≥ 1: Σ φ⁽ᵏ⁾ e, the slope (k = 1; for the exact beam the slope
-        angle ψ) and the curvature (k = 2; exact for the exact beam).
+        for the exact beam ∫₀ˣ sin ψ), from the kernel's geometry. k ≥ 1: Σ φ⁽ᵏ⁾ e, the slope (k = 1; for the
+        exact beam the slope angle ψ) and the curvature (k = 2; exact for the exact beam).
         """
-        ld = self._flex(link)
+        ld = self.flexible_link(link)
         x = np.atleast_1d(np.asarray(x, dtype=float))
         if np.any((x < 0) | (x > ld.link.length)) or not np.all(np.isfinite(x)):
             raise ModelError(f"x = {x.tolist()!r} is not allowed; expected 0 <= x <= {ld.link.length} (link {link})")
-        e = self.modal(q, link)
-        if derivative == 0 and self.arm.centreline == "exact":
-            ry = ld.modes.centreline(np.reshape(e, (-1, ld.n_modes)), x, "exact")[1]
-            return ry.reshape(np.shape(e)[:-1] + (x.size,))
-        return e @ ld.modes.shape(x, derivative)
+        if derivative == 0:
+            local, _ = self.points(q, [(link, xk) for xk in x])
+            return local[..., 1]
+        return self.modal(q, link) @ ld.modes.shape(x, derivative)
 
     def tip_deflection(self, q: ArrayLike, link: int) -> NDArray:
         """w(L) of flexible link ``link`` (1-based), in its base frame (m), for q of shape (n_q,) or (m, n_q):
-        φ(L)·e, or with the exact beam the transverse coordinate ∫₀ᴸ sin ψ of its tip."""
-        ld = self._flex(link)
-        return self.deflection(q, link, [ld.link.length])[..., 0]
+        φ(L)·e, or with the exact beam the transverse coordinate ∫₀ᴸ sin ψ of its tip (the kernel's frames)."""
+        ld = self.flexible_link(link)
+        return self.frames(q).tips[..., ld.index, 1]
 
     def strain(self, q: ArrayLike, link: int, x: ArrayLike, y_c: float) -> NDArray:
         """Surface strain ε = −y_c κ(x) at gauges x on link ``link``, y_c from the neutral axis (m); the
@@ -468,7 +573,7 @@ class Model(_Dynamics):
 
     def root_moment(self, q: ArrayLike, link: int) -> NDArray:
         """Bending moment EI w''(0) at the root of flexible link ``link`` (N m)."""
-        ld = self._flex(link)
+        ld = self.flexible_link(link)
         return ld.link.EI * self.deflection(q, link, [0.0], 2)[..., 0]
 
     def describe(self) -> str:

@@ -302,9 +302,22 @@ class BeamModes:
             raise ValueError(f"keep = {k!r} is not allowed; expected 1..{self.n}")
         return BeamModes(self.length, self.mass_per_length, self.EI, self.tip, self.lam[:k], self.coef[:k])
 
+    def integral_rule(self, x: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(nodes, weights) of the Gauss rule on [0, x]: the nodes of :attr:`quadrature`'s full panels below x,
+        then ``points`` Gauss nodes on the partial panel [edge, x]. At x = L it is :attr:`quadrature` itself."""
+        quad = self.quadrature
+        panels, npt = quad.panels, quad.points
+        g, gw = np.polynomial.legendre.leggauss(npt)
+        edges = np.linspace(0.0, self.length, panels + 1)
+        p = int(np.clip(np.searchsorted(edges, x, side="right") - 1, 0, panels - 1))
+        a, hx = edges[p], float(x) - edges[p]
+        nodes = np.concatenate([quad.x[: p * npt], a + 0.5 * hx * (g + 1.0)])
+        weights = np.concatenate([quad.w[: p * npt], 0.5 * hx * gw])
+        return nodes, weights
+
     def integral_to(self, x: ArrayLike, f) -> NDArray:
-        """∫₀ˣ f(ξ) dξ at positions ``x`` on the nodes of :attr:`quadrature` (full panels) and of a Gauss
-        rule on the partial panel [edge, x]; ``f`` maps nodes (m,) to values (..., m). Shape (..., len(x))."""
+        """∫₀ˣ f(ξ) dξ at positions ``x`` by :meth:`integral_rule` (vectorized over x); ``f`` maps nodes (m,) to
+        values (..., m). Shape (..., len(x))."""
         x = np.atleast_1d(np.asarray(x, dtype=float))
         quad = self.quadrature
         panels, npt = quad.panels, quad.points
@@ -331,37 +344,6 @@ class BeamModes:
             return d1[:, None, :] * d1[None, :, :]
 
         return np.moveaxis(self.integral_to(x, prod), -1, 0)
-
-    def centreline(self, e: ArrayLike, x: ArrayLike, kinematics: str = "second-order") -> tuple[NDArray, NDArray]:
-        """Position (x + u(x), w(x)) of the points ``x`` in the link's base frame for modal coordinates e.
-
-        Parameters
-        ----------
-        e : (nt, N) modal coordinates (complex allowed: complex steps pass through).
-        x : positions along the beam (m).
-        kinematics : ``"linear"`` (x, φ·e); ``"second-order"`` (x − ½ eᵀG(x)e, φ·e); ``"exact"``: the slope
-            angle is ψ = φ'·e and the point is ∫₀ˣ (cos ψ, sin ψ) dξ = (x + ∫(cos ψ − 1), φ·e + ∫(sin ψ − ψ)).
-
-        Returns
-        -------
-        (nt, len(x)) arrays of the two coordinates (m).
-        """
-        e = np.atleast_2d(np.asarray(e))
-        x = np.atleast_1d(np.asarray(x, dtype=float))
-        w = e @ self.shape(x)
-        if kinematics == "linear":
-            return np.broadcast_to(x, w.shape).astype(w.dtype), w
-        if kinematics == "second-order":
-            return x[None, :] - 0.5 * np.einsum("ti,xij,tj->tx", e, self.slope_gram_at(x), e), w
-        if kinematics != "exact":
-            raise ValueError(f"kinematics = {kinematics!r} is not allowed; expected 'linear', 'second-order' or 'exact'")
-
-        def remainders(nodes):
-            psi = e @ self.shape(nodes, 1)
-            return np.stack([-2.0 * np.sin(0.5 * psi) ** 2, np.sin(psi) - psi])
-
-        u, v = self.integral_to(x, remainders)
-        return x[None, :] + u, w + v
 
     def nodes(self) -> NDArray[np.float64]:
         """Number of sign changes of each shape inside (0, L): mode n has n − 1."""

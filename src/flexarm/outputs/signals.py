@@ -38,7 +38,6 @@ from typing import TYPE_CHECKING, Callable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from . import kinematics
 from .sensors import Sensor, SENSOR_TYPES
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -179,16 +178,17 @@ class OutputMap:
             out[f"omega_{i + 1}"] = qd[:, i].copy()
         for i in range(n):
             out[f"tau_{i + 1}"] = tau[i].copy()
+        fr = m.frames(q)
         for ld in m.flexible:
-            out[f"w_tip_{ld.index + 1}"] = m.tip_deflection(q, ld.index + 1)
+            out[f"w_tip_{ld.index + 1}"] = fr.tips[:, ld.index, 1].copy()
         for ld in m.flexible:
             for k in range(ld.n_modes):
                 out[f"e_{ld.index + 1}_{k + 1}"] = q[:, ld.offset + k].copy()
-        origins, _ = kinematics.link_frames(m, q)
+        origins = fr.origins
         for i in range(n):
-            out[f"x_tip_{i + 1}"] = origins[:, i + 1, 0]
+            out[f"x_tip_{i + 1}"] = origins[:, i + 1, 0].copy()
         for i in range(n):
-            out[f"y_tip_{i + 1}"] = origins[:, i + 1, 1]
+            out[f"y_tip_{i + 1}"] = origins[:, i + 1, 1].copy()
         for ld in m.flexible:
             out[f"M_root_{ld.index + 1}"] = m.root_moment(q, ld.index + 1).reshape(nt)
         if self.setpoint is not None:
@@ -201,10 +201,11 @@ class OutputMap:
         out["work_in"] = nan.copy() if work_in is None else np.asarray(work_in, dtype=float).reshape(nt)
         out["dissipated"] = nan.copy() if dissipated is None else np.asarray(dissipated, dtype=float).reshape(nt)
         for s in self.sensors:
-            out.update(self._sensor(s, q, origins, quantize))
+            out.update(self._sensor(s, q, fr, quantize))
         return {name: out[name] for name in self.names if name in out}
 
-    def _sensor(self, s: Sensor, q: NDArray, origins: NDArray, quantize: bool = True) -> dict[str, NDArray]:
+    def _sensor(self, s: Sensor, q: NDArray, fr, quantize: bool = True) -> dict[str, NDArray]:
+        origins = fr.origins
         m = self.model
         if s.type == "strain":
             return {s.name: m.strain(q, s.link, [s.x], s.y)[:, 0]}
@@ -212,7 +213,7 @@ class OutputMap:
             ld = m.links[s.link - 1]
             return {s.name: ld.link.EI * m.deflection(q, s.link, [s.x], 2)[:, 0]}
         if s.type == "tip_deflection":
-            return {s.name: m.tip_deflection(q, s.link)}
+            return {s.name: fr.tips[:, s.link - 1, 1].copy()}
         if s.type == "tip_position":
             return {f"{s.name}_x": origins[:, s.link, 0].copy(), f"{s.name}_y": origins[:, s.link, 1].copy()}
         theta = q[:, s.joint - 1]

@@ -11,7 +11,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..equations import dynamics as dy
 from ..equations.dynamics import Form
-from ..equations.model import Model, _Dynamics
+from ..equations.model import Model, ModelBase
 from ..modes.beam import beam_modes
 
 __all__ = ["TGM", "AIM", "reduce", "ReducedModel", "TGMModel", "AIMModel", "ReductionError"]
@@ -70,7 +70,7 @@ def _resize(zeta, n):
     return tuple((z + [z[-1]] * n)[:n])
 
 
-class ReducedModel(_Dynamics):
+class ReducedModel(ModelBase):
     """Common plumbing of reduced models: the slow/fast partition of the full model's coordinates.
 
     Attributes
@@ -101,13 +101,17 @@ class ReducedModel(_Dynamics):
         self.fast = np.array(fast, dtype=np.int64)
         self.n_q = self.slow.size
         self.n_state = 2 * self.n_q
-        self._full_index = self.slow
         self._K = full.K[np.ix_(self.slow, self.slow)]
         self._D = full.D[np.ix_(self.slow, self.slow)]
 
     @property
     def full(self) -> Model:
         return self._full
+
+    @property
+    def own_index(self) -> NDArray:
+        """The reduced coordinates (θ, s) in the full q."""
+        return self.slow
 
     @property
     def flexible(self):
@@ -134,7 +138,11 @@ class TGMModel(ReducedModel):
         else:
             modes = {ld.index: ld.modes.truncated(k) for ld, k in zip(full.flexible, keep)}
             self.inner = Model(full.arm, modes=modes)
-        self._kernel_index = self.slow
+
+    @property
+    def kernel_index(self) -> NDArray:
+        """The truncated kernel's coordinates in the full q: the kept ones."""
+        return self.slow
 
     @property
     def form(self) -> Form:
@@ -168,7 +176,11 @@ class AIMModel(ReducedModel):
         self._steady = self._manifold_form(dy.STEADY, 0.0)
         self._slaved = self._manifold_form(dy.EULER, 1.0 / self.tau) if euler else self._steady
         self.galerkin = TGMModel(full, keep) if variant == "postprocessed" else None
-        self._kernel_index = np.arange(full.n_q)
+
+    @property
+    def kernel_index(self) -> NDArray:
+        """The manifold's kernel is the full model's: every coordinate."""
+        return self._full.own_index
 
     def _manifold_form(self, manifold: int, inv_tau: float) -> Form:
         kd = self._full.form.kd
@@ -183,7 +195,8 @@ class AIMModel(ReducedModel):
         return self.galerkin.form if self.galerkin is not None else self._slaved
 
     @property
-    def _output_form(self) -> Form:
+    def output_form(self) -> Form:
+        """The slaved form: the full coordinates of a state are on its manifold (also for 'postprocessed')."""
         return self._slaved
 
     def residual(self, y: NDArray, tau: NDArray) -> NDArray:
@@ -194,7 +207,7 @@ class AIMModel(ReducedModel):
         out = np.empty(self.n_state)
         status = dy.dynamics(y, tau, out, self._steady, ws)
         self._status(status)
-        q, qd = ws.q.copy(), ws.qd.copy()
+        q, qd = ws.y3[0].copy(), ws.y3[1].copy()
         M, h = self._full.forces(q, qd)
         qdd = np.zeros(self._full.n_q)
         qdd[self.slow] = out[self.n_q :]

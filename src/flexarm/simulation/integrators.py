@@ -1,23 +1,32 @@
-"""Compiled integrators: explicit Dormand–Prince 5(4) and 8(5,3), and the L-stable Rosenbrock RODAS4.
+"""Compiled integrators: explicit Dormand–Prince 5(4) and 8(5,3), the L-stable Rosenbrock RODAS4, and ``auto``.
 
-All three integrate z = (y, W_in, W_diss) — the model state and the two energy-balance integrals —
-inside one compiled loop that calls the one evaluation of the model (:func:`system_rhs`: the torque
+One compiled loop, :func:`advance`, integrates z = (y, W_in, W_diss) — the model state and the two
+energy-balance integrals — with one evaluation of the model per stage (:func:`system_rhs`: the torque
 law, :func:`flexarm.equations.dynamics.dynamics`, the power terms). No Python runs per step.
 
 - ``RK45-compiled`` / ``DOP853-compiled``: scipy's RK45 and DOP853 tableaus, error norms, step control
   and dense output, so results match ``solve_ivp`` at the same tolerance.
 - ``Rodas4``: the 6-stage, order-4(3), stiffly accurate and L-stable Rosenbrock method of Hairer &
   Wanner (Solving ODEs II, §IV.7; coefficients in the transformed form with the stage matrix
-  (1/(hγ) − J)). It needs the exact Jacobian each step and no Newton iteration: a stiff arm (the
-  high modes of a full model, over-damped by Kelvin–Voigt damping) costs one LU per step, and
-  L-stability damps the stiff components instead of resolving them. Output between steps is the
-  cubic Hermite interpolant of the step's end values and slopes.
+  (1/(hγ) − J)). It needs the exact Jacobian each step and no Newton iteration. Output between steps
+  is the cubic Hermite interpolant of the step's end values and slopes.
+- ``auto`` (models with an exact Jacobian): starts with the explicit pair and switches to Rodas4 and
+  back by expected cost, the way LSODA does. The explicit pair detects stiffness from its own stages
+  (Hairer's test: h·ρ ≈ h‖f(ỹ₁) − f(y₁)‖/‖ỹ₁ − y₁‖ over the two stages at t + h beyond the stability
+  boundary for :data:`STIFF_STEPS` steps in a row), then Rodas4 runs; every :data:`CHECK_EVERY` of its
+  steps it estimates the spectral radius ρ of its Jacobian (power iteration) and goes back to the
+  explicit pair when that pair's stable step (boundary/ρ) would cost less per unit time than the
+  Rosenbrock step it takes, measured in evaluations (:attr:`Method.ratio`). A trial of Rodas4 that
+  does not pay doubles the stiff steps needed before the next one.
 
 Steps land on the input's breakpoints (a torque step, a table knot): the step is cut there and the
-slope re-evaluated just after it, so the error control never has to hunt for a discontinuity.
+slope re-evaluated just after it, so the error control never has to hunt for a discontinuity. One
+step-size controller serves every method (:func:`_factor`). After each accepted step the state is
+tested by :func:`flexarm.equations.kernel.divergence_margin` on the kernel's own coordinates.
 
 Each call advances until ``t1``, a failure, or ``max_steps`` accepted steps (then Python may report
-progress, handle Ctrl-C and call again with the carried state).
+progress, handle Ctrl-C and call again with the carried state). :class:`CompiledRun` builds the named
+tuples of a run and calls the loop.
 """
 
 from __future__ import annotations
@@ -27,29 +36,47 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
-from scipy.integrate._ivp import dop853_coefficients as _d853
-from scipy.integrate._ivp.rk import RK45 as _RK45
 
 from ..equations import dynamics as dy
 from ..equations import kernel as kn
-from . import laws as lw
+from ..inputs import laws as lw
 
-__all__ = ["Tableau", "TABLEAUS", "system_rhs", "advance_explicit", "advance_rodas", "STATUS", "METHODS"]
+__all__ = ["Method", "Tolerances", "Buffers", "Carry", "CompiledRun", "method_data", "system_rhs", "advance",
+           "STATUS", "METHODS", "STATS"]
 
 METHODS = ("RK45-compiled", "DOP853-compiled", "Rodas4")
 
-#: status codes of the compiled loops (0: reached t1, 1: paused after max_steps or a full output buffer).
+#: status codes of the compiled loop (0: reached t1, 1: paused after max_steps or a full output buffer).
 STATUS = {**dy.STATUS, -1: "the step size became too small", -3: "the state became non-finite",
           -6: "the torque law returned a non-finite value", -7: "the Rosenbrock stage matrix is singular",
-          2: "a tip deflection reached the link length"}
+          2: "the state left the range the model describes (kernel.divergence_margin)"}
+
+#: the fields of :attr:`Carry.s`, in order (read them by name with :meth:`CompiledRun.stats`).
+STATS = ("t", "h", "nfev", "njev", "nlu", "steps", "k_out", "mode", "stiff_count", "nonstiff_count",
+         "rodas_steps", "failed_trials", "switches", "rodas_steps_total", "margin", "restart")
+(S_T, S_H, S_NFEV, S_NJEV, S_NLU, S_STEPS, S_KOUT, S_MODE, S_STIFF, S_NONSTIFF, S_RSTEPS, S_FAILED, S_SWITCHES,
+ S_RTOTAL, S_MARGIN, S_RESTART) = range(len(STATS))
+
+EXPLICIT, ROSENBROCK = 0, 1
+#: consecutive explicit steps beyond the stability boundary that call the problem stiff (Hairer: 15).
+STIFF_STEPS = 15
+#: Rodas4 steps between two checks of whether the explicit pair would be cheaper.
+CHECK_EVERY = 10
+#: a slaved model's stage solves keep the error of s̈ below this fraction of what the step-size control resolves in
+#: the rates over a step, (atol + rtol·max|q̇|)/h: one Newton step per stage while that holds, else two.
+NEWTON_FRACTION = 1e-3
 
 
-class Tableau(NamedTuple):
-    """An explicit Runge–Kutta pair as arrays (``kind`` 0: Dormand–Prince 5(4), 1: DOP853)."""
+class Method(NamedTuple):
+    """An integration method as arrays: the explicit pair (DP5 or DOP853), RODAS4, and the switching rule."""
 
-    kind: int
-    order: int  # order of the error estimator
+    explicit: int  # 0 Dormand–Prince 5(4), 1 DOP853
+    start: int  # EXPLICIT or ROSENBROCK
+    auto: bool  # switch between the two by cost
+    ratio: float  # cost of one Rosenbrock step over one explicit step, in evaluations
+    order: int  # order of the explicit error estimator
     stages: int
+    boundary: float  # |hλ| of the explicit pair's stability boundary used by the stiffness test
     A: NDArray
     B: NDArray
     C: NDArray
@@ -57,50 +84,119 @@ class Tableau(NamedTuple):
     E3: NDArray
     P: NDArray  # DP5 dense output
     D: NDArray  # DOP853 dense output
+    RA: NDArray  # RODAS4 (transformed form)
+    RC: NDArray
+    RM: NDArray
+    Ralpha: NDArray
+    Rgamma: NDArray
 
 
-def _tableaus() -> dict[str, Tableau]:
+class Tolerances(NamedTuple):
+    """Error tolerances and step limits of a run."""
+
+    rtol: float
+    atol: float
+    max_step: float
+    store_steps: bool  # output at every accepted step (else at Buffers.t_eval)
+
+
+class Buffers(NamedTuple):
+    """Every array a run writes, allocated once."""
+
+    t_eval: NDArray  # (ne,) output times (empty with store_steps)
+    breaks: NDArray  # (nb,) the input's breakpoints
+    Y: NDArray  # (cap, n) outputs, one row per output time
+    TT: NDArray  # (cap,) output times
+    Tau: NDArray  # (nj, cap) torques at the output times
+    K: NDArray  # (16, n) stages
+    tmp: NDArray  # (9, n)
+    Jz: NDArray  # (n, n) Rosenbrock: ∂ż/∂z
+    G: NDArray  # (n, n) its stage matrix, factored
+    piv: NDArray  # (n,) int64
+    Jy: NDArray  # (ns, ns) ∂ẏ/∂y
+    Jtau: NDArray  # (ns, nj) ∂ẏ/∂τ
+    rate: NDArray  # (nj,) ∂τ/∂t
+    tau: NDArray  # (nj,) torques of the current evaluation
+    hold: NDArray  # (nj,) the held input a law with ``held`` adds (set between calls)
+    stack: NDArray  # the torque law's stack
+
+
+class Carry(NamedTuple):
+    """The integration state carried between calls: z, its slope f, and the counters :data:`STATS`."""
+
+    z: NDArray
+    f: NDArray
+    s: NDArray
+
+
+def _tableaus():
+    from scipy.integrate._ivp import dop853_coefficients as d853  # deferred: scipy is slow to import
+    from scipy.integrate._ivp.rk import RK45
+
     f = lambda a: np.ascontiguousarray(a, dtype=float)  # noqa: E731
-    rk = _RK45
-    dp5 = Tableau(0, 4, 6, f(np.pad(rk.A, ((0, 0), (0, 0)))), f(rk.B), f(rk.C), f(rk.E), f(np.zeros(1)), f(rk.P),
-                  f(np.zeros((1, 1))))
-    d = _d853
-    n = d.N_STAGES
-    d853 = Tableau(1, 7, n, f(d.A), f(d.B), f(d.C), f(d.E5), f(d.E3), f(np.zeros((1, 1))), f(d.D))
-    return {"RK45-compiled": dp5, "DOP853-compiled": d853}
+    dp5 = dict(order=4, stages=6, boundary=3.25, A=f(RK45.A), B=f(RK45.B), C=f(RK45.C), E=f(RK45.E),
+               E3=f(np.zeros(1)), P=f(RK45.P), D=f(np.zeros((1, 1))))
+    d8 = dict(order=7, stages=d853.N_STAGES, boundary=6.1, A=f(d853.A), B=f(d853.B), C=f(d853.C), E=f(d853.E5),
+              E3=f(d853.E3), P=f(np.zeros((1, 1))), D=f(d853.D))
+    return dp5, d8
 
-
-TABLEAUS = _tableaus()
 
 # RODAS4 (Hairer & Wanner), transformed coefficients: stage i uses Y = y + Σ a_ij K_j and
 # (1/(hγ) − J) K_i = f(t + α_i h, Y) + Σ c_ij/h K_j + γ_i h ∂f/∂t; y_new = y + Σ m_j K_j; err = K_6.
-_RO_A = np.zeros((6, 6))
-_RO_C = np.zeros((6, 6))
 _ra = [1.544, 0.9466785280815826, 0.2557011698983284, 3.314825187068521, 2.896124015972201, 0.9986419139977817,
        1.221224509226641, 6.019134481288629, 12.53708332932087, -0.6878860361058950, 1.221224509226641,
        6.019134481288629, 12.53708332932087, -0.6878860361058950, 1.0]
 _rc = [-5.6688, -2.430093356833875, -0.2063599157091915, -0.1073529058151375, -9.594562251023355, -20.47028614809616,
        7.496443313967647, -10.24680431464352, -33.99990352819905, 11.70890893206160, 8.083246795921522,
        -7.981132988064893, -31.52159432874371, 16.31930543123136, -6.058818238834054]
-_k = 0
-for _i in range(1, 6):
-    for _j in range(_i):
-        _RO_A[_i, _j] = _ra[_k]
-        _RO_C[_i, _j] = _rc[_k]
-        _k += 1
-_RO_M = np.array([1.221224509226641, 6.019134481288629, 12.53708332932087, -0.6878860361058950, 1.0, 1.0])
-_RO_ALPHA = np.array([0.0, 0.386, 0.210, 0.630, 1.0, 1.0])
-_RO_GAMMA = np.array([0.25, -0.1043, 0.1035, -0.0362, 0.0, 0.0])
-RODAS4 = (_RO_A, _RO_C, _RO_M, _RO_ALPHA, _RO_GAMMA)
+
+
+def _rodas4():
+    RA, RC = np.zeros((6, 6)), np.zeros((6, 6))
+    k = 0
+    for i in range(1, 6):
+        for j in range(i):
+            RA[i, j], RC[i, j] = _ra[k], _rc[k]
+            k += 1
+    RM = np.array([1.221224509226641, 6.019134481288629, 12.53708332932087, -0.6878860361058950, 1.0, 1.0])
+    return dict(RA=RA, RC=RC, RM=RM, Ralpha=np.array([0.0, 0.386, 0.210, 0.630, 1.0, 1.0]),
+                Rgamma=np.array([0.25, -0.1043, 0.1035, -0.0362, 0.0, 0.0]))
+
+
+def method_data(name: str, rtol: float, ratio: float = 1.0) -> Method:
+    """The :class:`Method` of a compiled method name, or of ``"auto"`` (DOP853 below rtol 1e-7, else RK45,
+    switching to Rodas4 by cost when ``ratio`` is finite; ``inf``: a model without an exact Jacobian)."""
+    dp5, d8 = _tableaus()
+    explicit = 1 if name == "DOP853-compiled" or (name == "auto" and rtol < 1e-7) else 0
+    tab = d8 if explicit else dp5
+    auto = name == "auto" and np.isfinite(ratio)
+    start = ROSENBROCK if name == "Rodas4" else EXPLICIT
+    return Method(explicit=explicit, start=start, auto=bool(auto), ratio=float(ratio if np.isfinite(ratio) else 0.0),
+                  **tab, **_rodas4())
+
+
+# ====================================================================== the evaluation
 
 
 @njit(cache=True, _nrt=False, inline="always")
-def system_rhs(t, z, out, form, law, stack, ws, tau):
+def _torque(t, z, law, buf, nj):
+    """τ(t, θ, ω) of the law at the state z into buf.tau (plus the held input of a law with ``held``)."""
+    ns = (z.size - 2) // 2
+    lw.torque(t, z[:nj], z[ns:ns + nj], law, buf.stack, buf.tau)
+    if law.held:
+        for i in range(nj):
+            buf.tau[i] += buf.hold[i]
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def system_rhs(t, z, out, form, law, buf, ws):
     """ż = (ẏ, τ·θ̇, q̇ᵀDq̇) into ``out``; returns the status (0 ok)."""
     n2 = z.size - 2
     ns = n2 // 2
     nj = form.kd.nj
-    lw.torque(t, z[:nj], z[ns:ns + nj], law, stack, tau)
+    tau = buf.tau
+    _torque(t, z, law, buf, nj)
+    ws.stats[dy.STAT_T] = t
     p = 0.0
     for i in range(nj):
         if not np.isfinite(tau[i]):
@@ -109,7 +205,7 @@ def system_rhs(t, z, out, form, law, stack, ws, tau):
     st = dy.dynamics(z[:n2], tau, out[:n2], form, ws)
     if st < 0:
         return st
-    D = form.kd.D
+    D = form.kd.KD[1]
     slow = form.slow
     d = 0.0
     for i in range(ns):
@@ -122,7 +218,17 @@ def system_rhs(t, z, out, form, law, stack, ws, tau):
     return 0
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, inline="always")
+def _converged_rhs(t, z, out, form, law, buf, ws):
+    """:func:`system_rhs` with a slaved model's manifold converged (the start, a restart), after which its
+    stages start their Newton steps from that solution (:func:`flexarm.equations.dynamics.end_step`)."""
+    ws.stats[dy.STAT_ONE] = 0.0
+    code = system_rhs(t, z, out, form, law, buf, ws)
+    ws.stats[dy.STAT_ONE] = 1.0 if form.manifold != 0 else 0.0
+    return code
+
+
+@njit(cache=True, _nrt=False, inline="always")
 def _rms(v, scale):
     s = 0.0
     for i in range(v.size):
@@ -130,314 +236,125 @@ def _rms(v, scale):
     return np.sqrt(s / v.size)
 
 
-@njit(cache=True, _nrt=False)
-def _deflected(form, ws, z):
-    """True when a tip deflection of the state z reached its link length (slaved modes at zero, as the
-    scipy path's event). ws.q serves as scratch: every evaluation rewrites it."""
-    kd = form.kd
-    slow = form.slow
-    for i in range(ws.q.size):
-        ws.q[i] = 0.0
-    for i in range(slow.size):
-        ws.q[slow[i]] = z[i]
-    for li in range(kd.nj):
-        n = kd.nmodes[li]
-        if n == 0:
-            continue
-        w = 0.0
-        for p in range(n):
-            w += kd.TV[li, p] * ws.q[kd.offset[li] + p]
-        if abs(w) >= kd.length[li]:
-            return True
-    return False
+@njit(cache=True, _nrt=False, inline="always")
+def _factor(en, order, fac_max, rejected):
+    """The one step-size controller: the factor for the next step after an error norm ``en``."""
+    if en == 0.0:
+        f = fac_max
+    else:
+        f = min(fac_max, max(0.2, 0.9 * en ** (-1.0 / (order + 1))))
+    if rejected and en <= 1.0:
+        f = min(1.0, f)
+    return f
 
 
-@njit(cache=True, _nrt=False)
-def initial_step(t0, z0, f0, t1, order, rtol, atol, max_step, form, law, stack, ws, tau, tmp, f1):
-    """scipy's select_initial_step (Hairer, Nørsett & Wanner); returns (h, status). Overwrites z0."""
-    n = z0.size
+@njit(cache=True, _nrt=False, inline="always")
+def _initial_step(t0, z, f0, t1, order, tol, form, law, buf, ws):
+    """scipy's select_initial_step (Hairer, Nørsett & Wanner); returns (h, status)."""
+    n = z.size
+    sc = buf.tmp[0]
+    z1 = buf.tmp[6]
+    f1 = buf.tmp[7]
     for i in range(n):
-        tmp[i] = atol + abs(z0[i]) * rtol
-    d0 = _rms(z0, tmp)
-    d1 = _rms(f0, tmp)
+        sc[i] = tol.atol + abs(z[i]) * tol.rtol
+    d0 = _rms(z, sc)
+    d1 = _rms(f0, sc)
     h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
     h0 = min(h0, t1 - t0)
     for i in range(n):
-        z0[i] += h0 * f0[i]  # z0 is the caller's copy
-    st = system_rhs(t0 + h0, z0, f1, form, law, stack, ws, tau)
+        z1[i] = z[i] + h0 * f0[i]
+    st = system_rhs(t0 + h0, z1, f1, form, law, buf, ws)
     if st < 0:
         return h0, st
     d2 = 0.0
     for i in range(n):
-        d2 += ((f1[i] - f0[i]) / tmp[i]) ** 2
+        d2 += ((f1[i] - f0[i]) / sc[i]) ** 2
     d2 = np.sqrt(d2 / n) / h0
     if d1 <= 1e-15 and d2 <= 1e-15:
         h1 = max(1e-6, h0 * 1e-3)
     else:
         h1 = (0.01 / max(d1, d2)) ** (1.0 / (order + 1))
-    return min(100 * h0, h1, max_step), 0
+    return min(100 * h0, h1, tol.max_step), 0
 
 
-class Carry(NamedTuple):
-    """The integration state carried between calls: z, its slope f, and [t, h, nfev, njev, nlu, steps]."""
-
-    z: NDArray
-    f: NDArray
-    s: NDArray
-
-
-@njit(cache=True, _nrt=False)
-def _store(Y, TT, k, t, z):
-    TT[k] = t
-    for i in range(z.size):
-        Y[k, i] = z[i]
-
-
-@njit(cache=True, _nrt=False)
-def _output_torque(TT, Y, k, Tau, form, law, stack, tau):
+@njit(cache=True, _nrt=False, inline="always")
+def _output_torque(k, law, form, buf):
     """τ at the output (TT[k], Y[k]) into Tau[:, k]: the applied torques, from the output state."""
-    ns = (Y.shape[1] - 2) // 2
     nj = form.kd.nj
-    lw.torque(TT[k], Y[k, :nj], Y[k, ns:ns + nj], law, stack, tau)
+    _torque(buf.TT[k], buf.Y[k], law, buf, nj)
     for i in range(nj):
-        Tau[i, k] = tau[i]
+        buf.Tau[i, k] = buf.tau[i]
+
+
+# ====================================================================== one trial step of each method
 
 
 @njit(cache=True, _nrt=False, inline="always")
-def _start(t, z, f, st, t1, order, rtol, atol, max_step, form, law, stack, ws, tau, tmp):
-    """First slope and step of a run (when carry.s[1] is still 0); returns the status."""
-    code = system_rhs(t, z, f, form, law, stack, ws, tau)
-    st[2] += 1
-    if code < 0:
-        return code
-    for i in range(z.size):
-        tmp[6, i] = z[i]
-    h0, code = initial_step(t, tmp[6], f, t1, order, rtol, atol, max_step, form, law, stack, ws, tau, tmp[0],
-                            tmp[7])
-    st[2] += 1
-    st[1] = h0
-    return code
-
-
-@njit(cache=True, _nrt=False, inline="always")
-def _accepted(t, z, f, st, k_out, Y, TT, Tau, store_steps, breaks, ib, form, law, stack, ws, tau):
-    """Bookkeeping after an accepted step: store it, check the deflection, restart after a breakpoint.
-
-    Returns (code, k_out, ib): code 0 to go on, 2 when a tip deflection reached its link length, < 0 on
-    a failure of the slope just after a breakpoint.
-    """
-    st[5] += 1
-    if store_steps:
-        _store(Y, TT, k_out, t, z)
-        _output_torque(TT, Y, k_out, Tau, form, law, stack, tau)
-        k_out += 1
-    if _deflected(form, ws, z):
-        return 2, k_out, ib
-    if ib < breaks.size and t >= breaks[ib]:
-        ib += 1
-        code = system_rhs(np.nextafter(t, np.inf), z, f, form, law, stack, ws, tau)
-        st[2] += 1
-        if code < 0:
-            return code, k_out, ib
-    return 0, k_out, ib
-
-
-@njit(cache=True, _nrt=False)
-def advance_explicit(tab, carry, t1, t_eval, k_out, Y, TT, Tau, store_steps, breaks, rtol, atol, max_step, max_steps,
-                     form, law, stack, ws, tau, K, tmp):
-    """Advance an explicit Runge–Kutta pair from carry.s[0] towards t1.
-
-    Outputs go to Y[k] / TT[k] / Tau[:, k] (state, time, torques) at the times t_eval[k] (dense output) or,
-    with ``store_steps``, at every accepted step. Returns (status, k_out). ``K`` is (stages + 4, n) scratch, ``tmp`` (8, n).
-    """
-    A, B, C, E, E3, P, D = tab.A, tab.B, tab.C, tab.E, tab.E3, tab.P, tab.D
-    S = tab.stages
-    z, f, st = carry.z, carry.f, carry.s
+def _explicit_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, s):
+    """One step of the explicit pair: the new state into tmp[0], stages into K; returns (error norm, status)."""
+    A, B, C, E, E3 = mth.A, mth.B, mth.C, mth.E, mth.E3
+    S = mth.stages
+    K = buf.K
     n = z.size
-    t = st[0]
-    if st[1] <= 0.0:
-        code = _start(t, z, f, st, t1, tab.order, rtol, atol, max_step, form, law, stack, ws, tau, tmp)
-        if code < 0:
-            return code, k_out
-    h_abs = st[1]
-    ne = t_eval.size
-    cap = TT.size
-    expo = -1.0 / (tab.order + 1)
-    zn = tmp[0]
-    ys = tmp[1]
-    sc = tmp[2]
-    err = tmp[3]
-    ib = 0
-    while ib < breaks.size and breaks[ib] <= t:
-        ib += 1
-    steps = 0
-    while t < t1:
-        if steps >= max_steps or (store_steps and k_out >= cap):
-            st[0] = t
-            st[1] = h_abs
-            return 1, k_out
-        min_step = 10 * abs(np.nextafter(t, np.inf) - t)
-        if h_abs > max_step:
-            h_abs = max_step
-        elif h_abs < min_step:
-            h_abs = min_step
-        rejected = False
-        t_end = t1
-        if ib < breaks.size and breaks[ib] < t1:
-            t_end = breaks[ib]
-        failed = 0
-        while True:
-            if h_abs < min_step:
-                st[0] = t
-                return (failed if failed < 0 else -1), k_out
-            t_new = t + h_abs
-            if t_new >= t_end:
-                t_new = t_end
-            h = t_new - t
-            h_abs = abs(h)
-            # a step that lands on a breakpoint sees the input's left limit there (the restart after it the right one)
-            t_cut = np.nextafter(t_end, -np.inf) if (t_new == t_end and t_end < t1) else np.inf
-            for i in range(n):
-                K[0, i] = f[i]
-            code = 0
-            for s in range(1, S):
-                for i in range(n):
-                    acc = 0.0
-                    for j in range(s):
-                        acc += A[s, j] * K[j, i]
-                    ys[i] = z[i] + h * acc
-                code = system_rhs(min(t + C[s] * h, t_cut), ys, K[s], form, law, stack, ws, tau)
-                st[2] += 1
-                if code < 0:
-                    break
-            if code >= 0:
-                for i in range(n):
-                    acc = 0.0
-                    for j in range(S):
-                        acc += B[j] * K[j, i]
-                    zn[i] = z[i] + h * acc
-                code = system_rhs(min(t_new, t_cut), zn, K[S], form, law, stack, ws, tau)
-                st[2] += 1
-            if code < 0:  # a stage the equations cannot take (a step far too long): reject, shorten
-                failed = code
-                h_abs *= 0.2
-                rejected = True
-                continue
-            for i in range(n):
-                sc[i] = atol + max(abs(z[i]), abs(zn[i])) * rtol
-            if tab.kind == 0:
-                for i in range(n):
-                    acc = 0.0
-                    for j in range(S + 1):
-                        acc += E[j] * K[j, i]
-                    err[i] = h * acc
-                en = _rms(err, sc)
-            else:
-                e5 = 0.0
-                e3 = 0.0
-                for i in range(n):
-                    a5 = 0.0
-                    a3 = 0.0
-                    for j in range(S + 1):
-                        a5 += E[j] * K[j, i]
-                        a3 += E3[j] * K[j, i]
-                    e5 += (a5 / sc[i]) ** 2
-                    e3 += (a3 / sc[i]) ** 2
-                if e5 == 0.0 and e3 == 0.0:
-                    en = 0.0
-                else:
-                    en = abs(h) * e5 / np.sqrt((e5 + 0.01 * e3) * n)
-            if not np.isfinite(en):
-                failed = -3
-                h_abs *= 0.2
-                rejected = True
-                continue
-            if en < 1:
-                factor = 10.0 if en == 0 else min(10.0, 0.9 * en ** expo)
-                if rejected:
-                    factor = min(1.0, factor)
-                h_abs *= factor
-                break
-            h_abs *= max(0.2, 0.9 * en ** expo)
-            rejected = True
-        # dense output inside (t, t_new]
-        if not store_steps and k_out < ne and t_eval[k_out] <= t_new:
-            if tab.kind == 1:
-                for s in range(S + 1, S + 4):
-                    for i in range(n):
-                        acc = 0.0
-                        for j in range(s):
-                            acc += A[s, j] * K[j, i]
-                        ys[i] = z[i] + h * acc
-                    code = system_rhs(min(t + C[s] * h, t_cut), ys, K[s], form, law, stack, ws, tau)
-                    st[2] += 1
-                    if code < 0:
-                        st[0] = t
-                        return code, k_out
-                # the interpolant's coefficients F0..F6 into tmp[1:8] (the stage scratch is free now)
-                for i in range(n):
-                    dz = zn[i] - z[i]
-                    tmp[1, i] = dz
-                    tmp[2, i] = h * f[i] - dz
-                    tmp[3, i] = 2 * dz - h * (K[S, i] + f[i])
-                    for r in range(4):
-                        acc = 0.0
-                        for j in range(S + 4):
-                            acc += D[r, j] * K[j, i]
-                        tmp[4 + r, i] = h * acc
-            while k_out < ne and t_eval[k_out] <= t_new:
-                x = (t_eval[k_out] - t) / h
-                TT[k_out] = t_eval[k_out]
-                if tab.kind == 0:
-                    p1 = x
-                    p2 = x * x
-                    p3 = p2 * x
-                    p4 = p3 * x
-                    for i in range(n):
-                        acc = 0.0
-                        for j in range(S + 1):
-                            acc += K[j, i] * (P[j, 0] * p1 + P[j, 1] * p2 + P[j, 2] * p3 + P[j, 3] * p4)
-                        Y[k_out, i] = z[i] + h * acc
-                else:
-                    for i in range(n):
-                        v = 0.0
-                        for r in range(7):
-                            v += tmp[7 - r, i]
-                            if r % 2 == 0:
-                                v *= x
-                            else:
-                                v *= 1 - x
-                        Y[k_out, i] = z[i] + v
-                _output_torque(TT, Y, k_out, Tau, form, law, stack, tau)
-                k_out += 1
-        t = t_new
+    zn, ys, sc = buf.tmp[0], buf.tmp[1], buf.tmp[2]
+    for i in range(n):
+        K[0, i] = f[i]
+    for st in range(1, S):
         for i in range(n):
-            z[i] = zn[i]
-            f[i] = K[S, i]
-        steps += 1
-        code, k_out, ib = _accepted(t, z, f, st, k_out, Y, TT, Tau, store_steps, breaks, ib, form, law, stack, ws,
-                                    tau)
-        if code != 0:
-            st[0] = t
-            st[1] = h_abs
-            return code, k_out
-    st[0] = t
-    st[1] = h_abs
-    return 0, k_out
+            acc = 0.0
+            for j in range(st):
+                acc += A[st, j] * K[j, i]
+            ys[i] = z[i] + h * acc
+        code = system_rhs(min(t + C[st] * h, t_cut), ys, K[st], form, law, buf, ws)
+        s[S_NFEV] += 1
+        if code < 0:
+            return 0.0, code
+    for i in range(n):
+        acc = 0.0
+        for j in range(S):
+            acc += B[j] * K[j, i]
+        zn[i] = z[i] + h * acc
+    code = system_rhs(min(t + h, t_cut), zn, K[S], form, law, buf, ws)
+    s[S_NFEV] += 1
+    if code < 0:
+        return 0.0, code
+    for i in range(n):
+        sc[i] = tol.atol + max(abs(z[i]), abs(zn[i])) * tol.rtol
+    if mth.explicit == 0:
+        err = buf.tmp[3]
+        for i in range(n):
+            acc = 0.0
+            for j in range(S + 1):
+                acc += E[j] * K[j, i]
+            err[i] = h * acc
+        return _rms(err, sc), 0
+    e5 = 0.0
+    e3 = 0.0
+    for i in range(n):
+        a5 = 0.0
+        a3 = 0.0
+        for j in range(S + 1):
+            a5 += E[j] * K[j, i]
+            a3 += E3[j] * K[j, i]
+        e5 += (a5 / sc[i]) ** 2
+        e3 += (a3 / sc[i]) ** 2
+    if e5 == 0.0 and e3 == 0.0:
+        return 0.0, 0
+    return abs(h) * e5 / np.sqrt((e5 + 0.01 * e3) * n), 0
 
 
-@njit(cache=True, _nrt=False)
-def _system_jacobian(t, z, Jz, fdt, form, law, stack, ws, tau, Jy, Jtau, rate):
-    """∂ż/∂z into Jz and ∂ż/∂t into fdt (the law is linear in θ, ω: ∂τ/∂θ = −kp, ∂τ/∂ω = −kd)."""
+@njit(cache=True, _nrt=False, inline="always")
+def _system_jacobian(t, z, form, law, buf, ws):
+    """∂ż/∂z into Jz and ∂ż/∂t into tmp[3] (the law is linear in θ, ω: ∂τ/∂θ = −kp, ∂τ/∂ω = −kd)."""
     n2 = z.size - 2
     ns = n2 // 2
     nj = form.kd.nj
-    lw.torque(t, z[:nj], z[ns:ns + nj], law, stack, tau)
-    lw.torque_rate(t, z[:nj], z[ns:ns + nj], law, stack, rate)
+    Jz, Jy, Jtau, tau, rate, fdt = buf.Jz, buf.Jy, buf.Jtau, buf.tau, buf.rate, buf.tmp[3]
+    _torque(t, z, law, buf, nj)
+    lw.torque_rate(t, z[:nj], z[ns:ns + nj], law, buf.stack, rate)
     code = dy.state_jacobian(z[:n2], tau, Jy, Jtau, form, ws)
     if code < 0:
         return code
-    n = z.size
     Jz[:, :] = 0.0
     for i in range(n2):
         for j in range(n2):
@@ -445,10 +362,10 @@ def _system_jacobian(t, z, Jz, fdt, form, law, stack, ws, tau, Jy, Jtau, rate):
         for k in range(nj):
             Jz[i, k] -= Jtau[i, k] * law.kp[k]
             Jz[i, ns + k] -= Jtau[i, k] * law.kd[k]
-        s = 0.0
+        acc = 0.0
         for k in range(nj):
-            s += Jtau[i, k] * rate[k]
-        fdt[i] = s
+            acc += Jtau[i, k] * rate[k]
+        fdt[i] = acc
     # power rows
     pr = 0.0
     for k in range(nj):
@@ -457,155 +374,449 @@ def _system_jacobian(t, z, Jz, fdt, form, law, stack, ws, tau, Jy, Jtau, rate):
         pr += rate[k] * z[ns + k]
     fdt[n2] = pr
     fdt[n2 + 1] = 0.0
-    D = form.kd.D
+    D = form.kd.KD[1]
     slow = form.slow
     for i in range(ns):
-        s = 0.0
+        acc = 0.0
         for j in range(ns):
-            s += (D[slow[i], slow[j]] + D[slow[j], slow[i]]) * z[ns + j]
-        Jz[n2 + 1, ns + i] = s
+            acc += (D[slow[i], slow[j]] + D[slow[j], slow[i]]) * z[ns + j]
+        Jz[n2 + 1, ns + i] = acc
     return 0
 
 
-@njit(cache=True, _nrt=False)
-def advance_rodas(tab, carry, t1, t_eval, k_out, Y, TT, Tau, store_steps, breaks, rtol, atol, max_step, max_steps,
-                  form, law, stack, ws, tau, K, tmp, Jz, G, piv, Jy, Jtau, rate):
-    """Advance RODAS4 from carry.s[0] towards t1 (arguments as :func:`advance_explicit`)."""
-    Ar, Cr, Mr, alpha, gamma = tab
+@njit(cache=True, _nrt=False, inline="always")
+def _rodas_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, s):
+    """One RODAS4 step with the Jacobian in Jz: the new state into tmp[0]; returns (error norm, status)."""
+    Ar, Cr, Mr, alpha, gamma = mth.RA, mth.RC, mth.RM, mth.Ralpha, mth.Rgamma
     g = gamma[0]
-    z, f, st = carry.z, carry.f, carry.s
+    K, G, piv = buf.K, buf.G, buf.piv
     n = z.size
-    t = st[0]
-    if st[1] <= 0.0:
-        code = _start(t, z, f, st, t1, 3, rtol, atol, max_step, form, law, stack, ws, tau, tmp)
-        if code < 0:
-            return code, k_out
-    h_abs = st[1]
-    ne = t_eval.size
+    zn, ys, sc, fdt, rhs = buf.tmp[0], buf.tmp[1], buf.tmp[2], buf.tmp[3], buf.tmp[4]
+    for i in range(n):
+        for j in range(n):
+            G[i, j] = -buf.Jz[i, j]
+        G[i, i] += 1.0 / (h * g)
+    s[S_NLU] += 1
+    if not kn.lu_factor(G, piv):
+        return 0.0, -7
+    for st in range(6):
+        if st == 0:
+            for i in range(n):
+                rhs[i] = f[i]
+        else:
+            for i in range(n):
+                acc = 0.0
+                for j in range(st):
+                    acc += Ar[st, j] * K[j, i]
+                ys[i] = z[i] + acc
+            code = system_rhs(min(t + alpha[st] * h, t_cut), ys, rhs, form, law, buf, ws)
+            s[S_NFEV] += 1
+            if code < 0:
+                return 0.0, code
+        for i in range(n):
+            acc = 0.0
+            for j in range(st):
+                acc += Cr[st, j] * K[j, i]
+            rhs[i] += acc / h + gamma[st] * h * fdt[i]
+            K[st, i] = rhs[i]
+        kn.lu_solve(G, piv, K[st])
+    for i in range(n):
+        acc = 0.0
+        for j in range(6):
+            acc += Mr[j] * K[j, i]
+        zn[i] = z[i] + acc
+        sc[i] = tol.atol + max(abs(z[i]), abs(zn[i])) * tol.rtol
+    return _rms(K[5], sc), 0
+
+
+# ====================================================================== dense output
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _dense_explicit(t, h, t_new, t_cut, k_out, z, f, mth, form, law, buf, ws, s):
+    """Outputs at t_eval inside (t, t_new] from the explicit pair's interpolant; returns (k_out, status)."""
+    A, C, P, D = mth.A, mth.C, mth.P, mth.D
+    S = mth.stages
+    K, Y, TT, te = buf.K, buf.Y, buf.TT, buf.t_eval
+    n = z.size
+    zn, ys, tmp = buf.tmp[0], buf.tmp[1], buf.tmp
+    if mth.explicit == 1:
+        for st in range(S + 1, S + 4):
+            for i in range(n):
+                acc = 0.0
+                for j in range(st):
+                    acc += A[st, j] * K[j, i]
+                ys[i] = z[i] + h * acc
+            code = system_rhs(min(t + C[st] * h, t_cut), ys, K[st], form, law, buf, ws)
+            s[S_NFEV] += 1
+            if code < 0:
+                return k_out, code
+        # the interpolant's coefficients F0..F6 into tmp[1:8] (the stage scratch is free now)
+        for i in range(n):
+            dz = zn[i] - z[i]
+            tmp[1, i] = dz
+            tmp[2, i] = h * f[i] - dz
+            tmp[3, i] = 2 * dz - h * (K[S, i] + f[i])
+            for r in range(4):
+                acc = 0.0
+                for j in range(S + 4):
+                    acc += D[r, j] * K[j, i]
+                tmp[4 + r, i] = h * acc
+    ne = te.size
+    while k_out < ne and te[k_out] <= t_new:
+        x = (te[k_out] - t) / h
+        TT[k_out] = te[k_out]
+        if mth.explicit == 0:
+            p1 = x
+            p2 = x * x
+            p3 = p2 * x
+            p4 = p3 * x
+            for i in range(n):
+                acc = 0.0
+                for j in range(S + 1):
+                    acc += K[j, i] * (P[j, 0] * p1 + P[j, 1] * p2 + P[j, 2] * p3 + P[j, 3] * p4)
+                Y[k_out, i] = z[i] + h * acc
+        else:
+            for i in range(n):
+                v = 0.0
+                for r in range(7):
+                    v += tmp[7 - r, i]
+                    if r % 2 == 0:
+                        v *= x
+                    else:
+                        v *= 1 - x
+                Y[k_out, i] = z[i] + v
+        _output_torque(k_out, law, form, buf)
+        k_out += 1
+    return k_out, 0
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _dense_hermite(t, h, t_new, k_out, z, f, zn, fn, law, form, buf):
+    """Outputs at t_eval inside (t, t_new] from the cubic Hermite interpolant of (z, f) → (zn, fn)."""
+    te, Y, TT = buf.t_eval, buf.Y, buf.TT
+    n = z.size
+    while k_out < te.size and te[k_out] <= t_new:
+        x = (te[k_out] - t) / h
+        h00 = (1 + 2 * x) * (1 - x) ** 2
+        h10 = x * (1 - x) ** 2
+        h01 = x * x * (3 - 2 * x)
+        h11 = x * x * (x - 1)
+        TT[k_out] = te[k_out]
+        for i in range(n):
+            Y[k_out, i] = h00 * z[i] + h10 * h * f[i] + h01 * zn[i] + h11 * h * fn[i]
+        _output_torque(k_out, law, form, buf)
+        k_out += 1
+    return k_out
+
+
+# ====================================================================== stiffness and the switch
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _spectral_radius(J, v, w):
+    """ρ(J) by 24 steps of power iteration from a fixed start (the mean of the last two growth factors, which
+    also settles for a complex pair)."""
+    n = v.size
+    for i in range(n):
+        v[i] = 1.0 + 0.1 * (i % 7)
+    g0 = 0.0
+    g1 = 0.0
+    for k in range(24):
+        nv = 0.0
+        for i in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += J[i, j] * v[j]
+            w[i] = acc
+            nv += acc * acc
+        nv = np.sqrt(nv)
+        nn = 0.0
+        for i in range(n):
+            nn += v[i] * v[i]
+        g0 = g1
+        g1 = nv / np.sqrt(nn) if nn > 0.0 else 0.0
+        if nv == 0.0 or not np.isfinite(nv):
+            return nv
+        for i in range(n):
+            v[i] = w[i] / nv
+    return np.sqrt(g0 * g1)
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _stiffness_test(h, z_new, mth, buf, s):
+    """Hairer's test after an accepted explicit step: h‖K[S] − K[S−1]‖/‖zn − ys‖ against the stability boundary
+    (both stages at t + h). Returns True when STIFF_STEPS steps in a row were beyond it."""
+    K = buf.K
+    S = mth.stages
+    ys = buf.tmp[1]
+    num = 0.0
+    den = 0.0
+    for i in range(z_new.size):
+        num += (K[S, i] - K[S - 1, i]) ** 2
+        den += (z_new[i] - ys[i]) ** 2
+    if den > 0.0 and abs(h) * np.sqrt(num / den) > mth.boundary:
+        s[S_NONSTIFF] = 0
+        s[S_STIFF] += 1
+    else:
+        s[S_NONSTIFF] += 1
+        if s[S_NONSTIFF] >= 6:
+            s[S_STIFF] = 0
+    return s[S_STIFF] >= STIFF_STEPS * 2.0 ** s[S_FAILED]
+
+
+# ====================================================================== the loop
+
+
+@njit(cache=True, _nrt=False)
+def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
+    """Advance from carry.s[t] towards t1; returns the status (see :data:`STATUS`).
+
+    Outputs go to Y[k] / TT[k] / Tau[:, k] (state, time, torques) at the times t_eval[k] (dense output) or,
+    with ``tol.store_steps``, at every accepted step; carry.s[k_out] counts them.
+    """
+    z, f, s = carry.z, carry.f, carry.s
+    n = z.size
+    t = s[S_T]
+    k_out = int(s[S_KOUT])
+    Y, TT = buf.Y, buf.TT
     cap = TT.size
-    zn = tmp[0]
-    ys = tmp[1]
-    sc = tmp[2]
-    fdt = tmp[3]
-    rhs = tmp[4]
-    fn = tmp[5]
+    breaks = buf.breaks
+    if s[S_H] <= 0.0:  # the first call: the slope and the first step
+        s[S_MODE] = mth.start
+        code = _converged_rhs(t, z, f, form, law, buf, ws)
+        s[S_NFEV] += 1
+        if code < 0:
+            return code
+        order = mth.order if s[S_MODE] == EXPLICIT else 3
+        h0, code = _initial_step(t, z, f, t1, order, tol, form, law, buf, ws)
+        s[S_NFEV] += 1
+        s[S_H] = h0
+        if code < 0:
+            return code
+    elif s[S_RESTART] != 0.0:  # the input changed at t (a new action): the slope again, as after a breakpoint
+        code = _converged_rhs(t, z, f, form, law, buf, ws)
+        s[S_NFEV] += 1
+        if code < 0:
+            return code
+    s[S_RESTART] = 0.0
+    h_abs = s[S_H]
     ib = 0
     while ib < breaks.size and breaks[ib] <= t:
         ib += 1
     steps = 0
+    zn, fn = buf.tmp[0], buf.tmp[5]
     while t < t1:
-        if steps >= max_steps or (store_steps and k_out >= cap):
-            st[0] = t
-            st[1] = h_abs
-            return 1, k_out
+        if steps >= max_steps or (tol.store_steps and k_out >= cap):
+            s[S_T] = t
+            s[S_H] = h_abs
+            s[S_KOUT] = k_out
+            return 1
+        rodas = s[S_MODE] == ROSENBROCK
+        order = 3 if rodas else mth.order
+        fac_max = 6.0 if rodas else 10.0
         min_step = 10 * abs(np.nextafter(t, np.inf) - t)
-        h_abs = min(max(h_abs, min_step), max_step)
+        h_abs = min(max(h_abs, min_step), tol.max_step)
         t_end = t1
         if ib < breaks.size and breaks[ib] < t1:
             t_end = breaks[ib]
-        code = _system_jacobian(t, z, Jz, fdt, form, law, stack, ws, tau, Jy, Jtau, rate)
-        st[3] += 1
-        if code < 0:
-            st[0] = t
-            return code, k_out
+        if rodas:
+            code = _system_jacobian(t, z, form, law, buf, ws)
+            s[S_NJEV] += 1
+            if code < 0:
+                s[S_T] = t
+                s[S_KOUT] = k_out
+                return code
         rejected = False
         failed = 0
+        fac = 1.0
         while True:
             if h_abs < min_step:
-                st[0] = t
-                return (failed if failed < 0 else -1), k_out
+                s[S_T] = t
+                s[S_KOUT] = k_out
+                return failed if failed < 0 else -1
             t_new = t + h_abs
             if t_new >= t_end:
                 t_new = t_end
             h = t_new - t
             h_abs = abs(h)
+            # a step that lands on a breakpoint sees the input's left limit there (the restart after it the right one)
             t_cut = np.nextafter(t_end, -np.inf) if (t_new == t_end and t_end < t1) else np.inf
-            code = 0
-            for i in range(n):
-                for j in range(n):
-                    G[i, j] = -Jz[i, j]
-                G[i, i] += 1.0 / (h * g)
-            st[4] += 1
-            if not kn.lu_factor(G, piv):
-                failed = -7
-                h_abs *= 0.25
-                rejected = True
-                continue
-            for s in range(6):
-                if s == 0:
-                    for i in range(n):
-                        rhs[i] = f[i]
-                else:
-                    for i in range(n):
-                        acc = 0.0
-                        for j in range(s):
-                            acc += Ar[s, j] * K[j, i]
-                        ys[i] = z[i] + acc
-                    code = system_rhs(min(t + alpha[s] * h, t_cut), ys, rhs, form, law, stack, ws, tau)
-                    st[2] += 1
-                    if code < 0:
-                        break
-                for i in range(n):
-                    acc = 0.0
-                    for j in range(s):
-                        acc += Cr[s, j] * K[j, i]
-                    rhs[i] += acc / h + gamma[s] * h * fdt[i]
-                    K[s, i] = rhs[i]
-                kn.lu_solve(G, piv, K[s])
-            if code < 0:  # a stage the equations cannot take: reject, shorten
+            if rodas:
+                en, code = _rodas_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, s)
+            else:
+                en, code = _explicit_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, s)
+            if code == 0 and not np.isfinite(en):
+                code = -3
+            if code < 0:  # a stage the equations cannot take (a step far too long): reject, shorten
                 failed = code
-                h_abs *= 0.25
+                h_abs *= 0.2
                 rejected = True
                 continue
-            for i in range(n):
-                acc = 0.0
-                for j in range(6):
-                    acc += Mr[j] * K[j, i]
-                zn[i] = z[i] + acc
-                sc[i] = atol + max(abs(z[i]), abs(zn[i])) * rtol
-            en = _rms(K[5], sc)
-            if not np.isfinite(en):
-                failed = -3
-                h_abs *= 0.25
-                rejected = True
-                continue
-            fac = min(6.0, max(0.2, 0.9 * en ** (-0.25))) if en > 0 else 6.0
-            if en <= 1.0:
-                if rejected:
-                    fac = min(1.0, fac)
+            fac = _factor(en, order, fac_max, rejected)
+            if en < 1.0 or (rodas and en == 1.0):
                 break
             h_abs *= fac
             rejected = True
-        code = system_rhs(min(t_new, t_cut), zn, fn, form, law, stack, ws, tau)
-        st[2] += 1
-        if code < 0:
-            st[0] = t
-            return code, k_out
-        # output: cubic Hermite on (z, f) → (zn, fn)
-        if not store_steps:
-            while k_out < ne and t_eval[k_out] <= t_new:
-                x = (t_eval[k_out] - t) / h
-                h00 = (1 + 2 * x) * (1 - x) ** 2
-                h10 = x * (1 - x) ** 2
-                h01 = x * x * (3 - 2 * x)
-                h11 = x * x * (x - 1)
-                TT[k_out] = t_eval[k_out]
-                for i in range(n):
-                    Y[k_out, i] = h00 * z[i] + h10 * h * f[i] + h01 * zn[i] + h11 * h * fn[i]
-                _output_torque(TT, Y, k_out, Tau, form, law, stack, tau)
-                k_out += 1
+        if rodas:  # the slope at the new state (the explicit pair has it as its last stage)
+            code = system_rhs(min(t_new, t_cut), zn, fn, form, law, buf, ws)
+            s[S_NFEV] += 1
+            if code < 0:
+                s[S_T] = t
+                s[S_KOUT] = k_out
+                return code
+        slaved = form.manifold != 0
+        refined = False
+        if slaved:  # the manifold at the new state: the base of the next step and its Newton iterations per stage
+            # (the error of s̈ allowed: a thousandth of what the step-size control resolves in the rates over h)
+            vmax = 0.0
+            for i in range((n - 2) // 2, n - 2):
+                vmax = max(vmax, abs(zn[i]))
+            code = dy.end_step(form, ws, NEWTON_FRACTION * (tol.atol + tol.rtol * vmax) / h_abs)
+            if code < 0:
+                s[S_T] = t
+                s[S_KOUT] = k_out
+                return code
+            if code == 1:
+                s[S_NFEV] += 1
+                refined = True
+                nq_ = (n - 2) // 2
+                for i in range(n):  # the slope at the new state with the refined s̈ (row 8: dense output uses 1-7)
+                    buf.tmp[8, i] = buf.K[mth.stages, i]
+                for i in range(nq_):
+                    buf.tmp[8, nq_ + i] = ws.sv[0, i]
+        # the last evaluation was at the new state: its kernel coordinates (slaved modes included) are tested
+        margin = kn.divergence_margin(ws.y3[0], form.kd)
+        s[S_MARGIN] = margin
+        switch = False
+        if not rodas and mth.auto:
+            switch = _stiffness_test(h, zn, mth, buf, s)
+        # outputs inside (t, t_new]
+        if not tol.store_steps:
+            if rodas:
+                k_out = _dense_hermite(t, h, t_new, k_out, z, f, zn, fn, law, form, buf)
+            elif k_out < buf.t_eval.size and buf.t_eval[k_out] <= t_new:
+                k_out, code = _dense_explicit(t, h, t_new, t_cut, k_out, z, f, mth, form, law, buf, ws, s)
+                if code < 0:
+                    s[S_T] = t
+                    s[S_KOUT] = k_out
+                    return code
         t = t_new
+        slope = fn if rodas else (buf.tmp[8] if refined else buf.K[mth.stages])
         for i in range(n):
             z[i] = zn[i]
-            f[i] = fn[i]
+            f[i] = slope[i]
         h_abs *= fac
         steps += 1
-        code, k_out, ib = _accepted(t, z, f, st, k_out, Y, TT, Tau, store_steps, breaks, ib, form, law, stack, ws,
-                                    tau)
-        if code != 0:
-            st[0] = t
-            st[1] = h_abs
-            return code, k_out
-    st[0] = t
-    st[1] = h_abs
-    return 0, k_out
+        s[S_STEPS] += 1
+        if tol.store_steps:
+            TT[k_out] = t
+            for i in range(n):
+                Y[k_out, i] = z[i]
+            _output_torque(k_out, law, form, buf)
+            k_out += 1
+        if margin <= 0.0:
+            s[S_T] = t
+            s[S_H] = h_abs
+            s[S_KOUT] = k_out
+            return 2
+        if ib < breaks.size and t >= breaks[ib]:
+            ib += 1
+            code = _converged_rhs(np.nextafter(t, np.inf), z, f, form, law, buf, ws)
+            s[S_NFEV] += 1
+            if code < 0:
+                s[S_T] = t
+                s[S_KOUT] = k_out
+                return code
+        # ---- auto: the explicit pair and Rodas4 by cost
+        if switch:
+            s[S_MODE] = ROSENBROCK
+            s[S_STIFF] = 0
+            s[S_RSTEPS] = 0
+            s[S_SWITCHES] += 1
+        elif rodas and mth.auto:
+            s[S_RSTEPS] += 1
+            s[S_RTOTAL] += 1
+            if s[S_RSTEPS] % CHECK_EVERY == 0:
+                rho = _spectral_radius(buf.Jz, buf.tmp[6], buf.tmp[7])
+                h_explicit = mth.boundary / rho if rho > 0.0 else np.inf
+                if h_explicit * mth.ratio > 2.0 * h_abs:  # the explicit pair is at least twice as cheap
+                    if s[S_RSTEPS] <= 5 * CHECK_EVERY:
+                        s[S_FAILED] += 1
+                    s[S_MODE] = EXPLICIT
+                    s[S_SWITCHES] += 1
+                    s[S_NONSTIFF] = 0
+                    h_abs = min(h_abs, 0.9 * h_explicit)
+    s[S_T] = t
+    s[S_H] = h_abs
+    s[S_KOUT] = k_out
+    return 0
+
+
+# ====================================================================== a run from Python
+
+
+class CompiledRun:
+    """One run of the compiled loop: its named tuples, built once, and the loop's own entry point.
+
+    Parameters
+    ----------
+    form, scratch : the model's compiled form and a per-run workspace (``dynamics.scratch(form)``).
+    law : the torque law as :class:`~flexarm.inputs.laws.LawData`.
+    method : a name of :data:`METHODS` or ``"auto"``; ``ratio``: the Rosenbrock/explicit step cost ratio of
+        ``auto`` (inf: the explicit pair only).
+    t_eval : output times, or None for every accepted step (``capacity`` rows per chunk).
+    """
+
+    def __init__(self, form, scratch, law, method: str, z0: NDArray, t0: float, *, rtol: float, atol: float,
+                 max_step: float = np.inf, t_eval: NDArray | None = None, breaks: NDArray | None = None,
+                 ratio: float = np.inf, capacity: int = 4096) -> None:
+        self.form, self.ws, self.law = form, scratch, law
+
+        self.method = method_data(method, rtol, ratio)
+        n = z0.size
+        ns, nj = n - 2, form.kd.nj
+        store = t_eval is None
+        cap = capacity if store else int(np.asarray(t_eval).size)
+        rodas = self.method.start == ROSENBROCK or self.method.auto
+        m = n if rodas else 0
+        self.tol = Tolerances(rtol=float(rtol), atol=float(atol), max_step=float(max_step), store_steps=bool(store))
+        self.buf = Buffers(
+            t_eval=np.zeros(0) if store else np.ascontiguousarray(t_eval, dtype=float),
+            breaks=np.zeros(0) if breaks is None else np.ascontiguousarray(breaks, dtype=float),
+            Y=np.zeros((cap, n)), TT=np.zeros(cap), Tau=np.zeros((nj, cap)), K=np.zeros((16, n)), tmp=np.zeros((9, n)),
+            Jz=np.zeros((m, m)), G=np.zeros((m, m)), piv=np.zeros(m, np.int64),
+            Jy=np.zeros((ns if rodas else 0, ns if rodas else 0)), Jtau=np.zeros((ns if rodas else 0, nj)),
+            rate=np.zeros(nj), tau=np.zeros(nj), hold=np.zeros(nj), stack=np.zeros(lw.stack_size(law)))
+        s = np.zeros(len(STATS))
+        s[S_T] = t0
+        s[S_MARGIN] = 1.0
+        self.carry = Carry(z=np.array(z0, dtype=float), f=np.zeros(n), s=s)
+        self._entry = None
+
+    def advance(self, t1: float, max_steps: int) -> int:
+        """Run the compiled loop towards ``t1`` for at most ``max_steps`` accepted steps; returns the status."""
+        args = (float(t1), int(max_steps), self.method, self.tol, self.buf, self.carry, self.law, self.form, self.ws)
+        if self._entry is not None:
+            return self._entry(*args)
+        status = advance(*args)  # compiles or loads, then keeps the compiled overload's own entry point
+        cres = advance.overloads.get(tuple(advance.typeof_pyval(a) for a in args))
+        self._entry = cres.entry_point if cres is not None else advance
+        return status
+
+    def restart(self) -> None:
+        """The input changed (an environment's new action in ``buf.hold``): the next call takes the slope again."""
+        self.carry.s[S_RESTART] = 1.0
+
+    @property
+    def k_out(self) -> int:
+        """Outputs written so far (rows of Y)."""
+        return int(self.carry.s[S_KOUT])
+
+    def reset_outputs(self) -> None:
+        """Start writing outputs at row 0 again (the previous rows were taken)."""
+        self.carry.s[S_KOUT] = 0
+
+    def stats(self) -> dict[str, float]:
+        """The counters of the run by name (:data:`STATS`)."""
+        return dict(zip(STATS, self.carry.s.tolist()))

@@ -18,7 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..equations.model import DynamicsModel, Model
 from ..outputs import OutputMap
-from .monitor import Progress, RunMonitor
+from .monitor import Progress, RunMonitor, raise_if_stopped
 from .result import FAILED, SimulationResult, build_result
 from .simulate import (
     SCIPY_METHODS,
@@ -52,7 +52,7 @@ class InverseSolver:
         self.ev = model.evaluator()
         self.tau = np.zeros(model.n_joints)
         self.steps = 0
-        self.affine = not model.form.manifold  # slaved models depend on τ through their manifold too
+        self.affine = model.slaved == "none"  # slaved models depend on τ through their manifold too
 
     def solve(self, y: NDArray, alpha: NDArray) -> tuple[NDArray, NDArray] | None:
         """(τ, ẏ) with ẏ's joint accelerations equal to ``alpha``; None when the model cannot be evaluated."""
@@ -106,19 +106,21 @@ def inverse_dynamics(
     progress: Progress = False,
     deflection_limit: float = SMALL_DEFLECTION_LIMIT,
     outputs: OutputMap | None = None,
+    on_signal: str = "raise",
 ) -> SimulationResult:
     """Deflections and joint torques along prescribed joint motion.
 
     Parameters
     ----------
     model : any model of the protocol (full, TGM, AIM).
-    motion : a :class:`~flexarm.simulation.inputs.PrescribedMotion` (``theta``, ``omega``, ``alpha``
+    motion : a :class:`~flexarm.inputs.torques.PrescribedMotion` (``theta``, ``omega``, ``alpha``
         functions of t).
     y0 : initial state (q, q̇) of the model; its joint part is ignored (taken from the motion),
         its modal part is the initial deflection and rate (default: undeformed, at rest).
     method : "auto" (Radau when the retained modes are stiff, else RK45) or one of scipy's methods;
         the compiled loops integrate forward dynamics only.
     outputs : the output map for ``model.full`` (default: the built-in signals).
+    on_signal : as :func:`~flexarm.simulation.simulate.simulate`.
 
     Returns
     -------
@@ -157,15 +159,17 @@ def inverse_dynamics(
         tau, f = got
         return np.concatenate([f[nj:nq], f[nq + nj :], [float(tau @ y[nq : nq + nj]), model.dissipation_power(y)]])
 
-    def ratio(z: NDArray) -> float:
-        y = np.zeros(model.n_state)
-        y[nj:nq] = z[:ne]
-        return model.tip_deflection_ratio(y)
+    margin_ev = model.evaluator()
+
+    def margin(t: float, z: NDArray) -> float:
+        y = state(t, z)
+        m = margin_ev.margin(y, solver.tau)  # the torques of the last solve: the slaved modes at this state
+        return m if np.isfinite(m) else 1.0
 
     z0 = np.concatenate([y0[nj:nq], y0[nq + nj :], [0.0, 0.0]])
     monitor = RunMonitor(progress, f"inverse dynamics, {model.describe()}", t0, t1)
     sol, status, message, wall = _integrate(model, fun, z0, (t0, t1), method, t_eval, rtol, atol, max_step,
-                                            monitor, ratio)
+                                            monitor, margin)
     if trouble and status == FAILED:
         message = f"{trouble[0]}; {message}"
     nt = sol.t.size
@@ -179,6 +183,7 @@ def inverse_dynamics(
     attrs = {"rtol": rtol, "atol": atol, "t_span": (t0, t1), "inverse": True, "newton_steps": solver.steps}
     if monitor.stopped:
         attrs["stop_signal"] = monitor.stop_signal
-    return build_result(model, outputs, sol.t, Y, tau, sol.y[2 * ne], sol.y[2 * ne + 1], status=status,
-                        message=message, nfev=sol.nfev, njev=sol.njev, nlu=sol.nlu, wall=wall, method=method,
-                        attrs=attrs, deflection_limit=deflection_limit)
+    res = build_result(model, outputs, sol.t, Y, tau, sol.y[2 * ne], sol.y[2 * ne + 1], status=status,
+                       message=message, nfev=sol.nfev, njev=sol.njev, nlu=sol.nlu, wall=wall, method=method,
+                       attrs=attrs, deflection_limit=deflection_limit)
+    return raise_if_stopped(res, on_signal)

@@ -5,7 +5,9 @@ stderr is a terminal, else a line every :data:`LINE_EVERY` seconds on the ``flex
 when nothing else handles it) — and turns the first SIGINT (Ctrl-C) or SIGTERM into a request to stop:
 the integrators finish the step they are in and the run returns what it has computed, marked
 interrupted. A second Ctrl-C aborts at once (KeyboardInterrupt). Signals are only caught in the main
-thread.
+thread, and only during the integration: afterwards :func:`raise_if_stopped` hands the stop to the caller
+(the library raises :class:`Interrupted` or :class:`Terminated` carrying the partial result; the command
+line asks for the result and exits with 130 or 143 once it is written).
 """
 
 from __future__ import annotations
@@ -18,7 +20,8 @@ import time
 from types import FrameType
 from typing import Literal
 
-__all__ = ["RunMonitor", "LINE_EVERY", "Progress", "progress_line"]
+__all__ = ["RunMonitor", "LINE_EVERY", "Progress", "progress_line", "Interrupted", "Terminated", "SIGNAL_POLICIES",
+           "raise_if_stopped"]
 
 #: seconds between progress lines when stderr is not a terminal.
 LINE_EVERY = 5.0
@@ -27,6 +30,38 @@ LINE_EVERY = 5.0
 Progress = bool | None | Literal["bar", "lines"]
 
 log = logging.getLogger("flexarm.progress")
+
+#: what a run does after a signal stopped it: "raise" (the library's default: the partial result is built, then
+#: :class:`Interrupted` or :class:`Terminated` carries it to the caller) or "return" (the command line: the
+#: result is returned, marked interrupted, and the caller decides).
+SIGNAL_POLICIES = ("raise", "return")
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C stopped a run: ``result`` holds what was computed (marked interrupted)."""
+
+    def __init__(self, result) -> None:
+        super().__init__(result.message)
+        self.result = result
+
+
+class Terminated(SystemExit):
+    """SIGTERM stopped a run: ``result`` holds what was computed; uncaught, the process exits with 143."""
+
+    def __init__(self, result) -> None:
+        super().__init__(128 + signal.SIGTERM)
+        self.result = result
+
+
+def raise_if_stopped(result, on_signal: str):
+    """Return ``result``, or with ``on_signal = "raise"`` raise :class:`Interrupted` / :class:`Terminated` with it
+    when a signal stopped the run: a library never keeps a signal its caller expects to end the process."""
+    if on_signal not in SIGNAL_POLICIES:
+        raise ValueError(f"on_signal = {on_signal!r} is not allowed; expected one of {', '.join(SIGNAL_POLICIES)}")
+    stop = result.attrs.get("stop_signal") if result.interrupted else None
+    if stop is None or on_signal == "return":
+        return result
+    raise Terminated(result) if stop == "SIGTERM" else Interrupted(result)
 
 
 class RunMonitor:

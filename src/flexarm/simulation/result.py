@@ -32,7 +32,7 @@ def state_labels(model: "DynamicsModel") -> list[str]:
     full = model.full
     names = [f"theta_{i + 1}" for i in range(full.n_joints)]
     names += [f"e_{ld.index + 1}_{k + 1}" for ld in full.flexible for k in range(ld.n_modes)]
-    own = [names[i] for i in model._full_index]
+    own = [names[i] for i in model.own_index]
     rates = [("omega_" + n[6:]) if n.startswith("theta_") else ("edot_" + n[2:]) for n in own]
     return own + rates
 

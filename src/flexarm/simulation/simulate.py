@@ -20,8 +20,8 @@ from ..equations import dynamics as dy
 from ..equations.model import DynamicsModel, Model, ModelError
 from ..outputs import OutputMap
 from . import integrators as ig
-from . import laws
-from .monitor import Progress, RunMonitor
+from ..inputs import laws
+from .monitor import SIGNAL_POLICIES, Progress, RunMonitor, raise_if_stopped
 from .result import FAILED, INTERRUPTED, SUCCESS, SimulationResult, build_result
 
 __all__ = [
@@ -35,7 +35,8 @@ __all__ = [
 
 #: |w|/L above which the small-deflection (linear-curvature) model is no longer trustworthy.
 SMALL_DEFLECTION_LIMIT = 0.05
-#: |w|/L at which a run is stopped as diverged.
+#: |w|/L at which a run of the second-order (or linear) beam is stopped as diverged (the exact beam's limit is
+#: :data:`flexarm.equations.kernel.PANEL_TURN_LIMIT`); see :func:`flexarm.equations.kernel.divergence_margin`.
 DIVERGENCE_LIMIT = 1.0
 #: scipy's methods (``solve_ivp``), available by name; any ``OdeSolver`` subclass may be passed too.
 SCIPY_METHODS = ("RK45", "DOP853", "RK23", "Radau", "BDF", "LSODA")
@@ -113,7 +114,7 @@ def initial_state(
         out = []
         for link, val in table.items():
             try:
-                ld = model._flex(int(link))
+                ld = model.flexible_link(int(link))
             except (TypeError, ValueError, ModelError):
                 raise SimulationError(f"initial.{name}: key {link!r} is not allowed; flexible links are {flex}") from None
             out.append((link, ld, val))
@@ -160,17 +161,30 @@ def initial_state(
     return np.concatenate([q, qd])
 
 
-def choose_method(model: DynamicsModel, rtol: float) -> str:
-    """The method ``method="auto"`` runs: compiled and explicit unless the retained dynamics are stiff.
+def has_exact_jacobian(model: DynamicsModel) -> bool:
+    """True for models whose ẏ has the exact complex-step Jacobian Rodas4 needs (full, TGM, post-processed
+    AIM); a model slaved on a manifold has none."""
+    return model.slaved == "none"
 
-    Stiff (``model.stiffness_ratio`` > :data:`STIFF_RATIO`, e.g. the high modes of a full model under
-    Kelvin–Voigt damping): the L-stable Rosenbrock ``Rodas4`` with the exact Jacobian. Otherwise, and
-    always for models slaved on a manifold (their fast modes are what the manifold removes),
-    Dormand–Prince: 8(5,3) for rtol < 1e-7, where its higher order takes far fewer steps, else 5(4).
+
+def switch_ratio(model: DynamicsModel, rtol: float) -> float:
+    """Cost of one Rodas4 step over one step of the explicit pair ``auto`` starts with, in evaluations of ẏ.
+
+    A Rodas4 step takes 6 evaluations, a complex-step Jacobian (2 n_q + n_joints complex evaluations,
+    about 3 real ones each) and the LU of the (2 n_q + 2)² stage matrix (n³/3 multiply–adds, against
+    about 8 n_q² + Σ (10 N⁴ + 40 N²) of one evaluation, N the modes of a link); an explicit step takes
+    12 (DOP853) or 6 (RK45). Infinite when the model has no exact Jacobian (``auto`` stays explicit).
     """
-    if model.stiffness_ratio > STIFF_RATIO and not model.form.manifold:
-        return "Rodas4"
-    return "DOP853-compiled" if rtol < 1e-7 else "RK45-compiled"
+    if not has_exact_jacobian(model):
+        return float("inf")
+    kd = model.form.kd
+    n = model.n_state + 2
+    modes = kd.ilink[:, 2]
+    work = 8.0 * kd.nq**2 + float(np.sum(10.0 * modes.astype(float) ** 4 + 40.0 * modes.astype(float) ** 2))
+    if kd.exact:
+        work += float(np.sum(kd.xnode.shape[2] * modes * (16 + modes) * 4.0))
+    rodas = 6.0 + 3.0 * (model.n_state + model.n_joints) + n**3 / 3.0 / work
+    return rodas / (12.0 if rtol < 1e-7 else 6.0)
 
 
 def simulate(
@@ -187,6 +201,7 @@ def simulate(
     deflection_limit: float = SMALL_DEFLECTION_LIMIT,
     jacobian: str = "analytic",
     outputs: OutputMap | None = None,
+    on_signal: str = "raise",
 ) -> SimulationResult:
     """Integrate the equations of motion of ``model``.
 
@@ -196,10 +211,11 @@ def simulate(
         protocol).
     t_span : (t0, t1) in seconds.
     inputs : None (no torque), constant torques (sequence of n_joints numbers), a torque law with
-        ``torque(t, theta, omega)`` (see :mod:`flexarm.simulation.inputs`), or a callable of the same
+        ``torque(t, theta, omega)`` (see :mod:`flexarm.inputs.torques`), or a callable of the same
         signature (a Python callable cannot run compiled: "auto" then uses scipy's RK45/Radau).
     y0 : initial state (q, q̇) — see :func:`initial_state`; default at rest at zero.
-    method : "auto" (default, see :func:`choose_method`); the compiled "RK45-compiled",
+    method : "auto" (default: the compiled explicit pair, switching to Rodas4 and back by cost; see
+        :mod:`flexarm.simulation.integrators`); the compiled "RK45-compiled",
         "DOP853-compiled", "Rodas4"; scipy's RK45, DOP853, RK23, Radau, BDF, LSODA or an ``OdeSolver``
         subclass.
     rtol, atol : tolerances; t_eval : output times (default: the solver's steps).
@@ -209,12 +225,16 @@ def simulate(
     jacobian : for scipy's Radau/BDF/LSODA, "analytic" (the model's exact Jacobian) or "fd" (scipy's
         finite differences).
     outputs : the output map (sensors, PD setpoint) for ``model.full``; default the built-in signals.
+    on_signal : after Ctrl-C or SIGTERM stopped the run, "raise" (default) :class:`~.monitor.Interrupted` or
+        :class:`~.monitor.Terminated` with the partial result as ``exc.result``, or "return" it.
 
     Returns
     -------
-    SimulationResult. A run that fails or is interrupted (Ctrl-C, SIGTERM) returns what it computed up
-    to that moment with ``success = False`` and the reason in ``message``.
+    SimulationResult. A run that fails returns what it computed up to that moment with ``success = False``
+    and the reason in ``message``; so does an interrupted one with ``on_signal="return"``.
     """
+    if on_signal not in SIGNAL_POLICIES:
+        raise SimulationError(f"on_signal = {on_signal!r} is not allowed; expected one of {', '.join(SIGNAL_POLICIES)}")
     if jacobian not in ("analytic", "fd"):
         raise SimulationError(f"jacobian = {jacobian!r} is not allowed; expected 'analytic' or 'fd'")
     if not (isinstance(max_step, (int, float)) and max_step > 0) or np.isnan(max_step):
@@ -231,21 +251,20 @@ def simulate(
         except laws.LawError as exc:
             if method != "auto":
                 raise SimulationError(f"method = {method!r}: {exc}") from None
-            method = "Radau" if model.stiffness_ratio > STIFF_RATIO else "RK45"
-        else:
-            if method == "auto":
-                method = choose_method(model, rtol)
-    if method == "Rodas4" and model.form.manifold:
+            method = "Radau" if model.stiffness_ratio > STIFF_RATIO and has_exact_jacobian(model) else "RK45"
+    if method == "Rodas4" and not has_exact_jacobian(model):
         raise SimulationError(f"method = 'Rodas4' is not allowed for {model.describe()}: its exact Jacobian is "
                               "available for full and TGM models; a slaved model is not stiff (use 'auto')")
     attrs = {"rtol": rtol, "atol": atol, "t_span": (t0, t1), "method_requested": _method_name(requested)}
     monitor = RunMonitor(progress, model.describe(), t0, t1)
     finish = dict(outputs=outputs, deflection_limit=deflection_limit)
     if compiled is not None:
-        return _simulate_compiled(model, (t0, t1), inputs, compiled, y0, method, rtol, atol, t_eval, max_step,
-                                  monitor, attrs, finish)
-    return _simulate_scipy(model, (t0, t1), law, y0, method, rtol, atol, t_eval, max_step, monitor, jacobian,
-                           attrs, finish)
+        res = _simulate_compiled(model, (t0, t1), inputs, compiled, y0, method, rtol, atol, t_eval, max_step,
+                                 monitor, attrs, finish)
+    else:
+        res = _simulate_scipy(model, (t0, t1), law, y0, method, rtol, atol, t_eval, max_step, monitor, jacobian,
+                              attrs, finish)
+    return raise_if_stopped(res, on_signal)
 
 
 def _check_outputs(model: DynamicsModel, outputs: OutputMap | None) -> None:
@@ -283,7 +302,7 @@ def _simulate_scipy(model, t_span, law, y0, method, rtol, atol, t_eval, max_step
     t0, t1 = t_span
     sol, status, message, wall = _integrate(
         model, fun, np.concatenate([y0, [0.0, 0.0]]), (t0, t1), method, t_eval, rtol, atol, max_step,
-        monitor, lambda z: model.tip_deflection_ratio(z[:ns]), jac,
+        monitor, _margin_function(model, law), jac,
     )
     if trouble and status == FAILED:
         message = f"{trouble[0]}; {message}"
@@ -302,88 +321,81 @@ def _simulate_scipy(model, t_span, law, y0, method, rtol, atol, t_eval, max_step
 
 def _simulate_compiled(model, t_span, inputs, law, y0, method, rtol, atol, t_eval, max_step, monitor, attrs,
                        finish):
-    """One of the compiled integrators over the model's form; progress and stop requests between chunks."""
+    """The compiled loop over the model's form; progress and stop requests between chunks."""
     t0, t1 = t_span
     form = model.form
-    ws = dy.scratch(form)
-    ns = model.n_state
-    nj = model.n_joints
-    n = ns + 2
-    stack = np.zeros(laws.stack_size(law))
-    tau = np.zeros(nj)
-    breaks = np.ascontiguousarray(laws.breakpoints(inputs, t0, t1), dtype=float)
-    z = np.concatenate([y0, [0.0, 0.0]])
-    f = np.zeros(n)
-    tmp = np.zeros((8, n))
-    carry = ig.Carry(z=z, f=f, s=np.array([t0, 0.0, 0.0, 0.0, 0.0, 0.0]))  # s[1] = 0: first step to choose
+    ns, nj = model.n_state, model.n_joints
     store_steps = t_eval is None
+    run = ig.CompiledRun(form, dy.scratch(form), law, method, np.concatenate([y0, [0.0, 0.0]]), t0, rtol=rtol,
+                         atol=atol, max_step=float(max_step), t_eval=t_eval,
+                         breaks=laws.breakpoints(inputs, t0, t1), ratio=switch_ratio(model, rtol))
+    buf = run.buf
     chunks: list[tuple[NDArray, NDArray, NDArray]] = []
-    cap = 4096 if store_steps else t_eval.size
-    Y, TT, Tau = np.zeros((cap, n)), np.zeros(cap), np.zeros((nj, cap))  # Y: one output per row
-    k = 0
-    te = np.zeros(0) if store_steps else t_eval
     tau0 = np.asarray(_as_torque_law(model, inputs)(t0, *model.joints(y0)), dtype=float)
+    k = 0
+    te = buf.t_eval
+    z0 = run.carry.z.copy()
     if store_steps:
-        TT[0], Y[0], Tau[:, 0] = t0, z, tau0
+        buf.TT[0], buf.Y[0], buf.Tau[:, 0] = t0, z0, tau0
         k = 1
     else:
         while k < te.size and te[k] <= t0:
-            TT[k], Y[k], Tau[:, k] = te[k], z, tau0
+            buf.TT[k], buf.Y[k], buf.Tau[:, k] = te[k], z0, tau0
             k += 1
-    if method == "Rodas4":
-        K = np.zeros((6, n))
-        extra = (np.zeros((n, n)), np.zeros((n, n)), np.zeros(n, np.int64), np.zeros((ns, ns)),
-                 np.zeros((ns, nj)), np.zeros(nj))
-    else:
-        K = np.zeros((ig.TABLEAUS[method].stages + 4, n))
-
-    def advance(max_steps: int):
-        if method == "Rodas4":
-            return ig.advance_rodas(ig.RODAS4, carry, t1, te, k, Y, TT, Tau, store_steps, breaks, rtol, atol,
-                                    float(max_step), max_steps, form, law, stack, ws, tau, K, tmp, *extra)
-        return ig.advance_explicit(ig.TABLEAUS[method], carry, t1, te, k, Y, TT, Tau, store_steps, breaks, rtol,
-                                   atol, float(max_step), max_steps, form, law, stack, ws, tau, K, tmp)
-
+    run.carry.s[ig.S_KOUT] = k
     with monitor:
         load = time.perf_counter()
-        status, k = advance(0)  # loads the compiled loop (from numba's cache) and takes the first slope and step
+        status = run.advance(t1, 0)  # loads the compiled loop (from numba's cache) and takes the first slope and step
         start = time.perf_counter()
         load = start - load
         while (status == 0 or status == 1) and not monitor.stopped:
-            status, k = advance(CHUNK_STEPS)
-            monitor.update(carry.s[0])
+            status = run.advance(t1, CHUNK_STEPS)
+            monitor.update(run.carry.s[ig.S_T])
             if status != 1:
                 break
-            if store_steps and k >= cap:
-                chunks.append((TT[:k].copy(), Y[:k].copy(), Tau[:, :k].copy()))
-                k = 0
+            if store_steps and run.k_out >= buf.TT.size:
+                k = run.k_out
+                chunks.append((buf.TT[:k].copy(), buf.Y[:k].copy(), buf.Tau[:, :k].copy()))
+                run.reset_outputs()
         wall = time.perf_counter() - start
-    chunks.append((TT[:k].copy(), Y[:k].copy(), Tau[:, :k].copy()))
+    k = run.k_out
+    chunks.append((buf.TT[:k].copy(), buf.Y[:k].copy(), buf.Tau[:, :k].copy()))
     TT = np.concatenate([c[0] for c in chunks])
     Y = np.concatenate([c[1] for c in chunks], axis=0).T
     Tau = np.concatenate([c[2] for c in chunks], axis=1)
-    t_reached = float(carry.s[0])
+    st = run.stats()
+    t_reached = float(st["t"])
+    ran = method if method != "auto" else ("DOP853-compiled" if run.method.explicit else "RK45-compiled")
+    if method == "auto" and st["switches"] > 0:
+        ran = f"{ran} + Rodas4"
     if status == 0:
         code, message = SUCCESS, "The solver successfully reached the end of the integration interval."
     elif monitor.stopped and status == 1:
         code, message = INTERRUPTED, f"interrupted at t = {t_reached:.6g} s ({monitor.stop_signal})"
     elif status == 2:
         code = FAILED
-        message = (f"diverged at t = {t_reached:.6g} s: a tip deflection reached {DIVERGENCE_LIMIT:g}×L "
-                   "(far outside the small-deflection model)")
+        message = (f"diverged at t = {t_reached:.6g} s: {_DIVERGED[form.kd.exact]} "
+                   "(kernel.divergence_margin; docs/conventions.md)")
     else:
         code = FAILED
-        message = f"{method} failed at t = {t_reached:.6g} s: {ig.STATUS.get(status, f'status {status}')}"
-        bad = _bad_torque(inputs, model, carry.z[:ns], t_reached)
+        message = f"{ran} failed at t = {t_reached:.6g} s: {ig.STATUS.get(status, f'status {status}')}"
+        bad = _bad_torque(inputs, model, run.carry.z[:ns], t_reached)
         if bad:
             message = f"{bad}; {message}"
-    attrs = {**attrs, "steps": int(carry.s[5]), "load_s": load, "newton_iterations": int(ws.stats[1]),
-             "newton_jacobians": int(ws.stats[2])}
+    ws = run.ws
+    attrs = {**attrs, "steps": int(st["steps"]), "load_s": load, "newton_iterations": int(ws.stats[dy.STAT_STEPS]),
+             "newton_jacobians": int(ws.stats[dy.STAT_JACOBIANS]), "method_switches": int(st["switches"]),
+             "rodas_steps": int(st["rodas_steps_total"])}
     if code == INTERRUPTED:
         attrs["stop_signal"] = monitor.stop_signal
     return build_result(model, finish["outputs"], TT, Y[:ns], Tau, Y[ns], Y[ns + 1], status=code, message=message,
-                        nfev=int(carry.s[2]), njev=int(carry.s[3]), nlu=int(carry.s[4]), wall=wall, method=method,
+                        nfev=int(st["nfev"]), njev=int(st["njev"]), nlu=int(st["nlu"]), wall=wall, method=ran,
                         attrs=attrs, deflection_limit=finish["deflection_limit"])
+
+
+#: what a divergence means, for the second-order (False) and the exact beam (True).
+_DIVERGED = {False: f"a tip deflection reached {DIVERGENCE_LIMIT:g}×L (far outside the small-deflection model)",
+             True: "a slope angle turned by more than the quadrature panels resolve"}
 
 
 def _bad_torque(inputs, model, y, t: float) -> str:
@@ -420,11 +432,10 @@ def _check_settings(model, t_span, y0, method, rtol, atol, t_eval):
         if (t_eval.ndim != 1 or t_eval.size == 0 or not np.all(np.isfinite(t_eval))
                 or np.any(np.diff(t_eval) <= 0) or t_eval[0] < t0 or t_eval[-1] > t1):
             raise SimulationError("t_eval must be a non-empty, increasing array of times inside t_span")
-    ratio = model.tip_deflection_ratio(y0) if model.flexible else 0.0
-    if ratio >= DIVERGENCE_LIMIT:
-        raise SimulationError(
-            f"y0: the initial tip deflection is {ratio:.3g}×L; the small-deflection model needs |w|/L << 1"
-        )
+    margin = model.divergence_margin(y0) if model.flexible else 1.0
+    if not margin > 0.0:
+        raise SimulationError(f"y0 is not allowed: it is outside the range the model describes ({_DIVERGED[model.form.kd.exact]}; "
+                              "kernel.divergence_margin)")
     return t0, t1, y0, t_eval
 
 
@@ -469,7 +480,23 @@ def _jacobian_function(model, ev, law, ns: int):
     return jac
 
 
-def _integrate(model, fun, z0, t_span, method, t_eval, rtol, atol, max_step, monitor, ratio, jac=None):
+def _margin_function(model: DynamicsModel, law) -> Callable[[float, NDArray], float]:
+    """margin(t, z): the kernel's divergence margin of the state z[:n_state] under the law's torques (its own
+    workspace), for scipy's event."""
+    ev = model.evaluator()
+    ns = model.n_state
+
+    def margin(t: float, z: NDArray) -> float:
+        y = z[:ns]
+        with np.errstate(all="ignore"):
+            tau = np.asarray(law(t, *model.joints(y)), dtype=float)
+        m = ev.margin(y, tau) if np.all(np.isfinite(tau)) else float("nan")
+        return m if np.isfinite(m) else 1.0  # a failed evaluation is the solver's to report
+
+    return margin
+
+
+def _integrate(model, fun, z0, t_span, method, t_eval, rtol, atol, max_step, monitor, margin, jac=None):
     """solve_ivp with a divergence event and a stop event (Ctrl-C, SIGTERM); returns (sol, status, message, wall).
 
     A stop request ends the run at the end of the step in progress: the stop event's function is 1
@@ -479,7 +506,7 @@ def _integrate(model, fun, z0, t_span, method, t_eval, rtol, atol, max_step, mon
     stop_at = [None]
 
     def diverged(t: float, z: NDArray) -> float:
-        return DIVERGENCE_LIMIT - ratio(z)
+        return margin(t, z)
 
     def interrupted(t: float, z: NDArray) -> float:
         if monitor.stopped and stop_at[0] is None:
@@ -520,10 +547,8 @@ def _integrate(model, fun, z0, t_span, method, t_eval, rtol, atol, max_step, mon
     elif sol.status == 1:
         tev = float(sol.t_events[1][0])
         status = FAILED
-        message = (
-            f"diverged at t = {tev:.6g} s: a tip deflection reached {DIVERGENCE_LIMIT:g}×L "
-            "(far outside the small-deflection model)"
-        )
+        message = (f"diverged at t = {tev:.6g} s: {_DIVERGED[model.form.kd.exact]} "
+                   "(kernel.divergence_margin; docs/conventions.md)")
     elif not sol.success:
         message = f"{method} failed at t = {float(sol.t[-1]) if sol.t.size else t0:.6g} s: {sol.message}"
     return sol, status, message, wall

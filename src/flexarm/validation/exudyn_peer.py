@@ -153,7 +153,7 @@ class PeerResult:
 
 def _torque_function(torque: Any, n: int) -> tuple[NDArray | None, Callable[[float], NDArray] | None]:
     """(constant torques, None) or (None, f(t) -> torques); state-dependent laws are refused."""
-    from ..simulation.inputs import ExpressionTorque, PDController, PrescribedMotion, TabulatedTorque, ZeroTorque
+    from ..inputs.torques import ExpressionTorque, PDController, PrescribedMotion, TabulatedTorque, ZeroTorque
 
     if torque is None or isinstance(torque, ZeroTorque):
         return np.zeros(n), None
@@ -271,7 +271,7 @@ def peer_simulate(
     Parameters
     ----------
     arm : the arm (``tip_slope_coupling`` must be true; ``damping_ratio`` is refused).
-    torque : constant torques, an :class:`~flexarm.simulation.inputs.ExpressionTorque` /
+    torque : constant torques, an :class:`~flexarm.inputs.torques.ExpressionTorque` /
         ``TabulatedTorque`` / ``ZeroTorque``, or a callable f(t) -> torques.
     t_end : end time (s); the run starts at t = 0.
     t_eval : output times (default: every 0.01 s); linearly interpolated between solver steps.

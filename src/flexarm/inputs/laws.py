@@ -1,8 +1,8 @@
 """Torque laws as data for compiled integration loops.
 
-:func:`compile_law` turns a flexarm torque law (:class:`~flexarm.simulation.inputs.ZeroTorque`,
-constant torques, :class:`~flexarm.simulation.inputs.ExpressionTorque`,
-:class:`~flexarm.simulation.inputs.TabulatedTorque`, :class:`~flexarm.simulation.inputs.PDController`)
+:func:`compile_law` turns a flexarm torque law (:class:`~flexarm.inputs.torques.ZeroTorque`,
+constant torques, :class:`~flexarm.inputs.torques.ExpressionTorque`,
+:class:`~flexarm.inputs.torques.TabulatedTorque`, :class:`~flexarm.inputs.torques.PDController`)
 into a :class:`LawData`, a named tuple of numpy arrays that the numba functions :func:`torque` and
 :func:`torque_rate` read. Every law has the form
 
@@ -11,7 +11,7 @@ into a :class:`LawData`, a named tuple of numpy arrays that the numba functions 
 linear in θ and ω, so ∂τ/∂θ = −diag(kp) and ∂τ/∂ω = −diag(kd).
 
 Expressions of ``t`` (feed-forward torques, PD targets, and their exact symbolic derivatives from
-:meth:`~flexarm.simulation.expr.Expression.derivative`) are compiled to *postfix programs* for a small
+:meth:`~flexarm.inputs.expr.Expression.derivative`) are compiled to *postfix programs* for a small
 stack machine. Each instruction is an opcode (``LawData.ops``, int64) with one float operand
 (``LawData.vals``); all programs of a law share these two arrays and a program is addressed by
 ``(start, length)`` (rows of ``LawData.ff``, ``target``, ``dff``, ``dtarget``; length 0 means "absent").
@@ -42,8 +42,8 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from .expr import Expression, _Bin, _Call, _eval, _has_t, _Neg, _Node, _Var
-from .inputs import ExpressionTorque, PDController, TabulatedTorque, ZeroTorque
+from .expr import Bin, Call, Expression, Neg, Node, Var, evaluate, has_t
+from .torques import ExpressionTorque, HeldTorque, PDController, TabulatedTorque, ZeroTorque
 
 __all__ = ["LawData", "LawError", "breakpoints", "compile_law", "stack_size", "torque", "torque_rate"]
 
@@ -77,6 +77,9 @@ class LawData(NamedTuple):
         joints) and their time derivatives.
     depth : int
         Largest stack depth of the programs (see :func:`stack_size`).
+    held : bool
+        The law adds a held input u to τ, set by the caller between calls of the compiled loop (the
+        run's ``Buffers.hold``; :class:`~flexarm.inputs.torques.HeldTorque`): an environment's action.
     """
 
     tau0: NDArray[np.float64]
@@ -91,6 +94,7 @@ class LawData(NamedTuple):
     dff: NDArray[np.int64]
     dtarget: NDArray[np.int64]
     depth: int
+    held: bool = False
 
 
 # --------------------------------------------------------------------------
@@ -124,30 +128,30 @@ _STACK_EFFECT = {_PUSH_C: 1, _PUSH_T: 1, **{op: -1 for op in (_ADD, _SUB, _MUL, 
 # --------------------------------------------------------------------------
 
 
-def _constant(node: _Node) -> float:
+def _constant(node: Node) -> float:
     """Value of a sub-tree without ``t``, folded exactly as ``Expression.__call__`` would compute it."""
     with np.errstate(all="ignore"):
-        return float(_eval(node, np.float64(0.0)))
+        return float(evaluate(node, np.float64(0.0)))
 
 
-def _emit(node: _Node, ops: list[int], vals: list[float]) -> None:
+def _emit(node: Node, ops: list[int], vals: list[float]) -> None:
     """Append the postfix program of ``node`` (folding sub-trees without ``t``)."""
-    if not _has_t(node):
+    if not has_t(node):
         ops.append(_PUSH_C)
         vals.append(_constant(node))
-    elif isinstance(node, _Var):
+    elif isinstance(node, Var):
         ops.append(_PUSH_T)
         vals.append(0.0)
-    elif isinstance(node, _Neg):
+    elif isinstance(node, Neg):
         _emit(node.a, ops, vals)
         ops.append(_NEG)
         vals.append(0.0)
-    elif isinstance(node, _Bin):
-        if not _has_t(node.b):
+    elif isinstance(node, Bin):
+        if not has_t(node.b):
             _emit(node.a, ops, vals)
             ops.append(_BIN_C[node.op])
             vals.append(_constant(node.b))
-        elif not _has_t(node.a):
+        elif not has_t(node.a):
             _emit(node.b, ops, vals)
             ops.append(_C_BIN[node.op])
             vals.append(_constant(node.a))
@@ -156,7 +160,7 @@ def _emit(node: _Node, ops: list[int], vals: list[float]) -> None:
             _emit(node.b, ops, vals)
             ops.append(_BIN[node.op])
             vals.append(0.0)
-    elif isinstance(node, _Call):
+    elif isinstance(node, Call):
         if node.name in ("min", "max"):  # left fold, as expr._min/_max
             _emit(node.args[0], ops, vals)
             for arg in node.args[1:]:
@@ -192,8 +196,8 @@ class _Builder:
 
     def add(self, kind: str, i: int, expr: Expression, *, skip_zero: bool = False) -> None:
         """Compile ``expr`` as program ``kind`` of joint ``i`` (omitted when ``skip_zero`` and it is 0)."""
-        node = expr._node
-        if skip_zero and not _has_t(node) and _constant(node) == 0.0:
+        node = expr.node
+        if skip_zero and not has_t(node) and _constant(node) == 0.0:
             return
         ops: list[int] = []
         vals: list[float] = []
@@ -240,7 +244,7 @@ def _constants(law: Any, n: int | None) -> np.ndarray | None:
 
 def _as_law(law: Any, n: int | None = None) -> Any:
     """Normalise ``law`` to None, a constant array or one of the flexarm law classes (``n`` checked if given)."""
-    if isinstance(law, (ZeroTorque, ExpressionTorque, TabulatedTorque, PDController)):
+    if isinstance(law, (ZeroTorque, ExpressionTorque, TabulatedTorque, PDController, HeldTorque)):
         if n is not None and law.n != n:
             raise LawError(f"torque law {_name(law)} has {law.n} joints, expected {n}")
         return law
@@ -308,7 +312,7 @@ def compile_law(law: Any, n: int) -> LawData:
     elif isinstance(law, ExpressionTorque):
         for i, f in enumerate(law.expressions):
             if f.is_constant():
-                tau0[i] = _constant(f._node)
+                tau0[i] = _constant(f.node)
             else:
                 prog.add("ff", i, f)
                 prog.add("dff", i, f.derivative(), skip_zero=True)
@@ -321,7 +325,7 @@ def compile_law(law: Any, n: int) -> LawData:
             prog.add("dtarget", i, f.derivative(), skip_zero=True)
         for i, f in enumerate(law.feedforward or ()):
             if f.is_constant():  # tau0 + pd == pd + ff exactly
-                tau0[i] = _constant(f._node)
+                tau0[i] = _constant(f.node)
             else:
                 prog.add("ff", i, f)
                 prog.add("dff", i, f.derivative(), skip_zero=True)
@@ -338,6 +342,7 @@ def compile_law(law: Any, n: int) -> LawData:
         dff=_readonly(prog.refs["dff"], np.int64),
         dtarget=_readonly(prog.refs["dtarget"], np.int64),
         depth=int(prog.depth),
+        held=isinstance(law, HeldTorque),
     )
 
 
@@ -553,16 +558,16 @@ def torque_rate(t, theta, omega, law, stack, out):
 # --------------------------------------------------------------------------
 
 
-def _switches(node: _Node, out: list[_Node]) -> None:
+def _switches(node: Node, out: list[Node]) -> None:
     """Functions of t whose sign changes mark jumps or kinks of ``node`` (step/sign/abs/ramp, min/max)."""
-    if not _has_t(node) or isinstance(node, _Var):
+    if not has_t(node) or isinstance(node, Var):
         return
-    if isinstance(node, _Neg):
+    if isinstance(node, Neg):
         _switches(node.a, out)
-    elif isinstance(node, _Bin):
+    elif isinstance(node, Bin):
         _switches(node.a, out)
         _switches(node.b, out)
-    elif isinstance(node, _Call):
+    elif isinstance(node, Call):
         for arg in node.args:
             _switches(arg, out)
         if node.name in ("step", "sign", "abs", "ramp"):
@@ -570,10 +575,10 @@ def _switches(node: _Node, out: list[_Node]) -> None:
         elif node.name in ("min", "max"):  # left fold: acc = op(acc, arg)
             acc = node.args[0]
             for arg in node.args[1:]:
-                diff = _Bin("-", acc, arg)
-                if _has_t(diff):
+                diff = Bin("-", acc, arg)
+                if has_t(diff):
                     out.append(diff)
-                acc = _Call(node.name, (acc, arg))
+                acc = Call(node.name, (acc, arg))
 
 
 def _expressions(law: Any) -> list[Expression]:
@@ -604,7 +609,7 @@ def _snap(f, x: float, before: float, after: float, a: float, b: float) -> float
     return x
 
 
-def _zeros(g: _Node, t0: float, t1: float, samples: int) -> list[float]:
+def _zeros(g: Node, t0: float, t1: float, samples: int) -> list[float]:
     """Where the sign of g (-1, 0 or +1) changes on [t0, t1].
 
     Sign changes between samples are located by ``brentq`` (opposite signs) or by bisection to the last
@@ -615,11 +620,11 @@ def _zeros(g: _Node, t0: float, t1: float, samples: int) -> list[float]:
 
     def f(t: float) -> float:
         with np.errstate(all="ignore"):
-            return float(_eval(g, np.float64(t)))
+            return float(evaluate(g, np.float64(t)))
 
     grid = np.linspace(t0, t1, samples)
     with np.errstate(all="ignore"):
-        s = np.sign(np.broadcast_to(np.asarray(_eval(g, grid), dtype=float), grid.shape))
+        s = np.sign(np.broadcast_to(np.asarray(evaluate(g, grid), dtype=float), grid.shape))
     change = (s[:-1] != s[1:]) & ~np.isnan(s[:-1]) & ~np.isnan(s[1:])
     roots: list[float] = []
     for k in np.flatnonzero(change):
@@ -682,8 +687,8 @@ def breakpoints(law: Any, t0: float, t1: float, *, samples: int | None = None) -
     if samples is None:
         samples = int(min(2_000_001, max(10_001, math.ceil((t1 - t0) * 1000) + 1)))
     for f in _expressions(law):
-        switches: list[_Node] = []
-        _switches(f._node, switches)
+        switches: list[Node] = []
+        _switches(f.node, switches)
         for g in dict.fromkeys(switches):  # unique, in order
             found += _zeros(g, t0, t1, samples)
     x = np.array(sorted(v for v in found if t0 < v < t1), dtype=float)

@@ -34,6 +34,15 @@ __all__ = [
     "ExpressionError",
     "as_function",
     "parse",
+    "replace_t",
+    "Node",
+    "Num",
+    "Var",
+    "Neg",
+    "Bin",
+    "Call",
+    "evaluate",
+    "has_t",
 ]
 
 
@@ -42,45 +51,45 @@ class ExpressionError(ValueError):
 
 
 # --------------------------------------------------------------------------
-# Expression tree
+# Expression tree (public: the compiled laws walk it)
 # --------------------------------------------------------------------------
 
 
 @dataclass(frozen=True, slots=True)
-class _Num:
+class Num:
     value: float
     name: str | None = None  # "pi" / "e" when written by name
 
 
 @dataclass(frozen=True, slots=True)
-class _Var:
+class Var:
     pass
 
 
 @dataclass(frozen=True, slots=True)
-class _Neg:
-    a: "_Node"
+class Neg:
+    a: "Node"
 
 
 @dataclass(frozen=True, slots=True)
-class _Bin:
+class Bin:
     op: str  # one of + - * / ^
-    a: "_Node"
-    b: "_Node"
+    a: "Node"
+    b: "Node"
 
 
 @dataclass(frozen=True, slots=True)
-class _Call:
+class Call:
     name: str
-    args: tuple["_Node", ...]
+    args: tuple["Node", ...]
 
 
-_Node = _Num | _Var | _Neg | _Bin | _Call
+Node = Num | Var | Neg | Bin | Call
 
-_T = _Var()
-_ZERO = _Num(0.0)
-_ONE = _Num(1.0)
-_TWO = _Num(2.0)
+_T = Var()
+_ZERO = Num(0.0)
+_ONE = Num(1.0)
+_TWO = Num(2.0)
 
 CONSTANTS: dict[str, float] = {"pi": math.pi, "e": math.e}
 """Named constants an expression may use."""
@@ -134,43 +143,44 @@ _MAX_NESTING = 100  # parser recursion (parentheses, unary signs, exponents)
 _MAX_DEPTH = 250  # depth of the finished tree (e.g. long sums)
 
 
-def _eval(node: _Node, t):
-    """Evaluate ``node`` at ``t`` (call inside ``np.errstate``)."""
-    if isinstance(node, _Num):
+def evaluate(node: Node, t):
+    """Evaluate the tree ``node`` at ``t`` (numpy semantics; call inside ``np.errstate``)."""
+    if isinstance(node, Num):
         return node.value
-    if isinstance(node, _Var):
+    if isinstance(node, Var):
         return t
-    if isinstance(node, _Neg):
-        return np.negative(_eval(node.a, t))
-    if isinstance(node, _Bin):
-        return _BINOPS[node.op](_eval(node.a, t), _eval(node.b, t))
-    return _FUNCS[node.name][0](*(_eval(a, t) for a in node.args))
+    if isinstance(node, Neg):
+        return np.negative(evaluate(node.a, t))
+    if isinstance(node, Bin):
+        return _BINOPS[node.op](evaluate(node.a, t), evaluate(node.b, t))
+    return _FUNCS[node.name][0](*(evaluate(a, t) for a in node.args))
 
 
-def _has_t(node: _Node) -> bool:
-    if isinstance(node, _Var):
+def has_t(node: Node) -> bool:
+    """True when the tree ``node`` depends on ``t``."""
+    if isinstance(node, Var):
         return True
-    if isinstance(node, _Num):
+    if isinstance(node, Num):
         return False
-    if isinstance(node, _Neg):
-        return _has_t(node.a)
-    if isinstance(node, _Bin):
-        return _has_t(node.a) or _has_t(node.b)
-    return any(_has_t(a) for a in node.args)
+    if isinstance(node, Neg):
+        return has_t(node.a)
+    if isinstance(node, Bin):
+        return has_t(node.a) or has_t(node.b)
+    return any(has_t(a) for a in node.args)
 
 
-def _depth(node: _Node) -> int:
+def _depth(node: Node) -> int:
     """Tree depth, computed without recursion."""
     best = 0
     stack = [(node, 1)]
     while stack:
         n, d = stack.pop()
         best = max(best, d)
-        if isinstance(n, _Neg):
+        if isinstance(n, Neg):
             stack.append((n.a, d + 1))
-        elif isinstance(n, _Bin):
+        elif isinstance(n, Bin):
             stack.extend(((n.a, d + 1), (n.b, d + 1)))
-        elif isinstance(n, _Call):
+        elif isinstance(n, Call):
             stack.extend((a, d + 1) for a in n.args)
     return best
 
@@ -248,7 +258,7 @@ class _Parser:
         return self.tok.kind == "op" and self.tok.text in ops
 
     # -- grammar ---------------------------------------------------------
-    def parse(self) -> _Node:
+    def parse(self) -> Node:
         if self.tok.kind == "end":
             raise self.error("empty expression")
         if self.tok.kind == "bad":
@@ -266,28 +276,28 @@ class _Parser:
             raise self.error(f"expression is too long or too deeply nested (depth > {_MAX_DEPTH})")
         return node
 
-    def expr(self) -> _Node:
+    def expr(self) -> Node:
         node = self.term()
         while self.at_op("+", "-"):
             op = self.take().text
-            node = _Bin(op, node, self.term())
+            node = Bin(op, node, self.term())
         return node
 
-    def term(self) -> _Node:
+    def term(self) -> Node:
         node = self.unary()
         while self.at_op("*", "/"):
             op = self.take().text
-            node = _Bin(op, node, self.unary())
+            node = Bin(op, node, self.unary())
         return node
 
-    def unary(self) -> _Node:
+    def unary(self) -> Node:
         self.nesting += 1
         if self.nesting > _MAX_NESTING:
             raise self.error(f"expression is nested too deeply (more than {_MAX_NESTING} levels)", self.tok.pos)
         try:
             if self.at_op("-"):
                 self.take()
-                return _Neg(self.unary())
+                return Neg(self.unary())
             if self.at_op("+"):
                 self.take()
                 return self.unary()
@@ -295,20 +305,20 @@ class _Parser:
         finally:
             self.nesting -= 1
 
-    def power(self) -> _Node:
+    def power(self) -> Node:
         node = self.atom()
         if self.at_op("^", "**"):
             self.take()
-            node = _Bin("^", node, self.unary())
+            node = Bin("^", node, self.unary())
         return node
 
-    def atom(self) -> _Node:
+    def atom(self) -> Node:
         tok = self.take()
         if tok.kind == "num":
             value = float(tok.text)
             if not math.isfinite(value):
                 raise self.error(f"number '{tok.text}' is too large", tok.pos)
-            return _Num(value)
+            return Num(value)
         if tok.kind == "name":
             return self.name(tok)
         if tok.kind == "op" and tok.text == "(":
@@ -325,14 +335,14 @@ class _Parser:
             return self.error(f"missing ')' for the '(' at column {open_tok.pos + 1}")
         return self.error(f"expected ',' or ')' but found {_describe(tok)}", tok.pos)
 
-    def name(self, tok: _Tok) -> _Node:
+    def name(self, tok: _Tok) -> Node:
         name = tok.text
         is_call = self.at_op("(")
         if not is_call:
             if name == "t":
                 return _T
             if name in CONSTANTS:
-                return _Num(CONSTANTS[name], name)
+                return Num(CONSTANTS[name], name)
             if name in _FUNCS:
                 raise self.error(f"function '{name}' must be called with parentheses", tok.pos, f", e.g. {name}(t)")
             raise self.error(f"unknown name '{name}'", tok.pos, "; allowed names: t, pi, e")
@@ -343,7 +353,7 @@ class _Parser:
                 )
             raise self.error(f"unknown function '{name}'", tok.pos, f"; allowed: {', '.join(FUNCTIONS)}")
         open_tok = self.take()
-        args: list[_Node] = []
+        args: list[Node] = []
         if not self.at_op(")"):
             args.append(self.expr())
             while self.at_op(","):
@@ -356,7 +366,7 @@ class _Parser:
         if len(args) < lo or (hi is not None and len(args) > hi):
             want = f"exactly {lo} argument" + ("s" if lo != 1 else "") if hi == lo else f"at least {lo} arguments"
             raise self.error(f"function '{name}' takes {want}, got {len(args)}", tok.pos)
-        return _Call(name, tuple(args))
+        return Call(name, tuple(args))
 
 
 # --------------------------------------------------------------------------
@@ -364,32 +374,32 @@ class _Parser:
 # --------------------------------------------------------------------------
 
 
-def _is_num(node: _Node, value: float | None = None) -> bool:
-    return isinstance(node, _Num) and (value is None or node.value == value)
+def _is_num(node: Node, value: float | None = None) -> bool:
+    return isinstance(node, Num) and (value is None or node.value == value)
 
 
-def _fold(fn: Callable, *args: _Num) -> _Num | None:
+def _fold(fn: Callable, *args: Num) -> Num | None:
     """Fold a constant operation; ``None`` when the result is not finite."""
     with np.errstate(all="ignore"):
         value = float(fn(*(a.value for a in args)))
-    return _Num(value) if math.isfinite(value) else None
+    return Num(value) if math.isfinite(value) else None
 
 
-def _neg(a: _Node) -> _Node:
-    if isinstance(a, _Num):
-        return _Num(-a.value)
-    if isinstance(a, _Neg):
+def _neg(a: Node) -> Node:
+    if isinstance(a, Num):
+        return Num(-a.value)
+    if isinstance(a, Neg):
         return a.a
-    if isinstance(a, _Bin):
-        if a.op in "*/" and isinstance(a.a, _Num):
-            return _mul(_Num(-a.a.value), a.b) if a.op == "*" else _div(_Num(-a.a.value), a.b)
+    if isinstance(a, Bin):
+        if a.op in "*/" and isinstance(a.a, Num):
+            return _mul(Num(-a.a.value), a.b) if a.op == "*" else _div(Num(-a.a.value), a.b)
         if a.op == "-":
             return _sub(a.b, a.a)
-    return _Neg(a)
+    return Neg(a)
 
 
-def _add(a: _Node, b: _Node) -> _Node:
-    if isinstance(a, _Num) and isinstance(b, _Num):
+def _add(a: Node, b: Node) -> Node:
+    if isinstance(a, Num) and isinstance(b, Num):
         folded = _fold(np.add, a, b)
         if folded is not None:
             return folded
@@ -397,19 +407,19 @@ def _add(a: _Node, b: _Node) -> _Node:
         return b
     if _is_num(b, 0.0):
         return a
-    if isinstance(b, _Neg):
+    if isinstance(b, Neg):
         return _sub(a, b.a)
-    if isinstance(b, _Num) and b.value < 0:
-        return _sub(a, _Num(-b.value))
-    if isinstance(a, _Neg):
+    if isinstance(b, Num) and b.value < 0:
+        return _sub(a, Num(-b.value))
+    if isinstance(a, Neg):
         return _sub(b, a.a)
     if a == b:
         return _mul(_TWO, a)
-    return _Bin("+", a, b)
+    return Bin("+", a, b)
 
 
-def _sub(a: _Node, b: _Node) -> _Node:
-    if isinstance(a, _Num) and isinstance(b, _Num):
+def _sub(a: Node, b: Node) -> Node:
+    if isinstance(a, Num) and isinstance(b, Num):
         folded = _fold(np.subtract, a, b)
         if folded is not None:
             return folded
@@ -417,17 +427,17 @@ def _sub(a: _Node, b: _Node) -> _Node:
         return a
     if _is_num(a, 0.0):
         return _neg(b)
-    if isinstance(b, _Neg):
+    if isinstance(b, Neg):
         return _add(a, b.a)
-    if isinstance(b, _Num) and b.value < 0:
-        return _add(a, _Num(-b.value))
+    if isinstance(b, Num) and b.value < 0:
+        return _add(a, Num(-b.value))
     if a == b:
         return _ZERO
-    return _Bin("-", a, b)
+    return Bin("-", a, b)
 
 
-def _mul(a: _Node, b: _Node) -> _Node:
-    if isinstance(a, _Num) and isinstance(b, _Num):
+def _mul(a: Node, b: Node) -> Node:
+    if isinstance(a, Num) and isinstance(b, Num):
         folded = _fold(np.multiply, a, b)
         if folded is not None:
             return folded
@@ -437,34 +447,34 @@ def _mul(a: _Node, b: _Node) -> _Node:
         return b
     if _is_num(b, 1.0):
         return a
-    if isinstance(b, _Num) and not isinstance(a, _Num):
+    if isinstance(b, Num) and not isinstance(a, Num):
         a, b = b, a  # constants in front
-    if isinstance(a, _Num):
+    if isinstance(a, Num):
         if a.value == -1.0:
             return _neg(b)
-        if isinstance(b, _Neg):
-            return _mul(_Num(-a.value), b.a)
-        if isinstance(b, _Bin) and b.op in "*/" and isinstance(b.a, _Num):
+        if isinstance(b, Neg):
+            return _mul(Num(-a.value), b.a)
+        if isinstance(b, Bin) and b.op in "*/" and isinstance(b.a, Num):
             folded = _fold(np.multiply, a, b.a)
             if folded is not None:
                 return _mul(folded, b.b) if b.op == "*" else _div(folded, b.b)
-        return _Bin("*", a, b)
-    if isinstance(a, _Neg) and isinstance(b, _Neg):
+        return Bin("*", a, b)
+    if isinstance(a, Neg) and isinstance(b, Neg):
         return _mul(a.a, b.a)
-    if isinstance(a, _Neg):
+    if isinstance(a, Neg):
         return _neg(_mul(a.a, b))
-    if isinstance(b, _Neg):
+    if isinstance(b, Neg):
         return _neg(_mul(a, b.a))
     # pull a leading constant factor out: (c*x)*y -> c*(x*y), x*(c*y) -> c*(x*y)
-    if isinstance(a, _Bin) and a.op == "*" and isinstance(a.a, _Num):
+    if isinstance(a, Bin) and a.op == "*" and isinstance(a.a, Num):
         return _mul(a.a, _mul(a.b, b))
-    if isinstance(b, _Bin) and b.op == "*" and isinstance(b.a, _Num):
+    if isinstance(b, Bin) and b.op == "*" and isinstance(b.a, Num):
         return _mul(b.a, _mul(a, b.b))
-    return _Bin("*", a, b)
+    return Bin("*", a, b)
 
 
-def _div(a: _Node, b: _Node) -> _Node:
-    if isinstance(a, _Num) and isinstance(b, _Num):
+def _div(a: Node, b: Node) -> Node:
+    if isinstance(a, Num) and isinstance(b, Num):
         folded = _fold(np.true_divide, a, b)
         if folded is not None:
             return folded
@@ -476,23 +486,23 @@ def _div(a: _Node, b: _Node) -> _Node:
         return _neg(a)
     if a == b:
         return _ONE
-    if isinstance(a, _Neg):
+    if isinstance(a, Neg):
         return _neg(_div(a.a, b))
-    if isinstance(b, _Neg):
+    if isinstance(b, Neg):
         return _neg(_div(a, b.a))
-    if isinstance(b, _Num) and isinstance(a, _Bin) and a.op == "*" and isinstance(a.a, _Num):
+    if isinstance(b, Num) and isinstance(a, Bin) and a.op == "*" and isinstance(a.a, Num):
         folded = _fold(np.true_divide, a.a, b)
         if folded is not None:
             return _mul(folded, a.b)
-    if isinstance(a, _Num) and isinstance(b, _Bin) and b.op == "*" and isinstance(b.a, _Num):
+    if isinstance(a, Num) and isinstance(b, Bin) and b.op == "*" and isinstance(b.a, Num):
         folded = _fold(np.true_divide, a, b.a)
         if folded is not None:
             return _div(folded, b.b)
-    return _Bin("/", a, b)
+    return Bin("/", a, b)
 
 
-def _pow(a: _Node, b: _Node) -> _Node:
-    if isinstance(a, _Num) and isinstance(b, _Num):
+def _pow(a: Node, b: Node) -> Node:
+    if isinstance(a, Num) and isinstance(b, Num):
         folded = _fold(np.power, a, b)
         if folded is not None:
             return folded
@@ -502,24 +512,24 @@ def _pow(a: _Node, b: _Node) -> _Node:
         return a
     if _is_num(a, 1.0):
         return _ONE
-    return _Bin("^", a, b)
+    return Bin("^", a, b)
 
 
-def _call(name: str, *args: _Node) -> _Node:
-    if all(isinstance(a, _Num) for a in args):
+def _call(name: str, *args: Node) -> Node:
+    if all(isinstance(a, Num) for a in args):
         folded = _fold(_FUNCS[name][0], *args)
         if folded is not None:
             return folded
-    return _Call(name, tuple(args))
+    return Call(name, tuple(args))
 
 
-def _simplify(node: _Node) -> _Node:
+def _simplify(node: Node) -> Node:
     """Rebuild ``node`` through the simplifying constructors (folds constants)."""
-    if isinstance(node, (_Num, _Var)):
+    if isinstance(node, (Num, Var)):
         return node
-    if isinstance(node, _Neg):
+    if isinstance(node, Neg):
         return _neg(_simplify(node.a))
-    if isinstance(node, _Bin):
+    if isinstance(node, Bin):
         a, b = _simplify(node.a), _simplify(node.b)
         return {"+": _add, "-": _sub, "*": _mul, "/": _div, "^": _pow}[node.op](a, b)
     return _call(node.name, *(_simplify(a) for a in node.args))
@@ -530,24 +540,24 @@ def _simplify(node: _Node) -> _Node:
 # --------------------------------------------------------------------------
 
 
-def _minmax_derivative(name: str, args: tuple[_Node, ...]) -> _Node:
+def _minmax_derivative(name: str, args: tuple[Node, ...]) -> Node:
     """d/dt of min/max via step functions (ties pick the first argument)."""
     a = args[0]
-    rest = args[1] if len(args) == 2 else _Call(name, args[1:])
+    rest = args[1] if len(args) == 2 else Call(name, args[1:])
     # s = 1 where a is the selected argument
     s = _call("step", _sub(rest, a) if name == "min" else _sub(a, rest))
     return _add(_mul(s, _d(a)), _mul(_sub(_ONE, s), _d(rest)))
 
 
-def _d(node: _Node) -> _Node:
+def _d(node: Node) -> Node:
     """Exact derivative of a (simplified) tree with respect to t."""
-    if isinstance(node, _Num):
+    if isinstance(node, Num):
         return _ZERO
-    if isinstance(node, _Var):
+    if isinstance(node, Var):
         return _ONE
-    if isinstance(node, _Neg):
+    if isinstance(node, Neg):
         return _neg(_d(node.a))
-    if isinstance(node, _Bin):
+    if isinstance(node, Bin):
         a, b, op = node.a, node.b, node.op
         if op == "+":
             return _add(_d(a), _d(b))
@@ -556,13 +566,13 @@ def _d(node: _Node) -> _Node:
         if op == "*":
             return _add(_mul(_d(a), b), _mul(a, _d(b)))
         if op == "/":
-            if not _has_t(b):
+            if not has_t(b):
                 return _div(_d(a), b)
             return _div(_sub(_mul(_d(a), b), _mul(a, _d(b))), _pow(b, _TWO))
         # power
-        if not _has_t(b):  # u^c -> c*u^(c-1)*u'
+        if not has_t(b):  # u^c -> c*u^(c-1)*u'
             return _mul(_mul(b, _pow(a, _sub(b, _ONE))), _d(a))
-        if not _has_t(a):  # c^v -> c^v*log(c)*v'
+        if not has_t(a):  # c^v -> c^v*log(c)*v'
             return _mul(_mul(node, _call("log", a)), _d(b))
         # u^v = exp(v log u) -> u^v * (v' log u + v u'/u)
         return _mul(node, _add(_mul(_d(b), _call("log", a)), _div(_mul(b, _d(a)), a)))
@@ -618,32 +628,32 @@ def _fmt_number(value: float) -> str:
     return repr(value)
 
 
-def _prec(node: _Node) -> int:
-    if isinstance(node, _Num):
+def _prec(node: Node) -> int:
+    if isinstance(node, Num):
         return _PREC_NEG if node.value < 0 else _PREC_ATOM
-    if isinstance(node, _Neg):
+    if isinstance(node, Neg):
         return _PREC_NEG
-    if isinstance(node, _Bin):
+    if isinstance(node, Bin):
         return _PREC_POW if node.op == "^" else _PREC[node.op]
     return _PREC_ATOM
 
 
-def _wrap(node: _Node, min_prec: int) -> str:
+def _wrap(node: Node, min_prec: int) -> str:
     text = _to_text(node)
     return f"({text})" if _prec(node) < min_prec else text
 
 
-def _to_text(node: _Node) -> str:
-    if isinstance(node, _Num):
+def _to_text(node: Node) -> str:
+    if isinstance(node, Num):
         if node.name is not None:
             return node.name
         return ("-" if node.value < 0 else "") + _fmt_number(node.value)
-    if isinstance(node, _Var):
+    if isinstance(node, Var):
         return "t"
-    if isinstance(node, _Neg):
+    if isinstance(node, Neg):
         # -(x*y) == (-x)*y exactly, so only sums need parentheses
         return "-" + _wrap(node.a, 2)
-    if isinstance(node, _Bin):
+    if isinstance(node, Bin):
         if node.op == "^":
             return f"{_wrap(node.a, _PREC_ATOM)}^{_wrap(node.b, _PREC_POW)}"
         p = _PREC[node.op]
@@ -687,11 +697,21 @@ class Expression:
         if not isinstance(text, str):
             raise ExpressionError(f"expression must be a string, got {type(text).__name__} {text!r}")
         self.text = text
-        self._node: _Node = _Parser(text).parse()
+        self._node: Node = _Parser(text).parse()
         self._derivative: Expression | None = None
 
+    @property
+    def node(self) -> Node:
+        """The expression's tree (:class:`Num`, :class:`Var`, :class:`Neg`, :class:`Bin`, :class:`Call`)."""
+        return self._node
+
     @classmethod
-    def _from_node(cls, node: _Node, text: str | None = None) -> "Expression":
+    def from_node(cls, node: Node, text: str | None = None) -> "Expression":
+        """An expression of the tree ``node`` (its text written from the tree unless given)."""
+        return cls._from_node(node, text)
+
+    @classmethod
+    def _from_node(cls, node: Node, text: str | None = None) -> "Expression":
         obj = cls.__new__(cls)
         obj.text = _to_text(node) if text is None else text
         obj._node = node
@@ -707,8 +727,8 @@ class Expression:
         ta = np.asarray(t, dtype=float)
         with np.errstate(all="ignore"):
             if ta.ndim == 0:
-                return float(_eval(self._node, np.float64(ta)))
-            out = _eval(self._node, ta)
+                return float(evaluate(self._node, np.float64(ta)))
+            out = evaluate(self._node, ta)
         return np.array(np.broadcast_to(out, ta.shape), dtype=float)
 
     def derivative(self) -> "Expression":
@@ -725,7 +745,7 @@ class Expression:
 
     def is_constant(self) -> bool:
         """Whether the expression does not depend on ``t``."""
-        return not _has_t(self._node)
+        return not has_t(self._node)
 
     def __repr__(self) -> str:
         return f"Expression({self.text!r})"
@@ -771,7 +791,21 @@ def as_function(value: float | int | str | Expression) -> Expression:
             x = math.inf
         if not math.isfinite(x):
             raise ExpressionError(f"expected a finite number, got {value!r}")
-        return Expression._from_node(_Num(x), repr(value) if isinstance(value, (int, float)) else repr(x))
+        return Expression._from_node(Num(x), repr(value) if isinstance(value, (int, float)) else repr(x))
     if isinstance(value, str):
         return Expression(value)
     raise ExpressionError(f"expected a number or an expression string of t, got {type(value).__name__} {value!r}")
+
+
+def replace_t(text: str, replacement: str) -> str:
+    """The expression ``text`` with each whole token ``t`` replaced by ``replacement`` (names such as ``tan``
+    are kept); ``text`` must parse."""
+    parse(text)
+    out: list[str] = []
+    pos = 0
+    while pos < len(text):
+        m = _TOKEN.match(text, pos)
+        token = m.group()
+        out.append(replacement if m.lastgroup == "name" and token == "t" else token)
+        pos = m.end()
+    return "".join(out)

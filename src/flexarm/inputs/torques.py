@@ -27,6 +27,7 @@ from .expr import Expression, ExpressionError, as_function
 
 __all__ = [
     "ExpressionTorque",
+    "HeldTorque",
     "InputError",
     "PDController",
     "PrescribedMotion",
@@ -406,6 +407,24 @@ class ZeroTorque:
 # --------------------------------------------------------------------------
 # Prescribed motion
 # --------------------------------------------------------------------------
+
+
+class HeldTorque:
+    """Torques held constant between calls and set by the caller: an environment's or a controller's action.
+
+    ``values`` (N m, one per joint) is the held input; the compiled loops read it from the run's buffer
+    (``flexarm.simulation.integrators.Buffers.hold``), so a new action never recompiles anything.
+    """
+
+    def __init__(self, n: int) -> None:
+        self.n = int(n)
+        self.values = np.zeros(self.n)
+
+    def torque(self, t: float, theta: np.ndarray, omega: np.ndarray) -> np.ndarray:
+        return self.values.copy()
+
+    def __repr__(self) -> str:
+        return f"HeldTorque({self.values.tolist()})"
 
 
 class PrescribedMotion:
