@@ -221,3 +221,21 @@ def test_beam_kinematics_is_checked():
     arm = Arm.from_dict({"beam_kinematics": "exact", "links": [{"type": "flexible", **FLEX, "modes": 2}]})
     assert arm.centreline == "exact" and Arm.from_dict(arm.to_dict()) == arm
     assert dataclasses.replace(arm, beam_kinematics="second-order", geometric_stiffening=False).centreline == "linear"
+
+
+def test_compiled_and_scipy_paths_share_one_divergence_test():
+    """A very flexible exact-beam link bent to |w|/L ≈ 0.6 is inside the exact model's range on both paths (they
+    agree to the tolerance); a second-order link driven as hard leaves its range, and both paths stop there at
+    the same time with the same message (kernel.divergence_margin)."""
+    flex = dict(length=0.5, mass_per_length=0.2, EI=0.05, modes=3, hub_inertia=0.1, tip_mass=0.1)
+    exact = Model(Arm(links=(FlexibleLink(**flex),), beam_kinematics="exact"))
+    runs = [simulate(exact, (0, 1.0), [0.5], method=m, rtol=1e-8, atol=1e-10, t_eval=np.linspace(0, 1, 11))
+            for m in ("auto", "DOP853")]
+    assert all(r.success for r in runs) and runs[0].max_deflection_ratio > 0.5
+    np.testing.assert_allclose(runs[0].y, runs[1].y, atol=1e-6 * np.abs(runs[1].y).max())
+    second = Model(Arm(links=(FlexibleLink(**flex),), beam_kinematics="second-order"))
+    stops = [simulate(second, (0, 5.0), [5.0], method=m, rtol=1e-8, atol=1e-10) for m in ("auto", "DOP853")]
+    for r in stops:
+        assert not r.success and r.message.startswith("diverged at t = ") and "1×L" in r.message
+    assert stops[0].t[-1] == pytest.approx(stops[1].t[-1], rel=0.02)
+    assert abs(float(second.tip_deflection(stops[0].q[-1], 1))) / 0.5 >= 0.99

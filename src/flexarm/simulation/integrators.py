@@ -109,7 +109,7 @@ class Buffers(NamedTuple):
     TT: NDArray  # (cap,) output times
     Tau: NDArray  # (nj, cap) torques at the output times
     K: NDArray  # (16, n) stages
-    tmp: NDArray  # (9, n)
+    tmp: NDArray  # (10, n)
     Jz: NDArray  # (n, n) Rosenbrock: ∂ż/∂z
     G: NDArray  # (n, n) its stage matrix, factored
     piv: NDArray  # (n,) int64
@@ -510,6 +510,60 @@ def _dense_hermite(t, h, t_new, k_out, z, f, zn, fn, law, form, buf):
     return k_out
 
 
+# ====================================================================== divergence
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _locate_divergence(t, h, z, f, zn, fn, m0, m1, form, law, buf, ws, s):
+    """Where in the step (t, t + h] the divergence margin crosses zero (m0 > 0 at z, m1 ≤ 0 at zn): the Illinois
+    method on the margin of the step's cubic Hermite interpolant, the kernel evaluated at each trial state.
+    Returns x ∈ (0, 1] (the crossing at t + x h) with the state there in tmp[9]."""
+    y = buf.tmp[9]
+    n = z.size
+    a, b = 0.0, 1.0
+    fa, fb = m0, m1
+    side = 0
+    x = 1.0
+    for it in range(40):
+        if not (fa > 0.0) or b - a <= 1e-12:
+            break
+        x = b - fb * (b - a) / (fb - fa)
+        if not (a < x < b):
+            x = 0.5 * (a + b)
+        h00 = (1 + 2 * x) * (1 - x) ** 2
+        h10 = x * (1 - x) ** 2
+        h01 = x * x * (3 - 2 * x)
+        h11 = x * x * (x - 1)
+        for i in range(n):
+            y[i] = h00 * z[i] + h10 * h * f[i] + h01 * zn[i] + h11 * h * fn[i]
+        code = system_rhs(t + x * h, y, buf.tmp[7], form, law, buf, ws)
+        s[S_NFEV] += 1
+        if code < 0:
+            break
+        fx = kn.divergence_margin(ws.y3[0], form.kd)
+        if abs(fx) <= 1e-12:
+            b = x
+            break
+        if fx > 0.0:
+            a, fa = x, fx
+            if side == -1:
+                fb *= 0.5
+            side = -1
+        else:
+            b, fb = x, fx
+            if side == 1:
+                fa *= 0.5
+            side = 1
+    x = b  # the first point known to be outside, at most 1e-12 of the step after the crossing
+    h00 = (1 + 2 * x) * (1 - x) ** 2
+    h10 = x * (1 - x) ** 2
+    h01 = x * x * (3 - 2 * x)
+    h11 = x * x * (x - 1)
+    for i in range(n):
+        y[i] = h00 * z[i] + h10 * h * f[i] + h01 * zn[i] + h11 * h * fn[i]
+    return x
+
+
 # ====================================================================== stiffness and the switch
 
 
@@ -687,24 +741,28 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
                     buf.tmp[8, nq_ + i] = ws.sv[0, i]
         # the last evaluation was at the new state: its kernel coordinates (slaved modes included) are tested
         margin = kn.divergence_margin(ws.y3[0], form.kd)
-        s[S_MARGIN] = margin
+        slope = fn if rodas else (buf.tmp[8] if refined else buf.K[mth.stages])
         switch = False
         if not rodas and mth.auto:
             switch = _stiffness_test(h, zn, mth, buf, s)
-        # outputs inside (t, t_new]
+        t_out = t_new
+        if margin <= 0.0:  # the run ends where the margin crossed zero, as scipy's terminal event does
+            t_out = t + _locate_divergence(t, h, z, f, zn, slope, s[S_MARGIN], margin, form, law, buf, ws, s) * h
+        s[S_MARGIN] = margin
+        # outputs inside (t, t_out]
         if not tol.store_steps:
             if rodas:
-                k_out = _dense_hermite(t, h, t_new, k_out, z, f, zn, fn, law, form, buf)
-            elif k_out < buf.t_eval.size and buf.t_eval[k_out] <= t_new:
-                k_out, code = _dense_explicit(t, h, t_new, t_cut, k_out, z, f, mth, form, law, buf, ws, s)
+                k_out = _dense_hermite(t, h, t_out, k_out, z, f, zn, fn, law, form, buf)
+            elif k_out < buf.t_eval.size and buf.t_eval[k_out] <= t_out:
+                k_out, code = _dense_explicit(t, h, t_out, t_cut, k_out, z, f, mth, form, law, buf, ws, s)
                 if code < 0:
                     s[S_T] = t
                     s[S_KOUT] = k_out
                     return code
-        t = t_new
-        slope = fn if rodas else (buf.tmp[8] if refined else buf.K[mth.stages])
+        t = t_out
+        stop = buf.tmp[9] if margin <= 0.0 else zn
         for i in range(n):
-            z[i] = zn[i]
+            z[i] = stop[i]
             f[i] = slope[i]
         h_abs *= fac
         steps += 1
@@ -784,13 +842,13 @@ class CompiledRun:
         self.buf = Buffers(
             t_eval=np.zeros(0) if store else np.ascontiguousarray(t_eval, dtype=float),
             breaks=np.zeros(0) if breaks is None else np.ascontiguousarray(breaks, dtype=float),
-            Y=np.zeros((cap, n)), TT=np.zeros(cap), Tau=np.zeros((nj, cap)), K=np.zeros((16, n)), tmp=np.zeros((9, n)),
+            Y=np.zeros((cap, n)), TT=np.zeros(cap), Tau=np.zeros((nj, cap)), K=np.zeros((16, n)), tmp=np.zeros((10, n)),
             Jz=np.zeros((m, m)), G=np.zeros((m, m)), piv=np.zeros(m, np.int64),
             Jy=np.zeros((ns if rodas else 0, ns if rodas else 0)), Jtau=np.zeros((ns if rodas else 0, nj)),
             rate=np.zeros(nj), tau=np.zeros(nj), hold=np.zeros(nj), stack=np.zeros(lw.stack_size(law)))
         s = np.zeros(len(STATS))
         s[S_T] = t0
-        s[S_MARGIN] = 1.0
+        s[S_MARGIN] = 1.0  # (the margin at the start: inside, checked by simulate)
         self.carry = Carry(z=np.array(z0, dtype=float), f=np.zeros(n), s=s)
         self._entry = None
 
