@@ -1,41 +1,91 @@
 """Compile flexarm's numba kernels into the on-disk cache: ``python -m flexarm.precompile``.
 
-Run once after installing (``make install`` does): it integrates a tiny arm through every compiled
-path — the one integration loop (explicit pairs, Rodas4 and its complex-step Jacobian, the switch of
-``auto``), the AIM manifold, the output reconstruction, the geometry and energy series — so that the
-first real run does not pay the compilation; loading the cache afterwards takes well under a second.
+Run once after installing (``make install`` does): it runs a tiny arm through every compiled function —
+the kernel for real and complex states, the model's evaluation (AIM manifold included), the geometry
+and energy series, the torque laws, and the one integration loop (explicit pairs, Rodas4, the switch of
+``auto``) — so that no later run compiles. The real and the complex kernels are independent, so they
+compile in two processes at once; the loop, which calls both, is compiled last. Loading the cache
+afterwards takes well under a second.
 """
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import time
 
 import numpy as np
 
-from .description import Arm, FlexibleLink, RigidLink
-from .equations.model import Model
-from .inputs.torques import ExpressionTorque
-from .reduction import AIM
-from .simulation.simulate import simulate
+PARTS = ("complex", "real", "loop")
 
 
-def precompile() -> float:
-    """Run every compiled path once on a two-link arm; returns the seconds it took."""
-    start = time.perf_counter()
+def _model():
+    from .description import Arm, FlexibleLink, RigidLink
+    from .equations.model import Model
+
     arm = Arm(links=(RigidLink(length=0.3, mass=0.5, com=0.15, inertia=0.02, tip_mass=0.2),
                      FlexibleLink(length=0.3, mass_per_length=0.5, EI=20.0, modes=3, tip_mass=0.1,
                                   kelvin_voigt=1e-3)))
-    model = Model(arm)
-    law = ExpressionTorque(["0.1*step(0.005 - t)", "0.05"])
-    t = np.linspace(0.0, 0.01, 3)
-    for m, method in ((model, "auto"), (AIM(1).reduce(model), "auto")):
-        simulate(m, (0.0, 0.01), law, method=method, t_eval=t)
-    model.mass_matrix(np.zeros(model.n_q))
-    from .analysis import linearize
+    return Model(arm)
 
-    linearize(model, [0.0, 0.0])  # the complex-step kernel of the linearization and the output map
+
+def compile_part(part: str) -> None:
+    """Compile one part: "complex" (complex-step kernel, Jacobian, geometry), "real" (the kernel, the
+    model's evaluation and series, the laws) or "loop" (the integration loop and what calls it)."""
+    model = _model()
+    nq = model.n_q
+    q = np.zeros(nq)
+    if part == "complex":
+        from .equations import kernel as kn
+
+        kn.forces_c(q.astype(complex), q.astype(complex), model.form.kd, kn.work(model.form.kd, np.complex128))
+        model.state_jacobian(np.zeros(2 * nq), np.zeros(model.n_joints))
+        model.frames(q.astype(complex))
+    elif part == "real":
+        from .inputs import laws
+        from .inputs.torques import ExpressionTorque
+        from .reduction import AIM
+
+        aim = AIM(1).reduce(model)
+        for m in (model, aim):
+            m.rhs(0.0, np.zeros(m.n_state), np.zeros(m.n_joints))
+            m.divergence_margin(np.zeros(m.n_state))
+            m.coordinates(np.zeros(m.n_state))
+        model.energies(np.zeros((1, nq)), np.zeros((1, nq)))
+        model.points(q, [(2, 0.1)])
+        law = laws.compile_law(ExpressionTorque(["0.1*step(0.005 - t)", "0.05"]), 2)
+        stack, out = np.zeros(laws.stack_size(law)), np.zeros(2)
+        laws.torque(0.0, np.zeros(2), np.zeros(2), law, stack, out)
+        laws.torque_rate(0.0, np.zeros(2), np.zeros(2), law, stack, out)
+    elif part == "loop":
+        from .analysis import linearize
+        from .inputs.torques import ExpressionTorque
+        from .reduction import AIM
+        from .simulation.simulate import simulate
+
+        law = ExpressionTorque(["0.1*step(0.005 - t)", "0.05"])
+        t = np.linspace(0.0, 0.01, 3)
+        for m in (model, AIM(1).reduce(model)):
+            simulate(m, (0.0, 0.01), law, t_eval=t)
+        simulate(model, (0.0, 0.01), law, method="Rodas4")
+        linearize(model, [0.0, 0.0])
+    else:
+        raise ValueError(f"part = {part!r} is not allowed; expected one of {', '.join(PARTS)}")
+
+
+def precompile() -> float:
+    """Compile everything (the complex kernel in a second process meanwhile); returns the seconds it took."""
+    start = time.perf_counter()
+    other = subprocess.Popen([sys.executable, "-m", "flexarm.precompile", "--part", "complex"])
+    compile_part("real")
+    if other.wait() != 0:
+        raise RuntimeError("flexarm.precompile: compiling the complex kernel failed")
+    compile_part("loop")
     return time.perf_counter() - start
 
 
 if __name__ == "__main__":
-    print(f"flexarm: compiled kernels cached in {precompile():.1f} s")
+    if len(sys.argv) == 3 and sys.argv[1] == "--part":
+        compile_part(sys.argv[2])
+    else:
+        print(f"flexarm: compiled kernels cached in {precompile():.1f} s")

@@ -300,7 +300,7 @@ def _h_derivatives(full: Model, q: NDArray, qd: NDArray) -> tuple[NDArray, NDArr
         for target, out in ((0, Kq), (1, Kv)):
             qc, qdc = q.astype(complex), qd.astype(complex)
             (qc if target == 0 else qdc)[j] += 1j * step
-            kn.forces(qc, qdc, kd, w)
+            kn.forces_c(qc, qdc, kd, w)
             out[:, j] = w.vq[kn.VH].imag / step
     return full.mass_matrix(q), Kq, Kv
 

@@ -272,7 +272,7 @@ def _new_base(form, ws):
     stats[STAT_DTOLD] = dt
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@njit(cache=True, _nrt=False)
 def end_step(form, ws, allowed):
     """After an accepted integration step, at the state of its last evaluation (a stage solve at the new state):
     set the base of the next step and choose its Newton iterations per stage.
@@ -384,7 +384,7 @@ def state_jacobian(y, tau, Jy, Jtau, form, ws):
             cqd[slow[col - ns]] += 1j * h
         else:
             cf[col - 2 * ns] += 1j * h
-        if not kn.accel(cq, cqd, cf, form.kd, ws.ckw, ws.csdd):
+        if not kn.accel_c(cq, cqd, cf, form.kd, ws.ckw, ws.csdd):
             return -2
         for i in range(ns):
             d = ws.csdd[i].imag / h

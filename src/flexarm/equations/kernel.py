@@ -25,7 +25,7 @@ c and g (``docs/derivation.md``, "Exact beam kinematics").
 
 **Geometry.** :func:`link_point` is the one formula for a point of a link in its base frame (rigid,
 linear, second-order or exact beam); :func:`frames` chains the links' tips from the base to the end
-effector, and :func:`points` places arbitrary points of the links. :func:`terms` writes the same
+effector, and :func:`points` places arbitrary points of the links. :func:`forces` writes the same
 frames into ``Work.frame`` as it assembles M; the tests check that both agree to round-off and
 against closed forms. :func:`divergence_margin` is the one test of a state the model can no longer
 describe (``docs/conventions.md``).
@@ -39,15 +39,16 @@ complex-step derivatives pass through them.
 
 from __future__ import annotations
 
+import types
 from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-__all__ = ["KernelData", "Work", "PointSet", "kernel_data", "work", "point_set", "terms", "forces", "accel",
-           "chol_solve", "lu_factor", "lu_solve", "energy_series", "frames", "frames_series", "points_series",
-           "divergence_margin", "FRAME_COLUMNS", "PANEL_TURN_LIMIT"]
+__all__ = ["KernelData", "Work", "PointSet", "kernel_data", "work", "point_set", "forces", "forces_c",
+           "accel", "accel_c", "chol_solve", "lu_factor", "lu_solve", "energy_series", "frames", "frames_series",
+           "frames_series_c", "points_series", "divergence_margin", "link_point", "FRAME_COLUMNS", "PANEL_TURN_LIMIT"]
 
 # rows of KernelData.ilink
 KIND, OFFSET, NMODES, PANELS = 0, 1, 2, 3
@@ -200,7 +201,7 @@ def kernel_data(arm, links, K: NDArray, D: NDArray, nq: int) -> KernelData:
 
 
 def work(kd: KernelData, dtype=np.float64) -> Work:
-    """Scratch for :func:`terms` / :func:`forces` / :func:`frames` (``dtype`` of the state)."""
+    """Scratch for :func:`forces` / :func:`frames` (``dtype`` of the state)."""
     nq, N, P, nl = kd.nq, kd.vec.shape[2], kd.xpanel.shape[2], kd.nj
     z = lambda *s: np.zeros(s, dtype)  # noqa: E731
     return Work(M=z(nq, nq), vq=z(4, nq), A=z(2, 2, nq), lin=z(29, max(N, 9)), X=z(N + 3, N, N),
@@ -241,7 +242,7 @@ def point_set(model, where) -> PointSet:
 # ====================================================================== geometry
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, inline="always")
 def link_point(li, q, kd, x, phi, G, rule):
     """(x + u(x), w(x)): the point at x of link li in its base frame — the one geometry of a link.
 
@@ -280,10 +281,10 @@ def link_point(li, q, kd, x, phi, G, rule):
     return x + u, w
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, inline="always")
 def frames(q, kd, w):
     """Base frames of every link from q into w.frame: origin, angle, local tip (FRAME_COLUMNS); the last row is
-    the end effector (origin) and the angle of its frame. The recursion of :func:`terms`, positions only."""
+    the end effector (origin) and the angle of its frame. The recursion of :func:`forces`, positions only."""
     nj = kd.nj
     F = w.frame
     z = q[0] * 0.0
@@ -313,14 +314,25 @@ def frames(q, kd, w):
     F[nj, FTY] = z
 
 
-@njit(cache=True, _nrt=False)
-def frames_series(Q, kd, w, out):
-    """:func:`frames` for every row of Q (nt, nq) into out (nt, nl + 1, 5)."""
+@njit(cache=True, _nrt=False, inline="always")
+def _frames_series(Q, kd, w, out):
     for k in range(Q.shape[0]):
         frames(Q[k], kd, w)
         for i in range(out.shape[1]):
             for j in range(5):
                 out[k, i, j] = w.frame[i, j]
+
+
+@njit(cache=True, _nrt=False)
+def frames_series(Q, kd, w, out):
+    """:func:`frames` for every row of Q (nt, nq) into out (nt, nl + 1, 5)."""
+    _frames_series(Q, kd, w, out)
+
+
+@njit(cache=True, _nrt=False)
+def frames_series_c(Q, kd, w, out):
+    """:func:`frames_series` for complex Q (complex steps through the geometry: the output map's Jacobian)."""
+    _frames_series(Q, kd, w, out)
 
 
 @njit(cache=True, _nrt=False)
@@ -554,8 +566,7 @@ def _mass_point(m, rx, ry, vx, vy, bx, by, n, lin, X):
             X[2, p, r] += m * (dx * lin[XD, r] + dy * lin[XD + 1, r])
 
 
-@njit(cache=True, _nrt=False)
-def _exact_link(li, q, qd, kd, w, z):
+def _exact_link_sums(li, q, qd, kd, w, z):
     """Link sums of an exact (inextensible, slope-angle) beam by its quadrature nodes.
 
     The slope angle is ψ = φ'·e; a point is r(x) = (x + ∫₀ˣ(cos ψ − 1), w(x) + ∫₀ˣ(sin ψ − ψ)) with
@@ -676,9 +687,9 @@ def _exact_link(li, q, qd, kd, w, z):
             lin[XS, 7], lin[XS, 8], rLx, rLy, rLdx, rLdy, b0x, b0y)
 
 
-@njit(cache=True, _nrt=False, inline="always")
-def terms(q, qd, kd, w):
-    """M, c and gy (Σ m ∂p_y/∂q) into ``w``; the link frames into w.frame; returns the gravity potential."""
+def _forces(q, qd, kd, w):
+    """M into w.M, c, gy (Σ m ∂p_y/∂q) and h = c + D q̇ + K q + g into w.vq, the link frames into w.frame;
+    returns the gravity potential. Compiled as :func:`forces` and, from the same code, :func:`forces_c`."""
     nq = kd.nq
     nj = kd.nj
     M, A, act, F = w.M, w.A, w.act, w.frame
@@ -801,22 +812,12 @@ def terms(q, qd, kd, w):
     for i in range(nq):
         for j in range(i + 1, nq):
             M[j, i] = M[i, j]
-    return Vg
-
-
-@njit(cache=True, _nrt=False)
-def forces(q, qd, kd, w):
-    """M into w.M and h = c + D q̇ + K q + g into w.vq[VH]; returns the gravity potential."""
-    Vg = terms(q, qd, kd, w)
-    nq = kd.nq
-    c = w.vq[VC]
-    gy = w.vq[VGY]
     h = w.vq[VH]
     for i in range(nq):
-        s = c[i] + kd.grav * gy[i]
+        acc = c[i] + kd.grav * gy[i]
         for j in range(nq):
-            s += kd.KD[1, i, j] * qd[j] + kd.KD[0, i, j] * q[j]
-        h[i] = s
+            acc += kd.KD[1, i, j] * qd[j] + kd.KD[0, i, j] * q[j]
+        h[i] = acc
     return Vg
 
 
@@ -878,6 +879,16 @@ def accel(q, qd, f, kd, w, out):
     return chol_solve(w.M, out)
 
 
+@njit(cache=True, _nrt=False, inline="always")
+def accel_c(q, qd, f, kd, w, out):
+    """:func:`accel` for complex states (through :func:`forces_c`)."""
+    forces_c(q, qd, kd, w)
+    h = w.vq[VH]
+    for i in range(out.size):
+        out[i] = f[i] - h[i]
+    return chol_solve(w.M, out)
+
+
 @njit(cache=True, _nrt=False)
 def lu_factor(A, piv):
     """LU factorization with partial pivoting in place; False when A is singular."""
@@ -926,3 +937,28 @@ def lu_solve(A, piv, b):
         for k in range(i + 1, n):
             s -= A[i, k] * b[k]
         b[i] = s / A[i, i]
+
+
+# ====================================================================== the compiled kernel, for real and complex states
+
+
+def _variant(fn, name: str, **names):
+    """``fn`` as a new function ``name`` of the same code, its global ``names`` replaced: numba compiles, caches
+    and loads each variant apart (so the real and the complex kernel compile in parallel, and a complex
+    evaluation calls the complex exact-beam sums)."""
+    glob = dict(fn.__globals__)
+    glob.update(names)
+    out = types.FunctionType(fn.__code__, glob, name, fn.__defaults__, fn.__closure__)
+    out.__qualname__ = name
+    out.__module__ = fn.__module__
+    out.__doc__ = fn.__doc__
+    return out
+
+
+#: the exact beam's link sums (the node loops are long: compiled apart, a call per link is cheap).
+_exact_link = njit(cache=True, _nrt=False)(_variant(_exact_link_sums, "_exact_link"))
+_exact_link_c = njit(cache=True, _nrt=False)(_variant(_exact_link_sums, "_exact_link_c"))
+#: M, c, g, h and the frames of a state (:func:`_forces`); ``forces_c`` for complex states (complex steps:
+#: Rodas4's Jacobian, the linearization).
+forces = njit(cache=True, _nrt=False)(_variant(_forces, "forces"))
+forces_c = njit(cache=True, _nrt=False)(_variant(_forces, "forces_c", _exact_link=_exact_link_c))

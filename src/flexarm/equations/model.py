@@ -506,7 +506,8 @@ class Model(ModelBase):
         allowed: complex steps pass through): :func:`~flexarm.equations.kernel.frames_series`."""
         Q, one = self._rows(q)
         F = np.zeros((Q.shape[0], self.n_joints + 1, 5), Q.dtype)
-        kn.frames_series(Q, self._kd, kn.work(self._kd, Q.dtype), F)
+        series = kn.frames_series_c if Q.dtype == np.complex128 else kn.frames_series
+        series(Q, self._kd, kn.work(self._kd, Q.dtype), F)
         out = Frames(origins=F[:, :, kn.FOX:kn.FOY + 1], angles=F[:, :, kn.FALPHA], tips=F[:, :-1, kn.FTX:kn.FTY + 1])
         return Frames(*(a[0] for a in out)) if one else out
 

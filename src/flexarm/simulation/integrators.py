@@ -218,7 +218,7 @@ def system_rhs(t, z, out, form, law, buf, ws):
     return 0
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@njit(cache=True, _nrt=False)
 def _converged_rhs(t, z, out, form, law, buf, ws):
     """:func:`system_rhs` with a slaved model's manifold converged (the start, a restart), after which its
     stages start their Newton steps from that solution (:func:`flexarm.equations.dynamics.end_step`)."""
@@ -513,7 +513,7 @@ def _dense_hermite(t, h, t_new, k_out, z, f, zn, fn, law, form, buf):
 # ====================================================================== divergence
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@njit(cache=True, _nrt=False)
 def _locate_divergence(t, h, z, f, zn, fn, m0, m1, form, law, buf, ws, s):
     """Where in the step (t, t + h] the divergence margin crosses zero (m0 > 0 at z, m1 ≤ 0 at zn): the Illinois
     method on the margin of the step's cubic Hermite interpolant, the kernel evaluated at each trial state.
