@@ -266,6 +266,10 @@ def test_parse_theta():
     np.testing.assert_allclose(parse_theta("0, pi/2", 2), [0.0, math.pi / 2])
     with pytest.raises(ValueError, match="expected 3"):
         parse_theta("0,0", 3)
+    for bad in ("0,t", "0,foo", "0,sqrt(-1)"):  # an angle is constant: t is not among the names it offers
+        with pytest.raises(ValueError, match="is not a number or a constant expression") as err:
+            parse_theta(bad, 2)
+        assert " t," not in str(err.value) and "allowed names" not in str(err.value)
 
 
 def test_dominant_frequency():

@@ -199,3 +199,21 @@ def test_cli_linearize_tables_zeros_and_figures(tmp_path):
     data = json.loads(CliRunner().invoke(app, ["linearize", str(SEED), "--json"]).output)
     zeros = np.array(data["tip_zeros"]["zeros"])
     assert data["tip_zeros"]["path"] == "tau_2 → y_tip_2" and np.any(zeros[:, 0] > 0)
+
+
+def test_cli_linearize_names_zeros_at_the_origin_and_lists_all(tmp_path):
+    """A double zero at the origin, split by rounding to ±9e-7, is at the origin, not in the right
+    half-plane: the seed arm's tip path at θ = (0, π/2) is minimum phase. The list says how many it leaves
+    out, and clamped joints give "tip_zeros": null."""
+    pulse = ROOT / "examples" / "seed000_pulse.toml"
+    res = CliRunner().invoke(app, ["linearize", str(pulse), "--theta", "0,pi/2"])
+    assert res.exit_code == 0, res.output
+    text = " ".join(res.output.split())
+    assert "2 at the origin" in text and "non-minimum phase" not in text and "minimum phase" in text
+    assert "… (2 more)" in text
+    data = json.loads(CliRunner().invoke(app, ["linearize", str(pulse), "--theta", "0,pi/2", "--json"]).output)
+    z = data["tip_zeros"]
+    assert z["at_origin"] == 2 and z["right_half_plane"] == [] and z["minimum_phase"] is True
+    assert len(z["zeros"]) == 8
+    clamped = json.loads(CliRunner().invoke(app, ["linearize", str(pulse), "--joints", "clamped", "--json"]).output)
+    assert "tip_zeros" in clamped and clamped["tip_zeros"] is None

@@ -185,7 +185,8 @@ def test_scenario_sensors_become_columns(tmp_path):
     np.testing.assert_allclose(res.outputs["strain_2_0"], res.strain(2, [0.0], 0.0075)[:, 0], rtol=1e-14)
     assert res.units["enc2"] == "rad"
     (tmp_path / "dup.toml").write_text(text + '\n[[sensors]]\nname = "sg1"\ntype = "encoder"\njoint = 1\n')
-    with pytest.raises(ScenarioError, match=r"sensors\[2\] \(sg1\).name = 'sg1' is not allowed; 'sg1' is already"):
+    # the file's fourth [[sensors]] entry (its root gauge strain_2_0 is the first)
+    with pytest.raises(ScenarioError, match=r"sensors\[3\] \(sg1\).name = 'sg1' is not allowed; 'sg1' is already"):
         Scenario.from_toml(tmp_path / "dup.toml")
 
 

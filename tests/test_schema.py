@@ -34,8 +34,11 @@ from flexarm.simulation.simulate import METHODS
 
 ROOT = Path(__file__).resolve().parents[1]
 DOC = ROOT / "docs" / "scenario.md"
-#: rigid link 1 (L = 0.33 m), flexible link 2 (L = 0.3 m, 3 modes), a gauge on link 2.
+#: rigid link 1 (L = 0.33 m), flexible link 2 (L = 0.3 m, 3 modes), a gauge on link 2: the example's root strain
+#: sensor written as the deprecated [[gauges]] table, which files may still use.
 BASE: dict[str, Any] = load_toml(ROOT / "examples" / "seed000_pulse.toml")
+_root = BASE.pop("sensors")[0]
+BASE["gauges"] = [{"link": _root["link"], "x": _root["x"], "y_c": _root["y"]}]
 try:
     from flexarm.outputs import SensorError
 except ImportError:  # [[sensors]] not there yet
@@ -161,7 +164,7 @@ def resolved(sec: schema.Section, sc: Scenario) -> Any:
     if sec.name == "gauges":
         return sc.gauges[0]
     if sec.name == "sensors":
-        return sc.sensors[0]
+        return sc.sensors[len(sc.gauges)]  # the first [[sensors]] entry (the [[gauges]] come first)
     if sec.name == "controller":
         return sc.controller
     return None
@@ -492,7 +495,7 @@ def test_derived_defaults(base_dir, tmp_path):
     # the name defaults to the file name
     text = (ROOT / "examples" / "seed000_pulse.toml").read_text()
     path = tmp_path / "my_run.toml"
-    path.write_text("\n".join(line for line in text.splitlines() if not line.startswith("name =")))
+    path.write_text(text.replace('name = "seed000_pulse"\n', "", 1))
     assert Scenario.from_toml(path).name == "my_run"
 
 
@@ -577,7 +580,7 @@ def test_sensor_rules(base_dir):
     enc = {"name": "enc", "type": "encoder", "joint": 2}
     sc = with_sensors(tip, enc, {"name": "A_1", "type": "tip_deflection", "link": 2},
                       {"name": "m", "type": "moment", "link": 2, "x": 0.3})
-    assert [s.name for s in sc.sensors] == ["tip", "enc", "A_1", "m"]
+    assert [s.name for s in sc.sensors] == ["strain_2_0", "tip", "enc", "A_1", "m"]  # the gauge first
     for name in ("1abc", "_a", "a-b", "", "t", "theta_1", "w_tip_2", "M_root_2", "energy_total", "strain_2_0"):
         with pytest.raises(ScenarioError, match="name"):
             with_sensors({**enc, "name": name})

@@ -9,39 +9,23 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import signal
+import sys
 import time
 import warnings
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated, Iterator, NoReturn
+from typing import TYPE_CHECKING, Annotated, Iterator, NoReturn
 
-import numpy as np
 import typer
-from numpy.typing import NDArray
-from rich.console import Console
-from rich.text import Text
-from rich.table import Table
 
-from .description import Arm, DescriptionError
-from .modes.beam import BeamModes
-from .modes.loads import link_modes
-from .io import atomic_path
-from .scenario import Scenario, ScenarioError
-from .inputs.expr import ExpressionError, parse
-from .inputs.torques import InputError
+if TYPE_CHECKING:
+    import numpy as np
+    from numpy.typing import NDArray
+    from rich.console import Console
 
-__all__ = [
-    "app",
-    "main",
-    "parse_theta",
-    "modes_json",
-    "modes_tables",
-    "modes_markdown",
-    "mode_plot_title",
-    "simulation_tables",
-    "link_statistics",
-]
+__all__ = ["app", "main", "parse_theta"]
 
 app = typer.Typer(
     name="flexarm",
@@ -52,15 +36,9 @@ app = typer.Typer(
     rich_markup_mode=None,  # help texts are plain: "[arm]" is a TOML table, not markup
 )
 
-#: Exceptions that are the user's to fix: reported as one line, exit status 2.
-USER_ERRORS: tuple[type[BaseException], ...] = (
-    DescriptionError,
-    ScenarioError,
-    InputError,
-    ExpressionError,
-    ValueError,
-    OSError,
-)
+#: Exceptions that are the user's to fix: reported as one line, exit status 2. Every input error of flexarm
+#: (DescriptionError, ScenarioError, InputError, ExpressionError, SensorError, ...) is a ValueError.
+USER_ERRORS: tuple[type[BaseException], ...] = (ValueError, OSError)
 
 
 def _one_line(exc: BaseException) -> str:
@@ -80,21 +58,24 @@ def _fail(message: str, code: int = 2) -> NoReturn:
 def _user_errors() -> Iterator[None]:
     """Turn :data:`USER_ERRORS` into ``error: <message>`` on stderr and exit status 2; a run stopped by Ctrl-C or
     SIGTERM into a line saying where, and exit status 130 or 143."""
-    from .simulation.monitor import Interrupted, Terminated
-
     try:
         yield
     except typer.Exit:
         raise
-    except (Interrupted, Terminated) as exc:
-        typer.echo(f"stopped: {exc.result.message}; nothing more was computed", err=True)
-        raise typer.Exit(143 if isinstance(exc, Terminated) else 130) from None
     except USER_ERRORS as exc:
         _fail(_one_line(exc))
+    except BaseException as exc:
+        monitor = sys.modules.get("flexarm.simulation.monitor")  # only a run that started can be stopped
+        if monitor is not None and isinstance(exc, (monitor.Interrupted, monitor.Terminated)):
+            typer.echo(f"stopped: {exc.result.message}; nothing more was computed", err=True)
+            raise typer.Exit(143 if isinstance(exc, monitor.Terminated) else 130) from None
+        raise
 
 
 def _console() -> Console:
     """A console that prints text as it is: no markup, so "[inf]" or "[arm]" in a message survive."""
+    from rich.console import Console
+
     return Console(highlight=False, markup=False)
 
 
@@ -115,11 +96,26 @@ def _root(
     """Dynamics of planar flexible-link robot arms (natural frequencies, simulations)."""
 
 
+def _scenario(path: Path):
+    """The scenario in ``path``, read and checked. The file is parsed as TOML first, so that a missing or
+    malformed file is refused before the simulation layers are imported."""
+
+    from .description import load_toml
+    load_toml(path)
+    from .scenario import Scenario
+
+    return Scenario.from_toml(path)
+
+
 # =========================================================================== modes
 
 
 def parse_theta(text: str, n: int) -> NDArray[np.float64]:
     """Joint angles from ``"θ1,θ2,..."``: ``n`` numbers or constant expressions (``pi/2``), in rad."""
+    import numpy as np
+
+    from .inputs.expr import ExpressionError, parse
+
     expected = f"expected {n} comma-separated joint angles (rad), e.g. {','.join(['0'] * n)}"
     parts = [p.strip() for p in str(text).split(",")]
     if len(parts) != n or any(not p for p in parts):
@@ -128,97 +124,14 @@ def parse_theta(text: str, n: int) -> NDArray[np.float64]:
     for p in parts:
         try:
             expr = parse(p)
-        except ExpressionError as exc:
-            raise ValueError(f"--theta {text!r} is not allowed: {exc}; {expected}") from None
-        value = expr(0.0) if expr.is_constant() else float("nan")
-        if not np.isfinite(value):
-            raise ValueError(f"--theta {text!r} is not allowed; {expected}")
+        except ExpressionError:
+            expr = None
+        value = expr(0.0) if expr is not None and expr.is_constant() else float("nan")
+        if not math.isfinite(value):  # an angle is a number or a constant expression: pi and e, no t
+            raise ValueError(f"--theta {text!r} is not allowed: {p!r} is not a number or a constant expression "
+                             f"(numbers, pi, e, + - * / ^ and functions such as sqrt); {expected}")
         out.append(float(value))
     return np.asarray(out)
-
-
-def modes_json(modes: dict[int, BeamModes]) -> dict:
-    """``{"links": [{"index", "lambda", "omega", "frequency_hz"}, ...]}`` with 1-based link indices."""
-    return {
-        "links": [
-            {
-                "index": i + 1,
-                "lambda": bm.lam.tolist(),
-                "omega": bm.omega.tolist(),
-                "frequency_hz": bm.frequency_hz.tolist(),
-            }
-            for i, bm in sorted(modes.items())
-        ]
-    }
-
-
-def _link_params(arm: Arm, i: int) -> str:
-    link = arm.links[i]
-    return f"L = {link.length:g} m, ρ = {link.mass_per_length:g} kg/m, EI = {link.EI:g} N m²"
-
-
-def _link_title(arm: Arm, i: int) -> str:
-    return f"link {i + 1} ({arm.links[i].mode_shapes}): {_link_params(arm, i)}"
-
-
-def mode_plot_title(arm: Arm, i: int, bm: BeamModes, name: str = "") -> str:
-    """Three-line title of a mode-shape plot: arm and link, beam data, tip load."""
-    head = f"{name}: " if name else ""
-    return f"{head}link {i + 1} ({arm.links[i].mode_shapes})\n{_link_params(arm, i)}\n{_tip_text(bm)}"
-
-
-def _tip_text(bm: BeamModes) -> str:
-    tip = bm.tip
-    return f"tip load: M = {tip.mass:.6g} kg, S = {tip.first_moment:.6g} kg m, J = {tip.inertia:.6g} kg m²"
-
-
-def modes_tables(arm: Arm, modes: dict[int, BeamModes]) -> list[Table]:
-    """One rich table per flexible link: n, λn, ωn (rad/s), fn (Hz), with the tip load in the caption."""
-    tables = []
-    for i, bm in sorted(modes.items()):
-        t = Table(title=_link_title(arm, i), caption=_tip_text(bm), title_justify="left", caption_justify="left",
-                  min_width=72)
-        t.add_column("mode n", justify="right")
-        t.add_column("λn = βn L", justify="right")
-        t.add_column("ωn (rad/s)", justify="right")
-        t.add_column("fn (Hz)", justify="right")
-        for k in range(bm.n):
-            t.add_row(str(k + 1), f"{bm.lam[k]:.6f}", f"{bm.omega[k]:.6g}", f"{bm.frequency_hz[k]:.6g}")
-        tables.append(t)
-    return tables
-
-
-def modes_markdown(arm: Arm, modes: dict[int, BeamModes], title: str | None = None) -> str:
-    """The modal tables as Markdown (one table per flexible link)."""
-    out = [f"## {title}\n"] if title else []
-    for i, bm in sorted(modes.items()):
-        out.append(f"### {_link_title(arm, i)}\n")
-        out.append(_tip_text(bm) + "\n")
-        out.append("| mode n | λn = βn L | ωn (rad/s) | fn (Hz) |")
-        out.append("|---:|---:|---:|---:|")
-        for k in range(bm.n):
-            out.append(f"| {k + 1} | {bm.lam[k]:.6f} | {bm.omega[k]:.6g} | {bm.frequency_hz[k]:.6g} |")
-        out.append("")
-    return "\n".join(out) + "\n"
-
-
-def _payload_table(study) -> Table:
-    t = Table(title="natural frequencies (Hz) vs payload (tip mass of the last link)", title_justify="left")
-    for h in study.headers():
-        t.add_column(h, justify="right")
-    for p, m in enumerate(study.payloads):
-        cells = [f"{m:g}"]
-        for j in study.links:
-            cells += [study.cell(j, p, k) for k in range(study.n_modes(j))]
-        t.add_row(*cells)
-    dep = [f"link {j}" for j in study.links if study.dependent[j]]
-    if dep:
-        t.caption = (
-            f"{', '.join(dep)}: min – max over the outer joint angles (all set to the same θ, "
-            f"{study.n_angles} samples of [0, 2π])"
-        )
-        t.caption_justify = "left"
-    return t
 
 
 @app.command()
@@ -245,6 +158,7 @@ def modes(
 ) -> None:
     """Natural frequencies and mode shapes of the flexible links of an arm."""
     with _user_errors():
+        from .description import Arm
         arm = Arm.from_toml(arm_file)
         if n_modes is not None:
             arm = arm.with_modes(n_modes)
@@ -256,7 +170,9 @@ def modes(
             _payload_command(arm, arm_file, payload, plot, json_output)
             return
         th = parse_theta(theta, arm.n_links) if theta is not None else None
+        from .modes.loads import link_modes
         found = link_modes(arm, th)
+        from .report import mode_plot_title, modes_json, modes_tables
         if plot is not None:
             from .plots import plot_mode_shapes
 
@@ -276,8 +192,8 @@ def modes(
 
 
 def _payload_command(arm: Arm, arm_file: Path, spec: str, plot: Path | None, json_output: bool) -> None:
-    from .studies.payload import parse_payloads, payload_study
 
+    from .studies.payload import parse_payloads, payload_study
     payloads = parse_payloads(spec)
     study = payload_study(arm, payloads, name=Path(arm_file).stem)
     if plot is not None:
@@ -288,72 +204,13 @@ def _payload_command(arm: Arm, arm_file: Path, spec: str, plot: Path | None, jso
         typer.echo(json.dumps(study.to_dict()))
         return
     console = _console()
-    console.print(_payload_table(study))
+    from .report import payload_table
+    console.print(payload_table(study))
     if plot is not None:
         console.print(f"payload plot written to {Path(plot) / 'payload.png'}")
 
 
 # =========================================================================== simulate
-
-
-def link_statistics(result) -> dict[int, dict[str, float]]:
-    """Per flexible link (1-based): peak |w_tip| (m), final w_tip (m), max |w(x)|/L over the run."""
-    model = result.physical
-    out: dict[int, dict[str, float]] = {}
-    for j in result.flexible_links:
-        w = result.tip_deflection(j)
-        L = model.links[j - 1].link.length
-        if w.size:
-            out[j] = {"peak": float(np.nanmax(np.abs(w))), "final": float(w[-1]),
-                      "ratio": result.peak_deflection[j] / L}
-        else:
-            out[j] = {"peak": float("nan"), "final": float("nan"), "ratio": float("nan")}
-    return out
-
-
-def simulation_tables(result) -> list[Table]:
-    """Rich tables summarizing a run: solver outcome, flexible links, joints, sensors (gauges included)."""
-    run = Table(title=f"simulation: {result.attrs.get('scenario', '')}", title_justify="left", show_header=False)
-    run.add_column("", style="bold")
-    run.add_column("")
-    run.add_row("success", "yes" if result.success else Text("no", style="red"))
-    run.add_row("message", str(result.message))
-    run.add_row("method", str(result.method))
-    run.add_row("model", result.model.describe())
-    run.add_row("output times", f"{result.t.size} ({result.t[0]:g} … {result.t[-1]:g} s)" if result.t.size else "0")
-    run.add_row("nfev", str(result.nfev))
-    run.add_row("wall time", f"{result.wall_time:.3g} s")
-    tables = [run]
-    stats = link_statistics(result)
-    if stats:
-        links = Table(title="flexible links", title_justify="left")
-        for h in ("link", "peak |w_tip| (mm)", "final w_tip (mm)", "max |w|/L"):
-            links.add_column(h, justify="right")
-        for j, s in stats.items():
-            links.add_row(str(j), f"{1e3 * s['peak']:.5g}", f"{1e3 * s['final']:.5g}", f"{s['ratio']:.4g}")
-        tables.append(links)
-    joints = Table(title="joints", title_justify="left")
-    for h in ("joint", "final θ (rad)", "peak |τ| (N m)"):
-        joints.add_column(h, justify="right")
-    for i in range(result.tau.shape[0]):
-        th = result.theta[i]
-        tau = result.tau[i]
-        joints.add_row(
-            str(i + 1),
-            f"{th[-1]:.6g}" if th.size else "-",
-            f"{np.nanmax(np.abs(tau)):.5g}" if tau.size else "-",
-        )
-    tables.append(joints)
-    if result.sensor_labels and result.t.size:
-        st = Table(title="sensors", title_justify="left")
-        for h in ("sensor", "unit", "peak |value|", "final value"):
-            st.add_column(h, justify="right")
-        units = result.units
-        for name in result.sensor_labels:
-            v = result.outputs[name]
-            st.add_row(name, units[name], f"{np.nanmax(np.abs(v)):.5g}", f"{v[-1]:.5g}")
-        tables.append(st)
-    return tables
 
 
 def _animation_writer(path: Path) -> None:
@@ -409,8 +266,8 @@ def simulate(
     Ctrl-C or SIGTERM stops the run cleanly: what was computed is written, marked interrupted, and the
     exit status is 130 (143 for SIGTERM). A failed run writes what it computed and exits with 1.
     """
+    from rich.text import Text
     from .io import check_output_directory, check_output_path, write_csv, write_netcdf
-    from .scenario import Scenario
 
     console = _console()
     with _user_errors():
@@ -425,7 +282,7 @@ def simulate(
             _animation_writer(animate)
         if plot is not None:
             check_output_directory(plot, "--plot")
-        sc = Scenario.from_toml(scenario_file)
+        sc = _scenario(scenario_file)
         _progress_logging(quiet)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
@@ -455,6 +312,7 @@ def simulate(
                     written.append(animate_result(result, animate, max_frames=frames))
             elif plot is not None or animate is not None:
                 console.print("fewer than 2 output times: no plots or animation", style="yellow")
+    from .report import simulation_tables
     for table in simulation_tables(result):
         console.print(table)
     notes = list(result.warnings)
@@ -485,17 +343,6 @@ def _int_list(text: str, name: str) -> list[int]:
     return vals
 
 
-def write_study(study, out: Path) -> list[Path]:
-    """Write the study table (Markdown), CSV and the two figures under ``out``; returns the paths."""
-    out.mkdir(parents=True, exist_ok=True)
-    stem = out / f"reduction_{study.scenario}"
-    md = Path(f"{stem}.md")
-    with atomic_path(md) as tmp:
-        tmp.write_text(study.to_markdown())
-    return [md, study.write_csv(f"{stem}.csv"), study.plot_seed_figure(f"{stem}_tip.png"),
-            study.plot_error_cost(f"{stem}_error_cost.png")]
-
-
 @app.command()
 def reduce(
     scenario: Path = typer.Argument(..., help="Scenario TOML file (forward dynamics)."),
@@ -513,11 +360,11 @@ def reduce(
     out: Path = typer.Option(Path("out"), "--out", help="Directory for the table, CSV and figures."),
 ) -> None:
     """Order-reduction study: full TGM(N), TGM(k) and AIM(k of N) against a converged reference."""
-    from .simulation.simulate import METHODS
-    from .studies.reduction import reduction_study
+    import numpy as np
+    from .schema import METHODS
 
     with _user_errors():
-        sc = Scenario.from_toml(scenario)
+        sc = _scenario(scenario)
         if sc.is_inverse:
             raise ValueError(f"{scenario}: the reduction study needs forward dynamics ([input] torques)")
         ms = [m.strip() for m in methods.split(",") if m.strip()]
@@ -526,9 +373,9 @@ def reduce(
             raise ValueError(f"--methods {methods!r} is not allowed; expected some of {', '.join(METHODS)}")
         if repeats < 1:
             raise ValueError(f"--repeats {repeats} is not allowed; expected >= 1")
-        if budget is not None and not (np.isfinite(budget) and budget > 0):
+        if budget is not None and not (math.isfinite(budget) and budget > 0):
             raise ValueError(f"--budget {budget} is not allowed; expected a number of seconds > 0")
-        if t_end is not None and not (np.isfinite(t_end) and t_end > sc.simulation.t_start):
+        if t_end is not None and not (math.isfinite(t_end) and t_end > sc.simulation.t_start):
             raise ValueError(f"--t-end {t_end} is not allowed; expected > t_start = {sc.simulation.t_start}")
         Ns, ks = _int_list(modes, "modes"), _int_list(keep, "keep")
         too_big = [k for k in ks if k >= max(Ns)]
@@ -545,28 +392,17 @@ def reduce(
         if reference_method is not None and reference_method not in METHODS:
             raise ValueError(f"--reference-method {reference_method!r} is not allowed; expected one of "
                              f"{', '.join(METHODS)}")
+        from .studies.reduction import reduction_study
         study = reduction_study(sc, modes=Ns, keep=ks, methods=ms, reference_modes=reference_modes,
                                 reference_method=reference_method, reference_rtol=reference_rtol, repeats=repeats,
                                 budget=budget, t_end=t_end, log=lambda m: console.print(m, style="dim"))
         console.print(study.to_markdown())
+        from .report import write_study
         for p in write_study(study, out):
             console.print(f"wrote {p}")
 
 
 # =========================================================================== linearize
-
-
-def linear_table(lm) -> Table:
-    """The modes of a linear model: frequency (Hz), damping ratio, rigid-body modes marked."""
-    t = Table(title=f"modes of {lm.model}, joints {lm.joints}, θ = {', '.join(f'{v:g}' for v in lm.theta)} rad"
-              + (f", ω = {', '.join(f'{v:g}' for v in lm.omega)} rad/s" if np.any(lm.omega) else ""),
-              title_justify="left")
-    for h in ("mode", "f (Hz)", "ζ", ""):
-        t.add_column(h, justify="right")
-    for k, m in enumerate(lm.modes()):
-        t.add_row(str(k + 1), "0" if m.rigid else f"{m.frequency_hz:.6g}", "-" if m.rigid else f"{m.damping_ratio:.4g}",
-                  "rigid-body" if m.rigid else "")
-    return t
 
 
 @app.command()
@@ -582,11 +418,12 @@ def linearize(
     json_output: Annotated[bool, typer.Option("--json", help="Print the frequencies as JSON.")] = False,
     plot: Annotated[
         Path | None,
-        typer.Option("--plot", help="Directory for frequencies_vs_theta.png (arms of 2+ links) and bode.png."),
+        typer.Option("--plot", help="Directory for frequencies_vs_theta.png (arms of 2+ links), "
+                     "frequencies_vs_payload.png and bode.png."),
     ] = None,
 ) -> None:
     """Linear model about a configuration: natural frequencies, damping ratios, Bode plots."""
-    from .analysis import linearize as lin
+    import numpy as np
     from .io import check_output_directory
 
     with _user_errors():
@@ -594,140 +431,33 @@ def linearize(
             raise ValueError(f"--joints {joints!r} is not allowed; expected free or clamped")
         if plot is not None:
             check_output_directory(plot, "--plot")
-        sc = Scenario.from_toml(scenario_file)
+        sc = _scenario(scenario_file)
         n = sc.arm.n_links
         th = parse_theta(theta, n) if theta is not None else np.asarray(sc.initial.get("theta") or [0.0] * n, float)
         om = parse_theta(omega, n) if omega is not None else None
         model = sc.model()
+        from .analysis import linearize as lin
+        from .studies.linear import linear_plots, tip_zeros
+
         lm = lin(model, th, om, joints=joints, outputs=sc.output_map(model))
-        written = _linear_plots(sc, model, lm, plot) if plot is not None else []
-    zeros = _tip_zeros(lm)
+        written = linear_plots(sc, model, lm, plot) if plot is not None else []
+    zeros = tip_zeros(lm)
     if json_output:
         data = lm.to_json()
-        if zeros is not None:
-            data["tip_zeros"] = {"path": zeros[0], "zeros": [[z.real, z.imag] for z in zeros[1]]}
+        data["tip_zeros"] = zeros.to_json() if zeros is not None else None  # None: clamped joints
         typer.echo(json.dumps(data))
         return
+    from .report import linear_table
+
     console = _console()
     console.print(linear_table(lm))
     if zeros is not None:
-        rhp = [z for z in zeros[1] if z.real > 1e-9 * max(1.0, abs(z))]
-        shown = ", ".join(f"{z.real:.4g}{z.imag:+.4g}j" for z in zeros[1][:6])
-        console.print(f"zeros of {zeros[0]} (1/s): {shown}" + (
-            f"; {len(rhp)} in the right half-plane: the tip output is non-minimum phase" if rhp else ""))
+        console.print(zeros.text())
     for path in written:
         console.print(f"wrote {path}")
 
 
-def _tip_zeros(lm):
-    """("tau_n → y_tip_n", zeros) of the last joint's torque to the end effector's y (free joints only)."""
-    n = lm.theta.size
-    if lm.joints == "clamped" or f"y_tip_{n}" not in lm.output_labels:
-        return None
-    path = f"tau_{n} → y_tip_{n}"
-    return path, lm.zeros(f"y_tip_{n}", f"tau_{n}")
-
-
-def _payload_plot(sc, model, lm, path: Path) -> Path:
-    """The first flexible frequencies over the payload (tip mass of the last flexible link, 0 to twice the arm's)."""
-    import dataclasses
-
-    from .analysis import linearize as lin
-    from .equations.model import Model
-    from .plots import plot_frequencies_vs_angle
-
-    j = sc.arm.flexible_indices[-1]
-    nominal = sc.arm.links[j].tip_mass
-    masses = np.linspace(0.0, 2 * nominal if nominal > 0 else 1.0, 11)
-    rows = []
-    for mass in masses:
-        links = list(sc.arm.links)
-        links[j] = dataclasses.replace(links[j], tip_mass=float(mass))
-        arm = sc.arm.replace(links=tuple(links))
-        rows.append(lin(Model(arm), lm.theta, lm.omega, joints=lm.joints if lm.joints != "pd" else "free")
-                    .frequencies_hz[:3])
-    k = min(len(r) for r in rows)
-    return plot_frequencies_vs_angle(masses, {"full model": np.array([r[:k] for r in rows])}, path,
-                                     title=f"{sc.name}: natural frequencies vs payload (link {j + 1} tip mass, θ = "
-                                     f"{', '.join(f'{v:.3g}' for v in lm.theta)} rad)", joint=0,
-                                     xlabel="payload (kg)")
-
-
-def _linear_plots(sc, model, lm, directory: Path) -> list[Path]:
-    """frequencies_vs_theta.png (the last joint swept over [0, π]) and bode.png (torque → tip and joint)."""
-    from .analysis import linearize as lin
-    from .equations.model import Model
-    from .plots import plot_bode, plot_frequencies_vs_angle
-
-    directory.mkdir(parents=True, exist_ok=True)
-    written = []
-    models = {model.describe(): model}
-    if model is not model.full:
-        models[model.full.describe()] = model.full
-    n = sc.arm.n_links
-    last = n
-    flex = [i + 1 for i in sc.arm.flexible_indices]
-    if n >= 2:
-        angles = np.linspace(0.0, np.pi, 13)
-        freqs = {}
-        for label, m in models.items():
-            rows = []
-            for a in angles:
-                th = lm.theta.copy()
-                th[last - 1] = a
-                rows.append(lin(m, th, lm.omega, joints=lm.joints if lm.joints != "pd" else "free").frequencies_hz[:3])
-            k = min(len(r) for r in rows)
-            freqs[label] = np.array([r[:k] for r in rows])
-        clamped = lin(Model(sc.arm), lm.theta, joints="clamped").frequencies_hz[:3]
-        written.append(plot_frequencies_vs_angle(angles, freqs, directory / "frequencies_vs_theta.png",
-                                                 title=f"{sc.name}: natural frequencies vs θ{last}", joint=last,
-                                                 clamped=clamped))
-    if flex:
-        written.append(_payload_plot(sc, model, lm, directory / "frequencies_vs_payload.png"))
-    if lm.joints != "clamped" and flex:
-        f = np.logspace(-1, np.log10(max(5 * max(lm.frequencies_hz[:2] or [10.0]), 10.0)), 400)
-        pairs = [(f"tau_{last}", f"w_tip_{flex[-1]}"), (f"tau_{last}", f"theta_{last}")]
-        responses = {}
-        for label, m in models.items():
-            lmm = lin(m, lm.theta, lm.omega, joints="free")
-            responses[label] = {f"{i} → {o}": lmm.frequency_response(f, output=o, input=i) for i, o in pairs}
-        written.append(plot_bode(f, responses, directory / "bode.png", title=f"{sc.name}: θ = "
-                                 f"{', '.join(f'{v:.3g}' for v in lm.theta)} rad"))
-    return written
-
-
 # =========================================================================== control
-
-
-def control_tables(report) -> list[Table]:
-    """The design and the closed-loop metrics (and the PD baseline's) as tables."""
-    info = report.info
-    head = Table(title=f"{report.settings.type} controller", title_justify="left", show_header=False)
-    head.add_column("", style="bold")
-    head.add_column("")
-    head.add_row("design model", info["design_model"])
-    head.add_row("plant", info["plant"])
-    head.add_row("target (rad)", ", ".join(f"{v:g}" for v in info["target"]))
-    if "joint_bandwidth_hz" in info:
-        head.add_row("joint bandwidth (Hz)", ", ".join(f"{v:.3g}" for v in info["joint_bandwidth_hz"]))
-    if "shaper" in info:
-        sh = info["shaper"]
-        head.add_row("shaper", f"{sh['kind']} at {sh['frequency_hz']:.4g} Hz, ζ = {sh['damping_ratio']:.3g}, "
-                     f"{len(sh['times'])} impulses over {sh['times'][-1]:.3g} s")
-    head.add_row("success", "yes" if report.result.success else Text("no", style="red"))
-    rows = Table(title="closed loop on the plant", title_justify="left")
-    cols = [("", report.metrics)] + ([("PD, equal bandwidth", report.baseline_metrics)] if report.baseline_metrics else [])
-    rows.add_column("quantity")
-    for name, _ in cols:
-        rows.add_column(name or report.settings.type, justify="right")
-    keys: list[tuple[str, str, str]] = []
-    for k, v in report.metrics.items():
-        if isinstance(v, dict):
-            for kk in v:
-                keys.append((k, kk, f"{k} {kk}"))
-    for k, kk, label in keys:
-        rows.add_row(label, *[f"{m.get(k, {}).get(kk, float('nan')):.4g}" for _, m in cols])
-    return [head, rows]
 
 
 @app.command()
@@ -738,16 +468,16 @@ def control(
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress display.")] = False,
 ) -> None:
     """Design the scenario's [controller] on its model and check it on the full nonlinear arm."""
-    from .control.experiment import run_controller
     from .io import check_output_directory
 
     with _user_errors():
         if plot is not None:
             check_output_directory(plot, "--plot")
-        sc = Scenario.from_toml(scenario_file)
+        sc = _scenario(scenario_file)
         if sc.controller is None:
             raise ValueError(f"{scenario_file}: no [controller] table")
         _progress_logging(quiet)
+        from .control.experiment import run_controller
         report = run_controller(sc, progress=False if quiet else True)
         report.result.attrs["scenario"] = sc.name
         written = []
@@ -756,6 +486,7 @@ def control(
 
             plot.mkdir(parents=True, exist_ok=True)
             written.append(plot_control(report, plot / "control.png"))
+    from .report import control_tables
     if json_output:
         typer.echo(json.dumps(report.to_json(), default=lambda c: [c.real, c.imag] if isinstance(c, complex) else str(c)))
     else:
@@ -774,8 +505,8 @@ def control(
 
 def _log_for(sc, log_file: Path, offset: float):
     """The log, its bridge voltages converted to strain by the scenario's sensors."""
-    from .measurements import read_log, to_strain
 
+    from .measurements import read_log, to_strain
     return to_strain(read_log(log_file), sc.sensors)
 
 
@@ -788,17 +519,19 @@ def compare(
     plot: Annotated[Path | None, typer.Option("--plot", help="Directory for compare.png.")] = None,
 ) -> None:
     """Compare a scenario's simulation with a measured log, sensor by sensor."""
+    import numpy as np
+    from rich.table import Table
     from .io import check_output_directory
-    from .measurements import compare as cmp_fn
 
     with _user_errors():
         if plot is not None:
             check_output_directory(plot, "--plot")
-        if not np.isfinite(offset):
+        if not math.isfinite(offset):
             raise ValueError(f"--offset {offset} is not allowed; expected a finite time (s)")
-        sc = Scenario.from_toml(scenario_file)
+        sc = _scenario(scenario_file)
         log = _log_for(sc, log_file, offset)
         result = sc.run()
+        from .measurements import compare as cmp_fn
         cmp = cmp_fn(result, log, offset=offset)
         written = []
         if plot is not None:
@@ -840,8 +573,11 @@ def identify(
     out: Annotated[Path | None, typer.Option("--out", help="Write the fitted scenario (TOML).")] = None,
 ) -> None:
     """Fit a scenario's parameters to a log: values, standard errors, 95 % intervals, correlations."""
+    import numpy as np
+    from rich.table import Table
+    from rich.text import Text
+    from .io import atomic_path
     from .io import check_output_directory, check_output_path
-    from .measurements import compare as cmp_fn, identify as fit_fn, write_fitted
 
     with _user_errors():
         if plot is not None:
@@ -850,7 +586,7 @@ def identify(
             raise ValueError(f"--out {str(out)!r}: the extension must be .toml")
         if out is not None:
             check_output_path(Path(out).with_suffix(".csv"), "csv", "--out")  # the directory exists and is writable
-        sc = Scenario.from_toml(scenario_file)
+        sc = _scenario(scenario_file)
         log = _log_for(sc, log_file, offset)
         sig = {}
         for part in (noise or "").split(","):
@@ -863,6 +599,7 @@ def identify(
                 sig[name.strip()] = float("nan")
             if not (np.isfinite(sig[name.strip()]) and sig[name.strip()] > 0):
                 raise ValueError(f"--noise {noise!r} is not allowed; expected name=σ pairs with σ > 0")
+        from .measurements import compare as cmp_fn, identify as fit_fn, write_fitted
         res = fit_fn(sc, log, [p for p in fit.split(",") if p.strip()], offset=offset, noise=sig or None)
         written = []
         if out is not None:
@@ -924,8 +661,8 @@ def sweep(
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress display.")] = False,
 ) -> None:
     """Run a scenario over a grid or sample of parameters on Dask; resumable (run the same command again)."""
+    from rich.text import Text
     from .io import check_output_directory
-    from .sweep.run import METRICS, SweepSpec, case_values, metric_names, open as open_sweep, parse_vary, run_sweep
 
     with _user_errors():
         if not out.suffix == ".zarr":
@@ -938,20 +675,26 @@ def sweep(
         if workers is not None and workers < 1:
             raise ValueError(f"--workers {workers} is not allowed; expected an integer >= 1")
         ms = tuple(m.strip() for m in metrics.split(",") if m.strip())
+        from .sweep.run import METRICS, SweepSpec, case_values, metric_names, open as open_sweep, parse_vary, run_sweep
         bad = [m for m in ms if m not in METRICS]
         if bad or not ms:
             raise ValueError(f"--metrics {metrics!r} is not allowed; expected some of {', '.join(METRICS)}")
-        sc = Scenario.from_toml(scenario_file)
+        sc = _scenario(scenario_file)
         parsed = [parse_vary(v) for v in vary]
         names = tuple(n for n, _ in parsed)
         from .measurements.identify import parse_parameters
 
-        parse_parameters([n for n in names if not n.startswith("initial.theta_")], sc.arm)  # names checked now
+        params = {p.name: p for p in parse_parameters([n for n in names if not n.startswith("initial.theta_")],
+                                                         sc.arm, option="--vary", start_required=False)}
         for n in names:
             if n.startswith("initial.theta_") and not (n[14:].isdigit() and 1 <= int(n[14:]) <= sc.arm.n_links):
                 raise ValueError(f"--vary {n!r}: expected initial.theta_<joint>, joints 1..{sc.arm.n_links}")
         axes = [a for _, a in parsed]
         values, sampling = case_values(axes, sample, seed)
+        for k, n in enumerate(names):  # every value against the registry's range, before a worker starts
+            if n in params:
+                for v in sorted(set(values[:, k].tolist())):
+                    params[n].check(v, "--vary")
         spec = SweepSpec(names=names, values=values, metrics=ms, grid=None if sample else tuple(axes),
                          sampling=sampling, batch=batch)
         _progress_logging(quiet)
@@ -981,11 +724,12 @@ def sweep(
 
 
 def _float_list(text: str, name: str) -> list[float]:
+    import numpy as np
     try:
         vals = [float(p) for p in str(text).split(",") if p.strip()]
     except ValueError:
         raise ValueError(f"--{name} {text!r} is not allowed; expected comma-separated numbers > 0") from None
-    if not vals or any(not (np.isfinite(v) and v > 0) for v in vals):
+    if not vals or any(not (math.isfinite(v) and v > 0) for v in vals):
         raise ValueError(f"--{name} {text!r} is not allowed; expected comma-separated numbers > 0")
     return vals
 
@@ -1016,15 +760,8 @@ def validate(
     ),
 ) -> None:
     """Compare flexarm (several mode counts) with an independent Exudyn ANCF finite-element model."""
-    from .validation.exudyn_peer import (
-        compare_scenario,
-        convergence_markdown,
-        convergence_study,
-        peer_from_scenario,
-        plot_comparison,
-        richardson as extrapolate,
-        write_comparison_csv,
-    )
+    import numpy as np
+    from .io import atomic_path
 
     console = _console()
     with _user_errors():
@@ -1032,20 +769,20 @@ def validate(
             import exudyn  # noqa: F401
         except ImportError:
             raise ValueError("flexarm validate needs the 'exudyn' package (pip install 'exudyn>=1.9,<2')") from None
-        sc = Scenario.from_toml(scenario_file)
+        sc = _scenario(scenario_file)
         if sc.is_inverse:
             raise ValueError(f"{scenario_file}: validate needs forward dynamics ([input] torques)")
         if not sc.arm.flexible_indices:
             raise ValueError(f"{scenario_file}: the arm has no flexible link")
-        if t_end is not None and not (np.isfinite(t_end) and t_end > sc.simulation.t_start):
+        if t_end is not None and not (math.isfinite(t_end) and t_end > sc.simulation.t_start):
             raise ValueError(f"--t-end {t_end} is not allowed; expected > t_start = {sc.simulation.t_start}")
         if elements < 1:
             raise ValueError(f"--elements {elements} is not allowed; expected an integer >= 1")
-        if not (np.isfinite(step) and step > 0):
+        if not (math.isfinite(step) and step > 0):
             raise ValueError(f"--step {step} is not allowed; expected a number of seconds > 0")
         if dt_output is None:
             dt_output = sc.simulation.dt_output or 0.01
-        if not (np.isfinite(dt_output) and dt_output >= step):
+        if not (math.isfinite(dt_output) and dt_output >= step):
             raise ValueError(f"--dt {dt_output} is not allowed; expected a number of seconds >= --step")
         ms = _int_list(modes, "modes")
         ea = None
@@ -1057,6 +794,15 @@ def validate(
         span = sc.simulation.t_end if t_end is None else t_end
         md = []
         peer = None
+        from .validation.exudyn_peer import (
+            compare_scenario,
+            convergence_markdown,
+            convergence_study,
+            peer_from_scenario,
+            plot_comparison,
+            richardson as extrapolate,
+            write_comparison_csv,
+        )
         if convergence:
             levels = [(max(1, elements // 4), 4 * step), (max(1, elements // 2), 2 * step), (elements, step)]
             lv = convergence_study(sc, elements=[e for e, _ in levels], steps=[h for _, h in levels], t_end=span,

@@ -45,6 +45,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+from .schema import BEAM_KINEMATICS, MAX_MODES, MODE_SHAPES
+
 __all__ = [
     "Arm",
     "DescriptionError",
@@ -57,19 +59,9 @@ __all__ = [
     "load_toml",
 ]
 
-#: Largest number of assumed modes accepted per flexible link.
-MAX_MODES: int = 40
-
-#: Allowed values of :attr:`FlexibleLink.mode_shapes`.
-MODE_SHAPES: tuple[str, ...] = (
-    "clamped-mass",
-    "clamped-body",
-    "clamped-free",
-    "projected-mass",
-)
-
-#: Allowed values of :attr:`Arm.beam_kinematics` (docs/derivation.md, "Exact beam kinematics").
-BEAM_KINEMATICS: tuple[str, ...] = ("second-order", "exact")
+# MAX_MODES (assumed modes per flexible link), MODE_SHAPES (values of FlexibleLink.mode_shapes) and
+# BEAM_KINEMATICS (values of Arm.beam_kinematics, docs/derivation.md "Exact beam kinematics") come from the
+# registry flexarm.schema.
 
 # Relative slack of the parallel-axis check, so that an inertia typed as the
 # rounded value of mass*com**2 is not rejected for the last bit.

@@ -10,12 +10,13 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Iterator
 
-import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover
+    import numpy as np
+
     from .simulation.simulate import SimulationResult
 
-__all__ = ["atomic_path", "result_to_dataset", "write_netcdf", "write_csv", "write_json", "csv_columns",
+__all__ = ["atomic_path", "write_netcdf", "write_csv", "write_json", "csv_columns",
            "run_record", "sidecar_path", "check_output_path", "check_output_directory", "EXTENSIONS"]
 
 
@@ -105,34 +106,9 @@ def run_record(result: "SimulationResult", **extra) -> dict:
     return record
 
 
-def result_to_dataset(result: "SimulationResult"):
-    """An :class:`xarray.Dataset`: every output on dimension ``t`` with units and meaning, the state ``y``."""
-    import xarray as xr
-
-    data = {s.name: ("t", np.asarray(result.outputs[s.name]), {"units": s.unit, "long_name": s.description})
-            for s in result.signals}
-    data["y"] = (("t", "state"), np.asarray(result.y).T, {"long_name": "state y = (q, q̇) of the simulated model"})
-    ds = xr.Dataset(data, coords={"t": ("t", result.t, {"units": "s"}),
-                                  "state": ("state", np.array(result.state_labels, dtype=str))})
-    ds.attrs.update(
-        {
-            "model": result.model.describe(),
-            "method": result.method,
-            "success": int(result.success),
-            "status": int(result.status),
-            "message": result.message,
-            "nfev": result.nfev,
-            "max_deflection_ratio": result.max_deflection_ratio,
-        }
-    )
-    for k, v in result.attrs.items():
-        ds.attrs[k] = v if isinstance(v, (str, int, float)) else json.dumps(v, default=str)
-    return ds
-
-
 def write_netcdf(result: "SimulationResult", path: str | os.PathLike, **attrs) -> Path:
     """Write the result to NetCDF (scipy engine, NetCDF3) atomically; extra ``attrs`` are stored too."""
-    ds = result_to_dataset(result)
+    ds = result.to_xarray()
     for k, v in attrs.items():
         ds.attrs[k] = v if isinstance(v, (str, int, float)) else json.dumps(v, default=str)
     with atomic_path(path) as tmp:
@@ -150,6 +126,8 @@ def write_csv(result: "SimulationResult", path: str | os.PathLike, **extra) -> P
     """Write the columns (one plain header line) and, beside them, the run record ``<path>.json``, atomically."""
     cols = csv_columns(result)
     names = list(cols)
+    import numpy as np
+
     data = np.column_stack([cols[n] for n in names]) if result.t.size else np.zeros((0, len(names)))
     with atomic_path(path) as tmp:
         with open(tmp, "w", newline="") as fh:

@@ -26,7 +26,7 @@ from rich.console import Console
 from rich.table import Table
 from rich.text import Text
 
-from .cli import link_statistics, mode_plot_title, modes_markdown, modes_tables, simulation_tables
+from .report import link_statistics, mode_plot_title, modes_markdown, modes_tables, simulation_tables
 from .description import Arm
 from .io import atomic_path, sidecar_path, write_csv, write_netcdf
 from .modes.loads import link_modes
@@ -166,7 +166,7 @@ def run(out_dir: str | Path = "out", console: Console | None = None) -> tuple[li
         console.print(Text("the simulation failed: ", style="red") + Text(result.message))
 
     # (d) the seed's TGM-vs-AIM reduction study at N = 5 and 10 (first STUDY_T_END s of the run)
-    from .cli import write_study
+    from .report import write_study
     from .studies.reduction import reduction_study
 
     console.rule(f"reduction study: TGM vs AIM, N = 5 and 10, first {STUDY_T_END:g} s")

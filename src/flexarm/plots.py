@@ -197,9 +197,9 @@ def plot_tip_deflection(result: "SimulationResult", path: str | os.PathLike,
 
     A long run of many cycles is drawn as its envelope (the min–max band over 400 bins) so that
     it stays readable; the small-deflection limit ±limit·L (default
-    :data:`~flexarm.simulation.simulate.SMALL_DEFLECTION_LIMIT`) is drawn when a link crosses it.
+    :data:`~flexarm.schema.SMALL_DEFLECTION_LIMIT`) is drawn when a link crosses it.
     """
-    from .simulation.simulate import SMALL_DEFLECTION_LIMIT
+    from .schema import SMALL_DEFLECTION_LIMIT
 
     limit = SMALL_DEFLECTION_LIMIT if limit is None else float(limit)
     fig = new_figure()

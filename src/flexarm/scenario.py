@@ -28,7 +28,7 @@ from .description import Arm, load_toml
 from .outputs import OutputMap, Sensor, SensorError, builtin_names, sensors_from_list
 from .inputs.expr import ExpressionError, parse
 from .inputs.torques import InputError, PDController, PrescribedMotion, input_from_dict
-from .simulation.simulate import METHODS
+from .schema import AIM_VARIANTS, METHODS, REDUCTION_METHODS
 
 __all__ = ["Scenario", "ScenarioError", "SimulationSettings", "Gauge", "ReductionSettings"]
 
@@ -146,13 +146,13 @@ class ReductionSettings:
     def from_dict(cls, d: Mapping[str, Any]) -> "ReductionSettings":
         d = _table(d, "reduction", _REDUCTION_KEYS)
         method = d.get("method", "full")
-        if method not in ("full", "tgm", "aim"):
-            raise ScenarioError(f"reduction.method = {method!r} is not allowed; expected 'full', 'tgm' or 'aim'")
+        if method not in REDUCTION_METHODS:
+            raise ScenarioError(f"reduction.method = {method!r} is not allowed; expected "
+                                + " or ".join(repr(m) for m in REDUCTION_METHODS))
         variant = d.get("variant", "steady")
-        if variant not in ("steady", "postprocessed", "euler"):
-            raise ScenarioError(
-                f"reduction.variant = {variant!r} is not allowed; expected 'steady', 'postprocessed' or 'euler'"
-            )
+        if variant not in AIM_VARIANTS:
+            raise ScenarioError(f"reduction.variant = {variant!r} is not allowed; expected "
+                                + " or ".join(repr(v) for v in AIM_VARIANTS))
 
         def counts(name: str) -> tuple[int, ...] | int | None:
             v = d.get(name)
@@ -232,6 +232,8 @@ class Scenario:
             sensors = sensors_from_list(data.get("sensors", []), arm, reserved)
         except SensorError as exc:
             raise ScenarioError(str(exc)) from None
+        # [[gauges]] (deprecated) are strain sensors under their historical names, read once here
+        sensors = tuple(Sensor(name=g.name, type="strain", link=g.link, x=g.x, y=g.y_c) for g in gauges) + tuple(sensors)
         sim = SimulationSettings.from_dict(data.get("simulation", {}))
         red = ReductionSettings.from_dict(data.get("reduction", {}))
         controller = None
@@ -354,22 +356,23 @@ class Scenario:
         return model.restrict(y_full) if model is not full else y_full
 
     def output_map(self, model, energies: bool = True) -> OutputMap:
-        """The outputs of runs of ``model``: built-in signals, the gauges and sensors, the PD setpoint."""
+        """The outputs of runs of ``model``: built-in signals, the sensors (the [[gauges]] among them), the PD
+        setpoint."""
         law = self.torque_law()
-        gauges = tuple(Sensor(name=g.name, type="strain", link=g.link, x=g.x, y=g.y_c) for g in self.gauges)
         setpoint = law.setpoint if isinstance(law, PDController) else None
-        return OutputMap(model.full, gauges + self.sensors, setpoint=setpoint, energies=energies)
+        return OutputMap(model.full, self.sensors, setpoint=setpoint, energies=energies)
 
-    def run(self, progress=False, energies: bool = True, on_signal: str = "raise"):
+    def run(self, progress=False, energies: bool = True, on_signal: str = "raise", model=None):
         """Simulate (forward or inverse dynamics) and return the :class:`SimulationResult`.
 
         ``progress``: as :func:`~flexarm.simulation.simulate.simulate` (False, True, "bar", "lines");
-        ``energies=False`` leaves the energy outputs out; ``on_signal``: as for ``simulate``.
+        ``energies=False`` leaves the energy outputs out; ``on_signal``: as for ``simulate``; ``model``: this
+        scenario's :meth:`model`, when the caller has built it already.
         """
         from .simulation.inverse import inverse_dynamics
         from .simulation.simulate import simulate
 
-        model = self.model()
+        model = self.model() if model is None else model
         y0 = self.initial_state(model)
         s = self.simulation
         law = self.torque_law()

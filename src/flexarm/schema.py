@@ -20,15 +20,27 @@ from pathlib import Path
 from typing import Any, Sequence
 
 __all__ = [
+    "AIM_VARIANTS",
+    "BEAM_KINEMATICS",
+    "COMPILED_METHODS",
     "CONSTANTS",
+    "CONTROLLER_TYPES",
+    "DIVERGENCE_LIMIT",
     "EXAMPLE_FILES",
     "EXAMPLE_TOML",
     "EXPRESSION_EXAMPLES",
     "FUNCTION_DOCS",
     "Key",
+    "MAX_MODES",
+    "METHODS",
+    "MODE_SHAPES",
     "MOTION_TABLE_CLAIMS",
+    "REDUCTION_METHODS",
     "Range",
+    "SCIPY_METHODS",
     "SECTIONS",
+    "SMALL_DEFLECTION_LIMIT",
+    "SENSOR_KINDS",
     "SENSOR_TYPES",
     "SensorType",
     "Section",
@@ -257,13 +269,25 @@ def _literal(value: Any) -> str:
 
 _NONNEG = Range(lo=0.0)
 _POS = Range(lo=0.0, lo_open=True)
-_MODES = Range(lo=1, hi=40)
 
 MODE_SHAPES: tuple[str, ...] = ("clamped-mass", "clamped-body", "clamped-free", "projected-mass")
 BEAM_KINEMATICS: tuple[str, ...] = ("second-order", "exact")
-METHODS: tuple[str, ...] = (
-    "auto", "RK45-compiled", "DOP853-compiled", "Rodas4", "RK45", "DOP853", "RK23", "Radau", "BDF", "LSODA",
-)
+MAX_MODES: int = 40
+#: |w|/L above which the small-deflection (linear-curvature) model is no longer trustworthy: a run warns.
+SMALL_DEFLECTION_LIMIT: float = 0.05
+#: |w|/L at which a run of the second-order beam is stopped as diverged (the exact beam's limit is
+#: flexarm.equations.kernel.PANEL_TURN_LIMIT); see flexarm.equations.kernel.divergence_margin.
+DIVERGENCE_LIMIT: float = 1.0
+_MODES = Range(lo=1, hi=MAX_MODES)
+#: the compiled loops (flexarm.simulation.integrators) and scipy's solve_ivp methods; "auto" chooses by cost
+COMPILED_METHODS: tuple[str, ...] = ("RK45-compiled", "DOP853-compiled", "Rodas4")
+SCIPY_METHODS: tuple[str, ...] = ("RK45", "DOP853", "RK23", "Radau", "BDF", "LSODA")
+METHODS: tuple[str, ...] = ("auto",) + COMPILED_METHODS + SCIPY_METHODS
+#: [reduction] method: the reductors of flexarm.reduction.REDUCTORS and "full"; AIM's manifold variants
+REDUCTION_METHODS: tuple[str, ...] = ("full", "tgm", "aim")
+AIM_VARIANTS: tuple[str, ...] = ("steady", "postprocessed", "euler")
+#: [controller] type
+CONTROLLER_TYPES: tuple[str, ...] = ("pd", "lqr", "lqg")
 SENSOR_KINDS: tuple[str, ...] = ("strain", "encoder", "tip_position", "tip_deflection", "moment")
 
 
@@ -533,7 +557,7 @@ _REDUCTION = Section(
         "keep+1..of are slaved to them. Results are always given in the coordinates of the full model."
     ),
     keys=(
-        Key("method", "string", default="full", choices=("full", "tgm", "aim"), example="tgm",
+        Key("method", "string", default="full", choices=REDUCTION_METHODS, example="tgm",
             description="`full`: no reduction; `tgm`: drop the fast modes; `aim`: slave them."),
         Key("keep", "integer or array of integer", range=_MODES, example=1,
             default_text="`tgm`: every mode; `aim`: required",
@@ -542,7 +566,7 @@ _REDUCTION = Section(
         Key("of", "integer or array of integer", range=_MODES, example=3, default_text="each link's `modes`",
             allowed="one number for every flexible link or one per flexible link",
             description="Modes of the full model the reduction starts from (re-discretizes each flexible link)."),
-        Key("variant", "string", default="steady", choices=("steady", "postprocessed", "euler"),
+        Key("variant", "string", default="steady", choices=AIM_VARIANTS,
             example="euler", description=(
                 "AIM only: `steady` solves the fast rows with r̈ = ṙ = 0 at every step; `euler` takes one "
                 "implicit Euler step of length `tau`; `postprocessed` integrates TGM(keep) and evaluates "
@@ -556,6 +580,8 @@ _GAUGES = Section(
     name="gauges",
     array_of_tables=True,
     description=(
+        "Deprecated: write a `[[sensors]]` entry of type `strain` instead (files with `[[gauges]]` keep "
+        "working; each gauge is read as that sensor, named `strain_LINK_X`). "
         "Strain gauges: each gives the output `strain_LINK_X` (e.g. `strain_2_0`, X written with `%g`), "
         "the strain ε = −y_c·w''(x), and the run summary lists its peak and final value. Without `y_c` "
         "(1 m) the \"strain\" is the curvature −w''(x) in 1/m. A `[[sensors]]` entry of type `strain` "
@@ -617,7 +643,7 @@ _CONTROLLER = Section(
         "A key that does not apply to the controller's type is refused."
     ),
     keys=(
-        Key("type", "string", required=True, choices=("pd", "lqr", "lqg"), example="pd",
+        Key("type", "string", required=True, choices=CONTROLLER_TYPES, example="pd",
             description="`pd`: joint PD on the (shaped) reference; `lqr`: full-state LQR; `lqg`: LQR with a "
                         "Kalman observer."),
         Key("target", "float or array of float", "rad", required=True, example=[0.3, 0.3],

@@ -30,11 +30,11 @@ import numpy as np
 
 from ..description import Arm
 from ..inputs.expr import parse
+from ..schema import CONTROLLER_TYPES
 from .design import ControlError
 
 __all__ = ["ControllerSettings", "CONTROLLER_KEYS", "CONTROLLER_TYPES", "run_controller", "ControlReport"]
 
-CONTROLLER_TYPES = ("pd", "lqr", "lqg")
 CONTROLLER_KEYS = ("type", "target", "move_time", "shaper", "weights", "r", "kp", "kd", "measurements", "noise",
                    "process_noise", "plant_modes", "compare_pd", "t_end")
 _ONLY = {"kp": ("pd",), "kd": ("pd",), "weights": ("lqr", "lqg"), "r": ("lqr", "lqg"), "measurements": ("lqg",),

@@ -579,6 +579,6 @@ class Model(ModelBase):
 
     def describe(self) -> str:
         """One-line summary of the coordinates."""
-        parts = [f"{self.n_joints} joints"]
+        parts = [f"{self.n_joints} joint" + ("" if self.n_joints == 1 else "s")]
         parts += [f"link {ld.index + 1}: {ld.n_modes} modes" for ld in self.flexible]
         return ", ".join(parts) + f" (n_q = {self.n_q})"

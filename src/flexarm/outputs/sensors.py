@@ -71,6 +71,27 @@ class Sensor:
     def unit(self) -> str:
         return SENSOR_TYPES[self.type][2]
 
+    def values(self, model, q, frames, quantize: bool = True) -> dict[str, Any]:
+        """This sensor's outputs over the rows of q (nt, n_q) of ``model`` (a full :class:`Model`), whose
+        kernel frames are ``frames`` (:meth:`Model.frames` of q); encoders quantized when ``quantize``."""
+        import numpy as np
+
+        if self.type == "strain":
+            return {self.name: model.strain(q, self.link, [self.x], self.y)[:, 0]}
+        if self.type == "moment":
+            ld = model.links[self.link - 1]
+            return {self.name: ld.link.EI * model.deflection(q, self.link, [self.x], 2)[:, 0]}
+        if self.type == "tip_deflection":
+            return {self.name: frames.tips[:, self.link - 1, 1].copy()}
+        if self.type == "tip_position":
+            return {f"{self.name}_x": frames.origins[:, self.link, 0].copy(),
+                    f"{self.name}_y": frames.origins[:, self.link, 1].copy()}
+        theta = q[:, self.joint - 1]
+        if self.counts_per_rev and quantize:
+            step = 2.0 * np.pi / self.counts_per_rev
+            theta = np.round(theta / step) * step
+        return {self.name: theta.copy()}
+
 
 def _int(value: Any, field: str, lo: int, hi: int | None, what: str) -> int:
     if isinstance(value, bool) or not isinstance(value, int) or value < lo or (hi is not None and value > hi):

@@ -201,26 +201,8 @@ class OutputMap:
         out["work_in"] = nan.copy() if work_in is None else np.asarray(work_in, dtype=float).reshape(nt)
         out["dissipated"] = nan.copy() if dissipated is None else np.asarray(dissipated, dtype=float).reshape(nt)
         for s in self.sensors:
-            out.update(self._sensor(s, q, fr, quantize))
+            out.update(s.values(self.model, q, fr, quantize))
         return {name: out[name] for name in self.names if name in out}
-
-    def _sensor(self, s: Sensor, q: NDArray, fr, quantize: bool = True) -> dict[str, NDArray]:
-        origins = fr.origins
-        m = self.model
-        if s.type == "strain":
-            return {s.name: m.strain(q, s.link, [s.x], s.y)[:, 0]}
-        if s.type == "moment":
-            ld = m.links[s.link - 1]
-            return {s.name: ld.link.EI * m.deflection(q, s.link, [s.x], 2)[:, 0]}
-        if s.type == "tip_deflection":
-            return {s.name: fr.tips[:, s.link - 1, 1].copy()}
-        if s.type == "tip_position":
-            return {f"{s.name}_x": origins[:, s.link, 0].copy(), f"{s.name}_y": origins[:, s.link, 1].copy()}
-        theta = q[:, s.joint - 1]
-        if s.counts_per_rev and quantize:
-            step = 2.0 * np.pi / s.counts_per_rev
-            theta = np.round(theta / step) * step
-        return {s.name: theta.copy()}
 
 
 def _sensor_text(s: Sensor, col: str) -> str:

@@ -29,6 +29,6 @@ Partition of each flexible link's modal coordinates: slow s = modes 1..k (states
 
 from __future__ import annotations
 
-from .reductors import AIM, TGM, AIMModel, ReducedModel, TGMModel, reduce
+from .reductors import AIM, REDUCTORS, TGM, AIMModel, ReducedModel, TGMModel, reduce
 
-__all__ = ["TGM", "AIM", "reduce", "ReducedModel", "TGMModel", "AIMModel"]
+__all__ = ["TGM", "AIM", "reduce", "REDUCTORS", "ReducedModel", "TGMModel", "AIMModel"]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -13,10 +13,11 @@ from ..equations import dynamics as dy
 from ..equations.dynamics import Form
 from ..equations.model import Model, ModelBase
 from ..modes.beam import beam_modes
+from ..schema import AIM_VARIANTS
 
 __all__ = ["TGM", "AIM", "reduce", "ReducedModel", "TGMModel", "AIMModel", "ReductionError"]
 
-VARIANTS = ("steady", "postprocessed", "euler")
+VARIANTS = AIM_VARIANTS
 
 
 class ReductionError(ValueError):
@@ -241,16 +242,30 @@ class AIM:
         return AIMModel(full, keep, self.variant, self.tau)
 
 
+def _tgm(model: Model, settings) -> TGMModel:
+    if settings.of is not None:
+        model = _with_modes(model, _per_link(settings.of, model, "of", []))
+    return TGM(settings.keep if settings.keep is not None else [ld.n_modes for ld in model.flexible]).reduce(model)
+
+
+def _aim(model: Model, settings) -> AIMModel:
+    if settings.keep is None:
+        raise ReductionError("reduction.keep is required for method = 'aim'")
+    return AIM(settings.keep, settings.of, settings.variant, settings.tau).reduce(model)
+
+
+#: [reduction] method -> how a scenario's settings (keep, of, variant, tau) reduce a model. A new reductor is a
+#: class here, an entry in this table and its name in flexarm.schema.REDUCTION_METHODS.
+REDUCTORS: dict[str, Callable[[Model, Any], ReducedModel]] = {"tgm": _tgm, "aim": _aim}
+
+
 def reduce(model: Model, settings) -> Model | ReducedModel:
     """Reduce ``model`` per scenario ``[reduction]`` settings (method, keep, of, variant, tau)."""
     if settings.method == "full":
         return model
-    if settings.method == "tgm":
-        if settings.of is not None:
-            model = _with_modes(model, _per_link(settings.of, model, "of", []))
-        return TGM(settings.keep if settings.keep is not None else [ld.n_modes for ld in model.flexible]).reduce(model)
-    if settings.method == "aim":
-        if settings.keep is None:
-            raise ReductionError("reduction.keep is required for method = 'aim'")
-        return AIM(settings.keep, settings.of, settings.variant, settings.tau).reduce(model)
-    raise ReductionError(f"reduction.method = {settings.method!r} is not allowed; expected full, tgm or aim")
+    try:
+        reductor = REDUCTORS[settings.method]
+    except KeyError:
+        raise ReductionError(f"reduction.method = {settings.method!r} is not allowed; expected full or "
+                             f"{' or '.join(REDUCTORS)}") from None
+    return reductor(model, settings)

@@ -40,11 +40,12 @@ from numpy.typing import NDArray
 from ..equations import dynamics as dy
 from ..equations import kernel as kn
 from ..inputs import laws as lw
+from ..schema import COMPILED_METHODS
 
 __all__ = ["Method", "Tolerances", "Buffers", "Carry", "CompiledRun", "method_data", "system_rhs", "advance",
            "STATUS", "METHODS", "STATS"]
 
-METHODS = ("RK45-compiled", "DOP853-compiled", "Rodas4")
+METHODS = COMPILED_METHODS
 
 #: status codes of the compiled loop (0: reached t1, 1: paused after max_steps or a full output buffer).
 STATUS = {**dy.STATUS, -1: "the step size became too small", -3: "the state became non-finite",

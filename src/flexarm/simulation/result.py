@@ -166,9 +166,29 @@ class SimulationResult:
     # -- as tables
     def to_xarray(self):
         """An :class:`xarray.Dataset`: every output on dimension ``t`` with units, the state ``y``, the outcome."""
-        from ..io import result_to_dataset
+        import json
 
-        return result_to_dataset(self)
+        import xarray as xr
+
+        data = {s.name: ("t", np.asarray(self.outputs[s.name]), {"units": s.unit, "long_name": s.description})
+                for s in self.signals}
+        data["y"] = (("t", "state"), np.asarray(self.y).T, {"long_name": "state y = (q, q̇) of the simulated model"})
+        ds = xr.Dataset(data, coords={"t": ("t", self.t, {"units": "s"}),
+                                      "state": ("state", np.array(self.state_labels, dtype=str))})
+        ds.attrs.update(
+            {
+                "model": self.model.describe(),
+                "method": self.method,
+                "success": int(self.success),
+                "status": int(self.status),
+                "message": self.message,
+                "nfev": self.nfev,
+                "max_deflection_ratio": self.max_deflection_ratio,
+            }
+        )
+        for k, v in self.attrs.items():
+            ds.attrs[k] = v if isinstance(v, (str, int, float)) else json.dumps(v, default=str)
+        return ds
 
     def to_pandas(self):
         """A :class:`pandas.DataFrame` of the outputs indexed by ``t`` (units in ``df.attrs['units']``)."""

@@ -22,6 +22,7 @@ from ..outputs import OutputMap
 from . import integrators as ig
 from ..inputs import laws
 from .monitor import SIGNAL_POLICIES, Progress, RunMonitor, raise_if_stopped
+from ..schema import DIVERGENCE_LIMIT, METHODS, SCIPY_METHODS, SMALL_DEFLECTION_LIMIT
 from .result import FAILED, INTERRUPTED, SUCCESS, SimulationResult, build_result
 
 __all__ = [
@@ -33,15 +34,10 @@ __all__ = [
     "METHODS",
 ]
 
-#: |w|/L above which the small-deflection (linear-curvature) model is no longer trustworthy.
-SMALL_DEFLECTION_LIMIT = 0.05
-#: |w|/L at which a run of the second-order (or linear) beam is stopped as diverged (the exact beam's limit is
-#: :data:`flexarm.equations.kernel.PANEL_TURN_LIMIT`); see :func:`flexarm.equations.kernel.divergence_margin`.
-DIVERGENCE_LIMIT = 1.0
-#: scipy's methods (``solve_ivp``), available by name; any ``OdeSolver`` subclass may be passed too.
-SCIPY_METHODS = ("RK45", "DOP853", "RK23", "Radau", "BDF", "LSODA")
-#: every method name ``simulate`` takes: "auto" (the default), the compiled ones, scipy's.
-METHODS = ("auto",) + ig.METHODS + SCIPY_METHODS
+# SMALL_DEFLECTION_LIMIT (|w|/L above which the small-deflection model is not trusted: a warning) and
+# DIVERGENCE_LIMIT (|w|/L at which a second-order run is stopped as diverged) come from flexarm.schema.
+# METHODS (every name ``simulate`` takes: "auto", the compiled loops, scipy's) and SCIPY_METHODS (scipy's
+# ``solve_ivp`` methods; any ``OdeSolver`` subclass may be passed too) come from the registry flexarm.schema.
 #: stiffness ratio (fastest over slowest retained time scale) above which "auto" integrates implicitly.
 STIFF_RATIO = 200.0
 #: accepted steps per call of a compiled loop (between calls: progress, Ctrl-C).

@@ -344,8 +344,8 @@ def reduction_study(
     law = scenario.torque_law()
     arm = scenario.arm
     link = [i + 1 for i in arm.flexible_indices][-1]
-    gauge = [g for g in scenario.gauges if g.link == link and g.x == 0.0]
-    y_c = gauge[0].y_c if gauge else 1.0
+    gauge = [g for g in scenario.sensors if g.type == "strain" and g.link == link and g.x == 0.0]
+    y_c = gauge[0].y if gauge else 1.0
 
     def run(model, method, r_tol, a_tol, n_rep, limit=None):
         """(result, median wall); (None, wall, evaluations, t reached) when ``limit`` seconds run out.
