@@ -125,3 +125,20 @@ def test_a_local_process_cluster_gives_the_same_results(tmp_path, cluster):
     run_sweep(scenario, spec, tmp_path / "a.zarr", workers=2)  # its own LocalCluster of 2 processes
     run_sweep(scenario, spec, tmp_path / "b.zarr", scheduler=cluster.scheduler_address)
     xr.testing.assert_identical(open_sweep(tmp_path / "a.zarr"), open_sweep(tmp_path / "b.zarr"))
+
+
+def test_sweep_refuses_a_misspelled_field_and_values_out_of_range_before_it_starts(tmp_path):
+    """The messages name --vary (not --fit) and the value given; every value is checked against the registry's
+    range before a worker starts, so nothing is written."""
+    from typer.testing import CliRunner
+
+    from flexarm.cli import app
+
+    out = tmp_path / "s.zarr"
+    res = CliRunner().invoke(app, ["sweep", str(REALTIME), "--vary", "link2.ei=22:30:3", "--out", str(out)])
+    assert res.exit_code == 2 and "--vary 'link2.ei'" in res.output and "--fit" not in res.output
+    res = CliRunner().invoke(app, ["sweep", str(REALTIME), "--vary", "link2.EI=-1,0,26", "--out", str(out)])
+    assert res.exit_code == 2 and "--vary link2.EI = -1 is not allowed; expected > 0" in " ".join(res.output.split())
+    res = CliRunner().invoke(app, ["sweep", str(REALTIME), "--vary", "link2.tip_mass=0.5,-0.1", "--out", str(out)])
+    assert res.exit_code == 2 and "link2.tip_mass = -0.1 is not allowed; expected >= 0" in " ".join(res.output.split())
+    assert not out.exists()

@@ -1,5 +1,5 @@
 """Analysis of flexarm models: linear models about an operating point, their modes and frequency responses."""
 
-from .linear import LinearizationError, LinearModel, Mode, linearize, operating_point
+from .linear import LinearizationError, LinearModel, Mode, linearize, natural_frequencies, operating_point
 
-__all__ = ["linearize", "LinearModel", "LinearizationError", "Mode", "operating_point"]
+__all__ = ["linearize", "natural_frequencies", "LinearModel", "LinearizationError", "Mode", "operating_point"]

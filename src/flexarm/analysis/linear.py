@@ -27,7 +27,7 @@ coordinates removed), or PD gains ``{"kp": [...], "kd": [...]}`` (τ = τ* − k
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping, NamedTuple, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -37,7 +37,7 @@ from ..equations import kernel as kn
 from ..equations.model import DynamicsModel, Model
 from ..outputs import OutputMap, Signal
 
-__all__ = ["linearize", "LinearModel", "LinearizationError", "operating_point", "Mode", "output_jacobian"]
+__all__ = ["linearize", "natural_frequencies", "LinearModel", "LinearizationError", "operating_point", "Mode", "output_jacobian"]
 
 #: output-map signals that are not linearized (quadratic energies, time integrals, setpoints, inputs).
 NOT_LINEARIZED = ("energy_kinetic", "energy_elastic", "energy_gravity", "energy_total", "work_in", "dissipated")
@@ -105,19 +105,12 @@ class LinearModel:
     def modes(self) -> list[Mode]:
         """The modes by increasing frequency: undamped frequencies of (M, K) with the gyroscopic part of E,
         damping ratios of the damped eigenvalues (an overdamped mode has ζ ≥ 1), rigid-body modes marked."""
-        n = self.M.shape[0]
-        if n == 0:
+        if self.M.shape[0] == 0:
             return []
-        Minv = np.linalg.inv(self.M)
-        G = 0.5 * (self.E - self.E.T)  # gyroscopic (conservative) part
-        A0 = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv @ self.K, -Minv @ G]])
-        lam0 = np.linalg.eigvals(A0)
-        w0 = np.sort(np.abs(lam0))[::2]  # each mode appears as a pair ±iω
-        scale = max(float(np.max(np.abs(lam0))), 1e-300)
+        w0, rigid_mask = _undamped(self.M, self.E, self.K)
         lam = np.linalg.eigvals(self.A)
         out = []
-        for w in w0:
-            rigid = w < RIGID_TOL * scale
+        for w, rigid in zip(w0, rigid_mask):
             if rigid:
                 out.append(Mode(0.0, float("nan"), True))
                 continue
@@ -336,41 +329,14 @@ def linearize(model: DynamicsModel, theta: ArrayLike, omega: ArrayLike | None = 
     joints : "free", "clamped" or PD gains {"kp": [...], "kd": [...]}.
     outputs : the output map of ``model.full`` (sensors); default its built-in signals.
     """
-    nj = model.n_joints
-    mode, kp, kdd = _joint_setting(joints, nj)
     full = model.full
     omap = outputs if outputs is not None else OutputMap(full)
     if omap.model is not full:
         raise LinearizationError("outputs must be an OutputMap of model.full")
-    y0, tau0 = operating_point(model, theta, omega)
-    nq = model.n_q
-    q_full, qd_full = model.coordinates(y0, tau0)
-    Mf, Kf, Ef = _h_derivatives(full, q_full, qd_full)
-    a = np.asarray(model.own_index)  # the model's own coordinates in the full q (joints first)
-    r = np.setdiff1d(np.arange(full.n_q), a)
-    exact = True
-    # ---- second-order form over the model's own coordinates
-    if model.slaved == "euler":
-        Ad, Bd = _differences(model, y0, tau0)
-        M, E, K, B2 = np.eye(nq), -Ad[nq:, nq:], -Ad[nq:, :nq], Bd[nq:]
-        exact = False
-    else:
-        M, E, K = Mf[np.ix_(a, a)], Ef[np.ix_(a, a)], Kf[np.ix_(a, a)]
-        B2 = np.eye(full.n_q, nj)[a]
-        if model.slaved == "steady" and r.size:
-            S = np.linalg.solve(Kf[np.ix_(r, r)], np.hstack([Kf[np.ix_(r, a)], Ef[np.ix_(r, a)], Mf[np.ix_(r, a)]]))
-            Kar = Kf[np.ix_(a, r)]
-            n = a.size
-            K, E, M = K - Kar @ S[:, :n], E - Kar @ S[:, n : 2 * n], M - Kar @ S[:, 2 * n :]
-    # ---- joints
-    K, E = K.copy(), E.copy()
-    K[:nj, :nj] += np.diag(kp)
-    E[:nj, :nj] += np.diag(kdd)
-    keep = np.arange(nq) if mode != "clamped" else np.arange(nj, nq)
-    P = np.eye(nq)[:, keep]  # retained coordinates → the model's own coordinates
-    M, E, K, B2 = M[np.ix_(keep, keep)], E[np.ix_(keep, keep)], K[np.ix_(keep, keep)], B2[keep]
-    if mode == "clamped":
-        B2 = B2[:, :0]
+    so = _second_order(model, theta, omega, joints)
+    M, E, K, B2, keep, P, a, r = so.M, so.E, so.K, so.B2, so.keep, so.P, so.a, so.r
+    y0, tau0, q_full, qd_full, Mf, Kf, Ef = so.y0, so.tau0, so.q_full, so.qd_full, so.Mf, so.Kf, so.Ef
+    nq, nj, mode, kp, kdd, exact = model.n_q, model.n_joints, so.mode, so.kp, so.kdd, so.exact
     n = keep.size
     Minv = np.linalg.inv(M)
     A = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv @ K, -Minv @ E]])
@@ -409,6 +375,93 @@ def linearize(model: DynamicsModel, theta: ArrayLike, omega: ArrayLike | None = 
         q0=y0[:nq].copy(), joints=mode, model=model.describe(), exact=exact,
         attrs={"kp": kp.tolist(), "kd": kdd.tolist()} if mode == "pd" else {},
     )
+
+
+class _SecondOrder(NamedTuple):
+    """M δq̈ + E δq̇ + K δq = B2 δτ over the retained coordinates ``keep`` of the model's own (P maps them back),
+    and the operating point it was formed at (the full model's q, q̇ and derivatives)."""
+
+    M: NDArray
+    E: NDArray
+    K: NDArray
+    B2: NDArray
+    keep: NDArray
+    P: NDArray
+    a: NDArray
+    r: NDArray
+    y0: NDArray
+    tau0: NDArray
+    q_full: NDArray
+    qd_full: NDArray
+    Mf: NDArray
+    Kf: NDArray
+    Ef: NDArray
+    mode: str
+    kp: NDArray
+    kdd: NDArray
+    exact: bool
+
+
+def _second_order(model: DynamicsModel, theta: ArrayLike, omega: ArrayLike | None, joints: Any) -> _SecondOrder:
+    """The second-order linear form of ``model`` about (theta, omega) with the joint setting ``joints``."""
+    nj = model.n_joints
+    mode, kp, kdd = _joint_setting(joints, nj)
+    full = model.full
+    y0, tau0 = operating_point(model, theta, omega)
+    nq = model.n_q
+    q_full, qd_full = model.coordinates(y0, tau0)
+    Mf, Kf, Ef = _h_derivatives(full, q_full, qd_full)
+    a = np.asarray(model.own_index)  # the model's own coordinates in the full q (joints first)
+    r = np.setdiff1d(np.arange(full.n_q), a)
+    exact = True
+    # ---- second-order form over the model's own coordinates
+    if model.slaved == "euler":
+        Ad, Bd = _differences(model, y0, tau0)
+        M, E, K, B2 = np.eye(nq), -Ad[nq:, nq:], -Ad[nq:, :nq], Bd[nq:]
+        exact = False
+    else:
+        M, E, K = Mf[np.ix_(a, a)], Ef[np.ix_(a, a)], Kf[np.ix_(a, a)]
+        B2 = np.eye(full.n_q, nj)[a]
+        if model.slaved == "steady" and r.size:
+            S = np.linalg.solve(Kf[np.ix_(r, r)], np.hstack([Kf[np.ix_(r, a)], Ef[np.ix_(r, a)], Mf[np.ix_(r, a)]]))
+            Kar = Kf[np.ix_(a, r)]
+            n = a.size
+            K, E, M = K - Kar @ S[:, :n], E - Kar @ S[:, n : 2 * n], M - Kar @ S[:, 2 * n :]
+    # ---- joints
+    K, E = K.copy(), E.copy()
+    K[:nj, :nj] += np.diag(kp)
+    E[:nj, :nj] += np.diag(kdd)
+    keep = np.arange(nq) if mode != "clamped" else np.arange(nj, nq)
+    P = np.eye(nq)[:, keep]  # retained coordinates → the model's own coordinates
+    M, E, K, B2 = M[np.ix_(keep, keep)], E[np.ix_(keep, keep)], K[np.ix_(keep, keep)], B2[keep]
+    if mode == "clamped":
+        B2 = B2[:, :0]
+    return _SecondOrder(M, E, K, B2, keep, P, a, r, y0, tau0, q_full, qd_full, Mf, Kf, Ef, mode, kp, kdd, exact)
+
+
+def _undamped(M: NDArray, E: NDArray, K: NDArray) -> tuple[NDArray, NDArray]:
+    """Undamped angular frequencies (rad/s, ascending) of M δq̈ + G δq̇ + K δq = 0 with G the gyroscopic
+    (skew) part of E, and which of them are rigid-body modes (below :data:`RIGID_TOL` of the largest)."""
+    n = M.shape[0]
+    Minv = np.linalg.inv(M)
+    G = 0.5 * (E - E.T)  # gyroscopic (conservative) part
+    A0 = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv @ K, -Minv @ G]])
+    lam0 = np.linalg.eigvals(A0)
+    w0 = np.sort(np.abs(lam0))[::2]  # each mode appears as a pair ±iω
+    scale = max(float(np.max(np.abs(lam0))), 1e-300)
+    return w0, w0 < RIGID_TOL * scale
+
+
+def natural_frequencies(model: DynamicsModel, theta: ArrayLike, omega: ArrayLike | None = None,
+                        joints: Any = "free") -> NDArray:
+    """The flexible-mode frequencies (Hz, ascending) of the linear model about ``theta`` (and a spin
+    ``omega``): the same numbers as ``linearize(model, theta, omega, joints).frequencies_hz``, without the
+    output map and the first-order form. Cheap enough for a sweep's every case."""
+    so = _second_order(model, theta, omega, joints)
+    if so.M.shape[0] == 0:
+        return np.zeros(0)
+    w0, rigid = _undamped(so.M, so.E, so.K)
+    return w0[~rigid] / (2 * np.pi)
 
 
 def _own_names(model: DynamicsModel) -> list[str]:

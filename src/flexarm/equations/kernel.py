@@ -224,17 +224,21 @@ def point_set(model, where) -> PointSet:
         rules.append(bm.integral_rule(x) if (kd.exact and bm is not None) else (np.zeros(0), np.zeros(0)))
     S = max([r[0].size for r in rules] + [1])
     phi, G, rule = np.zeros((npt, N)), np.zeros((npt, N, N)), np.zeros((npt, 1 + N, S))
-    for k, (li, x) in enumerate(where):
+    for li in sorted({li for li, _ in where}):
         bm = model.links[li].modes
         if bm is None:
             continue
+        ks = [k for k, (lk, _) in enumerate(where) if lk == li]
+        xs = [where[k][1] for k in ks]
         n = bm.n
-        phi[k, :n] = bm.shape([x])[:, 0]
+        phi[ks, :n] = bm.shape(xs).T  # every point of the link at once
         if kd.stiff:
-            G[k, :n, :n] = bm.slope_gram_at([x])[0]
-        nodes, weights = rules[k]
-        rule[k, 0, : nodes.size] = weights
-        rule[k, 1 : 1 + n, : nodes.size] = bm.shape(nodes, 1)
+            G[ks, :n, :n] = bm.slope_gram_at(xs)
+        for k in ks:
+            nodes, weights = rules[k]
+            if nodes.size:
+                rule[k, 0, : nodes.size] = weights
+                rule[k, 1 : 1 + n, : nodes.size] = bm.shape(nodes, 1)
     return PointSet(link=np.array([li for li, _ in where], np.int64).reshape(npt),
                     x=np.array([x for _, x in where], float).reshape(npt), phi=phi, G=G, rule=rule)
 

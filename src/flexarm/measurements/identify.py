@@ -58,27 +58,37 @@ class Parameter:
     start: float
     lo: float
     hi: float
+    allowed: str = ""  # the registry's range in words, e.g. "> 0"
+
+    def check(self, value: float, option: str) -> None:
+        """Refuse a value outside the field's allowed range (flexarm.schema's), naming ``option`` and the value."""
+        if not (np.isfinite(value) and self.lo <= value <= self.hi):
+            raise IdentificationError(f"{option} {self.name} = {value:g} is not allowed; expected "
+                                      f"{self.allowed or 'a finite number'}")
 
 
-def _bounds(kind: str | None, fname: str, start: float) -> tuple[float, float]:
+def _bounds(kind: str | None, fname: str, start: float) -> tuple[float, float, str]:
+    """(lo, hi, the range in words) of a field from the registry (flexarm.schema)."""
     from .. import schema
 
     sec = schema.section("arm.links", kind) if kind else schema.section("arm")
     try:
         rng = sec.key(fname).range
     except KeyError:
-        return -np.inf, np.inf
+        return -np.inf, np.inf, ""
     if rng is None:
-        return -np.inf, np.inf
+        return -np.inf, np.inf, ""
     lo = -np.inf if rng.lo is None else float(rng.lo)
     hi = np.inf if rng.hi is None else float(rng.hi)
     if rng.lo_open and np.isfinite(lo):
         lo = lo + 1e-9 * max(abs(start), 1.0)
-    return lo, hi
+    return lo, hi, rng.text()
 
 
-def parse_parameters(names: Sequence[str], arm) -> list[Parameter]:
-    """Validate ``link<i>.<field>`` / ``arm.gravity`` names against ``arm``."""
+def parse_parameters(names: Sequence[str], arm, option: str = "--fit", start_required: bool = True) -> list[Parameter]:
+    """Validate ``link<i>.<field>`` / ``arm.gravity`` names against ``arm``; messages name ``option`` (the
+    option or argument the names came from). ``start_required``: a fit starts from the scenario's value, which
+    must then not be 0 (a sweep or a randomization sets the value itself)."""
     out = []
     for name in names:
         name = name.strip()
@@ -87,25 +97,25 @@ def parse_parameters(names: Sequence[str], arm) -> list[Parameter]:
             continue
         m = _NAME.match(name)
         if not m:
-            raise IdentificationError(f"--fit {name!r} is not allowed; expected link<i>.<field> (e.g. link2.EI) or "
+            raise IdentificationError(f"{option} {name!r} is not allowed; expected link<i>.<field> (e.g. link2.EI) or "
                                       "arm.gravity")
         i, fname = int(m.group(1)), m.group(2)
         if not 1 <= i <= arm.n_links:
-            raise IdentificationError(f"--fit {name!r}: the arm has links 1..{arm.n_links}")
+            raise IdentificationError(f"{option} {name!r}: the arm has links 1..{arm.n_links}")
         link = arm.links[i - 1]
         value = getattr(link, fname, None)
         if isinstance(value, tuple) and value and len(set(value)) == 1:
             value = value[0]  # one damping ratio for every mode: fitted as one number
         if fname in ("modes", "type") or isinstance(value, bool) or not isinstance(value, (int, float)):
             fields = [f.name for f in dataclasses.fields(link) if isinstance(getattr(link, f.name), float)]
-            raise IdentificationError(f"--fit {name!r}: link {i} has no numeric field {fname!r}; its fields are "
+            raise IdentificationError(f"{option} {name!r}: link {i} has no numeric field {fname!r}; its fields are "
                                       f"{', '.join(fields)}")
         kind = "flexible" if hasattr(link, "EI") else "rigid"
-        if float(value) == 0.0 and fname not in ("gravity",):
-            raise IdentificationError(f"--fit {name!r}: its value is 0 in the scenario; give a starting value > 0")
+        if start_required and float(value) == 0.0 and fname not in ("gravity",):
+            raise IdentificationError(f"{option} {name!r}: its value is 0 in the scenario; give a starting value > 0")
         out.append(Parameter(name, i - 1, fname, float(value), *_bounds(kind, fname, float(value))))
     if len({p.name for p in out}) != len(out):
-        raise IdentificationError(f"--fit {','.join(names)!r}: a parameter is named twice")
+        raise IdentificationError(f"{option} {','.join(names)!r}: a parameter is named twice")
     return out
 
 

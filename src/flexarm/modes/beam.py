@@ -190,6 +190,16 @@ def clamped_free_roots(n: int) -> NDArray[np.float64]:
     return frequency_roots(n)
 
 
+@functools.lru_cache(maxsize=64)
+def gauss_legendre(points: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Gauss–Legendre nodes and weights on [−1, 1] (numpy's ``leggauss``, computed once per order;
+    read-only arrays)."""
+    g, w = np.polynomial.legendre.leggauss(points)
+    g.flags.writeable = False
+    w.flags.writeable = False
+    return g, w
+
+
 @dataclass(frozen=True)
 class Quadrature:
     """Composite Gauss–Legendre rule on [0, L]: nodes ``x`` and weights ``w``, ``panels`` equal panels of
@@ -204,7 +214,7 @@ class Quadrature:
     def for_modes(cls, length: float, lam_max: float, points: int = 16) -> "Quadrature":
         """Enough panels that the product of two modes (phase 2λ_max) changes ≤ 8 rad per panel."""
         panels = max(2, int(np.ceil(2.0 * lam_max / 8.0)))
-        g, gw = np.polynomial.legendre.leggauss(points)
+        g, gw = gauss_legendre(points)
         edges = np.linspace(0.0, length, panels + 1)
         h = np.diff(edges)
         x = (edges[:-1, None] + 0.5 * h[:, None] * (g[None, :] + 1.0)).ravel()
@@ -220,7 +230,7 @@ class Quadrature:
         """(points, points) matrix S of the running integral inside a panel: ∫ from the panel's start to
         its node i of f ≈ Σⱼ S[i, j] f(node j), exact for polynomials of degree < ``points``."""
         leg = np.polynomial.legendre
-        g, _ = leg.leggauss(self.points)
+        g, _ = gauss_legendre(self.points)
         lagrange = np.linalg.inv(leg.legvander(g, self.points - 1))  # column j: Legendre coefficients of ℓⱼ
         running = leg.legint(lagrange, lbnd=-1.0, axis=0)
         return 0.5 * self.panel_width * leg.legvander(g, self.points) @ running
@@ -307,7 +317,7 @@ class BeamModes:
         then ``points`` Gauss nodes on the partial panel [edge, x]. At x = L it is :attr:`quadrature` itself."""
         quad = self.quadrature
         panels, npt = quad.panels, quad.points
-        g, gw = np.polynomial.legendre.leggauss(npt)
+        g, gw = gauss_legendre(npt)
         edges = np.linspace(0.0, self.length, panels + 1)
         p = int(np.clip(np.searchsorted(edges, x, side="right") - 1, 0, panels - 1))
         a, hx = edges[p], float(x) - edges[p]
@@ -321,7 +331,7 @@ class BeamModes:
         x = np.atleast_1d(np.asarray(x, dtype=float))
         quad = self.quadrature
         panels, npt = quad.panels, quad.points
-        g, gw = np.polynomial.legendre.leggauss(npt)
+        g, gw = gauss_legendre(npt)
         edges = np.linspace(0.0, self.length, panels + 1)
         fq = f(quad.x)
         full = (fq.reshape(*fq.shape[:-1], panels, npt) * quad.w.reshape(panels, npt)).sum(-1)

@@ -129,7 +129,8 @@ def apply(scenario, names: Sequence[str], values: Sequence[float]):
         else:
             arm_names.append(n)
             arm_values.append(v)
-    sc = scenario_with(scenario, parse_parameters(arm_names, scenario.arm), arm_values) if arm_names else scenario
+    params = parse_parameters(arm_names, scenario.arm, option="--vary", start_required=False) if arm_names else []
+    sc = scenario_with(scenario, params, arm_values) if arm_names else scenario
     if theta:
         th = list(sc.initial.get("theta") or [0.0] * sc.arm.n_links)
         for i, v in theta.items():
@@ -154,8 +155,9 @@ def evaluate(scenario, metrics: Sequence[str]) -> dict[str, float]:
     """The metrics of one case."""
     out: dict[str, float] = {}
     theta = np.asarray(scenario.initial.get("theta") or [0.0] * scenario.arm.n_links, dtype=float)
+    model = scenario.model()
     if any(m in _SIMULATED for m in metrics):
-        res = scenario.run(energies=False)
+        res = scenario.run(energies=False, model=model)
         if not res.success:
             raise RuntimeError(res.message)
         j = res.flexible_links[-1]
@@ -167,10 +169,10 @@ def evaluate(scenario, metrics: Sequence[str]) -> dict[str, float]:
                 "final_theta": float(res.theta[-1][-1])}
         out.update({m: vals[m] for m in metrics if m in vals})
     if "f1" in metrics:
-        from ..analysis import linearize
+        from ..analysis import natural_frequencies
 
-        f = linearize(scenario.model(), theta).frequencies_hz
-        out["f1"] = float(f[0]) if f else float("nan")
+        f = natural_frequencies(model, theta)
+        out["f1"] = float(f[0]) if f.size else float("nan")
     if "modes" in metrics:
         from ..modes.loads import link_modes
 
