@@ -105,3 +105,17 @@ def test_bad_settings_are_refused():
         FlexibleArmEnv(task="fly")
     with pytest.raises(ValueError, match="max_torque"):
         FlexibleArmEnv(max_torque=0.0)
+
+
+def test_randomize_ranges_are_checked_when_the_environment_is_made():
+    """A reversed range or one reaching outside the field's allowed values is refused at construction, naming
+    randomize and the field (not --fit); a misspelled field likewise."""
+    with pytest.raises(ValueError, match=r"randomize\['link2.EI'\].*low <= high"):
+        FlexibleArmEnv(randomize={"link2.EI": (30.0, 20.0)})
+    with pytest.raises(ValueError, match=r"randomize\['link2.EI'\] low: link2.EI = -5 is not allowed; expected > 0"):
+        FlexibleArmEnv(randomize={"link2.EI": (-5.0, 2.0)})
+    with pytest.raises(ValueError, match=r"^randomize 'link2.ei'"):
+        FlexibleArmEnv(randomize={"link2.ei": (20.0, 30.0)})
+    env = FlexibleArmEnv(randomize={"link2.EI": (20.0, 30.0)})
+    env.reset(seed=3)
+    assert 20.0 <= env.params["link2.EI"] <= 30.0

@@ -67,10 +67,22 @@ class FlexibleArmEnv(gym.Env):
         self.max_torque = np.broadcast_to(np.asarray(max_torque, dtype=float), (self.n,)).copy()
         if np.any(self.max_torque <= 0):
             raise ValueError(f"max_torque = {max_torque!r} is not allowed; expected torques > 0 (N m)")
+        self._max_torque = self.max_torque.tolist()
         self.randomize = dict(randomize or {})
         from ..measurements.identify import parse_parameters
 
-        self._params = parse_parameters(list(self.randomize), sc.arm) if self.randomize else []
+        self._params = parse_parameters(list(self.randomize), sc.arm, option="randomize",
+                                        start_required=False) if self.randomize else []
+        for prm in self._params:  # each range (low, high) within the field's allowed values, low <= high
+            rng = self.randomize[prm.name]
+            try:
+                lo, hi = (float(v) for v in rng)
+            except (TypeError, ValueError):
+                raise ValueError(f"randomize[{prm.name!r}] = {rng!r} is not allowed; expected a (low, high) pair") from None
+            if not lo <= hi:
+                raise ValueError(f"randomize[{prm.name!r}] = {rng!r} is not allowed; expected low <= high")
+            prm.check(lo, f"randomize[{prm.name!r}] low:")
+            prm.check(hi, f"randomize[{prm.name!r}] high:")
         self.sensor_noise, self.tolerance = float(sensor_noise), float(tolerance)
         self.render_mode = render_mode
         self.rtol, self.atol = float(rtol), float(atol)
@@ -90,6 +102,7 @@ class FlexibleArmEnv(gym.Env):
         full = self.model.full
         self._flex = [ld for ld in full.flexible]
         self._flex_rows = np.array([ld.index for ld in self._flex], dtype=np.int64)  # rows of the kernel's frame
+        self._flex_list = self._flex_rows.tolist()
         omap = sc.output_map(self.model)
         from ..analysis.linear import output_jacobian
         from ..control.closed_loop import LINEAR_SENSORS
@@ -152,7 +165,8 @@ class FlexibleArmEnv(gym.Env):
             obs[nj : 2 * nj] = y[nq : nq + nj]
             k = 2 * nj + len(self._flex)
             obs[2 * nj : k] = self._deflections(y) if w is None else w
-            obs[k : k + self._C.shape[0]] = self._C @ y[:nq]
+            if self._C.shape[0]:
+                obs[k : k + self._C.shape[0]] = self._C @ y[:nq]
         obs[-2:] = target
         if self.sensor_noise:
             return (obs + self.np_random.normal(0.0, self.sensor_noise, obs.size)).astype(np.float32)
@@ -167,7 +181,7 @@ class FlexibleArmEnv(gym.Env):
             from ..measurements.identify import parse_parameters, scenario_with
 
             names = list(values) if values else list(self.randomize)
-            params = parse_parameters(names, self.scenario.arm)
+            params = parse_parameters(names, self.scenario.arm, option="reset(options={'params'})", start_required=False)
             vals = [values[p.name] if values else self.np_random.uniform(*self.randomize[p.name]) for p in params]
             self._build(scenario_with(self.scenario, params, vals))
             self.params = dict(zip(names, map(float, vals)))
@@ -187,9 +201,13 @@ class FlexibleArmEnv(gym.Env):
         return self._observation(), self._info()
 
     def step(self, action):
-        a = np.asarray(action, dtype=float).reshape(self.n)
-        a = np.minimum(np.maximum(a, -1.0), 1.0)
-        self._run.buf.hold[:] = a * self.max_torque
+        # a step is a few compiled integration steps; the rest is kept to Python scalars (no small-array
+        # NumPy calls, each of which costs microseconds)
+        n = self.n
+        act = [min(max(float(v), -1.0), 1.0) for v in np.asarray(action).reshape(n).tolist()]
+        hold = self._run.buf.hold
+        for i in range(n):
+            hold[i] = act[i] * self._max_torque[i]
         self._run.restart()  # the torque changed: the slope again (as after a breakpoint)
         t1 = (self._k + 1) * self.dt
         status = self._advance(t1)
@@ -197,16 +215,16 @@ class FlexibleArmEnv(gym.Env):
         self._t = t1
         # the last evaluation of the step (Dormand–Prince's last stage) was at the new state: its frames are
         # the kernel's own, slaved modes included
-        frame = self._run.ws.kw.frame
+        frame = self._run.ws.kw.frame.tolist()
         target = self._target if self.task == "reach" else self._target_at(t1)
-        dx, dy_ = frame[self.n, 0] - target[0], frame[self.n, 1] - target[1]
+        dx, dy_ = frame[n][0] - float(target[0]), frame[n][1] - float(target[1])
         d = math.sqrt(dx * dx + dy_ * dy_)
-        w = frame[self._flex_rows, 4]  # every flexible link's tip deflection w(L)
-        reward = -self.dt * ((d / 0.01) ** 2 + 0.1 * float(w @ w) / 1e-6 + 0.01 * float(a @ a))
-        y = self._z
+        w = [frame[r][4] for r in self._flex_list]  # every flexible link's tip deflection w(L)
+        ww = sum(v * v for v in w)
+        reward = -self.dt * ((d / 0.01) ** 2 + 0.1 * ww / 1e-6 + 0.01 * sum(v * v for v in act))
         nq = self.model.n_q
-        rates = y[nq : nq + self.n]
-        still = float(np.max(np.abs(rates))) < 0.02 and (w.size == 0 or float(np.max(np.abs(w))) < 2e-4)
+        rates = self._z[nq : nq + n].tolist()
+        still = max(abs(v) for v in rates) < 0.02 and (not w or max(abs(v) for v in w) < 2e-4)
         terminated = bool(self.task == "reach" and d < self.tolerance and still)
         failed = status < 0 or status == 2 or not math.isfinite(d)
         truncated = bool(self._k >= self._steps or failed)
