@@ -90,12 +90,12 @@ def scratch(form: Form) -> Scratch:
                    piv=np.zeros(nf, np.int64), Sd=z(ns, nf), stats=stats)
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@njit(cache=True, _nrt=False)
 def _slow_and_fast(q, qd, f, form, w, Mss, sdd, F):
     """Kernel at (q, q̇): s̈ = M_ss⁻¹(f_s − h_s) into sdd and the manifold residual F; False if M_ss is not SPD."""
     slow, fast = form.slow, form.fast
     ns, nf = slow.size, fast.size
-    kn.forces(q, qd, form.kd, w)
+    kn.forces_inline(q, qd, form.kd, w)
     M = w.M
     h = w.vq[kn.VH]
     for i in range(ns):

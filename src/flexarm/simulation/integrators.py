@@ -64,8 +64,11 @@ STIFF_STEPS = 15
 #: Rodas4 steps between two checks of whether the explicit pair would be cheaper.
 CHECK_EVERY = 10
 #: a slaved model's stage solves keep the error of s̈ below this fraction of what the step-size control resolves in
-#: the rates over a step, (atol + rtol·max|q̇|)/h: one Newton step per stage while that holds, else two.
-NEWTON_FRACTION = 1e-3
+#: the rates over a step, (atol + rtol·max|q̇|)/h: one Newton step per stage while that holds, else two. At 1 the
+#: manifold's error is the integrator's own share: on the free-jointed seed arm (20 s, rtol 1e-8) AIM(1 of 3) then
+#: takes 1.0 Newton steps per evaluation (1.9 at 1e-3) and 5 % more evaluations, and its tip moves by 6.5e-6 of
+#: its range, against an integration error of 5e-5 of range (docs/performance.md).
+NEWTON_FRACTION = 1.0
 
 
 class Method(NamedTuple):
@@ -723,7 +726,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
         slaved = form.manifold != 0
         refined = False
         if slaved:  # the manifold at the new state: the base of the next step and its Newton iterations per stage
-            # (the error of s̈ allowed: a thousandth of what the step-size control resolves in the rates over h)
+            # (the error of s̈ allowed: NEWTON_FRACTION of what the step-size control resolves in the rates over h)
             vmax = 0.0
             for i in range((n - 2) // 2, n - 2):
                 vmax = max(vmax, abs(zn[i]))
