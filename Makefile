@@ -23,6 +23,7 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	MPLBACKEND=Agg $(PY) benchmarks/run.py $(BENCH_ARGS)
+	MPLBACKEND=Agg $(PY) benchmarks/defaults.py $(BENCH_ARGS)
 
 clean:
 	rm -rf $(VENV) out build src/*.egg-info
