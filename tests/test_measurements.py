@@ -215,3 +215,6 @@ def test_cli_compare_and_identify(tmp_path):
     assert fitted.arm.links[1].mass_per_length == sc.arm.links[1].mass_per_length  # the rest untouched
     bad = CliRunner().invoke(app, ["identify", str(path), str(log), "--fit", "link2.EI", "--out", str(tmp_path / "f.txt")])
     assert bad.exit_code == 2 and "--out" in bad.output
+    nodir = str(tmp_path / "nodir" / "fitted.toml")  # the message names the path the user gave
+    bad = CliRunner().invoke(app, ["identify", str(path), str(log), "--fit", "link2.EI", "--out", nodir])
+    assert bad.exit_code == 2 and f"--out {nodir!r}" in " ".join(bad.output.split()) and "fitted.csv" not in bad.output

@@ -95,6 +95,10 @@ def test_kill_9_then_the_same_command_resumes_to_the_same_dataset(tmp_path, clus
     res = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     assert "resumed" in res.stdout and f"{80 - done_before} computed now" in res.stdout.replace("\n", " ")
+    again = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)  # a finished sweep: nothing to do
+    text = " ".join(again.stdout.split())
+    assert again.returncode == 0 and "80 cases: already complete" in text and "0 failed" in text, again.stdout
+    assert "None" not in text
     whole = tmp_path / "whole.zarr"
     axes = [np.linspace(0.3, 0.6, 40), np.array([24.0, 28.0])]
     run_sweep(scenario, _spec(axes, ["link2.tip_mass", "link2.EI"], ("peak_tip", "final_tip"), batch=7), whole,

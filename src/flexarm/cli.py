@@ -582,10 +582,8 @@ def identify(
     with _user_errors():
         if plot is not None:
             check_output_directory(plot, "--plot")
-        if out is not None and Path(out).suffix.lower() != ".toml":
-            raise ValueError(f"--out {str(out)!r}: the extension must be .toml")
         if out is not None:
-            check_output_path(Path(out).with_suffix(".csv"), "csv", "--out")  # the directory exists and is writable
+            check_output_path(out, "toml", "--out")  # .toml, in an existing writable directory
         sc = _scenario(scenario_file)
         log = _log_for(sc, log_file, offset)
         sig = {}
@@ -710,9 +708,13 @@ def sweep(
             for m in metric_names(sc, ms):
                 written.append(plot_sweep(ds, m, plot / f"sweep_{m}.png"))
     console = _console()
-    console.print(f"{summary['cases']} cases ({summary['computed']} computed now"
-                  + (", resumed" if summary["resumed"] else "") + f") in {wall:.1f} s; "
-                  f"{summary['failed']} failed; wrote {out}")
+    if summary["resumed"] and summary["computed"] == 0:
+        console.print(f"{summary['cases']} cases: already complete in {out} (nothing computed); "
+                      f"{summary['failed']} failed")
+    else:
+        console.print(f"{summary['cases']} cases ({summary['computed']} computed now"
+                      + (", resumed" if summary["resumed"] else "") + f") in {wall:.1f} s; "
+                      f"{summary['failed']} failed; wrote {out}")
     failures = json.loads(ds.attrs.get("failures", "{}"))
     for k, msg in list(failures.items())[:5]:
         console.print(Text(f"case {k}: ", style="yellow") + Text(msg))

@@ -873,24 +873,6 @@ def chol_solve(A, b):
     return True
 
 
-@njit(cache=True, _nrt=False, inline="always")
-def accel(q, qd, f, kd, w, out):
-    """q̈ = M⁻¹ (f − h) into ``out``; False when M is not positive definite. Leaves M's factor in w.M."""
-    forces(q, qd, kd, w)
-    h = w.vq[VH]
-    for i in range(out.size):
-        out[i] = f[i] - h[i]
-    return chol_solve(w.M, out)
-
-
-@njit(cache=True, _nrt=False, inline="always")
-def accel_c(q, qd, f, kd, w, out):
-    """:func:`accel` for complex states (through :func:`forces_c`)."""
-    forces_c(q, qd, kd, w)
-    h = w.vq[VH]
-    for i in range(out.size):
-        out[i] = f[i] - h[i]
-    return chol_solve(w.M, out)
 
 
 @njit(cache=True, _nrt=False)
@@ -970,3 +952,17 @@ forces_c = njit(cache=True, _nrt=False)(_variant(_forces, "forces_c", _exact_lin
 #: (flexarm.equations.dynamics._slow_and_fast, itself one compiled function), where LLVM then drops the parts of M
 #: and h that the solve does not read — an AIM(1 of 3) evaluation costs 1.5 µs instead of 2.9 µs
 forces_inline = njit(cache=True, _nrt=False, inline="always")(_variant(_forces, "forces_inline"))
+
+
+def _accel(q, qd, f, kd, w, out):
+    """q̈ = M⁻¹ (f − h) into ``out``; False when M is not positive definite. Leaves M's factor in w.M."""
+    forces(q, qd, kd, w)
+    h = w.vq[VH]
+    for i in range(out.size):
+        out[i] = f[i] - h[i]
+    return chol_solve(w.M, out)
+
+
+#: :func:`_accel` for real states (through :func:`forces`) and for complex ones (through :func:`forces_c`)
+accel = njit(cache=True, _nrt=False, inline="always")(_variant(_accel, "accel"))
+accel_c = njit(cache=True, _nrt=False, inline="always")(_variant(_accel, "accel_c", forces=forces_c))

@@ -253,8 +253,9 @@ def run_sweep(scenario_path: str | Path, spec: SweepSpec, out: str | Path, worke
     if out.exists() and not part.exists():
         done = json.loads((out / "zarr.json").read_text()).get("attributes", {}).get("sweep_digest") \
             if (out / "zarr.json").exists() else None
-        if done == digest:
-            return {"cases": spec.n_cases, "computed": 0, "failed": None, "resumed": True, "complete": True}
+        if done == digest:  # finished before: its failures are read from the store
+            failed = int(np.count_nonzero(open(out)["status"].values))
+            return {"cases": spec.n_cases, "computed": 0, "failed": failed, "resumed": True, "complete": True}
         raise SweepError(f"{out}: exists and holds another sweep (scenario or parameters changed); use another "
                          "--out or delete it")
     if part.exists():
