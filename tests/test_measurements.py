@@ -218,3 +218,24 @@ def test_cli_compare_and_identify(tmp_path):
     nodir = str(tmp_path / "nodir" / "fitted.toml")  # the message names the path the user gave
     bad = CliRunner().invoke(app, ["identify", str(path), str(log), "--fit", "link2.EI", "--out", nodir])
     assert bad.exit_code == 2 and f"--out {nodir!r}" in " ".join(bad.output.split()) and "fitted.csv" not in bad.output
+
+
+def test_compare_defaults_to_the_scenarios_sensors_and_takes_signals(tmp_path):
+    """A full CSV of a run holds every output (energies, modal coordinates …): compare takes the scenario's
+    sensors by default, --signals chooses, and an unknown name is refused naming --signals. The model compared
+    with its own run's CSV agrees to the CSV's 12 digits."""
+    path = tmp_path / "s.toml"
+    path.write_text((EXAMPLES / "seed000_pulse_short.toml").read_text().replace("t_end = 1.5", "t_end = 0.2"))
+    log = tmp_path / "run.csv"
+    assert CliRunner().invoke(app, ["simulate", str(path), "--csv", str(log), "--quiet"]).exit_code == 0
+    data = json.loads(CliRunner().invoke(app, ["compare", str(path), str(log), "--json"]).output)
+    assert list(data["sensors"]) == ["strain_2_0"]
+    m = data["sensors"]["strain_2_0"]
+    assert m["max"] <= 1e-10 * max(abs(m["rms"]), 1e-3) + 1e-15
+    two = json.loads(CliRunner().invoke(app, ["compare", str(path), str(log), "--json", "--signals",
+                                              "theta_2,strain_2_0"]).output)
+    assert list(two["sensors"]) == ["theta_2", "strain_2_0"]
+    bad = CliRunner().invoke(app, ["compare", str(path), str(log), "--signals", "bogus"])
+    assert bad.exit_code == 2 and "--signals 'bogus'" in bad.output
+    table = CliRunner().invoke(app, ["compare", str(path), str(log)])
+    assert table.exit_code == 0 and "unit" in table.output

@@ -517,6 +517,11 @@ def compare(
     offset: Annotated[float, typer.Option("--offset", help="Log time of the model's t = 0 (s).")] = 0.0,
     json_output: Annotated[bool, typer.Option("--json", help="Print the metrics as JSON.")] = False,
     plot: Annotated[Path | None, typer.Option("--plot", help="Directory for compare.png.")] = None,
+    signals: Annotated[
+        str | None,
+        typer.Option("--signals", help="Outputs to compare, comma-separated (default: the scenario's [[sensors]], "
+                     "or every log column that is an output when it has none)."),
+    ] = None,
 ) -> None:
     """Compare a scenario's simulation with a measured log, sensor by sensor."""
     import numpy as np
@@ -532,7 +537,19 @@ def compare(
         log = _log_for(sc, log_file, offset)
         result = sc.run()
         from .measurements import compare as cmp_fn
-        cmp = cmp_fn(result, log, offset=offset)
+
+        if signals is not None:
+            chosen = [n.strip() for n in signals.split(",") if n.strip()]
+            unknown = [n for n in chosen if n not in result.outputs]
+            if unknown or not chosen:
+                raise ValueError(f"--signals {signals!r} is not allowed: {', '.join(unknown) or 'no name'} is not an "
+                                 f"output of the model; its sensors are {', '.join(result.sensor_labels) or 'none'}")
+            missing = [n for n in chosen if n not in log.names]
+            if missing:
+                raise ValueError(f"--signals {signals!r}: the log {log_file} has no column {', '.join(missing)}")
+        else:  # the scenario's sensors that the log holds; without sensors, every column that is an output
+            chosen = [n for n in result.sensor_labels if n in log.names] or None
+        cmp = cmp_fn(result, log, sensors=chosen, offset=offset)
         written = []
         if plot is not None:
             from .plots import plot_log_comparison
@@ -544,10 +561,12 @@ def compare(
         return
     console = _console()
     t = Table(title=f"{sc.name} against {log_file}", title_justify="left")
-    for h in ("sensor", "samples", "RMS", "max", "NRMS", "fit %", "f log (Hz)", "f model (Hz)", "ζ log", "ζ model"):
+    for h in ("sensor", "unit", "samples", "RMS", "max", "NRMS", "fit %", "f log (Hz)", "f model (Hz)", "ζ log",
+              "ζ model"):
         t.add_column(h, justify="right")
     for name, m in cmp.metrics.items():
-        t.add_row(name, str(m["samples"]), f"{m['rms']:.4g}", f"{m['max']:.4g}", f"{m['nrms']:.4g}",
+        t.add_row(name, cmp.units.get(name, "") or "-", str(m["samples"]), f"{m['rms']:.4g}", f"{m['max']:.4g}",
+                  f"{m['nrms']:.4g}",
                   f"{m['fit_percent']:.3f}", f"{m['frequency_hz']:.4g}", f"{m['model_frequency_hz']:.4g}",
                   f"{m['damping_ratio']:.3g}", f"{m['model_damping_ratio']:.3g}")
     console.print(t)
