@@ -212,6 +212,10 @@ def test_cli_compare_and_identify(tmp_path):
     fitted = Scenario.from_toml(tmp_path / "fitted.toml")
     assert fitted.arm.links[1].EI == pytest.approx(27.0, rel=1e-6)
     assert "EI = 26.055" not in (tmp_path / "fitted.toml").read_text()  # written over, not added beside
+    line = next(ln for ln in (tmp_path / "fitted.toml").read_text().splitlines() if ln.strip().startswith("EI ="))
+    lo, hi = fit["ci95"]
+    assert f"# fitted; 95 % interval [" in line and lo <= fitted.arm.links[1].EI <= hi  # the old comment replaced
+    assert abs(fitted.arm.links[1].EI - fit["value"]) <= 0.05 * (hi - lo) + 1e-15  # rounded within its interval
     assert fitted.arm.links[1].mass_per_length == sc.arm.links[1].mass_per_length  # the rest untouched
     bad = CliRunner().invoke(app, ["identify", str(path), str(log), "--fit", "link2.EI", "--out", str(tmp_path / "f.txt")])
     assert bad.exit_code == 2 and "--out" in bad.output
@@ -239,3 +243,12 @@ def test_compare_defaults_to_the_scenarios_sensors_and_takes_signals(tmp_path):
     assert bad.exit_code == 2 and "--signals 'bogus'" in bad.output
     table = CliRunner().invoke(app, ["compare", str(path), str(log)])
     assert table.exit_code == 0 and "unit" in table.output
+
+
+def test_a_fitted_value_is_written_to_the_digits_its_interval_supports():
+    from flexarm.measurements.identify import _supported
+
+    assert _supported(23.91234567, 23.82, 23.99) == ("23.912", "23.82", "23.99")  # half-width 0.085 → 3 decimals
+    assert _supported(3.195e-4, 3.11e-4, 3.28e-4) == ("0.0003195", "0.000311", "0.000328")
+    assert _supported(26.0, 20.0, 32.0) == ("26.0", "20.0", "32.0")  # TOML floats keep their point
+    assert _supported(1.5, float("nan"), float("nan"))[0] == "1.5"  # no interval: every digit

@@ -620,7 +620,7 @@ def identify(
         res = fit_fn(sc, log, [p for p in fit.split(",") if p.strip()], offset=offset, noise=sig or None)
         written = []
         if out is not None:
-            text = write_fitted(Path(scenario_file).read_text(), res.parameters, res.values)
+            text = write_fitted(Path(scenario_file).read_text(), res.parameters, res.values, res.ci95)
             with atomic_path(out) as tmp:
                 tmp.write_text(text)
             written.append(Path(out))

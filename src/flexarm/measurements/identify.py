@@ -26,6 +26,7 @@ as not identifiable from these data.
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
 import time
 from dataclasses import dataclass, field
@@ -317,8 +318,28 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
                           wall_time=wall, fitted=scenario_with(scenario, params, values))
 
 
-def write_fitted(source_text: str, params: Sequence[Parameter], values: Sequence[float]) -> str:
-    """The scenario file's text with the fitted values written in (comments kept; a missing key is added)."""
+def _supported(value: float, lo: float, hi: float) -> tuple[str, str, str]:
+    """``value`` and its interval [lo, hi] written to the digits the interval supports: its half-width to two
+    significant digits, the value to the same decimal place (all of ``repr`` when the interval is not finite)."""
+    half = 0.5 * (hi - lo)
+    if not (math.isfinite(half) and half > 0.0 and math.isfinite(value)):
+        return repr(float(value)), repr(float(lo)), repr(float(hi))
+    place = math.floor(math.log10(half)) - 1  # the decimal place of the half-width's second digit
+
+    def fmt(x: float) -> str:
+        if x == 0.0:
+            return "0.0"
+        sig = max(1, math.floor(math.log10(abs(x))) - place + 1)
+        text = f"{x:.{sig}g}"
+        return text if any(c in text for c in ".e") else text + ".0"  # a TOML float
+
+    return fmt(value), fmt(lo), fmt(hi)
+
+
+def write_fitted(source_text: str, params: Sequence[Parameter], values: Sequence[float],
+                 ci95: Sequence[Sequence[float]] | None = None) -> str:
+    """The scenario file's text with the fitted values written in; a missing key is added. With ``ci95`` each
+    value is written to the digits its 95 % interval supports, and the interval replaces the line's comment."""
     lines = source_text.splitlines()
     header = re.compile(r"^\s*\[")
     for p, v in zip(params, values):
@@ -332,12 +353,18 @@ def write_fitted(source_text: str, params: Sequence[Parameter], values: Sequence
         i = starts[0]
         end = next((k for k in range(i + 1, len(lines)) if header.match(lines[k])), len(lines))
         key = re.compile(rf"^(\s*){re.escape(p.field)}\s*=\s*[^#]*?(\s*#.*)?$")
-        text = f"{p.field} = {float(v)!r}"
+        if ci95 is not None:
+            lo, hi = (float(x) for x in ci95[list(params).index(p)])
+            value, a, b = _supported(float(v), lo, hi)
+            text, note = f"{p.field} = {value}", f"# fitted; 95 % interval [{a}, {b}]"
+        else:
+            text, note = f"{p.field} = {float(v)!r}", None
         for k in range(i + 1, end):
             m = key.match(lines[k])
             if m:
-                lines[k] = f"{m.group(1)}{text}{'  ' + m.group(2).strip() if m.group(2) else ''}"
+                comment = note or (m.group(2).strip() if m.group(2) else "")
+                lines[k] = f"{m.group(1)}{text}{'  ' + comment if comment else ''}"
                 break
         else:
-            lines.insert(i + 1, text + "  # fitted")
+            lines.insert(i + 1, text + "  " + (note or "# fitted"))
     return "\n".join(lines) + "\n"
