@@ -101,8 +101,7 @@ class FlexibleArmEnv(gym.Env):
         self.model = sc.model()
         full = self.model.full
         self._flex = [ld for ld in full.flexible]
-        self._flex_rows = np.array([ld.index for ld in self._flex], dtype=np.int64)  # rows of the kernel's frame
-        self._flex_list = self._flex_rows.tolist()
+        self._flex_rows = [ld.index for ld in self._flex]  # their rows of the kernel's frame
         omap = sc.output_map(self.model)
         from ..analysis.linear import output_jacobian
         from ..control.closed_loop import LINEAR_SENSORS
@@ -219,7 +218,7 @@ class FlexibleArmEnv(gym.Env):
         target = self._target if self.task == "reach" else self._target_at(t1)
         dx, dy_ = frame[n][0] - float(target[0]), frame[n][1] - float(target[1])
         d = math.sqrt(dx * dx + dy_ * dy_)
-        w = [frame[r][4] for r in self._flex_list]  # every flexible link's tip deflection w(L)
+        w = [frame[r][4] for r in self._flex_rows]  # every flexible link's tip deflection w(L)
         ww = sum(v * v for v in w)
         reward = -self.dt * ((d / 0.01) ** 2 + 0.1 * ww / 1e-6 + 0.01 * sum(v * v for v in act))
         nq = self.model.n_q

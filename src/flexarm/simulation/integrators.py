@@ -294,23 +294,32 @@ def _output_torque(k, law, form, buf):
 
 
 @njit(cache=True, _nrt=False, inline="always")
+def _explicit_stage(st, t, h, t_cut, z, mth, form, law, buf, ws, s):
+    """Stage ``st`` of the explicit tableau from the slopes K[0:st]: its state into tmp[1] (which the stiffness
+    test reads after the last stage), its slope into K[st]; returns the status of the evaluation."""
+    A, K, ys = mth.A, buf.K, buf.tmp[1]
+    for i in range(z.size):
+        acc = 0.0
+        for j in range(st):
+            acc += A[st, j] * K[j, i]
+        ys[i] = z[i] + h * acc
+    code = system_rhs(min(t + mth.C[st] * h, t_cut), ys, K[st], form, law, buf, ws)
+    s[S_NFEV] += 1
+    return code
+
+
+@njit(cache=True, _nrt=False, inline="always")
 def _explicit_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, s):
     """One step of the explicit pair: the new state into tmp[0], stages into K; returns (error norm, status)."""
-    A, B, C, E, E3 = mth.A, mth.B, mth.C, mth.E, mth.E3
+    B, E, E3 = mth.B, mth.E, mth.E3
     S = mth.stages
     K = buf.K
     n = z.size
-    zn, ys, sc = buf.tmp[0], buf.tmp[1], buf.tmp[2]
+    zn, sc = buf.tmp[0], buf.tmp[2]
     for i in range(n):
         K[0, i] = f[i]
     for st in range(1, S):
-        for i in range(n):
-            acc = 0.0
-            for j in range(st):
-                acc += A[st, j] * K[j, i]
-            ys[i] = z[i] + h * acc
-        code = system_rhs(min(t + C[st] * h, t_cut), ys, K[st], form, law, buf, ws)
-        s[S_NFEV] += 1
+        code = _explicit_stage(st, t, h, t_cut, z, mth, form, law, buf, ws, s)
         if code < 0:
             return 0.0, code
     for i in range(n):
@@ -439,20 +448,14 @@ def _rodas_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, s):
 @njit(cache=True, _nrt=False, inline="always")
 def _dense_explicit(t, h, t_new, t_cut, k_out, z, f, mth, form, law, buf, ws, s):
     """Outputs at t_eval inside (t, t_new] from the explicit pair's interpolant; returns (k_out, status)."""
-    A, C, P, D = mth.A, mth.C, mth.P, mth.D
+    P, D = mth.P, mth.D
     S = mth.stages
     K, Y, TT, te = buf.K, buf.Y, buf.TT, buf.t_eval
     n = z.size
-    zn, ys, tmp = buf.tmp[0], buf.tmp[1], buf.tmp
+    zn, tmp = buf.tmp[0], buf.tmp
     if mth.explicit == 1:
         for st in range(S + 1, S + 4):
-            for i in range(n):
-                acc = 0.0
-                for j in range(st):
-                    acc += A[st, j] * K[j, i]
-                ys[i] = z[i] + h * acc
-            code = system_rhs(min(t + C[st] * h, t_cut), ys, K[st], form, law, buf, ws)
-            s[S_NFEV] += 1
+            code = _explicit_stage(st, t, h, t_cut, z, mth, form, law, buf, ws, s)
             if code < 0:
                 return k_out, code
         # the interpolant's coefficients F0..F6 into tmp[1:8] (the stage scratch is free now)
