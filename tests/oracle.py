@@ -253,3 +253,47 @@ def lagrangian_terms(model, q: NDArray, qd: NDArray, h: float = 1e-4) -> Terms:
     g = model.arm.gravity * np.einsum("k,ki->i", m, J[:, 1, :])
     Vg = model.arm.gravity * float(m @ p0[:, 1])
     return Terms(M=M, c=c, g=g, V_gravity=Vg, tip=p0[-1])
+
+
+def closed_loop_lsoda(plant, t_span, controller, reference, observer=None, y0=None, t_eval=None, outputs=None,
+                      rtol=1e-7, atol=1e-10):
+    """u = τ* − K (x̂ − x_ref(t)) on ``plant`` with the controller in Python and scipy's LSODA: the closed loop
+    written out independently of the compiled feedback (``reference`` a callable t → x_ref in the design's
+    state). Returns (t, Y) with Y the plant's states."""
+    from scipy.integrate import solve_ivp
+    from flexarm.analysis.linear import output_jacobian
+    from flexarm.outputs import OutputMap
+    from flexarm.simulation.result import state_labels
+
+    labels = state_labels(plant)
+    sel = np.array([labels.index(s) for s in controller.state_labels])
+    ns = plant.n_state
+    K, x0, tau0 = controller.K, controller.x0, controller.tau0
+    ev = plant.evaluator()
+    nx = 0
+    if observer is not None:
+        omap = outputs if outputs is not None else OutputMap(plant.full)
+        lm = observer.design
+        A, B, L, Cm = lm.A, lm.B, observer.L, observer.Cm
+        nx = A.shape[0]
+        nq = plant.full.n_q
+        Gm = output_jacobian(omap, list(observer.measurements), np.zeros(nq), np.zeros(nq),
+                             np.zeros(plant.n_joints))[:, : 2 * nq]
+        y_op = np.zeros(ns)
+        y_op[sel] = x0
+        m_op = Gm @ np.concatenate(plant.embed(y_op))
+
+    def fun(t, z):
+        y = z[:ns]
+        xhat = (x0 + z[ns:]) if observer is not None else y[sel]
+        u = tau0 - K @ (xhat - reference(t))
+        f, status = ev.rhs(y, u)
+        if observer is None:
+            return f
+        dx = z[ns:]
+        dm = Gm @ np.concatenate(plant.embed(y)) - m_op
+        return np.concatenate([f, A @ dx + B @ (u - tau0) + L @ (dm - Cm @ dx)])
+
+    z0 = np.concatenate([y0, (y0[sel] - x0) if observer is not None else np.zeros(0)])
+    sol = solve_ivp(fun, t_span, z0, method="LSODA", t_eval=t_eval, rtol=rtol, atol=atol)
+    return sol.t, sol.y[:ns], sol.y[ns:]

@@ -466,21 +466,40 @@ def control(
     json_output: Annotated[bool, typer.Option("--json", help="Print the design and metrics as JSON.")] = False,
     plot: Annotated[Path | None, typer.Option("--plot", help="Directory for control.png.")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress display.")] = False,
+    design_file: Annotated[
+        Path | None,
+        typer.Option("--design", metavar="DESIGN.json", help="Run this saved design instead of designing one (on "
+                     "this scenario's arm; its [controller], or the design's, sets target and plant)."),
+    ] = None,
+    save_design: Annotated[
+        Path | None, typer.Option("--save-design", metavar="DESIGN.json", help="Write the lqr/lqg design to this file.")
+    ] = None,
 ) -> None:
     """Design the scenario's [controller] on its model and check it on the full nonlinear arm."""
-    from .io import check_output_directory
+    from .io import check_output_directory, check_output_path
 
     with _user_errors():
         if plot is not None:
             check_output_directory(plot, "--plot")
+        if save_design is not None:
+            check_output_path(save_design, "json", "--save-design")
         sc = _scenario(scenario_file)
-        if sc.controller is None:
-            raise ValueError(f"{scenario_file}: no [controller] table")
+        design = None
+        if design_file is not None:
+            from .control.design import Design
+
+            design = Design.load(design_file)
+        elif sc.controller is None:
+            raise ValueError(f"{scenario_file}: no [controller] table (or give --design DESIGN.json)")
         _progress_logging(quiet)
         from .control.experiment import run_controller
-        report = run_controller(sc, progress=False if quiet else True)
+        report = run_controller(sc, progress=False if quiet else True, design=design)
         report.result.attrs["scenario"] = sc.name
         written = []
+        if save_design is not None:
+            if report.saved is None:
+                raise ValueError("--save-design: a pd controller is not a saved design (lqr or lqg)")
+            written.append(report.saved.save(save_design))
         if plot is not None:
             from .plots import plot_control
 

@@ -219,8 +219,15 @@ def control_tables(report) -> list[Table]:
     for k, v in report.metrics.items():
         if isinstance(v, dict):
             for kk in v:
-                keys.append((k, kk, f"{k} {kk}"))
+                if kk != "reason":
+                    keys.append((k, kk, f"{k} {kk}"))
+            if "reason" in v:
+                head.add_row(f"{k}", f"not measured: {v['reason']}")
+
+    def cell(value) -> str:
+        return "n/a" if value is None else f"{value:.4g}"
+
     for k, kk, label in keys:
-        rows.add_row(label, *[f"{m.get(k, {}).get(kk, float('nan')):.4g}" for _, m in cols])
+        rows.add_row(label, *[cell(m.get(k, {}).get(kk, float("nan"))) for _, m in cols])
     return [head, rows]
 

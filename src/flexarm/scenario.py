@@ -239,10 +239,11 @@ class Scenario:
         controller = None
         if "controller" in data:
             from .control.design import ControlError
-            from .control.experiment import ControllerSettings
+            from .control.experiment import ControllerSettings, check_signals
 
             try:
                 controller = ControllerSettings.from_dict(data["controller"], arm)
+                check_signals(controller, arm, sensors)
             except ControlError as exc:
                 raise ScenarioError(str(exc)) from None
         sc = cls(  # parses [input] into its law

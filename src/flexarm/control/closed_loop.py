@@ -1,5 +1,9 @@
 """Closed-loop simulation of a design on a nonlinear plant (usually the full model), and step metrics.
 
+The design becomes a :class:`~flexarm.inputs.feedback.LinearFeedback` (:func:`closed_loop_feedback`) that the
+compiled integrators run with the plant (:func:`flexarm.simulation.simulate` with ``feedback=``): no Python
+runs per step, and the result is the one :func:`~flexarm.simulation.simulate` returns.
+
 The plant is any flexarm model; the controller reads the coordinates it was designed on by name
 (θ_i, e_j_k and their rates), so a design on AIM(1 of 3) runs on a 10-mode plant whose other modes
 it never sees (spillover). With an :class:`~flexarm.control.design.Observer` the controller sees
@@ -9,169 +13,203 @@ integrates its observer alongside the plant.
 
 from __future__ import annotations
 
-from typing import Callable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..equations.model import DynamicsModel
+from ..inputs.expr import Expression, parse
+from ..inputs.feedback import LinearFeedback
+from ..inputs.torques import ExpressionTorque
 from ..outputs import OutputMap
-from ..simulation.monitor import RunMonitor
-from ..simulation.result import FAILED, SimulationResult, build_result, state_labels
-from ..simulation.simulate import _integrate
+from ..simulation.result import SimulationResult, state_labels
+from ..simulation.simulate import simulate
 from .design import ControlError, Observer, StateFeedback
 
-__all__ = ["simulate_closed_loop", "joint_reference", "step_metrics", "residual_amplitude", "settling_time", "vibration",
-           "LINEAR_SENSORS"]
+__all__ = ["simulate_closed_loop", "closed_loop_feedback", "step_metrics", "residual_amplitude", "settling_time",
+           "vibration", "LINEAR_SENSORS", "LINEAR_OUTPUTS"]
 
 #: sensor types whose output is linear in (q, q̇): they are measured exactly through one matrix.
 LINEAR_SENSORS = ("strain", "moment", "tip_deflection", "encoder")
+#: built-in output names (by prefix) linear in (q, q̇): joint angles and rates, modal coordinates, tip deflections,
+#: root moments.
+LINEAR_OUTPUTS = ("theta_", "omega_", "e_", "w_tip_", "M_root_")
 
 
-def joint_reference(fb: StateFeedback, theta: Sequence[Callable[[float], float]],
-                    omega: Sequence[Callable[[float], float]] | None = None) -> Callable[[float], NDArray]:
-    """x_ref(t) in the design's state: the joint angles (and rates) of ``theta``, the modes at their operating values."""
-    labels = fb.state_labels
-    nj = len(theta)
-    ji = [labels.index(f"theta_{i + 1}") for i in range(nj)]
-    wi = [labels.index(f"omega_{i + 1}") for i in range(nj)]
-    base = fb.x0.copy()
-
-    def ref(t: float) -> NDArray:
-        x = base.copy()
-        for i in range(nj):
-            x[ji[i]] = theta[i](t)
-            if omega is not None:
-                x[wi[i]] = omega[i](t)
-        return x
-
-    return ref
-
-
-def _measurement_rows(omap: OutputMap, names: Sequence[str], nq: int, nj: int) -> tuple[NDArray, list]:
-    """Rows of the measured outputs on (q, q̇) of the plant's full model, and the encoder quantization steps."""
+def _measurement_rows(plant: DynamicsModel, omap: OutputMap, names: Sequence[str]) -> tuple[NDArray, NDArray]:
+    """Rows of the measured outputs on the plant's own state y, and the encoders' quantization steps (rad)."""
     from ..analysis.linear import output_jacobian
 
+    full = plant.full
     kinds = {c: s for s in omap.sensors for c in s.columns}
     for name in names:
         s = kinds.get(name)
-        linear = name.startswith(("theta_", "omega_", "e_", "w_tip_", "M_root_")) or (s and s.type in LINEAR_SENSORS)
+        linear = name.startswith(LINEAR_OUTPUTS) or (s and s.type in LINEAR_SENSORS)
         if name not in omap.names or not linear:
             raise ControlError(f"measurement {name!r} is not allowed; expected joint angles or rates, modal "
                                f"coordinates, tip deflections, root moments or sensors of type {', '.join(LINEAR_SENSORS)}")
-    G = output_jacobian(omap, list(names), np.zeros(nq), np.zeros(nq), np.zeros(nj))
+    nq, nj = full.n_q, full.n_joints
+    G = output_jacobian(omap, list(names), np.zeros(nq), np.zeros(nq), np.zeros(nj))[:, : 2 * nq]
+    basis = np.eye(plant.n_state)
+    E = np.column_stack([np.concatenate(plant.embed(basis[i])) for i in range(plant.n_state)])  # y → (q, q̇), linear
     steps = [2 * np.pi / kinds[n].counts_per_rev if n in kinds and kinds[n].type == "encoder"
              and kinds[n].counts_per_rev else 0.0 for n in names]
-    return G[:, : 2 * nq], steps
+    return G @ E, np.asarray(steps)
 
 
-def simulate_closed_loop(
+def closed_loop_feedback(
     plant: DynamicsModel,
-    t_span: tuple[float, float],
     controller: StateFeedback,
-    reference: Callable[[float], NDArray] | None = None,
+    reference: Sequence[str | Expression] | None = None,
     observer: Observer | None = None,
-    y0: ArrayLike | None = None,
-    t_eval: ArrayLike | None = None,
+    y0: NDArray | None = None,
     outputs: OutputMap | None = None,
-    rtol: float = 1e-7,
-    atol: float = 1e-10,
-    method: str = "LSODA",
-    feedforward: Callable[[float], NDArray] | None = None,
-    progress=False,
+    *,
+    reference_rates: bool = False,
+    sample_time: float = 0.0,
     quantize: bool = False,
-) -> SimulationResult:
-    """u = τ* + u_ff(t) − K (x − x_ref(t)) on ``plant``; x read from the plant, or estimated by ``observer``.
+    torque_limit: ArrayLike | None = None,
+    discretization: str = "zoh",
+) -> LinearFeedback:
+    """The design as a :class:`~flexarm.inputs.feedback.LinearFeedback` on ``plant`` (see
+    :func:`simulate_closed_loop` for the arguments); its reference channels are the joint angles (and rates)."""
+    import control
 
-    The observer is continuous-time; ``quantize=True`` feeds it the encoders' quantized angles (a
-    discontinuous right-hand side: the integrator then takes many small steps).
-
-    Returns the plant's :class:`~flexarm.simulation.result.SimulationResult` (``tau`` the applied torques);
-    ``attrs["observer"]`` holds the estimate δx̂ at the output times.
-    """
-    full = plant.full
-    omap = outputs if outputs is not None else OutputMap(full)
     labels = state_labels(plant)
     missing = [s for s in controller.state_labels if s not in labels]
     if missing:
         raise ControlError(f"the plant {plant.describe()} has no coordinate {missing[0]!r} of the design")
     sel = np.array([labels.index(s) for s in controller.state_labels])
     ns, nj = plant.n_state, plant.n_joints
-    K, x0, tau0 = controller.K, controller.x0, controller.tau0
-    ref = reference or (lambda t: x0)
-    ff = feedforward or (lambda t: 0.0)
-    ev = plant.evaluator()
-    y_start = np.zeros(ns) if y0 is None else np.asarray(y0, dtype=float).copy()
-    if y0 is None:
-        y_start[sel] = x0
-    nx = 0
-    if observer is not None:
+    K, x0 = controller.K, controller.x0
+    dl = list(controller.state_labels)
+    texts = list(reference) if reference is not None else [repr(float(x0[dl.index(f"theta_{i + 1}")]))
+                                                           for i in range(nj)]
+    if len(texts) != nj:
+        raise ControlError(f"reference: expected {nj} joint-angle expressions (one per joint), got {len(texts)}")
+    exprs = [e if isinstance(e, Expression) else parse(str(e)) for e in texts]
+    cols, chans = [], []
+    for i in range(nj):
+        cols.append(dl.index(f"theta_{i + 1}"))
+        chans.append(exprs[i])
+    if reference_rates:
+        for i in range(nj):
+            cols.append(dl.index(f"omega_{i + 1}"))
+            chans.append(exprs[i].derivative())
+    Kr = K[:, cols]
+    r0 = x0[cols]
+    y_start = np.zeros(ns) if y0 is None else np.asarray(y0, dtype=float)
+    if observer is None:
+        if quantize:
+            raise ControlError("quantize = true needs an observer reading encoders; an LQR reads the plant's state")
+        G, steps = np.eye(ns)[sel], np.zeros(sel.size)
+        A, B, C, D, E, m0 = (np.zeros((0, 0)), np.zeros((0, sel.size)), np.zeros((nj, 0)), -K, np.zeros((0, len(cols))),
+                             x0)
+        xc0 = np.zeros(0)
+    else:
+        if plant.slaved != "none":
+            raise ControlError(f"an observer's measurements are linear in a full or truncated plant's state; "
+                               f"{plant.describe()} slaves coordinates the sensors see (use a Model or TGM plant)")
+        omap = outputs if outputs is not None else OutputMap(plant.full)
         lm = observer.design
-        A, B, L, Cm = lm.A, lm.B, observer.L, observer.Cm
-        nx = A.shape[0]
-        Gm, steps = _measurement_rows(omap, observer.measurements, full.n_q, nj)
+        G, steps = _measurement_rows(plant, omap, observer.measurements)
         y_op = np.zeros(ns)
         y_op[sel] = x0
-        m_op = Gm @ np.concatenate(plant.embed(y_op))  # the measurements at the operating point
-        if not quantize:
-            steps = [0.0] * len(steps)
+        m0 = G @ y_op
+        A = lm.A - lm.B @ K - observer.L @ observer.Cm
+        B, C, D, E = observer.L, -K, np.zeros((nj, G.shape[0])), lm.B @ Kr
+        xc0 = y_start[sel] - x0  # the observer starts at the plant's (known) initial state
+    F = Kr
+    if not (isinstance(sample_time, (int, float)) and np.isfinite(sample_time) and sample_time >= 0):
+        raise ControlError(f"sample_time = {sample_time!r} is not allowed; expected a number > 0 (s), or 0 "
+                           "(continuous)")
+    if quantize and not sample_time > 0:
+        raise ControlError("quantize = true needs a sampled controller (sample_time > 0): a continuous one would "
+                           "see a discontinuous measurement")
+    if sample_time > 0 and A.shape[0]:
+        nm = B.shape[1]
+        sysd = control.c2d(control.ss(A, np.hstack([B, E]), C, np.hstack([D, F])), sample_time, method=discretization)
+        A, BE, C, DF = (np.asarray(m) for m in (sysd.A, sysd.B, sysd.C, sysd.D))
+        B, E, D, F = BE[:, :nm], BE[:, nm:], DF[:, :nm], DF[:, nm:]
+    limits = None
+    if torque_limit is not None:
+        lim = np.broadcast_to(np.asarray(torque_limit, dtype=float), (nj,))
+        if not np.all(lim > 0):
+            raise ControlError(f"torque_limit = {np.asarray(torque_limit).tolist()} is not allowed; expected "
+                               "numbers > 0 (N m)")
+        limits = (-lim, lim.copy())
+    return LinearFeedback(A=A, B=B, C=C, D=D, E=E, F=F, G=G, m0=m0, reference=tuple(chans), r0=r0,
+                          sample=float(sample_time), qstep=steps if quantize else None, limits=limits, x0=xc0)
 
-        def measure(y):
-            q, qd = plant.embed(y) if plant.slaved == "none" else plant.coordinates(y)
-            m = Gm @ np.concatenate([q, qd])
-            for k, h in enumerate(steps):
-                if h:
-                    m[k] = np.round(m[k] / h) * h
-            return m
 
-        x_start = y_start[sel] - x0  # the observer starts at the plant's (known) initial state
+def simulate_closed_loop(
+    plant: DynamicsModel,
+    t_span: tuple[float, float],
+    controller: StateFeedback,
+    reference: Sequence[str | Expression] | None = None,
+    observer: Observer | None = None,
+    y0: ArrayLike | None = None,
+    t_eval: ArrayLike | None = None,
+    outputs: OutputMap | None = None,
+    rtol: float = 1e-7,
+    atol: float = 1e-10,
+    method: str = "auto",
+    feedforward: Sequence[str | Expression] | None = None,
+    progress=False,
+    quantize: bool = False,
+    *,
+    reference_rates: bool = False,
+    sample_time: float = 0.0,
+    torque_limit: ArrayLike | None = None,
+    discretization: str = "zoh",
+    on_signal: str = "raise",
+) -> SimulationResult:
+    """u = τ* + u_ff(t) − K (x − x_ref(t)) on ``plant``, on the compiled integrators of :func:`simulate`.
 
-    trouble: list[str] = []
+    x is read from the plant (an LQR: the design's coordinates by name), or estimated by ``observer`` from the
+    plant's measurements through its output map (an LQG). The controller is continuous, or sampled every
+    ``sample_time`` seconds with a zero-order hold on its output (its matrices by python-control's ``c2d``
+    with ``discretization``, default ``zoh``); the steps land on the sample instants.
 
-    def control(t, z):
-        y = z[:ns]
-        xhat = (x0 + z[ns : ns + nx]) if observer is not None else y[sel]
-        return tau0 + ff(t) - K @ (xhat - ref(t))
+    Parameters
+    ----------
+    reference : joint-angle references θ_ref,i(t) (expressions of t, rad); default the design's operating
+        point. ``reference_rates``: also feed ω_ref = dθ_ref/dt (a move; a step's rate is zero).
+    feedforward : torques u_ff(t) added (expressions of t, N m).
+    quantize : the observer reads the encoders' quantized angles (sampled controllers only).
+    torque_limit : |τ| limits per joint (N m) on the applied torque; the controller does not know of them.
+    y0 : the plant's initial state (default: at rest at the design's operating point).
 
-    def fun(t, z):
-        y = z[:ns]
-        u = control(t, z)
-        f, status = ev.rhs(y, u)
-        if status < 0 or not np.all(np.isfinite(u)):
-            trouble.append(f"the closed loop could not be evaluated at t = {t:.6g} s")
-            return np.full(z.size, np.nan)
-        parts = [f]
-        if observer is not None:
-            dx = z[ns : ns + nx]
-            dm = measure(y) - m_op
-            parts.append(A @ dx + B @ (u - tau0) + L @ (dm - Cm @ dx))
-        theta, omega = plant.joints(y)
-        parts.append([float(u @ omega), plant.dissipation_power(y)])
-        return np.concatenate(parts)
-
-    z0 = np.concatenate([y_start, x_start if observer is not None else np.zeros(0), [0.0, 0.0]])
-    t0, t1 = float(t_span[0]), float(t_span[1])
-    t_eval = None if t_eval is None else np.asarray(t_eval, dtype=float)
-    monitor = RunMonitor(progress, f"closed loop, {plant.describe()}", t0, t1)
-    margin_ev = plant.evaluator()
-
-    def margin(t, z):
-        m = margin_ev.margin(z[:ns], control(t, z))
-        return m if np.isfinite(m) else 1.0
-
-    sol, status, message, wall = _integrate(plant, fun, z0, (t0, t1), method, t_eval, rtol, atol, np.inf, monitor,
-                                            margin)
-    if trouble and status == FAILED:
-        message = f"{trouble[0]}; {message}"
-    Z = sol.y
-    tau = np.array([control(tk, Z[:, k]) for k, tk in enumerate(sol.t)]).T.reshape(nj, sol.t.size)
-    attrs = {"controller": "lqg" if observer is not None else "lqr", "design": controller.design.model,
-             "rtol": rtol, "atol": atol}
-    if observer is not None:
-        attrs["observer"] = Z[ns : ns + nx].T.tolist()
-    return build_result(plant, omap, sol.t, Z[:ns], tau, Z[-2], Z[-1], status=status, message=message,
-                        nfev=sol.nfev, njev=sol.njev, nlu=sol.nlu, wall=wall, method=method, attrs=attrs,
-                        deflection_limit=np.inf)
+    Returns
+    -------
+    The plant's :class:`~flexarm.simulation.result.SimulationResult` (``tau`` the applied torques);
+    ``attrs["observer"]`` holds a continuous observer's estimate δx̂ at the output times.
+    """
+    omap = outputs if outputs is not None else OutputMap(plant.full)
+    ns, nj = plant.n_state, plant.n_joints
+    y_start = np.zeros(ns) if y0 is None else np.asarray(y0, dtype=float).copy()
+    if y0 is None:
+        labels = state_labels(plant)
+        for s, v in zip(controller.state_labels, controller.x0):
+            y_start[labels.index(s)] = v
+    lf = closed_loop_feedback(plant, controller, reference, observer, y_start, omap, reference_rates=reference_rates,
+                              sample_time=sample_time, quantize=quantize, torque_limit=torque_limit,
+                              discretization=discretization)
+    tau0 = controller.tau0
+    if feedforward is None:
+        inputs: Any = [float(v) for v in tau0]
+    else:
+        if len(feedforward) != nj:
+            raise ControlError(f"feedforward: expected {nj} torque expressions, got {len(feedforward)}")
+        inputs = ExpressionTorque([f"{float(tau0[i])!r} + ({f})" for i, f in enumerate(feedforward)])
+    res = simulate(plant, t_span, inputs, y0=y_start, method=method, rtol=rtol, atol=atol, t_eval=t_eval,
+                   progress=progress, outputs=omap, deflection_limit=np.inf, feedback=lf, on_signal=on_signal)
+    res.attrs.update({"controller": "lqg" if observer is not None else "lqr", "design": controller.design.model,
+                      "sample_time": float(sample_time)})
+    if observer is not None and "controller_state" in res.attrs:
+        res.attrs["observer"] = res.attrs.pop("controller_state").tolist()
+    return res
 
 
 def residual_amplitude(t: NDArray, w: NDArray, after: float, trend: int = 3) -> float:
@@ -185,14 +223,37 @@ def residual_amplitude(t: NDArray, w: NDArray, after: float, trend: int = 3) -> 
     return float(np.max(np.abs(ww - np.polynomial.polynomial.polyval(tt - tt[0], c))))
 
 
-def step_metrics(t: NDArray, y: NDArray, final: float | None = None, threshold: float = 0.02) -> dict[str, float]:
+def step_metrics(t: NDArray, y: NDArray, final: float | None = None, threshold: float = 0.02
+                 ) -> dict[str, float | str | None]:
     """Rise time (10–90 %), settling time (within ``threshold`` of the final value), overshoot (%) of a step
-    response, through python-control's ``step_info``."""
+    response, through python-control's ``step_info``.
+
+    A run too short to tell (a response that has not reached 90 % of the step, or has not settled by the run's
+    end) gives ``None`` for what cannot be measured and the ``reason``.
+    """
     import control
 
-    info = control.step_info(np.asarray(y), T=np.asarray(t), yfinal=final, SettlingTimeThreshold=threshold)
-    return {"rise_time": float(info["RiseTime"]), "settling_time": float(info["SettlingTime"]),
-            "overshoot_percent": float(info["Overshoot"]), "peak": float(info["Peak"])}
+    t, y = np.asarray(t, dtype=float), np.asarray(y, dtype=float)
+    yf = float(y[-1]) if final is None else float(final)
+    out: dict[str, float | str | None] = {"rise_time": None, "settling_time": None, "overshoot_percent": None,
+                                          "peak": float(np.max(np.abs(y))) if y.size else None}
+    step = yf - float(y[0]) if y.size else 0.0
+    if t.size < 3 or step == 0.0:
+        out["reason"] = f"{t.size} output times and a step of {step:g}: nothing to measure"
+        return out
+    reached = np.flatnonzero((y - y[0]) / step >= 0.9)
+    if not reached.size:
+        out["reason"] = f"the response had not reached 90 % of the step by the run's end (t = {t[-1]:g} s)"
+        return out
+    info = control.step_info(y, T=t, yfinal=yf, SettlingTimeThreshold=threshold)
+    out.update({"rise_time": float(info["RiseTime"]), "overshoot_percent": float(info["Overshoot"]),
+                "peak": float(info["Peak"])})
+    if abs(y[-1] - yf) > threshold * abs(step):
+        out["reason"] = (f"not settled within {threshold:.0%} of the final value by the run's end "
+                         f"(t = {t[-1]:g} s)")
+    else:
+        out["settling_time"] = float(info["SettlingTime"])
+    return out
 
 
 def settling_time(t: NDArray, w: NDArray, band: float) -> float:

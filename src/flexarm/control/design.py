@@ -14,15 +14,19 @@ coordinates from a plant with more modes.
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
+import json
 from dataclasses import dataclass
-from typing import Mapping, Sequence
+from pathlib import Path
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..analysis.linear import LinearModel, linearize
 
-__all__ = ["StateFeedback", "Observer", "lqr", "kalman", "bandwidth", "pd_for_bandwidth", "pd_equal_bandwidth",
+__all__ = ["Design", "DESIGN_FORMAT", "gain_units", "state_unit", "StateFeedback", "Observer", "lqr", "kalman", "bandwidth", "pd_for_bandwidth", "pd_equal_bandwidth",
            "closed_loop_poles", "ControlError"]
 
 
@@ -203,3 +207,196 @@ def pd_equal_bandwidth(model, theta: Sequence[float], targets_hz: Sequence[float
             kj, dj = pd_for_bandwidth(model, theta, j + 1, targets_hz[j], zeta, other=(kp, kd))
             kp[j], kd[j] = kj[j], dj[j]
     return kp, kd
+
+
+# ====================================================================== designs that travel
+
+#: the format tag of a design file.
+DESIGN_FORMAT = "flexarm-design/1"
+
+
+def _plain(v: Any) -> Any:
+    """JSON-ready: arrays to lists, complex numbers to [re, im], tuples to lists."""
+    if isinstance(v, np.ndarray):
+        return _plain(v.tolist())
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, complex):
+        return [v.real, v.imag]
+    if isinstance(v, (np.floating, np.integer, np.bool_)):
+        return v.item()
+    return v
+
+
+def _linear_to_dict(lm: LinearModel) -> dict[str, Any]:
+    out = {f.name: _plain(getattr(lm, f.name)) for f in dataclasses.fields(lm) if f.name != "attrs"}
+    out["attrs"] = json.loads(json.dumps(_plain(lm.attrs), default=str))
+    return out
+
+
+def _linear_from_dict(d: Mapping[str, Any]) -> LinearModel:
+    kw: dict[str, Any] = {}
+    for f in dataclasses.fields(LinearModel):
+        v = d[f.name] if f.name in d else None
+        if f.name in ("coordinates", "state_labels", "input_labels", "output_labels"):
+            v = tuple(v)
+        elif f.name in ("joints", "model", "exact", "output_units", "attrs"):
+            v = v if v is not None else {}
+        else:
+            v = np.asarray(v, dtype=float)
+        kw[f.name] = v
+    return LinearModel(**kw)
+
+
+def _poles(v) -> NDArray:
+    a = np.asarray(v, dtype=float).reshape(-1, 2)
+    return a[:, 0] + 1j * a[:, 1]
+
+
+def state_unit(label: str) -> str:
+    """The unit of a design state: θ rad, ω rad/s, a modal coordinate kg^0.5 m and its rate kg^0.5 m/s."""
+    if label.startswith("theta_"):
+        return "rad"
+    if label.startswith("omega_"):
+        return "rad/s"
+    return "kg^0.5 m/s" if label.startswith("edot_") else "kg^0.5 m"
+
+
+def gain_units(labels: Sequence[str]) -> list[str]:
+    """The unit of each column of K (N m per unit of its state): N m/rad, N m s/rad, N m/(kg^0.5 m),
+    N m s/(kg^0.5 m)."""
+    units = {"rad": "N m/rad", "rad/s": "N m s/rad", "kg^0.5 m": "N m/(kg^0.5 m)", "kg^0.5 m/s": "N m s/(kg^0.5 m)"}
+    return [units[state_unit(s)] for s in labels]
+
+
+@dataclass(frozen=True)
+class Design:
+    """A controller design as data that travels: the state feedback, its observer, the sample time, and what it
+    was designed on (the arm, the scenario's ``[controller]`` table, the design model).
+
+    ``save(path)`` writes JSON (:data:`DESIGN_FORMAT`, with state and signal names and units); ``load(path)``
+    reads it back to the same matrices. ``to_discrete(dt)`` gives the design sampled every ``dt`` seconds
+    (python-control's ``c2d`` with the named method when it runs).
+    """
+
+    feedback: StateFeedback
+    observer: Observer | None = None
+    sample_time: float = 0.0
+    method: str = "zoh"
+    arm: Mapping[str, Any] | None = None  # the design scenario's [arm] (Arm.to_dict)
+    settings: Mapping[str, Any] | None = None  # its [controller] table
+    scenario: str = ""
+
+    @property
+    def kind(self) -> str:
+        return "lqg" if self.observer is not None else "lqr"
+
+    def structure(self) -> dict[str, Any]:
+        """What a plant must share with the design's arm: links (type, modes), design states, measurements."""
+        links = [(ln.get("type"), ln.get("modes")) for ln in (self.arm or {}).get("links", [])]
+        return {"links": links, "states": list(self.feedback.state_labels),
+                "measurements": list(self.observer.measurements) if self.observer else []}
+
+    def digest(self) -> str:
+        """SHA-256 (16 hex digits) of everything the file holds: the arm it was designed on, the settings, every
+        matrix; a file edited by hand or damaged no longer matches it."""
+        text = json.dumps(self._body(), sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    def differences(self, arm_dict: Mapping[str, Any]) -> list[str]:
+        """The parameters in which ``arm_dict`` (Arm.to_dict) differs from the design's arm, as 'key: a → b'."""
+        out: list[str] = []
+
+        def walk(a, b, key):
+            if isinstance(a, Mapping) and isinstance(b, Mapping):
+                for k in sorted(set(a) | set(b)):
+                    walk(a.get(k), b.get(k), f"{key}.{k}" if key else k)
+            elif isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+                for i, (x, y) in enumerate(zip(a, b)):
+                    walk(x, y, f"{key}[{i}]")
+            elif a != b:
+                out.append(f"{key}: {a!r} → {b!r}")
+
+        walk(_plain(self.arm or {}), _plain(dict(arm_dict)), "arm")
+        return out
+
+    def check_arm(self, arm_dict: Mapping[str, Any]) -> list[str]:
+        """Refuse an arm of another structure (other links, link types or joints), naming what differs; return the
+        parameter differences of one of the same structure (a fitted arm: the design is checked on it)."""
+        mine = [ln.get("type") for ln in (self.arm or {}).get("links", [])]
+        theirs = [ln.get("type") for ln in arm_dict.get("links", [])]
+        if mine != theirs:
+            raise ControlError(f"the design was made for an arm with links {mine}; this arm has links {theirs}")
+        return self.differences(arm_dict)
+
+    def to_discrete(self, dt: float, method: str = "zoh") -> "Design":
+        """The design sampled every ``dt`` s (its matrices by python-control's ``c2d`` with ``method``)."""
+        if not (isinstance(dt, (int, float)) and np.isfinite(dt) and dt > 0):
+            raise ControlError(f"sample_time = {dt!r} is not allowed; expected a number > 0 (s)")
+        if method not in ("zoh", "foh", "tustin", "bilinear", "matched", "euler", "backward_diff"):
+            raise ControlError(f"method = {method!r} is not allowed; expected a python-control c2d method "
+                               "(zoh, foh, tustin, bilinear, matched, euler, backward_diff)")
+        return dataclasses.replace(self, sample_time=float(dt), method=method)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The file's content (JSON-ready)."""
+        return {**self._body(), "digest": self.digest()}
+
+    def _body(self) -> dict[str, Any]:
+        fb, ob = self.feedback, self.observer
+        d: dict[str, Any] = {
+            "format": DESIGN_FORMAT, "type": self.kind, "scenario": self.scenario,
+            "design_model": fb.design.model, "sample_time_s": self.sample_time, "discretization": self.method,
+            "state_labels": list(fb.state_labels), "state_units": [state_unit(s) for s in fb.state_labels],
+            "input_labels": list(fb.design.input_labels), "K": _plain(fb.K), "K_units": gain_units(fb.state_labels),
+            "x0": _plain(fb.x0), "tau0": _plain(fb.tau0), "poles": _plain([complex(p) for p in fb.poles]),
+            "arm": _plain(self.arm), "controller": _plain(self.settings), "linear_model": _linear_to_dict(fb.design)}
+        if ob is not None:
+            d["observer"] = {"measurements": list(ob.measurements),
+                             "measurement_units": [fb.design.output_units.get(m, "") for m in ob.measurements],
+                             "L": _plain(ob.L), "Cm": _plain(ob.Cm), "m0": _plain(ob.m0),
+                             "poles": _plain([complex(p) for p in ob.poles])}
+        return json.loads(json.dumps(d, default=str))
+
+    def save(self, path) -> Path:
+        """Write the design as JSON (atomically); returns the path."""
+        from ..io import atomic_path
+
+        path = Path(path)
+        if path.suffix.lower() != ".json":
+            raise ControlError(f"design file {str(path)!r}: expected a .json path")
+        with atomic_path(path) as tmp:
+            tmp.write_text(json.dumps(self.to_dict(), indent=1))
+        return path
+
+    @classmethod
+    def load(cls, path) -> "Design":
+        """Read a design written by :meth:`save` (its digest checked)."""
+        path = Path(path)
+        try:
+            d = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ControlError(f"design file {str(path)!r} cannot be read: {exc}") from None
+        if not isinstance(d, dict) or d.get("format") != DESIGN_FORMAT:
+            raise ControlError(f"design file {str(path)!r} is not a flexarm design (format {DESIGN_FORMAT})")
+        try:
+            lm = _linear_from_dict(d["linear_model"])
+            fb = StateFeedback(K=np.asarray(d["K"], dtype=float), state_labels=tuple(d["state_labels"]),
+                               x0=np.asarray(d["x0"], dtype=float), tau0=np.asarray(d["tau0"], dtype=float),
+                               design=lm, poles=_poles(d["poles"]))
+            ob = None
+            if "observer" in d:
+                o = d["observer"]
+                ob = Observer(L=np.asarray(o["L"], dtype=float), Cm=np.asarray(o["Cm"], dtype=float),
+                              measurements=tuple(o["measurements"]), m0=np.asarray(o["m0"], dtype=float), design=lm,
+                              poles=_poles(o["poles"]))
+            design = cls(feedback=fb, observer=ob, sample_time=float(d["sample_time_s"]),
+                         method=str(d["discretization"]), arm=d["arm"], settings=d["controller"],
+                         scenario=str(d.get("scenario", "")))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ControlError(f"design file {str(path)!r} is incomplete or damaged: {exc}") from None
+        if design.digest() != d.get("digest"):
+            raise ControlError(f"design file {str(path)!r}: its digest does not match its content (edited by hand?)")
+        return design

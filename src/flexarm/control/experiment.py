@@ -15,6 +15,9 @@ noise = { enc1 = 1e-7, enc2 = 1e-7, sg = 1e-12 }      # lqg: their variances
 process_noise = 1e-2            # lqg: torque-noise variance (N² m²)
 plant_modes = 10                # modes of the full plant the design is checked on (default: the arm's)
 compare_pd = true               # lqr, lqg: also run the PD controller of equal joint bandwidth
+sample_time = 0.001             # lqr, lqg: s, a sampled controller with a zero-order hold (default: continuous);
+                                # a sampled LQG reads its encoders quantized to their counts
+torque_limit = [1.0, 0.5]       # lqr, lqg: |τ| limits per joint (N m) on the applied torque
 ```
 
 The design model is the scenario's model (``[reduction]``: e.g. AIM(1 of 3)), linearized at the
@@ -23,6 +26,7 @@ target with free joints; the plant is the full model with ``plant_modes`` modes.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Mapping
 
@@ -36,9 +40,10 @@ from .design import ControlError
 __all__ = ["ControllerSettings", "CONTROLLER_KEYS", "CONTROLLER_TYPES", "run_controller", "ControlReport"]
 
 CONTROLLER_KEYS = ("type", "target", "move_time", "shaper", "weights", "r", "kp", "kd", "measurements", "noise",
-                   "process_noise", "plant_modes", "compare_pd", "t_end")
+                   "process_noise", "plant_modes", "compare_pd", "t_end", "sample_time", "torque_limit")
 _ONLY = {"kp": ("pd",), "kd": ("pd",), "weights": ("lqr", "lqg"), "r": ("lqr", "lqg"), "measurements": ("lqg",),
-         "noise": ("lqg",), "process_noise": ("lqg",), "compare_pd": ("lqr", "lqg")}
+         "noise": ("lqg",), "process_noise": ("lqg",), "compare_pd": ("lqr", "lqg"), "sample_time": ("lqr", "lqg"),
+         "torque_limit": ("lqr", "lqg")}
 
 
 def _numbers(value: Any, field: str, n: int, lo: float | None = None, positive: bool = False) -> np.ndarray:
@@ -79,6 +84,19 @@ class ControllerSettings:
     plant_modes: int | None = None
     compare_pd: bool = True
     t_end: float | None = None
+    sample_time: float = 0.0
+    torque_limit: np.ndarray | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """The table these settings were read from (resolved values; defaults included, None left out)."""
+        out: dict[str, Any] = {}
+        for k in CONTROLLER_KEYS:
+            v = getattr(self, k)
+            if v is None or (k in _ONLY and self.type not in _ONLY[k]) or (k == "sample_time" and v == 0.0):
+                continue
+            out[k] = v.tolist() if isinstance(v, np.ndarray) else (list(v) if isinstance(v, tuple) else
+                                                                   dict(v) if isinstance(v, Mapping) else v)
+        return out
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any], arm: Arm) -> "ControllerSettings":
@@ -132,12 +150,32 @@ class ControllerSettings:
             kw["noise"] = {k: _number(v, f"noise.{k}", positive=True) for k, v in noise.items()}
             if "process_noise" in d:
                 kw["process_noise"] = _number(d["process_noise"], "process_noise", positive=True)
+        if "sample_time" in d:
+            kw["sample_time"] = _number(d["sample_time"], "sample_time", positive=True)
+        if "torque_limit" in d:
+            kw["torque_limit"] = _numbers(d["torque_limit"], "torque_limit", n, positive=True)
         if "plant_modes" in d:
             pm = d["plant_modes"]
             if isinstance(pm, bool) or not isinstance(pm, int) or not 1 <= pm <= 40:
                 raise ControlError(f"controller.plant_modes = {pm!r} is not allowed; expected an integer 1..40")
             kw["plant_modes"] = pm
         return cls(**kw)
+
+
+def check_signals(cs: ControllerSettings, arm: Arm, sensors) -> None:
+    """Refuse, when the scenario is read, measurements that name no signal an observer can read (listing those)."""
+    from ..outputs import builtin_names
+    from .closed_loop import LINEAR_OUTPUTS, LINEAR_SENSORS
+
+    if not cs.measurements:
+        return
+    plant = arm.with_modes(cs.plant_modes) if cs.plant_modes else arm
+    names = [n for n in builtin_names(plant) if n.startswith(LINEAR_OUTPUTS)]
+    names += [c for s in sensors if s.type in LINEAR_SENSORS for c in s.columns]
+    for m in cs.measurements:
+        if m not in names:
+            raise ControlError(f"controller.measurements: {m!r} is not a signal of this scenario an observer can read; "
+                               f"available: {', '.join(names)}")
 
 
 @dataclass
@@ -151,6 +189,7 @@ class ControlReport:
     baseline: Any = None  # the PD of equal joint bandwidth (lqr, lqg)
     baseline_metrics: dict[str, Any] | None = None
     info: dict[str, Any] = field(default_factory=dict)
+    saved: Any = None  # the lqr/lqg design as a travelling Design (control.design)
 
     def to_json(self) -> dict:
         out = {"type": self.settings.type, "metrics": self.metrics, **self.info}
@@ -166,18 +205,38 @@ def _reference_text(theta0: float, target: float, move_time: float) -> str:
     return f"{theta0!r} + {target - theta0!r}*(10*{s}^3 - 15*{s}^4 + 6*{s}^5)"
 
 
-def run_controller(scenario, progress=False) -> ControlReport:
-    """Design the scenario's controller and run it, and its PD baseline, on the full plant."""
+def run_controller(scenario, progress=False, design=None) -> ControlReport:
+    """Design the scenario's controller and run it, and its PD baseline, on the full plant.
+
+    With ``design`` (a :class:`~flexarm.control.design.Design`, e.g. loaded from a file) that design runs instead of
+    a new one: on this scenario's arm, which may differ from the design's in its parameters (a fitted arm) but
+    not in its links. The scenario's ``[controller]`` table, or the design's when it has none, sets the target,
+    the plant and the run.
+    """
     from ..analysis import linearize
     from ..equations.model import Model
     from ..inputs.torques import PDController
     from ..simulation.simulate import simulate
-    from .closed_loop import joint_reference, settling_time, simulate_closed_loop, step_metrics, vibration
-    from .design import kalman, lqr, lqr_joint_bandwidth, pd_equal_bandwidth
+    from .closed_loop import settling_time, simulate_closed_loop, step_metrics, vibration
+    from .design import Design, gain_units, kalman, lqr, lqr_joint_bandwidth, pd_equal_bandwidth
     from .shaping import make, shape_expression
 
-    cs: ControllerSettings = scenario.controller
     arm = scenario.arm
+    cs: ControllerSettings = scenario.controller
+    differs: list[str] = []
+    if design is not None:
+        differs = design.check_arm(arm.to_dict())
+        if cs is None:
+            cs = ControllerSettings.from_dict(design.settings or {}, arm)
+        if cs.type not in ("lqr", "lqg"):
+            raise ControlError(f"a saved {design.kind} design runs in place of an lqr or lqg controller; the "
+                               f"scenario's [controller] is of type {cs.type!r}")
+        if design.observer is not None:
+            check_signals(dataclasses.replace(cs, measurements=design.observer.measurements), arm, scenario.sensors)
+        cs = dataclasses.replace(cs, type=design.kind,
+                                 sample_time=design.sample_time if design.sample_time > 0 else cs.sample_time)
+    elif cs is None:
+        raise ControlError("the scenario has no [controller] table (or give a saved design)")
     nj = arm.n_links
     design_model = scenario.model()
     plant_arm = arm.with_modes(cs.plant_modes) if cs.plant_modes else arm
@@ -188,19 +247,24 @@ def run_controller(scenario, progress=False) -> ControlReport:
     t1 = cs.t_end or sim.t_end
     t = sim.t_eval()
     t = t[t <= t1] if t is not None else None
-    lm = linearize(design_model, cs.target, outputs=scenario.output_map(design_model))
+    lm = design.feedback.design if design is not None else linearize(design_model, cs.target,
+                                                                     outputs=scenario.output_map(design_model))
     flex = lm.frequencies_hz
-    info: dict[str, Any] = {"design_model": design_model.describe(), "plant": plant.describe(),
-                            "target": cs.target.tolist(), "design_frequencies_hz": flex}
+    info: dict[str, Any] = {"design_model": lm.model if design is not None else design_model.describe(),
+                            "plant": plant.describe(), "target": cs.target.tolist(), "design_frequencies_hz": flex}
+    if design is not None:
+        info["design_file"] = {"scenario": design.scenario, "digest": design.digest(), "arm_differs": differs}
     texts = [_reference_text(float(theta0[i]), float(cs.target[i]), cs.move_time) for i in range(nj)]
     plant_map = scenario.output_map(plant)
     if cs.type == "pd":
         gains = {"kp": cs.kp, "kd": cs.kd}
         mode = _dominant_flexible(linearize(design_model, cs.target, joints=gains).poles(), flex)
     else:
-        fb = lqr(lm, cs.weights, cs.r)
+        fb = design.feedback if design is not None else lqr(lm, cs.weights, cs.r)
         bw = [lqr_joint_bandwidth(fb, j + 1) for j in range(nj)]
-        info.update({"K": fb.K.tolist(), "design_poles": [complex(p) for p in fb.poles], "joint_bandwidth_hz": bw})
+        info.update({"K": fb.K.tolist(), "K_states": list(fb.state_labels), "K_units": gain_units(fb.state_labels),
+                     "design_poles": [complex(p) for p in fb.poles], "joint_bandwidth_hz": bw,
+                     "sample_time_s": cs.sample_time})
         acl = lm.A - lm.B @ fb.K
         lam = np.linalg.eigvals(acl)
         mode = _dominant_flexible(lam, flex)
@@ -236,15 +300,19 @@ def run_controller(scenario, progress=False) -> ControlReport:
     if cs.type == "pd":
         res = run_pd(cs.kp, cs.kd)
         return ControlReport(cs, lm, res, metrics(res), info=info)
-    ref = joint_reference(fb, [lambda tt, e=e: float(e(tt)) for e in exprs],
-                          [lambda tt, e=e.derivative(): float(e(tt)) for e in exprs] if cs.move_time > 0 else None)
     observer = None
     if cs.type == "lqg":
-        observer = kalman(lm, cs.measurements, cs.noise, cs.process_noise)
+        observer = design.observer if design is not None else kalman(lm, cs.measurements, cs.noise, cs.process_noise)
         info["observer_poles"] = [complex(p) for p in observer.poles]
-    res = simulate_closed_loop(plant, (sim.t_start, t1), fb, ref, observer=observer, y0=y0, t_eval=t,
-                               outputs=plant_map, rtol=min(sim.rtol, 1e-7), atol=sim.atol, progress=progress)
-    report = ControlReport(cs, lm, res, metrics(res), info=info)
+        info["measurements"] = list(observer.measurements)
+    res = simulate_closed_loop(plant, (sim.t_start, t1), fb, exprs, observer=observer, y0=y0, t_eval=t,
+                               outputs=plant_map, rtol=min(sim.rtol, 1e-7), atol=sim.atol, progress=progress,
+                               reference_rates=cs.move_time > 0, sample_time=cs.sample_time,
+                               quantize=cs.sample_time > 0 and observer is not None, torque_limit=cs.torque_limit,
+                               discretization=design.method if design is not None else "zoh")
+    saved = design if design is not None else Design(feedback=fb, observer=observer, sample_time=cs.sample_time,
+                                                     arm=arm.to_dict(), settings=cs.to_dict(), scenario=scenario.name)
+    report = ControlReport(cs, lm, res, metrics(res), info=info, saved=saved)
     if cs.compare_pd:
         kp, kd = pd_equal_bandwidth(plant, cs.target, bw)
         base = run_pd(kp, kd)

@@ -310,9 +310,14 @@ class ModelBase:
         form = self.output_form
         kq = form.kd.nq
         Q, QD = np.zeros((nt, kq)), np.zeros((nt, kq))
-        status = dy.reconstruct(np.ascontiguousarray(self._output_state(Y).T), np.ascontiguousarray(T.T), form,
-                                dy.scratch(form), Q, QD)
-        self._status(status)
+        Ys = self._output_state(Y)
+        if form.fast.size == 0:  # no slaved coordinates: the state's own (q, q̇) in the kernel's order
+            ns = form.slow.size
+            Q[:, form.slow], QD[:, form.slow] = Ys[:ns].T, Ys[ns:].T
+        else:
+            status = dy.reconstruct(np.ascontiguousarray(Ys.T), np.ascontiguousarray(T.T), form, dy.scratch(form),
+                                    Q, QD)
+            self._status(status)
         nf = self.full.n_q
         q, qd = np.zeros((nt, nf)), np.zeros((nt, nf))
         q[:, self.kernel_index] = Q

@@ -43,6 +43,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from .expr import Bin, Call, Expression, Neg, Node, Var, evaluate, has_t
+from .feedback import FeedbackData, LinearFeedback, no_feedback
 from .torques import ExpressionTorque, HeldTorque, PDController, TabulatedTorque, ZeroTorque
 
 __all__ = ["LawData", "LawError", "breakpoints", "compile_law", "stack_size", "torque", "torque_rate"]
@@ -79,7 +80,10 @@ class LawData(NamedTuple):
         Largest stack depth of the programs (see :func:`stack_size`).
     held : bool
         The law adds a held input u to τ, set by the caller between calls of the compiled loop (the
-        run's ``Buffers.hold``; :class:`~flexarm.inputs.torques.HeldTorque`): an environment's action.
+        run's ``Buffers.hold``; :class:`~flexarm.inputs.torques.HeldTorque`): an environment's action, or a
+        sampled controller's output.
+    fb : FeedbackData
+        A linear controller on the plant's state (:mod:`flexarm.inputs.feedback`); inactive for open-loop laws.
     """
 
     tau0: NDArray[np.float64]
@@ -95,6 +99,7 @@ class LawData(NamedTuple):
     dtarget: NDArray[np.int64]
     depth: int
     held: bool = False
+    fb: FeedbackData | None = None
 
 
 # --------------------------------------------------------------------------
@@ -199,13 +204,18 @@ class _Builder:
         node = expr.node
         if skip_zero and not has_t(node) and _constant(node) == 0.0:
             return
+        self.refs[kind][i] = self.program(expr)
+
+    def program(self, expr: Expression) -> tuple[int, int]:
+        """Append the program of ``expr``; returns its (start, length)."""
         ops: list[int] = []
         vals: list[float] = []
-        _emit(node, ops, vals)
-        self.refs[kind][i] = (len(self.ops), len(ops))
+        _emit(expr.node, ops, vals)
+        ref = (len(self.ops), len(ops))
         self.ops += ops
         self.vals += vals
         self.depth = max(self.depth, _depth(ops))
+        return ref
 
 
 def _readonly(a: Any, dtype: type, shape: tuple[int, ...] | None = None) -> np.ndarray:
@@ -264,7 +274,7 @@ def _as_law(law: Any, n: int | None = None) -> Any:
     )
 
 
-def compile_law(law: Any, n: int) -> LawData:
+def compile_law(law: Any, n: int, feedback: LinearFeedback | None = None) -> LawData:
     """Translate a torque law into :class:`LawData` for :func:`torque` and :func:`torque_rate`.
 
     Parameters
@@ -274,6 +284,7 @@ def compile_law(law: Any, n: int) -> LawData:
         strings is taken as an :class:`ExpressionTorque`.
     n : int
         Number of joints; the law must have ``n`` joints.
+    feedback : a :class:`~flexarm.inputs.feedback.LinearFeedback` added to the law (a closed loop), or None.
 
     Returns
     -------
@@ -300,6 +311,8 @@ def compile_law(law: Any, n: int) -> LawData:
         if law.tau0.size != n:
             raise LawError(f"LawData has {law.tau0.size} joints, expected {n}")
         return law
+    if feedback is not None and feedback.n_joints != n:
+        raise LawError(f"the feedback has {feedback.n_joints} joints, expected {n}")
     law = _as_law(law, n)
     tau0 = np.zeros(n)
     kp = np.zeros(n)
@@ -329,6 +342,7 @@ def compile_law(law: Any, n: int) -> LawData:
             else:
                 prog.add("ff", i, f)
                 prog.add("dff", i, f.derivative(), skip_zero=True)
+    fb = no_feedback(n) if feedback is None else _feedback_data(feedback, prog)
     return LawData(
         tau0=_readonly(tau0, np.float64, (n,)),
         kp=_readonly(kp, np.float64, (n,)),
@@ -342,8 +356,32 @@ def compile_law(law: Any, n: int) -> LawData:
         dff=_readonly(prog.refs["dff"], np.int64),
         dtarget=_readonly(prog.refs["dtarget"], np.int64),
         depth=int(prog.depth),
-        held=isinstance(law, HeldTorque),
+        held=isinstance(law, HeldTorque) or (feedback is not None and feedback.sample > 0),
+        fb=fb,
     )
+
+
+def _feedback_data(fb: LinearFeedback, prog: "_Builder") -> FeedbackData:
+    """The arrays of a feedback, its reference programs appended to the law's."""
+    nr = len(fb.reference)
+    ref, dref = np.zeros((nr, 2), np.int64), np.zeros((nr, 2), np.int64)
+    for j, e in enumerate(fb.reference):
+        ref[j] = prog.program(e)
+        d = e.derivative()
+        if has_t(d.node) or _constant(d.node) != 0.0:
+            dref[j] = prog.program(d)
+    ro = lambda a: _readonly(a, np.float64)  # noqa: E731
+    if fb.limits is None:
+        lo = hi = np.zeros(0)
+    else:
+        lo, hi = fb.limits
+    sampled = fb.sample > 0
+    return FeedbackData(
+        active=True, sample=float(fb.sample), t0=float(fb.t0), nz=0 if sampled else fb.n_states,
+        A=ro(fb.A), B=ro(fb.B), C=ro(fb.C), D=ro(fb.D), E=ro(fb.E), F=ro(fb.F), G=ro(fb.G), m0=ro(fb.m0),
+        qstep=ro(fb.qstep), DG=ro(fb.D @ fb.G), BG=ro((fb.B @ fb.G).reshape(fb.n_states, fb.n_plant_states)),
+        ref=_readonly(ref, np.int64), dref=_readonly(dref, np.int64), r0=ro(fb.r0),
+        saturate=fb.limits is not None, lo=ro(lo), hi=ro(hi), x0=ro(fb.x0))
 
 
 def stack_size(law: LawData) -> int:
@@ -448,6 +486,10 @@ def _run(law, start, length, t, stack):
                 r = 1.0 if x > 0.0 else (-1.0 if x < 0.0 else (0.0 if x == 0.0 else x))
             stack[sp - 1] = r
     return stack[0]
+
+
+#: the value at t of one program of a law (for the feedback's reference, :mod:`flexarm.simulation.integrators`).
+run_program = _run
 
 
 @njit(cache=True)

@@ -54,9 +54,9 @@ STATUS = {**dy.STATUS, -1: "the step size became too small", -3: "the state beca
 
 #: the fields of :attr:`Carry.s`, in order (read them by name with :meth:`CompiledRun.stats`).
 STATS = ("t", "h", "nfev", "njev", "nlu", "steps", "k_out", "mode", "stiff_count", "nonstiff_count",
-         "rodas_steps", "failed_trials", "switches", "rodas_steps_total", "margin", "restart")
+         "rodas_steps", "failed_trials", "switches", "rodas_steps_total", "margin", "restart", "samples")
 (S_T, S_H, S_NFEV, S_NJEV, S_NLU, S_STEPS, S_KOUT, S_MODE, S_STIFF, S_NONSTIFF, S_RSTEPS, S_FAILED, S_SWITCHES,
- S_RTOTAL, S_MARGIN, S_RESTART) = range(len(STATS))
+ S_RTOTAL, S_MARGIN, S_RESTART, S_SAMPLES) = range(len(STATS))
 
 EXPLICIT, ROSENBROCK = 0, 1
 #: consecutive explicit steps beyond the stability boundary that call the problem stiff (Hairer: 15).
@@ -121,8 +121,15 @@ class Buffers(NamedTuple):
     Jtau: NDArray  # (ns, nj) ∂ẏ/∂τ
     rate: NDArray  # (nj,) ∂τ/∂t
     tau: NDArray  # (nj,) torques of the current evaluation
-    hold: NDArray  # (nj,) the held input a law with ``held`` adds (set between calls)
+    hold: NDArray  # (nj,) the held input a law with ``held`` adds (set between calls, or by a sampled controller)
     stack: NDArray  # the torque law's stack
+    fm: NDArray  # (nm,) the feedback's measurement m
+    fr: NDArray  # (nr,) its reference r
+    frd: NDArray  # (nr,) r'
+    fx: NDArray  # (nx,) a sampled controller's state
+    fx2: NDArray  # (nx,) scratch
+    sat: NDArray  # (nj,) 1 where the torque is inside its limits, 0 where clipped
+    Tz: NDArray  # (nj, n − 2) ∂τ/∂z
 
 
 class Carry(NamedTuple):
@@ -184,19 +191,126 @@ def method_data(name: str, rtol: float, ratio: float = 1.0) -> Method:
 
 @njit(cache=True, _nrt=False, inline="always")
 def _torque(t, z, law, buf, nj):
-    """τ(t, θ, ω) of the law at the state z into buf.tau (plus the held input of a law with ``held``)."""
-    ns = (z.size - 2) // 2
+    """τ(t, θ, ω) of the law at the state z into buf.tau (plus the held input of a law with ``held``, the output
+    of a continuous feedback, the torque limits); the feedback's measurement and reference go to buf.fm, buf.fr."""
+    fb = law.fb
+    ny = z.size - 2 - fb.nz
+    ns = ny // 2
     lw.torque(t, z[:nj], z[ns:ns + nj], law, buf.stack, buf.tau)
     if law.held:
         for i in range(nj):
             buf.tau[i] += buf.hold[i]
+    if fb.active:
+        _feedback_torque(t, z, ny, law, buf)
+
+
+@njit(cache=True, _nrt=False)
+def _feedback_torque(t, z, ny, law, buf):
+    """A continuous feedback's u = C x_c + D m + F r added to buf.tau, then the torque limits (a function of its
+    own, not inlined: open-loop laws never pay for it)."""
+    fb = law.fb
+    nj = buf.tau.size
+    if fb.sample == 0.0:
+        _measure(t, z, ny, False, law, buf)
+        nx = fb.nz
+        for i in range(nj):
+            acc = 0.0
+            for a in range(nx):
+                acc += fb.C[i, a] * z[ny + a]
+            for k in range(fb.m0.size):
+                acc += fb.D[i, k] * buf.fm[k]
+            for j in range(fb.r0.size):
+                acc += fb.F[i, j] * buf.fr[j]
+            buf.tau[i] += acc
+    if fb.saturate:
+        for i in range(nj):
+            buf.sat[i] = 1.0
+            if buf.tau[i] > fb.hi[i]:
+                buf.tau[i] = fb.hi[i]
+                buf.sat[i] = 0.0
+            elif buf.tau[i] < fb.lo[i]:
+                buf.tau[i] = fb.lo[i]
+                buf.sat[i] = 0.0
+
+
+@njit(cache=True, _nrt=False)
+def _controller_rates(z, ny, out, law, buf):
+    """A continuous controller's ẋ_c = A x_c + B m + E r into out[ny:ny + nz] (m, r from the torque just taken)."""
+    fb = law.fb
+    for a in range(fb.nz):
+        acc = 0.0
+        for c in range(fb.nz):
+            acc += fb.A[a, c] * z[ny + c]
+        for k in range(fb.m0.size):
+            acc += fb.B[a, k] * buf.fm[k]
+        for j in range(fb.r0.size):
+            acc += fb.E[a, j] * buf.fr[j]
+        out[ny + a] = acc
+
+
+@njit(cache=True, _nrt=False)
+def _measure(t, z, ny, quantize, law, buf):
+    """The feedback's m = G y − m0 (quantized when ``quantize``) into buf.fm and r = ρ(t) − r0 into buf.fr."""
+    fb = law.fb
+    for k in range(fb.m0.size):
+        v = 0.0
+        for j in range(ny):
+            v += fb.G[k, j] * z[j]
+        if quantize and fb.qstep[k] > 0.0:
+            v = np.rint(v / fb.qstep[k]) * fb.qstep[k]
+        buf.fm[k] = v - fb.m0[k]
+    for j in range(fb.r0.size):
+        v = lw.run_program(law, fb.ref[j, 0], fb.ref[j, 1], t, buf.stack) if fb.ref[j, 1] > 0 else 0.0
+        buf.fr[j] = v - fb.r0[j]
+
+
+@njit(cache=True, _nrt=False)
+def _sample(t, z, law, buf):
+    """A sampled controller's update at the sample instant t: u_k = C x + D m + F r into buf.hold (held until the
+    next sample), x ← A x + B m + E r."""
+    fb = law.fb
+    nj = buf.hold.size
+    nx = fb.A.shape[0]
+    _measure(t, z, z.size - 2, True, law, buf)
+    for i in range(nj):
+        acc = 0.0
+        for a in range(nx):
+            acc += fb.C[i, a] * buf.fx[a]
+        for k in range(fb.m0.size):
+            acc += fb.D[i, k] * buf.fm[k]
+        for j in range(fb.r0.size):
+            acc += fb.F[i, j] * buf.fr[j]
+        buf.hold[i] = acc
+    for a in range(nx):
+        acc = 0.0
+        for c in range(nx):
+            acc += fb.A[a, c] * buf.fx[c]
+        for k in range(fb.m0.size):
+            acc += fb.B[a, k] * buf.fm[k]
+        for j in range(fb.r0.size):
+            acc += fb.E[a, j] * buf.fr[j]
+        buf.fx2[a] = acc
+    for a in range(nx):
+        buf.fx[a] = buf.fx2[a]
+
+
+@njit(cache=True, _nrt=False)
+def _samples_due(t, z, law, buf, s):
+    """Every sample instant t0 + k T ≤ t not yet taken (the loop's steps land on them: they are breakpoints)."""
+    fb = law.fb
+    if fb.sample > 0.0:
+        while fb.t0 + s[S_SAMPLES] * fb.sample <= t:
+            _sample(t, z, law, buf)
+            s[S_SAMPLES] += 1
 
 
 @njit(cache=True, _nrt=False, inline="always")
 def system_rhs(t, z, out, form, law, buf, ws):
     """ż = (ẏ, τ·θ̇, q̇ᵀDq̇) into ``out``; returns the status (0 ok)."""
     n2 = z.size - 2
-    ns = n2 // 2
+    fb = law.fb
+    ny = n2 - fb.nz
+    ns = ny // 2
     nj = form.kd.nj
     tau = buf.tau
     _torque(t, z, law, buf, nj)
@@ -206,9 +320,11 @@ def system_rhs(t, z, out, form, law, buf, ws):
         if not np.isfinite(tau[i]):
             return -6
         p += tau[i] * z[ns + i]
-    st = dy.dynamics(z[:n2], tau, out[:n2], form, ws)
+    st = dy.dynamics(z[:ny], tau, out[:ny], form, ws)
     if st < 0:
         return st
+    if fb.nz > 0:  # a continuous controller's states
+        _controller_rates(z, ny, out, law, buf)
     D = form.kd.KD[1]
     slow = form.slow
     d = 0.0
@@ -358,32 +474,73 @@ def _explicit_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, s):
 
 @njit(cache=True, _nrt=False, inline="always")
 def _system_jacobian(t, z, form, law, buf, ws):
-    """∂ż/∂z into Jz and ∂ż/∂t into tmp[3] (the law is linear in θ, ω: ∂τ/∂θ = −kp, ∂τ/∂ω = −kd)."""
+    """∂ż/∂z into Jz and ∂ż/∂t into tmp[3]. The law is linear in θ, ω (∂τ/∂θ = −kp, ∂τ/∂ω = −kd); a continuous
+    feedback adds ∂u/∂y = D G, ∂u/∂x_c = C, ∂u/∂t = F ρ'(t) and its own rows; a clipped torque has none."""
     n2 = z.size - 2
-    ns = n2 // 2
+    fb = law.fb
+    nz = fb.nz
+    ny = n2 - nz
+    ns = ny // 2
     nj = form.kd.nj
-    Jz, Jy, Jtau, tau, rate, fdt = buf.Jz, buf.Jy, buf.Jtau, buf.tau, buf.rate, buf.tmp[3]
+    Jz, Jy, Jtau, tau, rate, fdt, Tz = buf.Jz, buf.Jy, buf.Jtau, buf.tau, buf.rate, buf.tmp[3], buf.Tz
     _torque(t, z, law, buf, nj)
     lw.torque_rate(t, z[:nj], z[ns:ns + nj], law, buf.stack, rate)
-    code = dy.state_jacobian(z[:n2], tau, Jy, Jtau, form, ws)
+    for k in range(nj):  # ∂τ/∂z into Tz, ∂τ/∂t into rate
+        for j in range(n2):
+            Tz[k, j] = 0.0
+        Tz[k, k] = -law.kp[k]
+        Tz[k, ns + k] = -law.kd[k]
+    nr = fb.r0.size
+    if fb.active and fb.sample == 0.0:
+        for j in range(nr):
+            buf.frd[j] = lw.run_program(law, fb.dref[j, 0], fb.dref[j, 1], t, buf.stack) if fb.dref[j, 1] > 0 else 0.0
+        for k in range(nj):
+            for j in range(ny):
+                Tz[k, j] += fb.DG[k, j]
+            for a in range(nz):
+                Tz[k, ny + a] += fb.C[k, a]
+            for j in range(nr):
+                rate[k] += fb.F[k, j] * buf.frd[j]
+    if fb.saturate:
+        for k in range(nj):
+            if buf.sat[k] == 0.0:
+                rate[k] = 0.0
+                for j in range(n2):
+                    Tz[k, j] = 0.0
+    code = dy.state_jacobian(z[:ny], tau, Jy, Jtau, form, ws)
     if code < 0:
         return code
     Jz[:, :] = 0.0
-    for i in range(n2):
-        for j in range(n2):
+    for i in range(ny):
+        for j in range(ny):
             Jz[i, j] = Jy[i, j]
-        for k in range(nj):
-            Jz[i, k] -= Jtau[i, k] * law.kp[k]
-            Jz[i, ns + k] -= Jtau[i, k] * law.kd[k]
+        for j in range(n2):
+            acc = 0.0
+            for k in range(nj):
+                acc += Jtau[i, k] * Tz[k, j]
+            Jz[i, j] += acc
         acc = 0.0
         for k in range(nj):
             acc += Jtau[i, k] * rate[k]
         fdt[i] = acc
-    # power rows
+    for a in range(nz):  # the controller's rows
+        for j in range(ny):
+            Jz[ny + a, j] = fb.BG[a, j]
+        for c in range(nz):
+            Jz[ny + a, ny + c] = fb.A[a, c]
+        acc = 0.0
+        for j in range(nr):
+            acc += fb.E[a, j] * buf.frd[j]
+        fdt[ny + a] = acc
+    # power rows: τ·ω and ω·Dω
     pr = 0.0
+    for j in range(n2):
+        acc = 0.0
+        for k in range(nj):
+            acc += Tz[k, j] * z[ns + k]
+        Jz[n2, j] = acc
     for k in range(nj):
-        Jz[n2, k] = -law.kp[k] * z[ns + k]
-        Jz[n2, ns + k] = tau[k] - law.kd[k] * z[ns + k]
+        Jz[n2, ns + k] += tau[k]
         pr += rate[k] * z[ns + k]
     fdt[n2] = pr
     fdt[n2 + 1] = 0.0
@@ -645,6 +802,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
     breaks = buf.breaks
     if s[S_H] <= 0.0:  # the first call: the slope and the first step
         s[S_MODE] = mth.start
+        _samples_due(t, z, law, buf, s)
         code = _converged_rhs(t, z, f, form, law, buf, ws)
         s[S_NFEV] += 1
         if code < 0:
@@ -731,7 +889,8 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
         if slaved:  # the manifold at the new state: the base of the next step and its Newton iterations per stage
             # (the error of s̈ allowed: NEWTON_FRACTION of what the step-size control resolves in the rates over h)
             vmax = 0.0
-            for i in range((n - 2) // 2, n - 2):
+            ny_ = n - 2 - law.fb.nz
+            for i in range(ny_ // 2, ny_):
                 vmax = max(vmax, abs(zn[i]))
             code = dy.end_step(form, ws, NEWTON_FRACTION * (tol.atol + tol.rtol * vmax) / h_abs)
             if code < 0:
@@ -741,7 +900,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
             if code == 1:
                 s[S_NFEV] += 1
                 refined = True
-                nq_ = (n - 2) // 2
+                nq_ = (n - 2 - law.fb.nz) // 2
                 for i in range(n):  # the slope at the new state with the refined s̈ (row 8: dense output uses 1-7)
                     buf.tmp[8, i] = buf.K[mth.stages, i]
                 for i in range(nq_):
@@ -787,6 +946,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
             return 2
         if ib < breaks.size and t >= breaks[ib]:
             ib += 1
+            _samples_due(t, z, law, buf, s)
             code = _converged_rhs(np.nextafter(t, np.inf), z, f, form, law, buf, ws)
             s[S_NFEV] += 1
             if code < 0:
@@ -821,6 +981,12 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
 # ====================================================================== a run from Python
 
 
+@njit(cache=True, _nrt=False)
+def torque_at(t, z, law, buf):
+    """τ at (t, z) into buf.tau, as the loop evaluates it."""
+    _torque(t, z, law, buf, buf.tau.size)
+
+
 class CompiledRun:
     """One run of the compiled loop: its named tuples, built once, and the loop's own entry point.
 
@@ -840,7 +1006,8 @@ class CompiledRun:
 
         self.method = method_data(method, rtol, ratio)
         n = z0.size
-        ns, nj = n - 2, form.kd.nj
+        fb = law.fb
+        ns, nj = n - 2 - fb.nz, form.kd.nj
         store = t_eval is None
         cap = capacity if store else int(np.asarray(t_eval).size)
         rodas = self.method.start == ROSENBROCK or self.method.auto
@@ -852,7 +1019,10 @@ class CompiledRun:
             Y=np.zeros((cap, n)), TT=np.zeros(cap), Tau=np.zeros((nj, cap)), K=np.zeros((16, n)), tmp=np.zeros((10, n)),
             Jz=np.zeros((m, m)), G=np.zeros((m, m)), piv=np.zeros(m, np.int64),
             Jy=np.zeros((ns if rodas else 0, ns if rodas else 0)), Jtau=np.zeros((ns if rodas else 0, nj)),
-            rate=np.zeros(nj), tau=np.zeros(nj), hold=np.zeros(nj), stack=np.zeros(lw.stack_size(law)))
+            rate=np.zeros(nj), tau=np.zeros(nj), hold=np.zeros(nj), stack=np.zeros(lw.stack_size(law)),
+            fm=np.zeros(fb.m0.size), fr=np.zeros(fb.r0.size), frd=np.zeros(fb.r0.size),
+            fx=np.array(fb.x0 if fb.sample > 0 else np.zeros(0), dtype=float), fx2=np.zeros(fb.x0.size),
+            sat=np.ones(nj), Tz=np.zeros((nj, n - 2)))
         s = np.zeros(len(STATS))
         s[S_T] = t0
         s[S_MARGIN] = 1.0  # (the margin at the start: inside, checked by simulate)
@@ -868,6 +1038,11 @@ class CompiledRun:
         cres = advance.overloads.get(tuple(advance.typeof_pyval(a) for a in args))
         self._entry = cres.entry_point if cres is not None else advance
         return status
+
+    def torque(self, t: float, z: NDArray) -> NDArray:
+        """The law's torques at (t, z) as the loop applies them (a sampled controller's held output included)."""
+        torque_at(float(t), np.ascontiguousarray(z, dtype=float), self.law, self.buf)
+        return self.buf.tau.copy()
 
     def restart(self) -> None:
         """The input changed (an environment's new action in ``buf.hold``): the next call takes the slope again."""

@@ -21,6 +21,7 @@ from ..equations.model import DynamicsModel, Model, ModelError
 from ..outputs import OutputMap
 from . import integrators as ig
 from ..inputs import laws
+from ..inputs.feedback import LinearFeedback, sample_times
 from .monitor import SIGNAL_POLICIES, Progress, RunMonitor, raise_if_stopped
 from ..schema import DIVERGENCE_LIMIT, METHODS, SCIPY_METHODS, SMALL_DEFLECTION_LIMIT
 from .result import FAILED, INTERRUPTED, SUCCESS, SimulationResult, build_result
@@ -198,6 +199,7 @@ def simulate(
     jacobian: str = "analytic",
     outputs: OutputMap | None = None,
     on_signal: str = "raise",
+    feedback: LinearFeedback | None = None,
 ) -> SimulationResult:
     """Integrate the equations of motion of ``model``.
 
@@ -223,6 +225,8 @@ def simulate(
     outputs : the output map (sensors, PD setpoint) for ``model.full``; default the built-in signals.
     on_signal : after Ctrl-C or SIGTERM stopped the run, "raise" (default) :class:`~.monitor.Interrupted` or
         :class:`~.monitor.Terminated` with the partial result as ``exc.result``, or "return" it.
+    feedback : a :class:`~flexarm.inputs.feedback.LinearFeedback` on the model's state added to ``inputs`` (a
+        closed loop, compiled methods only; :func:`flexarm.control.simulate_closed_loop` builds it from a design).
 
     Returns
     -------
@@ -239,13 +243,15 @@ def simulate(
     _check_outputs(model, outputs)
     law = _as_torque_law(model, inputs)
     law(t0, *model.joints(y0))  # a torque law of the wrong size fails here, before the integration
+    if feedback is not None:
+        _check_feedback(model, feedback, method)
     requested = method
     compiled = None
     if isinstance(method, str) and method not in SCIPY_METHODS:
         try:
-            compiled = laws.compile_law(inputs, model.n_joints)
+            compiled = laws.compile_law(inputs, model.n_joints, feedback)
         except laws.LawError as exc:
-            if method != "auto":
+            if method != "auto" or feedback is not None:
                 raise SimulationError(f"method = {method!r}: {exc}") from None
             method = "Radau" if model.stiffness_ratio > STIFF_RATIO and has_exact_jacobian(model) else "RK45"
     if method == "Rodas4" and not has_exact_jacobian(model):
@@ -261,6 +267,17 @@ def simulate(
         res = _simulate_scipy(model, (t0, t1), law, y0, method, rtol, atol, t_eval, max_step, monitor, jacobian,
                               attrs, finish)
     return raise_if_stopped(res, on_signal)
+
+
+def _check_feedback(model: DynamicsModel, feedback: LinearFeedback, method: Any) -> None:
+    if not isinstance(feedback, LinearFeedback):
+        raise SimulationError(f"feedback = {feedback!r} is not allowed; expected a LinearFeedback")
+    if not (isinstance(method, str) and method not in SCIPY_METHODS):
+        raise SimulationError(f"method = {_method_name(method)!r} is not allowed with feedback; expected one of "
+                              f"auto, {', '.join(ig.METHODS)} (closed loops run compiled)")
+    if feedback.n_joints != model.n_joints or feedback.n_plant_states != model.n_state:
+        raise SimulationError(f"the feedback reads {feedback.n_plant_states} states and drives {feedback.n_joints} "
+                              f"joints; {model.describe()} has {model.n_state} states and {model.n_joints} joints")
 
 
 def _check_outputs(model: DynamicsModel, outputs: OutputMap | None) -> None:
@@ -317,26 +334,34 @@ def _simulate_scipy(model, t_span, law, y0, method, rtol, atol, t_eval, max_step
 
 def _simulate_compiled(model, t_span, inputs, law, y0, method, rtol, atol, t_eval, max_step, monitor, attrs,
                        finish):
-    """The compiled loop over the model's form; progress and stop requests between chunks."""
+    """The compiled loop over the model's form; progress and stop requests between chunks.
+
+    ``law`` may carry a feedback (:mod:`flexarm.inputs.feedback`): a continuous controller's states are
+    integrated after the model's (``attrs["controller_state"]`` at the output times), a sampled one's sample
+    instants are breakpoints of the run.
+    """
     t0, t1 = t_span
     form = model.form
     ns, nj = model.n_state, model.n_joints
+    fb = law.fb
+    nz = fb.nz
     store_steps = t_eval is None
-    run = ig.CompiledRun(form, dy.scratch(form), law, method, np.concatenate([y0, [0.0, 0.0]]), t0, rtol=rtol,
-                         atol=atol, max_step=float(max_step), t_eval=t_eval,
-                         breaks=laws.breakpoints(inputs, t0, t1), ratio=switch_ratio(model, rtol))
+    breaks = laws.breakpoints(inputs, t0, t1)
+    if fb.sample > 0:
+        breaks = np.union1d(breaks, sample_times(fb.sample, fb.t0, t1))
+        breaks = breaks[(breaks > t0) & (breaks < t1)]
+    z0 = np.concatenate([y0, fb.x0 if nz else np.zeros(0), [0.0, 0.0]])
+    run = ig.CompiledRun(form, dy.scratch(form), law, method, z0, t0, rtol=rtol, atol=atol,
+                         max_step=float(max_step), t_eval=t_eval, breaks=breaks, ratio=switch_ratio(model, rtol))
     buf = run.buf
     chunks: list[tuple[NDArray, NDArray, NDArray]] = []
-    tau0 = np.asarray(_as_torque_law(model, inputs)(t0, *model.joints(y0)), dtype=float)
     k = 0
     te = buf.t_eval
     z0 = run.carry.z.copy()
     if store_steps:
-        buf.TT[0], buf.Y[0], buf.Tau[:, 0] = t0, z0, tau0
         k = 1
     else:
         while k < te.size and te[k] <= t0:
-            buf.TT[k], buf.Y[k], buf.Tau[:, k] = te[k], z0, tau0
             k += 1
     run.carry.s[ig.S_KOUT] = k
     with monitor:
@@ -344,6 +369,9 @@ def _simulate_compiled(model, t_span, inputs, law, y0, method, rtol, atol, t_eva
         status = run.advance(t1, 0)  # loads the compiled loop (from numba's cache) and takes the first slope and step
         start = time.perf_counter()
         load = start - load
+        tau0 = run.torque(t0, z0)  # (after the first call: a sampled controller has taken its first sample)
+        for i in range(k):
+            buf.TT[i], buf.Y[i], buf.Tau[:, i] = (t0 if store_steps else te[i]), z0, tau0
         while (status == 0 or status == 1) and not monitor.stopped:
             status = run.advance(t1, CHUNK_STEPS)
             monitor.update(run.carry.s[ig.S_T])
@@ -375,7 +403,7 @@ def _simulate_compiled(model, t_span, inputs, law, y0, method, rtol, atol, t_eva
     else:
         code = FAILED
         message = f"{ran} failed at t = {t_reached:.6g} s: {ig.STATUS.get(status, f'status {status}')}"
-        bad = _bad_torque(inputs, model, run.carry.z[:ns], t_reached)
+        bad = _bad_torque(inputs, model, run.carry.z[:ns], t_reached) if not fb.active else ""
         if bad:
             message = f"{bad}; {message}"
     ws = run.ws
@@ -384,7 +412,12 @@ def _simulate_compiled(model, t_span, inputs, law, y0, method, rtol, atol, t_eva
              "rodas_steps": int(st["rodas_steps_total"])}
     if code == INTERRUPTED:
         attrs["stop_signal"] = monitor.stop_signal
-    return build_result(model, finish["outputs"], TT, Y[:ns], Tau, Y[ns], Y[ns + 1], status=code, message=message,
+    if fb.active:
+        attrs["samples"] = int(st["samples"])
+        if nz:
+            attrs["controller_state"] = Y[ns:ns + nz].T
+    return build_result(model, finish["outputs"], TT, Y[:ns], Tau, Y[ns + nz], Y[ns + nz + 1], status=code,
+                        message=message,
                         nfev=int(st["nfev"]), njev=int(st["njev"]), nlu=int(st["nlu"]), wall=wall, method=ran,
                         attrs=attrs, deflection_limit=finish["deflection_limit"])
 

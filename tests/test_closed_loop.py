@@ -1,0 +1,215 @@
+"""Closed loops on the compiled integrators: continuous and sampled controllers, observers, limits, designs that
+travel.
+
+The oracle is the closed loop written out in Python on scipy's LSODA (tests/oracle.py): the compiled feedback
+must reproduce it; a sampled controller must converge to the continuous one at first order in its sample time
+and apply exactly the discrete law at its sample instants.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from oracle import closed_loop_lsoda
+
+from flexarm import Model
+from flexarm.analysis import linearize
+from flexarm.cli import app
+from flexarm.control.closed_loop import closed_loop_feedback, simulate_closed_loop, step_metrics
+from flexarm.control.design import ControlError, Design, kalman, lqr
+from flexarm.control.experiment import run_controller
+from flexarm.inputs.feedback import sample_times
+from flexarm.scenario import Scenario, ScenarioError
+
+ROOT = Path(__file__).resolve().parents[1]
+LQG = ROOT / "examples" / "seed000_lqg.toml"
+
+
+@pytest.fixture(scope="module")
+def setup():
+    sc = Scenario.from_toml(LQG)
+    cs = sc.controller
+    design = sc.model()
+    lm = linearize(design, [0.3, 0.3], outputs=sc.output_map(design))
+    fb = lqr(lm, cs.weights, cs.r)
+    ob = kalman(lm, cs.measurements, cs.noise, cs.process_noise)
+    plant = Model(sc.arm.with_modes(4))
+    return sc, fb, ob, plant, sc.output_map(plant)
+
+
+@pytest.mark.parametrize("with_observer", [False, True])
+def test_compiled_closed_loop_equals_the_python_loop(setup, with_observer):
+    sc, fb, ob, plant, omap = setup
+    obs = ob if with_observer else None
+    t = np.linspace(0.0, 1.0, 501)
+    y0 = np.zeros(plant.n_state)
+    tt, Y, X = closed_loop_lsoda(plant, (0.0, 1.0), fb, lambda _: fb.x0, observer=obs, y0=y0, t_eval=t,
+                                 outputs=omap, rtol=1e-10, atol=1e-13)
+    res = simulate_closed_loop(plant, (0.0, 1.0), fb, ["0.3", "0.3"], observer=obs, y0=y0, t_eval=t, outputs=omap,
+                               rtol=1e-10, atol=1e-13)
+    assert res.success
+    assert np.max(np.abs(res.theta - Y[:2])) < 1e-8  # measured 1.1e-10 (LQR), 1.3e-10 (LQG) rad
+    assert np.max(np.abs(res.y - Y)) < 1e-7
+    if with_observer:
+        assert np.max(np.abs(np.array(res.attrs["observer"]).T - X)) < 1e-7  # the observer's own states
+
+
+def test_closed_loop_energy_balance(setup):
+    """W_in − W_dissipated = ΔE along the closed loop: the controller's torques do the work the arm stores."""
+    sc, fb, ob, plant, omap = setup
+    t = np.linspace(0.0, 1.0, 201)
+    res = simulate_closed_loop(plant, (0.0, 1.0), fb, ["0.3", "0.3"], observer=ob, y0=np.zeros(plant.n_state),
+                               t_eval=t, outputs=omap, rtol=1e-10, atol=1e-13)
+    e = res.outputs["energy_total"] - res.outputs["energy_total"][0]
+    balance = res.outputs["work_in"] - res.outputs["dissipated"] - e
+    assert np.max(np.abs(balance)) < 1e-8 * np.max(np.abs(res.outputs["work_in"]))
+
+
+def _sampled(setup, Ts, **kw):
+    sc, fb, ob, plant, omap = setup
+    t = sample_times(Ts, 0.0, 0.6) if kw.pop("on_samples", False) else np.linspace(0, 0.6, 301)
+    return simulate_closed_loop(plant, (0.0, 0.6), fb, ["0.3", "0.3"], observer=kw.pop("observer", ob),
+                                y0=np.zeros(plant.n_state), t_eval=t, outputs=omap, rtol=1e-9, atol=1e-12,
+                                sample_time=Ts, **kw)
+
+
+def test_sampled_controller_converges_to_the_continuous_one_at_first_order(setup):
+    sc, fb, ob, plant, omap = setup
+    cont = simulate_closed_loop(plant, (0.0, 0.6), fb, ["0.3", "0.3"], observer=ob, y0=np.zeros(plant.n_state),
+                                t_eval=np.linspace(0, 0.6, 301), outputs=omap, rtol=1e-9, atol=1e-12)
+    errs = [np.max(np.abs(_sampled(setup, Ts).theta - cont.theta)) for Ts in (2e-3, 1e-3, 5e-4)]
+    ratios = [errs[0] / errs[1], errs[1] / errs[2]]
+    assert all(1.7 < r < 2.3 for r in ratios), (errs, ratios)  # zero-order hold: O(T)
+
+
+def test_sampled_lqg_applies_the_discrete_law_at_its_samples_with_quantized_encoders(setup):
+    """u_k = C x_k + D m_k + F r_k, x_k+1 = A x_k + B m_k + E r_k, re-run in NumPy from the plant's states at the
+    sample instants, with the encoders rounded to their counts; the torque is held between samples."""
+    sc, fb, ob, plant, omap = setup
+    Ts = 2e-3
+    res = _sampled(setup, Ts, on_samples=True, quantize=True)
+    lf = closed_loop_feedback(plant, fb, ["0.3", "0.3"], ob, np.zeros(plant.n_state), omap, sample_time=Ts,
+                              quantize=True)
+    assert np.count_nonzero(lf.qstep) == 2 and lf.qstep[0] == pytest.approx(2 * np.pi / 4096)
+    assert res.attrs["samples"] == res.t.size - 1  # a sample at every output time t = k Ts but the run's end
+    x = lf.x0.copy()
+    for k in range(res.t.size):
+        m = lf.G @ res.y[:, k]
+        m = np.where(lf.qstep > 0, np.rint(m / np.where(lf.qstep > 0, lf.qstep, 1)) * lf.qstep, m) - lf.m0
+        r = np.array([0.3, 0.3]) - lf.r0
+        u = lf.C @ x + lf.D @ m + lf.F @ r
+        x = lf.A @ x + lf.B @ m + lf.E @ r
+        if k + 1 < res.t.size:  # the output at t_k+1 = the end of the held interval: still u_k (left limit)
+            assert res.tau[:, k + 1] == pytest.approx(fb.tau0 + u, abs=1e-9)
+
+
+def test_torque_limits_clip_the_applied_torque(setup):
+    res = _sampled(setup, 1e-3, torque_limit=[0.4, 0.2])
+    assert np.all(np.abs(res.tau[0]) <= 0.4 + 1e-12) and np.all(np.abs(res.tau[1]) <= 0.2 + 1e-12)
+    assert np.isclose(np.abs(res.tau[0]).max(), 0.4)  # the limit was reached (the unlimited loop asks for more)
+    assert np.abs(_sampled(setup, 1e-3).tau[0]).max() > 0.4
+
+
+def test_continuous_loop_settles_the_lqg_example():
+    rep = run_controller(dataclasses.replace(Scenario.from_toml(LQG), controller=dataclasses.replace(
+        Scenario.from_toml(LQG).controller, compare_pd=False, plant_modes=5, t_end=2.5)))
+    assert rep.result.success and "compiled" in rep.result.method
+    for i in (1, 2):
+        assert abs(rep.metrics[f"final_theta_{i}"] - 0.3) < 1e-3
+    assert rep.info["K_states"] == list(rep.design.state_labels)
+    assert rep.info["K_units"][rep.info["K_states"].index("theta_1")] == "N m/rad"
+
+
+def test_a_run_too_short_to_settle_reports_null_metrics_with_a_reason():
+    sc = Scenario.from_toml(LQG)
+    sc = dataclasses.replace(sc, controller=dataclasses.replace(sc.controller, compare_pd=False, t_end=0.1,
+                                                                plant_modes=3))
+    rep = run_controller(sc)
+    m = rep.metrics["joint_1"]
+    assert m["settling_time"] is None and m["rise_time"] is None and "90 %" in m["reason"]
+    t = np.linspace(0, 1, 101)
+    assert step_metrics(t, 1 - np.exp(-t), final=1.0)["settling_time"] is None  # 37 % short at the end
+    assert step_metrics(t, 1 - np.exp(-20 * t), final=1.0)["settling_time"] == pytest.approx(np.log(50) / 20, abs=0.01)
+
+
+def test_design_save_load_round_trip_and_another_arm(tmp_path, setup):
+    sc = Scenario.from_toml(LQG)
+    sc = dataclasses.replace(sc, controller=dataclasses.replace(sc.controller, compare_pd=False, plant_modes=3,
+                                                                t_end=2.5))
+    rep = run_controller(sc)
+    path = rep.saved.save(tmp_path / "lqg.json")
+    back = Design.load(path)
+    assert np.array_equal(back.feedback.K, rep.saved.feedback.K)
+    assert np.array_equal(back.observer.L, rep.saved.observer.L)
+    assert back.digest() == rep.saved.digest() and back.kind == "lqg"
+    data = json.loads(path.read_text())
+    assert data["K_units"][data["state_labels"].index("omega_2")] == "N m s/rad"
+    again = run_controller(sc, design=back)  # the saved design reproduces the run
+    assert np.max(np.abs(again.result.theta - rep.result.theta)) < 1e-12
+    # on an arm with another payload: runs, and says what differs
+    links = list(sc.arm.links)
+    links[1] = dataclasses.replace(links[1], tip_mass=0.6)
+    other = dataclasses.replace(sc, arm=sc.arm.replace(links=tuple(links)))
+    rep2 = run_controller(other, design=back)
+    assert rep2.info["design_file"]["arm_differs"] == ["arm.links[1].tip_mass: 0.5 → 0.6"]
+    assert rep2.result.success and abs(rep2.metrics["final_theta_2"] - 0.3) < 1e-3
+    # on an arm of other links: refused, naming them
+    rigid = dataclasses.replace(sc, arm=sc.arm.replace(links=(links[0], links[0])))
+    with pytest.raises(ControlError, match=r"links \['rigid', 'flexible'\]; this arm has links \['rigid', 'rigid'\]"):
+        run_controller(rigid, design=back)
+    # a damaged file
+    data["K"][0][0] += 1.0
+    (tmp_path / "bad.json").write_text(json.dumps(data))
+    with pytest.raises(ControlError, match="digest does not match"):
+        Design.load(tmp_path / "bad.json")
+
+
+def test_cli_control_saves_and_runs_a_design(tmp_path):
+    text = LQG.read_text().replace("plant_modes = 10", "plant_modes = 3\ncompare_pd = false\nt_end = 0.5")
+    (tmp_path / "a.toml").write_text(text)
+    runner = CliRunner()
+    out = runner.invoke(app, ["control", str(tmp_path / "a.toml"), "-q", "--json", "--save-design",
+                              str(tmp_path / "d.json")])
+    assert out.exit_code == 0, out.output
+    first = json.loads(out.output)
+    assert first["K_states"][0] == "theta_1" and first["K_units"][0] == "N m/rad"
+    # the design on a scenario without [controller]: the design's table sets the run
+    (tmp_path / "b.toml").write_text(text[: text.index("[controller]")] + text[text.index("[[sensors]]"):])
+    out = runner.invoke(app, ["control", str(tmp_path / "b.toml"), "-q", "--json", "--design", str(tmp_path / "d.json")])
+    assert out.exit_code == 0, out.output
+    second = json.loads(out.output)
+    assert second["metrics"]["final_theta_1"] == pytest.approx(first["metrics"]["final_theta_1"], abs=1e-12)
+    out = runner.invoke(app, ["control", str(tmp_path / "a.toml"), "--save-design", str(tmp_path / "d.txt")])
+    assert out.exit_code == 2 and "--save-design" in out.output and ".json" in out.output
+
+
+@pytest.mark.parametrize("change, message", [
+    ('measurements = ["enc1", "enc2", "sg"]', None),
+    ('measurements = ["enc1", "enc3", "sg"]', "controller.measurements: 'enc3' is not a signal of this scenario"),
+    ("sample_time = 0.0", "controller.sample_time = 0.0 is not allowed; expected a finite number > 0"),
+    ("torque_limit = [1.0, -0.5]", "controller.torque_limit = [1.0, -0.5] is not allowed"),
+])
+def test_bad_closed_loop_settings_are_refused_when_read(tmp_path, change, message):
+    text = LQG.read_text()
+    key = change.split(" = ")[0]
+    if key == "measurements":
+        text = text.replace('measurements = ["enc1", "enc2", "sg"]', change)
+        text = text.replace("noise = { enc1 = 2e-7, enc2 = 2e-7, sg = 1e-12 }",
+                            "noise = { " + ", ".join(f"{n} = 1e-7" for n in json.loads(change.split(" = ")[1])) + " }")
+    else:
+        text = text.replace("plant_modes = 10", f"plant_modes = 10\n{change}")
+    (tmp_path / "c.toml").write_text(text)
+    if message is None:
+        Scenario.from_toml(tmp_path / "c.toml")
+        return
+    with pytest.raises(ScenarioError) as info:
+        Scenario.from_toml(tmp_path / "c.toml")
+    assert message in str(info.value)
+    if key == "measurements":
+        assert "available: theta_1, theta_2" in str(info.value) and "enc1" in str(info.value)
