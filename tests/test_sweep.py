@@ -146,3 +146,44 @@ def test_sweep_refuses_a_misspelled_field_and_values_out_of_range_before_it_star
     res = CliRunner().invoke(app, ["sweep", str(REALTIME), "--vary", "link2.tip_mass=0.5,-0.1", "--out", str(out)])
     assert res.exit_code == 2 and "link2.tip_mass = -0.1 is not allowed; expected >= 0" in " ".join(res.output.split())
     assert not out.exists()
+
+
+def test_a_robustness_sweep_runs_the_nominal_design_on_each_plant(tmp_path, cluster):
+    """With an lqr [controller] every case runs the design made on the nominal arm: a case at the nominal
+    parameters equals `flexarm control` on the file, the others differ, and the linear stability agrees with the
+    closed-loop poles of the case's plant."""
+    from flexarm.control.experiment import linear_stability_margin, make_design, run_controller
+
+    text = (EXAMPLES / "seed000_lqr.toml").read_text().replace("plant_modes = 10", "plant_modes = 3\nt_end = 2.0")
+    path = tmp_path / "lqr.toml"
+    path.write_text(text)
+    axes = [np.array([0.5, 1.2]), np.array([26.055, 20.0])]
+    metrics = ("stable", "settling_time", "overshoot", "peak_tip", "vibration_settling")
+    run_sweep(path, _spec(axes, ["link2.tip_mass", "link2.EI"], metrics, batch=2), tmp_path / "r.zarr",
+              scheduler=cluster.scheduler_address)
+    ds = open_sweep(tmp_path / "r.zarr")
+    assert int(ds["status"].sum()) == 0 and np.all(ds["stable"].values == 1.0)
+    sc = Scenario.from_toml(path)
+    nominal = run_controller(sc)
+    cell = {m: ds[m].sel({"link2.tip_mass": 0.5, "link2.EI": 26.055}).item() for m in metrics}
+    assert cell["peak_tip"] == nominal.metrics["tip_2"]["peak_m"]
+    assert cell["overshoot"] == max(nominal.metrics[f"joint_{i}"]["overshoot_percent"] for i in (1, 2))
+    assert cell["vibration_settling"] == nominal.metrics["tip_2"]["vibration_settling_time_s"]
+    heavy = ds["peak_tip"].sel({"link2.tip_mass": 1.2, "link2.EI": 20.0}).item()
+    assert heavy > 1.2 * cell["peak_tip"]  # a heavier payload on a softer link bends more under the same design
+    # the design is the nominal one: far off the nominal arm it stays the same matrices
+    design = make_design(sc)
+    from flexarm import Model
+
+    margin = linear_stability_margin(Model(sc.arm.with_modes(3)), design, [0.3, 0.3])
+    assert margin < 0 and margin == pytest.approx(max(p.real for p in nominal.info["design_poles"]), rel=0.5)
+
+
+def test_closed_loop_metrics_need_a_controller(tmp_path):
+    from typer.testing import CliRunner
+
+    from flexarm.cli import app
+
+    res = CliRunner().invoke(app, ["sweep", str(REALTIME), "--vary", "link2.EI=20,30", "--metrics", "stable",
+                                   "--out", str(tmp_path / "s.zarr")])
+    assert res.exit_code == 2 and "closed-loop metrics need a scenario with an lqr or lqg [controller]" in res.output

@@ -711,11 +711,15 @@ def sweep(
         if workers is not None and workers < 1:
             raise ValueError(f"--workers {workers} is not allowed; expected an integer >= 1")
         ms = tuple(m.strip() for m in metrics.split(",") if m.strip())
-        from .sweep.run import METRICS, SweepSpec, case_values, metric_names, open as open_sweep, parse_vary, run_sweep
+        from .sweep.run import (CONTROL_METRICS, METRICS, SweepSpec, case_values, closed_loop, metric_names,
+                                open as open_sweep, parse_vary, run_sweep)
         bad = [m for m in ms if m not in METRICS]
         if bad or not ms:
             raise ValueError(f"--metrics {metrics!r} is not allowed; expected some of {', '.join(METRICS)}")
         sc = _scenario(scenario_file)
+        if not closed_loop(sc) and any(m in CONTROL_METRICS for m in ms):
+            raise ValueError(f"--metrics {', '.join(m for m in ms if m in CONTROL_METRICS)}: closed-loop metrics need "
+                             "a scenario with an lqr or lqg [controller] (a robustness sweep)")
         parsed = [parse_vary(v) for v in vary]
         names = tuple(n for n, _ in parsed)
         from .measurements.identify import parse_parameters

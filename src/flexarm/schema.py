@@ -666,8 +666,8 @@ _CONTROLLER = Section(
             allowed="one number for every joint, or one per joint", description="LQR torque weight(s)."),
         Key("measurements", "array of string", required=True, applies_to=("lqg",), example=["theta_1", "theta_2"],
             allowed=("at least one: joint angles/rates, modal coordinates, tip deflections, root moments, or "
-                     "sensors of type strain, moment, tip_deflection, encoder; the names are checked when the "
-                     "run starts"), description="What the observer reads."),
+                     "sensors of type strain, moment, tip_deflection, encoder; checked when the scenario is read"),
+            description="What the observer reads."),
         Key("noise", "table {measurement = float}", "measurement units^2", required=True, applies_to=("lqg",), example={"theta_1": 1e-7, "theta_2": 1e-7},
             allowed="{measurement = variance > 0}, exactly one entry per measurement",
             description="Measurement noise variances."),
@@ -680,6 +680,14 @@ _CONTROLLER = Section(
         Key("t_end", "float", "s", default_text="`[simulation] t_end`", range=_POS, example=2.0,
             allowed="the outputs are `[simulation]`'s output times up to this time",
             description="End of the closed-loop run."),
+        Key("sample_time", "float", "s", default_text="continuous", range=_POS, applies_to=("lqr", "lqg"),
+            example=0.001,
+            description="A sampled controller: the design discretized by python-control's `c2d` (zero-order "
+                        "hold), its torque held between samples; the integration steps land on the samples. "
+                        "A sampled LQG reads its encoders quantized to their counts."),
+        Key("torque_limit", "float or array of float", "N m", default_text="none", range=_POS,
+            applies_to=("lqr", "lqg"), example=[1.0, 0.5], allowed="one number for every joint, or one per joint",
+            description="|τ| limits on the applied torques (the design does not know of them)."),
     ),
 )
 

@@ -37,7 +37,8 @@ from ..inputs.expr import parse
 from ..schema import CONTROLLER_TYPES
 from .design import ControlError
 
-__all__ = ["ControllerSettings", "CONTROLLER_KEYS", "CONTROLLER_TYPES", "run_controller", "ControlReport"]
+__all__ = ["ControllerSettings", "CONTROLLER_KEYS", "CONTROLLER_TYPES", "run_controller", "ControlReport",
+           "make_design", "linear_stability_margin", "check_signals"]
 
 CONTROLLER_KEYS = ("type", "target", "move_time", "shaper", "weights", "r", "kp", "kd", "measurements", "noise",
                    "process_noise", "plant_modes", "compare_pd", "t_end", "sample_time", "torque_limit")
@@ -319,6 +320,41 @@ def run_controller(scenario, progress=False, design=None) -> ControlReport:
         report.baseline, report.baseline_metrics = base, metrics(base)
         report.baseline_metrics["kp"], report.baseline_metrics["kd"] = kp.tolist(), kd.tolist()
     return report
+
+
+def make_design(scenario) -> Any:
+    """The scenario's lqr/lqg design on its model at the target (no simulation): a
+    :class:`~flexarm.control.design.Design`."""
+    from ..analysis import linearize
+    from .design import Design, kalman, lqr
+
+    cs: ControllerSettings = scenario.controller
+    if cs is None or cs.type not in ("lqr", "lqg"):
+        raise ControlError("a design needs a [controller] of type lqr or lqg")
+    model = scenario.model()
+    lm = linearize(model, cs.target, outputs=scenario.output_map(model))
+    fb = lqr(lm, cs.weights, cs.r)
+    ob = kalman(lm, cs.measurements, cs.noise, cs.process_noise) if cs.type == "lqg" else None
+    return Design(feedback=fb, observer=ob, sample_time=cs.sample_time, arm=scenario.arm.to_dict(),
+                  settings=cs.to_dict(), scenario=scenario.name)
+
+
+def linear_stability_margin(plant, design, target, outputs=None) -> float:
+    """Largest real part (1/s) of the closed-loop poles of ``plant`` linearized at ``target`` under ``design``
+    (continuous; the observer's loop included): negative when the loop is stable."""
+    from ..analysis import linearize
+    from .design import closed_loop_poles
+
+    fb, ob = design.feedback, design.observer
+    lp = linearize(plant, target, outputs=outputs)
+    if ob is None:
+        return float(np.max(closed_loop_poles(lp, fb).real))
+    Gp = lp.C[[lp.output_labels.index(m) for m in ob.measurements]]
+    lm = ob.design
+    Ao = lm.A - lm.B @ fb.K - ob.L @ ob.Cm
+    # plant x' = A x + B u, observer x̂' = Ao x̂ + L G x, u = −K x̂ (deviations from the operating point)
+    big = np.block([[lp.A, -lp.B @ fb.K], [ob.L @ Gp, Ao]])
+    return float(np.max(np.linalg.eigvals(big).real))
 
 
 def _dominant_flexible(lam: np.ndarray, open_loop_hz: list[float]) -> tuple[float, float]:

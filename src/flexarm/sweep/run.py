@@ -18,19 +18,30 @@ import numpy as np
 
 from ..simulation.monitor import LINE_EVERY, progress_line
 
-__all__ = ["SweepSpec", "SweepError", "METRICS", "run_sweep", "open", "parse_vary", "case_values"]
+__all__ = ["SweepSpec", "SweepError", "METRICS", "CONTROL_METRICS", "run_sweep", "open", "parse_vary", "case_values",
+           "closed_loop"]
 
 #: metric → (unit, meaning). ``modes`` expands to ``f_<link>_<mode>`` (Hz) for every flexible link.
+#: With a scenario's lqr/lqg ``[controller]`` the design is made once, on the nominal scenario, and every case runs
+#: it in closed loop on its own plant (a robustness sweep); the run's metrics are then the closed loop's.
 METRICS: dict[str, tuple[str, str]] = {
     "peak_tip": ("m", "largest |w_tip| of the last flexible link over the run"),
     "final_tip": ("m", "w_tip of the last flexible link at the end of the run"),
     "rms_tip": ("m", "RMS of w_tip of the last flexible link over the run"),
-    "settling_time": ("s", "the last time |w_tip| exceeds 2 % of its peak"),
+    "settling_time": ("s", "the last time |w_tip| exceeds 2 % of its peak; with [controller]: the joints' step "
+                      "settling time (2 %), the largest (nan when a joint has not settled)"),
     "final_theta": ("rad", "angle of the last joint at the end of the run"),
     "f1": ("Hz", "first flexible frequency of the linear model at the initial joint angles, free joints"),
     "modes": ("Hz", "f_<link>_<mode>: frequencies of each flexible link with its tip load at the initial angles"),
+    "stable": ("1", "[controller]: 1 when the nominal design's closed loop on the case's plant, linearized at the "
+               "target, has every pole in the left half-plane, else 0"),
+    "overshoot": ("%", "[controller]: the joints' step overshoot, the largest"),
+    "vibration_settling": ("s", "[controller]: the last time the last flexible link's tip vibration exceeds 2 % of "
+                           "its peak"),
 }
-_SIMULATED = ("peak_tip", "final_tip", "rms_tip", "settling_time", "final_theta")
+_SIMULATED = ("peak_tip", "final_tip", "rms_tip", "settling_time", "final_theta", "overshoot", "vibration_settling")
+#: metrics that need a scenario with an lqr/lqg [controller].
+CONTROL_METRICS = ("stable", "overshoot", "vibration_settling")
 
 
 class SweepError(ValueError):
@@ -151,10 +162,57 @@ def metric_names(scenario, metrics: Sequence[str]) -> list[str]:
     return out
 
 
-def evaluate(scenario, metrics: Sequence[str]) -> dict[str, float]:
-    """The metrics of one case."""
+@functools.lru_cache(maxsize=4)
+def _nominal_design(text: str, base_dir: str, name: str):
+    from ..control.experiment import make_design
+
+    return make_design(_scenario(text, base_dir, name))
+
+
+def closed_loop(scenario) -> bool:
+    """Whether the sweep of ``scenario`` is a robustness sweep (an lqr/lqg [controller])."""
+    return scenario.controller is not None and scenario.controller.type in ("lqr", "lqg")
+
+
+def _evaluate_closed_loop(scenario, metrics: Sequence[str], design) -> dict[str, float]:
+    """The metrics of one case of a robustness sweep: the nominal ``design`` on the case's plant."""
+    from ..control.experiment import linear_stability_margin, run_controller
+    from ..equations.model import Model
+
+    out: dict[str, float] = {}
+    cs = dataclasses.replace(scenario.controller, compare_pd=False)
+    sc = dataclasses.replace(scenario, controller=cs)
+    if any(m in _SIMULATED for m in metrics):
+        rep = run_controller(sc, design=design)
+        res = rep.result
+        if not res.success:
+            raise RuntimeError(res.message)
+        joints = [v for k, v in rep.metrics.items() if k.startswith("joint_")]
+        nan = float("nan")
+        j = res.flexible_links[-1]
+        w = res.tip_deflection(j)
+        tip = rep.metrics[f"tip_{j}"]
+        vals = {"peak_tip": tip["peak_m"], "final_tip": float(w[-1]), "rms_tip": float(np.sqrt(np.mean(w**2))),
+                "settling_time": max((nan if v["settling_time"] is None else v["settling_time"] for v in joints),
+                                     default=nan),
+                "overshoot": max((nan if v["overshoot_percent"] is None else v["overshoot_percent"] for v in joints),
+                                 default=nan),
+                "vibration_settling": tip["vibration_settling_time_s"], "final_theta": float(res.theta[-1][-1])}
+        out.update({m: vals[m] for m in metrics if m in vals})
+    if "stable" in metrics:
+        plant = Model(sc.arm.with_modes(cs.plant_modes) if cs.plant_modes else sc.arm)
+        margin = linear_stability_margin(plant, design, cs.target, outputs=sc.output_map(plant))
+        out["stable"] = 1.0 if margin < 0 else 0.0
+    return out
+
+
+def evaluate(scenario, metrics: Sequence[str], design=None) -> dict[str, float]:
+    """The metrics of one case (with ``design``: the closed loop of a robustness sweep, its frequencies open-loop)."""
     out: dict[str, float] = {}
     theta = np.asarray(scenario.initial.get("theta") or [0.0] * scenario.arm.n_links, dtype=float)
+    if design is not None:
+        out.update(_evaluate_closed_loop(scenario, metrics, design))
+        metrics = [m for m in metrics if m not in _SIMULATED and m != "stable"]
     model = scenario.model()
     if any(m in _SIMULATED for m in metrics):
         res = scenario.run(energies=False, model=model)
@@ -186,13 +244,14 @@ def run_batch(text: str, base_dir: str, name: str, names: Sequence[str], metrics
               first: int, values: np.ndarray) -> dict[str, Any]:
     """Run cases ``first … first + len(values) − 1`` on a worker: metric values, status, failure messages."""
     base = _scenario(text, base_dir, name)
+    design = _nominal_design(text, base_dir, name) if closed_loop(base) else None
     cols = metric_names(base, metrics)
     data = np.full((len(values), len(cols)), np.nan)
     status = np.zeros(len(values), dtype=np.int8)
     messages: dict[int, str] = {}
     for k, row in enumerate(values):
         try:
-            got = evaluate(apply(base, names, row), metrics)
+            got = evaluate(apply(base, names, row), metrics, design)
             data[k] = [got.get(c, np.nan) for c in cols]
         except Exception as exc:  # noqa: BLE001 - a failing case is recorded, the sweep goes on
             status[k] = 1
