@@ -134,10 +134,10 @@ def auto_cases(quick: bool) -> dict[str, tuple[Path, tuple[str, ...]]]:
     deluca_second = edited(deluca_exact, "deluca_second", ('beam_kinematics = "exact"', 'beam_kinematics = "second-order"'))
     pendulum = edited(EXAMPLES / "flexible_pendulum.toml", "pendulum", ("t_end = 2.0", f"t_end = {t}"))
     cases = {"AIM(2 of 10), free seed arm, 2 s": (aim, ("auto", "DOP853-compiled", "RK45-compiled")),
-             "TGM(10), free seed arm, KV 1e-3, 2 s": (full, ("auto", "DOP853-compiled", "Rodas4")),
-             f"De Luca bang-bang, second-order, {t} s": (deluca_second, ("auto", "DOP853-compiled", "Rodas4")),
-             f"De Luca bang-bang, exact, {t} s": (deluca_exact, ("auto", "DOP853-compiled", "Rodas4")),
-             f"flexible pendulum, exact, {t} s": (pendulum, ("auto", "DOP853-compiled", "Rodas4"))}
+             "TGM(10), free seed arm, KV 1e-3, 2 s": (full, ("auto", "DOP853-compiled", "Rodas4", "ROS34PW2")),
+             f"De Luca bang-bang, second-order, {t} s": (deluca_second, ("auto", "DOP853-compiled", "Rodas4", "ROS34PW2")),
+             f"De Luca bang-bang, exact, {t} s": (deluca_exact, ("auto", "DOP853-compiled", "Rodas4", "ROS34PW2")),
+             f"flexible pendulum, exact, {t} s": (pendulum, ("auto", "DOP853-compiled", "Rodas4", "ROS34PW2"))}
     return cases
 
 

@@ -84,6 +84,46 @@ def test_rodas4_is_fourth_order_and_l_stable():
     assert ex.nfev * 10 > 20 * evals[1]
 
 
+def test_ros34pw2_is_third_order_with_a_kept_jacobian_and_l_stable():
+    """The W-method on the stiff 5-mode arm: errors fall with the tolerance (order 3: about 10× per decade of
+    rtol with the step controller), one Jacobian serves many steps, and the energy balance holds."""
+    from flexarm.simulation.integrators import JACOBIAN_AGE
+
+    m = Model(seed_arm(5, kelvin_voigt=1e-3))
+    t = np.linspace(0, 0.2, 21)
+    u = law_of("expression")
+    ref = simulate(m, (0, 0.2), u, method="Radau", rtol=1e-12, atol=1e-15, t_eval=t)
+    scale = np.ptp(outputs(ref), axis=1, keepdims=True)
+    errs = []
+    for rtol in (1e-5, 1e-7, 1e-9):
+        r = simulate(m, (0, 0.2), u, method="ROS34PW2", rtol=rtol, atol=rtol * 1e-3, t_eval=t)
+        assert r.success and r.method == "ROS34PW2"
+        assert r.attrs["steps"] > 3 * r.njev  # Jacobians kept (at most JACOBIAN_AGE steps each)
+        assert r.attrs["steps"] <= JACOBIAN_AGE * r.njev
+        errs.append(np.abs((outputs(r) - outputs(ref)) / scale).max())
+        assert errs[-1] < 50 * rtol
+        balance = r.outputs["work_in"] - r.outputs["dissipated"] - (r.outputs["energy_total"] - r.outputs["energy_total"][0])
+        assert np.abs(balance).max() < 100 * rtol * np.abs(r.outputs["work_in"]).max()
+    assert errs[0] / errs[1] > 20 and errs[1] / errs[2] > 20
+    # L-stable: the overdamped modes (−2.6e5 s⁻¹) do not limit the step
+    ex = simulate(m, (0, 0.02), u, method="RK45-compiled", rtol=1e-7, atol=1e-10)
+    w = simulate(m, (0, 0.2), u, method="ROS34PW2", rtol=1e-7, atol=1e-10)
+    assert ex.nfev * 10 > 5 * w.nfev
+
+
+def test_auto_takes_ros34pw2_where_the_jacobian_is_costly():
+    from flexarm.simulation.simulate import stiff_method
+
+    small, big = Model(seed_arm(3, kelvin_voigt=1e-3)), Model(seed_arm(10, kelvin_voigt=1e-3))
+    assert stiff_method(small) == "Rodas4" and stiff_method(big) == "ROS34PW2"
+    u = law_of("expression")
+    t = np.linspace(0, 0.05, 11)
+    auto = simulate(big, (0, 0.05), u, rtol=1e-6, atol=1e-9, t_eval=t)
+    w = simulate(big, (0, 0.05), u, method="ROS34PW2", rtol=1e-8, atol=1e-11, t_eval=t)
+    assert auto.method.endswith("+ ROS34PW2") and auto.attrs["method_switches"] >= 1
+    assert np.abs(auto.tip_deflection(2) - w.tip_deflection(2)).max() < 5e-5 * np.ptp(w.tip_deflection(2))
+
+
 def test_the_step_lands_on_the_breakpoint(model):
     """A torque step at t = 0.13 s: the compiled loop cuts the step there; the result equals a run split there."""
     u = ExpressionTorque(["0.412*step(0.13 - t)", "0.412*step(0.13 - t)"])

@@ -257,9 +257,9 @@ class Scenario:
             if sim.method not in INVERSE_METHODS:
                 raise ScenarioError(f"simulation.method = {sim.method!r} is not allowed with [input.prescribed] "
                                     f"(inverse dynamics); expected one of {', '.join(INVERSE_METHODS)}")
-        if red.method == "aim" and red.variant != "postprocessed" and sim.method == "Rodas4":
-            raise ScenarioError("simulation.method = 'Rodas4' is not allowed with [reduction] method = 'aim': its "
-                                "exact Jacobian is available for full and TGM models (use 'auto')")
+        if red.method == "aim" and red.variant != "postprocessed" and sim.method in ("Rodas4", "ROS34PW2"):
+            raise ScenarioError(f"simulation.method = {sim.method!r} is not allowed with [reduction] method = 'aim': "
+                                "its Jacobian is available for full and TGM models (use 'auto')")
         sc._initial_parts()  # validate the initial state
         if red.method != "full":
             from .reduction.reductors import ReductionError

@@ -280,7 +280,7 @@ SMALL_DEFLECTION_LIMIT: float = 0.05
 DIVERGENCE_LIMIT: float = 1.0
 _MODES = Range(lo=1, hi=MAX_MODES)
 #: the compiled loops (flexarm.simulation.integrators) and scipy's solve_ivp methods; "auto" chooses by cost
-COMPILED_METHODS: tuple[str, ...] = ("RK45-compiled", "DOP853-compiled", "Rodas4")
+COMPILED_METHODS: tuple[str, ...] = ("RK45-compiled", "DOP853-compiled", "Rodas4", "ROS34PW2")
 SCIPY_METHODS: tuple[str, ...] = ("RK45", "DOP853", "RK23", "Radau", "BDF", "LSODA")
 METHODS: tuple[str, ...] = ("auto",) + COMPILED_METHODS + SCIPY_METHODS
 #: [reduction] method: the reductors of flexarm.reduction.REDUCTORS and "full"; AIM's manifold variants

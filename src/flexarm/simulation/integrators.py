@@ -1,4 +1,5 @@
-"""Compiled integrators: explicit Dormand–Prince 5(4) and 8(5,3), the L-stable Rosenbrock RODAS4, and ``auto``.
+"""Compiled integrators: explicit Dormand–Prince 5(4) and 8(5,3), the L-stable Rosenbrock RODAS4 and ROS34PW2,
+and ``auto``.
 
 One compiled loop, :func:`advance`, integrates z = (y, W_in, W_diss) — the model state and the two
 energy-balance integrals — with one evaluation of the model per stage (:func:`system_rhs`: the torque
@@ -10,7 +11,12 @@ law, :func:`flexarm.equations.dynamics.dynamics`, the power terms). No Python ru
   Wanner (Solving ODEs II, §IV.7; coefficients in the transformed form with the stage matrix
   (1/(hγ) − J)). It needs the exact Jacobian each step and no Newton iteration. Output between steps
   is the cubic Hermite interpolant of the step's end values and slopes.
-- ``auto`` (models with an exact Jacobian): starts with the explicit pair and switches to Rodas4 and
+- ``ROS34PW2``: the 4-stage, order-3(2), L-stable and stiffly accurate Rosenbrock–W method of Rang &
+  Angermann (2005). Its order holds for any Jacobian, so one Jacobian serves up to :data:`JACOBIAN_AGE`
+  steps (a rejected step with an older one takes a new one): cheaper than RODAS4 where the Jacobian is
+  costly (many modes), with more, smaller steps.
+- ``auto`` (models with an exact Jacobian): starts with the explicit pair and switches to Rodas4 (or
+  ROS34PW2, :func:`flexarm.simulation.simulate.stiff_method`) and
   back by expected cost, the way LSODA does. The explicit pair detects stiffness from its own stages
   (Hairer's test: h·ρ ≈ h‖f(ỹ₁) − f(y₁)‖/‖ỹ₁ − y₁‖ over the two stages at t + h beyond the stability
   boundary for :data:`STIFF_STEPS` steps in a row), then Rodas4 runs; every :data:`CHECK_EVERY` of its
@@ -23,6 +29,10 @@ Steps land on the input's breakpoints (a torque step, a table knot): the step is
 slope re-evaluated just after it, so the error control never has to hunt for a discontinuity. One
 step-size controller serves every method (:func:`_factor`). After each accepted step the state is
 tested by :func:`flexarm.equations.kernel.divergence_margin` on the kernel's own coordinates.
+
+A law with a feedback (:mod:`flexarm.inputs.feedback`) closes the loop inside it: a continuous controller's
+states follow the model's in z (z = (y, x_c, W_in, W_diss)) and its output is part of every evaluation's
+torque; a sampled controller updates its state and held output at its sample instants, which are breakpoints.
 
 Each call advances until ``t1``, a failure, or ``max_steps`` accepted steps (then Python may report
 progress, handle Ctrl-C and call again with the carried state). :class:`CompiledRun` builds the named
@@ -54,11 +64,13 @@ STATUS = {**dy.STATUS, -1: "the step size became too small", -3: "the state beca
 
 #: the fields of :attr:`Carry.s`, in order (read them by name with :meth:`CompiledRun.stats`).
 STATS = ("t", "h", "nfev", "njev", "nlu", "steps", "k_out", "mode", "stiff_count", "nonstiff_count",
-         "rodas_steps", "failed_trials", "switches", "rodas_steps_total", "margin", "restart", "samples")
+         "rodas_steps", "failed_trials", "switches", "rodas_steps_total", "margin", "restart", "samples", "jacobian_age")
 (S_T, S_H, S_NFEV, S_NJEV, S_NLU, S_STEPS, S_KOUT, S_MODE, S_STIFF, S_NONSTIFF, S_RSTEPS, S_FAILED, S_SWITCHES,
- S_RTOTAL, S_MARGIN, S_RESTART, S_SAMPLES) = range(len(STATS))
+ S_RTOTAL, S_MARGIN, S_RESTART, S_SAMPLES, S_JAGE) = range(len(STATS))
 
 EXPLICIT, ROSENBROCK = 0, 1
+#: the compiled Rosenbrock methods.
+ROSENBROCK_METHODS = ("Rodas4", "ROS34PW2")
 #: consecutive explicit steps beyond the stability boundary that call the problem stiff (Hairer: 15).
 STIFF_STEPS = 15
 #: Rodas4 steps between two checks of whether the explicit pair would be cheaper.
@@ -88,11 +100,15 @@ class Method(NamedTuple):
     E3: NDArray
     P: NDArray  # DP5 dense output
     D: NDArray  # DOP853 dense output
-    RA: NDArray  # RODAS4 (transformed form)
+    RA: NDArray  # the Rosenbrock method (transformed form): RODAS4 or ROS34PW2
     RC: NDArray
     RM: NDArray
     Ralpha: NDArray
     Rgamma: NDArray
+    RE: NDArray  # error weights of the stages
+    rstages: int
+    rorder: int  # order of its error estimator
+    reuse: int  # Rosenbrock steps a Jacobian serves (0: a new one every step, as RODAS4 needs)
 
 
 class Tolerances(NamedTuple):
@@ -171,19 +187,49 @@ def _rodas4():
             k += 1
     RM = np.array([1.221224509226641, 6.019134481288629, 12.53708332932087, -0.6878860361058950, 1.0, 1.0])
     return dict(RA=RA, RC=RC, RM=RM, Ralpha=np.array([0.0, 0.386, 0.210, 0.630, 1.0, 1.0]),
-                Rgamma=np.array([0.25, -0.1043, 0.1035, -0.0362, 0.0, 0.0]))
+                Rgamma=np.array([0.25, -0.1043, 0.1035, -0.0362, 0.0, 0.0]), RE=np.eye(6)[5], rstages=6, rorder=3,
+                reuse=0)
 
 
-def method_data(name: str, rtol: float, ratio: float = 1.0) -> Method:
+#: accepted steps one Jacobian serves in ROS34PW2 (a rejected step with an older one takes a new one first).
+JACOBIAN_AGE = 25
+
+
+def _ros34pw2():
+    """ROS34PW2 (Rang & Angermann 2005): 4 stages, order 3 with an embedded order-2 solution, L-stable and
+    stiffly accurate, and a W-method: its order holds for any approximation of the Jacobian, so one Jacobian
+    serves many steps. Its standard form (α, Γ, b, b̂) is transformed here as RODAS4's is used: A = αΓ⁻¹,
+    C = diag(1/γ) − Γ⁻¹, m = bΓ⁻¹, e = (b − b̂)Γ⁻¹."""
+    g = 0.435866521508459
+    alpha = np.zeros((4, 4))
+    alpha[1, 0], alpha[2, 0], alpha[2, 1], alpha[3, 2] = 0.87173304301691801, 0.84457060015369423, \
+        -0.11299064236484185, 1.0
+    gam = np.diag([g] * 4)
+    gam[1, 0], gam[2, 0], gam[2, 1] = -0.87173304301691801, -0.90338057013044082, 0.054180672388095326
+    gam[3, 0], gam[3, 1], gam[3, 2] = 0.24212380706095346, -1.2232505839045147, 0.54526025533510214
+    b = np.array([0.24212380706095346, -1.2232505839045147, 1.5452602553351020, g])
+    bhat = np.array([0.37810903145819369, -0.096042292212423178, 0.5, 0.2179332607542295])
+    gi = np.linalg.inv(gam)
+    RA, RC = np.zeros((6, 6)), np.zeros((6, 6))
+    RA[:4, :4] = np.tril(alpha @ gi, -1)
+    RC[:4, :4] = np.tril(-gi, -1)
+    pad = lambda v: np.concatenate([v, np.zeros(2)])  # noqa: E731
+    return dict(RA=RA, RC=RC, RM=pad(b @ gi), Ralpha=pad(alpha.sum(axis=1)), Rgamma=pad(gam.sum(axis=1)),
+                RE=pad((b - bhat) @ gi), rstages=4, rorder=2, reuse=JACOBIAN_AGE)
+
+
+def method_data(name: str, rtol: float, ratio: float = 1.0, stiff: str = "Rodas4") -> Method:
     """The :class:`Method` of a compiled method name, or of ``"auto"`` (DOP853 below rtol 1e-7, else RK45,
-    switching to Rodas4 by cost when ``ratio`` is finite; ``inf``: a model without an exact Jacobian)."""
+    switching to the Rosenbrock method ``stiff`` by cost when ``ratio`` is finite; ``inf``: a model without an
+    exact Jacobian)."""
     dp5, d8 = _tableaus()
     explicit = 1 if name == "DOP853-compiled" or (name == "auto" and rtol < 1e-7) else 0
     tab = d8 if explicit else dp5
     auto = name == "auto" and np.isfinite(ratio)
-    start = ROSENBROCK if name == "Rodas4" else EXPLICIT
+    start = ROSENBROCK if name in ROSENBROCK_METHODS else EXPLICIT
+    rosenbrock = _ros34pw2() if name == "ROS34PW2" or (name == "auto" and stiff == "ROS34PW2") else _rodas4()
     return Method(explicit=explicit, start=start, auto=bool(auto), ratio=float(ratio if np.isfinite(ratio) else 0.0),
-                  **tab, **_rodas4())
+                  **tab, **rosenbrock)
 
 
 # ====================================================================== the evaluation
@@ -554,9 +600,52 @@ def _system_jacobian(t, z, form, law, buf, ws):
     return 0
 
 
+@njit(cache=True, _nrt=False)
+def _time_derivative(t, z, form, law, buf, ws):
+    """∂ż/∂t into tmp[3] with the kept ∂ẏ/∂τ (Jtau) and the law's rate at t (a W-method's step with an older
+    Jacobian)."""
+    n2 = z.size - 2
+    fb = law.fb
+    nz = fb.nz
+    ny = n2 - nz
+    ns = ny // 2
+    nj = form.kd.nj
+    rate, fdt = buf.rate, buf.tmp[3]
+    _torque(t, z, law, buf, nj)
+    lw.torque_rate(t, z[:nj], z[ns:ns + nj], law, buf.stack, rate)
+    nr = fb.r0.size
+    if fb.active and fb.sample == 0.0:
+        for j in range(nr):
+            buf.frd[j] = lw.run_program(law, fb.dref[j, 0], fb.dref[j, 1], t, buf.stack) if fb.dref[j, 1] > 0 else 0.0
+        for k in range(nj):
+            for j in range(nr):
+                rate[k] += fb.F[k, j] * buf.frd[j]
+    if fb.saturate:
+        for k in range(nj):
+            if buf.sat[k] == 0.0:
+                rate[k] = 0.0
+    for i in range(ny):
+        acc = 0.0
+        for k in range(nj):
+            acc += buf.Jtau[i, k] * rate[k]
+        fdt[i] = acc
+    for a in range(nz):
+        acc = 0.0
+        for j in range(nr):
+            acc += fb.E[a, j] * buf.frd[j]
+        fdt[ny + a] = acc
+    pr = 0.0
+    for k in range(nj):
+        pr += rate[k] * z[ns + k]
+    fdt[n2] = pr
+    fdt[n2 + 1] = 0.0
+    return 0
+
+
 @njit(cache=True, _nrt=False, inline="always")
 def _rodas_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, s):
-    """One RODAS4 step with the Jacobian in Jz: the new state into tmp[0]; returns (error norm, status)."""
+    """One Rosenbrock step (RODAS4 or ROS34PW2) with the Jacobian in Jz: the new state into tmp[0]; returns
+    (error norm, status)."""
     Ar, Cr, Mr, alpha, gamma = mth.RA, mth.RC, mth.RM, mth.Ralpha, mth.Rgamma
     g = gamma[0]
     K, G, piv = buf.K, buf.G, buf.piv
@@ -569,7 +658,8 @@ def _rodas_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, s):
     s[S_NLU] += 1
     if not kn.lu_factor(G, piv):
         return 0.0, -7
-    for st in range(6):
+    S = mth.rstages
+    for st in range(S):
         if st == 0:
             for i in range(n):
                 rhs[i] = f[i]
@@ -590,13 +680,17 @@ def _rodas_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, s):
             rhs[i] += acc / h + gamma[st] * h * fdt[i]
             K[st, i] = rhs[i]
         kn.lu_solve(G, piv, K[st])
+    err = buf.tmp[6]
     for i in range(n):
         acc = 0.0
-        for j in range(6):
+        e = 0.0
+        for j in range(S):
             acc += Mr[j] * K[j, i]
+            e += mth.RE[j] * K[j, i]
         zn[i] = z[i] + acc
+        err[i] = e
         sc[i] = tol.atol + max(abs(z[i]), abs(zn[i])) * tol.rtol
-    return _rms(K[5], sc), 0
+    return _rms(err, sc), 0
 
 
 # ====================================================================== dense output
@@ -832,7 +926,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
             s[S_KOUT] = k_out
             return 1
         rodas = s[S_MODE] == ROSENBROCK
-        order = 3 if rodas else mth.order
+        order = mth.rorder if rodas else mth.order
         fac_max = 6.0 if rodas else 10.0
         min_step = 10 * abs(np.nextafter(t, np.inf) - t)
         h_abs = min(max(h_abs, min_step), tol.max_step)
@@ -840,8 +934,12 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
         if ib < breaks.size and breaks[ib] < t1:
             t_end = breaks[ib]
         if rodas:
-            code = _system_jacobian(t, z, form, law, buf, ws)
-            s[S_NJEV] += 1
+            if s[S_JAGE] < 0 or s[S_JAGE] >= mth.reuse:
+                code = _system_jacobian(t, z, form, law, buf, ws)
+                s[S_NJEV] += 1
+                s[S_JAGE] = 0
+            else:  # a W-method keeps its Jacobian; ∂f/∂t is taken new (the kept ∂f/∂τ times the law's rate now)
+                code = _time_derivative(t, z, form, law, buf, ws)
             if code < 0:
                 s[S_T] = t
                 s[S_KOUT] = k_out
@@ -877,6 +975,14 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
                 break
             h_abs *= fac
             rejected = True
+            if rodas and s[S_JAGE] > 0:  # rejected with a kept Jacobian: a new one before the next trial
+                code = _system_jacobian(t, z, form, law, buf, ws)
+                s[S_NJEV] += 1
+                s[S_JAGE] = 0
+                if code < 0:
+                    s[S_T] = t
+                    s[S_KOUT] = k_out
+                    return code
         if rodas:  # the slope at the new state (the explicit pair has it as its last stage)
             code = system_rhs(min(t_new, t_cut), zn, fn, form, law, buf, ws)
             s[S_NFEV] += 1
@@ -933,6 +1039,8 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
         h_abs *= fac
         steps += 1
         s[S_STEPS] += 1
+        if rodas:
+            s[S_JAGE] += 1
         if tol.store_steps:
             TT[k_out] = t
             for i in range(n):
@@ -956,6 +1064,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
         # ---- auto: the explicit pair and Rodas4 by cost
         if switch:
             s[S_MODE] = ROSENBROCK
+            s[S_JAGE] = -1.0
             s[S_STIFF] = 0
             s[S_RSTEPS] = 0
             s[S_SWITCHES] += 1
@@ -995,16 +1104,16 @@ class CompiledRun:
     form, scratch : the model's compiled form and a per-run workspace (``dynamics.scratch(form)``).
     law : the torque law as :class:`~flexarm.inputs.laws.LawData`.
     method : a name of :data:`METHODS` or ``"auto"``; ``ratio``: the Rosenbrock/explicit step cost ratio of
-        ``auto`` (inf: the explicit pair only).
+        ``auto`` (inf: the explicit pair only); ``stiff``: ``auto``'s Rosenbrock method (Rodas4 or ROS34PW2).
     t_eval : output times, or None for every accepted step (``capacity`` rows per chunk).
     """
 
     def __init__(self, form, scratch, law, method: str, z0: NDArray, t0: float, *, rtol: float, atol: float,
                  max_step: float = np.inf, t_eval: NDArray | None = None, breaks: NDArray | None = None,
-                 ratio: float = np.inf, capacity: int = 4096) -> None:
+                 ratio: float = np.inf, capacity: int = 4096, stiff: str = "Rodas4") -> None:
         self.form, self.ws, self.law = form, scratch, law
 
-        self.method = method_data(method, rtol, ratio)
+        self.method = method_data(method, rtol, ratio, stiff)
         n = z0.size
         fb = law.fb
         ns, nj = n - 2 - fb.nz, form.kd.nj
@@ -1025,6 +1134,7 @@ class CompiledRun:
             sat=np.ones(nj), Tz=np.zeros((nj, n - 2)))
         s = np.zeros(len(STATS))
         s[S_T] = t0
+        s[S_JAGE] = -1.0  # no Jacobian yet
         s[S_MARGIN] = 1.0  # (the margin at the start: inside, checked by simulate)
         self.carry = Carry(z=np.array(z0, dtype=float), f=np.zeros(n), s=s)
         self._entry = None

@@ -164,13 +164,28 @@ def has_exact_jacobian(model: DynamicsModel) -> bool:
     return model.slaved == "none"
 
 
+#: ``auto``'s stiff method is ROS34PW2 (one Jacobian for many steps) when the Jacobian costs more than this many
+#: evaluations of ẏ (3 (n_state + n_joints), about 2 per complex-step column), else RODAS4. Measured on the seed
+#: arm's full model, a PD step of both joints (2 s): with 10 modes (78 evaluations) ROS34PW2 takes 0.26 s against
+#: RODAS4's 0.49 s at rtol 1e-6 and 0.94 s against 1.46 s at 1e-8; with 3 modes (36) they tie at 1e-6 and RODAS4
+#: is faster at 1e-8 (0.13 s against 0.17 s).
+W_METHOD_JACOBIAN = 60.0
+
+
+def stiff_method(model: DynamicsModel) -> str:
+    """The Rosenbrock method ``auto`` switches to for ``model`` (see :data:`W_METHOD_JACOBIAN`)."""
+    return "ROS34PW2" if 3.0 * (model.n_state + model.n_joints) > W_METHOD_JACOBIAN else "Rodas4"
+
+
 def switch_ratio(model: DynamicsModel, rtol: float) -> float:
-    """Cost of one Rodas4 step over one step of the explicit pair ``auto`` starts with, in evaluations of ẏ.
+    """Cost of one step of ``auto``'s Rosenbrock method over one step of the explicit pair it starts with, in
+    evaluations of ẏ.
 
     A Rodas4 step takes 6 evaluations, a complex-step Jacobian (2 n_q + n_joints complex evaluations,
     about 3 real ones each) and the LU of the (2 n_q + 2)² stage matrix (n³/3 multiply–adds, against
-    about 8 n_q² + Σ (10 N⁴ + 40 N²) of one evaluation, N the modes of a link); an explicit step takes
-    12 (DOP853) or 6 (RK45). Infinite when the model has no exact Jacobian (``auto`` stays explicit).
+    about 8 n_q² + Σ (10 N⁴ + 40 N²) of one evaluation, N the modes of a link); a ROS34PW2 step 4 evaluations,
+    the LU and its share of a Jacobian kept for ``JACOBIAN_AGE`` steps; an explicit step takes 12 (DOP853) or
+    6 (RK45). Infinite when the model has no exact Jacobian (``auto`` stays explicit).
     """
     if not has_exact_jacobian(model):
         return float("inf")
@@ -180,8 +195,12 @@ def switch_ratio(model: DynamicsModel, rtol: float) -> float:
     work = 8.0 * kd.nq**2 + float(np.sum(10.0 * modes.astype(float) ** 4 + 40.0 * modes.astype(float) ** 2))
     if kd.exact:
         work += float(np.sum(kd.xnode.shape[2] * modes * (16 + modes) * 4.0))
-    rodas = 6.0 + 3.0 * (model.n_state + model.n_joints) + n**3 / 3.0 / work
-    return rodas / (12.0 if rtol < 1e-7 else 6.0)
+    jac = 3.0 * (model.n_state + model.n_joints)
+    if stiff_method(model) == "ROS34PW2":
+        rosenbrock = 4.0 + jac / ig.JACOBIAN_AGE + n**3 / 3.0 / work
+    else:
+        rosenbrock = 6.0 + jac + n**3 / 3.0 / work
+    return rosenbrock / (12.0 if rtol < 1e-7 else 6.0)
 
 
 def simulate(
@@ -212,9 +231,10 @@ def simulate(
         ``torque(t, theta, omega)`` (see :mod:`flexarm.inputs.torques`), or a callable of the same
         signature (a Python callable cannot run compiled: "auto" then uses scipy's RK45/Radau).
     y0 : initial state (q, q̇) — see :func:`initial_state`; default at rest at zero.
-    method : "auto" (default: the compiled explicit pair, switching to Rodas4 and back by cost; see
+    method : "auto" (default: the compiled explicit pair, switching to a Rosenbrock method (Rodas4, or ROS34PW2
+        for a model whose Jacobian is costly, :func:`stiff_method`) and back by cost; see
         :mod:`flexarm.simulation.integrators`); the compiled "RK45-compiled",
-        "DOP853-compiled", "Rodas4"; scipy's RK45, DOP853, RK23, Radau, BDF, LSODA or an ``OdeSolver``
+        "DOP853-compiled", "Rodas4", "ROS34PW2" (a W-method: one Jacobian serves many steps); scipy's RK45, DOP853, RK23, Radau, BDF, LSODA or an ``OdeSolver``
         subclass.
     rtol, atol : tolerances; t_eval : output times (default: the solver's steps).
     progress : False (default), True (a bar in a terminal, a line every few seconds otherwise),
@@ -254,8 +274,8 @@ def simulate(
             if method != "auto" or feedback is not None:
                 raise SimulationError(f"method = {method!r}: {exc}") from None
             method = "Radau" if model.stiffness_ratio > STIFF_RATIO and has_exact_jacobian(model) else "RK45"
-    if method == "Rodas4" and not has_exact_jacobian(model):
-        raise SimulationError(f"method = 'Rodas4' is not allowed for {model.describe()}: its exact Jacobian is "
+    if method in ig.ROSENBROCK_METHODS and not has_exact_jacobian(model):
+        raise SimulationError(f"method = {method!r} is not allowed for {model.describe()}: its Jacobian is "
                               "available for full and TGM models; a slaved model is not stiff (use 'auto')")
     attrs = {"rtol": rtol, "atol": atol, "t_span": (t0, t1), "method_requested": _method_name(requested)}
     monitor = RunMonitor(progress, model.describe(), t0, t1)
@@ -351,8 +371,10 @@ def _simulate_compiled(model, t_span, inputs, law, y0, method, rtol, atol, t_eva
         breaks = np.union1d(breaks, sample_times(fb.sample, fb.t0, t1))
         breaks = breaks[(breaks > t0) & (breaks < t1)]
     z0 = np.concatenate([y0, fb.x0 if nz else np.zeros(0), [0.0, 0.0]])
+    stiff = stiff_method(model)
     run = ig.CompiledRun(form, dy.scratch(form), law, method, z0, t0, rtol=rtol, atol=atol,
-                         max_step=float(max_step), t_eval=t_eval, breaks=breaks, ratio=switch_ratio(model, rtol))
+                         max_step=float(max_step), t_eval=t_eval, breaks=breaks, ratio=switch_ratio(model, rtol),
+                         stiff=stiff)
     buf = run.buf
     chunks: list[tuple[NDArray, NDArray, NDArray]] = []
     k = 0
@@ -391,7 +413,7 @@ def _simulate_compiled(model, t_span, inputs, law, y0, method, rtol, atol, t_eva
     t_reached = float(st["t"])
     ran = method if method != "auto" else ("DOP853-compiled" if run.method.explicit else "RK45-compiled")
     if method == "auto" and st["switches"] > 0:
-        ran = f"{ran} + Rodas4"
+        ran = f"{ran} + {stiff}"
     if status == 0:
         code, message = SUCCESS, "The solver successfully reached the end of the integration interval."
     elif monitor.stopped and status == 1:
