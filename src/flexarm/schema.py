@@ -534,11 +534,13 @@ _SIMULATION = Section(
             description="Spacing of the output times."),
         Key("method", "string", default="auto", choices=METHODS, example="Radau",
             allowed=("with `[input.prescribed]` only `auto` and scipy's methods (`RK45` … `LSODA`); not "
-                     "`Rodas4` with `[reduction] method = \"aim\"` unless `variant = \"postprocessed\"`"),
+                     "`Rodas4` or `ROS34PW2` with `[reduction] method = \"aim\"` unless "
+                     "`variant = \"postprocessed\"`"),
             description=(
                 "Integrator: `auto` picks a compiled explicit or implicit loop from the model's stiffness; "
-                "`RK45-compiled`, `DOP853-compiled` and `Rodas4` are compiled loops; the others are "
-                "scipy's `solve_ivp` methods.")),
+                "`RK45-compiled`, `DOP853-compiled`, `Rodas4` and `ROS34PW2` (a Rosenbrock–W method that "
+                "keeps its Jacobian over many steps) are compiled loops; the others are scipy's `solve_ivp` "
+                "methods.")),
         Key("rtol", "float", "1", 1e-8, range=Range(lo=0.0, hi=1.0, lo_open=True, hi_open=True), example=1e-6,
             description="Relative error tolerance of the integrator."),
         Key("atol", "float", "state units", 1e-10, range=Range(lo=0.0, hi=1.0, lo_open=True, hi_open=True),
