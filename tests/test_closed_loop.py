@@ -213,3 +213,23 @@ def test_bad_closed_loop_settings_are_refused_when_read(tmp_path, change, messag
     assert message in str(info.value)
     if key == "measurements":
         assert "available: theta_1, theta_2" in str(info.value) and "enc1" in str(info.value)
+
+
+def test_ctrl_c_stops_flexarm_control_with_a_line_and_status_130(tmp_path):
+    import signal
+    import subprocess
+    import sys
+
+    text = LQG.read_text().replace("plant_modes = 10", "plant_modes = 3\ncompare_pd = false")
+    text = text.replace("t_end = 3.0", "t_end = 1e4").replace("dt_output = 0.001", "dt_output = 0.1")
+    (tmp_path / "long.toml").write_text(text)
+    proc = subprocess.Popen([sys.executable, "-m", "flexarm.cli", "control", str(tmp_path / "long.toml")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    for _ in range(200):  # until the closed loop runs (its first progress line)
+        line = proc.stderr.readline()
+        if not line or "simulating" in line:
+            break
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "stopped: interrupted at t = " in err and "Traceback" not in err

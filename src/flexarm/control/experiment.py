@@ -206,13 +206,13 @@ def _reference_text(theta0: float, target: float, move_time: float) -> str:
     return f"{theta0!r} + {target - theta0!r}*(10*{s}^3 - 15*{s}^4 + 6*{s}^5)"
 
 
-def run_controller(scenario, progress=False, design=None) -> ControlReport:
+def run_controller(scenario, progress=False, design=None, energies: bool = True) -> ControlReport:
     """Design the scenario's controller and run it, and its PD baseline, on the full plant.
 
     With ``design`` (a :class:`~flexarm.control.design.Design`, e.g. loaded from a file) that design runs instead of
     a new one: on this scenario's arm, which may differ from the design's in its parameters (a fitted arm) but
     not in its links. The scenario's ``[controller]`` table, or the design's when it has none, sets the target,
-    the plant and the run.
+    the plant and the run. ``energies=False`` leaves the energy outputs out (a sweep's cases).
     """
     from ..analysis import linearize
     from ..equations.model import Model
@@ -256,7 +256,7 @@ def run_controller(scenario, progress=False, design=None) -> ControlReport:
     if design is not None:
         info["design_file"] = {"scenario": design.scenario, "digest": design.digest(), "arm_differs": differs}
     texts = [_reference_text(float(theta0[i]), float(cs.target[i]), cs.move_time) for i in range(nj)]
-    plant_map = scenario.output_map(plant)
+    plant_map = scenario.output_map(plant, energies=energies)
     if cs.type == "pd":
         gains = {"kp": cs.kp, "kd": cs.kd}
         mode = _dominant_flexible(linearize(design_model, cs.target, joints=gains).poles(), flex)

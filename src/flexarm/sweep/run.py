@@ -183,7 +183,7 @@ def _evaluate_closed_loop(scenario, metrics: Sequence[str], design) -> dict[str,
     cs = dataclasses.replace(scenario.controller, compare_pd=False)
     sc = dataclasses.replace(scenario, controller=cs)
     if any(m in _SIMULATED for m in metrics):
-        rep = run_controller(sc, design=design)
+        rep = run_controller(sc, design=design, energies=False)
         res = rep.result
         if not res.success:
             raise RuntimeError(res.message)
