@@ -289,3 +289,13 @@ def test_python_dash_m_cli():
     res = subprocess.run([sys.executable, "-m", "flexarm.cli", "modes", "missing.toml"],
                          capture_output=True, text=True, timeout=120)
     assert res.returncode == 2 and res.stderr.strip() == "error: missing.toml: no such file"
+
+
+def test_tables_are_plain_full_width_columns_when_piped():
+    """Not a terminal (CliRunner, a pipe): no box drawing and no cell cut to '…', whatever the width."""
+    res = CliRunner().invoke(app, ["control", str(EXAMPLES / "seed000_shaped_move.toml"), "-q"])
+    assert res.exit_code == 0, res.output
+    assert "tip_2 vibration_settling_time_s" in res.output and "…" not in res.output
+    assert not any(c in res.output for c in "│┃┏┡╇")
+    row = next(line for line in res.output.splitlines() if "joint_1 settling_time" in line)
+    assert float(row.split()[-1]) > 0

@@ -16,7 +16,7 @@ import time
 import warnings
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Iterator, NoReturn
+from typing import TYPE_CHECKING, Annotated, Any, Iterator, NoReturn
 
 import typer
 
@@ -72,11 +72,30 @@ def _user_errors() -> Iterator[None]:
         raise
 
 
-def _console() -> Console:
-    """A console that prints text as it is: no markup, so "[inf]" or "[arm]" in a message survive."""
+def _console() -> "Console | _PlainConsole":
+    """A console that prints text as it is: no markup, so "[inf]" or "[arm]" in a message survive. When stdout is
+    not a terminal (a pipe, a file), tables are plain columns at their full width: no box, nothing cut to "…"."""
     from rich.console import Console
 
-    return Console(highlight=False, markup=False)
+    if sys.stdout.isatty():
+        return Console(highlight=False, markup=False)
+    return _PlainConsole(Console(highlight=False, markup=False, width=100_000, no_color=True, soft_wrap=True))
+
+
+class _PlainConsole:
+    """``print`` as rich's, tables without their box (columns separated by spaces) and never truncated."""
+
+    def __init__(self, console) -> None:
+        self._c = console
+
+    def print(self, obj: Any = "", *args: Any, **kw: Any) -> None:
+        from rich import box
+        from rich.table import Table
+
+        if isinstance(obj, Table):
+            obj.box = box.SIMPLE_HEAD if obj.show_header else None
+            obj.expand = False
+        self._c.print(obj, *args, **kw)
 
 
 def _version(value: bool) -> None:

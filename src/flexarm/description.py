@@ -582,6 +582,30 @@ class Arm:
 
     # ---- dict / TOML -----------------------------------------------------
 
+    def _link_text(self, i: int) -> str:
+        ln = self.links[i]
+        if isinstance(ln, FlexibleLink):
+            text = f"flexible L = {ln.length:g} m, EI = {ln.EI:g} N m², {ln.modes} modes"
+        else:
+            text = f"rigid L = {ln.length:g} m"
+        return text + (f", tip {ln.tip_mass:g} kg" if ln.tip_mass else "")
+
+    def __repr__(self) -> str:
+        links = "; ".join(self._link_text(i) for i in range(self.n_links))
+        return f"Arm({self.n_links} link{'s' if self.n_links != 1 else ''}: {links}; gravity {self.gravity:g} m/s²)"
+
+    def _repr_html_(self) -> str:
+        from .display import html_table
+
+        rows = []
+        for i, ln in enumerate(self.links):
+            flex = isinstance(ln, FlexibleLink)
+            rows.append([i + 1, "flexible" if flex else "rigid", ln.length, ln.EI if flex else "—",
+                         ln.modes if flex else "—", ln.tip_mass, ln.joint_damping])
+        return html_table(f"Arm: {self.n_links} links, gravity {self.gravity:g} m/s², kinematics "
+                          f"{self.beam_kinematics}", rows,
+                          ["link", "type", "L (m)", "EI (N m²)", "modes", "tip mass (kg)", "joint damping (N m s/rad)"])
+
     def to_dict(self) -> dict[str, Any]:
         """Content of the ``[arm]`` table; ``Arm.from_dict(arm.to_dict()) == arm``.
 

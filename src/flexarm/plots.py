@@ -38,6 +38,7 @@ __all__ = [
     "arm_points",
     "auto_magnify",
     "envelope",
+    "signals_figure",
 ]
 
 
@@ -144,6 +145,30 @@ def _time_plot(t: NDArray, series: Sequence[tuple[str, NDArray]], ylabel: str, t
     if series:
         ax.legend(fontsize=8)
     return save_figure(fig, path)
+
+
+def signals_figure(result: "SimulationResult", signals: Sequence[str]) -> Figure:
+    """A figure of ``signals`` of a result against time: one panel per unit (signals of one unit share it),
+    each axis labelled with its unit. Returned, not written (``SimulationResult.plot``)."""
+    units = result.units
+    missing = [s for s in signals if s not in result.outputs]
+    if missing:
+        raise ValueError(f"signals: {missing[0]!r} is not an output of this result; available: "
+                         f"{', '.join(result.outputs)}")
+    groups: dict[str, list[str]] = {}
+    for s in signals:
+        groups.setdefault(units.get(s, ""), []).append(s)
+    fig = new_figure(7.0, 1.0 + 2.0 * len(groups))
+    axes = fig.subplots(len(groups), 1, sharex=True, squeeze=False)[:, 0]
+    for ax, (unit, names) in zip(axes, groups.items()):
+        for n in names:
+            ax.plot(result.t, result.outputs[n], lw=1.0, label=n)
+        ax.set_ylabel(unit or "—")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
+    axes[-1].set_xlabel("t (s)")
+    axes[0].set_title(f"{_name(result)}: {result.model.describe()}", fontsize=10)
+    return fig
 
 
 def _name(result: "SimulationResult") -> str:

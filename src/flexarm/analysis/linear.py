@@ -96,6 +96,22 @@ class LinearModel:
     exact: bool = True
     attrs: dict[str, Any] = field(default_factory=dict)
 
+    def __repr__(self) -> str:
+        f = ", ".join(f"{v:.4g}" for v in self.frequencies_hz[:4]) + (" …" if len(self.frequencies_hz) > 4 else "")
+        return (f"<LinearModel of {self.model} at θ = ({', '.join(f'{v:g}' for v in self.theta)}) rad, joints "
+                f"{self.joints}: {self.A.shape[0]} states, {len(self.input_labels)} inputs, "
+                f"{len(self.output_labels)} outputs; flexible modes {f or 'none'} Hz>")
+
+    def _repr_html_(self) -> str:
+        from ..display import html_table
+
+        rows = [[k + 1, "rigid" if m.rigid else m.frequency_hz, "—" if m.rigid else m.damping_ratio]
+                for k, m in enumerate(self.modes())]
+        note = (f"{self.A.shape[0]} states; inputs {', '.join(self.input_labels)}; outputs "
+                + ", ".join(f"{n} ({self.output_units.get(n, '')})" for n in self.output_labels))
+        return html_table(f"LinearModel of {self.model}, θ = ({', '.join(f'{v:g}' for v in self.theta)}) rad, "
+                          f"joints {self.joints}", rows, ["mode", "frequency (Hz)", "damping ratio"], note=note)
+
     # ------------------------------------------------------------------ analysis
     def poles(self) -> NDArray:
         """Eigenvalues of A (1/s), by increasing magnitude."""

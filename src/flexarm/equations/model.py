@@ -218,6 +218,18 @@ class ModelBase:
     _K: NDArray
     _D: NDArray
 
+    def __repr__(self) -> str:
+        return f"<{type(self).__name__} {self.describe()}: n_state = {self.n_state}>"
+
+    def _repr_html_(self) -> str:
+        from ..display import html_table
+
+        rows = [[ld.index + 1, ld.n_modes, ", ".join(f"{f:.5g}" for f in ld.modes.frequency_hz)]
+                for ld in self.flexible]
+        return html_table(f"{type(self).__name__}: {self.describe()}, n_state = {self.n_state}", rows,
+                          ["flexible link", "modes", "clamped-link frequencies with the tip load (Hz)"],
+                          note=f"{self.n_joints} joints; slaved coordinates: {self.slaved}")
+
     @property
     def K(self) -> NDArray:
         """Stiffness of the model's own coordinates."""

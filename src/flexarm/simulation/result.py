@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -81,6 +81,38 @@ class SimulationResult:
     max_deflection_ratio: float = 0.0
     warnings: list[str] = field(default_factory=list)
     attrs: dict[str, Any] = field(default_factory=dict)
+
+    def __repr__(self) -> str:
+        span = f"t = {self.t[0]:g}…{self.t[-1]:g} s" if self.t.size else "no output"
+        return (f"<SimulationResult {self.model.describe()}: {span} ({self.t.size} outputs), {self.method}, "
+                f"{'success' if self.success else 'failed: ' + self.message}, max |w|/L = "
+                f"{self.max_deflection_ratio:.3g}>")
+
+    def _repr_html_(self) -> str:
+        from ..display import html_table
+
+        rows = []
+        for name, v in self.outputs.items():
+            v = np.asarray(v)
+            finite = v[np.isfinite(v)] if v.size else v
+            lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (float("nan"),) * 2
+            rows.append([name, self.units.get(name, ""), lo, hi])
+        span = f"{self.t[0]:g}–{self.t[-1]:g} s, {self.t.size} outputs" if self.t.size else "no output"
+        note = (f"{self.method}, {self.nfev} evaluations, {'success' if self.success else 'failed: ' + self.message}"
+                f"; peak deflection per flexible link (m): "
+                + ", ".join(f"{k}: {v:.4g}" for k, v in self.peak_deflection.items()))
+        return html_table(f"SimulationResult: {self.model.describe()}, {span}", rows, ["output", "unit", "min", "max"],
+                          note=note)
+
+    def plot(self, signals: Sequence[str] | None = None):
+        """A matplotlib Figure of ``signals`` against time (default: the sensors, else the joint angles and tip
+        deflections), a panel per unit. In a notebook it shows inline; ``fig.savefig(path)`` writes it."""
+        from ..plots import signals_figure
+
+        if signals is None:
+            signals = list(self.sensor_labels) or ([f"theta_{i + 1}" for i in range(self.tau.shape[0])]
+                                                   + [f"w_tip_{j}" for j in self.flexible_links])
+        return signals_figure(self, list(signals))
 
     # -- the TimeResponseData vocabulary
     @property
