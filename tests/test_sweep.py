@@ -187,3 +187,23 @@ def test_closed_loop_metrics_need_a_controller(tmp_path):
     res = CliRunner().invoke(app, ["sweep", str(REALTIME), "--vary", "link2.EI=20,30", "--metrics", "stable",
                                    "--out", str(tmp_path / "s.zarr")])
     assert res.exit_code == 2 and "closed-loop metrics need a scenario with an lqr or lqg [controller]" in res.output
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_stopped_sweep_says_what_it_kept_and_dask_stays_quiet(tmp_path, sig, code):
+    scenario = _short(tmp_path, t_end=2.0)
+    out = tmp_path / "s.zarr"
+    cmd = [sys.executable, "-m", "flexarm.cli", "sweep", str(scenario), "--vary", "link2.EI=20:30:200", "--metrics",
+           "peak_tip", "--batch", "1", "--workers", "1", "--out", str(out), "-q"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    batches = out.with_name(out.name + ".partial") / "batches"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not (batches.exists() and any(batches.glob("batch_*.npz"))):
+        time.sleep(0.2)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == code, err
+    kept = len(list(batches.glob("batch_*.npz")))
+    assert kept >= 1 and f"stopped: interrupted: {kept} of 200 cases are kept in" in err
+    assert "the same command resumes" in err
+    assert "WARNING" not in err and "Traceback" not in err and "leaked" not in err, err

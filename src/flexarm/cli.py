@@ -758,7 +758,22 @@ def sweep(
                          sampling=sampling, batch=batch)
         _progress_logging(quiet)
         start = time.perf_counter()
-        summary = run_sweep(scenario_file, spec, out, workers=workers, scheduler=scheduler, progress=not quiet)
+        from .sweep.run import SweepInterrupted
+
+        stopped_by: list[int] = []
+
+        def _term(signum, frame):  # SIGTERM stops the sweep as Ctrl-C does: the finished batches are kept
+            stopped_by.append(signum)
+            raise KeyboardInterrupt
+
+        previous = signal.signal(signal.SIGTERM, _term)
+        try:
+            summary = run_sweep(scenario_file, spec, out, workers=workers, scheduler=scheduler, progress=not quiet)
+        except SweepInterrupted as exc:
+            typer.echo(f"stopped: {exc}", err=True)
+            raise typer.Exit(143 if stopped_by else 130) from None
+        finally:
+            signal.signal(signal.SIGTERM, previous)
         wall = time.perf_counter() - start
         ds = open_sweep(out)
         written = []

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
+import logging
 import hashlib
 import json
 import os
@@ -18,7 +20,7 @@ import numpy as np
 
 from ..simulation.monitor import LINE_EVERY, progress_line
 
-__all__ = ["SweepSpec", "SweepError", "METRICS", "CONTROL_METRICS", "run_sweep", "open", "parse_vary", "case_values",
+__all__ = ["SweepSpec", "SweepError", "SweepInterrupted", "METRICS", "CONTROL_METRICS", "run_sweep", "open", "parse_vary", "case_values",
            "closed_loop"]
 
 #: metric → (unit, meaning). ``modes`` expands to ``f_<link>_<mode>`` (Hz) for every flexible link.
@@ -46,6 +48,15 @@ CONTROL_METRICS = ("stable", "overshoot", "vibration_settling")
 
 class SweepError(ValueError):
     """A bad sweep specification, or a store that belongs to another sweep."""
+
+
+class SweepInterrupted(Exception):
+    """Ctrl-C (or SIGTERM, turned into it by the command line) stopped a sweep; the finished batches are kept."""
+
+    def __init__(self, kept: int, total: int, partial: Path) -> None:
+        self.kept, self.total, self.partial = kept, total, partial
+        super().__init__(f"interrupted: {kept} of {total} cases are kept in {partial}; the same command resumes "
+                         "from there")
 
 
 @dataclass(frozen=True)
@@ -294,6 +305,18 @@ class _Progress:
             self.bar.stop()
 
 
+@contextlib.contextmanager
+def _quiet_dask():
+    """Dask's own shutdown lines (a nanny's warnings when its worker is stopped) are not the user's business."""
+    log = logging.getLogger("distributed")
+    level = log.level
+    log.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        log.setLevel(level)
+
+
 def _partial(out: Path) -> Path:
     return out.with_name(out.name + ".partial")
 
@@ -333,13 +356,14 @@ def run_sweep(scenario_path: str | Path, spec: SweepSpec, out: str | Path, worke
             if not np.all(done[i : min(i + spec.batch, spec.n_cases)])]
     resumed = bool(np.any(done))
     computed = 0
+    interrupted = False
     if todo:
         from distributed import Client, LocalCluster, as_completed
 
         cluster = None
         if scheduler is None:
             cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                                   dashboard_address=":0")
+                                   dashboard_address=":0", silence_logs=logging.ERROR)
             client = Client(cluster)
         else:
             client = Client(scheduler)
@@ -355,11 +379,16 @@ def run_sweep(scenario_path: str | Path, spec: SweepSpec, out: str | Path, worke
                                  messages=json.dumps(r["messages"]), columns=json.dumps(r["columns"]))
                 computed += r["status"].size
                 bar.update(r["status"].size)
+        except KeyboardInterrupt:
+            interrupted = True
         finally:
             bar.close()
-            client.close()
-            if cluster is not None:
-                cluster.close()
+            with _quiet_dask():
+                client.close()
+                if cluster is not None:
+                    cluster.close()
+        if interrupted:
+            raise SweepInterrupted(int(done.sum()) + computed, spec.n_cases, part)
     ds = _assemble(spec, part, text, digest)
     tmp_out = out.with_name(out.name + ".tmp")
     if tmp_out.exists():
