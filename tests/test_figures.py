@@ -261,3 +261,28 @@ def test_snapshots_have_axis_labels(captured, tmp_path):
     flexarm.plots.plot_snapshots(res, tmp_path / "snap.png", count=3)
     axes = captured[-1].axes
     assert [ax.get_xlabel() for ax in axes] == ["x (m)"] * 3 and axes[0].get_ylabel() == "y (m)"
+
+
+def test_the_exact_beam_draws_no_small_deflection_limit(captured, tmp_path):
+    sc = Scenario.from_toml(EXAMPLES / "flexible_pendulum.toml")  # exact beam, sags well past |w|/L = 0.05
+    res = sc.run()
+    assert res.max_deflection_ratio > 0.05 and res.physical.arm.beam_kinematics == "exact"
+    flexarm.plots.plot_tip_deflection(res, tmp_path / "tip.png")
+    ax = captured[-1].axes[0]
+    assert not [ln for ln in ax.get_lines() if ln.get_linestyle() in (":", "--")]
+    assert all("limit" not in t.get_text() for t in ax.get_legend().get_texts())
+
+
+def test_torques_keep_equal_joints_visible_and_an_unforced_run_says_so(captured, tmp_path):
+    res = Scenario.from_toml(EXAMPLES / "seed000_pulse_short.toml").run()  # τ1 = τ2 = 0.412 N m pulses
+    np.testing.assert_array_equal(res.tau[0], res.tau[1])
+    flexarm.plots.plot_torques(res, tmp_path / "tau.png")
+    lines = captured[-1].axes[0].get_lines()
+    assert [ln.get_linestyle() for ln in lines] == ["-", "--"]
+    np.testing.assert_array_equal(lines[1].get_ydata(), res.tau[1])
+    from flexarm import Model, simulate
+
+    free = simulate(Model(res.physical.arm), (0.0, 0.05), None)
+    flexarm.plots.plot_torques(free, tmp_path / "none.png")
+    ax = captured[-1].axes[0]
+    assert not ax.get_lines() and "no input" in ax.texts[0].get_text()

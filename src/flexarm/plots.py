@@ -222,7 +222,8 @@ def plot_tip_deflection(result: "SimulationResult", path: str | os.PathLike,
 
     A long run of many cycles is drawn as its envelope (the min–max band over 400 bins) so that
     it stays readable; the small-deflection limit ±limit·L (default
-    :data:`~flexarm.schema.SMALL_DEFLECTION_LIMIT`) is drawn when a link crosses it.
+    :data:`~flexarm.schema.SMALL_DEFLECTION_LIMIT`) is drawn when a link crosses it, for the second-order beam
+    only (the exact beam has no such limit).
     """
     from .schema import SMALL_DEFLECTION_LIMIT
 
@@ -245,7 +246,8 @@ def plot_tip_deflection(result: "SimulationResult", path: str | os.PathLike,
         else:
             (line,) = ax.plot(result.t, w, lw=1.0, label=f"link {j}")
             color = line.get_color()
-        over = np.flatnonzero(np.abs(w) > 1e3 * limit * L)
+        exact = result.physical.arm.beam_kinematics == "exact"
+        over = np.flatnonzero(np.abs(w) > 1e3 * limit * L) if not exact else np.zeros(0, dtype=int)
         if over.size:
             for sign in (1, -1):
                 ax.axhline(sign * 1e3 * limit * L, color=color, ls=":", lw=1.2,
@@ -265,11 +267,28 @@ def plot_tip_deflection(result: "SimulationResult", path: str | os.PathLike,
     return save_figure(fig, path)
 
 
+#: line styles of joints 1, 2, 3, … in the torque figure, so that equal torques stay visible.
+_JOINT_STYLES = ("-", "--", ":", "-.")
+
+
 def plot_torques(result: "SimulationResult", path: str | os.PathLike) -> Path:
-    """Joint torques τ_i(t) (N m)."""
+    """Joint torques τ_i(t) (N m): a line style per joint (equal torques stay visible); an unforced run says
+    "no input" instead of drawing zeros."""
     tau = result.tau
-    return _time_plot(result.t, [(f"τ{i + 1}", tau[i]) for i in range(tau.shape[0])], "torque (N m)",
-                      f"{_name(result)}: joint torques", path)
+    fig = new_figure()
+    ax = fig.add_subplot()
+    if not np.any(tau):
+        ax.text(0.5, 0.5, "no input: every joint torque is zero", transform=ax.transAxes, ha="center", va="center")
+    else:
+        for i in range(tau.shape[0]):
+            ax.plot(result.t, tau[i], ls=_JOINT_STYLES[i % len(_JOINT_STYLES)], lw=1.4 if i == 0 else 1.0,
+                    label=f"τ{i + 1}")
+        ax.legend(fontsize=8)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("torque (N m)")
+    ax.set_title(f"{_name(result)}: joint torques", fontsize=10)
+    ax.grid(alpha=0.3)
+    return save_figure(fig, path)
 
 
 def snapshot_indices(nt: int, count: int) -> NDArray[np.intp]:
