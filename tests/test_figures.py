@@ -286,3 +286,29 @@ def test_torques_keep_equal_joints_visible_and_an_unforced_run_says_so(captured,
     flexarm.plots.plot_torques(free, tmp_path / "none.png")
     ax = captured[-1].axes[0]
     assert not ax.get_lines() and "no input" in ax.texts[0].get_text()
+
+
+def test_linear_figures_show_units_readable_models_and_every_retained_mode(captured, tmp_path):
+    from flexarm.analysis import linearize
+    from flexarm.studies.linear import linear_plots
+
+    sc = Scenario.from_toml(EXAMPLES / "seed000_pulse_realtime.toml")  # AIM(1 of 3)
+    model = sc.model()
+    lm = linearize(model, [0.0, 0.0], outputs=sc.output_map(model))
+    linear_plots(sc, model, lm, tmp_path)
+    theta, payload, bode = captured[-3:]
+    # a panel per mode, linear axes: the first mode's 15.4 → 13.6 Hz change spans the panel
+    assert len(theta.axes) == 3 and all(a.get_yscale() == "linear" for a in theta.axes)
+    first = {ln.get_label(): ln.get_ydata() for ln in theta.axes[0].get_lines()}
+    assert set(first) == {"AIM 1 of 3", "full, 3 modes", "clamped link"}
+    full0 = linearize(model.full, [0.0, 0.0]).frequencies_hz
+    assert first["full, 3 modes"][0] == pytest.approx(full0[0], rel=1e-9)
+    assert first["full, 3 modes"].max() - first["full, 3 modes"].min() > 1.5  # Hz, over θ2 ∈ [0, π]
+    # the payload curves: smooth, both models
+    assert {ln.get_label() for ln in payload.axes[0].get_lines()} == {"AIM 1 of 3", "full, 3 modes"}
+    assert len(payload.axes[0].get_lines()[0].get_xdata()) >= 41
+    # Bode: |H| with units, up to beyond the highest retained mode (650 Hz)
+    mag = bode.axes[0]
+    assert mag.get_ylabel() == "|H| (m/(N m))" and bode.axes[1].get_ylabel() == "|H| (rad/(N m))"
+    assert mag.get_lines()[0].get_xdata().max() >= 1.5 * full0[-1] * 0.999
+    assert [t.get_text() for t in mag.get_legend().get_texts()] == ["AIM 1 of 3", "full, 3 modes"]

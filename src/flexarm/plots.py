@@ -365,30 +365,32 @@ def plot_simulation(result: "SimulationResult", directory: str | os.PathLike) ->
 def plot_frequencies_vs_angle(angles: NDArray, frequencies: dict[str, NDArray], path: str | os.PathLike,
                               title: str = "", joint: int = 2, clamped: Sequence[float] = (),
                               xlabel: str | None = None) -> Path:
-    """Flexible-mode frequencies (Hz, log axis) over joint ``joint``'s angle, one line style per model;
-    the clamped-link frequencies ``clamped`` dashed for reference."""
-    fig = new_figure()
-    ax = fig.add_subplot()
+    """Flexible-mode frequencies (Hz) over joint ``joint``'s angle (or any parameter, ``xlabel``): a panel per
+    mode on linear axes, so that a change of a few per cent shows; one line style per model, the clamped-link
+    frequency of that mode dashed grey for reference."""
+    n_modes = max(np.asarray(f).shape[1] for f in frequencies.values())
+    fig = new_figure(7.0, 1.0 + 2.2 * n_modes)
+    axes = fig.subplots(n_modes, 1, sharex=True, squeeze=False)[:, 0]
     styles = ["-", "--", ":", "-."]
-    for s, (label, f) in enumerate(frequencies.items()):
-        f = np.asarray(f)
-        for k in range(f.shape[1]):
-            ax.plot(angles, f[:, k], styles[s % 4], color=f"C{k}", lw=1.3,
-                    label=f"{label}: mode {k + 1}" if f.shape[1] <= 4 or k == 0 else None)
-    for k, fc in enumerate(clamped):
-        ax.axhline(fc, color="0.5", lw=0.8, ls=(0, (2, 3)), label="clamped link" if k == 0 else None)
-    ax.set_yscale("log")
-    ax.set_xlabel(xlabel or f"θ{joint} (rad)")
-    ax.set_ylabel("natural frequency (Hz)")
-    ax.set_title(title or "natural frequencies of the coupled arm vs configuration", fontsize=10)
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7)
+    for k, ax in enumerate(axes):
+        for s, (label, f) in enumerate(frequencies.items()):
+            f = np.asarray(f)
+            if k < f.shape[1]:
+                ax.plot(angles, f[:, k], styles[s % 4], color=f"C{s}", lw=1.3, label=label)
+        if k < len(clamped):
+            ax.axhline(clamped[k], color="0.5", lw=0.8, ls=(0, (2, 3)), label="clamped link")
+        ax.set_ylabel(f"mode {k + 1} (Hz)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[-1].set_xlabel(xlabel or f"θ{joint} (rad)")
+    axes[0].set_title(title or "natural frequencies of the coupled arm vs configuration", fontsize=10)
     return save_figure(fig, path)
 
 
 def plot_bode(frequencies_hz: NDArray, responses: dict[str, dict[str, NDArray]], path: str | os.PathLike,
-              title: str = "") -> Path:
-    """Bode plots: one column per transfer path (e.g. "tau_2 → w_tip_2"), magnitude and phase, one line per model."""
+              title: str = "", units: dict[str, str] | None = None) -> Path:
+    """Bode plots: one column per transfer path (e.g. "tau_2 → w_tip_2"), magnitude (in ``units[path]``, e.g.
+    "m/(N m)") and phase, one line per model (the dictionary's labels, e.g. "full, 10 modes", "AIM 1 of 3")."""
     paths = list(next(iter(responses.values())))
     fig = new_figure(4.2 * len(paths) + 0.8, 6.0)
     axes = fig.subplots(2, len(paths), squeeze=False, sharex=True)
@@ -399,7 +401,7 @@ def plot_bode(frequencies_hz: NDArray, responses: dict[str, dict[str, NDArray]],
             axes[1, c].semilogx(frequencies_hz, np.degrees(np.unwrap(np.angle(H))), ["-", "--", ":", "-."][s % 4],
                                 lw=1.2, label=label)
         axes[0, c].set_title(name, fontsize=9)
-        axes[0, c].set_ylabel("|H|")
+        axes[0, c].set_ylabel(f"|H| ({units[name]})" if units and name in units else "|H|")
         axes[1, c].set_ylabel("phase (deg)")
         axes[1, c].set_xlabel("frequency (Hz)")
         for ax in axes[:, c]:

@@ -221,6 +221,12 @@ class ModelBase:
     def __repr__(self) -> str:
         return f"<{type(self).__name__} {self.describe()}: n_state = {self.n_state}>"
 
+    @property
+    def label(self) -> str:
+        """A short name a person reads in a legend: "full, 10 modes", "rigid" (reduced models: "AIM 1 of 3")."""
+        modes = [ld.n_modes for ld in self.flexible]
+        return "full, " + " + ".join(str(m) for m in modes) + " modes" if modes else "rigid"
+
     def _repr_html_(self) -> str:
         from ..display import html_table
 

@@ -122,6 +122,13 @@ class ReducedModel(ModelBase):
         """r for a reduced state (zero for TGM; on the manifold for AIM)."""
         return self.coordinates(y, tau)[0][self.fast]
 
+    @property
+    def label(self) -> str:
+        """"TGM 2 of 10", "AIM 1 of 3" ("AIM (implicit Euler) …", "AIM (post-processed) …" for the variants)."""
+        name = {"AIM-steady": "AIM", "AIM-euler": "AIM (implicit Euler)",
+                "AIM-postprocessed": "AIM (post-processed)"}.get(self.kind, self.kind)
+        return f"{name} " + " + ".join(f"{k} of {ld.n_modes}" for ld, k in zip(self._full.flexible, self.keep))
+
     def describe(self) -> str:
         parts = [f"link {ld.index + 1}: {k} of {ld.n_modes}" for ld, k in zip(self._full.flexible, self.keep)]
         return f"{self.kind}(" + ", ".join(parts) + f") (n_state = {self.n_state})"

@@ -69,19 +69,25 @@ def tip_zeros(lm) -> TipZeros | None:
 def _payload_plot(sc, model, lm, path: Path) -> Path:
     """The first flexible frequencies over the payload (tip mass of the last flexible link, 0 to twice the arm's)."""
     from ..plots import plot_frequencies_vs_angle
+    from ..reduction import reduce
 
     j = sc.arm.flexible_indices[-1]
     nominal = sc.arm.links[j].tip_mass
-    masses = np.linspace(0.0, 2 * nominal if nominal > 0 else 1.0, 11)
-    rows = []
+    masses = np.linspace(0.0, 2 * nominal if nominal > 0 else 1.0, 41)
+    joints = lm.joints if lm.joints != "pd" else "free"
+    curves: dict[str, list] = {}
     for mass in masses:
         links = list(sc.arm.links)
         links[j] = dataclasses.replace(links[j], tip_mass=float(mass))
-        arm = sc.arm.replace(links=tuple(links))
-        rows.append(lin(Model(arm), lm.theta, lm.omega, joints=lm.joints if lm.joints != "pd" else "free")
-                    .frequencies_hz[:3])
-    k = min(len(r) for r in rows)
-    return plot_frequencies_vs_angle(masses, {"full model": np.array([r[:k] for r in rows])}, path,
+        full = Model(sc.arm.replace(links=tuple(links)))
+        both = [full] if model is model.full else [reduce(full, sc.reduction), full]
+        for m in both:
+            curves.setdefault(m.label, []).append(lin(m, lm.theta, lm.omega, joints=joints).frequencies_hz[:3])
+    freqs = {}
+    for label, rows in curves.items():
+        k = min(len(r) for r in rows)
+        freqs[label] = np.array([r[:k] for r in rows])
+    return plot_frequencies_vs_angle(masses, freqs, path,
                                      title=f"{sc.name}: natural frequencies vs payload (link {j + 1} tip mass, θ = "
                                      f"{', '.join(f'{v:.3g}' for v in lm.theta)} rad)", joint=0,
                                      xlabel="payload (kg)")
@@ -93,9 +99,9 @@ def linear_plots(sc, model, lm, directory: Path) -> list[Path]:
 
     directory.mkdir(parents=True, exist_ok=True)
     written = []
-    models = {model.describe(): model}
+    models = {model.label: model}
     if model is not model.full:
-        models[model.full.describe()] = model.full
+        models[model.full.label] = model.full
     n = sc.arm.n_links
     last = n
     flex = [i + 1 for i in sc.arm.flexible_indices]
@@ -117,13 +123,15 @@ def linear_plots(sc, model, lm, directory: Path) -> list[Path]:
     if flex:
         written.append(_payload_plot(sc, model, lm, directory / "frequencies_vs_payload.png"))
     if lm.joints != "clamped" and flex:
-        f = np.logspace(-1, np.log10(max(5 * max(lm.frequencies_hz[:2] or [10.0]), 10.0)), 400)
+        top = max(max(lin(m, lm.theta, lm.omega, joints="free").frequencies_hz or [10.0]) for m in models.values())
+        f = np.logspace(-1, np.log10(1.5 * top), 600)  # up to the highest retained mode of every model
         pairs = [(f"tau_{last}", f"w_tip_{flex[-1]}"), (f"tau_{last}", f"theta_{last}")]
+        units = {f"{i} → {o}": f"{lm.output_units.get(o, '')}/(N m)" for i, o in pairs}
         responses = {}
         for label, m in models.items():
             lmm = lin(m, lm.theta, lm.omega, joints="free")
             responses[label] = {f"{i} → {o}": lmm.frequency_response(f, output=o, input=i) for i, o in pairs}
         written.append(plot_bode(f, responses, directory / "bode.png", title=f"{sc.name}: θ = "
-                                 f"{', '.join(f'{v:.3g}' for v in lm.theta)} rad"))
+                                 f"{', '.join(f'{v:.3g}' for v in lm.theta)} rad", units=units))
     return written
 
