@@ -312,3 +312,20 @@ def test_linear_figures_show_units_readable_models_and_every_retained_mode(captu
     assert mag.get_ylabel() == "|H| (m/(N m))" and bode.axes[1].get_ylabel() == "|H| (rad/(N m))"
     assert mag.get_lines()[0].get_xdata().max() >= 1.5 * full0[-1] * 0.999
     assert [t.get_text() for t in mag.get_legend().get_texts()] == ["AIM 1 of 3", "full, 3 modes"]
+
+
+def test_control_figure_has_the_reference_the_torques_and_the_unshaped_move(captured, tmp_path):
+    from flexarm.control.experiment import run_controller
+
+    rep = run_controller(Scenario.from_toml(EXAMPLES / "seed000_shaped_move.toml"))
+    flexarm.plots.plot_control(rep, tmp_path / "control.png")
+    fig = captured[-1]
+    lines = {ln.get_label(): ln for ax in fig.axes for ln in ax.get_lines()}
+    np.testing.assert_array_equal(lines["τ1 PD"].get_ydata(), rep.result.tau[0])
+    ref, plain = lines["θ1 reference"].get_ydata(), lines["θ1 reference before shaping"].get_ydata()
+    assert ref[-1] == pytest.approx(0.5) and plain[-1] == pytest.approx(0.5)
+    # the shaped move lags the unshaped one by about half the shaper's length, and both end at the target
+    t = rep.result.t
+    half = lambda y: t[np.argmax(y >= 0.25)]  # noqa: E731
+    assert half(ref) - half(plain) == pytest.approx(rep.info["shaper"]["times"][-1] / 2, rel=0.3)
+    assert fig.axes[1].get_ylabel() == "torque (N m)"

@@ -413,27 +413,37 @@ def plot_bode(frequencies_hz: NDArray, responses: dict[str, dict[str, NDArray]],
 
 
 def plot_control(report, path: str | os.PathLike) -> Path:
-    """Joint angles (with the targets) and tip deflection of a controller run, its PD baseline dashed."""
+    """A controller run: joint angles with their reference (and the unshaped move, dotted, when it was
+    shaped), the torques, and every flexible link's tip deflection; the PD baseline dashed."""
     res, base = report.result, report.baseline
     links = res.flexible_links
-    fig = new_figure(7.5, 2.6 * (1 + len(links)) + 0.6)
-    axes = fig.subplots(1 + len(links), 1, squeeze=False, sharex=True)[:, 0]
+    fig = new_figure(7.5, 2.4 * (2 + len(links)) + 0.6)
+    axes = fig.subplots(2 + len(links), 1, squeeze=False, sharex=True)[:, 0]
     kind = report.settings.type.upper()
     for i in range(res.theta.shape[0]):
         (line,) = axes[0].plot(res.t, res.theta[i], lw=1.2, label=f"θ{i + 1} {kind}")
+        color = line.get_color()
         if base is not None:
-            axes[0].plot(base.t, base.theta[i], "--", color=line.get_color(), lw=1.0, label=f"θ{i + 1} PD, equal bandwidth")
-        axes[0].axhline(report.settings.target[i], color=line.get_color(), ls=":", lw=0.8)
+            axes[0].plot(base.t, base.theta[i], "--", color=color, lw=1.0, label=f"θ{i + 1} PD, equal bandwidth")
+        if report.reference is not None:
+            axes[0].plot(res.t, report.reference[i], color=color, ls=(0, (4, 2)), lw=0.8, alpha=0.7,
+                         label=f"θ{i + 1} reference")
+        if report.unshaped_reference is not None:
+            axes[0].plot(res.t, report.unshaped_reference[i], color="0.5", ls=":", lw=0.9,
+                         label=f"θ{i + 1} reference before shaping")
+        axes[1].plot(res.t, res.tau[i], color=color, lw=1.2, label=f"τ{i + 1} {kind}")
+        if base is not None:
+            axes[1].plot(base.t, base.tau[i], "--", color=color, lw=1.0, label=f"τ{i + 1} PD")
     axes[0].set_ylabel("joint angle (rad)")
-    axes[0].legend(fontsize=7)
-    for ax, j in zip(axes[1:], links):
+    axes[1].set_ylabel("torque (N m)")
+    for ax, j in zip(axes[2:], links):
         ax.plot(res.t, 1e3 * res.tip_deflection(j), lw=1.2, label=f"link {j} {kind}")
         if base is not None:
             ax.plot(base.t, 1e3 * base.tip_deflection(j), "--", lw=1.0, label=f"link {j} PD, equal bandwidth")
         ax.set_ylabel("tip deflection (mm)")
-        ax.legend(fontsize=7)
     for ax in axes:
         ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
     axes[-1].set_xlabel("t (s)")
     shaper = report.info.get("shaper")
     extra = f", {shaper['kind'].upper()} shaper at {shaper['frequency_hz']:.3g} Hz" if shaper else ""

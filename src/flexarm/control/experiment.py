@@ -191,6 +191,8 @@ class ControlReport:
     baseline_metrics: dict[str, Any] | None = None
     info: dict[str, Any] = field(default_factory=dict)
     saved: Any = None  # the lqr/lqg design as a travelling Design (control.design)
+    reference: Any = None  # (n_joints, nt) θ_ref at the result's output times (rad)
+    unshaped_reference: Any = None  # the same move before the shaper, when there is one
 
     def to_json(self) -> dict:
         out = {"type": self.settings.type, "metrics": self.metrics, **self.info}
@@ -270,6 +272,7 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True)
         lam = np.linalg.eigvals(acl)
         mode = _dominant_flexible(lam, flex)
     shaper = None
+    unshaped = list(texts)
     if cs.shaper:
         shaper = make(cs.shaper, 2 * np.pi * mode[0], mode[1])
         texts = [shape_expression(x, shaper) for x in texts]
@@ -293,6 +296,13 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True)
                                "vibration_settling_time_s": settling_time(res.t, v, 0.02 * float(np.max(np.abs(v))))}
         return out
 
+    def references(res) -> dict[str, np.ndarray]:
+        """θ_ref(t) at the output times (rad), and the move before shaping when it was shaped."""
+        out = {"reference": np.array([np.broadcast_to(e(res.t), res.t.shape) for e in exprs])}
+        if cs.shaper:
+            out["unshaped_reference"] = np.array([np.broadcast_to(parse(x)(res.t), res.t.shape) for x in unshaped])
+        return out
+
     def run_pd(kp, kd):
         law = PDController(texts, kp, kd)
         return simulate(plant, (sim.t_start, t1), law, y0=y0, t_eval=t, rtol=sim.rtol, atol=sim.atol,
@@ -300,7 +310,7 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True)
 
     if cs.type == "pd":
         res = run_pd(cs.kp, cs.kd)
-        return ControlReport(cs, lm, res, metrics(res), info=info)
+        return ControlReport(cs, lm, res, metrics(res), info=info, **references(res))
     observer = None
     if cs.type == "lqg":
         observer = design.observer if design is not None else kalman(lm, cs.measurements, cs.noise, cs.process_noise)
@@ -313,7 +323,7 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True)
                                discretization=design.method if design is not None else "zoh")
     saved = design if design is not None else Design(feedback=fb, observer=observer, sample_time=cs.sample_time,
                                                      arm=arm.to_dict(), settings=cs.to_dict(), scenario=scenario.name)
-    report = ControlReport(cs, lm, res, metrics(res), info=info, saved=saved)
+    report = ControlReport(cs, lm, res, metrics(res), info=info, saved=saved, **references(res))
     if cs.compare_pd:
         kp, kd = pd_equal_bandwidth(plant, cs.target, bw)
         base = run_pd(kp, kd)
