@@ -256,11 +256,27 @@ def test_pd_runs_draw_the_setpoint(captured, tmp_path):
     assert res.outputs["theta_ref_2"][-1] == pytest.approx(0.8)
 
 
-def test_snapshots_have_axis_labels(captured, tmp_path):
+def test_snapshots_are_one_stroboscopic_panel_with_the_peak_deflection(captured, tmp_path):
     res = Scenario.from_toml(EXAMPLES / "seed000_pulse_short.toml").run()
-    flexarm.plots.plot_snapshots(res, tmp_path / "snap.png", count=3)
-    axes = captured[-1].axes
-    assert [ax.get_xlabel() for ax in axes] == ["x (m)"] * 3 and axes[0].get_ylabel() == "y (m)"
+    flexarm.plots.plot_snapshots(res, tmp_path / "snap.png", count=8)
+    (ax,) = captured[-1].axes
+    assert ax.get_xlabel() == "x (m)" and ax.get_ylabel() == "y (m)" and "deflection ×" in ax.get_title()
+    idx = flexarm.plots.motion_instants(res, 8)
+    w = np.abs(res.tip_deflection(2))
+    assert int(np.argmax(w)) in idx and idx[0] == 0 and idx[-1] == res.t.size - 1
+    assert np.ptp(np.diff(res.t[idx])) > 0.1 * (res.t[-1] - res.t[0]) / len(idx)  # not evenly spaced in time
+    red = [ln for ln in ax.get_lines() if ln.get_color() == "tab:red" and len(ln.get_xdata()) > 2]
+    assert red and "peak deflection" in ax.get_legend().get_texts()[0].get_text()
+
+
+def test_the_pendulum_snapshots_catch_its_sag(captured, tmp_path):
+    """The exact-beam pendulum swings with a 10 % sag: an even spacing that equals the vibration period
+    would catch w ≈ 0 every time; instants along the motion include the peak."""
+    res = Scenario.from_toml(EXAMPLES / "flexible_pendulum.toml").run()
+    idx = flexarm.plots.motion_instants(res, 8)
+    w = np.abs(res.tip_deflection(res.flexible_links[-1]))
+    assert w[idx].max() == pytest.approx(w.max())
+    assert np.count_nonzero(w[idx] > 0.3 * w.max()) >= 3
 
 
 def test_the_exact_beam_draws_no_small_deflection_limit(captured, tmp_path):

@@ -39,6 +39,7 @@ __all__ = [
     "auto_magnify",
     "envelope",
     "signals_figure",
+    "motion_instants",
 ]
 
 
@@ -318,32 +319,63 @@ def draw_arm(ax, points: list[tuple[NDArray, NDArray]], model: "Model", **style)
     return artists
 
 
+def motion_instants(result: "SimulationResult", count: int) -> NDArray[np.intp]:
+    """``count`` output indices spread evenly along the motion, not along time: equal steps of the distance the
+    end effector travels plus the change of every tip deflection (so a fast phase gets more instants, and the
+    spacing does not lock onto a vibration period), with the first, the last and the peak-deflection instant."""
+    nt = result.t.size
+    if nt == 0:
+        return np.zeros(0, dtype=np.intp)
+    n = result.physical.n_joints
+    out = result.outputs
+    ds = np.hypot(np.diff(out[f"x_tip_{n}"]), np.diff(out[f"y_tip_{n}"]))
+    w = [result.tip_deflection(j) for j in result.flexible_links]
+    for wj in w:
+        ds = ds + np.abs(np.diff(wj))
+    s = np.concatenate([[0.0], np.cumsum(ds)])
+    if s[-1] <= 0.0:
+        idx = snapshot_indices(nt, count)
+    else:
+        idx = np.searchsorted(s, np.linspace(0.0, s[-1], max(2, count - 1)))
+    extra = [int(np.argmax(np.max(np.abs(np.array(w)), axis=0)))] if w else []
+    return np.unique(np.clip(np.concatenate([idx, extra, [0, nt - 1]]), 0, nt - 1).astype(np.intp))
+
+
 def plot_snapshots(
     result: "SimulationResult", path: str | os.PathLike, count: int = 8, magnify: float | None = None
 ) -> Path:
-    """A strip of ``count`` deformed-arm snapshots in the base frame (deflection magnified, factor in the title)."""
+    """One stroboscopic panel: the deformed arm at about ``count`` instants chosen along the motion
+    (:func:`motion_instants`), fading from light (early) to dark (late), the peak-deflection instant in red;
+    the deflection magnification is in the title."""
     model = result.physical
     mag = auto_magnify(result) if magnify is None else float(magnify)
-    idx = snapshot_indices(result.t.size, count)
-    q = result.q
-    frames = [arm_points(model, q[k], mag) for k in idx]
-    cols = max(1, idx.size)
-    fig = new_figure(1.9 * cols + 0.5, 2.8)
-    axes = fig.subplots(1, cols, squeeze=False)[0]
+    idx = motion_instants(result, count)
+    frames = [arm_points(model, result.q[k], mag) for k in idx]
+    fig = new_figure(6.5, 5.0)
+    ax = fig.add_subplot()
+    peak = None
+    if result.flexible_links and idx.size:
+        w = np.max(np.abs(np.array([result.tip_deflection(j) for j in result.flexible_links])), axis=0)
+        peak = int(np.argmax(w))
+    for n, (k, pts) in enumerate(zip(idx, frames)):
+        alpha = 0.25 + 0.75 * n / max(1, len(frames) - 1)
+        if k == peak:
+            draw_arm(ax, pts, model, color="tab:red", alpha=1.0)
+            ax.plot([], [], color="tab:red", label=f"peak deflection, t = {result.t[k]:.3g} s")
+        else:
+            draw_arm(ax, pts, model, alpha=alpha)
     if frames:
         x0, x1, y0, y1 = _extent(frames)
-    for ax, k, pts in zip(axes, idx, frames):
-        draw_arm(ax, pts, model)
         ax.set_xlim(x0, x1)
         ax.set_ylim(y0, y1)
-        ax.set_aspect("equal")
-        ax.set_title(f"t = {result.t[k]:.3g} s", fontsize=8)
-        ax.tick_params(labelsize=6)
-        ax.set_xlabel("x (m)", fontsize=7)
-        ax.grid(alpha=0.3)
-    if frames:
-        axes[0].set_ylabel("y (m)", fontsize=7)
-    fig.suptitle(f"{_name(result)}: arm snapshots, deflection ×{mag:g}", fontsize=10)
+        ax.legend(fontsize=8, loc="best")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.grid(alpha=0.3)
+    times = ", ".join(f"{result.t[k]:.3g}" for k in idx)
+    ax.set_title(f"{_name(result)}: the arm at {idx.size} instants (light to dark), deflection ×{mag:g}\n"
+                 f"t = {times} s", fontsize=9)
     return save_figure(fig, path)
 
 
