@@ -345,3 +345,16 @@ def test_control_figure_has_the_reference_the_torques_and_the_unshaped_move(capt
     half = lambda y: t[np.argmax(y >= 0.25)]  # noqa: E731
     assert half(ref) - half(plain) == pytest.approx(rep.info["shaper"]["times"][-1] / 2, rel=0.3)
     assert fig.axes[1].get_ylabel() == "torque (N m)"
+
+
+def test_simulate_plots_the_scenarios_sensors_in_their_units(captured, tmp_path):
+    res = Scenario.from_toml(EXAMPLES / "seed000_pd_move.toml").run()
+    assert res.sensor_labels
+    written = flexarm.plots.plot_simulation(res, tmp_path)
+    assert written[-1].name == "sensors.png"
+    fig = captured[-1]
+    labels = {ln.get_label(): (ax.get_ylabel(), ln) for ax in fig.axes for ln in ax.get_lines()}
+    assert set(labels) == set(res.sensor_labels)
+    for name, (unit, line) in labels.items():
+        assert unit == (res.units[name] or "—")
+        np.testing.assert_array_equal(line.get_ydata(), res.outputs[name])

@@ -380,15 +380,19 @@ def plot_snapshots(
 
 
 def plot_simulation(result: "SimulationResult", directory: str | os.PathLike) -> list[Path]:
-    """Write joints.png, tip_deflection.png, torques.png and snapshots.png into ``directory``."""
+    """Write joints.png, tip_deflection.png, torques.png, snapshots.png and, when the scenario has sensors,
+    sensors.png (each sensor in its unit) into ``directory``."""
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
-    return [
+    written = [
         plot_joints(result, d / "joints.png"),
         plot_tip_deflection(result, d / "tip_deflection.png"),
         plot_torques(result, d / "torques.png"),
         plot_snapshots(result, d / "snapshots.png"),
     ]
+    if result.sensor_labels:
+        written.append(save_figure(signals_figure(result, list(result.sensor_labels)), d / "sensors.png"))
+    return written
 
 
 # --------------------------------------------------------------------------- linear models
