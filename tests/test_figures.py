@@ -358,3 +358,44 @@ def test_simulate_plots_the_scenarios_sensors_in_their_units(captured, tmp_path)
     for name, (unit, line) in labels.items():
         assert unit == (res.units[name] or "—")
         np.testing.assert_array_equal(line.get_ydata(), res.outputs[name])
+
+
+def _grid_dataset(extra: bool = False):
+    import json as _json
+
+    import xarray as xr
+
+    mass, ei = np.array([0.3, 0.5, 0.7]), np.array([20.0, 26.0])
+    coords = {"link2.tip_mass": mass, "link2.EI": ei}
+    dims = ["link2.tip_mass", "link2.EI"]
+    shape = (3, 2)
+    if extra:
+        coords["initial.theta_2"] = np.array([0.0, 0.5])
+        dims.append("initial.theta_2")
+        shape = (3, 2, 2)
+    peak = np.arange(np.prod(shape), dtype=float).reshape(shape) * 1e-4 + 1e-4
+    status = np.zeros(shape, dtype=np.int8)
+    status[1, 0, ...] = 1
+    peak[1, 0, ...] = np.nan
+    return xr.Dataset({"peak_tip": (dims, peak, {"units": "m"}), "status": (dims, status)}, coords=coords,
+                      attrs={"parameters": _json.dumps(dims)})
+
+
+def test_sweep_heat_map_has_units_mm_failed_cells_and_grid_cells(captured, tmp_path):
+    ds = _grid_dataset()
+    flexarm.plots.plot_sweep(ds, "peak_tip", tmp_path / "s.png")
+    fig = captured[-1]
+    ax = fig.axes[0]
+    assert ax.get_xlabel() == "link2.tip_mass (kg)" and ax.get_ylabel() == "link2.EI (N m^2)"
+    assert fig.axes[1].get_ylabel() == "peak_tip (mm)"
+    mesh = ax.collections[0]
+    np.testing.assert_allclose(np.ma.filled(mesh.get_array(), np.nan).reshape(2, 3), 1e3 * ds["peak_tip"].values.T)
+    failed = [ln for ln in ax.get_lines() if ln.get_label() == "failed"][0]
+    assert list(failed.get_xdata()) == [0.5] and list(failed.get_ydata()) == [20.0]
+    assert list(ax.get_xticks()) == [0.3, 0.5, 0.7]
+    assert "sweep of link2.tip_mass × link2.EI" in ax.get_title()
+
+
+def test_a_three_parameter_sweep_names_its_slice(captured, tmp_path):
+    flexarm.plots.plot_sweep(_grid_dataset(extra=True), "peak_tip", tmp_path / "s.png")
+    assert "at initial.theta_2 = 0 (1 of 2)" in captured[-1].axes[0].get_title()

@@ -523,35 +523,85 @@ def plot_log_comparison(cmp, path: str | os.PathLike, title: str = "", fitted=No
 # --------------------------------------------------------------------------- sweeps
 
 
+def parameter_unit(name: str) -> str:
+    """The unit of a swept parameter from the registry: ``link2.EI`` → N m^2, ``initial.theta_2`` → rad."""
+    from . import schema
+
+    if name.startswith("initial.theta_"):
+        return "rad"
+    if name == "arm.gravity":
+        return schema.section("arm").key("gravity").unit
+    field = name.split(".", 1)[-1]
+    for variant in ("flexible", "rigid"):
+        try:
+            return schema.section("arm.links", variant).key(field).unit
+        except (KeyError, ValueError, StopIteration):
+            continue
+    return ""
+
+
+def _axis_label(name: str) -> str:
+    unit = parameter_unit(name)
+    return f"{name} ({unit})" if unit and unit != "1" else name
+
+
 def plot_sweep(ds, metric: str, path: str | os.PathLike) -> Path:
-    """A sweep's metric against its one parameter (a line), or over two (a heat map); a sample as a scatter."""
+    """A sweep's metric against its one parameter (a line), or over two (a heat map: a cell per case, centred on
+    its grid values, failed cells marked ×); a sample as a scatter. Parameters are labelled with their units,
+    lengths drawn in mm; a third parameter's slice is named in the title."""
     import json
 
     names = json.loads(ds.attrs["parameters"])
     fig = new_figure()
     ax = fig.add_subplot()
     unit = ds[metric].attrs.get("units", "")
-    label = f"{metric} ({unit})" if unit else metric
     v = ds[metric]
+    scale = 1.0
+    if unit == "m":
+        scale, unit = 1e3, "mm"
+    label = f"{metric} ({unit})" if unit and unit != "1" else metric
+    status = ds["status"]
+    where = ""
     if "case" in ds.dims:
-        sc = ax.scatter(ds[names[0]].values, ds[names[1]].values if len(names) > 1 else v.values,
-                        c=v.values if len(names) > 1 else None, s=8)
-        ax.set_xlabel(names[0])
-        ax.set_ylabel(names[1] if len(names) > 1 else label)
+        sc = ax.scatter(ds[names[0]].values, ds[names[1]].values if len(names) > 1 else scale * v.values,
+                        c=scale * v.values if len(names) > 1 else None, s=8)
+        failed = status.values != 0
+        if failed.any() and len(names) > 1:
+            ax.scatter(ds[names[0]].values[failed], ds[names[1]].values[failed], marker="x", color="k", s=20,
+                       label="failed")
+            ax.legend(fontsize=8)
+        ax.set_xlabel(_axis_label(names[0]))
+        ax.set_ylabel(_axis_label(names[1]) if len(names) > 1 else label)
         if len(names) > 1:
             fig.colorbar(sc, ax=ax, label=label)
     elif len(names) == 1:
-        ax.plot(ds[names[0]].values, v.values, marker="o", ms=3)
-        ax.set_xlabel(names[0])
+        x = ds[names[0]].values
+        ax.plot(x, scale * v.values, marker="o", ms=3)
+        failed = status.values != 0
+        if failed.any():
+            ax.plot(x[failed], np.zeros(failed.sum()), "x", color="k", label="failed")
+            ax.legend(fontsize=8)
+        ax.set_xlabel(_axis_label(names[0]))
         ax.set_ylabel(label)
     else:
-        extra = [n for n in names[2:]]
+        extra = names[2:]
         if extra:
-            v = v.isel({n: 0 for n in extra})
-        mesh = ax.pcolormesh(ds[names[0]].values, ds[names[1]].values, v.values.T, shading="auto")
+            at = {n: 0 for n in extra}
+            v, status = v.isel(at), status.isel(at)
+            where = " at " + ", ".join(f"{n} = {float(ds[n].values[0]):g} (1 of {ds[n].size})" for n in extra)
+        x, y = ds[names[0]].values, ds[names[1]].values
+        mesh = ax.pcolormesh(x, y, scale * v.values.T, shading="nearest", edgecolors="w", linewidth=0.3)
         fig.colorbar(mesh, ax=ax, label=label)
-        ax.set_xlabel(names[0])
-        ax.set_ylabel(names[1])
+        bad = np.argwhere(status.values != 0)
+        if bad.size:
+            ax.plot(x[bad[:, 0]], y[bad[:, 1]], "x", color="k", ms=6, label="failed")
+            ax.legend(fontsize=8)
+        for axis, vals in ((ax.xaxis, x), (ax.yaxis, y)):
+            if vals.size <= 12:
+                axis.set_ticks(vals)
+        ax.set_xlabel(_axis_label(names[0]))
+        ax.set_ylabel(_axis_label(names[1]))
     ax.grid(alpha=0.3)
-    ax.set_title(f"sweep: {metric}", fontsize=10)
+    swept = " × ".join(names)
+    ax.set_title(f"sweep of {swept}: {label}{where}", fontsize=9)
     return save_figure(fig, path)
