@@ -98,6 +98,15 @@ def test_state_observation_track_task_and_render():
         assert not terminated
     frame = env.render()
     assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    ax = env._render_axes
+    assert ax.get_xlabel() == "x (m)" and ax.get_ylabel() == "y (m)" and "deflection ×10" in ax.get_title()
+    # the drawn flexible link's tip is the kernel's, its deflection magnified 10 times
+    from flexarm.outputs.kinematics import arm_points
+
+    q, _ = env.model.coordinates(env._z[: env.model.n_state], env._run.buf.hold)
+    x, y = arm_points(env.model.full, q, 10.0)[1]
+    drawn = [ln for ln in ax.get_lines() if len(ln.get_xdata()) == len(x)]
+    assert any(np.allclose(ln.get_xdata(), x) and np.allclose(ln.get_ydata(), y) for ln in drawn)
 
 
 def test_bad_settings_are_refused():

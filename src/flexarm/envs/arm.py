@@ -16,6 +16,8 @@ torque sequence to round-off.
 - **Randomization**: ``randomize={"link2.tip_mass": (0.4, 0.6), "link2.EI": (24, 28), ...}`` draws
   physical parameters at every reset from the seeded generator (or ``reset(options={"params": {...}})``);
   ``sensor_noise`` adds white noise to the observation.
+- **Rendering** (``render_mode="rgb_array"``): the arm in the base frame, axes in m, its deflection magnified
+  ``render_magnify`` times (default 10, stated in the title), the target as a red cross.
 """
 
 from __future__ import annotations
@@ -51,7 +53,7 @@ class FlexibleArmEnv(gym.Env):
                  horizon: float = 3.0, max_torque: float | list[float] = 1.0, observe: str = "sensors",
                  randomize: Mapping[str, tuple[float, float]] | None = None, sensor_noise: float = 0.0,
                  tolerance: float = 0.005, render_mode: str | None = None, rtol: float = 1e-6,
-                 atol: float = 1e-9) -> None:
+                 atol: float = 1e-9, render_magnify: float = 10.0) -> None:
         sc = scenario if isinstance(scenario, Scenario) else Scenario.from_toml(scenario or DEFAULT_SCENARIO)
         if task not in TASKS:
             raise ValueError(f"task = {task!r} is not allowed; expected one of {', '.join(TASKS)}")
@@ -85,6 +87,10 @@ class FlexibleArmEnv(gym.Env):
             prm.check(hi, f"randomize[{prm.name!r}] high:")
         self.sensor_noise, self.tolerance = float(sensor_noise), float(tolerance)
         self.render_mode = render_mode
+        if not (np.isfinite(render_magnify) and render_magnify > 0):
+            raise ValueError(f"render_magnify = {render_magnify!r} is not allowed; expected a number > 0 (the "
+                             "drawn deflection's magnification)")
+        self.render_magnify = float(render_magnify)
         self.rtol, self.atol = float(rtol), float(atol)
         self._build(sc)
         reach = sum(link.length for link in sc.arm.links)
@@ -261,13 +267,17 @@ class FlexibleArmEnv(gym.Env):
         full = self.model.full
         fig = new_figure(4.0, 4.0)
         ax = fig.add_subplot()
-        draw_arm(ax, arm_points(full, q, 1.0), full)
+        draw_arm(ax, arm_points(full, q, self.render_magnify), full)
         tgt = self._target_at(self._t)
         ax.plot([tgt[0]], [tgt[1]], "x", color="tab:red", ms=8)
         reach = sum(link.length for link in full.arm.links) * 1.1
         ax.set_xlim(-reach, reach)
         ax.set_ylim(-reach, reach)
         ax.set_aspect("equal")
-        ax.set_title(f"t = {self._t:.3f} s", fontsize=8)
+        ax.set_xlabel("x (m)", fontsize=7)
+        ax.set_ylabel("y (m)", fontsize=7)
+        ax.tick_params(labelsize=6)
+        ax.set_title(f"t = {self._t:.3f} s, deflection ×{self.render_magnify:g}", fontsize=8)
+        self._render_axes = ax  # (for tests: what was drawn)
         fig.canvas.draw()
         return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
