@@ -50,3 +50,13 @@ def test_a_linear_model_shows_its_modes():
     assert "11.71" in repr(lm) and "joints clamped" in repr(lm)
     html = lm._repr_html_()
     assert f"{lm.frequencies_hz[1]:.6g}" in html and "damping ratio" in html
+
+
+def test_a_result_animates_inline():
+    model = Model(ARM.with_modes(2))
+    res = simulate(model, (0.0, 0.2), [0.2, 0.1], t_eval=np.linspace(0, 0.2, 21))
+    anim = res.animate(max_frames=5)
+    assert anim.n_frames == 5
+    html = anim._repr_html_()
+    assert "<script" in html and "animation" in html.lower()
+    assert "deflection ×" in anim.figure.axes[0].get_title()

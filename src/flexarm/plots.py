@@ -40,6 +40,9 @@ __all__ = [
     "envelope",
     "signals_figure",
     "motion_instants",
+    "arm_frames",
+    "ArmAnimation",
+    "MAX_FRAMES",
 ]
 
 
@@ -377,6 +380,72 @@ def plot_snapshots(
     ax.set_title(f"{_name(result)}: the arm at {idx.size} instants (light to dark), deflection ×{mag:g}\n"
                  f"t = {times} s", fontsize=9)
     return save_figure(fig, path)
+
+
+#: Largest number of frames of an animation.
+MAX_FRAMES = 100
+
+
+def arm_frames(result: "SimulationResult", max_frames: int = MAX_FRAMES, magnify: float | None = None):
+    """The figure of an animation of the arm and its frame function: (fig, update(n), number of frames), at most
+    ``max_frames`` evenly spaced output times, the deflection magnified (stated in the title), the tip's trace."""
+    if result.t.size == 0:
+        raise ValueError("the result has no output times to animate")
+    if not (isinstance(max_frames, int) and max_frames >= 1):
+        raise ValueError(f"max_frames = {max_frames!r} is not allowed; expected an integer >= 1")
+    model = result.physical
+    mag = auto_magnify(result) if magnify is None else float(magnify)
+    idx = snapshot_indices(result.t.size, max_frames)
+    frames = [arm_points(model, result.q[k], mag) for k in idx]
+    x0, x1, y0, y1 = _extent(frames)
+    fig = new_figure(5.0, 5.0 * max(0.4, min(2.0, (y1 - y0) / max(x1 - x0, 1e-9))))
+    ax = fig.add_subplot()
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_aspect("equal")
+    ax.grid(alpha=0.3)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    lines = []
+    for ld in model.links:
+        color = "tab:blue" if ld.modes is not None else "0.35"
+        (line,) = ax.plot([], [], color=color, lw=2.5)
+        lines.append(line)
+    (joints,) = ax.plot([], [], "o", color="k", ms=4)
+    (trace,) = ax.plot([], [], color="tab:red", lw=0.8, alpha=0.6)
+    name = _name(result)
+    title = ax.set_title("", fontsize=9)
+    tips = np.array([[f[-1][0][-1], f[-1][1][-1]] for f in frames])
+
+    def update(n: int):
+        pts = frames[n]
+        for line, (x, y) in zip(lines, pts):
+            line.set_data(x, y)
+        joints.set_data([p[0][0] for p in pts] + [pts[-1][0][-1]], [p[1][0] for p in pts] + [pts[-1][1][-1]])
+        trace.set_data(tips[: n + 1, 0], tips[: n + 1, 1])
+        title.set_text(f"{name}: t = {result.t[idx[n]]:.3f} s, deflection ×{mag:g}")
+        return [*lines, joints, trace, title]
+
+    update(len(frames) - 1)
+    fig.canvas.draw()  # lay the figure out once (widest title), then freeze the layout: faster frames
+    fig.set_layout_engine("none")
+    return fig, update, len(frames)
+
+
+class ArmAnimation:
+    """An animation of a result that shows itself in a notebook (a JavaScript player: no ffmpeg needed);
+    ``flexarm.animate.animate_result(result, path)`` writes it as a GIF or MP4."""
+
+    def __init__(self, result: "SimulationResult", max_frames: int = MAX_FRAMES, fps: int = 20,
+                 magnify: float | None = None) -> None:
+        from matplotlib.animation import FuncAnimation
+
+        self.figure, self._update, self.n_frames = arm_frames(result, max_frames, magnify)
+        self.animation = FuncAnimation(self.figure, self._update, frames=self.n_frames, interval=1000.0 / fps,
+                                       blit=False)
+
+    def _repr_html_(self) -> str:
+        return self.animation.to_jshtml()
 
 
 def plot_simulation(result: "SimulationResult", directory: str | os.PathLike) -> list[Path]:

@@ -114,6 +114,12 @@ class SimulationResult:
                                                    + [f"w_tip_{j}" for j in self.flexible_links])
         return signals_figure(self, list(signals))
 
+    def animate(self, max_frames: int = 100, fps: int = 20, magnify: float | None = None):
+        """An animation of the arm that plays inline in a notebook (:class:`flexarm.plots.ArmAnimation`)."""
+        from ..plots import ArmAnimation
+
+        return ArmAnimation(self, max_frames, fps, magnify)
+
     # -- the TimeResponseData vocabulary
     @property
     def time(self) -> NDArray:
