@@ -199,6 +199,22 @@ class Identification:
     wall_time: float = 0.0
     fitted: Any = None  # the fitted scenario
 
+    def __repr__(self) -> str:
+        vals = ", ".join(f"{p.name} = {v:.6g} [{a:.6g}, {b:.6g}]"
+                         for p, v, (a, b) in zip(self.parameters, self.values, self.ci95))
+        return f"<Identification {'converged' if self.success else 'failed'}: {vals}>"
+
+    def _repr_html_(self) -> str:
+        from ..display import html_table
+
+        rows = [[p.name, v, s, a, b, p.start] for p, v, s, (a, b) in zip(self.parameters, self.values, self.stderr,
+                                                                          self.ci95)]
+        rows += [[f"residual RMS {n}", self.residual_rms_before.get(n, float("nan")), "→", r, "", ""]
+                 for n, r in self.residual_rms_after.items()]
+        return html_table(f"Identification: {self.message}", rows,
+                          ["parameter", "value", "stderr", "95 % low", "95 % high", "start"],
+                          note="; ".join(self.warnings))
+
     def to_json(self) -> dict:
         return {
             "parameters": {p.name: {"value": float(v), "stderr": float(s), "ci95": [float(a), float(b)],

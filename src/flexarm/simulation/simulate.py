@@ -21,7 +21,9 @@ from ..equations.model import DynamicsModel, Model, ModelError
 from ..outputs import OutputMap
 from . import integrators as ig
 from ..inputs import laws
+from ..inputs.expr import Expression
 from ..inputs.feedback import LinearFeedback, sample_times
+from ..inputs.torques import ExpressionTorque
 from .monitor import SIGNAL_POLICIES, Progress, RunMonitor, raise_if_stopped
 from ..schema import DIVERGENCE_LIMIT, METHODS, SCIPY_METHODS, SMALL_DEFLECTION_LIMIT
 from .result import FAILED, INTERRUPTED, SUCCESS, SimulationResult, build_result
@@ -227,7 +229,8 @@ def simulate(
     model : any flexarm model (full, TGM, AIM: the :class:`~flexarm.equations.model.DynamicsModel`
         protocol).
     t_span : (t0, t1) in seconds.
-    inputs : None (no torque), constant torques (sequence of n_joints numbers), a torque law with
+    inputs : None (no torque), constant torques (sequence of n_joints numbers), expressions of t (one string
+        per joint, e.g. ``["0.412*step(5 - t)", "0"]``), a torque law with
         ``torque(t, theta, omega)`` (see :mod:`flexarm.inputs.torques`), or a callable of the same
         signature (a Python callable cannot run compiled: "auto" then uses scipy's RK45/Radau).
     y0 : initial state (q, q̇) — see :func:`initial_state`; default at rest at zero.
@@ -261,6 +264,11 @@ def simulate(
         raise SimulationError(f"max_step = {max_step!r} is not allowed; expected a number > 0 (s) or inf")
     t0, t1, y0, t_eval = _check_settings(model, t_span, y0, method, rtol, atol, t_eval)
     _check_outputs(model, outputs)
+    if isinstance(inputs, (list, tuple)) and any(isinstance(v, (str, Expression)) for v in inputs):
+        try:  # expressions of t, one per joint (numbers allowed among them)
+            inputs = ExpressionTorque(list(inputs))
+        except ValueError as exc:
+            raise SimulationError(f"inputs = {list(inputs)!r}: {exc}") from None
     law = _as_torque_law(model, inputs)
     law(t0, *model.joints(y0))  # a torque law of the wrong size fails here, before the integration
     if feedback is not None:
