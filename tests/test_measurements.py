@@ -217,6 +217,11 @@ def test_cli_compare_and_identify(tmp_path):
     assert f"# fitted; 95 % interval [" in line and lo <= fitted.arm.links[1].EI <= hi  # the old comment replaced
     assert abs(fitted.arm.links[1].EI - fit["value"]) <= 0.05 * (hi - lo) + 1e-15  # rounded within its interval
     assert fitted.arm.links[1].mass_per_length == sc.arm.links[1].mass_per_length  # the rest untouched
+    table = CliRunner().invoke(app, ["identify", str(path), str(log), "--fit", "link2.EI"])
+    row = next(ln for ln in table.output.splitlines() if ln.strip().startswith("link2.EI"))
+    assert row.split()[1:3] == ["N", "m^2"]  # the parameter's unit (piped: plain columns)
+    tip = next(ln for ln in table.output.splitlines() if ln.strip().startswith("tip ") and "m" in ln.split())
+    assert tip.split()[1] == "m"
     bad = CliRunner().invoke(app, ["identify", str(path), str(log), "--fit", "link2.EI", "--out", str(tmp_path / "f.txt")])
     assert bad.exit_code == 2 and "--out" in bad.output
     nodir = str(tmp_path / "nodir" / "fitted.toml")  # the message names the path the user gave

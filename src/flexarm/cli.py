@@ -29,7 +29,8 @@ __all__ = ["app", "main", "parse_theta"]
 
 app = typer.Typer(
     name="flexarm",
-    help="Dynamics of planar flexible-link robot arms: natural frequencies and simulations.",
+    help="Dynamics, order reduction and control of planar flexible-link robot arms: beam modes, simulation, "
+         "TGM/AIM reduction, linear models and control, measurements, sweeps, validation.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_show_locals=False,
@@ -112,7 +113,7 @@ def _root(
         bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version and exit.")
     ] = False,
 ) -> None:
-    """Dynamics of planar flexible-link robot arms (natural frequencies, simulations)."""
+    """Dynamics, order reduction and control of planar flexible-link robot arms."""
 
 
 def _scenario(path: Path):
@@ -676,16 +677,19 @@ def identify(
         console = _console()
         t = Table(title=f"fit of {sc.name} to {log_file} ({res.evaluations} simulations, {res.wall_time:.1f} s)",
                   title_justify="left")
-        for h in ("parameter", "start", "fitted", "std. error", "95 % interval"):
+        from .schema import parameter_unit
+
+        for h in ("parameter", "unit", "start", "fitted", "std. error", "95 % interval"):
             t.add_column(h, justify="right")
         for p, v, se, (a, b) in zip(res.parameters, res.values, res.stderr, res.ci95):
-            t.add_row(p.name, f"{p.start:.6g}", f"{v:.6g}", f"{se:.3g}", f"[{a:.6g}, {b:.6g}]")
+            t.add_row(p.name, parameter_unit(p.name), f"{p.start:.6g}", f"{v:.6g}", f"{se:.3g}", f"[{a:.6g}, {b:.6g}]")
         console.print(t)
+        units = sc.output_map(sc.model()).units
         r = Table(title="residual RMS per sensor", title_justify="left")
-        for h in ("sensor", "noise σ", "before", "after"):
+        for h in ("sensor", "unit", "noise σ", "before", "after"):
             r.add_column(h, justify="right")
         for name in res.residual_rms_after:
-            r.add_row(name, f"{res.noise[name]:.3g}", f"{res.residual_rms_before[name]:.4g}",
+            r.add_row(name, units.get(name, ""), f"{res.noise[name]:.3g}", f"{res.residual_rms_before[name]:.4g}",
                       f"{res.residual_rms_after[name]:.4g}")
         console.print(r)
         for w in res.warnings:

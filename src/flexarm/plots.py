@@ -592,24 +592,9 @@ def plot_log_comparison(cmp, path: str | os.PathLike, title: str = "", fitted=No
 # --------------------------------------------------------------------------- sweeps
 
 
-def parameter_unit(name: str) -> str:
-    """The unit of a swept parameter from the registry: ``link2.EI`` → N m^2, ``initial.theta_2`` → rad."""
-    from . import schema
-
-    if name.startswith("initial.theta_"):
-        return "rad"
-    if name == "arm.gravity":
-        return schema.section("arm").key("gravity").unit
-    field = name.split(".", 1)[-1]
-    for variant in ("flexible", "rigid"):
-        try:
-            return schema.section("arm.links", variant).key(field).unit
-        except (KeyError, ValueError, StopIteration):
-            continue
-    return ""
-
-
 def _axis_label(name: str) -> str:
+    from .schema import parameter_unit
+
     unit = parameter_unit(name)
     return f"{name} ({unit})" if unit and unit != "1" else name
 

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 __all__ = [
+    "parameter_unit",
     "AIM_VARIANTS",
     "BEAM_KINEMATICS",
     "COMPILED_METHODS",
@@ -1046,5 +1047,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
+def parameter_unit(name: str) -> str:
+    """The unit of a parameter (a sweep's, a fit's) from the registry: ``link2.EI`` → N m^2,
+    ``initial.theta_2`` → rad."""
+    if name.startswith("initial.theta_"):
+        return "rad"
+    if name == "arm.gravity":
+        return section("arm").key("gravity").unit
+    field = name.split(".", 1)[-1]
+    for variant in ("flexible", "rigid"):
+        try:
+            return section("arm.links", variant).key(field).unit
+        except (KeyError, ValueError, StopIteration):
+            continue
+    return ""
+
+
 if __name__ == "__main__":
     raise SystemExit(main())
+

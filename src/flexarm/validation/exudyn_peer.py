@@ -578,10 +578,12 @@ class Comparison:
         step = f"{s['step']:g}" if "richardson" not in s else "{:g} and {:g} extrapolated".format(*s["richardson"])
         out = [f"### {self.scenario}: flexarm vs Exudyn ({s['n_elements']} elements, h = {step} s, "
                f"ρ∞ = {s['spectral_radius']:g}; Exudyn {self.peer.wall_time:.2f} s)", "",
-               "| modes | signal | RMS diff | max diff | range (Exudyn) | RMS / range | max / range | flexarm wall (s) |",
-               "|---:|:---|---:|---:|---:|---:|---:|---:|"]
+               "| modes | signal | unit | RMS diff | max diff | range (Exudyn) | RMS / range | max / range | "
+               "flexarm wall (s) |",
+               "|---:|:---|:---|---:|---:|---:|---:|---:|---:|"]
         for r in self.rows:
-            out.append(f"| {r['modes']} | {r['signal']} | {r['rms']:.3e} | {r['max']:.3e} | {r['range']:.4g} | "
+            unit = "m" if r["signal"].startswith("w_tip") else "rad"
+            out.append(f"| {r['modes']} | {r['signal']} | {unit} | {r['rms']:.3e} | {r['max']:.3e} | {r['range']:.4g} | "
                        f"{_pct(r['rms_rel'])} | {_pct(r['max_rel'])} | {r['wall']:.2f} |")
         return "\n".join(out) + "\n"
 
