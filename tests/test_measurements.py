@@ -221,7 +221,7 @@ def test_cli_compare_and_identify(tmp_path):
     row = next(ln for ln in table.output.splitlines() if ln.strip().startswith("link2.EI"))
     assert row.split()[1:3] == ["N", "m^2"]  # the parameter's unit (piped: plain columns)
     tip = next(ln for ln in table.output.splitlines() if ln.strip().startswith("tip ") and "m" in ln.split())
-    assert tip.split()[1] == "m"
+    assert tip.split()[1] == "m" and float(tip.split()[-1]) >= float(tip.split()[-2])  # max >= RMS
     bad = CliRunner().invoke(app, ["identify", str(path), str(log), "--fit", "link2.EI", "--out", str(tmp_path / "f.txt")])
     assert bad.exit_code == 2 and "--out" in bad.output
     nodir = str(tmp_path / "nodir" / "fitted.toml")  # the message names the path the user gave

@@ -686,11 +686,11 @@ def identify(
         console.print(t)
         units = sc.output_map(sc.model()).units
         r = Table(title="residual RMS per sensor", title_justify="left")
-        for h in ("sensor", "unit", "noise σ", "before", "after"):
+        for h in ("sensor", "unit", "noise σ", "RMS before", "RMS after", "max after"):
             r.add_column(h, justify="right")
         for name in res.residual_rms_after:
             r.add_row(name, units.get(name, ""), f"{res.noise[name]:.3g}", f"{res.residual_rms_before[name]:.4g}",
-                      f"{res.residual_rms_after[name]:.4g}")
+                      f"{res.residual_rms_after[name]:.4g}", f"{res.residual_max_after.get(name, float('nan')):.4g}")
         console.print(r)
         for w in res.warnings:
             console.print(Text("warning: ", style="yellow") + Text(w))
@@ -797,7 +797,7 @@ def sweep(
                       f"{summary['failed']} failed; wrote {out}")
     failures = json.loads(ds.attrs.get("failures", "{}"))
     for k, msg in list(failures.items())[:5]:
-        console.print(Text(f"case {k}: ", style="yellow") + Text(msg))
+        console.print(Text(f"case {k}: ", style="yellow") + Text(msg), soft_wrap=True)  # one line per case
     for path in written:
         console.print(f"wrote {path}")
 

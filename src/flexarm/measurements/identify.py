@@ -194,6 +194,7 @@ class Identification:
     noise: dict[str, float]
     success: bool
     message: str
+    residual_max_after: dict[str, float] = field(default_factory=dict)  # largest |residual| after the fit
     warnings: list[str] = field(default_factory=list)
     evaluations: int = 0
     wall_time: float = 0.0
@@ -222,6 +223,7 @@ class Identification:
                            for p, v, s, (a, b) in zip(self.parameters, self.values, self.stderr, self.ci95)},
             "correlation": self.correlation.tolist(),
             "residual_rms": self.residual_rms_after, "residual_rms_before": self.residual_rms_before,
+            "residual_max": self.residual_max_after,
             "noise": self.noise, "success": self.success, "message": self.message, "warnings": self.warnings,
             "evaluations": self.evaluations, "wall_time_s": self.wall_time,
         }
@@ -294,6 +296,8 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
         x = sol.x
     wall = time.perf_counter() - start
     after = rms(residuals(sol.x, per_sensor=True))
+    largest = {n: float(np.max(np.abs(r * sigma[n]))) if r.size else float("nan")
+               for n, r in residuals(sol.x, per_sensor=True).items()}
     J = sol.jac
     m, n = J.shape
     parts = residuals(sol.x, per_sensor=True)
@@ -329,7 +333,8 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
             warnings.append(f"{params[i].name} is poorly determined: its 95 % interval is wider than its value")
     message = str(sol.message)
     return Identification(parameters=params, values=values, stderr=stderr, ci95=ci, correlation=corr,
-                          residual_rms_before=before, residual_rms_after=after, noise=sigma,
+                          residual_rms_before=before, residual_rms_after=after, residual_max_after=largest,
+                          noise=sigma,
                           success=bool(sol.success), message=message, warnings=warnings, evaluations=count[0],
                           wall_time=wall, fitted=scenario_with(scenario, params, values))
 
