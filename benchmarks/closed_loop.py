@@ -34,20 +34,12 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 from flexarm.io import atomic_path  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from defaults import edited  # noqa: E402  (a copy of a scenario file with text replacements)
+
 EXAMPLES = ROOT / "examples"
 FLEXARM = str(Path(sys.executable).parent / "flexarm")
-TMP = Path(tempfile.mkdtemp(prefix="flexarm_bench_"))
-
-
-def edited(path: Path, name: str, *edits: tuple[str, str]) -> Path:
-    text = path.read_text()
-    for old, new in edits:
-        if old not in text:
-            raise RuntimeError(f"{path.name}: {old!r} not found")
-        text = text.replace(old, new)
-    out = TMP / f"{name}.toml"
-    out.write_text(text)
-    return out
+TMP = Path(tempfile.mkdtemp(prefix="flexarm_bench_"))  # the robustness sweep's store
 
 
 def timed(cmd: list[str], repeats: int) -> tuple[float, str]:

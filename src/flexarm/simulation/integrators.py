@@ -250,6 +250,21 @@ def _torque(t, z, law, buf, nj):
         _feedback_torque(t, z, ny, law, buf)
 
 
+@njit(cache=True, _nrt=False, inline="always")
+def _affine(P, Q, R, x, off, m, r, out, out_off, accumulate):
+    """out[out_off + i] (+)= Σ P[i, a] x[off + a] + Σ Q[i, k] m[k] + Σ R[i, j] r[j]: a controller's output
+    (C, D, F) or its state's update or rate (A, B, E)."""
+    for i in range(P.shape[0]):
+        acc = out[out_off + i] if accumulate else 0.0
+        for a in range(P.shape[1]):
+            acc += P[i, a] * x[off + a]
+        for k in range(Q.shape[1]):
+            acc += Q[i, k] * m[k]
+        for j in range(R.shape[1]):
+            acc += R[i, j] * r[j]
+        out[out_off + i] = acc
+
+
 @njit(cache=True, _nrt=False)
 def _feedback_torque(t, z, ny, law, buf):
     """A continuous feedback's u = C x_c + D m + F r added to buf.tau, then the torque limits (a function of its
@@ -258,16 +273,7 @@ def _feedback_torque(t, z, ny, law, buf):
     nj = buf.tau.size
     if fb.sample == 0.0:
         _measure(t, z, ny, False, law, buf)
-        nx = fb.nz
-        for i in range(nj):
-            acc = 0.0
-            for a in range(nx):
-                acc += fb.C[i, a] * z[ny + a]
-            for k in range(fb.m0.size):
-                acc += fb.D[i, k] * buf.fm[k]
-            for j in range(fb.r0.size):
-                acc += fb.F[i, j] * buf.fr[j]
-            buf.tau[i] += acc
+        _affine(fb.C, fb.D, fb.F, z, ny, buf.fm, buf.fr, buf.tau, 0, True)
     if fb.saturate:
         for i in range(nj):
             buf.sat[i] = 1.0
@@ -283,15 +289,7 @@ def _feedback_torque(t, z, ny, law, buf):
 def _controller_rates(z, ny, out, law, buf):
     """A continuous controller's ẋ_c = A x_c + B m + E r into out[ny:ny + nz] (m, r from the torque just taken)."""
     fb = law.fb
-    for a in range(fb.nz):
-        acc = 0.0
-        for c in range(fb.nz):
-            acc += fb.A[a, c] * z[ny + c]
-        for k in range(fb.m0.size):
-            acc += fb.B[a, k] * buf.fm[k]
-        for j in range(fb.r0.size):
-            acc += fb.E[a, j] * buf.fr[j]
-        out[ny + a] = acc
+    _affine(fb.A, fb.B, fb.E, z, ny, buf.fm, buf.fr, out, ny, False)
 
 
 @njit(cache=True, _nrt=False)
@@ -315,28 +313,10 @@ def _sample(t, z, law, buf):
     """A sampled controller's update at the sample instant t: u_k = C x + D m + F r into buf.hold (held until the
     next sample), x ← A x + B m + E r."""
     fb = law.fb
-    nj = buf.hold.size
-    nx = fb.A.shape[0]
     _measure(t, z, z.size - 2, True, law, buf)
-    for i in range(nj):
-        acc = 0.0
-        for a in range(nx):
-            acc += fb.C[i, a] * buf.fx[a]
-        for k in range(fb.m0.size):
-            acc += fb.D[i, k] * buf.fm[k]
-        for j in range(fb.r0.size):
-            acc += fb.F[i, j] * buf.fr[j]
-        buf.hold[i] = acc
-    for a in range(nx):
-        acc = 0.0
-        for c in range(nx):
-            acc += fb.A[a, c] * buf.fx[c]
-        for k in range(fb.m0.size):
-            acc += fb.B[a, k] * buf.fm[k]
-        for j in range(fb.r0.size):
-            acc += fb.E[a, j] * buf.fr[j]
-        buf.fx2[a] = acc
-    for a in range(nx):
+    _affine(fb.C, fb.D, fb.F, buf.fx, 0, buf.fm, buf.fr, buf.hold, 0, False)
+    _affine(fb.A, fb.B, fb.E, buf.fx, 0, buf.fm, buf.fr, buf.fx2, 0, False)
+    for a in range(buf.fx.size):
         buf.fx[a] = buf.fx2[a]
 
 
