@@ -508,29 +508,22 @@ def _system_jacobian(t, z, form, law, buf, ws):
     ny = n2 - nz
     ns = ny // 2
     nj = form.kd.nj
-    Jz, Jy, Jtau, tau, rate, fdt, Tz = buf.Jz, buf.Jy, buf.Jtau, buf.tau, buf.rate, buf.tmp[3], buf.Tz
+    Jz, Jy, Jtau, tau, Tz = buf.Jz, buf.Jy, buf.Jtau, buf.tau, buf.Tz
     _torque(t, z, law, buf, nj)
-    lw.torque_rate(t, z[:nj], z[ns:ns + nj], law, buf.stack, rate)
-    for k in range(nj):  # ∂τ/∂z into Tz, ∂τ/∂t into rate
+    for k in range(nj):  # ∂τ/∂z into Tz
         for j in range(n2):
             Tz[k, j] = 0.0
         Tz[k, k] = -law.kp[k]
         Tz[k, ns + k] = -law.kd[k]
-    nr = fb.r0.size
     if fb.active and fb.sample == 0.0:
-        for j in range(nr):
-            buf.frd[j] = lw.run_program(law, fb.dref[j, 0], fb.dref[j, 1], t, buf.stack) if fb.dref[j, 1] > 0 else 0.0
         for k in range(nj):
             for j in range(ny):
                 Tz[k, j] += fb.DG[k, j]
             for a in range(nz):
                 Tz[k, ny + a] += fb.C[k, a]
-            for j in range(nr):
-                rate[k] += fb.F[k, j] * buf.frd[j]
     if fb.saturate:
         for k in range(nj):
             if buf.sat[k] == 0.0:
-                rate[k] = 0.0
                 for j in range(n2):
                     Tz[k, j] = 0.0
     code = dy.state_jacobian(z[:ny], tau, Jy, Jtau, form, ws)
@@ -545,21 +538,12 @@ def _system_jacobian(t, z, form, law, buf, ws):
             for k in range(nj):
                 acc += Jtau[i, k] * Tz[k, j]
             Jz[i, j] += acc
-        acc = 0.0
-        for k in range(nj):
-            acc += Jtau[i, k] * rate[k]
-        fdt[i] = acc
     for a in range(nz):  # the controller's rows
         for j in range(ny):
             Jz[ny + a, j] = fb.BG[a, j]
         for c in range(nz):
             Jz[ny + a, ny + c] = fb.A[a, c]
-        acc = 0.0
-        for j in range(nr):
-            acc += fb.E[a, j] * buf.frd[j]
-        fdt[ny + a] = acc
     # power rows: τ·ω and ω·Dω
-    pr = 0.0
     for j in range(n2):
         acc = 0.0
         for k in range(nj):
@@ -567,9 +551,6 @@ def _system_jacobian(t, z, form, law, buf, ws):
         Jz[n2, j] = acc
     for k in range(nj):
         Jz[n2, ns + k] += tau[k]
-        pr += rate[k] * z[ns + k]
-    fdt[n2] = pr
-    fdt[n2 + 1] = 0.0
     D = form.kd.KD[1]
     slow = form.slow
     for i in range(ns):
@@ -577,13 +558,13 @@ def _system_jacobian(t, z, form, law, buf, ws):
         for j in range(ns):
             acc += (D[slow[i], slow[j]] + D[slow[j], slow[i]]) * z[ns + j]
         Jz[n2 + 1, ns + i] = acc
-    return 0
+    return _time_derivative(t, z, form, law, buf, ws)  # ∂ż/∂t with this ∂ẏ/∂τ
 
 
 @njit(cache=True, _nrt=False)
 def _time_derivative(t, z, form, law, buf, ws):
-    """∂ż/∂t into tmp[3] with the kept ∂ẏ/∂τ (Jtau) and the law's rate at t (a W-method's step with an older
-    Jacobian)."""
+    """∂ż/∂t into tmp[3] from ∂ẏ/∂τ (Jtau: the Jacobian's, or a W-method's kept one) and the law's rate at t
+    (its expressions' derivatives, a continuous feedback's F ρ'(t); none where a torque is clipped)."""
     n2 = z.size - 2
     fb = law.fb
     nz = fb.nz
