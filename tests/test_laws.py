@@ -359,12 +359,6 @@ def test_law_data_is_plain_read_only_arrays():
         if name == "held":  # the one flag: the law adds the run's held input (an environment's action)
             assert value is False
             continue
-        if name == "fb":  # an open-loop law's feedback: inactive, its arrays read-only too
-            assert value.active is False and value.nz == 0
-            for k, v in value._asdict().items():
-                if isinstance(v, np.ndarray):
-                    assert not v.flags.writeable and v.flags.c_contiguous, k
-            continue
         assert isinstance(value, np.ndarray) and value.dtype in (np.float64, np.int64), name
         assert value.flags.c_contiguous and not value.flags.writeable, name
     assert stack_size(compile_law(None, 2)) == 1

@@ -43,10 +43,10 @@ from numba import njit
 from numpy.typing import NDArray
 
 from .expr import Bin, Call, Expression, Neg, Node, Var, evaluate, has_t
-from .feedback import FeedbackData, LinearFeedback, no_feedback
+from .feedback import FeedbackData, LinearFeedback
 from .torques import ExpressionTorque, HeldTorque, PDController, TabulatedTorque, ZeroTorque
 
-__all__ = ["LawData", "LawError", "breakpoints", "compile_law", "stack_size", "torque", "torque_rate"]
+__all__ = ["LawData", "LawError", "breakpoints", "compile_law", "compile_closed_loop", "stack_size", "torque", "torque_rate"]
 
 
 class LawError(ValueError):
@@ -82,8 +82,6 @@ class LawData(NamedTuple):
         The law adds a held input u to τ, set by the caller between calls of the compiled loop (the
         run's ``Buffers.hold``; :class:`~flexarm.inputs.torques.HeldTorque`): an environment's action, or a
         sampled controller's output.
-    fb : FeedbackData
-        A linear controller on the plant's state (:mod:`flexarm.inputs.feedback`); inactive for open-loop laws.
     """
 
     tau0: NDArray[np.float64]
@@ -99,7 +97,6 @@ class LawData(NamedTuple):
     dtarget: NDArray[np.int64]
     depth: int
     held: bool = False
-    fb: FeedbackData | None = None
 
 
 # --------------------------------------------------------------------------
@@ -274,7 +271,21 @@ def _as_law(law: Any, n: int | None = None) -> Any:
     )
 
 
-def compile_law(law: Any, n: int, feedback: LinearFeedback | None = None) -> LawData:
+def compile_closed_loop(law: Any, n: int, feedback: LinearFeedback) -> tuple[LawData, FeedbackData]:
+    """:func:`compile_law` of ``law`` with a feedback: the law (its programs include the feedback's reference, and
+    a sampled feedback's output is its held input) and the feedback's arrays, which the compiled run carries
+    (``Buffers.fb``) so that an open-loop law's torque calls carry nothing of it."""
+    if not isinstance(feedback, LinearFeedback):
+        raise LawError(f"feedback = {feedback!r} is not allowed; expected a LinearFeedback")
+    if isinstance(law, LawData):
+        raise LawError("a closed loop compiles the torque law itself (its programs take the feedback's), not a "
+                       "LawData")
+    out: list = []
+    data = _compile(law, n, feedback, out)
+    return data, out[0]
+
+
+def compile_law(law: Any, n: int) -> LawData:
     """Translate a torque law into :class:`LawData` for :func:`torque` and :func:`torque_rate`.
 
     Parameters
@@ -284,7 +295,6 @@ def compile_law(law: Any, n: int, feedback: LinearFeedback | None = None) -> Law
         strings is taken as an :class:`ExpressionTorque`.
     n : int
         Number of joints; the law must have ``n`` joints.
-    feedback : a :class:`~flexarm.inputs.feedback.LinearFeedback` added to the law (a closed loop), or None.
 
     Returns
     -------
@@ -304,6 +314,12 @@ def compile_law(law: Any, n: int, feedback: LinearFeedback | None = None) -> Law
     >>> out.tolist()
     [0.412, 0.0]
     """
+    return _compile(law, n, None, None)
+
+
+def _compile(law: Any, n: int, feedback: LinearFeedback | None, feedback_out: list | None) -> LawData:
+    """:func:`compile_law`, and with ``feedback`` its reference programs appended and its arrays put in
+    ``feedback_out``."""
     n = int(n)
     if n < 1:
         raise LawError(f"number of joints must be >= 1, got {n}")
@@ -342,7 +358,8 @@ def compile_law(law: Any, n: int, feedback: LinearFeedback | None = None) -> Law
             else:
                 prog.add("ff", i, f)
                 prog.add("dff", i, f.derivative(), skip_zero=True)
-    fb = no_feedback(n) if feedback is None else _feedback_data(feedback, prog)
+    if feedback is not None and feedback_out is not None:
+        feedback_out.append(_feedback_data(feedback, prog))
     return LawData(
         tau0=_readonly(tau0, np.float64, (n,)),
         kp=_readonly(kp, np.float64, (n,)),
@@ -357,7 +374,6 @@ def compile_law(law: Any, n: int, feedback: LinearFeedback | None = None) -> Law
         dtarget=_readonly(prog.refs["dtarget"], np.int64),
         depth=int(prog.depth),
         held=isinstance(law, HeldTorque) or (feedback is not None and feedback.sample > 0),
-        fb=fb,
     )
 
 

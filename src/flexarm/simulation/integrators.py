@@ -50,6 +50,7 @@ from numpy.typing import NDArray
 from ..equations import dynamics as dy
 from ..equations import kernel as kn
 from ..inputs import laws as lw
+from ..inputs.feedback import FeedbackData, no_feedback
 from ..schema import COMPILED_METHODS
 
 __all__ = ["Method", "Tolerances", "Buffers", "Carry", "CompiledRun", "method_data", "system_rhs", "advance",
@@ -146,6 +147,7 @@ class Buffers(NamedTuple):
     fx2: NDArray  # (nx,) scratch
     sat: NDArray  # (nj,) 1 where the torque is inside its limits, 0 where clipped
     Tz: NDArray  # (nj, n − 2) ∂τ/∂z
+    fb: FeedbackData  # the run's feedback (inactive in an open loop); its reference programs are the law's
 
 
 class Carry(NamedTuple):
@@ -239,7 +241,7 @@ def method_data(name: str, rtol: float, ratio: float = 1.0, stiff: str = "Rodas4
 def _torque(t, z, law, buf, nj):
     """τ(t, θ, ω) of the law at the state z into buf.tau (plus the held input of a law with ``held``, the output
     of a continuous feedback, the torque limits); the feedback's measurement and reference go to buf.fm, buf.fr."""
-    fb = law.fb
+    fb = buf.fb
     ny = z.size - 2 - fb.nz
     ns = ny // 2
     lw.torque(t, z[:nj], z[ns:ns + nj], law, buf.stack, buf.tau)
@@ -269,7 +271,7 @@ def _affine(P, Q, R, x, off, m, r, out, out_off, accumulate):
 def _feedback_torque(t, z, ny, law, buf):
     """A continuous feedback's u = C x_c + D m + F r added to buf.tau, then the torque limits (a function of its
     own, not inlined: open-loop laws never pay for it)."""
-    fb = law.fb
+    fb = buf.fb
     nj = buf.tau.size
     if fb.sample == 0.0:
         _measure(t, z, ny, False, law, buf)
@@ -288,14 +290,14 @@ def _feedback_torque(t, z, ny, law, buf):
 @njit(cache=True, _nrt=False)
 def _controller_rates(z, ny, out, law, buf):
     """A continuous controller's ẋ_c = A x_c + B m + E r into out[ny:ny + nz] (m, r from the torque just taken)."""
-    fb = law.fb
+    fb = buf.fb
     _affine(fb.A, fb.B, fb.E, z, ny, buf.fm, buf.fr, out, ny, False)
 
 
 @njit(cache=True, _nrt=False)
 def _measure(t, z, ny, quantize, law, buf):
     """The feedback's m = G y − m0 (quantized when ``quantize``) into buf.fm and r = ρ(t) − r0 into buf.fr."""
-    fb = law.fb
+    fb = buf.fb
     for k in range(fb.m0.size):
         v = 0.0
         for j in range(ny):
@@ -312,7 +314,7 @@ def _measure(t, z, ny, quantize, law, buf):
 def _sample(t, z, law, buf):
     """A sampled controller's update at the sample instant t: u_k = C x + D m + F r into buf.hold (held until the
     next sample), x ← A x + B m + E r."""
-    fb = law.fb
+    fb = buf.fb
     _measure(t, z, z.size - 2, True, law, buf)
     _affine(fb.C, fb.D, fb.F, buf.fx, 0, buf.fm, buf.fr, buf.hold, 0, False)
     _affine(fb.A, fb.B, fb.E, buf.fx, 0, buf.fm, buf.fr, buf.fx2, 0, False)
@@ -323,7 +325,7 @@ def _sample(t, z, law, buf):
 @njit(cache=True, _nrt=False)
 def _samples_due(t, z, law, buf, s):
     """Every sample instant t0 + k T ≤ t not yet taken (the loop's steps land on them: they are breakpoints)."""
-    fb = law.fb
+    fb = buf.fb
     if fb.sample > 0.0:
         while fb.t0 + s[S_SAMPLES] * fb.sample <= t:
             _sample(t, z, law, buf)
@@ -334,7 +336,7 @@ def _samples_due(t, z, law, buf, s):
 def system_rhs(t, z, out, form, law, buf, ws):
     """ż = (ẏ, τ·θ̇, q̇ᵀDq̇) into ``out``; returns the status (0 ok)."""
     n2 = z.size - 2
-    fb = law.fb
+    fb = buf.fb
     ny = n2 - fb.nz
     ns = ny // 2
     nj = form.kd.nj
@@ -503,7 +505,7 @@ def _system_jacobian(t, z, form, law, buf, ws):
     """∂ż/∂z into Jz and ∂ż/∂t into tmp[3]. The law is linear in θ, ω (∂τ/∂θ = −kp, ∂τ/∂ω = −kd); a continuous
     feedback adds ∂u/∂y = D G, ∂u/∂x_c = C, ∂u/∂t = F ρ'(t) and its own rows; a clipped torque has none."""
     n2 = z.size - 2
-    fb = law.fb
+    fb = buf.fb
     nz = fb.nz
     ny = n2 - nz
     ns = ny // 2
@@ -566,7 +568,7 @@ def _time_derivative(t, z, form, law, buf, ws):
     """∂ż/∂t into tmp[3] from ∂ẏ/∂τ (Jtau: the Jacobian's, or a W-method's kept one) and the law's rate at t
     (its expressions' derivatives, a continuous feedback's F ρ'(t); none where a torque is clipped)."""
     n2 = z.size - 2
-    fb = law.fb
+    fb = buf.fb
     nz = fb.nz
     ny = n2 - nz
     ns = ny // 2
@@ -956,7 +958,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
         if slaved:  # the manifold at the new state: the base of the next step and its Newton iterations per stage
             # (the error of s̈ allowed: NEWTON_FRACTION of what the step-size control resolves in the rates over h)
             vmax = 0.0
-            ny_ = n - 2 - law.fb.nz
+            ny_ = n - 2 - buf.fb.nz
             for i in range(ny_ // 2, ny_):
                 vmax = max(vmax, abs(zn[i]))
             code = dy.end_step(form, ws, NEWTON_FRACTION * (tol.atol + tol.rtol * vmax) / h_abs)
@@ -967,7 +969,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
             if code == 1:
                 s[S_NFEV] += 1
                 refined = True
-                nq_ = (n - 2 - law.fb.nz) // 2
+                nq_ = (n - 2 - buf.fb.nz) // 2
                 for i in range(n):  # the slope at the new state with the refined s̈ (row 8: dense output uses 1-7)
                     buf.tmp[8, i] = buf.K[mth.stages, i]
                 for i in range(nq_):
@@ -1063,7 +1065,9 @@ class CompiledRun:
     Parameters
     ----------
     form, scratch : the model's compiled form and a per-run workspace (``dynamics.scratch(form)``).
-    law : the torque law as :class:`~flexarm.inputs.laws.LawData`.
+    law : the torque law as :class:`~flexarm.inputs.laws.LawData`; feedback : its
+        :class:`~flexarm.inputs.feedback.FeedbackData` for a closed loop (from
+        :func:`~flexarm.inputs.laws.compile_closed_loop`), or None.
     method : a name of :data:`METHODS` or ``"auto"``; ``ratio``: the Rosenbrock/explicit step cost ratio of
         ``auto`` (inf: the explicit pair only); ``stiff``: ``auto``'s Rosenbrock method (Rodas4 or ROS34PW2).
     t_eval : output times, or None for every accepted step (``capacity`` rows per chunk).
@@ -1071,13 +1075,15 @@ class CompiledRun:
 
     def __init__(self, form, scratch, law, method: str, z0: NDArray, t0: float, *, rtol: float, atol: float,
                  max_step: float = np.inf, t_eval: NDArray | None = None, breaks: NDArray | None = None,
-                 ratio: float = np.inf, capacity: int = 4096, stiff: str = "Rodas4") -> None:
+                 ratio: float = np.inf, capacity: int = 4096, stiff: str = "Rodas4",
+                 feedback: FeedbackData | None = None) -> None:
         self.form, self.ws, self.law = form, scratch, law
 
         self.method = method_data(method, rtol, ratio, stiff)
         n = z0.size
-        fb = law.fb
-        ns, nj = n - 2 - fb.nz, form.kd.nj
+        nj = form.kd.nj
+        fb = no_feedback(nj) if feedback is None else feedback
+        ns = n - 2 - fb.nz
         store = t_eval is None
         cap = capacity if store else int(np.asarray(t_eval).size)
         rodas = self.method.start == ROSENBROCK or self.method.auto
@@ -1092,7 +1098,7 @@ class CompiledRun:
             rate=np.zeros(nj), tau=np.zeros(nj), hold=np.zeros(nj), stack=np.zeros(lw.stack_size(law)),
             fm=np.zeros(fb.m0.size), fr=np.zeros(fb.r0.size), frd=np.zeros(fb.r0.size),
             fx=np.array(fb.x0 if fb.sample > 0 else np.zeros(0), dtype=float), fx2=np.zeros(fb.x0.size),
-            sat=np.ones(nj), Tz=np.zeros((nj, n - 2)))
+            sat=np.ones(nj), Tz=np.zeros((nj, n - 2)), fb=fb)
         s = np.zeros(len(STATS))
         s[S_T] = t0
         s[S_JAGE] = -1.0  # no Jacobian yet

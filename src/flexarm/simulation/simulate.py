@@ -22,7 +22,7 @@ from ..outputs import OutputMap
 from . import integrators as ig
 from ..inputs import laws
 from ..inputs.expr import Expression
-from ..inputs.feedback import LinearFeedback, sample_times
+from ..inputs.feedback import LinearFeedback, no_feedback, sample_times
 from ..inputs.torques import ExpressionTorque
 from .monitor import SIGNAL_POLICIES, Progress, RunMonitor, raise_if_stopped
 from ..schema import DIVERGENCE_LIMIT, METHODS, SCIPY_METHODS, SMALL_DEFLECTION_LIMIT
@@ -277,7 +277,10 @@ def simulate(
     compiled = None
     if isinstance(method, str) and method not in SCIPY_METHODS:
         try:
-            compiled = laws.compile_law(inputs, model.n_joints, feedback)
+            if feedback is None:
+                compiled = laws.compile_law(inputs, model.n_joints)
+            else:
+                compiled, feedback_data = laws.compile_closed_loop(inputs, model.n_joints, feedback)
         except laws.LawError as exc:
             if method != "auto" or feedback is not None:
                 raise SimulationError(f"method = {method!r}: {exc}") from None
@@ -290,7 +293,7 @@ def simulate(
     finish = dict(outputs=outputs, deflection_limit=deflection_limit)
     if compiled is not None:
         res = _simulate_compiled(model, (t0, t1), inputs, compiled, y0, method, rtol, atol, t_eval, max_step,
-                                 monitor, attrs, finish)
+                                 monitor, attrs, finish, feedback_data if feedback is not None else None)
     else:
         res = _simulate_scipy(model, (t0, t1), law, y0, method, rtol, atol, t_eval, max_step, monitor, jacobian,
                               attrs, finish)
@@ -361,17 +364,17 @@ def _simulate_scipy(model, t_span, law, y0, method, rtol, atol, t_eval, max_step
 
 
 def _simulate_compiled(model, t_span, inputs, law, y0, method, rtol, atol, t_eval, max_step, monitor, attrs,
-                       finish):
+                       finish, feedback=None):
     """The compiled loop over the model's form; progress and stop requests between chunks.
 
-    ``law`` may carry a feedback (:mod:`flexarm.inputs.feedback`): a continuous controller's states are
+    ``feedback`` (:class:`~flexarm.inputs.feedback.FeedbackData`, or None) closes the loop: a continuous controller's states are
     integrated after the model's (``attrs["controller_state"]`` at the output times), a sampled one's sample
     instants are breakpoints of the run.
     """
     t0, t1 = t_span
     form = model.form
     ns, nj = model.n_state, model.n_joints
-    fb = law.fb
+    fb = no_feedback(model.n_joints) if feedback is None else feedback
     nz = fb.nz
     store_steps = t_eval is None
     breaks = laws.breakpoints(inputs, t0, t1)
@@ -382,7 +385,7 @@ def _simulate_compiled(model, t_span, inputs, law, y0, method, rtol, atol, t_eva
     stiff = stiff_method(model)
     run = ig.CompiledRun(form, dy.scratch(form), law, method, z0, t0, rtol=rtol, atol=atol,
                          max_step=float(max_step), t_eval=t_eval, breaks=breaks, ratio=switch_ratio(model, rtol),
-                         stiff=stiff)
+                         stiff=stiff, feedback=feedback)
     buf = run.buf
     chunks: list[tuple[NDArray, NDArray, NDArray]] = []
     k = 0
