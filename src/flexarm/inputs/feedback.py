@@ -13,8 +13,9 @@ reference r(t) = ρ(t) − r0 is a vector of expressions of t (a step, a minimum
 their exact derivatives (for the Rosenbrock method's ∂f/∂t).
 
 An LQR is D = −K on measured states and F = K; an LQG is a Kalman observer with A − BK − L C_m, B = L,
-E = B K, C = −K (:mod:`flexarm.control.closed_loop` builds them). :func:`flexarm.inputs.laws.compile_law`
-turns a law and its feedback into :class:`FeedbackData`, which the loops of
+E = B K, C = −K (:mod:`flexarm.control.closed_loop` builds them).
+:func:`flexarm.inputs.laws.compile_closed_loop` turns a law and its feedback into the law's data (the
+reference programs among its own) and :class:`FeedbackData`, which the run's buffers carry and the loops of
 :mod:`flexarm.simulation.integrators` evaluate; sample instants are breakpoints of the run, so the steps
 land on them.
 """
