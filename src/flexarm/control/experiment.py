@@ -221,7 +221,7 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True)
     from ..inputs.torques import PDController
     from ..simulation.simulate import simulate
     from .closed_loop import settling_time, simulate_closed_loop, step_metrics, vibration
-    from .design import Design, gain_units, kalman, lqr, lqr_joint_bandwidth, pd_equal_bandwidth
+    from .design import gain_units, lqr_joint_bandwidth, pd_equal_bandwidth
     from .shaping import make, shape_expression
 
     arm = scenario.arm
@@ -240,8 +240,11 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True)
                                  sample_time=design.sample_time if design.sample_time > 0 else cs.sample_time)
     elif cs is None:
         raise ControlError("the scenario has no [controller] table (or give a saved design)")
+    given = design is not None
     nj = arm.n_links
     design_model = scenario.model()
+    if design is None and cs.type in ("lqr", "lqg"):
+        design = make_design(scenario, design_model)
     plant_arm = arm.with_modes(cs.plant_modes) if cs.plant_modes else arm
     plant = Model(plant_arm)
     y0 = scenario.initial_state(plant)
@@ -255,7 +258,7 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True)
     flex = lm.frequencies_hz
     info: dict[str, Any] = {"design_model": lm.model if design is not None else design_model.describe(),
                             "plant": plant.describe(), "target": cs.target.tolist(), "design_frequencies_hz": flex}
-    if design is not None:
+    if given:
         info["design_file"] = {"scenario": design.scenario, "digest": design.digest(), "arm_differs": differs}
     texts = [_reference_text(float(theta0[i]), float(cs.target[i]), cs.move_time) for i in range(nj)]
     plant_map = scenario.output_map(plant, energies=energies)
@@ -263,7 +266,7 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True)
         gains = {"kp": cs.kp, "kd": cs.kd}
         mode = _dominant_flexible(linearize(design_model, cs.target, joints=gains).poles(), flex)
     else:
-        fb = design.feedback if design is not None else lqr(lm, cs.weights, cs.r)
+        fb = design.feedback
         bw = [lqr_joint_bandwidth(fb, j + 1) for j in range(nj)]
         info.update({"K": fb.K.tolist(), "K_states": list(fb.state_labels), "K_units": gain_units(fb.state_labels),
                      "design_poles": [complex(p) for p in fb.poles], "joint_bandwidth_hz": bw,
@@ -313,17 +316,15 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True)
         return ControlReport(cs, lm, res, metrics(res), info=info, **references(res))
     observer = None
     if cs.type == "lqg":
-        observer = design.observer if design is not None else kalman(lm, cs.measurements, cs.noise, cs.process_noise)
+        observer = design.observer
         info["observer_poles"] = [complex(p) for p in observer.poles]
         info["measurements"] = list(observer.measurements)
     res = simulate_closed_loop(plant, (sim.t_start, t1), fb, exprs, observer=observer, y0=y0, t_eval=t,
                                outputs=plant_map, rtol=min(sim.rtol, 1e-7), atol=sim.atol, progress=progress,
                                reference_rates=cs.move_time > 0, sample_time=cs.sample_time,
                                quantize=cs.sample_time > 0 and observer is not None, torque_limit=cs.torque_limit,
-                               discretization=design.method if design is not None else "zoh")
-    saved = design if design is not None else Design(feedback=fb, observer=observer, sample_time=cs.sample_time,
-                                                     arm=arm.to_dict(), settings=cs.to_dict(), scenario=scenario.name)
-    report = ControlReport(cs, lm, res, metrics(res), info=info, saved=saved, **references(res))
+                               discretization=design.method)
+    report = ControlReport(cs, lm, res, metrics(res), info=info, saved=design, **references(res))
     if cs.compare_pd:
         kp, kd = pd_equal_bandwidth(plant, cs.target, bw)
         base = run_pd(kp, kd)
@@ -332,16 +333,16 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True)
     return report
 
 
-def make_design(scenario) -> Any:
-    """The scenario's lqr/lqg design on its model at the target (no simulation): a
-    :class:`~flexarm.control.design.Design`."""
+def make_design(scenario, model=None) -> Any:
+    """The scenario's lqr/lqg design on its model (``model``: that model, already built) at the target, no
+    simulation: a :class:`~flexarm.control.design.Design`."""
     from ..analysis import linearize
     from .design import Design, kalman, lqr
 
     cs: ControllerSettings = scenario.controller
     if cs is None or cs.type not in ("lqr", "lqg"):
         raise ControlError("a design needs a [controller] of type lqr or lqg")
-    model = scenario.model()
+    model = scenario.model() if model is None else model
     lm = linearize(model, cs.target, outputs=scenario.output_map(model))
     fb = lqr(lm, cs.weights, cs.r)
     ob = kalman(lm, cs.measurements, cs.noise, cs.process_noise) if cs.type == "lqg" else None

@@ -66,8 +66,9 @@ class FeedbackData(NamedTuple):
     x0: NDArray  # (nx,) the controller's initial state
 
 
-def _ro(a, shape=None) -> NDArray:
-    out = np.array(a, dtype=float, order="C")
+def readonly(a, dtype: type = np.float64, shape: tuple[int, ...] | None = None) -> NDArray:
+    """A C-contiguous, read-only copy of ``a`` (the compiled laws' and feedbacks' arrays)."""
+    out = np.array(a, dtype=dtype, order="C")
     if shape is not None:
         out = out.reshape(shape)
     out.flags.writeable = False
@@ -76,9 +77,8 @@ def _ro(a, shape=None) -> NDArray:
 
 def no_feedback(nj: int) -> FeedbackData:
     """The empty feedback of an open-loop law."""
-    z = lambda *s: _ro(np.zeros(s))  # noqa: E731
-    ri = np.zeros((0, 2), np.int64)
-    ri.flags.writeable = False
+    z = lambda *s: readonly(np.zeros(s))  # noqa: E731
+    ri = readonly(np.zeros((0, 2)), np.int64)
     return FeedbackData(active=False, sample=0.0, t0=0.0, nz=0, A=z(0, 0), B=z(0, 0), C=z(nj, 0), D=z(nj, 0),
                         E=z(0, 0), F=z(nj, 0), G=z(0, 0), m0=z(0), qstep=z(0), DG=z(nj, 0), BG=z(0, 0), ref=ri,
                         dref=ri, r0=z(0), saturate=False, lo=z(0), hi=z(0), x0=z(0))

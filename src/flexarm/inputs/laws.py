@@ -43,7 +43,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from .expr import Bin, Call, Expression, Neg, Node, Var, evaluate, has_t
-from .feedback import FeedbackData, LinearFeedback
+from .feedback import FeedbackData, LinearFeedback, readonly
 from .torques import ExpressionTorque, HeldTorque, PDController, TabulatedTorque, ZeroTorque
 
 __all__ = ["LawData", "LawError", "breakpoints", "compile_law", "compile_closed_loop", "stack_size", "torque", "torque_rate"]
@@ -215,14 +215,6 @@ class _Builder:
         return ref
 
 
-def _readonly(a: Any, dtype: type, shape: tuple[int, ...] | None = None) -> np.ndarray:
-    out = np.array(a, dtype=dtype, order="C")
-    if shape is not None:
-        out = out.reshape(shape)
-    out.flags.writeable = False
-    return out
-
-
 def _name(law: Any) -> str:
     """``type value`` for messages, e.g. ``function <lambda>``."""
     name = getattr(law, "__name__", None)
@@ -361,17 +353,17 @@ def _compile(law: Any, n: int, feedback: LinearFeedback | None, feedback_out: li
     if feedback is not None and feedback_out is not None:
         feedback_out.append(_feedback_data(feedback, prog))
     return LawData(
-        tau0=_readonly(tau0, np.float64, (n,)),
-        kp=_readonly(kp, np.float64, (n,)),
-        kd=_readonly(kd, np.float64, (n,)),
-        table_t=_readonly(table_t, np.float64),
-        table_v=_readonly(table_v, np.float64, (-1, n)),
-        ops=_readonly(prog.ops, np.int64, (-1,)),
-        vals=_readonly(prog.vals, np.float64, (-1,)),
-        ff=_readonly(prog.refs["ff"], np.int64),
-        target=_readonly(prog.refs["target"], np.int64),
-        dff=_readonly(prog.refs["dff"], np.int64),
-        dtarget=_readonly(prog.refs["dtarget"], np.int64),
+        tau0=readonly(tau0, np.float64, (n,)),
+        kp=readonly(kp, np.float64, (n,)),
+        kd=readonly(kd, np.float64, (n,)),
+        table_t=readonly(table_t, np.float64),
+        table_v=readonly(table_v, np.float64, (-1, n)),
+        ops=readonly(prog.ops, np.int64, (-1,)),
+        vals=readonly(prog.vals, np.float64, (-1,)),
+        ff=readonly(prog.refs["ff"], np.int64),
+        target=readonly(prog.refs["target"], np.int64),
+        dff=readonly(prog.refs["dff"], np.int64),
+        dtarget=readonly(prog.refs["dtarget"], np.int64),
         depth=int(prog.depth),
         held=isinstance(law, HeldTorque) or (feedback is not None and feedback.sample > 0),
     )
@@ -386,7 +378,7 @@ def _feedback_data(fb: LinearFeedback, prog: "_Builder") -> FeedbackData:
         d = e.derivative()
         if has_t(d.node) or _constant(d.node) != 0.0:
             dref[j] = prog.program(d)
-    ro = lambda a: _readonly(a, np.float64)  # noqa: E731
+    ro = readonly
     if fb.limits is None:
         lo = hi = np.zeros(0)
     else:
@@ -396,7 +388,7 @@ def _feedback_data(fb: LinearFeedback, prog: "_Builder") -> FeedbackData:
         active=True, sample=float(fb.sample), t0=float(fb.t0), nz=0 if sampled else fb.n_states,
         A=ro(fb.A), B=ro(fb.B), C=ro(fb.C), D=ro(fb.D), E=ro(fb.E), F=ro(fb.F), G=ro(fb.G), m0=ro(fb.m0),
         qstep=ro(fb.qstep), DG=ro(fb.D @ fb.G), BG=ro((fb.B @ fb.G).reshape(fb.n_states, fb.n_plant_states)),
-        ref=_readonly(ref, np.int64), dref=_readonly(dref, np.int64), r0=ro(fb.r0),
+        ref=readonly(ref, np.int64), dref=readonly(dref, np.int64), r0=ro(fb.r0),
         saturate=fb.limits is not None, lo=ro(lo), hi=ro(hi), x0=ro(fb.x0))
 
 

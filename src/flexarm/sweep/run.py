@@ -193,9 +193,11 @@ def _evaluate_closed_loop(scenario, metrics: Sequence[str], design) -> dict[str,
     out: dict[str, float] = {}
     cs = dataclasses.replace(scenario.controller, compare_pd=False)
     sc = dataclasses.replace(scenario, controller=cs)
+    plant = None
     if any(m in _SIMULATED for m in metrics):
         rep = run_controller(sc, design=design, energies=False)
         res = rep.result
+        plant = res.model
         if not res.success:
             raise RuntimeError(res.message)
         joints = [v for k, v in rep.metrics.items() if k.startswith("joint_")]
@@ -211,7 +213,8 @@ def _evaluate_closed_loop(scenario, metrics: Sequence[str], design) -> dict[str,
                 "vibration_settling": tip["vibration_settling_time_s"], "final_theta": float(res.theta[-1][-1])}
         out.update({m: vals[m] for m in metrics if m in vals})
     if "stable" in metrics:
-        plant = Model(sc.arm.with_modes(cs.plant_modes) if cs.plant_modes else sc.arm)
+        if plant is None:  # (the closed loop's own plant when it ran)
+            plant = Model(sc.arm.with_modes(cs.plant_modes) if cs.plant_modes else sc.arm)
         margin = linear_stability_margin(plant, design, cs.target, outputs=sc.output_map(plant))
         out["stable"] = 1.0 if margin < 0 else 0.0
     return out
