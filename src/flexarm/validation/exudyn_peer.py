@@ -133,6 +133,8 @@ class PeerResult:
     wall_time : seconds spent in Exudyn's solver (assembly excluded).
     settings : elements, step, spectral radius, EA per flexible link, …
     max_axial_strain : largest |(chord length)/L − 1| of the root-to-tip chord — a check on EA.
+    curvature : {(link, x): (nt,) curvature w''(x) (1/m)} at the points ``curvature_at`` asked for: the
+        cable's own curvature at that point of its element (cubic Hermite, so linear in an element).
     """
 
     t: NDArray
@@ -143,10 +145,16 @@ class PeerResult:
     settings: dict[str, Any]
     success: bool = True
     max_deflection_ratio: float = 0.0
+    curvature: dict[tuple[int, float], NDArray] = field(default_factory=dict)
 
     def tip(self, link: int) -> NDArray:
         """(nt,) tip deflection of flexible link ``link`` (1-based)."""
         return self.tip_deflection[self.flexible_links.index(link)]
+
+    def strain(self, link: int, x: float, y: float) -> NDArray:
+        """(nt,) surface strain −y w''(x) of flexible link ``link`` (1-based) at ``x`` (one of ``curvature_at``), as
+        flexarm's strain sensor defines it."""
+        return -y * self.curvature[(link, float(x))]
 
 # ============================================================================ inputs
 
@@ -265,6 +273,7 @@ def peer_simulate(
     axial_stiffness: Any = None,
     ea_over_ei: float = DEFAULT_EA_OVER_EI,
     verbose: int = 0,
+    curvature_at: Mapping[int, Sequence[float]] | None = None,
 ) -> PeerResult:
     """Simulate ``arm`` in Exudyn from an undeformed state and return the sampled outputs.
 
@@ -281,6 +290,8 @@ def peer_simulate(
     spectral_radius : ρ∞ of generalized-α (1: no numerical damping).
     axial_stiffness : EA (N) per flexible link: one number, one per flexible link, or
         {link (1-based): EA}; default ``ea_over_ei * EI``.
+    curvature_at : {flexible link (1-based): positions x (m) from its base} where the curvature is recorded
+        (:attr:`PeerResult.curvature`); a point on an element boundary is read in the element beyond it.
     """
     exu, it = _exudyn()
     _check_arm(arm)
@@ -383,6 +394,15 @@ def peer_simulate(
                     add_gravity(elems[-1], link.mass_per_length * le)
                 root = mbs.AddMarker(it.MarkerBodyRigid(bodyNumber=elems[0], localPosition=[0.0, 0.0, 0.0]))
                 mbs.AddObject(it.ObjectJointGeneric(markerNumbers=[base_marker, root], constrainedAxes=[1, 1, 0, 0, 0, 1]))
+                curv = {}
+                for x in (curvature_at or {}).get(i + 1, ()):
+                    if not 0.0 <= x <= L:
+                        raise ValueError(f"curvature_at: x = {x!r} m is not on link {i + 1}; expected 0 <= x <= {L!r}")
+                    k = min(int(x / le), ne - 1)
+                    curv[float(x)] = mbs.AddSensor(it.SensorBody(
+                        bodyNumber=elems[k], localPosition=[x - k * le, 0.0, 0.0], storeInternal=True,
+                        writeToFile=False, outputVariableType=exu.OutputVariableType.CurvatureLocal))
+                rec["curvature"] = curv
                 tip_marker = mbs.AddMarker(it.MarkerBodyRigid(bodyNumber=elems[-1], localPosition=[le, 0.0, 0.0]))
                 rec.update(base_sensor=add_sensor(node), base_ref=np.array([o[0], o[1], alpha]),
                            tip_sensor=add_sensor(cable_nodes[-1]),
@@ -466,7 +486,11 @@ def peer_simulate(
     prev_distal = np.zeros(t_out.size)
     ratio = 0.0
     t_last = 0.0
+    curvature = {}
     for i, rec in enumerate(sensors):
+        for x, sensor in rec.get("curvature", {}).items():
+            data = np.asarray(mbs.GetSensorStoredData(sensor))
+            curvature[(i + 1, x)] = np.interp(t_out, data[:, 0], data[:, 1])
         ts, base = read(rec["base_sensor"], rec["base_ref"])
         t_last = float(ts[-1])
         phi = base[2]
@@ -493,7 +517,7 @@ def peer_simulate(
     ok = success and t_last >= t_end - 0.5 * step
     return PeerResult(t=t_out, theta=theta, tip_deflection=np.array(tips).reshape(len(tips), t_out.size),
                       flexible_links=flex_links, wall_time=wall, settings=used, success=ok,
-                      max_deflection_ratio=ratio)
+                      max_deflection_ratio=ratio, curvature=curvature)
 
 
 def peer_from_scenario(scenario, *, t_end: float | None = None, t_eval: ArrayLike | None = None,
@@ -533,12 +557,14 @@ def richardson(coarse: PeerResult, fine: PeerResult, order: int = 2) -> PeerResu
     tips = fine.tip_deflection + f * (fine.tip_deflection - coarse.tip_deflection)
     removed = {f"w_tip_{j}": float(np.sqrt(np.mean((tips[k] - fine.tip_deflection[k]) ** 2)) / np.ptp(tips[k]))
                for k, j in enumerate(fine.flexible_links)}
+    curvature = {key: v + f * (v - coarse.curvature[key]) for key, v in fine.curvature.items()}
     settings = dict(fine.settings, richardson=(coarse.settings["step"], fine.settings["step"]),
                     step_error_removed=removed)
     return PeerResult(t=fine.t, theta=theta, tip_deflection=tips, flexible_links=list(fine.flexible_links),
                       wall_time=fine.wall_time + coarse.wall_time, settings=settings,
                       success=coarse.success and fine.success,
-                      max_deflection_ratio=max(coarse.max_deflection_ratio, fine.max_deflection_ratio))
+                      max_deflection_ratio=max(coarse.max_deflection_ratio, fine.max_deflection_ratio),
+                      curvature=curvature)
 
 
 # ============================================================================ comparison
