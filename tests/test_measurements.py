@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -36,6 +37,8 @@ type = "tip_deflection"
 link = 2
 """
 TRUTH = {"link2.EI": 26.055 * 1.03, "link2.tip_mass": 0.55, "link2.kelvin_voigt": 3e-4}
+#: the order of the peer's step error on these pulse logs (the torque's step at 0.5 s makes it first order)
+PEER_STEP_ORDER = 1
 
 
 def _scenario(tmp_path: Path, modes: int = 3, extra: str = "", name: str = "rig") -> Path:
@@ -86,7 +89,48 @@ def test_identification_recovers_the_independent_codes_parameters(peer_log):
     for name in ("enc1", "enc2", "tip"):  # the scenario's values miss by several noise levels, the fit leaves the noise
         assert res.residual_rms_before[name] > 3 * res.noise[name]
         assert res.residual_rms_after[name] < 1.1 * res.noise[name]
-    assert not res.warnings
+    # the model explains the log; EI and the payload are told apart only through the encoders' rounding
+    assert [w for w in res.warnings if "not identifiable separately" not in w] == []
+
+
+@pytest.fixture(scope="module")
+def peer_rig_log(tmp_path_factory):
+    """The rig of examples/seed000_rig.toml in Exudyn (ANCF, 32 elements, steps 1.25e-4 and 6.25e-5 s extrapolated
+    to 0) at known parameters: 4096-count encoders zeroed at t = 0 with their count grids at random phases, and
+    three strain gauges (the cable's curvature) with 0.2 µε white noise."""
+    pytest.importorskip("exudyn")
+    from flexarm.validation.exudyn_peer import peer_from_scenario, richardson
+
+    tmp = tmp_path_factory.mktemp("peer_rig")
+    sc = Scenario.from_toml(EXAMPLES / "seed000_rig.toml")
+    sc = dataclasses.replace(sc, arm=sc.arm.replace(links=(sc.arm.links[0],
+                                                           dataclasses.replace(sc.arm.links[1], modes=6))))
+    truth = scenario_with(sc, parse_parameters(list(TRUTH), sc.arm), list(TRUTH.values()))
+    t = sc.simulation.t_eval()
+    gauges = {s.name: s.x for s in sc.sensors if s.type == "strain"}
+    runs = [peer_from_scenario(truth, t_eval=t, n_elements=32, step=h, curvature_at={2: list(gauges.values())})
+            for h in (1.25e-4, 6.25e-5)]
+    peer = richardson(*runs, order=PEER_STEP_ORDER)
+    h = 2 * np.pi / 4096
+    rng = np.random.default_rng(11)
+    cols = {}
+    for k, name in enumerate(("enc1", "enc2")):
+        v = rng.uniform(-0.5, 0.5)
+        cols[name] = h * (np.round(peer.theta[k] / h + v) - np.round(v))
+    for name, x in gauges.items():
+        cols[name] = peer.strain(2, x, 0.0075) + rng.normal(0.0, 0.2e-6, t.size)
+    return sc, _write_log(tmp / "peer_rig.csv", peer.t, cols)
+
+
+def test_intervals_hold_the_truth_on_an_independent_codes_quantized_log(peer_rig_log):
+    """Quantized encoders and strain gauges from the finite-element peer, the flexarm model at 6 modes: every 95 %
+    interval holds the truth, and the model explains every sensor."""
+    sc, path = peer_rig_log
+    res = identify(sc, read_log(path), list(TRUTH))
+    assert res.success
+    for p, v, (lo, hi) in zip(res.parameters, res.values, res.ci95):
+        assert lo <= TRUTH[p.name] <= hi, (p.name, lo, TRUTH[p.name], hi)
+    assert not [w for w in res.warnings if "does not explain" in w]
 
 
 def test_an_unidentifiable_pair_is_flagged(peer_log):
@@ -207,7 +251,7 @@ def test_cli_compare_and_identify(tmp_path):
     res = CliRunner().invoke(app, ["identify", str(path), str(log), "--fit", "link2.EI", "--json",
                                    "--out", str(tmp_path / "fitted.toml")])
     assert res.exit_code == 0, res.output
-    fit = json.loads(res.output)["parameters"]["link2.EI"]
+    fit = json.loads(res.stdout)["parameters"]["link2.EI"]
     assert fit["value"] == pytest.approx(27.0, rel=1e-6)
     fitted = Scenario.from_toml(tmp_path / "fitted.toml")
     assert fitted.arm.links[1].EI == pytest.approx(27.0, rel=1e-6)
@@ -221,7 +265,8 @@ def test_cli_compare_and_identify(tmp_path):
     row = next(ln for ln in table.output.splitlines() if ln.strip().startswith("link2.EI"))
     assert row.split()[1:3] == ["N", "m^2"]  # the parameter's unit (piped: plain columns)
     tip = next(ln for ln in table.output.splitlines() if ln.strip().startswith("tip ") and "m" in ln.split())
-    assert tip.split()[1] == "m" and float(tip.split()[-1]) >= float(tip.split()[-2])  # max >= RMS
+    cells = tip.split()  # sensor, unit, σ, RMS before, RMS after, max after, χ²/dof, Ljung–Box p
+    assert cells[1] == "m" and float(cells[5]) >= float(cells[4]) and len(cells) == 8  # max >= RMS
     bad = CliRunner().invoke(app, ["identify", str(path), str(log), "--fit", "link2.EI", "--out", str(tmp_path / "f.txt")])
     assert bad.exit_code == 2 and "--out" in bad.output
     nodir = str(tmp_path / "nodir" / "fitted.toml")  # the message names the path the user gave

@@ -549,6 +549,35 @@ def _log_for(sc, log_file: Path, offset: float):
     return to_strain(read_log(log_file), sc.sensors)
 
 
+def _log_and_input(sc, log_file: Path, offset: float, input_from_log: str | None):
+    """(scenario, log, torque columns): the log checked (its time in seconds) before any run; with
+    ``--input-from-log`` the scenario driven by the log's torque columns, which leave the log's sensors."""
+    from .measurements import check_time_step, scenario_with_log_input
+
+    log = _log_for(sc, log_file, offset)
+    check_time_step(log, sc.simulation.dt_output)
+    if input_from_log is None:
+        return sc, log, []
+    sc = scenario_with_log_input(sc, log, input_from_log, offset=offset)
+    used = [c.strip() for c in input_from_log.split(",")]
+    return sc, log.without(used), used
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    """Whether ``a`` and ``b`` are one file: the same resolved path (symlinks followed), or the same inode."""
+    import os
+
+    try:
+        return Path(a).resolve() == Path(b).resolve() or (Path(a).exists() and Path(b).exists()
+                                                          and os.path.samefile(a, b))
+    except OSError:
+        return False
+
+
+_INPUT_FROM_LOG_HELP = ("Drive the model by the log's torque columns (N m, one per joint in joint order, e.g. "
+                        "tau_1,tau_2) instead of the scenario's [input]: linearly interpolated, as [input] table.")
+
+
 @app.command()
 def compare(
     scenario_file: Annotated[Path, typer.Argument(metavar="SCENARIO.toml", help="Scenario TOML file.")],
@@ -561,10 +590,14 @@ def compare(
         typer.Option("--signals", help="Outputs to compare, comma-separated (default: the scenario's [[sensors]], "
                      "or every log column that is an output when it has none)."),
     ] = None,
+    input_from_log: Annotated[
+        str | None, typer.Option("--input-from-log", metavar="TAU_1,TAU_2", help=_INPUT_FROM_LOG_HELP)
+    ] = None,
 ) -> None:
     """Compare a scenario's simulation with a measured log, sensor by sensor."""
     import numpy as np
     from rich.table import Table
+    from rich.text import Text
     from .io import check_output_directory
 
     with _user_errors():
@@ -573,12 +606,16 @@ def compare(
         if not math.isfinite(offset):
             raise ValueError(f"--offset {offset} is not allowed; expected a finite time (s)")
         sc = _scenario(scenario_file)
-        log = _log_for(sc, log_file, offset)
+        sc, log, used = _log_and_input(sc, log_file, offset, input_from_log)
         result = sc.run()
-        from .measurements import compare as cmp_fn
+        from .measurements import column_warnings, compare as cmp_fn
 
         if signals is not None:
             chosen = [n.strip() for n in signals.split(",") if n.strip()]
+            inputs = [n for n in chosen if n in used]
+            if inputs:
+                raise ValueError(f"--signals {signals!r}: {', '.join(inputs)} drives the model (--input-from-log) "
+                                 "and is not compared")
             unknown = [n for n in chosen if n not in result.outputs]
             if unknown or not chosen:
                 raise ValueError(f"--signals {signals!r} is not allowed: {', '.join(unknown) or 'no name'} is not an "
@@ -589,6 +626,8 @@ def compare(
         else:  # the scenario's sensors that the log holds; without sensors, every column that is an output
             chosen = [n for n in result.sensor_labels if n in log.names] or None
         cmp = cmp_fn(result, log, sensors=chosen, offset=offset)
+        expected = [c for s in sc.sensors for c in s.columns] if signals is None else []
+        cmp.info["warnings"] = column_warnings(log, expected, list(result.outputs), used_as_input=used)
         written = []
         if plot is not None:
             from .plots import plot_log_comparison
@@ -612,6 +651,8 @@ def compare(
     dropped = {k: v for k, v in cmp.dropped.items() if v}
     if dropped:
         console.print("missing samples dropped: " + ", ".join(f"{k} {v}" for k, v in dropped.items()))
+    for w in cmp.info["warnings"]:
+        console.print(Text("warning: ", style="yellow") + Text(w))
     for path in written:
         console.print(f"wrote {path}")
 
@@ -629,8 +670,18 @@ def identify(
     json_output: Annotated[bool, typer.Option("--json", help="Print the fit as JSON.")] = False,
     plot: Annotated[Path | None, typer.Option("--plot", help="Directory for identify.png.")] = None,
     out: Annotated[Path | None, typer.Option("--out", help="Write the fitted scenario (TOML).")] = None,
+    force: Annotated[
+        bool, typer.Option("--force", help="Let --out overwrite the scenario file or the log.")
+    ] = False,
+    input_from_log: Annotated[
+        str | None, typer.Option("--input-from-log", metavar="TAU_1,TAU_2", help=_INPUT_FROM_LOG_HELP)
+    ] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress lines.")] = False,
 ) -> None:
-    """Fit a scenario's parameters to a log: values, standard errors, 95 % intervals, correlations."""
+    """Fit a scenario's parameters to a log: values, standard errors, 95 % intervals, correlations, goodness of fit.
+
+    Ctrl-C stops the fit: the best point so far is printed (and written with --out), marked interrupted, and the
+    exit status is 130."""
     import numpy as np
     from rich.table import Table
     from rich.text import Text
@@ -642,8 +693,12 @@ def identify(
             check_output_directory(plot, "--plot")
         if out is not None:
             check_output_path(out, "toml", "--out")  # .toml, in an existing writable directory
+            for what, path in (("the scenario file", scenario_file), ("the log", log_file)):
+                if not force and _same_file(out, path):
+                    raise ValueError(f"--out {str(out)!r} would overwrite {what} {str(path)!r}; give another path "
+                                     "(or --force)")
         sc = _scenario(scenario_file)
-        log = _log_for(sc, log_file, offset)
+        sc, log, used = _log_and_input(sc, log_file, offset, input_from_log)
         sig = {}
         for part in (noise or "").split(","):
             if not part.strip():
@@ -655,11 +710,23 @@ def identify(
                 sig[name.strip()] = float("nan")
             if not (np.isfinite(sig[name.strip()]) and sig[name.strip()] > 0):
                 raise ValueError(f"--noise {noise!r} is not allowed; expected name=σ pairs with σ > 0")
-        from .measurements import compare as cmp_fn, identify as fit_fn, write_fitted
-        res = fit_fn(sc, log, [p for p in fit.split(",") if p.strip()], offset=offset, noise=sig or None)
+        outputs = sc.output_map(sc.model()).names
+        fitted_to = [n for n in log.names if n in outputs]  # the columns the fit uses
+        for name in sig:
+            if name not in fitted_to:
+                raise ValueError(f"--noise {noise!r}: {name!r} is not a sensor the fit uses; expected one of "
+                                 f"{', '.join(fitted_to) or 'none'} (the log's sensors and outputs of the model)")
+        from .measurements import column_warnings, compare as cmp_fn, identify as fit_fn, write_fitted
+        _progress_logging(quiet)
+        res = fit_fn(sc, log, [p for p in fit.split(",") if p.strip()], offset=offset, noise=sig or None,
+                     progress=not quiet)
+        res.warnings[:0] = column_warnings(log, [c for s in sc.sensors for c in s.columns], outputs, used)
         written = []
         if out is not None:
-            text = write_fitted(Path(scenario_file).read_text(), res.parameters, res.values, res.ci95)
+            text = write_fitted(Path(scenario_file).read_text(), res.parameters, res.values,
+                                None if res.interrupted else res.ci95,
+                                note=f"# fit interrupted: the best point after {res.evaluations} simulations, no "
+                                     "interval" if res.interrupted else None)
             with atomic_path(out) as tmp:
                 tmp.write_text(text)
             written.append(Path(out))
@@ -681,22 +748,31 @@ def identify(
 
         for h in ("parameter", "unit", "start", "fitted", "std. error", "95 % interval"):
             t.add_column(h, justify="right")
-        for p, v, se, (a, b) in zip(res.parameters, res.values, res.stderr, res.ci95):
-            t.add_row(p.name, parameter_unit(p.name), f"{p.start:.6g}", f"{v:.6g}", f"{se:.3g}", f"[{a:.6g}, {b:.6g}]")
+        for p, v, se, (a, b), start in zip(res.parameters, res.values, res.stderr, res.ci95, res.start):
+            t.add_row(p.name, parameter_unit(p.name), f"{start:.6g}", f"{v:.6g}", f"{se:.3g}", f"[{a:.6g}, {b:.6g}]")
         console.print(t)
         units = sc.output_map(sc.model()).units
-        r = Table(title="residual RMS per sensor", title_justify="left")
-        for h in ("sensor", "unit", "noise σ", "RMS before", "RMS after", "max after"):
+        gof = res.goodness_of_fit.get("sensors", {})
+        r = Table(title="residuals per sensor", title_justify="left")
+        for h in ("sensor", "unit", "noise σ", "RMS before", "RMS after", "max after", "χ²/dof", "Ljung–Box p"):
             r.add_column(h, justify="right")
         for name in res.residual_rms_after:
+            g = gof.get(name, {})
+            p_lb = g.get("ljung_box_p")
             r.add_row(name, units.get(name, ""), f"{res.noise[name]:.3g}", f"{res.residual_rms_before[name]:.4g}",
-                      f"{res.residual_rms_after[name]:.4g}", f"{res.residual_max_after.get(name, float('nan')):.4g}")
+                      f"{res.residual_rms_after[name]:.4g}", f"{res.residual_max_after.get(name, float('nan')):.4g}",
+                      f"{g['chi2_per_dof']:.3g}" if "chi2_per_dof" in g else "-",
+                      f"{p_lb:.2g}" if p_lb is not None else ("quantized" if g.get("noise") == "quantized" else "-"))
         console.print(r)
         for w in res.warnings:
             console.print(Text("warning: ", style="yellow") + Text(w))
-        console.print(f"{'converged' if res.success else 'not converged'}: {res.message}")
+        state = "interrupted" if res.interrupted else "converged" if res.success else "not converged"
+        console.print(f"{state}: {res.message}")
         for path in written:
             console.print(f"wrote {path}")
+    if res.interrupted:
+        typer.echo(f"stopped: {res.message}", err=True)
+        raise typer.Exit(STOP_EXIT["SIGINT"])
     if not res.success:
         raise typer.Exit(1)
 

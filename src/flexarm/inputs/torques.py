@@ -551,7 +551,8 @@ def input_from_dict(
     Parameters
     ----------
     data : mapping
-        One of ``{"torque": [...]}``, ``{"table": "file.csv"}``,
+        One of ``{"torque": [...]}``, ``{"table": "file.csv"}`` (or a :class:`TabulatedTorque` already
+        built, e.g. from a log's torque columns),
         ``{"pd": {"target": [...], "kp": ..., "kd": ..., "feedforward": [...]}}``
         (``feedforward`` optional), ``{"prescribed": {"theta": [...]}}``,
         ``{"prescribed": {"table": "file.csv"}}`` or ``{}`` (zero torque).
@@ -586,6 +587,10 @@ def input_from_dict(
         return ExpressionTorque(value, field=field)
 
     if kind == "table":
+        if isinstance(value, TabulatedTorque):  # a table already read (a log's measured torques), not a file
+            if value.n != n:
+                raise InputError(f"{field}: the table has {value.n} torque columns but the arm has {n} joints")
+            return value
         law = TabulatedTorque.from_csv(_path(value, field, base_dir), field=field)
         if law.n != n:
             raise InputError(

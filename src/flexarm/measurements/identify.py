@@ -1,26 +1,51 @@
 """Identification of a scenario's uncertain parameters from a log, with honest uncertainties.
 
 Parameters are named ``link<i>.<field>`` (1-based link, any numeric field of the link: ``EI``,
-``mass_per_length``, ``tip_mass``, ``kelvin_voigt``, ``joint_damping``, …) or ``arm.gravity``; their
-bounds are the ranges the scenario schema documents for them (:mod:`flexarm.schema`).
-
-The start is the scenario's values, with a fitted EI first scaled to match the log's first
-oscillation frequency; the fit then runs on the first quarter of the log and then on all of it.
+``mass_per_length``, ``tip_mass``, ``kelvin_voigt``, ``joint_damping``, ``damping_ratio`` — which may
+start from 0 —, …) or ``arm.gravity``; their bounds are the ranges the scenario schema documents for them
+(:mod:`flexarm.schema`).
 
 The fit is weighted least squares over every sensor of the log, residual (ŷ − y)/σ with σ the sensor's
-noise level (given, or estimated from the log: the robust spread of its second differences, or a half
-count for a quantized encoder), solved by ``scipy.optimize.least_squares`` in relative parameters
-p/p₀. The sensitivities are central differences of whole simulations at tight tolerance: each
-parameter changes the modes themselves, which no complex step can pass through.
+noise level (given, or estimated from the log: the robust spread of its second differences, or
+h/√12 for an encoder quantized to steps h), solved by ``scipy.optimize.least_squares`` in scaled
+parameters p/p₀ (p₀ the start; a start at 0 is fitted as 1 + p/s, s its :data:`ZERO_START_SCALE`).
+The start is the scenario's values, with a fitted EI first scaled to match the dominant frequency of one flexible
+sensor — the log's and the model's on the same signal and the same window, and only when they agree
+within :data:`START_FACTOR` in EI —; the fit then runs on the first quarter of the log and then on all
+of it.
 
-Uncertainty, from the Jacobian J at the solution: the sandwich covariance
-(JᵀJ)⁻¹ [Σ_k f_k s_k² J_kᵀJ_k] (JᵀJ)⁻¹ over the sensors k, with s_k² the variance of sensor k's weighted
-residuals and f_k their variance inflation by batch means (20 batches). A residual that is white noise
-(f = 1, s² = 1) gives the textbook s²(JᵀJ)⁻¹; a smooth model error — the usual case against a real arm
-or another code — has f ≫ 1 and widens the intervals as it should. Then standard errors, 95 %
-intervals value ± t₀.₉₇₅ σ, and the correlation matrix.
-A pair with |correlation| > 0.95, or a parameter whose interval is wider than its value, is reported
-as not identifiable from these data.
+**Sensitivities** at the solution are central differences of whole simulations run at
+:data:`SENSITIVITY_RTOL` × rtol, with the step (that rtol)^(1/3) of each scaled parameter (2e-4 at the
+fit's rtol 1e-9), which balances the truncation error (∝ step²) against the integration error
+(∝ rtol/step). On the rig they are within 1e-4 of a converged difference (tested), where the forward
+differences of the search (step 1e-5 at rtol 1e-9) miss Kelvin–Voigt's by 10 %: that noise, not the
+data, had made its interval too narrow.
+
+**Uncertainty**, the sandwich H M H with H = (JᵀJ)⁻¹ of the weighted residuals, and M the covariance of
+Jᵀr that each sensor's error gives:
+
+- a **quantized encoder** (counts zeroed at t = 0, the count grid at an unknown phase V ~ U(−½, ½)): the
+  rounding error is e_k = h (s(V) − s(u_k + V)), s(x) = x − round(x), u_k = (θ_k − θ₀)/h, a deterministic
+  function of the angle and not white noise: Cov(e_k, e_j) = h² (c(0) − c(u_k) − c(u_j) + c(u_k − u_j)),
+  c(x) = E s(V) s(V + x) = Σ_m cos(2πmx)/(2π²m²) = 1/12 − {x}(1 − {x})/2. JᵀCJ is summed over
+  :data:`QUANTIZATION_TERMS` Fourier terms on the fitted angle (the rest, at most 6/(π²·terms) of it,
+  added as its coherent and white parts). A resting arm's reading is then one error, not thousands;
+- **other sensors**: white noise of the residuals' own variance s_k², times their variance inflation
+  f_k by batch means (:data:`BATCHES` batches): a smooth model error — the usual case against a real
+  arm or another code — has f ≫ 1 and widens the intervals as it should.
+
+Then standard errors, 95 % intervals value ± t₀.₉₇₅ σ, and the correlation matrix. A pair with
+|correlation| > 0.95, or a parameter whose interval is wider than its value, is reported as not
+identifiable from these data. These intervals hold the truth in 90–98 % of logs made by flexarm at known
+parameters (``benchmarks/ident_coverage.py``, docs/measurements.md).
+
+**Goodness of fit** per sensor: χ²/dof of the weighted residuals, and for a white-noise sensor the
+Ljung–Box test of whiteness (:data:`LJUNG_BOX_LAGS` lags; not for an encoder, whose rounding error is
+not white, nor for a log resampled between its samples). A sensor whose residual the model does not
+explain — χ²/dof > :data:`CHI2_LIMIT`, whiteness rejected at :data:`WHITENESS_LEVEL`, or an encoder
+missing its reading by more than :data:`ENCODER_COUNTS_LIMIT` counts at more than 1 % of the samples — is
+named in a warning: the intervals are then not to be trusted. (An encoder's χ²/dof against h²/12 is
+reported but not judged: an arm at rest holds one rounding error, anywhere up to half a count.)
 """
 
 from __future__ import annotations
@@ -38,10 +63,33 @@ from numpy.typing import NDArray
 from .logs import Log
 
 __all__ = ["Parameter", "Identification", "identify", "parse_parameters", "scenario_with", "noise_level",
-           "IdentificationError", "CORRELATION_LIMIT"]
+           "IdentificationError", "CORRELATION_LIMIT", "quantization_product", "ljung_box", "START_FACTOR",
+           "ZERO_START_SCALE", "ENCODER_NOISE", "SENSITIVITY_RTOL", "QUANTIZATION_TERMS", "LJUNG_BOX_LAGS", "WHITENESS_LEVEL", "CHI2_LIMIT",
+           "ENCODER_COUNTS_LIMIT"]
 
 #: |correlation| above which two parameters are reported as not separable.
 CORRELATION_LIMIT = 0.95
+#: the largest factor (either way) by which the frequency start may scale EI; beyond it the log's and the
+#: model's dominant frequencies are taken to be of different modes, and the start keeps the scenario's EI.
+START_FACTOR = 4.0
+#: the scale of a parameter that starts from 0 (its value is fitted as value/scale), by field.
+ZERO_START_SCALE = {"damping_ratio": 0.01, "kelvin_voigt": 1e-4, "joint_damping": 0.1, "tip_mass": 0.1,
+                    "tip_inertia": 1e-4, "hub_inertia": 1e-3, "gravity": 9.81}
+#: error models of a quantized encoder in the covariance (:func:`identify`'s ``encoder_noise``).
+ENCODER_NOISE = ("quantized", "white")
+#: the integration tolerance of the sensitivities, relative to the fit's.
+SENSITIVITY_RTOL = 1e-2
+#: Fourier terms of an encoder's rounding-error covariance.
+QUANTIZATION_TERMS = 512
+#: lags of the Ljung–Box whiteness test, and the level at which whiteness is rejected.
+LJUNG_BOX_LAGS = 20
+WHITENESS_LEVEL = 1e-3
+#: χ²/dof above which a sensor's residual is not explained by its noise.
+CHI2_LIMIT = 2.0
+#: counts by which a quantized encoder's residual may exceed its reading at more than 1 % of the samples before
+#: the model is said not to explain it: the rounding error is at most half a count, and the fitted angle's own
+#: uncertainty adds up to about a count on the rig.
+ENCODER_COUNTS_LIMIT = 2.0
 _NAME = re.compile(r"^link(\d+)\.([A-Za-z_]+)$")
 
 
@@ -60,6 +108,11 @@ class Parameter:
     lo: float
     hi: float
     allowed: str = ""  # the registry's range in words, e.g. "> 0"
+
+    @property
+    def scale(self) -> float:
+        """What the fit divides the value by: the start, or :data:`ZERO_START_SCALE` for a start at 0."""
+        return self.start if self.start != 0.0 else ZERO_START_SCALE.get(self.field, 1.0)
 
     def check(self, value: float, option: str) -> None:
         """Refuse a value outside the field's allowed range (flexarm.schema's), naming ``option`` and the value."""
@@ -105,6 +158,8 @@ def parse_parameters(names: Sequence[str], arm, option: str = "--fit", start_req
             raise IdentificationError(f"{option} {name!r}: the arm has links 1..{arm.n_links}")
         link = arm.links[i - 1]
         value = getattr(link, fname, None)
+        if fname == "damping_ratio" and value is None:
+            value = 0.0  # no modal damping in the scenario: the fit starts from none
         if isinstance(value, tuple) and value and len(set(value)) == 1:
             value = value[0]  # one damping ratio for every mode: fitted as one number
         if fname in ("modes", "type") or isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -112,7 +167,7 @@ def parse_parameters(names: Sequence[str], arm, option: str = "--fit", start_req
             raise IdentificationError(f"{option} {name!r}: link {i} has no numeric field {fname!r}; its fields are "
                                       f"{', '.join(fields)}")
         kind = "flexible" if hasattr(link, "EI") else "rigid"
-        if start_required and float(value) == 0.0 and fname not in ("gravity",):
+        if start_required and float(value) == 0.0 and fname not in ZERO_START_SCALE:
             raise IdentificationError(f"{option} {name!r}: its value is 0 in the scenario; give a starting value > 0")
         out.append(Parameter(name, i - 1, fname, float(value), *_bounds(kind, fname, float(value))))
     if len({p.name for p in out}) != len(out):
@@ -142,31 +197,82 @@ BATCHES = 20
 
 def _inflation(r: NDArray) -> float:
     """Variance inflation of the mean of a correlated residual series, by batch means: b·Var(batch means)/Var(r)
-    over :data:`BATCHES` batches of b samples (1 for white noise, ≫ 1 for a slowly varying error)."""
+    over :data:`BATCHES` batches of b samples (1 on average for white noise, ≫ 1 for a slowly varying error).
+    It is not clipped at 1: clipping biases white noise's intervals wide (by 7 % in the coverage benchmark)."""
     b = r.size // BATCHES
     if b < 2 or np.var(r) == 0:
         return 1.0
     means = r[: b * BATCHES].reshape(BATCHES, b).mean(axis=1)
-    return max(1.0, b * float(np.var(means, ddof=1)) / float(np.var(r)))
+    return b * float(np.var(means, ddof=1)) / float(np.var(r))
 
 
-def _frequency_start(params, base, meas, masks, names, t) -> NDArray:
-    """Relative starting values: a fitted EI is first scaled by (f_log / f_model)² of the first oscillation
-    seen by a deflection or strain sensor, which puts the start in the right valley of the phase."""
+def _frequency_start(params, base, meas, masks, names, t, encoders) -> tuple[NDArray, str | None]:
+    """Scaled starting values and, when the scaling was skipped, why. A fitted EI is first scaled by
+    (f_log / f_model)² of the dominant oscillation of one deflection or strain sensor — the same signal
+    over the same window in the log and the model —, which puts the start in the right valley of the
+    phase; a factor beyond :data:`START_FACTOR` either way means the two found different modes, and the
+    start keeps the scenario's EI."""
     from .compare import dominant_mode
 
     x = np.ones(len(params))
     stiff = [k for k, p in enumerate(params) if p.field == "EI"]
-    flex = [n for n in names if not n.startswith(("theta_", "omega_", "enc"))]
+    flex = [n for n in names if not n.startswith(("theta_", "omega_")) and n not in encoders
+            and not np.allclose(base.outputs[n], base.outputs[n][0])]
     if not stiff or not flex:
-        return x
+        return x, None
     n = flex[0]
     m = masks[n]
     f_log, _ = dominant_mode(t[m], meas[n][m])
     f_model, _ = dominant_mode(t[m], base.outputs[n][m])
-    if np.isfinite(f_log) and np.isfinite(f_model) and f_model > 0:
-        x[stiff[0]] = (f_log / f_model) ** 2
-    return x
+    if not (np.isfinite(f_log) and np.isfinite(f_model) and f_model > 0 and f_log > 0):
+        return x, f"the frequency start was skipped: no oscillation found in {n!r}"
+    factor = (f_log / f_model) ** 2
+    if not 1.0 / START_FACTOR <= factor <= START_FACTOR:
+        return x, (f"the frequency start was skipped: {n!r} oscillates at {f_log:.4g} Hz in the log and "
+                   f"{f_model:.4g} Hz in the model, an EI factor of {factor:.3g} (beyond {1 / START_FACTOR:g}–"
+                   f"{START_FACTOR:g}: different modes); the fit starts from the scenario's EI")
+    x[stiff[0]] = factor  # EI starts from a value > 0: x = EI/EI₀
+    return x, None
+
+
+def quantization_product(J: NDArray, u: NDArray, terms: int = QUANTIZATION_TERMS) -> NDArray:
+    """JᵀCJ for the rounding error of an encoder zeroed at u = 0, in units of the count h²: ``J`` (n, p) the
+    rows of the encoder's samples, ``u`` (n,) its angle in counts from the zero, (θ − θ₀)/h.
+
+    C_kj = c(0) − c(u_k) − c(u_j) + c(u_k − u_j) with c(x) = Σ_m cos(2πmx)/(2π²m²), so that
+    JᵀCJ = Σ_m w_m Re(A_m A_mᴴ) with A_m = Σ_k J_k (1 − e^{2πimu_k}), w_m = 1/(2π²m²), summed over ``terms``
+    terms; the rest of the series (weight 1/12 − Σ w_m) is added as its coherent part (ΣJ)(ΣJ)ᵀ and its white
+    part JᵀJ."""
+    J = np.asarray(J, dtype=float)
+    u = np.asarray(u, dtype=float)
+    m = np.arange(1, terms + 1)
+    w = 1.0 / (2.0 * np.pi**2 * m**2)
+    p = J.shape[1]
+    out = np.zeros((p, p))
+    A = np.zeros((p, terms), dtype=complex)
+    for lo in range(0, u.size, 2048):
+        z = 1.0 - np.exp(2j * np.pi * np.outer(np.mod(u[lo : lo + 2048], 1.0), m))
+        A += J[lo : lo + 2048].T @ z
+    out += (A.real * w) @ A.real.T + (A.imag * w) @ A.imag.T
+    rest = 1.0 / 12.0 - float(w.sum())
+    S = J.sum(axis=0)
+    return out + rest * (np.outer(S, S) + J.T @ J)
+
+
+def ljung_box(r: NDArray, lags: int = LJUNG_BOX_LAGS) -> float:
+    """p-value of the Ljung–Box test that ``r`` is white: Q = n(n+2) Σ_{k≤lags} ρ_k²/(n − k) against χ²(lags)."""
+    from scipy.stats import chi2
+
+    r = np.asarray(r, dtype=float)
+    r = r - r.mean()
+    n = r.size
+    lags = min(lags, n // 4)
+    c0 = float(r @ r)
+    if lags < 1 or c0 == 0.0:
+        return float("nan")
+    rho = np.array([float(r[:-k] @ r[k:]) / c0 for k in range(1, lags + 1)])
+    q = n * (n + 2) * float(np.sum(rho**2 / (n - np.arange(1, lags + 1))))
+    return float(chi2.sf(q, lags))
 
 
 def noise_level(t: NDArray, y: NDArray, step: float = 0.0) -> float:
@@ -182,7 +288,7 @@ def noise_level(t: NDArray, y: NDArray, step: float = 0.0) -> float:
 
 @dataclass
 class Identification:
-    """Fitted parameters with their uncertainty, and the residuals before and after."""
+    """Fitted parameters with their uncertainty, the residuals before and after, and the goodness of fit."""
 
     parameters: list[Parameter]
     values: NDArray
@@ -199,43 +305,67 @@ class Identification:
     evaluations: int = 0
     wall_time: float = 0.0
     fitted: Any = None  # the fitted scenario
+    start: NDArray | None = None  # the values the fit started from (after the frequency start)
+    goodness_of_fit: dict[str, Any] = field(default_factory=dict)
+    interrupted: bool = False
 
     def __repr__(self) -> str:
         vals = ", ".join(f"{p.name} = {v:.6g} [{a:.6g}, {b:.6g}]"
                          for p, v, (a, b) in zip(self.parameters, self.values, self.ci95))
-        return f"<Identification {'converged' if self.success else 'failed'}: {vals}>"
+        state = "interrupted" if self.interrupted else "converged" if self.success else "failed"
+        return f"<Identification {state}: {vals}>"
 
     def _repr_html_(self) -> str:
         from ..display import html_table
 
-        rows = [[p.name, v, s, a, b, p.start] for p, v, s, (a, b) in zip(self.parameters, self.values, self.stderr,
-                                                                          self.ci95)]
+        starts = self._starts()
+        rows = [[p.name, v, s, a, b, s0] for p, v, s, (a, b), s0 in zip(self.parameters, self.values, self.stderr,
+                                                                        self.ci95, starts)]
         rows += [[f"residual RMS {n}", self.residual_rms_before.get(n, float("nan")), "→", r, "", ""]
                  for n, r in self.residual_rms_after.items()]
         return html_table(f"Identification: {self.message}", rows,
                           ["parameter", "value", "stderr", "95 % low", "95 % high", "start"],
                           note="; ".join(self.warnings))
 
+    def _starts(self) -> list[float]:
+        return [float(v) for v in self.start] if self.start is not None else [p.start for p in self.parameters]
+
     def to_json(self) -> dict:
         return {
             "parameters": {p.name: {"value": float(v), "stderr": float(s), "ci95": [float(a), float(b)],
-                                    "start": p.start}
-                           for p, v, s, (a, b) in zip(self.parameters, self.values, self.stderr, self.ci95)},
+                                    "start": s0, "scenario": p.start}
+                           for p, v, s, (a, b), s0 in zip(self.parameters, self.values, self.stderr, self.ci95,
+                                                          self._starts())},
             "correlation": self.correlation.tolist(),
             "residual_rms": self.residual_rms_after, "residual_rms_before": self.residual_rms_before,
             "residual_max": self.residual_max_after,
-            "noise": self.noise, "success": self.success, "message": self.message, "warnings": self.warnings,
-            "evaluations": self.evaluations, "wall_time_s": self.wall_time,
+            "noise": self.noise, "goodness_of_fit": self.goodness_of_fit,
+            "success": self.success, "interrupted": self.interrupted, "message": self.message,
+            "warnings": self.warnings, "evaluations": self.evaluations, "wall_time_s": self.wall_time,
         }
 
 
 def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | None = None,
              noise: Mapping[str, float] | None = None, offset: float = 0.0, rtol: float = 1e-9,
-             max_evaluations: int = 200) -> Identification:
-    """Fit the parameters ``fit`` of ``scenario`` to ``log`` (weighted least squares, uncertainties from J)."""
+             max_evaluations: int = 200, progress: bool = False, encoder_noise: str = "quantized") -> Identification:
+    """Fit the parameters ``fit`` of ``scenario`` to ``log`` (weighted least squares, uncertainties from J).
+
+    ``encoder_noise``: the error model of quantized encoders in the covariance, "quantized" (the rounding
+    error's own covariance, module notes) or "white" (white noise of variance h²/12 with its batch-means
+    inflation, as for the other sensors: the textbook assumption, kept to compare; its intervals are too
+    narrow, docs/measurements.md). The fitted values do not depend on it.
+
+    ``progress``: a line with the simulations so far and the cost every few seconds (on the ``flexarm``
+    logger, or stderr). Ctrl-C stops the fit and returns the best point so far, marked ``interrupted`` (no
+    intervals)."""
     from scipy.optimize import least_squares
     from scipy.stats import t as student
 
+    from ..simulation.monitor import LINE_EVERY, progress_line
+
+    if encoder_noise not in ENCODER_NOISE:
+        raise IdentificationError(f"encoder_noise = {encoder_noise!r} is not allowed; expected one of "
+                                  f"{', '.join(ENCODER_NOISE)}")
     params = parse_parameters(fit, scenario.arm)
     if not params:
         raise IdentificationError("--fit: name at least one parameter, e.g. link2.EI")
@@ -246,30 +376,45 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
     t = base.t
     meas, masks = log.resample(t, names, offset)
     kinds = {c: s for s in scenario.sensors for c in s.columns}
+    steps = {n: 2 * np.pi / kinds[n].counts_per_rev for n in names
+             if n in kinds and kinds[n].type == "encoder" and kinds[n].counts_per_rev}
     sigma = {}
     for n in names:
-        s = kinds.get(n)
-        step = 2 * np.pi / s.counts_per_rev if s is not None and s.type == "encoder" and s.counts_per_rev else 0.0
-        sigma[n] = float(noise[n]) if noise and n in noise else noise_level(log.t, log.columns[n], step)
+        sigma[n] = float(noise[n]) if noise and n in noise else noise_level(log.t, log.columns[n], steps.get(n, 0.0))
     # an encoder is fitted against the model's unquantized angle: a quantized model output is piecewise
     # constant in the parameters, and has no useful derivative
     model_name = {n: f"theta_{kinds[n].joint}" if n in kinds and kinds[n].type == "encoder" else n for n in names}
-    p0 = np.array([p.start for p in params])
-    lo = np.array([p.lo for p in params]) / p0
-    hi = np.array([p.hi for p in params]) / p0
+    # the fit's variables: p = b + x p0, x = 1 at the start (p0 = the start, b = 0; for a start at 0, p0 its scale,
+    # b = −p0), so that the search's relative difference steps never vanish
+    p0 = np.array([p.scale for p in params])
+    b = np.array([p.start for p in params]) - p0
+    lo = (np.array([p.lo for p in params]) - b) / p0
+    hi = (np.array([p.hi for p in params]) - b) / p0
     lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
     count = [0]
-    s_kw = dict(rtol=rtol, atol=rtol * 1e-3)
+    best: dict[str, Any] = {"cost": np.inf, "x": None}
+    clock = {"start": time.perf_counter(), "line": -np.inf}
 
-    def simulate_at(x):
-        sc = scenario_with(scenario, params, x * p0)
-        sc = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation, **s_kw))
+    def simulate_at(x, tight=False):
+        sc = scenario_with(scenario, params, b + x * p0)
+        tol = rtol * SENSITIVITY_RTOL if tight else rtol
+        sc = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation, rtol=tol, atol=tol * 1e-3))
         count[0] += 1
         return sc.run()
 
     window = [np.inf]
 
-    def residuals(x, per_sensor=False):
+    def sensor_residuals(x, tight=False):
+        """The weighted residuals per sensor over the full log, and the run; raises when the run fails."""
+        try:
+            res = simulate_at(x, tight)
+        except ValueError as exc:
+            raise IdentificationError(f"the simulation at {_point(params, b + x * p0)} failed: {exc}") from None
+        if not res.success or res.t.size != t.size:
+            raise IdentificationError(f"the simulation at {_point(params, b + x * p0)} failed: {res.message}")
+        return {n: (res.outputs[model_name[n]][masks[n]] - meas[n][masks[n]]) / sigma[n] for n in names}, res
+
+    def residuals(x):
         use = {n: masks[n] & (t - t[0] <= window[0]) for n in names}
         try:
             res = simulate_at(x)
@@ -277,53 +422,67 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
             return np.full(sum(int(use[n].sum()) for n in names), 1e6)
         if not res.success or res.t.size != t.size:
             return np.full(sum(int(use[n].sum()) for n in names), 1e6)
-        parts = {n: (res.outputs[model_name[n]][use[n]] - meas[n][use[n]]) / sigma[n] for n in names}
-        return parts if per_sensor else np.concatenate([parts[n] for n in names])
+        r = np.concatenate([(res.outputs[model_name[n]][use[n]] - meas[n][use[n]]) / sigma[n] for n in names])
+        cost = 0.5 * float(r @ r)
+        if cost < best["cost"]:
+            best.update(cost=cost, x=np.array(x, dtype=float))
+        now = time.perf_counter()
+        if progress and now - clock["line"] >= LINE_EVERY:
+            clock["line"] = now
+            progress_line(f"fitting {', '.join(p.name for p in params)}: {count[0]} simulations, cost {cost:.6g}, "
+                          f"{now - clock['start']:.0f} s elapsed")
+        return r
 
     def rms(parts):
         return {n: float(np.sqrt(np.mean((parts[n] * sigma[n]) ** 2))) for n in names}
 
     start = time.perf_counter()
-    before = rms(residuals(np.ones(len(params)), per_sensor=True))
-    x = _frequency_start(params, base, meas, masks, names, t)
+    before = rms(sensor_residuals(np.ones(len(params)))[0])
+    x, start_note = _frequency_start(params, base, meas, masks, names, t, set(steps))
+    x0 = np.clip(x, lo, hi)
+    warnings = [start_note] if start_note else []
     # a long log of a lightly damped arm makes the cost oscillate in the frequency (the phase slips a cycle
     # per cycles of error): fit the first quarter of the log first, then all of it
     duration = float(t[-1] - t[0])
-    for fraction in (0.25, 1.0):
-        window[0] = fraction * duration
-        sol = least_squares(residuals, np.clip(x, lo, hi), bounds=(lo, hi), x_scale="jac", diff_step=1e-5,
-                            max_nfev=max_evaluations, method="trf", ftol=1e-12, xtol=1e-12, gtol=1e-12)
-        x = sol.x
-    wall = time.perf_counter() - start
-    after = rms(residuals(sol.x, per_sensor=True))
-    largest = {n: float(np.max(np.abs(r * sigma[n]))) if r.size else float("nan")
-               for n, r in residuals(sol.x, per_sensor=True).items()}
-    J = sol.jac
-    m, n = J.shape
-    parts = residuals(sol.x, per_sensor=True)
-    rows = np.cumsum([0] + [parts[k].size for k in names])
-    warnings = []
+    interrupted = False
+    sol = None
     try:
-        H = np.linalg.inv(J.T @ J)
-        # the sandwich (JᵀJ)⁻¹ [Σ_k f_k s_k² J_kᵀJ_k] (JᵀJ)⁻¹: each sensor's residual variance s_k², and its
-        # variance inflation f_k by batch means (a smooth model error is not white noise: fewer
-        # independent samples than rows)
-        meat = np.zeros((n, n))
-        for k, name in enumerate(names):
-            r = parts[name]
-            Jk = J[rows[k] : rows[k + 1]]
-            meat += _inflation(r) * float(np.mean(r**2)) * (Jk.T @ Jk)
-        cov_rel = H @ meat @ H * m / max(m - n, 1)
-    except np.linalg.LinAlgError:
-        cov_rel = np.full((n, n), np.inf)
-        warnings.append("the Jacobian is singular: the parameters cannot be separated by these data")
-    values = sol.x * p0
-    cov = cov_rel * np.outer(p0, p0)
-    stderr = np.sqrt(np.abs(np.diag(cov)))
+        for fraction in (0.25, 1.0):
+            window[0] = fraction * duration if fraction < 1.0 else np.inf
+            best.update(cost=np.inf, x=None)
+            sol = least_squares(residuals, np.clip(x, lo, hi), bounds=(lo, hi), x_scale="jac", diff_step=1e-5,
+                                max_nfev=max_evaluations, method="trf", ftol=1e-12, xtol=1e-12, gtol=1e-12)
+            x = sol.x
+    except KeyboardInterrupt:
+        interrupted = True
+        x = best["x"] if best["x"] is not None else x
+    parts, run = sensor_residuals(x)
+    after = rms(parts)
+    largest = {n: float(np.max(np.abs(r * sigma[n]))) if r.size else float("nan") for n, r in parts.items()}
+    values = b + x * p0
+    n = len(params)
+    m = sum(parts[k].size for k in names)
     q = float(student.ppf(0.975, max(m - n, 1)))
+    if interrupted:
+        stderr = np.full(n, np.nan)
+        corr = np.full((n, n), np.nan)
+        message = f"interrupted after {count[0]} simulations: the best point so far, without intervals"
+        success = False
+    else:
+        def tight(y):
+            return np.concatenate(list(sensor_residuals(y, tight=True)[0].values()))
+
+        J = _central_jacobian(tight, x, lo, hi, rtol * SENSITIVITY_RTOL)
+        angles = {k: (run.outputs[model_name[k]][masks[k]] - run.outputs[model_name[k]][0]) / steps[k] for k in steps}
+        quantized = steps if encoder_noise == "quantized" else {}
+        cov_rel, more = _covariance(J, parts, names, quantized, sigma, angles, m, n)
+        warnings += more
+        cov = cov_rel * np.outer(p0, p0)
+        stderr = np.sqrt(np.abs(np.diag(cov)))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            corr = cov / np.outer(stderr, stderr)
+        message, success = str(sol.message), bool(sol.success)
     ci = np.column_stack([values - q * stderr, values + q * stderr])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        corr = cov / np.outer(stderr, stderr)
     for i in range(n):
         for j in range(i + 1, n):
             if abs(corr[i, j]) > CORRELATION_LIMIT:
@@ -331,12 +490,113 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
                                 f"data: correlation {corr[i, j]:+.3f}")
         if stderr[i] * q > abs(values[i]):
             warnings.append(f"{params[i].name} is poorly determined: its 95 % interval is wider than its value")
-    message = str(sol.message)
+    gof, more = _goodness_of_fit(parts, names, steps, sigma, n, _on_model_times(log, t, offset, masks, names))
+    warnings += more
+    wall = time.perf_counter() - start
     return Identification(parameters=params, values=values, stderr=stderr, ci95=ci, correlation=corr,
                           residual_rms_before=before, residual_rms_after=after, residual_max_after=largest,
-                          noise=sigma,
-                          success=bool(sol.success), message=message, warnings=warnings, evaluations=count[0],
-                          wall_time=wall, fitted=scenario_with(scenario, params, values))
+                          noise=sigma, success=success, message=message, warnings=warnings, evaluations=count[0],
+                          wall_time=wall, fitted=scenario_with(scenario, params, values), start=b + x0 * p0,
+                          goodness_of_fit=gof, interrupted=interrupted)
+
+
+def _point(params, values) -> str:
+    return ", ".join(f"{p.name} = {v:.6g}" for p, v in zip(params, values))
+
+
+def _central_jacobian(r, x, lo, hi, rtol):
+    """J (m, p) of the weighted residuals ``r(x)``, simulated at ``rtol``, by central differences with the step
+    rtol^(1/3) of each scaled parameter (second-order one-sided differences against a bound)."""
+    h = rtol ** (1.0 / 3.0) * np.maximum(np.abs(x), 1.0)
+    r0 = None if np.all((x - h >= lo) & (x + h <= hi)) else r(x)
+    cols = []
+    for i in range(x.size):
+        e = np.zeros_like(x)
+        e[i] = h[i]
+        if x[i] - h[i] >= lo[i] and x[i] + h[i] <= hi[i]:
+            cols.append((r(x + e) - r(x - e)) / (2 * h[i]))
+        elif x[i] + 2 * h[i] <= hi[i]:
+            cols.append((-3 * r0 + 4 * r(x + e) - r(x + 2 * e)) / (2 * h[i]))
+        else:
+            cols.append((3 * r0 - 4 * r(x - e) + r(x - 2 * e)) / (2 * h[i]))
+    return np.column_stack(cols)
+
+
+def _covariance(J, parts, names, steps, sigma, angles, m, n):
+    """The sandwich H M H of the scaled parameters (module notes), and warnings."""
+    rows = np.cumsum([0] + [parts[k].size for k in names])
+    try:
+        H = np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        return np.full((n, n), np.inf), ["the Jacobian is singular: the parameters cannot be separated by these data"]
+    meat = np.zeros((n, n))
+    white = 0
+    for k, name in enumerate(names):
+        Jk = J[rows[k] : rows[k + 1]]
+        if name in steps:  # the rounding error's own covariance: e = h(...), r = e/σ
+            meat += (steps[name] / sigma[name]) ** 2 * quantization_product(Jk, angles[name])
+        else:
+            r = parts[name]
+            meat += _inflation(r) * float(np.mean(r**2)) * (Jk.T @ Jk)
+            white += r.size
+    dof = white / max(white - n * white / m, 1.0) if white else 1.0  # the white sensors' variance estimate
+    return H @ meat @ H * dof, []
+
+
+def _on_model_times(log, t, offset, masks, names) -> bool:
+    """Whether the log's samples are the model's output times (no interpolation between samples)."""
+    tl = log.t - offset
+    for n in names:
+        tm = t[masks[n]]
+        k = np.clip(np.searchsorted(tl, tm), 0, tl.size - 1)
+        near = np.minimum(np.abs(tl[k] - tm), np.abs(tl[np.maximum(k - 1, 0)] - tm))
+        dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+        if np.any(near > 1e-6 * dt):
+            return False
+    return True
+
+
+def _goodness_of_fit(parts, names, steps, sigma, n, on_samples) -> tuple[dict, list[str]]:
+    """χ²/dof per sensor and in all, the Ljung–Box p-value of each white-noise sensor, and the warning naming
+    the sensors whose residuals the model does not explain (module notes)."""
+    m = sum(parts[k].size for k in names)
+    out: dict[str, Any] = {"sensors": {}}
+    bad = []
+    total = 0.0
+    for name in names:
+        r = parts[name]
+        dof = max(r.size - n * r.size / m, 1.0)
+        chi2 = float(r @ r) / dof
+        total += float(r @ r)
+        entry: dict[str, Any] = {"chi2_per_dof": chi2, "samples": int(r.size)}
+        if name in steps:
+            counts = np.abs(r * sigma[name]) / steps[name]
+            beyond = float(np.mean(counts > ENCODER_COUNTS_LIMIT))
+            entry.update(noise="quantized", largest_counts=float(counts.max()) if counts.size else 0.0,
+                         beyond_count_limit=beyond, ljung_box_p=None)
+            if beyond > 0.01:
+                bad.append(f"{name} (misses its reading by more than {ENCODER_COUNTS_LIMIT:g} counts at "
+                           f"{100 * beyond:.1f} % of the samples)")
+        else:
+            p = ljung_box(r) if on_samples else float("nan")
+            entry.update(noise="white", ljung_box_p=p if np.isfinite(p) else None)
+            why = []
+            if chi2 > CHI2_LIMIT:
+                why.append(f"χ²/dof {chi2:.3g}")
+            if np.isfinite(p) and p < WHITENESS_LEVEL:
+                why.append(f"whiteness rejected, Ljung–Box p = {p:.2g}")
+            if why:
+                bad.append(f"{name} ({'; '.join(why)})")
+        out["sensors"][name] = entry
+    out["chi2_per_dof"] = total / max(m - n, 1)
+    if not on_samples:
+        out["whiteness"] = "not tested: the log was interpolated onto the model's output times"
+    warnings = []
+    if bad:
+        warnings.append("the model does not explain the residuals of " + ", ".join(bad) +
+                        ": a model error remains, and the intervals, which assume the noise alone, are not to be "
+                        "trusted")
+    return out, warnings
 
 
 def _supported(value: float, lo: float, hi: float) -> tuple[str, str, str]:
@@ -358,9 +618,10 @@ def _supported(value: float, lo: float, hi: float) -> tuple[str, str, str]:
 
 
 def write_fitted(source_text: str, params: Sequence[Parameter], values: Sequence[float],
-                 ci95: Sequence[Sequence[float]] | None = None) -> str:
+                 ci95: Sequence[Sequence[float]] | None = None, note: str | None = None) -> str:
     """The scenario file's text with the fitted values written in; a missing key is added. With ``ci95`` each
-    value is written to the digits its 95 % interval supports, and the interval replaces the line's comment."""
+    value is written to the digits its 95 % interval supports, and the interval replaces the line's comment;
+    ``note`` (a ``# …`` comment) replaces it otherwise."""
     lines = source_text.splitlines()
     header = re.compile(r"^\s*\[")
     for p, v in zip(params, values):
@@ -377,15 +638,15 @@ def write_fitted(source_text: str, params: Sequence[Parameter], values: Sequence
         if ci95 is not None:
             lo, hi = (float(x) for x in ci95[list(params).index(p)])
             value, a, b = _supported(float(v), lo, hi)
-            text, note = f"{p.field} = {value}", f"# fitted; 95 % interval [{a}, {b}]"
+            text, comment = f"{p.field} = {value}", f"# fitted; 95 % interval [{a}, {b}]"
         else:
-            text, note = f"{p.field} = {float(v)!r}", None
+            text, comment = f"{p.field} = {float(v)!r}", note
         for k in range(i + 1, end):
             m = key.match(lines[k])
             if m:
-                comment = note or (m.group(2).strip() if m.group(2) else "")
-                lines[k] = f"{m.group(1)}{text}{'  ' + comment if comment else ''}"
+                kept = comment or (m.group(2).strip() if m.group(2) else "")
+                lines[k] = f"{m.group(1)}{text}{'  ' + kept if kept else ''}"
                 break
         else:
-            lines.insert(i + 1, text + "  " + (note or "# fitted"))
+            lines.insert(i + 1, text + "  " + (comment or "# fitted"))
     return "\n".join(lines) + "\n"

@@ -5,6 +5,11 @@ scenario's ``[[sensors]]`` or as flexarm's own outputs (``theta_1``, ``w_tip_2``
 (m/m) unless the sensor declares a bridge, in which case its column holds the amplifier's output in
 volts and is converted (:func:`bridge_strain`).
 
+Measured joint torques (``tau_1``, ``tau_2``: flexarm's own torque outputs, N m) may drive the model instead
+of the scenario's ``[input]`` (:func:`scenario_with_log_input`). :func:`column_warnings` names the columns
+that match nothing of the model and the sensors a log lacks; :func:`check_time_step` refuses a time column
+that is not in seconds.
+
 Bridge formulas (small strain, ε the gauge strain, GF the gauge factor, V_ex the excitation, G the
 amplifier gain, V₀ the offset; the measured voltage is V = G·V_ex·k·ε + V₀):
 
@@ -25,12 +30,18 @@ from typing import Mapping, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Log", "LogError", "read_log", "bridge_strain", "to_strain", "BRIDGE_FACTORS", "MIN_SAMPLES"]
+__all__ = ["Log", "LogError", "read_log", "bridge_strain", "to_strain", "scenario_with_log_input", "column_warnings",
+           "check_time_step", "BRIDGE_FACTORS", "MIN_SAMPLES", "TIME_STEP_FACTOR"]
 
 #: k / GF of each bridge: V = G·V_ex·(k/GF)·GF·ε + V₀.
 BRIDGE_FACTORS = {"quarter": 0.25, "half": 0.5, "full": 1.0}
 #: fewest valid samples a log column must have.
 MIN_SAMPLES = 10
+#: a log whose median time step is this factor (or more) off the model's output step, either way, has its time
+#: column in another unit than seconds, and is refused (:func:`check_time_step`).
+TIME_STEP_FACTOR = 1000.0
+#: units a time column might be in by mistake, in seconds.
+_TIME_UNITS = {"ms": 1e-3, "µs": 1e-6, "ns": 1e-9, "min": 60.0, "h": 3600.0}
 
 
 class LogError(ValueError):
@@ -49,6 +60,12 @@ class Log:
     @property
     def names(self) -> list[str]:
         return list(self.columns)
+
+    def without(self, names: Sequence[str]) -> "Log":
+        """The log less the columns ``names`` (e.g. torque columns used as the model's input)."""
+        drop = set(names)
+        return Log(path=self.path, t=self.t, columns={n: y for n, y in self.columns.items() if n not in drop},
+                   dropped={n: k for n, k in self.dropped.items() if n not in drop})
 
     def resample(self, t: NDArray, names: Sequence[str], offset: float = 0.0, max_gap: float | None = None
                  ) -> tuple[dict[str, NDArray], dict[str, NDArray]]:
@@ -151,3 +168,83 @@ def to_strain(log: Log, sensors) -> Log:
             cols[s.name] = bridge_strain(cols[s.name], b["type"], b["gauge_factor"], b["excitation"], b["gain"],
                                          b["offset"])
     return Log(path=log.path, t=log.t, columns=cols, dropped=log.dropped)
+
+
+def scenario_with_log_input(scenario, log: Log, columns: str | Sequence[str], offset: float = 0.0,
+                            option: str = "--input-from-log"):
+    """A new scenario whose input is the log's torque ``columns`` (one per joint, in joint order, N m) as a
+    tabulated torque: linearly interpolated, held at the end values outside the log, as ``[input] table``.
+    Log time = model time + ``offset``; a row where a torque is missing is left out. The scenario itself is
+    unchanged; messages name ``option``."""
+    import dataclasses
+
+    from ..inputs.torques import TabulatedTorque
+
+    text = columns if isinstance(columns, str) else ",".join(columns)
+    names = [c.strip() for c in text.split(",")] if isinstance(columns, str) else [str(c).strip() for c in columns]
+    n = scenario.arm.n_links
+    example = ",".join(f"tau_{i}" for i in range(1, n + 1))
+    if not names or any(not c for c in names):
+        raise LogError(f"{option} {text!r} is not allowed; expected {n} comma-separated log columns, one torque per "
+                       f"joint in joint order (e.g. {example})")
+    if scenario.is_inverse:
+        raise LogError(f"{option}: the scenario prescribes the joint motion ([input.prescribed], inverse dynamics); "
+                       "measured torques can replace a torque [input] only")
+    for c in names:
+        if c not in log.columns:
+            raise LogError(f"{option} {text!r}: the log {log.path} has no column {c!r} (columns: "
+                           f"{', '.join(log.names)})")
+    if len(set(names)) != len(names):
+        raise LogError(f"{option} {text!r}: a column is named twice")
+    if len(names) != n:
+        raise LogError(f"{option} {text!r}: {len(names)} column{'s' if len(names) != 1 else ''} given, but the arm "
+                       f"has {n} joints; name one torque column per joint, in joint order (e.g. {example})")
+    values = np.column_stack([log.columns[c] for c in names])
+    ok = np.all(np.isfinite(values), axis=1)
+    if int(ok.sum()) < MIN_SAMPLES:
+        raise LogError(f"{option} {text!r}: the log {log.path} has {int(ok.sum())} rows with every torque; at least "
+                       f"{MIN_SAMPLES} are needed")
+    law = TabulatedTorque(log.t[ok] - offset, values[ok], field=option)
+    law.t.flags.writeable = False  # the scenario is immutable, and so is its table
+    law.values.flags.writeable = False
+    return dataclasses.replace(scenario, input={"table": law})  # parsed once, into scenario.law
+
+
+def column_warnings(log: Log, expected: Sequence[str], available: Sequence[str],
+                    used_as_input: Sequence[str] = ()) -> list[str]:
+    """One line for each log column that matches no name of ``available`` (the model's outputs, its sensors
+    among them), with the closest name when one is close, and for each ``expected`` sensor the log lacks.
+    Columns in ``used_as_input`` (the model's input) are neither."""
+    import difflib
+
+    avail = list(dict.fromkeys(available))
+    known = set(avail)
+    skip = set(used_as_input)
+    out = []
+    for name in log.names:
+        if name in known or name in skip:
+            continue
+        close = difflib.get_close_matches(name, avail, n=1)
+        out.append(f"log column {name!r} matches no sensor or output of the model"
+                   + (f"; did you mean {close[0]!r}?" if close else ""))
+    for name in dict.fromkeys(expected):
+        if name not in log.columns and name not in skip:
+            out.append(f"sensor {name!r} of the scenario has no column in the log {log.path}")
+    return out
+
+
+def check_time_step(log: Log, dt_model: float | None) -> None:
+    """Refuse a log whose median time step is :data:`TIME_STEP_FACTOR` or more off the model's output step
+    ``dt_model`` (s), either way: its time column is in another unit (ms, …). Nothing to check without an
+    output step (``dt_model`` None: the integrator's own steps)."""
+    if dt_model is None or not dt_model > 0 or log.t.size < 2:
+        return
+    dt = float(np.median(np.diff(log.t)))
+    ratio = dt / float(dt_model)
+    limit = TIME_STEP_FACTOR * (1.0 - 1e-9)  # a factor of 1000 exactly, to the rounding of the times, is refused
+    if 1.0 / limit < ratio < limit:
+        return
+    unit = min(_TIME_UNITS, key=lambda u: abs(np.log10(_TIME_UNITS[u] * ratio)))
+    also = "" if ratio > 1 else " (or the model's output step too coarse for it)"
+    raise LogError(f"{log.path}: the log's time step is {dt:g} (s) against the model's output step {dt_model:g} s: "
+                   f"is its time column in {unit}{also}? flexarm's logs are in seconds")

@@ -1,0 +1,240 @@
+"""Identification: the rounding error's covariance, the whiteness test, sensitivities, coverage of the intervals on
+logs made at known parameters, goodness of fit, the start, and a fit stopped by Ctrl-C."""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flexarm.measurements import identify, parse_parameters, scenario_with
+from flexarm.measurements.identify import _central_jacobian, ljung_box, quantization_product
+from flexarm.measurements.synthetic import synthetic_log
+from flexarm.scenario import Scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+RIG = ROOT / "examples" / "seed000_rig.toml"
+TRUTH = {"link2.EI": 26.055 * 1.03, "link2.tip_mass": 0.55, "link2.kelvin_voigt": 3e-4}
+
+
+def _rig(t_end: float = 1.5, **sim):
+    sc = Scenario.from_toml(RIG)
+    return dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation, t_end=t_end, **sim))
+
+
+def _truth(sc, truth=TRUTH):
+    return scenario_with(sc, parse_parameters(list(truth), sc.arm, start_required=False), list(truth.values()))
+
+
+def _c(x):
+    """E s(V) s(V + x) of the sawtooth s(x) = x − round(x), V ~ U(−½, ½), in closed form."""
+    f = np.mod(x, 1.0)
+    return 1.0 / 12.0 - f * (1.0 - f) / 2.0
+
+
+def test_rounding_error_covariance_equals_its_closed_form_and_monte_carlo():
+    rng = np.random.default_rng(0)
+    n = 400
+    t = np.linspace(0.0, 1.0, n)
+    u = 40.0 * (1 - np.cos(np.pi * t)) + 0.3 * np.sin(40 * t)  # counts: a move, a vibration, a rest at the end
+    u[300:] = u[299]
+    J = np.column_stack([np.sin(3 * t), t**2, np.ones(n)])
+    C = _c(0.0) - _c(u)[:, None] - _c(u)[None, :] + _c(u[:, None] - u[None, :])
+    exact = J.T @ C @ J
+    np.testing.assert_allclose(quantization_product(J, u), exact, rtol=2e-3, atol=2e-3 * np.abs(exact).max())
+    # the rounding error itself, over random phases of the count grid: e = round(u + V) − round(V) − u
+    V = rng.uniform(-0.5, 0.5, 20000)
+    e = np.round(u[None, :] + V[:, None]) - np.round(V)[:, None] - u[None, :]
+    g = e @ J  # Jᵀe for each phase
+    np.testing.assert_allclose(np.cov(g.T), exact, rtol=0.05, atol=0.05 * np.abs(exact).max())
+    # at rest the error is one number: all its samples together weigh as one, not as n white ones
+    rest = np.full(n, 7.3)
+    one = np.ones((n, 1))
+    assert quantization_product(one, rest)[0, 0] == pytest.approx(n**2 * (2 * _c(0.0) - 2 * _c(7.3)), rel=3e-3)
+
+
+def test_ljung_box_accepts_white_noise_and_rejects_correlated():
+    rng = np.random.default_rng(1)
+    p = np.array([ljung_box(rng.normal(size=1500)) for _ in range(300)])
+    assert 0.02 <= np.mean(p < 0.05) <= 0.09  # uniform under the null
+    e = rng.normal(size=1500)
+    ar = np.empty_like(e)
+    ar[0] = e[0]
+    for k in range(1, e.size):
+        ar[k] = 0.3 * ar[k - 1] + e[k]
+    assert ljung_box(ar) < 1e-10
+
+
+def test_central_sensitivities_equal_a_converged_difference_of_the_whole_run():
+    """The fit's sensitivities (rtol 1e-11, step rtol^(1/3)) against a Richardson-extrapolated central difference at
+    rtol 1e-12, on the strain gauges; the search's forward differences (step 1e-5, rtol 1e-9) are far noisier."""
+    sc = _rig(0.8)
+    params = parse_parameters(list(TRUTH), sc.arm)
+    p0 = np.array([p.scale for p in params])
+    x = np.array(list(TRUTH.values())) / p0
+
+    def outputs(rtol):
+        def r(xx):
+            s = scenario_with(sc, params, xx * p0)
+            res = dataclasses.replace(s, simulation=dataclasses.replace(s.simulation, rtol=rtol, atol=rtol * 1e-3)).run()
+            return np.concatenate([res.outputs[n] for n in ("sg_0", "sg_100", "sg_200")]) / 0.2e-6
+        return r
+
+    r9, r11, r12 = outputs(1e-9), outputs(1e-11), outputs(1e-12)
+    lo, hi = np.full(3, 1e-6), np.full(3, np.inf)
+    J = _central_jacobian(r11, x, lo, hi, 1e-11)
+    ref = []
+    for i in range(3):
+        d = []
+        for h in (4e-3, 2e-3):
+            e = np.zeros(3)
+            e[i] = h
+            d.append((r12(x + e) - r12(x - e)) / (2 * h))
+        ref.append((4 * d[1] - d[0]) / 3)
+    ref = np.column_stack(ref)
+    err = np.linalg.norm(J - ref, axis=0) / np.linalg.norm(ref, axis=0)
+    assert np.all(err < 3e-4), err  # measured 4e-6, 3e-6, 7e-5
+    fwd = np.column_stack([(r9(x + e) - r9(x)) / 1e-5 for e in np.eye(3) * 1e-5])
+    assert np.linalg.norm(fwd[:, 2] - ref[:, 2]) / np.linalg.norm(ref[:, 2]) > 0.02  # measured 0.10
+
+
+def _fit(seed, t_end=0.8):
+    sc = _rig(t_end)
+    log = synthetic_log(_truth(sc), noise={"strain": 0.2e-6}, rng=seed)
+    return identify(sc, log, list(TRUTH))
+
+
+def test_intervals_hold_the_truth_on_logs_made_at_known_parameters():
+    """12 short logs of the rig (0.8 s at 1 kHz, 4096-count encoders at random phases, 0.2 µε gauges): each 95 %
+    interval must hold the truth in at least 9 of them (benchmarks/ident_coverage.py runs 100)."""
+    fits = [_fit(seed) for seed in range(100, 112)]
+    assert all(f.success for f in fits)
+    for k, (name, truth) in enumerate(TRUTH.items()):
+        holds = sum(f.ci95[k, 0] <= truth <= f.ci95[k, 1] for f in fits)
+        assert holds >= 9, (name, holds)
+        # the intervals are honest, not merely wide: the reported error is the estimates' own spread
+        spread = np.std([f.values[k] for f in fits], ddof=1)
+        se = np.mean([f.stderr[k] for f in fits])
+        assert 0.5 < spread / se < 1.6, (name, spread, se)
+    gof = fits[0].goodness_of_fit
+    for name in ("sg_0", "sg_100", "sg_200"):  # a model that explains the log leaves the gauges' white noise
+        assert 0.8 < gof["sensors"][name]["chi2_per_dof"] < 1.2
+        assert gof["sensors"][name]["ljung_box_p"] is not None
+    assert gof["sensors"]["enc1"]["noise"] == "quantized" and gof["sensors"]["enc1"]["beyond_count_limit"] == 0.0
+    assert not any("does not explain" in w for f in fits for w in f.warnings)
+
+
+def test_white_encoder_noise_gives_intervals_too_narrow():
+    """The same fit with the rounding error taken as white noise: the intervals of EI and the payload shrink
+    several times below the estimates' spread (the textbook assumption the quantized model replaces)."""
+    sc = _rig(0.8)
+    log = synthetic_log(_truth(sc), noise={"strain": 0.2e-6}, rng=100)
+    q = identify(sc, log, list(TRUTH))
+    w = identify(sc, log, list(TRUTH), encoder_noise="white")
+    np.testing.assert_allclose(w.values, q.values, rtol=1e-12)
+    assert w.stderr[0] < q.stderr[0] / 3 and w.stderr[1] < q.stderr[1] / 3
+
+
+def test_a_wrong_payload_is_named_by_the_goodness_of_fit():
+    sc = _rig(0.8)
+    log = synthetic_log(_truth(sc, {"link2.EI": 26.055 * 1.03, "link2.tip_mass": 0.7}), noise={"strain": 0.2e-6},
+                        rng=3)
+    res = identify(sc, log, ["link2.EI"])
+    gof = res.goodness_of_fit["sensors"]
+    assert gof["sg_0"]["chi2_per_dof"] > 2 and gof["enc1"]["largest_counts"] > 5  # measured 4.4 and 15.8
+    assert all(gof[n]["ljung_box_p"] < 1e-20 for n in ("sg_0", "sg_100", "sg_200"))
+    warning = next(w for w in res.warnings if "does not explain" in w)
+    assert all(n in warning for n in ("enc1", "enc2", "sg_0", "sg_100", "sg_200")) and "not to be trusted" in warning
+
+
+def test_the_start_is_reported_and_a_misfiring_frequency_start_is_skipped():
+    sc = _rig(0.8)
+    log = synthetic_log(_truth(sc, {"link2.EI": TRUTH["link2.EI"]}), noise={"strain": 0.2e-6}, rng=4)
+    res = identify(sc, log, ["link2.EI"])
+    start = res.to_json()["parameters"]["link2.EI"]
+    assert start["scenario"] == 26.055 and start["start"] != 26.055  # scaled to the log's frequency
+    assert abs(start["start"] / TRUTH["link2.EI"] - 1) < 0.02
+    # a scenario whose EI is 30 times off: the log and the model oscillate in different modes' bands
+    far = scenario_with(sc, parse_parameters(["link2.EI"], sc.arm), [26.055 * 30])
+    res = identify(far, log, ["link2.EI"], max_evaluations=5)
+    assert res.to_json()["parameters"]["link2.EI"]["start"] == pytest.approx(26.055 * 30)
+    assert any("frequency start was skipped" in w for w in res.warnings)
+
+
+def test_a_damping_ratio_is_fitted_from_zero():
+    sc = _rig(0.8)
+    plain = scenario_with(sc, parse_parameters(["link2.kelvin_voigt"], sc.arm), [0.0])
+    truth = scenario_with(plain, parse_parameters(["link2.damping_ratio"], plain.arm, start_required=False), [0.01])
+    log = synthetic_log(truth, noise={"strain": 0.2e-6}, rng=5)
+    res = identify(plain, log, ["link2.damping_ratio"])
+    assert res.parameters[0].start == 0.0 and res.success
+    assert res.ci95[0, 0] <= 0.01 <= res.ci95[0, 1] and abs(res.values[0] / 0.01 - 1) < 0.01
+
+
+def test_ctrl_c_keeps_the_best_point_so_far(monkeypatch, caplog):
+    sc = _rig(0.8)
+    log = synthetic_log(_truth(sc), noise={"strain": 0.2e-6}, rng=6)
+    runs = [0]
+    real = Scenario.run
+
+    def run(self, *a, **k):
+        runs[0] += 1
+        if runs[0] == 30:
+            raise KeyboardInterrupt
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(Scenario, "run", run)
+    monkeypatch.setattr("flexarm.simulation.monitor.LINE_EVERY", 0.0)
+    with caplog.at_level(logging.INFO, logger="flexarm"):
+        res = identify(sc, log, list(TRUTH), progress=True)
+    assert res.interrupted and not res.success and "interrupted after" in res.message
+    assert np.all(np.isnan(res.stderr))
+    assert res.residual_rms_after["sg_0"] < res.residual_rms_before["sg_0"]  # the best point, not the start
+    lines = [r.getMessage() for r in caplog.records if "simulations, cost" in r.getMessage()]
+    assert len(lines) >= 20 and re.fullmatch(r"fitting link2.EI, link2.tip_mass, link2.kelvin_voigt: \d+ simulations, "
+                                             r"cost [0-9.e+]+, \d+ s elapsed", lines[0])
+
+
+def test_cli_reports_the_goodness_of_fit_and_a_stopped_fit_exits_130(tmp_path, monkeypatch):
+    import json
+
+    from typer.testing import CliRunner
+
+    from flexarm.cli import app
+    from flexarm.measurements.synthetic import write_log
+
+    text = RIG.read_text().replace("t_end = 1.5", "t_end = 0.8")
+    scenario = tmp_path / "rig.toml"
+    scenario.write_text(text)
+    sc = Scenario.from_toml(scenario)
+    two = {"link2.EI": TRUTH["link2.EI"], "link2.tip_mass": TRUTH["link2.tip_mass"]}
+    log = write_log(tmp_path / "log.csv", synthetic_log(_truth(sc, two), noise={"strain": 0.2e-6}, rng=8))
+    res = CliRunner().invoke(app, ["identify", str(scenario), str(log), "--fit", "link2.EI,link2.tip_mass", "--json",
+                                   "--quiet"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)
+    gof = out["goodness_of_fit"]
+    assert set(gof["sensors"]) == {"enc1", "enc2", "sg_0", "sg_100", "sg_200"} and gof["chi2_per_dof"] > 0
+    assert gof["sensors"]["enc1"]["ljung_box_p"] is None and 0 <= gof["sensors"]["sg_0"]["ljung_box_p"] <= 1
+    # EI and the payload are the truth's only differences from the scenario: their fit leaves the noise
+    assert all(0.8 < gof["sensors"][n]["chi2_per_dof"] < 1.2 for n in ("sg_0", "sg_100", "sg_200"))
+    runs = [0]
+    real = Scenario.run
+
+    def run(self, *a, **k):
+        runs[0] += 1
+        if runs[0] == 12:
+            raise KeyboardInterrupt
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(Scenario, "run", run)
+    fitted = tmp_path / "fitted.toml"
+    res = CliRunner().invoke(app, ["identify", str(scenario), str(log), "--fit", "link2.EI", "--out", str(fitted),
+                                   "--quiet"])
+    assert res.exit_code == 130, res.output
+    assert "interrupted after" in res.output and "fit interrupted: the best point after" in fitted.read_text()
+    assert Scenario.from_toml(fitted).arm.links[1].EI != sc.arm.links[1].EI
