@@ -34,7 +34,12 @@ Jᵀr that each sensor's error gives:
   f_k by batch means (:data:`BATCHES` batches): a smooth model error — the usual case against a real
   arm or another code — has f ≫ 1 and widens the intervals as it should.
 
-Then standard errors, 95 % intervals value ± t₀.₉₇₅ σ, and the correlation matrix. A pair with
+Then standard errors and the correlation matrix. The 95 % intervals: with quantized encoders, the 2.5 and
+97.5 % quantiles of the linearized estimator's error H Jᵀε over :data:`ERROR_DRAWS` draws of the encoders'
+phases (their rounding errors themselves, through the fitted angle) and of the other sensors' Gaussian noise
+(covariance H M_white H), subtracted from the value; otherwise value ± t₀.₉₇₅ σ. The rounding error is
+bounded, so the estimator's error is lighter-tailed than a Gaussian of the same σ: ±1.96 σ held the truth
+in 98.5 % of the benchmark's logs, the quantiles in 95 %. A pair with
 |correlation| > 0.95, or a parameter whose interval is wider than its value, is reported as not
 identifiable from these data. These intervals hold the truth in 90–98 % of logs made by flexarm at known
 parameters (``benchmarks/ident_coverage.py``, docs/measurements.md).
@@ -64,7 +69,7 @@ from .logs import Log
 
 __all__ = ["Parameter", "Identification", "identify", "parse_parameters", "scenario_with", "noise_level",
            "IdentificationError", "CORRELATION_LIMIT", "quantization_product", "ljung_box", "START_FACTOR",
-           "ZERO_START_SCALE", "ENCODER_NOISE", "SENSITIVITY_RTOL", "QUANTIZATION_TERMS", "LJUNG_BOX_LAGS", "WHITENESS_LEVEL", "CHI2_LIMIT",
+           "ZERO_START_SCALE", "ENCODER_NOISE", "SENSITIVITY_RTOL", "ERROR_DRAWS", "QUANTIZATION_TERMS", "LJUNG_BOX_LAGS", "WHITENESS_LEVEL", "CHI2_LIMIT",
            "ENCODER_COUNTS_LIMIT"]
 
 #: |correlation| above which two parameters are reported as not separable.
@@ -79,6 +84,8 @@ ZERO_START_SCALE = {"damping_ratio": 0.01, "kelvin_voigt": 1e-4, "joint_damping"
 ENCODER_NOISE = ("quantized", "white")
 #: the integration tolerance of the sensitivities, relative to the fit's.
 SENSITIVITY_RTOL = 1e-2
+#: draws of the linearized estimator's error over the encoders' phases, whose quantiles are the intervals.
+ERROR_DRAWS = 4000
 #: Fourier terms of an encoder's rounding-error covariance.
 QUANTIZATION_TERMS = 512
 #: lags of the Ljung–Box whiteness test, and the level at which whiteness is rejected.
@@ -475,7 +482,7 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
         J = _central_jacobian(tight, x, lo, hi, rtol * SENSITIVITY_RTOL)
         angles = {k: (run.outputs[model_name[k]][masks[k]] - run.outputs[model_name[k]][0]) / steps[k] for k in steps}
         quantized = steps if encoder_noise == "quantized" else {}
-        cov_rel, more = _covariance(J, parts, names, quantized, sigma, angles, m, n)
+        cov_rel, draws, more = _covariance(J, parts, names, quantized, sigma, angles, m, n)
         warnings += more
         cov = cov_rel * np.outer(p0, p0)
         stderr = np.sqrt(np.abs(np.diag(cov)))
@@ -483,12 +490,15 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
             corr = cov / np.outer(stderr, stderr)
         message, success = str(sol.message), bool(sol.success)
     ci = np.column_stack([values - q * stderr, values + q * stderr])
+    if not interrupted and draws is not None:  # x = x̂ − δ: the interval between the error's quantiles
+        lo_q, hi_q = np.quantile(draws, [0.025, 0.975], axis=0)
+        ci = np.column_stack([values - hi_q * p0, values - lo_q * p0])
     for i in range(n):
         for j in range(i + 1, n):
             if abs(corr[i, j]) > CORRELATION_LIMIT:
                 warnings.append(f"{params[i].name} and {params[j].name} are not identifiable separately from these "
                                 f"data: correlation {corr[i, j]:+.3f}")
-        if stderr[i] * q > abs(values[i]):
+        if 0.5 * (ci[i, 1] - ci[i, 0]) > abs(values[i]):
             warnings.append(f"{params[i].name} is poorly determined: its 95 % interval is wider than its value")
     gof, more = _goodness_of_fit(parts, names, steps, sigma, n, _on_model_times(log, t, offset, masks, names))
     warnings += more
@@ -523,24 +533,39 @@ def _central_jacobian(r, x, lo, hi, rtol):
 
 
 def _covariance(J, parts, names, steps, sigma, angles, m, n):
-    """The sandwich H M H of the scaled parameters (module notes), and warnings."""
+    """The sandwich H M H of the scaled parameters (module notes); with quantized encoders, also
+    :data:`ERROR_DRAWS` draws of the linearized estimator's error H Jᵀε over the encoders' phases and the
+    other sensors' Gaussian noise (None without encoders); and warnings."""
     rows = np.cumsum([0] + [parts[k].size for k in names])
     try:
         H = np.linalg.inv(J.T @ J)
     except np.linalg.LinAlgError:
-        return np.full((n, n), np.inf), ["the Jacobian is singular: the parameters cannot be separated by these data"]
-    meat = np.zeros((n, n))
+        return (np.full((n, n), np.inf), None,
+                ["the Jacobian is singular: the parameters cannot be separated by these data"])
+    quantized, white_meat = np.zeros((n, n)), np.zeros((n, n))
     white = 0
+    rng = np.random.default_rng(0)  # the same intervals for the same fit
+    draws = np.zeros((ERROR_DRAWS, n)) if steps else None
     for k, name in enumerate(names):
         Jk = J[rows[k] : rows[k + 1]]
         if name in steps:  # the rounding error's own covariance: e = h(...), r = e/σ
-            meat += (steps[name] / sigma[name]) ** 2 * quantization_product(Jk, angles[name])
+            quantized += (steps[name] / sigma[name]) ** 2 * quantization_product(Jk, angles[name])
+            u = angles[name]
+            for lo in range(0, ERROR_DRAWS, 500):  # ε = e/σ for each phase V, projected: H Jₖᵀ ε
+                V = rng.uniform(-0.5, 0.5, (min(500, ERROR_DRAWS - lo), 1))
+                s0 = V - np.round(V)
+                e = steps[name] * (s0 - ((u + V) - np.round(u + V)))
+                draws[lo : lo + V.shape[0]] += (e / sigma[name]) @ Jk @ H
         else:
             r = parts[name]
-            meat += _inflation(r) * float(np.mean(r**2)) * (Jk.T @ Jk)
+            white_meat += _inflation(r) * float(np.mean(r**2)) * (Jk.T @ Jk)
             white += r.size
     dof = white / max(white - n * white / m, 1.0) if white else 1.0  # the white sensors' variance estimate
-    return H @ meat @ H * dof, []
+    white_cov = H @ white_meat @ H * dof
+    if draws is not None and white:
+        w, v = np.linalg.eigh(0.5 * (white_cov + white_cov.T))
+        draws += (rng.standard_normal((ERROR_DRAWS, n)) * np.sqrt(np.clip(w, 0.0, None))) @ v.T
+    return H @ quantized @ H + white_cov, draws, []
 
 
 def _on_model_times(log, t, offset, masks, names) -> bool:
