@@ -839,6 +839,13 @@ def energy_series(Q, QD, kd, w, T, Vg):
 
 
 @njit(cache=True, _nrt=False, inline="always")
+def positive_pivot(s):
+    """Whether a Cholesky pivot is positive (of a complex step, its real part); the symbolic kernel
+    (:mod:`~flexarm.equations.symbolic`) takes every pivot of a symbolic M as positive."""
+    return s.real > 0.0
+
+
+@njit(cache=True, _nrt=False, inline="always")
 def chol_solve(A, b):
     """Solve A x = b in place for symmetric positive-definite A (x in b, the factor in A's lower half).
 
@@ -850,7 +857,7 @@ def chol_solve(A, b):
         s = A[j, j]
         for k in range(j):
             s -= A[j, k] * A[j, k]
-        if not (s.real > 0.0):
+        if not positive_pivot(s):
             b[:] = np.nan
             return False
         d = np.sqrt(s)

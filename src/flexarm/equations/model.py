@@ -18,7 +18,7 @@ w = Σ φₖ eₖ and, with ``geometric_stiffening``, the axial foreshortening u
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Mapping, NamedTuple, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Mapping, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -28,6 +28,9 @@ from ..modes.beam import BeamModes
 from ..modes.loads import link_modes
 from . import dynamics as dy
 from . import kernel as kn
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .symbolic import CasadiModel
 
 __all__ = ["Model", "ModelBase", "LinkData", "ModelError", "DynamicsModel", "Evaluator", "Frames", "SLAVING"]
 
@@ -260,6 +263,13 @@ class ModelBase:
     def reconstruction(self) -> str:
         """How :meth:`coordinates` finds the fast coordinates: "none", "steady" or "euler" (of ``output_form``)."""
         return SLAVING[self.output_form.manifold]
+
+    def to_casadi(self) -> "CasadiModel":
+        """The model's equations as CasADi functions — f(x, u) → ẋ, M(q), h(q, q̇), the outputs — made from the
+        kernel's own code run on symbols (:mod:`~flexarm.equations.symbolic`; needs casadi)."""
+        from .symbolic import to_casadi
+
+        return to_casadi(self)
 
     def _status(self, status: int) -> None:
         if status < 0:

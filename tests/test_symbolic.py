@@ -1,0 +1,99 @@
+"""The kernel's own code on CasADi symbols: the same ẏ, Jacobians, mass matrix and geometry as the compiled kernel."""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ca = pytest.importorskip("casadi")
+
+from flexarm.equations.model import Model  # noqa: E402
+from flexarm.reduction import AIM, TGM  # noqa: E402
+from flexarm.scenario import Scenario  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+ARM = Scenario.from_toml(ROOT / "examples" / "deluca_bang_bang.toml").arm  # De Luca–Siciliano, 6 + 6 modes
+
+
+def _models():
+    out = {}
+    for kin in ("second-order", "exact"):
+        full = Model(ARM.replace(beam_kinematics=kin))
+        three = Model(ARM.replace(beam_kinematics=kin, links=tuple(dataclasses.replace(lk, modes=3)
+                                                                   for lk in ARM.links)))
+        out[f"{kin} full"] = full
+        out[f"{kin} TGM(2)"] = TGM(2).reduce(full)
+        out[f"{kin} AIM(1 of 3)"] = AIM(1).reduce(three)
+    return out
+
+
+MODELS = _models()
+
+
+def _state(m, rng):
+    """A state of the arm's motion: joint angles and rates of order one, deflections of a few mm."""
+    y = np.zeros(m.n_state)
+    nj, nq = m.n_joints, m.n_q
+    y[:nj] = rng.uniform(-1.0, 1.0, nj)
+    y[nq : nq + nj] = rng.uniform(-2.0, 2.0, nj)
+    y[nj:nq] = rng.normal(size=nq - nj) * 2e-3
+    y[nq + nj :] = rng.normal(size=nq - nj) * 2e-2
+    return y
+
+
+@pytest.fixture(scope="module")
+def symbolic():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        return {name: m.to_casadi() for name, m in MODELS.items()}
+
+
+@pytest.mark.parametrize("name", list(MODELS))
+def test_the_casadi_equations_are_the_kernels(name, symbolic):
+    m, cm = MODELS[name], symbolic[name]
+    x, u = ca.SX.sym("x", m.n_state), ca.SX.sym("u", m.n_joints)
+    jac = ca.Function("derivatives", [x, u], [ca.jacobian(cm.f(x, u), x), ca.jacobian(cm.f(x, u), u)])
+    rng = np.random.default_rng(7)
+    for _ in range(4):
+        y, tau = _state(m, rng), rng.normal(size=m.n_joints)
+        a = m.rhs(0.0, y, tau)
+        b = np.asarray(cm.f(y, tau)).ravel()
+        assert np.max(np.abs(a - b)) <= 1e-10 * np.max(np.abs(a)), name
+        Jy, Jtau = m.state_jacobian(y, tau)
+        Jx, Ju = (np.asarray(v) for v in jac(y, tau))
+        assert np.max(np.abs(Jx - Jy)) <= 1e-7 * np.max(np.abs(Jy)), name
+        assert np.max(np.abs(Ju[m.n_q :] - Jtau)) <= 1e-7 * np.max(np.abs(Jtau)), name
+
+
+def test_mass_matrix_velocity_terms_and_outputs_are_the_kernels(symbolic):
+    m, cm = MODELS["exact full"], symbolic["exact full"]
+    rng = np.random.default_rng(3)
+    y, tau = _state(m, rng), np.zeros(m.n_joints)
+    q, qd = y[: m.n_q], y[m.n_q :]
+    M = np.asarray(cm.M(q))
+    np.testing.assert_allclose(M, m.mass_matrix(q), rtol=0, atol=1e-13 * np.abs(M).max())
+    assert np.all(np.linalg.eigvalsh(M) > 0) and np.allclose(M, M.T, atol=0)
+    out = cm.outputs(x=y, u=tau)
+    fr = m.frames(q)
+    for li in range(m.n_joints):
+        assert float(out[f"w_tip_{li + 1}"]) == pytest.approx(fr.tips[li, 1], abs=1e-15)
+        assert float(out[f"x_tip_{li + 1}"]) == pytest.approx(fr.origins[li + 1, 0], abs=1e-14)
+        assert float(out[f"y_tip_{li + 1}"]) == pytest.approx(fr.origins[li + 1, 1], abs=1e-14)
+    eps = float(cm.strain(2, 0.1, 0.005)(y, tau))
+    assert eps == pytest.approx(m.strain(q, 2, [0.1], 0.005)[0], rel=1e-12)
+    with pytest.raises(ValueError, match="link 3 is not a flexible link"):
+        cm.strain(3, 0.1, 0.005)
+
+
+def test_the_aim_manifold_is_solved_inside_f(symbolic):
+    """The AIM model's f solves its fast coordinates: the same r as the compiled manifold."""
+    m, cm = MODELS["second-order AIM(1 of 3)"], symbolic["second-order AIM(1 of 3)"]
+    y, tau = _state(m, np.random.default_rng(5)), np.array([0.4, -0.3])
+    q_full, _ = m.coordinates(y, tau)
+    out = cm.outputs(x=y, u=tau)
+    fr = m.full.frames(q_full)
+    assert float(out["w_tip_2"]) == pytest.approx(fr.tips[1, 1], rel=1e-9)
