@@ -175,19 +175,24 @@ def test_a_damping_ratio_is_fitted_from_zero():
     assert res.ci95[0, 0] <= 0.01 <= res.ci95[0, 1] and abs(res.values[0] / 0.01 - 1) < 0.01
 
 
-def test_ctrl_c_keeps_the_best_point_so_far(monkeypatch, caplog):
-    sc = _rig(0.8)
-    log = synthetic_log(_truth(sc), noise={"strain": 0.2e-6}, rng=6)
+def _ctrl_c_at(monkeypatch, n: int) -> None:
+    """Ctrl-C during the ``n``-th simulation from now on."""
     runs = [0]
     real = Scenario.run
 
     def run(self, *a, **k):
         runs[0] += 1
-        if runs[0] == 30:
+        if runs[0] == n:
             raise KeyboardInterrupt
         return real(self, *a, **k)
 
     monkeypatch.setattr(Scenario, "run", run)
+
+
+def test_ctrl_c_keeps_the_best_point_so_far(monkeypatch, caplog):
+    sc = _rig(0.8)
+    log = synthetic_log(_truth(sc), noise={"strain": 0.2e-6}, rng=6)
+    _ctrl_c_at(monkeypatch, 30)
     monkeypatch.setattr("flexarm.simulation.monitor.LINE_EVERY", 0.0)
     with caplog.at_level(logging.INFO, logger="flexarm"):
         res = identify(sc, log, list(TRUTH), progress=True)
@@ -222,16 +227,7 @@ def test_cli_reports_the_goodness_of_fit_and_a_stopped_fit_exits_130(tmp_path, m
     assert gof["sensors"]["enc1"]["ljung_box_p"] is None and 0 <= gof["sensors"]["sg_0"]["ljung_box_p"] <= 1
     # EI and the payload are the truth's only differences from the scenario: their fit leaves the noise
     assert all(0.8 < gof["sensors"][n]["chi2_per_dof"] < 1.2 for n in ("sg_0", "sg_100", "sg_200"))
-    runs = [0]
-    real = Scenario.run
-
-    def run(self, *a, **k):
-        runs[0] += 1
-        if runs[0] == 12:
-            raise KeyboardInterrupt
-        return real(self, *a, **k)
-
-    monkeypatch.setattr(Scenario, "run", run)
+    _ctrl_c_at(monkeypatch, 12)
     fitted = tmp_path / "fitted.toml"
     res = CliRunner().invoke(app, ["identify", str(scenario), str(log), "--fit", "link2.EI", "--out", str(fitted),
                                    "--quiet"])
