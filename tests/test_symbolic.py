@@ -97,3 +97,55 @@ def test_the_aim_manifold_is_solved_inside_f(symbolic):
     out = cm.outputs(x=y, u=tau)
     fr = m.full.frames(q_full)
     assert float(out["w_tip_2"]) == pytest.approx(fr.tips[1, 1], rel=1e-9)
+
+
+def _small(path: str, modes: int):
+    sc = Scenario.from_toml(ROOT / "examples" / path)
+    links = tuple(dataclasses.replace(lk, modes=modes) if hasattr(lk, "EI") else lk for lk in sc.arm.links)
+    return Model(sc.arm.replace(links=links))
+
+
+@pytest.mark.parametrize("path, modes", [("seed000_rigid_flexible.toml", 2), ("seed002_two_flexible.toml", 1)])
+def test_the_sympy_equations_are_the_kernels(path, modes):
+    """M and h in named symbols (the kernel's code on SymPy), evaluated with the constants' values, equal the
+    compiled kernel's; M is symmetric and, like h without gravity, does not depend on the first joint's angle."""
+    import sympy
+
+    from flexarm.equations import kernel as kn
+    from flexarm.equations.symbolic import symbolic_equations
+
+    m = _small(path, modes)
+    eq = symbolic_equations(m)
+    rng = np.random.default_rng(2)
+    for _ in range(3):
+        q, qd = rng.normal(size=m.n_q), rng.normal(size=m.n_q)
+        q[m.n_joints :] *= 0.01  # deflections of a few mm
+        M, h = eq.numeric(q, qd)
+        w = kn.work(m.form.kd)
+        kn.forces(q, qd, m.form.kd, w)
+        np.testing.assert_allclose(M, w.M, rtol=0, atol=1e-12 * np.abs(w.M).max())
+        np.testing.assert_allclose(h, w.vq[kn.VH], rtol=0, atol=1e-12 * np.abs(w.vq[kn.VH]).max())
+    assert sympy.expand(eq.M - eq.M.T) == sympy.zeros(m.n_q, m.n_q)
+    theta1 = eq.q[0]
+    assert all(sympy.expand(v.diff(theta1)) == 0 for v in eq.M) and all(v.diff(theta1) == 0 for v in eq.h)
+    assert eq.K == eq.K.T and all(eq.K[i, j] == 0 for i in range(m.n_joints) for j in range(m.n_q))
+
+
+def test_cli_equations(tmp_path):
+    from typer.testing import CliRunner
+
+    from flexarm.cli import app
+
+    out = tmp_path / "eq.tex"
+    res = CliRunner().invoke(app, ["equations", str(ROOT / "examples" / "seed000_rigid_flexible.toml"), "--latex",
+                                   "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    text = out.read_text()
+    assert r"\theta_{2}" in text and "M_{13} = " in text and "e_{2,3}" in text and "% constants" in text
+    plain = CliRunner().invoke(app, ["equations", str(ROOT / "examples" / "seed000_pulse_free.toml")])
+    assert plain.exit_code == 0 and "M_{11} = " in plain.stdout and "cos(" in plain.stdout and "\\cos" not in plain.stdout
+    for args, message in (([str(ROOT / "examples" / "deluca_bang_bang.toml")], "exact beam"),
+                          ([str(ROOT / "examples" / "seed000_pd_move.toml"), "--out", str(tmp_path / "e.pdf")],
+                           "the extension must be")):
+        bad = CliRunner().invoke(app, ["equations", *args])
+        assert bad.exit_code == 2 and message in bad.output

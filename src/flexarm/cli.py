@@ -422,6 +422,38 @@ def reduce(
             console.print(f"wrote {p}")
 
 
+# =========================================================================== equations
+
+
+@app.command()
+def equations(
+    scenario_file: Annotated[Path, typer.Argument(metavar="SCENARIO.toml", help="Scenario TOML file.")],
+    latex: Annotated[bool, typer.Option("--latex", help="LaTeX (default: plain SymPy expressions).")] = False,
+    out: Annotated[Path | None, typer.Option("--out", help="Write them to a file (.tex or .txt).")] = None,
+) -> None:
+    """Print M, h, K and D of a small arm's full model (at most 6 coordinates, second-order beam) in named symbols:
+    θᵢ, eᵢₖ, the modal integrals as constants, with their values. It is the kernel's own code run on SymPy symbols."""
+    with _user_errors():
+        if out is not None:
+            from .io import check_output_path
+
+            check_output_path(out, "text", "--out")
+        sc = _scenario(scenario_file)
+        from .equations.model import Model
+        from .equations.symbolic import symbolic_equations
+
+        text = symbolic_equations(Model(sc.arm)).text(latex=latex)  # the full model of the scenario's arm
+        if out is not None:
+            from .io import atomic_path
+
+            with atomic_path(out) as tmp:
+                tmp.write_text(text)
+    if out is None:
+        typer.echo(text, nl=False)
+    else:
+        typer.echo(f"wrote {out}")
+
+
 # =========================================================================== linearize
 
 

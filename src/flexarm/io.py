@@ -44,7 +44,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
 
 #: extensions each kind of output file takes.
 EXTENSIONS = {"netcdf": (".nc",), "csv": (".csv",), "png": (".png",), "animation": (".gif", ".mp4"),
-              "toml": (".toml",), "json": (".json",)}
+              "toml": (".toml",), "json": (".json",), "text": (".tex", ".txt")}
 
 
 def check_output_path(path: str | os.PathLike, kind: str, option: str) -> Path:

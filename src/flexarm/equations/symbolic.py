@@ -32,7 +32,8 @@ from numba.core.registry import CPUDispatcher
 from . import kernel as kn
 from .dynamics import EULER, NONE
 
-__all__ = ["pure", "kernel_terms", "spd_solve", "CasadiModel", "to_casadi"]
+__all__ = ["pure", "kernel_terms", "spd_solve", "CasadiModel", "to_casadi", "SymbolicEquations",
+           "symbolic_equations", "SYMBOLIC_MAX_COORDINATES"]
 
 _PURE: dict[Any, Callable] = {}
 
@@ -46,6 +47,8 @@ def pure(fn: Callable) -> Callable:
     glob = dict(py.__globals__)
     out = types.FunctionType(py.__code__, glob, py.__name__, py.__defaults__, py.__closure__)
     _PURE[fn] = out
+    if glob.get("np") is np:
+        glob["np"] = _NUMPY
     for name in py.__code__.co_names:
         if isinstance(glob.get(name), CPUDispatcher):
             glob[name] = pure(glob[name])
@@ -168,3 +171,190 @@ def to_casadi(model) -> CasadiModel:
         h=ca.Function("h", [qsym, qdsym], [_matrix(ca, hq)], ["q", "qd"], ["h"]),
         outputs=ca.Function("outputs", [x, u], values, ["x", "u"], names),
         output_names=tuple(names), state_names=state_names, description=model.describe(), _strain=strain)
+
+
+# ====================================================================== SymPy: the equations in named symbols
+
+
+class _Numpy:
+    """NumPy for the pure kernel, whose cos, sin and sqrt also take SymPy expressions (CasADi's have methods)."""
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(np, name)
+
+    @staticmethod
+    def _on(name: str, x: Any) -> Any:
+        if type(x).__module__.startswith("sympy"):
+            import sympy
+
+            return getattr(sympy, name)(x)
+        return getattr(np, name)(x)
+
+    def cos(self, x):
+        return self._on("cos", x)
+
+    def sin(self, x):
+        return self._on("sin", x)
+
+    def sqrt(self, x):
+        return self._on("sqrt", x)
+
+
+_NUMPY = _Numpy()
+
+#: SymPy names of the kernel's constants: (KernelData field, row index or None) → name stem
+#: (docs/derivation.md): L length, m mass moving with the link's frame, s its first moment, I the constant part of
+#: the inertia about the joint, m^{t} and J^{t} the tip body, J^{h} hub + tip inertia; P = ∫φ, Q = ∫xφ (+ the tip
+#: body's), φ^{L} = φ(L), φ^{L'} = φ'(L); M^{φ} = ∫φφᵀ, M^{e} (+ the tip body's), Γ = ∫G, Γ^{x} = ∫xG, G^{L} = G(L),
+#: Λ = ∫φG, T = ∫GG (per unit of the link's mass measure)
+_NAMES = {("link", kn.LEN): "L", ("link", kn.M0): "m", ("link", kn.M1): "s", ("link", kn.IAA): "I",
+          ("link", kn.TIPM): "m^{t}", ("link", kn.TIPJ): "J^{t}", ("link", kn.HUBJ): "J^{h}",
+          ("vec", kn.VP): "P", ("vec", kn.VQA): "Q", ("vec", kn.VTV): r"\phi^{L}", ("vec", kn.VTS): r"\phi^{L'}",
+          ("mat", kn.XMPHI): r"M^{\phi}", ("mat", kn.XMEE): "M^{e}", ("mat", kn.XGAM): r"\Gamma",
+          ("mat", kn.XGAMX): r"\Gamma^{x}", ("mat", kn.XGL): "G^{L}"}
+
+
+@dataclass(frozen=True)
+class SymbolicEquations:
+    """M(q) q̈ + h(q, q̇) = B τ of a model in SymPy, with h = c + D q̇ + K q + g: the coordinates, the matrices,
+    and the value of every named constant (the kernel's modal integrals, K, D, g)."""
+
+    q: tuple
+    qd: tuple
+    M: Any  # sympy.Matrix
+    h: Any
+    K: Any
+    D: Any
+    constants: dict
+
+    def text(self, latex: bool = True) -> str:
+        """The equations, every nonzero entry of M (upper triangle), h, K and D, then the constants' values: in
+        LaTeX, or as plain SymPy expressions."""
+        import sympy
+
+        show = sympy.latex if latex else sympy.sstr
+        c = "%" if latex else "#"
+        lines = [f"{c} flexarm: M(q) q'' + h(q, q') = B tau, with h = c(q, q') + D q' + K q + g(q)",
+                 f"{c} q = (" + ", ".join(show(v) for v in self.q) + ")"]
+        for name, mat in (("M", self.M), ("K", self.K), ("D", self.D)):
+            for i in range(mat.rows):
+                for j in range(i, mat.cols):
+                    if mat[i, j] != 0:
+                        lines.append(f"{name}_{{{i + 1}{j + 1}}} = {show(mat[i, j])}")
+        for i in range(self.h.rows):
+            if self.h[i] != 0:
+                lines.append(f"h_{{{i + 1}}} = {show(self.h[i])}")
+        lines.append(f"{c} constants (SI units)")
+        lines += [f"{show(s)} = {v:.10g}" for s, v in self.constants.items()]
+        return "\n".join(lines) + "\n"
+
+    def numeric(self, q, qd) -> tuple[np.ndarray, np.ndarray]:
+        """(M, h) with the constants and the state (q, q̇) substituted: the kernel's values, for a check."""
+        import sympy
+
+        subs = dict(self.constants)
+        subs.update({s: float(v) for s, v in zip(self.q, q)})
+        subs.update({s: float(v) for s, v in zip(self.qd, qd)})
+        M = np.array(self.M.subs(subs).evalf(), dtype=float)
+        h = np.array(self.h.subs(subs).evalf(), dtype=float).ravel()
+        return M, h
+
+
+#: the most coordinates :func:`symbolic_equations` takes (the expressions grow fast with the modes).
+SYMBOLIC_MAX_COORDINATES = 6
+
+
+def _tidy(theta):
+    """A simplifier for the kernel's expressions: the products of the absolute angles' sines and cosines
+    reduced by cos² + sin² = 1 (a polynomial remainder, fast), and decimal coefficients made rational."""
+    import sympy
+
+    C = [sympy.Dummy(f"c{i}") for i in range(len(theta))]
+    S = [sympy.Dummy(f"s{i}") for i in range(len(theta))]
+    ideal = [c**2 + s**2 - 1 for c, s in zip(C, S)]
+    to_cs = {**{sympy.cos(t): c for t, c in zip(theta, C)}, **{sympy.sin(t): s for t, s in zip(theta, S)}}
+    back = {**{c: sympy.cos(t) for t, c in zip(theta, C)}, **{s: sympy.sin(t) for t, s in zip(theta, S)}}
+
+    def tidy(e):
+        e = sympy.expand(sympy.expand_trig(sympy.sympify(e))).xreplace(to_cs)
+        if e.free_symbols & set(C + S):
+            e = sympy.reduced(e, ideal, *S, *C)[1]
+        e = sympy.expand(e.xreplace(back))
+        return e.xreplace({f: sympy.nsimplify(f, rational=True) for f in e.atoms(sympy.Float)
+                           if abs(float(f) * 64 - round(float(f) * 64)) < 1e-12})
+
+    return tidy
+
+
+def symbolic_equations(model) -> SymbolicEquations:
+    """The equations of a full second-order ``model`` (at most :data:`SYMBOLIC_MAX_COORDINATES` coordinates) in
+    SymPy, the kernel's constants as named symbols: the kernel's own code run on SymPy objects."""
+    import sympy
+
+    form = model.form
+    kd = form.kd
+    if form.manifold != NONE or model.n_q != kd.nq:
+        raise ValueError("equations: a full model is printed (a reduced model's equations are its kernel's)")
+    if kd.exact:
+        raise ValueError("equations: the exact beam's link sums are node sums, not polynomials in the modal "
+                         "coordinates; use beam_kinematics = \"second-order\" to print them")
+    if kd.nq > SYMBOLIC_MAX_COORDINATES:
+        raise ValueError(f"equations: the arm has {kd.nq} coordinates; at most {SYMBOLIC_MAX_COORDINATES} are "
+                         "printed (fewer modes, e.g. modes = 1)")
+    constants: dict = {}
+
+    def named(value: float, name: str):
+        if value == 0.0:
+            return sympy.Integer(0)
+        s = sympy.Symbol(name)
+        constants[s] = float(value)
+        return s
+
+    arrays = {}
+    for fieldname in ("link", "vec", "mat", "Lam", "T"):
+        a = np.asarray(getattr(kd, fieldname))
+        out = np.empty(a.shape, dtype=object)
+        for idx in np.ndindex(a.shape):
+            li, rest = idx[0] + 1, idx[1:]
+            if fieldname in ("link", "vec", "mat"):
+                stem = _NAMES.get((fieldname, rest[0]), f"{fieldname}{rest[0]}")
+                sub = [str(li)] + [str(k + 1) for k in rest[1:]]
+                if fieldname == "mat":  # symmetric in its two modal indices: one name per pair
+                    sub = [str(li)] + [str(k + 1) for k in sorted(rest[1:])]
+                    key = (fieldname, idx[0], rest[0], tuple(sorted(rest[1:])))
+            else:
+                stem = r"\Lambda" if fieldname == "Lam" else "T"
+                sub = [str(li)] + [str(k + 1) for k in rest]
+                key = None
+            name = f"{stem}_{{{','.join(sub)}}}"
+            if fieldname == "mat":
+                prev = arrays.get(key)
+                out[idx] = prev if prev is not None and a[idx] != 0.0 else named(float(a[idx]), name)
+                arrays[key] = out[idx]
+            else:
+                out[idx] = named(float(a[idx]), name)
+        arrays[fieldname] = out
+    nq = kd.nq
+    KD = np.empty((2, nq, nq), dtype=object)
+    for k, stem in enumerate(("K", "D")):
+        for i in range(nq):
+            for j in range(nq):
+                v = float(kd.KD[k, i, j])
+                a, b = sorted((i, j))
+                KD[k, i, j] = KD[k, a, b] if j < i else named(v, f"{stem}_{{{a + 1}{b + 1}}}")
+    g = named(float(kd.grav), "g")
+    skd = kd._replace(grav=g, link=arrays["link"], vec=arrays["vec"], mat=arrays["mat"], Lam=arrays["Lam"],
+                      T=arrays["T"], KD=KD)
+    names = []
+    for ld in model.links:
+        names.append(sympy.Symbol(rf"\theta_{{{ld.index + 1}}}"))
+    for ld in model.flexible:
+        names += [sympy.Symbol(f"e_{{{ld.index + 1},{k + 1}}}") for k in range(ld.n_modes)]
+    q = tuple(names)
+    qd = tuple(sympy.Symbol(rf"\dot{{{sympy.latex(s)}}}") for s in q)
+    M, h, _ = kernel_terms(skd, list(q), list(qd))
+    tidy = _tidy(q[: kd.nj])
+    Mm = sympy.Matrix(nq, nq, lambda i, j: tidy(M[i, j]))
+    hv = sympy.Matrix(nq, 1, lambda i, _j: tidy(h[i]))
+    return SymbolicEquations(q=q, qd=qd, M=Mm, h=hv, K=sympy.Matrix(KD[0]), D=sympy.Matrix(KD[1]),
+                             constants=constants)
