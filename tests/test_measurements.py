@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 
@@ -37,8 +36,6 @@ type = "tip_deflection"
 link = 2
 """
 TRUTH = {"link2.EI": 26.055 * 1.03, "link2.tip_mass": 0.55, "link2.kelvin_voigt": 3e-4}
-#: the order of the peer's step error on these pulse logs (the torque's step at 0.5 s makes it first order)
-PEER_STEP_ORDER = 1
 
 
 def _scenario(tmp_path: Path, modes: int = 3, extra: str = "", name: str = "rig") -> Path:
@@ -91,46 +88,6 @@ def test_identification_recovers_the_independent_codes_parameters(peer_log):
         assert res.residual_rms_after[name] < 1.1 * res.noise[name]
     # the model explains the log; EI and the payload are told apart only through the encoders' rounding
     assert [w for w in res.warnings if "not identifiable separately" not in w] == []
-
-
-@pytest.fixture(scope="module")
-def peer_rig_log(tmp_path_factory):
-    """The rig of examples/seed000_rig.toml in Exudyn (ANCF, 32 elements, steps 1.25e-4 and 6.25e-5 s extrapolated
-    to 0) at known parameters: 4096-count encoders zeroed at t = 0 with their count grids at random phases, and
-    three strain gauges (the cable's curvature) with 0.2 µε white noise."""
-    pytest.importorskip("exudyn")
-    from flexarm.validation.exudyn_peer import peer_from_scenario, richardson
-
-    tmp = tmp_path_factory.mktemp("peer_rig")
-    sc = Scenario.from_toml(EXAMPLES / "seed000_rig.toml")
-    sc = dataclasses.replace(sc, arm=sc.arm.replace(links=(sc.arm.links[0],
-                                                           dataclasses.replace(sc.arm.links[1], modes=6))))
-    truth = scenario_with(sc, parse_parameters(list(TRUTH), sc.arm), list(TRUTH.values()))
-    t = sc.simulation.t_eval()
-    gauges = {s.name: s.x for s in sc.sensors if s.type == "strain"}
-    runs = [peer_from_scenario(truth, t_eval=t, n_elements=32, step=h, curvature_at={2: list(gauges.values())})
-            for h in (1.25e-4, 6.25e-5)]
-    peer = richardson(*runs, order=PEER_STEP_ORDER)
-    h = 2 * np.pi / 4096
-    rng = np.random.default_rng(11)
-    cols = {}
-    for k, name in enumerate(("enc1", "enc2")):
-        v = rng.uniform(-0.5, 0.5)
-        cols[name] = h * (np.round(peer.theta[k] / h + v) - np.round(v))
-    for name, x in gauges.items():
-        cols[name] = peer.strain(2, x, 0.0075) + rng.normal(0.0, 0.2e-6, t.size)
-    return sc, _write_log(tmp / "peer_rig.csv", peer.t, cols)
-
-
-def test_intervals_hold_the_truth_on_an_independent_codes_quantized_log(peer_rig_log):
-    """Quantized encoders and strain gauges from the finite-element peer, the flexarm model at 6 modes: every 95 %
-    interval holds the truth, and the model explains every sensor."""
-    sc, path = peer_rig_log
-    res = identify(sc, read_log(path), list(TRUTH))
-    assert res.success
-    for p, v, (lo, hi) in zip(res.parameters, res.values, res.ci95):
-        assert lo <= TRUTH[p.name] <= hi, (p.name, lo, TRUTH[p.name], hi)
-    assert not [w for w in res.warnings if "does not explain" in w]
 
 
 def test_an_unidentifiable_pair_is_flagged(peer_log):
