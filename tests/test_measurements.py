@@ -10,8 +10,8 @@ import pytest
 from typer.testing import CliRunner
 
 from flexarm.cli import app
-from flexarm.measurements import (LogError, bridge_strain, compare, dominant_mode, identify, parse_parameters,
-                                  read_log, scenario_with, to_strain)
+from flexarm.measurements import (Log, LogError, bridge_strain, compare, dominant_mode, identify, parse_parameters,
+                                  read_log, scenario_with, to_strain, write_log)
 from flexarm.measurements.identify import IdentificationError, noise_level
 from flexarm.scenario import Scenario
 
@@ -47,13 +47,8 @@ def _scenario(tmp_path: Path, modes: int = 3, extra: str = "", name: str = "rig"
 
 
 def _write_log(path: Path, t, cols: dict) -> Path:
-    names = ["t", *cols]
-    data = np.column_stack([t, *cols.values()])
-    with open(path, "w") as fh:
-        fh.write(",".join(names) + "\n")
-        for row in data:
-            fh.write(",".join("" if not np.isfinite(v) else f"{v:.17g}" for v in row) + "\n")
-    return path
+    return write_log(path, Log(path=str(path), t=np.asarray(t, dtype=float),
+                               columns={n: np.asarray(v, dtype=float) for n, v in cols.items()}))
 
 
 @pytest.fixture(scope="module")

@@ -742,7 +742,8 @@ def identify(
                 sig[name.strip()] = float("nan")
             if not (np.isfinite(sig[name.strip()]) and sig[name.strip()] > 0):
                 raise ValueError(f"--noise {noise!r} is not allowed; expected name=σ pairs with σ > 0")
-        outputs = sc.output_map(sc.model()).names
+        omap = sc.output_map(sc.model())
+        outputs = omap.names
         fitted_to = [n for n in log.names if n in outputs]  # the columns the fit uses
         for name in sig:
             if name not in fitted_to:
@@ -783,7 +784,7 @@ def identify(
         for p, v, se, (a, b), start in zip(res.parameters, res.values, res.stderr, res.ci95, res.start):
             t.add_row(p.name, parameter_unit(p.name), f"{start:.6g}", f"{v:.6g}", f"{se:.3g}", f"[{a:.6g}, {b:.6g}]")
         console.print(t)
-        units = sc.output_map(sc.model()).units
+        units = omap.units
         gof = res.goodness_of_fit.get("sensors", {})
         r = Table(title="residuals per sensor", title_justify="left")
         for h in ("sensor", "unit", "noise σ", "RMS before", "RMS after", "max after", "χ²/dof", "Ljung–Box p"):

@@ -409,7 +409,7 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
         count[0] += 1
         return sc.run()
 
-    window = [np.inf]
+    window: dict[str, NDArray] = {}  # per sensor: which of its samples the search fits now
 
     def sensor_residuals(x, tight=False):
         """The weighted residuals per sensor over the full log, and the run; raises when the run fails."""
@@ -422,14 +422,12 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
         return {n: (res.outputs[model_name[n]][masks[n]] - meas[n][masks[n]]) / sigma[n] for n in names}, res
 
     def residuals(x):
-        use = {n: masks[n] & (t - t[0] <= window[0]) for n in names}
+        """The search's residuals: those of the samples in the window, or 1e6 each where the run fails."""
         try:
-            res = simulate_at(x)
-        except ValueError:
-            return np.full(sum(int(use[n].sum()) for n in names), 1e6)
-        if not res.success or res.t.size != t.size:
-            return np.full(sum(int(use[n].sum()) for n in names), 1e6)
-        r = np.concatenate([(res.outputs[model_name[n]][use[n]] - meas[n][use[n]]) / sigma[n] for n in names])
+            parts, _ = sensor_residuals(x)
+        except IdentificationError:
+            return np.full(sum(int(w.sum()) for w in window.values()), 1e6)
+        r = np.concatenate([parts[n][window[n]] for n in names])
         cost = 0.5 * float(r @ r)
         if cost < best["cost"]:
             best.update(cost=cost, x=np.array(x, dtype=float))
@@ -455,7 +453,8 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
     sol = None
     try:
         for fraction in (0.25, 1.0):
-            window[0] = fraction * duration if fraction < 1.0 else np.inf
+            window.update({n: t[masks[n]] - t[0] <= fraction * duration if fraction < 1.0 else
+                           np.ones(int(masks[n].sum()), bool) for n in names})
             best.update(cost=np.inf, x=None)
             sol = least_squares(residuals, np.clip(x, lo, hi), bounds=(lo, hi), x_scale="jac", diff_step=1e-5,
                                 max_nfev=max_evaluations, method="trf", ftol=1e-12, xtol=1e-12, gtol=1e-12)
@@ -571,11 +570,11 @@ def _covariance(J, parts, names, steps, sigma, angles, m, n):
 def _on_model_times(log, t, offset, masks, names) -> bool:
     """Whether the log's samples are the model's output times (no interpolation between samples)."""
     tl = log.t - offset
+    dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
     for n in names:
         tm = t[masks[n]]
         k = np.clip(np.searchsorted(tl, tm), 0, tl.size - 1)
         near = np.minimum(np.abs(tl[k] - tm), np.abs(tl[np.maximum(k - 1, 0)] - tm))
-        dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
         if np.any(near > 1e-6 * dt):
             return False
     return True
