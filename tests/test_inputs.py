@@ -96,6 +96,19 @@ def test_tabulated_matches_numpy_interp():
         np.testing.assert_allclose(law.torque(tq, Z2, Z2), ref, rtol=1e-14, atol=1e-14)
 
 
+def test_tabulated_step_replays_piecewise_constant(tmp_path):
+    """A time given twice is a step: the torque is piecewise constant, right-continuous, in Python and compiled."""
+    from flexarm.inputs.laws import compile_law, stack_size, torque
+
+    write(tmp_path / "steps.csv", "t, tau_1\n0, 1\n0.5, 1\n0.5, -2\n1.5, -2\n1.5, 0\n")
+    law = input_from_dict({"table": "steps.csv"}, 1, base_dir=tmp_path)
+    data = compile_law(law, 1)
+    z, out = np.zeros(1), np.zeros(1)
+    for t, want in ((0.0, 1.0), (0.3, 1.0), (0.5 - 1e-12, 1.0), (0.5, -2.0), (1.0, -2.0), (1.5, 0.0), (9.0, 0.0)):
+        torque(t, z, z, data, np.zeros(stack_size(data)), out)
+        assert law.torque(t, z, z)[0] == want and out[0] == want, t
+
+
 def test_tabulated_one_joint_1d_values():
     law = TabulatedTorque([0, 2], [1, 3])
     assert law.n == 1
@@ -105,8 +118,10 @@ def test_tabulated_one_joint_1d_values():
 @pytest.mark.parametrize(
     ("t", "values", "fragment"),
     [
-        ([0.0, 1.0, 1.0], [[1], [2], [3]], "table.t: times must be strictly increasing, got t[2] = 1 after t[1] = 1"),
-        ([0.0, 2.0, 1.0], [[1], [2], [3]], "strictly increasing"),
+        ([0.0, 1.0, 1.0, 1.0], [[1], [2], [3], [4]], "table.t: times must not decrease, and a time may repeat only "
+                                                     "once (a step), not in the first two rows, got t[3] = 1 after t[2] = 1"),
+        ([0.0, 0.0, 1.0], [[1], [2], [3]], "got t[1] = 0 after t[0] = 0"),
+        ([0.0, 2.0, 1.0], [[1], [2], [3]], "must not decrease"),
         ([0.0, np.nan], [[1], [2]], "table.t: times must be finite"),
         ([0.0, np.inf], [[1], [2]], "table.t: times must be finite"),
         ([0.0], [[1]], "at least 2 rows"),
@@ -148,6 +163,8 @@ def test_tabulated_from_csv_and_input_from_dict(tmp_path):
         ("t,tau_1,tau_2\n0,1,2\n1,x,3\n", "line 3, column 'tau_1': cannot read 'x' as a number"),
         ("t,tau_1,tau_2\n0,1,2\n1,nan,3\n", "line 3, column 'tau_1': value 'nan' is not finite"),
         ("t,tau_1,tau_2\n0,1,2\n0,2,3\n", "line 3: t = 0 does not increase"),
+        ("t,tau_1,tau_2\n0,1,2\n1,2,3\n1,3,4\n1,4,5\n", "line 5: t = 1 does not increase"),
+        ("t,tau_1,tau_2\n0,1,2\n1,2,3\n0.5,3,4\n", "line 4: t = 0.5 does not increase"),
         ("t,tau_1,tau_2\n0,1,2\n", "needs at least 2 data rows, got 1"),
         ("", "is empty"),
         ("# only a comment\n\n", "is empty"),

@@ -142,8 +142,12 @@ def _count(value: Any, field: str) -> int:
     return int(value)
 
 
-def _table_arrays(t: ArrayLike, values: ArrayLike, field: str, column: str) -> tuple[np.ndarray, np.ndarray]:
-    """Validate a table: ``t`` (m,) finite, strictly increasing, m >= 2; values (m, n) finite."""
+def _table_arrays(t: ArrayLike, values: ArrayLike, field: str, column: str,
+                  jumps: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Validate a table: ``t`` (m,) finite, strictly increasing, m >= 2; values (m, n) finite.
+
+    ``jumps``: a time may also appear twice in a row, a step from the first row's values to the second's.
+    """
     try:
         tt = np.asarray(t)
         vv = np.asarray(values)
@@ -163,11 +167,14 @@ def _table_arrays(t: ArrayLike, values: ArrayLike, field: str, column: str) -> t
         k = int(np.flatnonzero(~np.isfinite(tt))[0])
         raise InputError(f"{field}.t: times must be finite, got t[{k}] = {tt[k]}")
     steps = np.diff(tt)
-    if np.any(steps <= 0):
-        k = int(np.flatnonzero(steps <= 0)[0]) + 1
-        raise InputError(
-            f"{field}.t: times must be strictly increasing, got t[{k}] = {tt[k]:g} after t[{k - 1}] = {tt[k - 1]:g}"
-        )
+    bad = steps < 0 if jumps else steps <= 0
+    if jumps:  # a time at most twice, and not twice at the start
+        bad |= np.r_[steps[0] == 0, (steps[1:] == 0) & (steps[:-1] == 0)]
+    if np.any(bad):
+        k = int(np.flatnonzero(bad)[0]) + 1
+        rule = ("must not decrease, and a time may repeat only once (a step), not in the first two rows"
+                if jumps else "must be strictly increasing")
+        raise InputError(f"{field}.t: times {rule}, got t[{k}] = {tt[k]:g} after t[{k - 1}] = {tt[k - 1]:g}")
     if vv.ndim == 1:
         vv = vv[:, None]
     if vv.ndim != 2 or vv.shape[0] != m or vv.shape[1] < 1:
@@ -178,10 +185,10 @@ def _table_arrays(t: ArrayLike, values: ArrayLike, field: str, column: str) -> t
     return tt, vv
 
 
-def _read_csv(path: str | os.PathLike, field: str, prefix: str) -> tuple[np.ndarray, np.ndarray]:
+def _read_csv(path: str | os.PathLike, field: str, prefix: str, jumps: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Read a table with header ``t, <prefix>_1, ..., <prefix>_n``.
 
-    Blank lines and lines starting with ``#`` are skipped.
+    Blank lines and lines starting with ``#`` are skipped; ``jumps`` as for :func:`_table_arrays`.
     """
     shown = str(path)
     try:
@@ -220,10 +227,11 @@ def _read_csv(path: str | os.PathLike, field: str, prefix: str) -> tuple[np.ndar
                 )
             data[r, c] = x
         if r > 0 and data[r, 0] <= data[r - 1, 0]:
-            raise InputError(
-                f"{field}: table file {shown!r} line {k}: t = {row[0]} does not increase "
-                f"(times must be strictly increasing)"
-            )
+            step_ok = jumps and data[r, 0] == data[r - 1, 0] and r > 1 and data[r - 1, 0] != data[r - 2, 0]
+            if not step_ok:
+                rule = ("times must not decrease, and a time may repeat once (a step), not in the first two rows"
+                        if jumps else "times must be strictly increasing")
+                raise InputError(f"{field}: table file {shown!r} line {k}: t = {row[0]} does not increase ({rule})")
     if len(body) < 2:
         raise InputError(f"{field}: table file {shown!r} needs at least 2 data rows, got {len(body)}")
     return data[:, 0].copy(), data[:, 1:].copy()
@@ -282,10 +290,13 @@ class ExpressionTorque:
 class TabulatedTorque:
     """Tabulated joint torques, linearly interpolated, held constant outside the table.
 
+    A time given twice in a row is a step: the first row's torques hold up to it, the second's from it on
+    (so a piecewise-constant torque, such as a plan of ``flexarm plan``, replays exactly).
+
     Parameters
     ----------
     t : array_like, shape (m,)
-        Finite, strictly increasing times, ``m >= 2``.
+        Finite, non-decreasing times, ``m >= 2``; a time at most twice, not in the first two rows.
     values : array_like, shape (m, n) or (m,)
         Torques at those times (a 1-D array means one joint).
     field : str, optional
@@ -293,7 +304,7 @@ class TabulatedTorque:
     """
 
     def __init__(self, t: ArrayLike, values: ArrayLike, *, field: str = "table"):
-        self.t, self.values = _table_arrays(t, values, field, "values")
+        self.t, self.values = _table_arrays(t, values, field, "values", jumps=True)
         self.n: int = self.values.shape[1]
 
     @classmethod
@@ -302,7 +313,7 @@ class TabulatedTorque:
 
         Blank lines and lines starting with ``#`` are ignored.
         """
-        t, values = _read_csv(path, field, "tau")
+        t, values = _read_csv(path, field, "tau", jumps=True)
         return cls(t, values, field=field)
 
     def torque(self, t: float, theta: np.ndarray, omega: np.ndarray) -> np.ndarray:
