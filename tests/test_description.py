@@ -523,3 +523,24 @@ def test_joint_damping_field(cls, extra) -> None:
     assert link.joint_damping == 0.2 and cls(length=0.5, **extra).joint_damping == 0.0
     with pytest.raises(DescriptionError, match=r"field 'joint_damping' = -0.1 .*>= 0 \(N m s/rad\)"):
         cls(length=0.5, joint_damping=-0.1, **extra)
+
+
+def test_the_rigid_arm_is_the_flexible_arms_undeformed_body():
+    """Arm.rigid(): each beam a uniform bar of its mass (inertia ρL³/3 about its joint); the rigid arm's mass matrix
+    is the flexible model's joint block at zero deflection, at any joint angles."""
+    import numpy as np
+
+    from flexarm.equations.model import Model
+    from flexarm.scenario import Scenario
+
+    arm = Scenario.from_toml(Path(__file__).resolve().parents[1] / "examples" / "seed002_two_flexible.toml").arm
+    rigid = arm.rigid()
+    assert all(link.kind == "rigid" for link in rigid.links)
+    flex, bar = Model(arm), Model(rigid)
+    beam = arm.links[1]
+    assert rigid.links[1].inertia == pytest.approx(beam.mass_per_length * beam.length**3 / 3, rel=1e-15)
+    for theta in ([0.0, 0.0], [0.7, -1.2], [2.0, 2.5]):
+        q = np.zeros(flex.n_q)
+        q[:2] = theta
+        np.testing.assert_allclose(bar.mass_matrix(np.array(theta)), flex.mass_matrix(q)[:2, :2], rtol=1e-12,
+                                   atol=1e-15)

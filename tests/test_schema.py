@@ -23,7 +23,7 @@ import pytest
 
 from flexarm import schema
 from flexarm import scenario as scn
-from flexarm.control import experiment, shaping
+from flexarm.control import experiment, plan, shaping
 from flexarm.description import DescriptionError, FlexibleLink, RigidLink, load_toml
 from flexarm.description import BEAM_KINEMATICS, MAX_MODES, MODE_SHAPES, _ARM_KEYS
 from flexarm.scenario import Scenario, ScenarioError
@@ -103,6 +103,18 @@ def typed_entry(sec: schema.Section, key: schema.Key | None, kind: str, **fixed:
     return entry
 
 
+def plan_table(key: schema.Key | None = None) -> dict[str, Any]:
+    """A valid ``[plan]`` in which ``key`` may be set: an energy objective for ``move_time`` (and for the
+    objective ``energy`` itself), the PD stiffness beside its damping."""
+    table: dict[str, Any] = {"target": [0.5, 0.3], "torque_limit": [1.0, 0.5]}
+    name = key.name if key is not None else ""
+    if name == "move_time" or (name == "objective" and key.example == "energy"):
+        table.update(objective="energy", move_time=2.0)
+    if name == "compare_kd":
+        table["compare_kp"] = [20.0, 8.0]
+    return table
+
+
 def sensor_entry(key: schema.Key) -> dict[str, Any]:
     """A valid sensor of a type that takes ``key``, without ``key`` unless it is required."""
     return typed_entry(schema.section("sensors"), key, "strain", name="s1")
@@ -145,6 +157,9 @@ def target(sec: schema.Section, data: dict[str, Any], key: schema.Key | None = N
     elif sec.name == "controller":
         data["controller"] = controller_table(key)
         table = data["controller"]
+    elif sec.name == "plan":
+        data["plan"] = plan_table(key)
+        table = data["plan"]
     else:  # pragma: no cover - a new section needs a locator here
         raise AssertionError(f"no locator for {sec.header}")
     if key is not None and key.name in sec.one_of:
@@ -167,6 +182,8 @@ def resolved(sec: schema.Section, sc: Scenario) -> Any:
         return sc.sensors[len(sc.gauges)]  # the first [[sensors]] entry (the [[gauges]] come first)
     if sec.name == "controller":
         return sc.controller
+    if sec.name == "plan":
+        return sc.plan
     return None
 
 
@@ -310,6 +327,7 @@ def test_top_level_keys_are_the_parsers():
         ("gauges", "", tuple(f.name for f in dataclasses.fields(scn.Gauge))),
         ("controller", "", experiment.CONTROLLER_KEYS),
         ("controller", "", tuple(f.name for f in dataclasses.fields(experiment.ControllerSettings))),
+        ("plan", "", tuple(f.name for f in dataclasses.fields(plan.PlanSettings))),
     ],
     ids=lambda v: v if isinstance(v, str) else None,
 )

@@ -99,6 +99,27 @@ def test_the_aim_manifold_is_solved_inside_f(symbolic):
     assert float(out["w_tip_2"]) == pytest.approx(fr.tips[1, 1], rel=1e-9)
 
 
+@pytest.mark.parametrize("name", ["second-order AIM(1 of 3)", "exact AIM(1 of 3)", "second-order TGM(2)"])
+def test_the_implicit_form_with_its_manifold_solved_is_the_kernels(name, symbolic):
+    """``implicit(x, u, r)`` keeps an AIM model's fast coordinates free: at the root of its F, ẋ is the compiled
+    rhs and the tip the compiled manifold's (a TGM model has no F, and ẋ is f)."""
+    m, cm = MODELS[name], symbolic[name]
+    y, tau = _state(m, np.random.default_rng(11)), np.array([0.4, -0.3])
+    r = ca.SX.sym("r", cm.n_fast)
+    if cm.n_fast:
+        F = ca.Function("F", [r], [cm.implicit(y, tau, r)[1]])
+        root = np.asarray(ca.rootfinder("root", "newton", F, {"abstol": 1e-14})(np.zeros(cm.n_fast))).ravel()
+        scale = np.max(np.abs(np.asarray(F(np.zeros(cm.n_fast)))))
+        assert np.max(np.abs(np.asarray(F(root)))) <= 1e-10 * scale
+    else:
+        root = np.zeros(0)
+    out = cm.implicit(y, tau, root)
+    a = m.rhs(0.0, y, tau)
+    assert np.max(np.abs(np.asarray(out[0]).ravel() - a)) <= 1e-10 * np.max(np.abs(a))
+    w = float(out[2 + cm.output_names.index("w_tip_2")])
+    assert w == pytest.approx(m.full.frames(m.coordinates(y, tau)[0]).tips[1, 1], rel=1e-9)
+
+
 def _small(path: str, modes: int):
     sc = Scenario.from_toml(ROOT / "examples" / path)
     links = tuple(dataclasses.replace(lk, modes=modes) if hasattr(lk, "EI") else lk for lk in sc.arm.links)

@@ -1,4 +1,4 @@
-"""Command line interface: ``flexarm modes``, ``simulate``, ``reduce`` and ``validate``.
+"""Command line interface: ``flexarm modes``, ``simulate``, ``reduce``, ``control``, ``plan``, ``validate``, ….
 
 Errors in the user's input (arm or scenario files, options) are reported as ONE line
 ``error: <message>`` on stderr with exit status 2, never a traceback. A simulation that fails
@@ -568,6 +568,61 @@ def control(
             console.print(f"wrote {path}")
     if not report.result.success:
         typer.echo(f"closed-loop simulation failed: {report.result.message}", err=True)
+        raise typer.Exit(1)
+
+
+@app.command()
+def plan(
+    scenario_file: Annotated[Path, typer.Argument(metavar="SCENARIO.toml", help="Scenario TOML file with [plan].")],
+    json_output: Annotated[bool, typer.Option("--json", help="Print the plan's figures as JSON.")] = False,
+    out: Annotated[Path | None, typer.Option("--out", metavar="PLAN.csv", help="Write the torque table (the "
+                                             "[input] table format) to this file.")] = None,
+    plot: Annotated[Path | None, typer.Option("--plot", metavar="PLAN.png", help="Figure of the torques, joints "
+                                              "and tips, against the ZVD-shaped PD move when [plan] names its gains.")] = None,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress lines.")] = False,
+) -> None:
+    """Plan an optimal rest-to-rest move ([plan]) on the scenario's model, and check it on the full nonlinear arm.
+    Exit status 1 when the plan is not a success (ipopt failed, or the plant misses the residual or the target):
+    what was found is still written, marked."""
+    from .io import check_output_path
+
+    with _user_errors():
+        if out is not None:
+            check_output_path(out, "csv", "--out")
+        if plot is not None:
+            check_output_path(plot, "png", "--plot")
+        sc = _scenario(scenario_file)
+        if sc.plan is None:
+            raise ValueError(f"{scenario_file}: no [plan] table")
+        _progress_logging(quiet)
+        from .control.plan import plan_motion
+
+        try:
+            report = plan_motion(sc)
+        except KeyboardInterrupt:
+            typer.echo("stopped: interrupted before the plan was found; nothing written", err=True)
+            raise typer.Exit(STOP_EXIT["SIGINT"]) from None
+        report.result.attrs["scenario"] = sc.name
+        written = []
+        if out is not None:
+            written.append(report.write_csv(out))
+        if plot is not None:
+            from .plots import plot_plan
+
+            written.append(plot_plan(report, plot))
+    report.info["plot"] = str(plot) if plot is not None else None
+    report.info["table"] = str(out) if out is not None else None
+    if json_output:
+        typer.echo(json.dumps(report.to_json()))
+    else:
+        from .report import plan_table
+
+        console = _console()
+        console.print(plan_table(report))
+        for path in written:
+            console.print(f"wrote {path}")
+    if not report.success:
+        typer.echo(f"plan not accepted: {report.message}", err=True)
         raise typer.Exit(1)
 
 

@@ -569,6 +569,23 @@ class Arm:
             links.append(link)
         return dataclasses.replace(self, links=tuple(links))
 
+    def rigid(self) -> Arm:
+        """The same arm with every flexible link made rigid: a uniform bar of the beam's length and mass
+        (centre of mass at L/2, inertia ρL³/3 about its joint), with its hub, tip body and joint friction.
+
+        It is the flexible arm's undeformed rigid body: its mass matrix is the flexible model's joint block
+        at zero deflection (the rigid-arm bound of ``flexarm plan``).
+        """
+        links: list[Link] = []
+        for link in self.links:
+            if isinstance(link, FlexibleLink):
+                m, L = link.mass_per_length * link.length, link.length
+                link = RigidLink(length=L, mass=m, com=L / 2.0, inertia=m * L * L / 3.0,
+                                 hub_inertia=link.hub_inertia, tip_mass=link.tip_mass, tip_inertia=link.tip_inertia,
+                                 joint_damping=link.joint_damping)
+            links.append(link)
+        return dataclasses.replace(self, links=tuple(links))
+
     def replace(self, **changes: Any) -> Arm:
         """Copy with some fields changed (``links``, ``gravity``, ...); validated."""
         unknown = [k for k in changes if k not in _ARM_KEYS]

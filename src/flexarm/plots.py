@@ -556,6 +556,45 @@ def plot_control(report, path: str | os.PathLike) -> Path:
     return save_figure(fig, path)
 
 
+def plot_plan(report, path: str | os.PathLike) -> Path:
+    """A plan checked on the plant: its torques with their limits, the joint angles with the target, every
+    flexible link's tip deflection with the residual band; the ZVD-shaped PD move of the same target dashed."""
+    res, pd = report.result, report.pd_result
+    ps = report.settings
+    links = res.flexible_links
+    fig = new_figure(7.5, 2.4 * (2 + len(links)) + 0.6)
+    axes = fig.subplots(2 + len(links), 1, squeeze=False, sharex=True)[:, 0]
+    for i in range(res.theta.shape[0]):
+        (line,) = axes[0].step(report.t, np.append(report.torque[:, i], 0.0), where="post", lw=1.2,
+                               label=f"τ{i + 1} plan")
+        color = line.get_color()
+        axes[0].axhline(ps.torque_limit[i], color=color, lw=0.6, ls=":")
+        axes[0].axhline(-ps.torque_limit[i], color=color, lw=0.6, ls=":")
+        axes[1].plot(res.t, res.theta[i], color=color, lw=1.2, label=f"θ{i + 1} plan")
+        axes[1].axhline(ps.target[i], color=color, lw=0.6, ls=":")
+        if pd is not None:
+            axes[0].plot(pd.t, pd.tau[i], "--", color=color, lw=1.0, label=f"τ{i + 1} ZVD-shaped PD")
+            axes[1].plot(pd.t, pd.theta[i], "--", color=color, lw=1.0, label=f"θ{i + 1} ZVD-shaped PD")
+    axes[0].set_ylabel("torque (N m)")
+    axes[1].set_ylabel("joint angle (rad)")
+    for ax, j in zip(axes[2:], links):
+        ax.plot(res.t, 1e3 * res.tip_deflection(j), lw=1.2, label=f"link {j} plan")
+        if pd is not None:
+            ax.plot(pd.t, 1e3 * pd.tip_deflection(j), "--", lw=1.0, label=f"link {j} ZVD-shaped PD")
+        for s in (1, -1):
+            ax.axhline(s * 1e3 * ps.residual_vibration, color="0.4", lw=0.6, ls=":")
+        ax.set_ylabel("tip deflection (mm)")
+    for ax in axes:
+        ax.axvline(report.info["move_time_s"], color="0.6", lw=0.6)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[-1].set_xlabel("t (s)")
+    info = report.info
+    fig.suptitle(f"{res.attrs.get('scenario', '')}: {info['objective']}-optimal plan of {info['move_time_s']:.3g} s\n"
+                 f"on {info['planning_model']}, checked on {info['plant']}", fontsize=9)
+    return save_figure(fig, path)
+
+
 # --------------------------------------------------------------------------- measurements
 
 

@@ -194,6 +194,42 @@ def linear_table(lm) -> Table:
     return t
 
 
+def plan_table(report) -> Table:
+    """A plan's figures (``flexarm plan``): its move, its check on the plant, the bounds it is compared with."""
+    info = report.info
+    t = Table(title=f"{info['objective']}-optimal plan", title_justify="left", show_header=False)
+    t.add_column("", style="bold")
+    t.add_column("")
+    pd = info.get("zvd_pd") or {}
+
+    def s(v, fmt="{:.4g}"):
+        return "-" if v is None else fmt.format(v)
+
+    rows = [
+        ("planning model", info["planning_model"]), ("plant", info["plant"]),
+        ("target (rad)", ", ".join(f"{v:g}" for v in info["target"])),
+        ("move time (s)", s(info["move_time_s"])),
+        ("rigid arm's minimum time (s)", s(info["rigid_min_time_s"])),
+        ("move time / rigid minimum", s(info["time_over_rigid"], "{:.3f}")),
+        ("peak torque (N m)", ", ".join(f"{v:.3g}" for v in info["peak_tau"])
+         + f"  (limits {', '.join(f'{v:g}' for v in info['torque_limit'])})"),
+        ("peak tip deflection (m)", s(info["peak_tip_m"], "{:.3g}")),
+        ("residual vibration on the plant (m)", f"{info['residual_vibration_m']:.3g}  (limit "
+                                                f"{info['residual_limit_m']:g})"),
+        ("final angle error (rad)", s(info["final_angle_error_rad"], "{:.3g}")),
+        ("settled within the residual (s)", s(info["settled_s"])),
+    ]
+    if pd:
+        rows.append(("ZVD-shaped PD settled (s)", s(pd.get("settled_s")) + (f"  ({pd['reason']})" if "reason" in pd else
+                     f"  (a {pd['reference_move_time_s']:.3g} s move, the shortest within the limits)")))
+    rows += [("solve time (s)", f"{info['solve_time_s']:.3g}  (ipopt {info['ipopt']['iterations']} iterations, "
+                                f"{info['ipopt']['status']})")]
+    for k, v in rows:
+        t.add_row(k, v)
+    t.add_row("success", "yes" if report.success else Text(f"no: {report.message}", style="red"))
+    return t
+
+
 def control_tables(report) -> list[Table]:
     """The design and the closed-loop metrics (and the PD baseline's) as tables."""
     info = report.info

@@ -8,6 +8,7 @@
 [reduction]      method = "full"   # "tgm" | "aim" (keep, of, variant)
 [[sensors]]      name = "sg1"  type = "strain"  link = 2  x = 0.05  y = 0.0015   # outputs under their names
 [controller]     type = "lqr"  target = [0.3, 0.3]  weights = {w_tip_2 = 1e6}   # flexarm control (docs/control.md)
+[plan]           target = [0.5, 0.3]  torque_limit = [1.0, 0.5]  objective = "time"   # flexarm plan (docs/control.md)
 [[gauges]]       link = 2  x = 0.0  y_c = 0.0075   # strain gauges: position (m), distance from the neutral axis (m);
                                                   # without y_c (default 1 m) the "strain" is the curvature −w''(x)
 ```
@@ -32,7 +33,7 @@ from .schema import AIM_VARIANTS, METHODS, REDUCTION_METHODS
 
 __all__ = ["Scenario", "ScenarioError", "SimulationSettings", "Gauge", "ReductionSettings"]
 
-_TOP = ("arm", "input", "initial", "simulation", "reduction", "gauges", "sensors", "controller", "name",
+_TOP = ("arm", "input", "initial", "simulation", "reduction", "gauges", "sensors", "controller", "plan", "name",
         "description")
 _SIM_KEYS = ("t_start", "t_end", "dt_output", "method", "rtol", "atol", "max_step")
 _INITIAL_KEYS = ("theta", "omega", "deflection", "modal")
@@ -180,6 +181,7 @@ class Scenario:
     gauges: tuple[Gauge, ...] = ()
     sensors: tuple[Sensor, ...] = ()
     controller: Any = field(default=None, compare=False)  # [controller] as ControllerSettings (flexarm control)
+    plan: Any = field(default=None, compare=False)  # [plan] as PlanSettings (flexarm plan)
     name: str = "scenario"
     base_dir: Path = field(default_factory=Path.cwd)
     law: Any = field(init=False, compare=False, repr=False)  # [input] as an object, parsed once
@@ -246,9 +248,18 @@ class Scenario:
                 check_signals(controller, arm, sensors)
             except ControlError as exc:
                 raise ScenarioError(str(exc)) from None
+        plan = None
+        if "plan" in data:
+            from .control.design import ControlError
+            from .control.plan import PlanSettings
+
+            try:
+                plan = PlanSettings.from_dict(data["plan"], arm)
+            except ControlError as exc:
+                raise ScenarioError(str(exc)) from None
         sc = cls(  # parses [input] into its law
             arm=arm, input=dict(inp), initial=dict(initial), simulation=sim, reduction=red,
-            gauges=tuple(gauges), sensors=sensors, controller=controller, name=str(data.get("name", name)),
+            gauges=tuple(gauges), sensors=sensors, controller=controller, plan=plan, name=str(data.get("name", name)),
             base_dir=base_dir,
         )
         if isinstance(sc.law, PrescribedMotion):

@@ -289,6 +289,8 @@ REDUCTION_METHODS: tuple[str, ...] = ("full", "tgm", "aim")
 AIM_VARIANTS: tuple[str, ...] = ("steady", "postprocessed", "euler")
 #: [controller] type
 CONTROLLER_TYPES: tuple[str, ...] = ("pd", "lqr", "lqg")
+#: [plan] objective
+PLAN_OBJECTIVES: tuple[str, ...] = ("time", "energy")
 SENSOR_KINDS: tuple[str, ...] = ("strain", "encoder", "tip_position", "tip_deflection", "moment")
 
 
@@ -335,6 +337,8 @@ _TOP_SECTION = Section(
             description="Named sensor outputs: see [`[[sensors]]`](#sensors)."),
         Key("controller", "table", default_text="none",
             description="A controller for `flexarm control`: see [`[controller]`](#controller)."),
+        Key("plan", "table", default_text="none",
+            description="An optimal rest-to-rest move for `flexarm plan`: see [`[plan]`](#plan)."),
     ),
 )
 
@@ -694,11 +698,63 @@ _CONTROLLER = Section(
     ),
 )
 
+_PLAN = Section(
+    name="plan",
+    description=(
+        "An optimal rest-to-rest move for `flexarm plan` (docs/control.md): planned by direct collocation and "
+        "ipopt on the scenario's model (`[reduction]`), from `[initial] theta` at rest to `target` at rest, "
+        "initialised from the rigid arm's time-optimal move, and checked by simulating its torques on the full "
+        "nonlinear arm with `plant_modes` modes (`[simulation]`'s dt_output, rtol, atol). A plan that ipopt does "
+        "not solve, or that misses `residual_vibration` or `angle_tolerance` on the plant, is reported with "
+        "success false and the reason."
+    ),
+    keys=(
+        Key("target", "float or array of float", "rad", required=True, example=[0.5, 0.3],
+            allowed="one per joint (or one for all)", description="Final joint angles."),
+        Key("torque_limit", "float or array of float", "N m", required=True, range=_POS, example=[1.0, 0.5],
+            allowed="one number for every joint, or one per joint", description="|τ| limits, hard."),
+        Key("objective", "string", default="time", choices=PLAN_OBJECTIVES, example="time",
+            description="`time`: the least move time; `energy`: the least ∫|τ|² dt in `move_time`."),
+        Key("move_time", "float", "s", default_text="1.5 × the rigid arm's minimum time", range=_POS, example=2.0,
+            allowed="with objective = `energy` only", description="Time of the move."),
+        Key("residual_vibration", "float", "m", 5e-5, range=_POS, example=5e-5,
+            description="Largest tip deflection allowed on the plant after the move (over `check_time`)."),
+        Key("tip_limit", "float", "m", default_text="none", range=_POS, example=1e-3,
+            description="|w_tip| bound of every flexible link during the move (planning model, collocation "
+                        "points)."),
+        Key("rate_limit", "float or array of float", "rad/s", default_text="none", range=_POS, example=5.0,
+            allowed="one number for every joint, or one per joint", description="|θ̇| bound per joint, at the knots."),
+        Key("plant_modes", "integer", default_text="each link's `modes`", range=_MODES, example=10,
+            description="Modes of the full plant the plan is checked on."),
+        Key("intervals", "integer", "", 100, range=Range(lo=4, hi=2000), example=100,
+            description="Intervals of the plan: a constant torque on each, Radau collocation of degree 3."),
+        Key("check_time", "float", "s", 1.0, range=_POS, example=1.0,
+            description="How long after the move the plant is simulated for the residual vibration."),
+        Key("angle_tolerance", "float", "rad", 1e-3, range=_POS, example=1e-3,
+            description="How close to the target the joints must stay after the move on the plant."),
+        Key("compare_kp", "float or array of float", "N m/rad", default_text="none (no comparison)", range=_POS,
+            example=[20.0, 8.0], allowed="one number for every joint, or one per joint",
+            description="PD stiffness of the ZVD-shaped PD move the plan is compared with: the shortest "
+                        "minimum-jerk move whose PD torques keep within `torque_limit`, shaped by a ZVD shaper "
+                        "of the closed loop's first flexible mode."),
+        Key("compare_kd", "float or array of float", "N m s/rad",
+            default_text="critically damped: 2·sqrt(compare_kp·J), J the rigid arm's joint inertia at the target",
+            range=_POS, example=[5.0, 2.0], allowed="only with compare_kp; one number for every joint, or one per joint",
+            description="PD damping of that move."),
+        Key("max_iter", "integer", "", 3000, range=Range(lo=1, hi=100_000), example=3000,
+            description="ipopt's `max_iter`."),
+        Key("tol", "float", "1", 1e-8, range=Range(lo=0.0, lo_open=True, hi=1e-2), example=1e-8,
+            description="ipopt's `tol` (its scaled NLP error)."),
+    ),
+)
+
 #: Every table of a scenario file, in the order of the page.
 SECTIONS: tuple[Section, ...] = (
     _TOP_SECTION, _ARM, _RIGID, _FLEXIBLE, _INPUT, _PD, _PRESCRIBED, _INITIAL, _SIMULATION, _REDUCTION,
-    _GAUGES, _SENSORS, _CONTROLLER,
+    _GAUGES, _SENSORS, _CONTROLLER, _PLAN,
 )
+#: the keys of [plan]
+PLAN_KEYS: tuple[str, ...] = tuple(k.name for k in _PLAN.keys)
 
 #: The values of ``[[sensors]] type``.
 SENSOR_TYPES: tuple[SensorType, ...] = (
@@ -884,6 +940,13 @@ r = 1.0                              # 1/(N m)^2
 measurements = ["theta_1", "enc2", "sg_root"]                 # outputs or sensors
 noise = {theta_1 = 1e-7, enc2 = 2e-7, sg_root = 1e-12}        # their variances
 plant_modes = 10                     # the design is checked on a 10-mode link 2
+
+[plan]                               # for `flexarm plan`: planned on the AIM model above
+target = [0.5, 0.3]                  # rad, from [initial] theta at rest to rest
+torque_limit = [1.0, 0.5]            # N m, hard
+objective = "time"                   # "time" | "energy" (then move_time = ... s)
+residual_vibration = 5e-5            # m, the largest tip deflection after the move, on the plant
+plant_modes = 10                     # the plan is checked on a 10-mode link 2
 '''
 
 

@@ -92,6 +92,11 @@ class CasadiModel:
     state_names: tuple[str, ...]
     description: str
     _strain: Callable[[int, float, float], Any]
+    #: casadi.Function (x, u, r) -> (xdot, F, outputs…): the same equations with an AIM model's fast
+    #: coordinates r free and its manifold residual F (size ``n_fast``; 0 for full and TGM models), for
+    #: solvers that keep r as algebraic unknowns (collocation, flexarm.control.plan)
+    implicit: Any = None
+    n_fast: int = 0
 
     def strain(self, link: int, x: float, y: float):
         """casadi.Function (x, u) -> ε = −y w''(x) of flexible link ``link`` (1-based) at ``x`` (m from its base)."""
@@ -139,18 +144,21 @@ def to_casadi(model) -> CasadiModel:
         r_of = solve(ca.DM.zeros(nf), p)
         sub = lambda e: ca.substitute(e, r, r_of)  # noqa: E731
     else:
+        F = ca.SX(0, 1)
         sub = lambda e: e  # noqa: E731
-    xdot = ca.vertcat(x[ns:], sub(sdd))
+    xdot_r = ca.vertcat(x[ns:], sdd)
+    xdot = sub(xdot_r)
     qsym, qdsym = ca.SX.sym("q", nk), ca.SX.sym("qd", nk)
     Mq, hq, _ = kernel_terms(kd, [qsym[i] for i in range(nk)], [qdsym[i] for i in range(nk)])
-    names, values = [], []
+    names, raw = [], []
     flexible = {ld.index: ld for ld in model.flexible}
     for li in range(nj):
         if li in flexible:
             names.append(f"w_tip_{li + 1}")
-            values.append(sub(frames[li, kn.FTY]))
+            raw.append(frames[li, kn.FTY])
         names += [f"x_tip_{li + 1}", f"y_tip_{li + 1}"]
-        values += [sub(frames[li + 1, kn.FOX]), sub(frames[li + 1, kn.FOY])]
+        raw += [frames[li + 1, kn.FOX], frames[li + 1, kn.FOY]]
+    values = [sub(v) for v in raw]
     full = model.full
     own = np.asarray(model.kernel_index)
 
@@ -165,19 +173,22 @@ def to_casadi(model) -> CasadiModel:
         return ca.Function(f"strain_{link}", [x, u], [sub(ca.SX(eps))], ["x", "u"], ["strain"])
 
     state_names = tuple(f"q{k}" for k in slow) + tuple(f"qd{k}" for k in slow)
+    implicit = ca.Function("implicit", [x, u, r], [xdot_r, F] + raw, ["x", "u", "r"], ["xdot", "F"] + names)
     return CasadiModel(
         f=ca.Function("f", [x, u], [xdot], ["x", "u"], ["xdot"]),
         M=ca.Function("M", [qsym], [_matrix(ca, Mq)], ["q"], ["M"]),
         h=ca.Function("h", [qsym, qdsym], [_matrix(ca, hq)], ["q", "qd"], ["h"]),
         outputs=ca.Function("outputs", [x, u], values, ["x", "u"], names),
-        output_names=tuple(names), state_names=state_names, description=model.describe(), _strain=strain)
+        output_names=tuple(names), state_names=state_names, description=model.describe(), _strain=strain,
+        implicit=implicit, n_fast=nf)
 
 
 # ====================================================================== SymPy: the equations in named symbols
 
 
 class _Numpy:
-    """NumPy for the pure kernel, whose cos, sin and sqrt also take SymPy expressions (CasADi's have methods)."""
+    """NumPy for the pure kernel, whose cos, sin and sqrt also take SymPy and CasADi expressions (each its own
+    library's function: NumPy's ufuncs on a CasADi value are a deprecated legacy path of CasADi 3.8)."""
 
     def __getattr__(self, name: str) -> Any:
         return getattr(np, name)
@@ -188,6 +199,10 @@ class _Numpy:
             import sympy
 
             return getattr(sympy, name)(x)
+        if type(x).__module__.startswith("casadi"):
+            import casadi
+
+            return getattr(casadi, name)(x)
         return getattr(np, name)(x)
 
     def cos(self, x):
