@@ -115,7 +115,11 @@ def test_lqr_joint_bandwidth_is_the_closed_loop_one():
 
 
 @pytest.mark.parametrize("change, message", [
-    ({"type": "mpc"}, "controller.type = 'mpc' is not allowed; expected one of pd, lqr, lqg"),
+    ({"type": "hinf"}, "controller.type = 'hinf' is not allowed; expected one of pd, lqr, lqg, mpc"),
+    ({"type": "mpc", "horizon": 1}, "controller.horizon = 1 is not allowed; expected an integer 2..400"),
+    ({"type": "mpc", "shaper": "zvd"}, "controller.shaper does not apply to type = 'mpc'"),
+    ({"type": "mpc", "dt": 0.0}, "controller.dt = 0.0 is not allowed"),
+    ({"dt": 0.01}, "controller.dt does not apply to type = 'lqr' (only mpc)"),
     ({"kp": [1.0, 1.0]}, "controller.kp does not apply to type = 'lqr'"),
     ({"weights": {"w_tip_9": 1.0}}, None),
     ({"target": [0.3]}, "controller.target = [0.3] is not allowed; expected 2 finite numbers"),

@@ -245,6 +245,13 @@ def control_tables(report) -> list[Table]:
         sh = info["shaper"]
         head.add_row("shaper", f"{sh['kind']} at {sh['frequency_hz']:.4g} Hz, ζ = {sh['damping_ratio']:.3g}, "
                      f"{len(sh['times'])} impulses over {sh['times'][-1]:.3g} s")
+    if "mpc" in info:
+        mp = info["mpc"]
+        sm = mp["solve_ms"]
+        head.add_row("MPC", f"{mp['horizon']} intervals of {mp['dt_s']:g} s on {mp['prediction_model']}")
+        head.add_row("MPC solve (ms)", f"median {sm['median']:.3g}, p95 {sm['p95']:.3g}, max {sm['max']:.3g}; "
+                     f"{mp['failures']} failed, {mp['over_period']} over the period, of {mp['iterations']}")
+        head.add_row("peak torque (N m)", ", ".join(f"{v:.3g}" for v in report.metrics.get("peak_tau") or []))
     head.add_row("success", "yes" if report.result.success else Text("no", style="red"))
     rows = Table(title="closed loop on the plant", title_justify="left")
     cols = [("", report.metrics)] + ([("PD, equal bandwidth", report.baseline_metrics)] if report.baseline_metrics else [])

@@ -288,7 +288,7 @@ METHODS: tuple[str, ...] = ("auto",) + COMPILED_METHODS + SCIPY_METHODS
 REDUCTION_METHODS: tuple[str, ...] = ("full", "tgm", "aim")
 AIM_VARIANTS: tuple[str, ...] = ("steady", "postprocessed", "euler")
 #: [controller] type
-CONTROLLER_TYPES: tuple[str, ...] = ("pd", "lqr", "lqg")
+CONTROLLER_TYPES: tuple[str, ...] = ("pd", "lqr", "lqg", "mpc")
 #: [plan] objective
 PLAN_OBJECTIVES: tuple[str, ...] = ("time", "energy")
 SENSOR_KINDS: tuple[str, ...] = ("strain", "encoder", "tip_position", "tip_deflection", "moment")
@@ -652,12 +652,14 @@ _CONTROLLER = Section(
     keys=(
         Key("type", "string", required=True, choices=CONTROLLER_TYPES, example="pd",
             description="`pd`: joint PD on the (shaped) reference; `lqr`: full-state LQR; `lqg`: LQR with a "
-                        "Kalman observer."),
+                        "Kalman observer; `mpc`: nonlinear MPC on the scenario's model (real-time iterations, "
+                        "docs/control.md)."),
         Key("target", "float or array of float", "rad", required=True, example=[0.3, 0.3],
             allowed="one per joint (or one for all)", description="Final joint angles."),
-        Key("move_time", "float", "s", 0.0, range=_NONNEG, example=0.05,
+        Key("move_time", "float", "s", 0.0, range=_NONNEG, example=0.05, applies_to=("pd", "lqr", "lqg"),
             description="0: the reference steps to the target at t = 0; > 0: a minimum-jerk move of this length."),
         Key("shaper", "string", default_text="none", choices=("zv", "zvd", "ei"), example="zvd",
+            applies_to=("pd", "lqr", "lqg"),
             description="Shape the reference with a shaper designed from the closed loop's first flexible mode."),
         Key("kp", "float or array of float", "N m/rad", required=True, range=_NONNEG, applies_to=("pd",),
             example=[20.0, 8.0], allowed="one number for every joint, or one per joint",
@@ -665,11 +667,11 @@ _CONTROLLER = Section(
         Key("kd", "float or array of float", "N m s/rad", required=True, range=_NONNEG, applies_to=("pd",),
             example=[5.0, 2.0], allowed="one number for every joint, or one per joint",
             description="PD damping per joint (on the joint rates)."),
-        Key("weights", "table {name = float}", required=True, applies_to=("lqr", "lqg"), example={"w_tip_2": 1e6},
+        Key("weights", "table {name = float}", required=True, applies_to=("lqr", "lqg", "mpc"), example={"w_tip_2": 1e6},
             allowed=("{output or state name = weight >= 0}, at least one entry; the names are checked when "
                      "the run starts"),
             description="LQR state weight Q = Σ w·cᵀc over outputs (their rows of C) or states."),
-        Key("r", "float or array of float", "1/(N m)^2", 1.0, range=_POS, applies_to=("lqr", "lqg"), example=1.0,
+        Key("r", "float or array of float", "1/(N m)^2", 1.0, range=_POS, applies_to=("lqr", "lqg", "mpc"), example=1.0,
             allowed="one number for every joint, or one per joint", description="LQR torque weight(s)."),
         Key("measurements", "array of string", required=True, applies_to=("lqg",), example=["theta_1", "theta_2"],
             allowed=("at least one: joint angles/rates, modal coordinates, tip deflections, root moments, or "
@@ -693,8 +695,16 @@ _CONTROLLER = Section(
                         "hold), its torque held between samples; the integration steps land on the samples. "
                         "A sampled LQG reads its encoders quantized to their counts."),
         Key("torque_limit", "float or array of float", "N m", default_text="none", range=_POS,
-            applies_to=("lqr", "lqg"), example=[1.0, 0.5], allowed="one number for every joint, or one per joint",
-            description="|τ| limits on the applied torques (the design does not know of them)."),
+            applies_to=("lqr", "lqg", "mpc"), example=[1.0, 0.5], allowed="one number for every joint, or one per joint",
+            description="|τ| limits on the applied torques (lqr, lqg: the design does not know of them; mpc: hard "
+                        "constraints of every solve)."),
+        Key("dt", "float", "s", 0.01, range=_POS, applies_to=("mpc",), example=0.01,
+            description="The MPC's control period: one solve per period, its torque held over it."),
+        Key("horizon", "integer", "", 40, range=Range(lo=2, hi=400), applies_to=("mpc",), example=40,
+            description="Intervals of the MPC's prediction (of `dt` each)."),
+        Key("tip_limit", "float", "m", default_text="none", range=_POS, applies_to=("mpc",), example=1e-3,
+            description="|w_tip| bound of every flexible link at the end of each predicted interval, soft with an "
+                        "exact penalty on its violation."),
     ),
 )
 

@@ -41,10 +41,12 @@ __all__ = ["ControllerSettings", "CONTROLLER_KEYS", "CONTROLLER_TYPES", "run_con
            "make_design", "linear_stability_margin", "check_signals"]
 
 CONTROLLER_KEYS = ("type", "target", "move_time", "shaper", "weights", "r", "kp", "kd", "measurements", "noise",
-                   "process_noise", "plant_modes", "compare_pd", "t_end", "sample_time", "torque_limit")
-_ONLY = {"kp": ("pd",), "kd": ("pd",), "weights": ("lqr", "lqg"), "r": ("lqr", "lqg"), "measurements": ("lqg",),
-         "noise": ("lqg",), "process_noise": ("lqg",), "compare_pd": ("lqr", "lqg"), "sample_time": ("lqr", "lqg"),
-         "torque_limit": ("lqr", "lqg")}
+                   "process_noise", "plant_modes", "compare_pd", "t_end", "sample_time", "torque_limit", "dt",
+                   "horizon", "tip_limit")
+_ONLY = {"move_time": ("pd", "lqr", "lqg"), "shaper": ("pd", "lqr", "lqg"), "kp": ("pd",), "kd": ("pd",),
+         "weights": ("lqr", "lqg", "mpc"), "r": ("lqr", "lqg", "mpc"), "measurements": ("lqg",), "noise": ("lqg",),
+         "process_noise": ("lqg",), "compare_pd": ("lqr", "lqg"), "sample_time": ("lqr", "lqg"),
+         "torque_limit": ("lqr", "lqg", "mpc"), "dt": ("mpc",), "horizon": ("mpc",), "tip_limit": ("mpc",)}
 
 
 def _numbers(value: Any, field: str, n: int, lo: float | None = None, positive: bool = False) -> np.ndarray:
@@ -87,6 +89,9 @@ class ControllerSettings:
     t_end: float | None = None
     sample_time: float = 0.0
     torque_limit: np.ndarray | None = None
+    dt: float = 0.01
+    horizon: int = 40
+    tip_limit: float | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The table these settings were read from (resolved values; defaults included, None left out)."""
@@ -132,7 +137,7 @@ class ControllerSettings:
         else:
             w = d.get("weights")
             if not isinstance(w, Mapping) or not w:
-                raise ControlError("[controller]: an lqr/lqg controller needs weights = {output or state = weight}")
+                raise ControlError(f"[controller]: an {kind} controller needs weights = {{output or state = weight}}")
             kw["weights"] = {k: _number(v, f"weights.{k}", lo=0.0) for k, v in w.items()}
             kw["r"] = _numbers(d.get("r", 1.0), "r", n, positive=True)
             if "compare_pd" in d:
@@ -153,6 +158,15 @@ class ControllerSettings:
                 kw["process_noise"] = _number(d["process_noise"], "process_noise", positive=True)
         if "sample_time" in d:
             kw["sample_time"] = _number(d["sample_time"], "sample_time", positive=True)
+        if "dt" in d:
+            kw["dt"] = _number(d["dt"], "dt", positive=True)
+        if "tip_limit" in d:
+            kw["tip_limit"] = _number(d["tip_limit"], "tip_limit", positive=True)
+        if "horizon" in d:
+            hz = d["horizon"]
+            if isinstance(hz, bool) or not isinstance(hz, int) or not 2 <= hz <= 400:
+                raise ControlError(f"controller.horizon = {hz!r} is not allowed; expected an integer 2..400")
+            kw["horizon"] = hz
         if "torque_limit" in d:
             kw["torque_limit"] = _numbers(d["torque_limit"], "torque_limit", n, positive=True)
         if "plant_modes" in d:
@@ -265,6 +279,8 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True)
     if cs.type == "pd":
         gains = {"kp": cs.kp, "kd": cs.kd}
         mode = _dominant_flexible(linearize(design_model, cs.target, joints=gains).poles(), flex)
+    elif cs.type == "mpc":
+        mode = None
     else:
         fb = design.feedback
         bw = [lqr_joint_bandwidth(fb, j + 1) for j in range(nj)]
@@ -311,6 +327,8 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True)
         return simulate(plant, (sim.t_start, t1), law, y0=y0, t_eval=t, rtol=sim.rtol, atol=sim.atol,
                         progress=progress, outputs=plant_map)
 
+    if cs.type == "mpc":
+        return _run_mpc(cs, design_model, lm, plant, y0, (sim.t_start, t1), t, plant_map, sim, info, metrics)
     if cs.type == "pd":
         res = run_pd(cs.kp, cs.kd)
         return ControlReport(cs, lm, res, metrics(res), info=info, **references(res))
@@ -331,6 +349,39 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True)
         report.baseline, report.baseline_metrics = base, metrics(base)
         report.baseline_metrics["kp"], report.baseline_metrics["kd"] = kp.tolist(), kd.tolist()
     return report
+
+
+def _run_mpc(cs: ControllerSettings, model, lm, plant, y0, t_span, t, outputs, sim, info, metrics) -> ControlReport:
+    """The ``mpc`` controller (:mod:`.mpc`): built on ``model`` at the target, run in closed loop on ``plant``."""
+    from ..simulation.result import state_labels
+    from .design import _weights
+    from .mpc import PREPARATION_ITERATIONS, RealTimeMPC, run_mpc
+
+    cm = model.to_casadi()
+    if len(cm.state_names) != len(lm.state_labels):  # pragma: no cover - the two come from the same model
+        raise ControlError("the CasADi model's state differs from the linear model's")
+    labels = state_labels(plant)
+    missing = [s for s in lm.state_labels if s not in labels]
+    if missing:
+        raise ControlError(f"the plant {plant.describe()} has no coordinate {missing[0]!r} of the prediction model")
+    select = np.array([labels.index(s) for s in lm.state_labels])
+    nj = plant.n_joints
+    x_ref = np.concatenate([lm.q0, np.zeros(lm.q0.size)])
+    limit = cs.torque_limit if cs.torque_limit is not None else np.full(nj, np.inf)
+    mpc = RealTimeMPC(cm, _weights(lm, cs.weights), np.diag(cs.r), x_ref, lm.tau.copy(), limit, cs.tip_limit,
+                      cs.dt, cs.horizon)
+    if t is None:
+        t = np.arange(t_span[0], t_span[1] + 0.5 * cs.dt, cs.dt).clip(max=t_span[1])
+    run = run_mpc(plant, mpc, y0, t_span, select, t, outputs=outputs, rtol=min(sim.rtol, 1e-7), atol=sim.atol)
+    res = run.result
+    m = metrics(res)
+    m["peak_tau"] = np.max(np.abs(res.tau), axis=1).tolist() if res.t.size else None
+    info["mpc"] = {**run.summary(cs.dt), "dt_s": cs.dt, "horizon": cs.horizon, "blocks": list(mpc.blocks),
+                   "tip_limit_m": cs.tip_limit, "torque_limit": None if cs.torque_limit is None else
+                   cs.torque_limit.tolist(), "prediction_model": model.describe(),
+                   "preparation_iterations": PREPARATION_ITERATIONS, "build_s": mpc.build_seconds,
+                   "latency": "the torque computed at t_k is applied from t_k; solve_ms is the solve's wall time"}
+    return ControlReport(cs, lm, res, m, info=info)
 
 
 def make_design(scenario, model=None) -> Any:

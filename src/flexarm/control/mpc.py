@@ -1,0 +1,399 @@
+"""Nonlinear model predictive control (``[controller] type = "mpc"``): real-time iterations on the kernel's own
+equations, checked in closed loop on the nonlinear plant.
+
+The prediction model is the scenario's (``[reduction]``, e.g. AIM(1 of 3)) as CasADi expressions of the
+kernel's own code, in their ``implicit`` form (:meth:`~flexarm.equations.model.Model.to_casadi`):
+
+- **Transcription:** ``horizon`` intervals of the control period ``dt``, a constant torque on each, one Radau IIA
+  collocation interval of degree 3 per period, the same as ``flexarm plan``'s (:mod:`.plan`). An AIM model's
+  fast coordinates are unknowns at the collocation points with the manifold residual F = 0 as equations.
+- **One SQP step per sample** (real-time iteration, Gauss–Newton): the residuals of all intervals and their
+  Jacobians come from one mapped CasADi function, generated as C and compiled when the controller is built,
+  evaluated on our own arrays (casadi's ``FunctionBuffer``); each interval's stage unknowns are eliminated from
+  its linearized collocation equations (one batched solve), the states are condensed onto the torques, which
+  are blocked (:data:`BLOCKS`: the first four intervals free, then longer blocks), and the QP is solved by DAQP
+  (casadi ``conic``, :data:`QP_SOLVER`).
+- **Cost:** dt Σ (x − x_ref)ᵀ Q (x − x_ref) + (u − u_ref)ᵀ R (u − u_ref), with Q from ``weights`` over named
+  outputs or states and R = diag(r), as for the LQR (:func:`~flexarm.control.design.lqr`), and the terminal
+  cost of the discrete LQR at the target (its Riccati solution), so that a horizon shorter than the move still
+  steers to the target.
+- **Constraints:** the torque limits are hard; ``tip_limit`` bounds every flexible link's tip deflection at the
+  end of each interval softly, with an exact ℓ∞ penalty: one slack s ≥ 0 per flexible link, |w| ≤ tip_limit + s
+  at every interval, at :data:`TIP_PENALTY` per metre (plus 1e-6 of it on s², to keep the QP strictly convex).
+- **Warm start:** each sample starts from the previous solution shifted by one interval. A QP the solver
+  does not solve counts as a failure, and the previous solution's shifted torque is applied.
+
+The closed loop (:func:`run_mpc`) steps the plant with the compiled integrator of ``flexarm simulate``: the
+torque computed at t_k is held from t_k to t_k + dt (the solve's own time is measured, and must stay within dt
+for the controller to keep its rate), and the plant's state, read by name on the prediction model's
+coordinates, is the controller's measurement (no observer).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .design import ControlError
+
+__all__ = ["RealTimeMPC", "MPCStep", "MPCRun", "run_mpc", "TIP_PENALTY", "PREPARATION_ITERATIONS", "BLOCKS",
+           "QP_SOLVER"]
+
+_LOG = logging.getLogger("flexarm.mpc")
+#: weight of the exact penalty on a tip-deflection bound's violation, per metre of violation and per interval
+TIP_PENALTY: float = 1e4
+#: SQP iterations at the initial state before the loop starts (the first sample then starts converged)
+PREPARATION_ITERATIONS: int = 20
+#: evaluate the intervals one after another: casadi's thread map starts its threads at every call, which costs
+#: more than the ~0.1 ms the 40 intervals take
+SERIAL = True
+#: the QP solver of every iteration (a casadi conic plugin) and its options
+QP_SOLVER: str = "daqp"
+QP_OPTIONS: dict[str, dict] = {"daqp": {}, "qpoases": {"printLevel": "none"}}
+
+
+@dataclass
+class MPCStep:
+    """One sample: the torque applied, the solve's wall time, whether the QP was solved."""
+
+    u: np.ndarray
+    seconds: float
+    ok: bool
+
+
+class RealTimeMPC:
+    """Real-time-iteration NMPC on a CasADi model (module notes).
+
+    Parameters
+    ----------
+    cm : CasadiModel of the prediction model (``model.to_casadi()``).
+    Q, R : state (n_x × n_x) and torque (n_u × n_u) weights of the continuous cost.
+    x_ref, u_ref : the target state and its holding torque.
+    limit : |τ| limits (N m). tip_limit : |w_tip| bound (m) or None. dt : control period (s). horizon : intervals.
+    """
+
+    def __init__(self, cm, Q: np.ndarray, R: np.ndarray, x_ref: np.ndarray, u_ref: np.ndarray, limit: np.ndarray,
+                 tip_limit: float | None, dt: float, horizon: int) -> None:
+        import casadi as ca
+        from scipy.linalg import solve_discrete_are
+
+        from .plan import COLLOCATION_DEGREE, _radau
+
+        self.nx, self.nz, self.nu, self.N, self.dt = len(cm.state_names), cm.n_fast, limit.size, horizon, dt
+        nx, nz, nu, N, d = self.nx, self.nz, self.nu, horizon, COLLOCATION_DEGREE
+        self.d = d
+        _, C = _radau(d)
+        tips = [i for i, s in enumerate(cm.output_names) if s.startswith("w_tip_")]
+        self.nt = len(tips) if tip_limit is not None else 0
+        xk, uk = ca.SX.sym("xk", nx), ca.SX.sym("uk", nu)
+        xi, zk = ca.SX.sym("xi", nx, d), ca.SX.sym("zk", nz, d)
+        pts = [xk] + [xi[:, j] for j in range(d)]
+        res, wtip = [], []
+        for j in range(1, d + 1):
+            out = cm.implicit.expand()(pts[j], uk, zk[:, j - 1] if nz else ca.SX(0, 1))
+            res.append(sum(float(C[r, j]) * pts[r] for r in range(d + 1)) - dt * out[0])
+            if nz:
+                res.append(out[1])
+            if j == d:
+                wtip = [out[2 + i] for i in tips][: self.nt]
+        g = ca.vertcat(*res)
+        s = ca.vertcat(ca.vec(xi), ca.vec(zk))
+        w = ca.vertcat(*wtip) if wtip else ca.SX(0, 1)
+        self.ns = s.shape[0]
+        # outputs transposed, so that each interval's matrices come out C-ordered in our arrays (see _bind)
+        outs = [ca.densify(v).T for v in (ca.jacobian(g, s), ca.horzcat(ca.jacobian(g, xk), ca.jacobian(g, uk), g),
+                                          w, ca.horzcat(ca.jacobian(w, s), ca.jacobian(w, uk)))]
+        threads = max(1, min(N, len(os.sched_getaffinity(0))))
+        t0 = time.perf_counter()
+        f = _compiled("mpc_interval", [xk, s, uk], outs)
+        self._intervals = f.map(N, "serial") if threads < 2 or SERIAL else f.map(N, "thread", threads)
+        ns, nt = self.ns, self.nt
+        # the evaluation works on our own arrays (casadi's FunctionBuffer: no conversion per call); a (rows, N·cols)
+        # output's nonzeros, column-major, are an (N, cols, rows) array
+        self._in = [np.zeros((N, nx)), np.zeros((N, ns)), np.zeros((N, nu))]
+        self._out = [np.zeros((N, ns, ns)), np.zeros((N, ns, nx + nu + 1)), np.zeros((N, nt)),
+                     np.zeros((N, nt, ns + nu))]
+        self._eval_intervals = _bind(self._intervals, self._in, self._out)
+        self.build_seconds = time.perf_counter() - t0
+        _LOG.info("MPC: the interval's linearization compiled in %.3g s", self.build_seconds)
+        self.limit, self.tip_limit = np.asarray(limit, float), tip_limit
+        self.x_ref, self.u_ref = np.asarray(x_ref, float), np.asarray(u_ref, float)
+        self.Q, self.R = Q * dt, R * dt
+        # the terminal cost: the discrete LQR at the target, on this transcription's own linearization
+        self.X = np.tile(self.x_ref, (N + 1, 1))
+        self.S = np.tile(self._stage_guess(self.x_ref), (N, 1))
+        self.U = np.tile(self.u_ref, (N, 1))
+        A, B, *_ = self._linearize()
+        self.P = solve_discrete_are(A[0], B[0], self.Q, self.R)
+        self._Qs = np.broadcast_to(self.Q, (N + 1, nx, nx)).copy()
+        self._Qs[0], self._Qs[N] = 0.0, self.P
+        self._Rdiag = np.tile(np.diag(self.R), N)
+        # move blocking: the torque is one unknown over each block of intervals (BLOCKS, scaled to the horizon)
+        sizes = _blocks(N)
+        self.blocks = sizes
+        nb = nu * len(sizes)
+        Tb = np.zeros((nu * N, nb))
+        k0 = 0
+        for b, size in enumerate(sizes):
+            for k in range(k0, k0 + size):
+                Tb[k * nu + np.arange(nu), b * nu + np.arange(nu)] = 1.0
+            k0 += size
+        self._blocking = Tb
+        self._nb = nb
+        self._block_of = [slice(int(np.flatnonzero(Tb[k * nu])[0]), int(np.flatnonzero(Tb[k * nu])[0]) + nu)
+                          for k in range(N)]  # the torque unknowns of interval k
+        self._Rblocks = Tb.T @ np.diag(self._Rdiag) @ Tb
+        self._order = np.concatenate([np.flatnonzero(Tb[:, j]) for j in range(nb)])  # rows of each unknown
+        self._starts = np.concatenate([[0], np.cumsum(Tb.sum(axis=0))[:-1]]).astype(int)
+        nv, na = nb + self.nt, max(2 * self.nt * N, 1)
+        qp = ca.conic("mpc_qp", QP_SOLVER, {"h": ca.DM.ones(nv, nv).sparsity(), "a": ca.DM.ones(na, nv).sparsity()},
+                      {"error_on_fail": False, **QP_OPTIONS[QP_SOLVER]})
+        self._qp = qp
+        self._qin = {qp.name_in(i): np.zeros(qp.nnz_in(i)) for i in range(qp.n_in())}
+        self._qin["h"], self._qin["a"] = np.zeros((nv, nv)), np.zeros((na, nv), order="F")
+        if self.nt:  # the slack's columns and the rows' open sides are fixed
+            A = self._qin["a"]
+            for t in range(self.nt):
+                A[np.arange(t, N * self.nt, self.nt), nb + t] = -1.0
+                A[N * self.nt + np.arange(t, N * self.nt, self.nt), nb + t] = 1.0
+            self._qin["lba"][: N * self.nt] = -np.inf
+            self._qin["uba"][N * self.nt:] = np.inf
+        self._qout = {"x": np.zeros(nv), "cost": np.zeros(1)}
+        self._solve_qp = _bind(qp, [self._qin[qp.name_in(i)] for i in range(qp.n_in())],
+                               [self._qout.get(qp.name_out(i)) for i in range(qp.n_out())])
+        self.failures = 0
+        self.iterations = 0
+
+    def _stage_guess(self, x: np.ndarray) -> np.ndarray:
+        """Stage unknowns (x at the d collocation points, then r there) of an interval held at x."""
+        return np.concatenate([np.tile(x, self.d), np.zeros(self.nz * self.d)])
+
+    def _linearize(self):
+        """(A, B, c, Wx, Wu, w) of every interval at the current guess: x_{k+1} = A x_k + B u_k + c (deviations)."""
+        N, nx, nu, d = self.N, self.nx, self.nu, self.d
+        self._in[0][:] = self.X[:-1]
+        self._in[1][:] = self.S
+        self._in[2][:] = self.U
+        self._eval_intervals()
+        if self._eval_intervals.buffer.ret() != 0:
+            raise ControlError(f"MPC: evaluating the prediction model's intervals failed (casadi status "
+                               f"{self._eval_intervals.buffer.ret()})")
+        Js, rhs, w, Wsu = self._out  # ∂g/∂s, then [∂g/∂x, ∂g/∂u, g]; w and [∂w/∂s, ∂w/∂u]
+        sol = np.linalg.solve(Js, rhs)
+        sol *= -1.0  # ds = sol · (dx, du, 1)
+        last = slice(nx * (d - 1), nx * d)  # the last collocation point is the interval's end
+        A, B, c = sol[:, last, :nx], sol[:, last, nx:nx + nu], sol[:, last, -1]
+        c = c + self.S[:, last] - self.X[1:]  # the guess's own gaps
+        if self.nt:
+            Ws = Wsu[:, :, : self.ns]
+            WsSol = Ws @ sol
+            Wx, Wu, w = WsSol[:, :, :nx], Wsu[:, :, self.ns:] + WsSol[:, :, nx:nx + nu], w + WsSol[:, :, -1]
+        else:
+            Wx = Wu = w = None
+        return A, B, c, Wx, Wu, w, sol
+
+    def iterate(self, x0: np.ndarray) -> bool:
+        """One SQP (Gauss–Newton) step of the problem from ``x0``; the guess moves to its solution."""
+        N, nx, nu, nt = self.N, self.nx, self.nu, self.nt
+        self.X[0] = x0
+        A, B, c, Wx, Wu, w, sol = self._linearize()
+        # condensing onto the blocked torques v: dX_k = G_k v + e_k (dx_0 = 0: the first state is the measurement)
+        blk, nb = self._block_of, self._nb
+        G = np.zeros((N + 1, nx, nb))
+        e = np.zeros((N + 1, nx))
+        for k in range(N):
+            np.matmul(A[k], G[k], out=G[k + 1])
+            G[k + 1][:, blk[k]] += B[k]
+            e[k + 1] = A[k] @ e[k] + c[k]
+        dev = self.X - self.x_ref  # cost on X̄ + dX
+        QG = self._Qs @ G
+        qin = self._qin
+        H, gf = qin["h"], qin["g"]
+        H[:nb, :nb] = G.reshape(-1, nb).T @ QG.reshape(-1, nb) + self._Rblocks
+        gf[:nb] = QG.reshape(-1, nb).T @ (dev + e).reshape(-1) + self._blocking.T @ (
+            self._Rdiag * (self.U - self.u_ref).reshape(-1))
+        lo, hi = (-self.limit - self.U).reshape(-1), (self.limit - self.U).reshape(-1)
+        qin["lbx"][:nb] = np.maximum.reduceat(lo[self._order], self._starts)  # every interval of a block in limits
+        qin["ubx"][:nb] = np.minimum.reduceat(hi[self._order], self._starts)
+        if nt:
+            H[nb:, nb:] = np.eye(nt) * (2e-6 * TIP_PENALTY)
+            gf[nb:] = TIP_PENALTY
+            qin["lbx"][nb:], qin["ubx"][nb:] = 0.0, np.inf
+            # w_k = w̄_k + Wx_k dX_k + Wu_k du_k at the end of interval k; |w_k| <= tip_limit + s (one s per link)
+            Aw = Wx @ G[:-1]
+            for k in range(N):
+                Aw[k][:, blk[k]] += Wu[k]
+            w0 = (w + np.einsum("ktx,kx->kt", Wx, e[:-1])).reshape(-1)
+            Aw = Aw.reshape(N * nt, nb)
+            A = qin["a"]
+            A[: N * nt, :nb], A[N * nt:, :nb] = Aw, Aw
+            qin["uba"][: N * nt], qin["lba"][N * nt:] = self.tip_limit - w0, -self.tip_limit - w0
+        else:
+            qin["lba"][:], qin["uba"][:] = -np.inf, np.inf
+        qin["x0"][:] = 0.0
+        self._solve_qp()
+        stats = self._solve_qp.buffer.stats()
+        ok = bool(stats.get("success", False))
+        self.iterations += 1
+        if not ok:
+            self.failures += 1
+            return False
+        v = self._qout["x"][:nb]
+        dU = (self._blocking @ v).reshape(N, nu)
+        dX = G @ v + e
+        self.U = self.U + dU
+        ds = (np.einsum("ksx,kx->ks", sol[:, :, :nx], dX[:-1]) + np.einsum("ksu,ku->ks", sol[:, :, nx:nx + self.nu], dU)
+              + sol[:, :, -1])
+        self.S = self.S + ds
+        self.X = self.X + dX
+        self.X[1:] = self.S[:, nx * (self.d - 1): nx * self.d]  # the states are the intervals' ends
+        return True
+
+    def shift(self) -> None:
+        """Move the guess one interval on (the last interval repeated)."""
+        self.X = np.vstack([self.X[1:], self.X[-1:]])
+        self.S = np.vstack([self.S[1:], self.S[-1:]])
+        self.U = np.vstack([self.U[1:], self.U[-1:]])
+
+    def step(self, x0: np.ndarray) -> MPCStep:
+        """The torque for the measured state ``x0``: one real-time iteration, then the guess is shifted."""
+        t0 = time.perf_counter()
+        ok = self.iterate(x0)
+        u = np.clip(self.U[0], -self.limit, self.limit).copy()  # after a failure: the shifted previous torque
+        self.shift()
+        return MPCStep(u, time.perf_counter() - t0, ok)
+
+
+#: move blocking over a horizon of 40 intervals: the first four torques free, then longer blocks
+BLOCKS: tuple[int, ...] = (1, 1, 1, 1, 2, 2, 4, 4, 8, 16)
+
+
+def _blocks(N: int) -> list[int]:
+    """Block lengths summing to N: :data:`BLOCKS` scaled to the horizon (at least one interval each)."""
+    scale = N / sum(BLOCKS)
+    sizes = [max(1, round(b * scale)) for b in BLOCKS]
+    while sum(sizes) > N:
+        sizes[sizes.index(max(sizes))] -= 1
+    sizes[-1] += N - sum(sizes)
+    return [b for b in sizes if b > 0]
+
+
+def _bind(fn, inputs: list, outputs: list):
+    """``fn`` evaluated on our own arrays (their memory, C-ordered, is the nonzeros of each argument in
+    column-major order); returns the call."""
+    fb, evaluate = fn.buffer()
+    for i, a in enumerate(inputs):
+        fb.set_arg(i, memoryview(a.reshape(-1, order="A")))
+    for i, a in enumerate(outputs):
+        if a is not None:
+            fb.set_res(i, memoryview(a.reshape(-1, order="A")))
+
+    def call() -> None:
+        evaluate()
+
+    call.buffer = fb  # the buffer holds the arrays' memory: keep it with the call
+    call.arrays = (inputs, outputs)
+    return call
+
+
+def _compiled(name: str, inputs, outputs):
+    """The CasADi function, generated as C and compiled by the C compiler (casadi's shell compiler), or run in
+    CasADi's virtual machine when there is none (the same values, slower)."""
+    import shutil
+
+    import casadi as ca
+
+    if shutil.which("gcc") is not None or shutil.which("cc") is not None:
+        try:
+            return ca.Function(name, inputs, outputs, {"jit": True, "compiler": "shell",
+                                                       "jit_options": {"flags": ["-O2"], "verbose": False}})
+        except RuntimeError as exc:  # pragma: no cover - a compiler that fails
+            _LOG.info("MPC: compiling the linearization failed (%s); it runs in CasADi's virtual machine", exc)
+    else:  # pragma: no cover - no compiler
+        _LOG.info("MPC: no C compiler: the linearization runs in CasADi's virtual machine")
+    return ca.Function(name, inputs, outputs)
+
+
+@dataclass
+class MPCRun:
+    """What :func:`run_mpc` gives: the plant's run under the controller and the solve statistics."""
+
+    result: Any  # SimulationResult of the plant (the result contract of flexarm simulate)
+    t: np.ndarray  # sample times (s)
+    u: np.ndarray  # (n_samples, n_joints) torques held from each sample (N m)
+    seconds: np.ndarray  # the solve's wall time at each sample (s)
+    ok: np.ndarray  # whether each QP was solved
+
+    def summary(self, dt: float) -> dict[str, Any]:
+        """``solve_ms`` (median, p95, max), iterations, failures, and the solves that overran the period."""
+        ms = 1e3 * self.seconds
+        return {"solve_ms": {"median": float(np.median(ms)), "p95": float(np.percentile(ms, 95)),
+                             "max": float(np.max(ms))},
+                "iterations": int(self.ok.size), "failures": int(np.sum(~self.ok)),
+                "over_period": int(np.sum(self.seconds > dt))}
+
+
+def run_mpc(plant, mpc: RealTimeMPC, y0: np.ndarray, t_span: tuple[float, float], select: np.ndarray,
+            t_eval: np.ndarray, *, outputs=None, rtol: float = 1e-8, atol: float = 1e-10,
+            progress=None) -> MPCRun:
+    """The closed loop of ``mpc`` on ``plant`` from ``y0``: at every sample the plant's state, read on the prediction
+    model's coordinates (``select``: their rows of the plant's state), gives the torque held over the period by
+    the compiled integrator, which writes the outputs at ``t_eval`` on its way (module notes)."""
+    from ..equations import dynamics as dy
+    from ..inputs import laws
+    from ..inputs.torques import HeldTorque
+    from ..schema import SMALL_DEFLECTION_LIMIT
+    from ..simulation import integrators as ig
+    from ..simulation.result import FAILED, SUCCESS, build_result
+
+    t0, t1 = t_span
+    nj, ns = plant.n_joints, plant.n_state
+    law = laws.compile_law(HeldTorque(nj), nj)
+    z0 = np.concatenate([np.asarray(y0, float), [0.0, 0.0]])  # the loop's state carries ∫τ·θ̇ and the dissipation
+    te = np.asarray(t_eval, dtype=float)
+    run = ig.CompiledRun(plant.form, dy.scratch(plant.form), law, "DOP853-compiled", z0, t0, rtol=rtol, atol=atol,
+                         t_eval=te)
+    dt = mpc.dt
+    n = int(np.ceil((t1 - t0) / dt - 1e-9))
+    x = run.carry.z[:ns][select]
+    start = time.perf_counter()
+    for _ in range(PREPARATION_ITERATIONS):
+        mpc.iterate(x)
+    mpc.failures = mpc.iterations = 0
+    T, U, S, OK = t0 + np.arange(n) * dt, np.zeros((n, nj)), np.zeros(n), np.zeros(n, bool)
+    k_out = int(np.searchsorted(te, t0, side="right"))  # outputs at t0 (and before): the initial state
+    buf = run.buf
+    status, message, reached = 0, "The solver successfully reached the end of the integration interval.", t0
+    for k in range(n):
+        st = mpc.step(run.carry.z[:ns][select])
+        U[k], S[k], OK[k] = st.u, st.seconds, st.ok
+        buf.hold[:] = st.u
+        if k == 0:
+            for i in range(k_out):
+                buf.TT[i], buf.Y[i], buf.Tau[:, i] = te[i], z0, st.u
+            run.carry.s[ig.S_KOUT] = k_out
+        run.restart()
+        status = run.advance(min(t0 + (k + 1) * dt, t1), 100_000_000)
+        reached = float(run.carry.s[ig.S_T])
+        if status < 0 or status == 2:
+            U, S, OK, T = U[: k + 1], S[: k + 1], OK[: k + 1], T[: k + 1]
+            message = (f"the plant's integration failed at t = {reached:.6g} s under MPC: "
+                       f"{ig.STATUS.get(status, f'status {status}')}")
+            break
+        if progress is not None:
+            progress(k + 1, n)
+    wall = time.perf_counter() - start
+    m = run.k_out
+    Y = buf.Y[:m].T
+    st = run.stats()
+    res = build_result(plant, outputs, buf.TT[:m].copy(), Y[:ns], buf.Tau[:, :m].copy(), Y[ns], Y[ns + 1],
+                       status=SUCCESS if status == 0 else FAILED, message=message, nfev=int(st["nfev"]),
+                       njev=int(st["njev"]), nlu=int(st["nlu"]), wall=wall, method="DOP853-compiled",
+                       attrs={"rtol": rtol, "atol": atol, "t_span": (t0, t1), "controller": "mpc",
+                              "steps": int(st["steps"])}, deflection_limit=SMALL_DEFLECTION_LIMIT)
+    return MPCRun(res, T, U, S, OK)

@@ -1,0 +1,174 @@
+"""Nonlinear MPC ([controller] type = "mpc"): the prediction against the compiled integrator of the same model,
+the closed loop on a plant with more modes (torque limits kept, the target reached, no faster than the rigid
+bound), the soft tip bound, and the run's report."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("casadi")
+
+from typer.testing import CliRunner  # noqa: E402
+
+from flexarm.cli import app  # noqa: E402
+from flexarm.control.experiment import run_controller  # noqa: E402
+from flexarm.control.plan import rigid_min_time  # noqa: E402
+from flexarm.inputs.torques import TabulatedTorque  # noqa: E402
+from flexarm.scenario import Scenario  # noqa: E402
+from flexarm.simulation.simulate import simulate  # noqa: E402
+
+#: one flexible link (the seed's link 2 on its own hub), predicted on AIM(1 of 2), checked on 3 modes
+SCENARIO = """\
+name = "one_link_mpc"
+[arm]
+gravity = 0.0
+[[arm.links]]
+type = "flexible"
+length = 0.3
+mass_per_length = 0.4865
+EI = 26.055
+modes = 2
+hub_inertia = 0.138
+tip_mass = 0.5
+[reduction]
+method = "aim"
+keep = 1
+[simulation]
+t_end = 2.5
+dt_output = 0.005
+rtol = 1e-8
+atol = 1e-10
+[controller]
+type = "mpc"
+target = 0.5
+dt = 0.01
+horizon = 20
+torque_limit = 0.5
+weights = { theta_1 = 100.0, w_tip_1 = 1e6 }
+r = 1.0
+plant_modes = 3
+"""
+
+
+def _scenario(tmp_path: Path, extra: str = "") -> Path:
+    path = tmp_path / "one_link_mpc.toml"
+    path.write_text(SCENARIO + extra)
+    return path
+
+
+@pytest.fixture(scope="module")
+def free(tmp_path_factory):
+    sc = Scenario.from_toml(_scenario(tmp_path_factory.mktemp("mpc")))
+    return sc, run_controller(sc)
+
+
+def test_the_loop_keeps_the_limits_and_reaches_the_target(free):
+    sc, rep = free
+    m, mp = rep.metrics, rep.info["mpc"]
+    assert rep.result.success and mp["failures"] == 0 and mp["iterations"] == 250
+    assert np.max(np.abs(rep.result.tau)) <= 0.5
+    assert m["peak_tau"] == [pytest.approx(0.5)]  # the move saturates the motor
+    assert abs(m["final_theta_1"] - 0.5) < 2e-3
+    # the torque limit holds the move to the rigid body's bang-bang bound (0.87 s), less the 2 % band's share
+    rigid = rigid_min_time(sc.arm, np.zeros(1), np.array([0.5]), np.array([0.5]), 20).T
+    assert m["joint_1"]["settling_time"] >= 0.95 * rigid
+    assert rep.info["plant"] == "1 joint, link 1: 3 modes (n_q = 4)"
+
+
+def test_the_held_torques_are_the_runs_input(free):
+    """The loop's result is the plant under the held torques: simulate replays it from the torque table."""
+    sc, rep = free
+    res = rep.result
+    dt = rep.info["mpc"]["dt_s"]
+    k = np.arange(250)
+    u = res.tau[0][np.searchsorted(res.t, k * dt + 1e-9)]  # the torque held over each period
+    t = np.repeat(k * dt, 2)[1:]
+    law = TabulatedTorque(np.append(t, 2.5), np.repeat(u, 2)[:, None])
+    plant = res.model
+    again = simulate(plant, (0.0, 2.5), law, t_eval=res.t, rtol=1e-10, atol=1e-12)
+    assert np.max(np.abs(again.theta - res.theta)) < 1e-6
+    assert np.max(np.abs(again.tip_deflection(1) - res.tip_deflection(1))) < 1e-8
+
+
+def _mpc(sc, dt: float):
+    from flexarm.analysis import linearize
+    from flexarm.control.design import _weights
+    from flexarm.control.mpc import RealTimeMPC
+
+    model = sc.model()
+    lm = linearize(model, [0.5], outputs=sc.output_map(model))
+    x_ref = np.concatenate([lm.q0, np.zeros(lm.q0.size)])
+    return model, RealTimeMPC(model.to_casadi(), _weights(lm, {"theta_1": 100.0, "w_tip_1": 1e6}), np.eye(1),
+                              x_ref, np.zeros(1), np.array([0.5]), None, dt, 20)
+
+
+def _prediction_error(sc, dt: float) -> tuple[float, float, float]:
+    """(θ error, kept mode's error, that mode's coordinate) after the first predicted interval, against the
+    compiled integrator of the same AIM model under the same held torque."""
+    model, mpc = _mpc(sc, dt)
+    x0 = np.zeros(model.n_state)
+    for _ in range(15):
+        mpc.iterate(x0)
+    res = simulate(model, (0.0, dt), [float(mpc.U[0, 0])], t_eval=[dt], rtol=1e-13, atol=1e-15)
+    e = res.y[1, -1]
+    return abs(mpc.X[1, 0] - res.theta[0, -1]), abs(mpc.X[1, 1] - e), abs(e)
+
+
+def test_the_prediction_is_the_compiled_integrators_to_fifth_order(free):
+    """One collocation interval of the prediction (Radau IIA of degree 3: local error O(h⁶)) against the compiled
+    integrator of the same AIM model: equal to the transcription's error, which falls about 2⁶ = 64 times when dt
+    halves (38 and 56 times measured for θ and the mode)."""
+    sc, _ = free
+    (a10, e10, size), (a5, e5, _) = _prediction_error(sc, 0.01), _prediction_error(sc, 0.005)
+    assert a10 < 1e-8 and e10 < 1e-4 * size
+    assert 25 < a10 / a5 < 100 and 25 < e10 / e5 < 100
+
+
+def test_a_failed_solve_is_counted_and_the_shifted_torque_applied(free):
+    sc, _ = free
+    model, mpc = _mpc(sc, 0.01)
+    x0 = np.zeros(model.n_state)
+    for _ in range(10):
+        mpc.iterate(x0)
+    first = mpc.step(x0)
+    planned = mpc.U[0].copy()  # the solution's second torque, shifted to the front
+
+    class Failing:
+        class buffer:  # noqa: N801 - stands for casadi's FunctionBuffer
+            @staticmethod
+            def stats():
+                return {"success": False}
+
+        def __call__(self):
+            pass
+
+    mpc._solve_qp = Failing()
+    second = mpc.step(x0 + 1e-3)
+    assert first.ok and not second.ok and mpc.failures == 1
+    np.testing.assert_array_equal(second.u, np.clip(planned, -0.5, 0.5))  # within the limits, as every torque
+
+
+def test_the_soft_tip_bound_holds_the_tip_near_it(tmp_path, free):
+    _, rep_free = free
+    rep = run_controller(Scenario.from_toml(_scenario(tmp_path, "tip_limit = 1e-4\n")))
+    peak, free_peak = rep.metrics["tip_1"]["peak_m"], rep_free.metrics["tip_1"]["peak_m"]
+    assert free_peak > 2.5e-4  # unbounded, the move bends the link by about 0.3 mm
+    assert peak < 1.2e-4  # the exact penalty holds it to the bound, to the plant's extra modes and sampling
+    assert rep.info["mpc"]["failures"] == 0 and abs(rep.metrics["final_theta_1"] - 0.5) < 2e-3
+
+
+def test_cli_control_reports_the_solves(tmp_path):
+    path = _scenario(tmp_path)
+    r = CliRunner().invoke(app, ["control", str(path), "--json", "--quiet"])
+    assert r.exit_code == 0, r.output
+    out = json.loads(r.stdout)
+    mp = out["mpc"]
+    assert set(mp["solve_ms"]) == {"median", "p95", "max"}
+    assert mp["solve_ms"]["median"] <= mp["solve_ms"]["p95"] <= mp["solve_ms"]["max"]
+    assert (mp["iterations"], mp["failures"], mp["horizon"], mp["dt_s"]) == (250, 0, 20, 0.01)
+    assert sum(mp["blocks"]) == 20
+    assert out["type"] == "mpc" and out["metrics"]["peak_tau"] == [pytest.approx(0.5)]
