@@ -56,7 +56,14 @@ def test_compiled_explicit_matches_scipy(model, reduce, kind, method):
         err_a = np.abs((outputs(a) - outputs(ref)) / scale).max()
         err_b = np.abs((outputs(b) - outputs(ref)) / scale).max()
         assert err_b <= 3 * err_a + 10 * rtol  # as accurate as scipy's at the same tolerance
-        np.testing.assert_allclose(b.tau, a.tau, rtol=1e-6, atol=1e-6 * np.abs(a.tau).max())
+        # the torques the loop applied are the law's at its own states; the two runs' states differ by their
+        # integration errors, and so do a state feedback's torques (a PD: by kp and kd times those errors)
+        near = 1e-6
+        if kind == "pd":
+            own = np.array([u.torque(tk, *b.model.joints(b.y[:, k])) for k, tk in enumerate(b.t)]).T
+            np.testing.assert_allclose(b.tau, own, rtol=1e-12, atol=1e-12 * np.abs(own).max())
+            near = 50 * rtol  # kp = 5 N m/rad and kd = 1 N m s/rad on state errors of order 10 rtol
+        np.testing.assert_allclose(b.tau, a.tau, rtol=near, atol=near * np.abs(a.tau).max())
         # the same energy integrals on both paths
         np.testing.assert_allclose(b.work_in, a.work_in, rtol=0, atol=1e-4 * np.abs(a.work_in).max() + 1e-14)
         if kind in ("constant", "pd"):  # (steps and table knots are breakpoints of the compiled loops only)
