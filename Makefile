@@ -24,6 +24,7 @@ test: $(STAMP)
 bench: $(STAMP)
 	MPLBACKEND=Agg $(PY) benchmarks/run.py $(BENCH_ARGS)
 	MPLBACKEND=Agg $(PY) benchmarks/defaults.py $(BENCH_ARGS)
+	MPLBACKEND=Agg $(PY) benchmarks/optimal_control.py
 
 clean:
 	rm -rf $(VENV) out build src/*.egg-info
