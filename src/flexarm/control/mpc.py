@@ -31,6 +31,7 @@ coordinates, is the controller's measurement (no observer).
 
 from __future__ import annotations
 
+import gc
 import logging
 import os
 import time
@@ -366,6 +367,35 @@ def run_mpc(plant, mpc: RealTimeMPC, y0: np.ndarray, t_span: tuple[float, float]
         mpc.iterate(x)
     mpc.failures = mpc.iterations = 0
     T, U, S, OK = t0 + np.arange(n) * dt, np.zeros((n, nj)), np.zeros(n), np.zeros(n, bool)
+    collecting = gc.isenabled()
+    gc.collect()
+    gc.disable()  # a real-time loop: no collector pause inside a sample (the loop allocates only small arrays)
+    try:
+        status, message, reached = _loop(run, mpc, plant, select, te, t0, t1, dt, n, T, U, S, OK, z0, progress)
+    finally:
+        if collecting:
+            gc.enable()
+    if status < 0 or status == 2:
+        k = int(np.searchsorted(T, reached, side="right"))
+        T, U, S, OK = T[:k], U[:k], S[:k], OK[:k]
+    wall = time.perf_counter() - start
+    buf = run.buf
+    m = run.k_out
+    Y = buf.Y[:m].T
+    st = run.stats()
+    res = build_result(plant, outputs, buf.TT[:m].copy(), Y[:ns], buf.Tau[:, :m].copy(), Y[ns], Y[ns + 1],
+                       status=SUCCESS if status == 0 else FAILED, message=message, nfev=int(st["nfev"]),
+                       njev=int(st["njev"]), nlu=int(st["nlu"]), wall=wall, method="DOP853-compiled",
+                       attrs={"rtol": rtol, "atol": atol, "t_span": (t0, t1), "controller": "mpc",
+                              "steps": int(st["steps"])}, deflection_limit=SMALL_DEFLECTION_LIMIT)
+    return MPCRun(res, T, U, S, OK)
+
+
+def _loop(run, mpc, plant, select, te, t0, t1, dt, n, T, U, S, OK, z0, progress):
+    """The samples of :func:`run_mpc`: solve, hold, integrate to the next sample; (status, message, t reached)."""
+    from ..simulation import integrators as ig
+
+    ns = plant.n_state
     k_out = int(np.searchsorted(te, t0, side="right"))  # outputs at t0 (and before): the initial state
     buf = run.buf
     status, message, reached = 0, "The solver successfully reached the end of the integration interval.", t0
@@ -381,19 +411,12 @@ def run_mpc(plant, mpc: RealTimeMPC, y0: np.ndarray, t_span: tuple[float, float]
         status = run.advance(min(t0 + (k + 1) * dt, t1), 100_000_000)
         reached = float(run.carry.s[ig.S_T])
         if status < 0 or status == 2:
-            U, S, OK, T = U[: k + 1], S[: k + 1], OK[: k + 1], T[: k + 1]
             message = (f"the plant's integration failed at t = {reached:.6g} s under MPC: "
                        f"{ig.STATUS.get(status, f'status {status}')}")
             break
         if progress is not None:
             progress(k + 1, n)
-    wall = time.perf_counter() - start
-    m = run.k_out
-    Y = buf.Y[:m].T
-    st = run.stats()
-    res = build_result(plant, outputs, buf.TT[:m].copy(), Y[:ns], buf.Tau[:, :m].copy(), Y[ns], Y[ns + 1],
-                       status=SUCCESS if status == 0 else FAILED, message=message, nfev=int(st["nfev"]),
-                       njev=int(st["njev"]), nlu=int(st["nlu"]), wall=wall, method="DOP853-compiled",
-                       attrs={"rtol": rtol, "atol": atol, "t_span": (t0, t1), "controller": "mpc",
-                              "steps": int(st["steps"])}, deflection_limit=SMALL_DEFLECTION_LIMIT)
-    return MPCRun(res, T, U, S, OK)
+        if (k + 1) % max(1, n // 10) == 0 or k + 1 == n:
+            _LOG.info("MPC: t = %.3g of %.3g s, solves %.3g ms median so far, %d failed", reached, t1,
+                      1e3 * float(np.median(S[: k + 1])), int(np.sum(~OK[: k + 1])))
+    return status, message, reached
