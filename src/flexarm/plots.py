@@ -517,6 +517,15 @@ def plot_bode(frequencies_hz: NDArray, responses: dict[str, dict[str, NDArray]],
     return save_figure(fig, path)
 
 
+def _tip_panels(axes, res, name: str, other, other_name: str) -> None:
+    """Every flexible link's tip deflection (mm) of ``res`` on its panel, a comparison run's dashed."""
+    for ax, j in zip(axes, res.flexible_links):
+        ax.plot(res.t, 1e3 * res.tip_deflection(j), lw=1.2, label=f"link {j} {name}")
+        if other is not None:
+            ax.plot(other.t, 1e3 * other.tip_deflection(j), "--", lw=1.0, label=f"link {j} {other_name}")
+        ax.set_ylabel("tip deflection (mm)")
+
+
 def plot_control(report, path: str | os.PathLike) -> Path:
     """A controller run: joint angles with their reference (and the unshaped move, dotted, when it was
     shaped), the torques, and every flexible link's tip deflection; the PD baseline dashed."""
@@ -541,11 +550,7 @@ def plot_control(report, path: str | os.PathLike) -> Path:
             axes[1].plot(base.t, base.tau[i], "--", color=color, lw=1.0, label=f"τ{i + 1} PD")
     axes[0].set_ylabel("joint angle (rad)")
     axes[1].set_ylabel("torque (N m)")
-    for ax, j in zip(axes[2:], links):
-        ax.plot(res.t, 1e3 * res.tip_deflection(j), lw=1.2, label=f"link {j} {kind}")
-        if base is not None:
-            ax.plot(base.t, 1e3 * base.tip_deflection(j), "--", lw=1.0, label=f"link {j} PD, equal bandwidth")
-        ax.set_ylabel("tip deflection (mm)")
+    _tip_panels(axes[2:], res, kind, base, "PD, equal bandwidth")
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
@@ -577,13 +582,10 @@ def plot_plan(report, path: str | os.PathLike) -> Path:
             axes[1].plot(pd.t, pd.theta[i], "--", color=color, lw=1.0, label=f"θ{i + 1} ZVD-shaped PD")
     axes[0].set_ylabel("torque (N m)")
     axes[1].set_ylabel("joint angle (rad)")
-    for ax, j in zip(axes[2:], links):
-        ax.plot(res.t, 1e3 * res.tip_deflection(j), lw=1.2, label=f"link {j} plan")
-        if pd is not None:
-            ax.plot(pd.t, 1e3 * pd.tip_deflection(j), "--", lw=1.0, label=f"link {j} ZVD-shaped PD")
-        for s in (1, -1):
-            ax.axhline(s * 1e3 * ps.residual_vibration, color="0.4", lw=0.6, ls=":")
-        ax.set_ylabel("tip deflection (mm)")
+    _tip_panels(axes[2:], res, "plan", pd, "ZVD-shaped PD")
+    for ax in axes[2:]:
+        for sign in (1, -1):
+            ax.axhline(sign * 1e3 * ps.residual_vibration, color="0.4", lw=0.6, ls=":")
     for ax in axes:
         ax.axvline(report.info["move_time_s"], color="0.6", lw=0.6)
         ax.grid(alpha=0.3)

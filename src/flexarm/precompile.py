@@ -57,6 +57,14 @@ def compile_part(part: str) -> None:
         stack, out = np.zeros(laws.stack_size(law)), np.zeros(2)
         laws.torque(0.0, np.zeros(2), np.zeros(2), law, stack, out)
         laws.torque_rate(0.0, np.zeros(2), np.zeros(2), law, stack, out)
+        from .control.mpc import condense  # the MPC's condensing (its arrays' shapes: N, ns, nx, nu, nt, blocks)
+
+        N, ns, nx, nu, nt, nb = 2, 3, 1, 1, 1, 2
+        condense(np.tile(np.eye(ns), (N, 1, 1)), np.ones((N, ns, nx + nu + 1)), np.zeros((N, nt)),
+                 np.zeros((N, nt, ns + nu)), np.zeros((N, nx)), np.ones((N + 1, nx, nx)), np.zeros((N + 1, nx)),
+                 np.ones(nu), np.zeros((N, nu)), np.arange(N, dtype=np.int64), 0, np.zeros((N, ns, nx + nu + 1)),
+                 np.zeros((N + 1, nx, nb)), np.zeros((N + 1, nx)), np.zeros((nb, nb)), np.zeros(nb),
+                 np.zeros((N * nt, nb)), np.zeros(N * nt))
     elif part == "loop":
         from .analysis import linearize
         from .inputs.torques import ExpressionTorque

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from .design import ControlError
 
@@ -125,15 +126,11 @@ class RealTimeMPC:
         self.limit, self.tip_limit = np.asarray(limit, float), tip_limit
         self.x_ref, self.u_ref = np.asarray(x_ref, float), np.asarray(u_ref, float)
         self.Q, self.R = Q * dt, R * dt
-        # the terminal cost: the discrete LQR at the target, on this transcription's own linearization
         self.X = np.tile(self.x_ref, (N + 1, 1))
         self.S = np.tile(self._stage_guess(self.x_ref), (N, 1))
         self.U = np.tile(self.u_ref, (N, 1))
-        A, B, *_ = self._linearize()
-        self.P = solve_discrete_are(A[0], B[0], self.Q, self.R)
-        self._Qs = np.broadcast_to(self.Q, (N + 1, nx, nx)).copy()
-        self._Qs[0], self._Qs[N] = 0.0, self.P
         self._Rdiag = np.tile(np.diag(self.R), N)
+        self._Rd = np.ascontiguousarray(np.diag(self.R))
         # move blocking: the torque is one unknown over each block of intervals (BLOCKS, scaled to the horizon)
         sizes = _blocks(N)
         self.blocks = sizes
@@ -148,7 +145,20 @@ class RealTimeMPC:
         self._nb = nb
         self._block_of = [slice(int(np.flatnonzero(Tb[k * nu])[0]), int(np.flatnonzero(Tb[k * nu])[0]) + nu)
                           for k in range(N)]  # the torque unknowns of interval k
-        self._Rblocks = Tb.T @ np.diag(self._Rdiag) @ Tb
+        self._blk = np.array([sl.start // nu for sl in self._block_of], dtype=np.int64)
+        nt_ = self.nt
+        self._sol = np.zeros((N, ns, nx + nu + 1))
+        self._G, self._e = np.zeros((N + 1, nx, nb)), np.zeros((N + 1, nx))
+        self._H, self._g = np.zeros((nb, nb)), np.zeros(nb)
+        self._Aw, self._w0 = np.zeros((N * nt_, nb)), np.zeros(N * nt_)
+        # the terminal cost: the discrete LQR at the target, on this transcription's own linearization there
+        self._Qs = np.zeros((N + 1, nx, nx))
+        self._condense()
+        r0 = nx * (d - 1)
+        A0, B0 = self._sol[0, r0:r0 + nx, :nx], self._sol[0, r0:r0 + nx, nx:nx + nu]
+        self.P = solve_discrete_are(A0, B0, self.Q, self.R)
+        self._Qs[1:N] = self.Q
+        self._Qs[N] = self.P
         self._order = np.concatenate([np.flatnonzero(Tb[:, j]) for j in range(nb)])  # rows of each unknown
         self._starts = np.concatenate([[0], np.cumsum(Tb.sum(axis=0))[:-1]]).astype(int)
         nv, na = nb + self.nt, max(2 * self.nt * N, 1)
@@ -174,9 +184,8 @@ class RealTimeMPC:
         """Stage unknowns (x at the d collocation points, then r there) of an interval held at x."""
         return np.concatenate([np.tile(x, self.d), np.zeros(self.nz * self.d)])
 
-    def _linearize(self):
-        """(A, B, c, Wx, Wu, w) of every interval at the current guess: x_{k+1} = A x_k + B u_k + c (deviations)."""
-        N, nx, nu, d = self.N, self.nx, self.nu, self.d
+    def _evaluate(self) -> None:
+        """The intervals' residuals and Jacobians at the current guess, into ``self._out``."""
         self._in[0][:] = self.X[:-1]
         self._in[1][:] = self.S
         self._in[2][:] = self.U
@@ -184,53 +193,33 @@ class RealTimeMPC:
         if self._eval_intervals.buffer.ret() != 0:
             raise ControlError(f"MPC: evaluating the prediction model's intervals failed (casadi status "
                                f"{self._eval_intervals.buffer.ret()})")
-        Js, rhs, w, Wsu = self._out  # ∂g/∂s, then [∂g/∂x, ∂g/∂u, g]; w and [∂w/∂s, ∂w/∂u]
-        sol = np.linalg.solve(Js, rhs)
-        sol *= -1.0  # ds = sol · (dx, du, 1)
-        last = slice(nx * (d - 1), nx * d)  # the last collocation point is the interval's end
-        A, B, c = sol[:, last, :nx], sol[:, last, nx:nx + nu], sol[:, last, -1]
-        c = c + self.S[:, last] - self.X[1:]  # the guess's own gaps
-        if self.nt:
-            Ws = Wsu[:, :, : self.ns]
-            WsSol = Ws @ sol
-            Wx, Wu, w = WsSol[:, :, :nx], Wsu[:, :, self.ns:] + WsSol[:, :, nx:nx + nu], w + WsSol[:, :, -1]
-        else:
-            Wx = Wu = w = None
-        return A, B, c, Wx, Wu, w, sol
+
+    def _condense(self) -> None:
+        """The linearized, condensed problem at the current guess (:func:`condense`) into the work arrays."""
+        self._evaluate()
+        r0 = self.nx * (self.d - 1)
+        condense(*self._out, self.S[:, r0:r0 + self.nx] - self.X[1:], self._Qs, self.X - self.x_ref, self._Rd,
+                 self.U - self.u_ref, self._blk, r0, self._sol, self._G, self._e, self._H, self._g, self._Aw,
+                 self._w0)
 
     def iterate(self, x0: np.ndarray) -> bool:
         """One SQP (Gauss–Newton) step of the problem from ``x0``; the guess moves to its solution."""
         N, nx, nu, nt = self.N, self.nx, self.nu, self.nt
         self.X[0] = x0
-        A, B, c, Wx, Wu, w, sol = self._linearize()
-        # condensing onto the blocked torques v: dX_k = G_k v + e_k (dx_0 = 0: the first state is the measurement)
-        blk, nb = self._block_of, self._nb
-        G = np.zeros((N + 1, nx, nb))
-        e = np.zeros((N + 1, nx))
-        for k in range(N):
-            np.matmul(A[k], G[k], out=G[k + 1])
-            G[k + 1][:, blk[k]] += B[k]
-            e[k + 1] = A[k] @ e[k] + c[k]
-        dev = self.X - self.x_ref  # cost on X̄ + dX
-        QG = self._Qs @ G
+        self._condense()
+        sol, G, e, Aw, w0 = self._sol, self._G, self._e, self._Aw, self._w0
         qin = self._qin
-        H, gf = qin["h"], qin["g"]
-        H[:nb, :nb] = G.reshape(-1, nb).T @ QG.reshape(-1, nb) + self._Rblocks
-        gf[:nb] = QG.reshape(-1, nb).T @ (dev + e).reshape(-1) + self._blocking.T @ (
-            self._Rdiag * (self.U - self.u_ref).reshape(-1))
+        nb = self._nb
+        qin["h"][:nb, :nb] = self._H
+        qin["g"][:nb] = self._g
         lo, hi = (-self.limit - self.U).reshape(-1), (self.limit - self.U).reshape(-1)
         qin["lbx"][:nb] = np.maximum.reduceat(lo[self._order], self._starts)  # every interval of a block in limits
         qin["ubx"][:nb] = np.minimum.reduceat(hi[self._order], self._starts)
         if nt:
-            H[nb:, nb:] = np.eye(nt) * (2e-6 * TIP_PENALTY)
-            gf[nb:] = TIP_PENALTY
+            # |w_k| <= tip_limit + s at the end of every interval (one slack s per flexible link)
+            qin["h"][nb:, nb:] = np.eye(nt) * (2e-6 * TIP_PENALTY)
+            qin["g"][nb:] = TIP_PENALTY
             qin["lbx"][nb:], qin["ubx"][nb:] = 0.0, np.inf
-            # w_k = w̄_k + Wx_k dX_k + Wu_k du_k at the end of interval k; |w_k| <= tip_limit + s (one s per link)
-            Aw = Wx @ G[:-1]
-            for k in range(N):
-                Aw[k][:, blk[k]] += Wu[k]
-            w0 = (w + np.einsum("ktx,kx->kt", Wx, e[:-1])).reshape(-1)
-            Aw = Aw.reshape(N * nt, nb)
             A = qin["a"]
             A[: N * nt, :nb], A[N * nt:, :nb] = Aw, Aw
             qin["uba"][: N * nt], qin["lba"][N * nt:] = self.tip_limit - w0, -self.tip_limit - w0
@@ -248,8 +237,7 @@ class RealTimeMPC:
         dU = (self._blocking @ v).reshape(N, nu)
         dX = G @ v + e
         self.U = self.U + dU
-        ds = (np.einsum("ksx,kx->ks", sol[:, :, :nx], dX[:-1]) + np.einsum("ksu,ku->ks", sol[:, :, nx:nx + self.nu], dU)
-              + sol[:, :, -1])
+        ds = (sol[:, :, :nx] @ dX[:-1, :, None])[:, :, 0] + (sol[:, :, nx:nx + nu] @ dU[:, :, None])[:, :, 0] + sol[:, :, -1]
         self.S = self.S + ds
         self.X = self.X + dX
         self.X[1:] = self.S[:, nx * (self.d - 1): nx * self.d]  # the states are the intervals' ends
@@ -282,6 +270,60 @@ def _blocks(N: int) -> list[int]:
         sizes[sizes.index(max(sizes))] -= 1
     sizes[-1] += N - sum(sizes)
     return [b for b in sizes if b > 0]
+
+
+@njit(cache=True)
+def condense(Js, rhs, w, Wsu, gap, Qs, dev, Rd, du0, blk, r0, sol, G, e, H, gvec, Aw, w0):  # pragma: no cover
+    """The linearized problem of one real-time iteration, condensed onto the blocked torques (compiled).
+
+    Per interval k: ds = sol_k·(dx_k, du_k, 1) with sol_k = −J_s⁻¹ [J_x, J_u, g] (the stage unknowns eliminated);
+    the interval's end, rows ``r0:r0+nx`` of s, is x_{k+1} = A dx_k + B du_k + c (``gap``: the guess's own
+    mismatch); the tip w = w0 + Wx dx_k + Wu du_k. Then dX_k = G_k v + e_k over the blocked torques v (``blk[k]``:
+    interval k's block), and the QP's H = Σ G_kᵀ Q_k G_k + blocked R, g = Σ G_kᵀ Q_k (X̄_k − x_ref + e_k) +
+    blocked R (Ū − u_ref), the tip rows Aw v + w0. Every output array is filled in place.
+    """
+    N, ns, m = rhs.shape
+    nx, nb = G.shape[1], G.shape[2]
+    nu = Rd.size
+    nt = w.shape[1]
+    G[0] = 0.0
+    e[0] = 0.0
+    H[:, :] = 0.0
+    gvec[:] = 0.0
+    for k in range(N):
+        sol[k] = -np.linalg.solve(Js[k], rhs[k])
+        A = np.ascontiguousarray(sol[k, r0:r0 + nx, :nx])
+        c0 = blk[k] * nu
+        G[k + 1] = A @ G[k]
+        for i in range(nx):
+            for j in range(nu):
+                G[k + 1, i, c0 + j] += sol[k, r0 + i, nx + j]
+            e[k + 1, i] = sol[k, r0 + i, m - 1] + gap[k, i]
+            for j in range(nx):
+                e[k + 1, i] += A[i, j] * e[k, j]
+        if nt > 0:
+            WsSol = np.ascontiguousarray(Wsu[k, :, :ns]) @ sol[k]
+            for t in range(nt):
+                row = k * nt + t
+                for c in range(nb):
+                    acc = 0.0
+                    for i in range(nx):
+                        acc += WsSol[t, i] * G[k, i, c]
+                    Aw[row, c] = acc
+                for j in range(nu):
+                    Aw[row, c0 + j] += Wsu[k, t, ns + j] + WsSol[t, nx + j]
+                acc = w[k, t] + WsSol[t, m - 1]
+                for i in range(nx):
+                    acc += WsSol[t, i] * e[k, i]
+                w0[row] = acc
+        for j in range(nu):
+            H[c0 + j, c0 + j] += Rd[j]
+            gvec[c0 + j] += Rd[j] * du0[k, j]
+    for k in range(N + 1):
+        QG = Qs[k] @ G[k]
+        H += G[k].T @ QG
+        gvec += QG.T @ (dev[k] + e[k])
+    return 0
 
 
 def _bind(fn, inputs: list, outputs: list):
