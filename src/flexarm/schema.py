@@ -673,14 +673,15 @@ _CONTROLLER = Section(
             description="LQR state weight Q = Σ w·cᵀc over outputs (their rows of C) or states."),
         Key("r", "float or array of float", "1/(N m)^2", 1.0, range=_POS, applies_to=("lqr", "lqg", "mpc"), example=1.0,
             allowed="one number for every joint, or one per joint", description="LQR torque weight(s)."),
-        Key("measurements", "array of string", required=True, applies_to=("lqg",), example=["theta_1", "theta_2"],
-            allowed=("at least one: joint angles/rates, modal coordinates, tip deflections, root moments, or "
-                     "sensors of type strain, moment, tip_deflection, encoder; checked when the scenario is read"),
-            description="What the observer reads."),
-        Key("noise", "table {measurement = float}", "measurement units^2", required=True, applies_to=("lqg",), example={"theta_1": 1e-7, "theta_2": 1e-7},
+        Key("measurements", "array of string", required=True, applies_to=("lqg", "mpc"), example=["theta_1", "theta_2"],
+            allowed=("required for lqg, optional for mpc (then an extended Kalman filter); at least one: joint "
+                     "angles/rates, modal coordinates, tip deflections, root moments, or sensors of type strain, "
+                     "moment, tip_deflection, encoder; checked when the scenario is read"),
+            description="What the observer reads (an mpc's encoders rounded to their counts)."),
+        Key("noise", "table {measurement = float}", "measurement units^2", required=True, applies_to=("lqg", "mpc"), example={"theta_1": 1e-7, "theta_2": 1e-7},
             allowed="{measurement = variance > 0}, exactly one entry per measurement",
             description="Measurement noise variances."),
-        Key("process_noise", "float", "N^2 m^2", 1e-2, range=_POS, applies_to=("lqg",), example=0.01,
+        Key("process_noise", "float", "N^2 m^2", 1e-2, range=_POS, applies_to=("lqg", "mpc"), example=0.01,
             description="Variance of the torque noise the observer assumes."),
         Key("plant_modes", "integer", default_text="each link's `modes`", range=_MODES, example=10,
             description="Modes of the full plant the design is checked on."),

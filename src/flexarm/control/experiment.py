@@ -44,8 +44,8 @@ CONTROLLER_KEYS = ("type", "target", "move_time", "shaper", "weights", "r", "kp"
                    "process_noise", "plant_modes", "compare_pd", "t_end", "sample_time", "torque_limit", "dt",
                    "horizon", "tip_limit")
 _ONLY = {"move_time": ("pd", "lqr", "lqg"), "shaper": ("pd", "lqr", "lqg"), "kp": ("pd",), "kd": ("pd",),
-         "weights": ("lqr", "lqg", "mpc"), "r": ("lqr", "lqg", "mpc"), "measurements": ("lqg",), "noise": ("lqg",),
-         "process_noise": ("lqg",), "compare_pd": ("lqr", "lqg"), "sample_time": ("lqr", "lqg"),
+         "weights": ("lqr", "lqg", "mpc"), "r": ("lqr", "lqg", "mpc"), "measurements": ("lqg", "mpc"),
+         "noise": ("lqg", "mpc"), "process_noise": ("lqg", "mpc"), "compare_pd": ("lqr", "lqg"), "sample_time": ("lqr", "lqg"),
          "torque_limit": ("lqr", "lqg", "mpc"), "dt": ("mpc",), "horizon": ("mpc",), "tip_limit": ("mpc",)}
 
 
@@ -98,7 +98,8 @@ class ControllerSettings:
         out: dict[str, Any] = {}
         for k in CONTROLLER_KEYS:
             v = getattr(self, k)
-            if v is None or (k in _ONLY and self.type not in _ONLY[k]) or (k == "sample_time" and v == 0.0):
+            if v is None or (k in _ONLY and self.type not in _ONLY[k]) or (k == "sample_time" and v == 0.0) or (
+                    self.type == "mpc" and k in ("measurements", "noise", "process_noise") and not self.measurements):
                 continue
             out[k] = v.tolist() if isinstance(v, np.ndarray) else (list(v) if isinstance(v, tuple) else
                                                                    dict(v) if isinstance(v, Mapping) else v)
@@ -144,10 +145,11 @@ class ControllerSettings:
                 if not isinstance(d["compare_pd"], bool):
                     raise ControlError(f"controller.compare_pd = {d['compare_pd']!r} is not allowed; expected true or false")
                 kw["compare_pd"] = d["compare_pd"]
-        if kind == "lqg":
+        if kind == "lqg" or (kind == "mpc" and ("measurements" in d or "noise" in d or "process_noise" in d)):
             meas = d.get("measurements")
             if not isinstance(meas, list) or not meas or not all(isinstance(m, str) for m in meas):
-                raise ControlError("[controller]: an lqg controller needs measurements = [names of sensors or outputs]")
+                raise ControlError(f"[controller]: an {kind} controller {'needs' if kind == 'lqg' else 'with an observer needs'} "
+                                   "measurements = [names of sensors or outputs]")
             noise = d.get("noise", {})
             if not isinstance(noise, Mapping) or set(noise) != set(meas):
                 raise ControlError(f"controller.noise = {noise!r} is not allowed; expected one variance per measurement "
@@ -372,7 +374,22 @@ def _run_mpc(cs: ControllerSettings, model, lm, plant, y0, t_span, t, outputs, s
                       cs.dt, cs.horizon)
     if t is None:
         t = np.arange(t_span[0], t_span[1] + 0.5 * cs.dt, cs.dt).clip(max=t_span[1])
-    run = run_mpc(plant, mpc, y0, t_span, select, t, outputs=outputs, rtol=min(sim.rtol, 1e-7), atol=sim.atol)
+    observer = None
+    if cs.measurements:
+        from .closed_loop import _measurement_rows
+        from .mpc import ExtendedKalman, Sensors
+
+        names = list(cs.measurements)
+        G, steps = _measurement_rows(plant, outputs, names)
+        rows = [lm.output_labels.index(m) for m in names]
+        at_target = np.zeros(plant.n_state)
+        at_target[:nj] = cs.target
+        ekf = ExtendedKalman(lm.C[rows], lm.D[rows], G @ at_target, x_ref, lm.tau.copy(),
+                             np.array([cs.noise[m] for m in names]), cs.process_noise, np.asarray(y0)[select])
+        observer = Sensors(G, steps if np.any(steps > 0) else None, ekf)
+        info["measurements"] = names
+    run = run_mpc(plant, mpc, y0, t_span, select, t, outputs=outputs, rtol=min(sim.rtol, 1e-7), atol=sim.atol,
+                  observer=observer)
     res = run.result
     m = metrics(res)
     m["peak_tau"] = np.max(np.abs(res.tau), axis=1).tolist() if res.t.size else None
@@ -380,6 +397,7 @@ def _run_mpc(cs: ControllerSettings, model, lm, plant, y0, t_span, t, outputs, s
                    "tip_limit_m": cs.tip_limit, "torque_limit": None if cs.torque_limit is None else
                    cs.torque_limit.tolist(), "prediction_model": model.describe(),
                    "preparation_iterations": PREPARATION_ITERATIONS, "build_s": mpc.build_seconds,
+                   "observer": "extended Kalman filter" if observer is not None else "the plant's state",
                    "latency": "the torque computed at t_k is applied from t_k; solve_ms is the solve's wall time"}
     return ControlReport(cs, lm, res, m, info=info)
 

@@ -25,8 +25,10 @@ kernel's own code, in their ``implicit`` form (:meth:`~flexarm.equations.model.M
 
 The closed loop (:func:`run_mpc`) steps the plant with the compiled integrator of ``flexarm simulate``: the
 torque computed at t_k is held from t_k to t_k + dt (the solve's own time is measured, and must stay within dt
-for the controller to keep its rate), and the plant's state, read by name on the prediction model's
-coordinates, is the controller's measurement (no observer).
+for the controller to keep its rate). The controller reads the plant's state, by name on the prediction model's
+coordinates, or, given ``measurements``, an extended Kalman filter's estimate from the plant's sensors
+(:class:`ExtendedKalman`: predicted by the MPC's own first interval, updated by the sensors' rows at the target;
+its time counts with the solve's).
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ from numba import njit
 
 from .design import ControlError
 
-__all__ = ["RealTimeMPC", "MPCStep", "MPCRun", "run_mpc", "TIP_PENALTY", "PREPARATION_ITERATIONS", "BLOCKS",
+__all__ = ["RealTimeMPC", "MPCStep", "MPCRun", "ExtendedKalman", "Sensors", "run_mpc", "TIP_PENALTY", "PREPARATION_ITERATIONS", "BLOCKS",
            "QP_SOLVER"]
 
 _LOG = logging.getLogger("flexarm.mpc")
@@ -61,11 +63,15 @@ QP_OPTIONS: dict[str, dict] = {"daqp": {}, "qpoases": {"printLevel": "none"}}
 
 @dataclass
 class MPCStep:
-    """One sample: the torque applied, the solve's wall time, whether the QP was solved."""
+    """One sample: the torque applied, the solve's wall time, whether the QP was solved, and the prediction's first
+    interval (the state it predicts at the next sample, and that state's derivatives by the state and torque)."""
 
     u: np.ndarray
     seconds: float
     ok: bool
+    x_next: np.ndarray | None = None
+    A: np.ndarray | None = None
+    B: np.ndarray | None = None
 
 
 class RealTimeMPC:
@@ -254,8 +260,42 @@ class RealTimeMPC:
         t0 = time.perf_counter()
         ok = self.iterate(x0)
         u = np.clip(self.U[0], -self.limit, self.limit).copy()  # after a failure: the shifted previous torque
+        r0, nx = self.nx * (self.d - 1), self.nx
+        x_next = self.X[1].copy()
+        A, B = self._sol[0, r0:r0 + nx, :nx].copy(), self._sol[0, r0:r0 + nx, nx:nx + self.nu].copy()
         self.shift()
-        return MPCStep(u, time.perf_counter() - t0, ok)
+        return MPCStep(u, time.perf_counter() - t0, ok, x_next, A, B)
+
+
+class ExtendedKalman:
+    """An extended Kalman filter on the prediction model, for an MPC that reads sensors.
+
+    The prediction is the MPC's own first interval: x̂⁻ = the state it predicts for the next sample, P⁻ = A P Aᵀ +
+    B (``process`` I) Bᵀ (process noise entering with the torques, as for the LQG's observer). The measurements are
+    linear in the state at the target, y ≈ y_ref + C (x − x_ref) + D (u − u_ref), rows of the linear model's
+    outputs; R = diag(``noise``). It starts at the plant's known initial state, P = 0.
+    """
+
+    def __init__(self, C: np.ndarray, D: np.ndarray, y_ref: np.ndarray, x_ref: np.ndarray, u_ref: np.ndarray,
+                 noise: np.ndarray, process: float, x0: np.ndarray) -> None:
+        self.C, self.D, self.y_ref, self.x_ref, self.u_ref = C, D, y_ref, x_ref, u_ref
+        self.R, self.process = np.diag(noise), float(process)
+        self.x, self.P = np.array(x0, dtype=float), np.zeros((x0.size, x0.size))
+
+    def update(self, y: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The estimate after the measurement ``y`` taken with the torque ``u`` held."""
+        C = self.C
+        S = C @ self.P @ C.T + self.R
+        K = np.linalg.solve(S, C @ self.P).T
+        innovation = y - (self.y_ref + C @ (self.x - self.x_ref) + self.D @ (u - self.u_ref))
+        self.x = self.x + K @ innovation
+        self.P = (np.eye(self.x.size) - K @ C) @ self.P
+        return self.x
+
+    def predict(self, st: MPCStep) -> None:
+        """Move to the next sample with the MPC's prediction of it."""
+        self.x = st.x_next
+        self.P = st.A @ self.P @ st.A.T + self.process * st.B @ st.B.T
 
 
 #: move blocking over a horizon of 40 intervals: the first four torques free, then longer blocks
@@ -381,12 +421,23 @@ class MPCRun:
                 "over_period": int(np.sum(self.seconds > dt))}
 
 
+@dataclass
+class Sensors:
+    """What an MPC with an observer reads: the measurement rows G on the plant's state, the encoders'
+    quantization steps (rad, 0 for other sensors), and the filter."""
+
+    G: np.ndarray
+    steps: np.ndarray | None
+    ekf: ExtendedKalman
+
+
 def run_mpc(plant, mpc: RealTimeMPC, y0: np.ndarray, t_span: tuple[float, float], select: np.ndarray,
             t_eval: np.ndarray, *, outputs=None, rtol: float = 1e-8, atol: float = 1e-10,
-            progress=None) -> MPCRun:
+            progress=None, observer: Sensors | None = None) -> MPCRun:
     """The closed loop of ``mpc`` on ``plant`` from ``y0``: at every sample the plant's state, read on the prediction
-    model's coordinates (``select``: their rows of the plant's state), gives the torque held over the period by
-    the compiled integrator, which writes the outputs at ``t_eval`` on its way (module notes)."""
+    model's coordinates (``select``: their rows of the plant's state), or with ``observer`` the filter's estimate
+    from the plant's sensors (encoders rounded to their counts), gives the torque held over the period by the
+    compiled integrator, which writes the outputs at ``t_eval`` on its way (module notes)."""
     from ..equations import dynamics as dy
     from ..inputs import laws
     from ..inputs.torques import HeldTorque
@@ -413,7 +464,8 @@ def run_mpc(plant, mpc: RealTimeMPC, y0: np.ndarray, t_span: tuple[float, float]
     gc.collect()
     gc.disable()  # a real-time loop: no collector pause inside a sample (the loop allocates only small arrays)
     try:
-        status, message, reached = _loop(run, mpc, plant, select, te, t0, t1, dt, n, T, U, S, OK, z0, progress)
+        status, message, reached = _loop(run, mpc, plant, select, te, t0, t1, dt, n, T, U, S, OK, z0, progress,
+                                         observer)
     finally:
         if collecting:
             gc.enable()
@@ -433,7 +485,7 @@ def run_mpc(plant, mpc: RealTimeMPC, y0: np.ndarray, t_span: tuple[float, float]
     return MPCRun(res, T, U, S, OK)
 
 
-def _loop(run, mpc, plant, select, te, t0, t1, dt, n, T, U, S, OK, z0, progress):
+def _loop(run, mpc, plant, select, te, t0, t1, dt, n, T, U, S, OK, z0, progress, observer):
     """The samples of :func:`run_mpc`: solve, hold, integrate to the next sample; (status, message, t reached)."""
     from ..simulation import integrators as ig
 
@@ -441,9 +493,22 @@ def _loop(run, mpc, plant, select, te, t0, t1, dt, n, T, U, S, OK, z0, progress)
     k_out = int(np.searchsorted(te, t0, side="right"))  # outputs at t0 (and before): the initial state
     buf = run.buf
     status, message, reached = 0, "The solver successfully reached the end of the integration interval.", t0
+    u_held = run.buf.hold.copy()
     for k in range(n):
-        st = mpc.step(run.carry.z[:ns][select])
-        U[k], S[k], OK[k] = st.u, st.seconds, st.ok
+        if observer is None:
+            st = mpc.step(run.carry.z[:ns][select])
+            seconds = st.seconds
+        else:  # the estimate from the sensors, its time counted with the solve's
+            started = time.perf_counter()
+            y = observer.G @ run.carry.z[:ns]
+            if observer.steps is not None:
+                q = observer.steps > 0
+                y[q] = np.round(y[q] / observer.steps[q]) * observer.steps[q]
+            st = mpc.step(observer.ekf.update(y, u_held))
+            observer.ekf.predict(st)
+            seconds = time.perf_counter() - started
+        u_held = st.u
+        U[k], S[k], OK[k] = st.u, seconds, st.ok
         buf.hold[:] = st.u
         if k == 0:
             for i in range(k_out):
