@@ -166,7 +166,8 @@ def test_cli_plan_writes_the_table_and_json(tmp_path):
     exact = 2.0 * math.sqrt(J * D / TAU)
     assert info["success"] and info["move_time_s"] == pytest.approx(exact, rel=1e-6)
     assert info["rigid_min_time_s"] == pytest.approx(exact, rel=1e-6)
-    assert info["table"] == str(out) and info["plot"] is None
+    assert info["table"] == str(out) and info["plot"] == str(out.with_suffix(".png"))
+    assert out.with_suffix(".png").stat().st_size > 10_000  # the figure, beside the table
     law = input_from_dict({"table": out.name}, 1, base_dir=tmp_path)
     res = simulate(Model(RIGID), (0.0, exact + 0.2), law, rtol=1e-11, atol=1e-13, t_eval=[exact + 0.2])
     assert res.theta[0, -1] == pytest.approx(D, abs=1e-6)

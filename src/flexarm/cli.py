@@ -578,7 +578,8 @@ def plan(
     out: Annotated[Path | None, typer.Option("--out", metavar="PLAN.csv", help="Write the torque table (the "
                                              "[input] table format) to this file.")] = None,
     plot: Annotated[Path | None, typer.Option("--plot", metavar="PLAN.png", help="Figure of the torques, joints "
-                                              "and tips, against the ZVD-shaped PD move when [plan] names its gains.")] = None,
+                                              "and tips, against the ZVD-shaped PD move when [plan] names its gains "
+                                              "(default with --out: beside the table, PLAN.png).")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress lines.")] = False,
 ) -> None:
     """Plan an optimal rest-to-rest move ([plan]) on the scenario's model, and check it on the full nonlinear arm.
@@ -589,6 +590,7 @@ def plan(
     with _user_errors():
         if out is not None:
             check_output_path(out, "csv", "--out")
+            plot = plot if plot is not None else out.with_suffix(".png")
         if plot is not None:
             check_output_path(plot, "png", "--plot")
         sc = _scenario(scenario_file)
