@@ -161,26 +161,16 @@ def test_the_soft_tip_bound_holds_the_tip_near_it(tmp_path, free):
     assert rep.info["mpc"]["failures"] == 0 and abs(rep.metrics["final_theta_1"] - 0.5) < 2e-3
 
 
-SENSORS = """\
-[[sensors]]
-name = "enc1"
-type = "encoder"
-joint = 1
-counts_per_rev = 4096
-[[sensors]]
-name = "sg"
-type = "strain"
-link = 1
-x = 0.0
-y = 0.0075
-"""
+#: a 4096-count encoder on the joint and the root strain gauge (top-level keys: before the first table)
+SENSORS = ('sensors = [{ name = "enc1", type = "encoder", joint = 1, counts_per_rev = 4096 },\n'
+           '           { name = "sg", type = "strain", link = 1, x = 0.0, y = 0.0075 }]\n')
 
 
 def test_from_an_encoder_and_a_gauge_through_the_extended_kalman_filter(tmp_path, free):
     """An MPC reading a 4096-count encoder and the root strain gauge: the same move as from the plant's state,
     ending within half a count of the target (the encoder's resolution, 1.5 mrad a count)."""
     _, rep_free = free
-    text = SCENARIO.replace("[controller]", SENSORS + "[controller]")
+    text = SCENARIO.replace("[arm]", SENSORS + "[arm]")
     path = tmp_path / "ekf.toml"
     path.write_text(text + 'measurements = ["enc1", "sg"]\nnoise = { enc1 = 1e-7, sg = 1e-12 }\n')
     rep = run_controller(Scenario.from_toml(path))
