@@ -398,10 +398,11 @@ def plan_motion(scenario) -> PlanReport:
     if ps is None:
         raise ControlError("the scenario has no [plan] table")
     arm, nj = scenario.arm, scenario.arm.n_links
-    parts = scenario._initial_parts()
-    if parts["omega"] is not None and any(parts["omega"]) or parts["deflection"] or parts["modal"]:
-        raise ControlError("flexarm plan: a rest-to-rest plan starts at rest; [initial] may give theta only")
-    theta0 = np.array(parts["theta"] if parts["theta"] is not None else [0.0] * nj, dtype=float)
+    y_start = scenario.initial_state(Model(arm))  # [initial] on the scenario's own full model
+    if np.any(y_start[nj:] != 0.0):
+        raise ControlError("flexarm plan: a rest-to-rest plan starts at rest; [initial] may give theta only (no "
+                           "omega, deflection or modal coordinates)")
+    theta0 = y_start[:nj].copy()
     opts = {"max_iter": ps.max_iter, "tol": ps.tol}
     t_start = time.perf_counter()
     _LOG.info("rigid arm: the time-optimal move (%d intervals)", ps.intervals)
