@@ -152,6 +152,20 @@ def test_design_save_load_round_trip_and_another_arm(tmp_path, setup):
     assert data["K_units"][data["state_labels"].index("omega_2")] == "N m s/rad"
     again = run_controller(sc, design=back)  # the saved design reproduces the run
     assert np.max(np.abs(again.result.theta - rep.result.theta)) < 1e-12
+    # NetCDF: the gains under their states' and inputs' names, the observer's under its measurements'; the same
+    # design read back
+    import xarray as xr
+
+    nc = rep.saved.save(tmp_path / "lqg.nc")
+    with xr.open_dataset(nc, engine="scipy") as ds:
+        assert list(ds["state"].values) == list(rep.saved.feedback.state_labels)
+        assert list(ds["input"].values) == ["tau_1", "tau_2"]
+        np.testing.assert_array_equal(ds["K"].values, rep.saved.feedback.K)
+        np.testing.assert_array_equal(ds["L"].sel(measurement=rep.saved.observer.measurements[0]).values,
+                                      rep.saved.observer.L[:, 0])
+        assert ds.attrs["type"] == "lqg" and ds.attrs["digest"] == rep.saved.digest()
+        assert dict(zip(ds["state"].values, ds["state_units"].values))["omega_1"] == "rad/s"
+    assert Design.load(nc).digest() == rep.saved.digest()
     # on an arm with another payload: runs, and says what differs
     links = list(sc.arm.links)
     links[1] = dataclasses.replace(links[1], tip_mass=0.6)
@@ -170,18 +184,19 @@ def test_design_save_load_round_trip_and_another_arm(tmp_path, setup):
         Design.load(tmp_path / "bad.json")
 
 
-def test_cli_control_saves_and_runs_a_design(tmp_path):
+@pytest.mark.parametrize("name", ["d.json", "d.nc"])
+def test_cli_control_saves_and_runs_a_design(tmp_path, name):
     text = LQG.read_text().replace("plant_modes = 10", "plant_modes = 3\ncompare_pd = false\nt_end = 0.5")
     (tmp_path / "a.toml").write_text(text)
     runner = CliRunner()
     out = runner.invoke(app, ["control", str(tmp_path / "a.toml"), "-q", "--json", "--save-design",
-                              str(tmp_path / "d.json")])
+                              str(tmp_path / name)])
     assert out.exit_code == 0, out.output
     first = json.loads(out.output)
     assert first["K_states"][0] == "theta_1" and first["K_units"][0] == "N m/rad"
     # the design on a scenario without [controller]: the design's table sets the run
     (tmp_path / "b.toml").write_text(text[: text.index("[controller]")] + text[text.index("[[sensors]]"):])
-    out = runner.invoke(app, ["control", str(tmp_path / "b.toml"), "-q", "--json", "--design", str(tmp_path / "d.json")])
+    out = runner.invoke(app, ["control", str(tmp_path / "b.toml"), "-q", "--json", "--design", str(tmp_path / name)])
     assert out.exit_code == 0, out.output
     second = json.loads(out.output)
     assert second["metrics"]["final_theta_1"] == pytest.approx(first["metrics"]["final_theta_1"], abs=1e-12)

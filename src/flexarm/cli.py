@@ -520,11 +520,12 @@ def control(
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress display.")] = False,
     design_file: Annotated[
         Path | None,
-        typer.Option("--design", metavar="DESIGN.json", help="Run this saved design instead of designing one (on "
+        typer.Option("--design", metavar="DESIGN.json", help="Run this saved design (.json or .nc) instead of designing one (on "
                      "this scenario's arm; its [controller], or the design's, sets target and plant)."),
     ] = None,
     save_design: Annotated[
-        Path | None, typer.Option("--save-design", metavar="DESIGN.json", help="Write the lqr/lqg design to this file.")
+        Path | None, typer.Option("--save-design", metavar="DESIGN.json", help="Write the lqr/lqg design to this file "
+                                  "(.json, or .nc: NetCDF with named states, inputs and measurements).")
     ] = None,
 ) -> None:
     """Design the scenario's [controller] on its model and check it on the full nonlinear arm."""
@@ -534,7 +535,8 @@ def control(
         if plot is not None:
             check_output_directory(plot, "--plot")
         if save_design is not None:
-            check_output_path(save_design, "json", "--save-design")
+            check_output_path(save_design, "netcdf" if save_design.suffix.lower() == ".nc" else "json",
+                              "--save-design")
         sc = _scenario(scenario_file)
         design = None
         if design_file is not None:

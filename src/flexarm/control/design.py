@@ -360,24 +360,64 @@ class Design:
                              "poles": _plain([complex(p) for p in ob.poles])}
         return json.loads(json.dumps(d, default=str))
 
+    def to_dataset(self):
+        """The design as an ``xarray.Dataset``: ``K`` (input × state), ``x0``, ``tau0`` and, for an LQG, ``L``
+        (state × measurement), ``Cm``, ``m0``, each with its named coordinates and units; the whole file content
+        (JSON, with its digest) in the attribute ``design``, from which :meth:`load` reads it back."""
+        import xarray as xr
+
+        fb, ob = self.feedback, self.observer
+        states, inputs = list(fb.state_labels), list(fb.design.input_labels)
+        units = gain_units(fb.state_labels)
+        ds = xr.Dataset(
+            {"K": (("input", "state"), fb.K, {"long_name": "state feedback gain, tau = tau0 - K (x - x0)",
+                                              "units_by_state": json.dumps(units)}),
+             "x0": (("state",), fb.x0, {"long_name": "operating point"}),
+             "tau0": (("input",), fb.tau0, {"long_name": "holding torque", "units": "N m"})},
+            coords={"state": states, "input": inputs,
+                    "state_units": (("state",), [state_unit(x) for x in states])},
+            attrs={"format": DESIGN_FORMAT, "type": self.kind, "scenario": self.scenario,
+                   "sample_time_s": self.sample_time, "discretization": self.method,
+                   "design_model": fb.design.model, "digest": self.digest(),
+                   "design": json.dumps(self.to_dict())})
+        if ob is not None:
+            ms = list(ob.measurements)
+            ds = ds.assign_coords(measurement=ms, measurement_units=(("measurement",), [
+                fb.design.output_units.get(m, "") for m in ms]))
+            ds["L"] = (("state", "measurement"), ob.L, {"long_name": "observer gain"})
+            ds["Cm"] = (("measurement", "state"), ob.Cm, {"long_name": "measurement rows"})
+            ds["m0"] = (("measurement",), ob.m0, {"long_name": "measurements at the operating point"})
+        return ds
+
     def save(self, path) -> Path:
-        """Write the design as JSON (atomically); returns the path."""
+        """Write the design as JSON (``.json``) or NetCDF (``.nc``, :meth:`to_dataset`), atomically; returns the
+        path."""
         from ..io import atomic_path
 
         path = Path(path)
-        if path.suffix.lower() != ".json":
-            raise ControlError(f"design file {str(path)!r}: expected a .json path")
+        suffix = path.suffix.lower()
+        if suffix not in (".json", ".nc"):
+            raise ControlError(f"design file {str(path)!r}: expected a .json or .nc path")
         with atomic_path(path) as tmp:
-            tmp.write_text(json.dumps(self.to_dict(), indent=1))
+            if suffix == ".json":
+                tmp.write_text(json.dumps(self.to_dict(), indent=1))
+            else:
+                self.to_dataset().to_netcdf(tmp, engine="scipy")
         return path
 
     @classmethod
     def load(cls, path) -> "Design":
-        """Read a design written by :meth:`save` (its digest checked)."""
+        """Read a design written by :meth:`save`, JSON or NetCDF (its digest checked)."""
         path = Path(path)
         try:
-            d = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
+            if path.suffix.lower() == ".nc":
+                import xarray as xr
+
+                with xr.open_dataset(path, engine="scipy") as ds:
+                    d = json.loads(ds.attrs["design"])
+            else:
+                d = json.loads(path.read_text())
+        except (OSError, ValueError, KeyError, TypeError) as exc:
             raise ControlError(f"design file {str(path)!r} cannot be read: {exc}") from None
         if not isinstance(d, dict) or d.get("format") != DESIGN_FORMAT:
             raise ControlError(f"design file {str(path)!r} is not a flexarm design (format {DESIGN_FORMAT})")
