@@ -58,6 +58,16 @@ def _measurement_rows(plant: DynamicsModel, omap: OutputMap, names: Sequence[str
     return G @ E, np.asarray(steps)
 
 
+def state_rows(plant: DynamicsModel, names: Sequence[str], whose: str) -> NDArray:
+    """Rows of the plant's state holding the named coordinates of a design model (``whose``: the model, for the
+    error), which a plant with more modes shares by name."""
+    labels = state_labels(plant)
+    missing = [s for s in names if s not in labels]
+    if missing:
+        raise ControlError(f"the plant {plant.describe()} has no coordinate {missing[0]!r} of {whose}")
+    return np.array([labels.index(s) for s in names])
+
+
 def closed_loop_feedback(
     plant: DynamicsModel,
     controller: StateFeedback,
@@ -76,11 +86,7 @@ def closed_loop_feedback(
     :func:`simulate_closed_loop` for the arguments); its reference channels are the joint angles (and rates)."""
     import control
 
-    labels = state_labels(plant)
-    missing = [s for s in controller.state_labels if s not in labels]
-    if missing:
-        raise ControlError(f"the plant {plant.describe()} has no coordinate {missing[0]!r} of the design")
-    sel = np.array([labels.index(s) for s in controller.state_labels])
+    sel = state_rows(plant, controller.state_labels, "the design")
     ns, nj = plant.n_state, plant.n_joints
     K, x0 = controller.K, controller.x0
     dl = list(controller.state_labels)

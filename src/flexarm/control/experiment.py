@@ -355,18 +355,14 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True)
 
 def _run_mpc(cs: ControllerSettings, model, lm, plant, y0, t_span, t, outputs, sim, info, metrics) -> ControlReport:
     """The ``mpc`` controller (:mod:`.mpc`): built on ``model`` at the target, run in closed loop on ``plant``."""
-    from ..simulation.result import state_labels
+    from .closed_loop import state_rows
     from .design import _weights
     from .mpc import PREPARATION_ITERATIONS, RealTimeMPC, run_mpc
 
     cm = model.to_casadi()
     if len(cm.state_names) != len(lm.state_labels):  # pragma: no cover - the two come from the same model
         raise ControlError("the CasADi model's state differs from the linear model's")
-    labels = state_labels(plant)
-    missing = [s for s in lm.state_labels if s not in labels]
-    if missing:
-        raise ControlError(f"the plant {plant.describe()} has no coordinate {missing[0]!r} of the prediction model")
-    select = np.array([labels.index(s) for s in lm.state_labels])
+    select = state_rows(plant, lm.state_labels, "the prediction model")
     nj = plant.n_joints
     x_ref = np.concatenate([lm.q0, np.zeros(lm.q0.size)])
     limit = cs.torque_limit if cs.torque_limit is not None else np.full(nj, np.inf)

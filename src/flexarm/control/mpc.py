@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import gc
 import logging
-import os
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -53,12 +52,8 @@ _LOG = logging.getLogger("flexarm.mpc")
 TIP_PENALTY: float = 1e4
 #: SQP iterations at the initial state before the loop starts (the first sample then starts converged)
 PREPARATION_ITERATIONS: int = 20
-#: evaluate the intervals one after another: casadi's thread map starts its threads at every call, which costs
-#: more than the ~0.1 ms the 40 intervals take
-SERIAL = True
-#: the QP solver of every iteration (a casadi conic plugin) and its options
+#: the QP solver of every iteration (a casadi conic plugin)
 QP_SOLVER: str = "daqp"
-QP_OPTIONS: dict[str, dict] = {"daqp": {}, "qpoases": {"printLevel": "none"}}
 
 
 @dataclass
@@ -90,36 +85,26 @@ class RealTimeMPC:
         import casadi as ca
         from scipy.linalg import solve_discrete_are
 
-        from .plan import COLLOCATION_DEGREE, _radau
+        from .plan import COLLOCATION_DEGREE, radau_interval
 
         self.nx, self.nz, self.nu, self.N, self.dt = len(cm.state_names), cm.n_fast, limit.size, horizon, dt
         nx, nz, nu, N, d = self.nx, self.nz, self.nu, horizon, COLLOCATION_DEGREE
         self.d = d
-        _, C = _radau(d)
-        tips = [i for i, s in enumerate(cm.output_names) if s.startswith("w_tip_")]
-        self.nt = len(tips) if tip_limit is not None else 0
+        self.nt = sum(name.startswith("w_tip_") for name in cm.output_names) if tip_limit is not None else 0
         xk, uk = ca.SX.sym("xk", nx), ca.SX.sym("uk", nu)
         xi, zk = ca.SX.sym("xi", nx, d), ca.SX.sym("zk", nz, d)
-        pts = [xk] + [xi[:, j] for j in range(d)]
-        res, wtip = [], []
-        for j in range(1, d + 1):
-            out = cm.implicit.expand()(pts[j], uk, zk[:, j - 1] if nz else ca.SX(0, 1))
-            res.append(sum(float(C[r, j]) * pts[r] for r in range(d + 1)) - dt * out[0])
-            if nz:
-                res.append(out[1])
-            if j == d:
-                wtip = [out[2 + i] for i in tips][: self.nt]
-        g = ca.vertcat(*res)
+        defects, residuals, tipvals = radau_interval(cm, [xk] + [xi[:, j] for j in range(d)], uk, zk, dt)
+        g = ca.vertcat(*[r for j in range(d) for r in (defects[j], *residuals[j:j + 1])])  # point by point
         s = ca.vertcat(ca.vec(xi), ca.vec(zk))
-        w = ca.vertcat(*wtip) if wtip else ca.SX(0, 1)
+        w = ca.vertcat(*tipvals[-1]) if self.nt else ca.SX(0, 1)  # the tips at the interval's end
         self.ns = s.shape[0]
         # outputs transposed, so that each interval's matrices come out C-ordered in our arrays (see _bind)
         outs = [ca.densify(v).T for v in (ca.jacobian(g, s), ca.horzcat(ca.jacobian(g, xk), ca.jacobian(g, uk), g),
                                           w, ca.horzcat(ca.jacobian(w, s), ca.jacobian(w, uk)))]
-        threads = max(1, min(N, len(os.sched_getaffinity(0))))
         t0 = time.perf_counter()
-        f = _compiled("mpc_interval", [xk, s, uk], outs)
-        self._intervals = f.map(N, "serial") if threads < 2 or SERIAL else f.map(N, "thread", threads)
+        # one interval after another: casadi's thread map starts its threads at every call, which costs more
+        # than the ~0.1 ms the 40 intervals take
+        self._intervals = _compiled("mpc_interval", [xk, s, uk], outs).map(N, "serial")
         ns, nt = self.ns, self.nt
         # the evaluation works on our own arrays (casadi's FunctionBuffer: no conversion per call); a (rows, N·cols)
         # output's nonzeros, column-major, are an (N, cols, rows) array
@@ -135,23 +120,15 @@ class RealTimeMPC:
         self.X = np.tile(self.x_ref, (N + 1, 1))
         self.S = np.tile(self._stage_guess(self.x_ref), (N, 1))
         self.U = np.tile(self.u_ref, (N, 1))
-        self._Rdiag = np.tile(np.diag(self.R), N)
         self._Rd = np.ascontiguousarray(np.diag(self.R))
         # move blocking: the torque is one unknown over each block of intervals (BLOCKS, scaled to the horizon)
         sizes = _blocks(N)
         self.blocks = sizes
         nb = nu * len(sizes)
-        Tb = np.zeros((nu * N, nb))
-        k0 = 0
-        for b, size in enumerate(sizes):
-            for k in range(k0, k0 + size):
-                Tb[k * nu + np.arange(nu), b * nu + np.arange(nu)] = 1.0
-            k0 += size
-        self._blocking = Tb
         self._nb = nb
-        self._block_of = [slice(int(np.flatnonzero(Tb[k * nu])[0]), int(np.flatnonzero(Tb[k * nu])[0]) + nu)
-                          for k in range(N)]  # the torque unknowns of interval k
-        self._blk = np.array([sl.start // nu for sl in self._block_of], dtype=np.int64)
+        self._blk = np.repeat(np.arange(len(sizes)), sizes).astype(np.int64)  # the block of each interval
+        self._starts = np.concatenate([[0], np.cumsum(sizes)[:-1]])  # each block's first interval
+        self._blocking = np.kron(np.eye(len(sizes))[self._blk], np.eye(nu))  # (N·nu, nb): v -> each interval's u
         nt_ = self.nt
         self._sol = np.zeros((N, ns, nx + nu + 1))
         self._G, self._e = np.zeros((N + 1, nx, nb)), np.zeros((N + 1, nx))
@@ -165,21 +142,25 @@ class RealTimeMPC:
         self.P = solve_discrete_are(A0, B0, self.Q, self.R)
         self._Qs[1:N] = self.Q
         self._Qs[N] = self.P
-        self._order = np.concatenate([np.flatnonzero(Tb[:, j]) for j in range(nb)])  # rows of each unknown
-        self._starts = np.concatenate([[0], np.cumsum(Tb.sum(axis=0))[:-1]]).astype(int)
         nv, na = nb + self.nt, max(2 * self.nt * N, 1)
         qp = ca.conic("mpc_qp", QP_SOLVER, {"h": ca.DM.ones(nv, nv).sparsity(), "a": ca.DM.ones(na, nv).sparsity()},
-                      {"error_on_fail": False, **QP_OPTIONS[QP_SOLVER]})
+                      {"error_on_fail": False})
         self._qp = qp
         self._qin = {qp.name_in(i): np.zeros(qp.nnz_in(i)) for i in range(qp.n_in())}
         self._qin["h"], self._qin["a"] = np.zeros((nv, nv)), np.zeros((na, nv), order="F")
-        if self.nt:  # the slack's columns and the rows' open sides are fixed
-            A = self._qin["a"]
-            for t in range(self.nt):
-                A[np.arange(t, N * self.nt, self.nt), nb + t] = -1.0
-                A[N * self.nt + np.arange(t, N * self.nt, self.nt), nb + t] = 1.0
-            self._qin["lba"][: N * self.nt] = -np.inf
-            self._qin["uba"][N * self.nt:] = np.inf
+        qin = self._qin
+        if self.nt:  # the slacks (their columns, cost and bounds) and the rows' open sides are fixed
+            nt = self.nt
+            A = qin["a"]
+            for t in range(nt):
+                A[np.arange(t, N * nt, nt), nb + t] = -1.0
+                A[N * nt + np.arange(t, N * nt, nt), nb + t] = 1.0
+            qin["lba"][: N * nt], qin["uba"][N * nt:] = -np.inf, np.inf
+            qin["h"][nb:, nb:] = np.eye(nt) * (2e-6 * TIP_PENALTY)
+            qin["g"][nb:] = TIP_PENALTY
+            qin["lbx"][nb:], qin["ubx"][nb:] = 0.0, np.inf
+        else:
+            qin["lba"][:], qin["uba"][:] = -np.inf, np.inf
         self._qout = {"x": np.zeros(nv), "cost": np.zeros(1)}
         self._solve_qp = _bind(qp, [self._qin[qp.name_in(i)] for i in range(qp.n_in())],
                                [self._qout.get(qp.name_out(i)) for i in range(qp.n_out())])
@@ -218,20 +199,13 @@ class RealTimeMPC:
         nb = self._nb
         qin["h"][:nb, :nb] = self._H
         qin["g"][:nb] = self._g
-        lo, hi = (-self.limit - self.U).reshape(-1), (self.limit - self.U).reshape(-1)
-        qin["lbx"][:nb] = np.maximum.reduceat(lo[self._order], self._starts)  # every interval of a block in limits
-        qin["ubx"][:nb] = np.minimum.reduceat(hi[self._order], self._starts)
-        if nt:
-            # |w_k| <= tip_limit + s at the end of every interval (one slack s per flexible link)
-            qin["h"][nb:, nb:] = np.eye(nt) * (2e-6 * TIP_PENALTY)
-            qin["g"][nb:] = TIP_PENALTY
-            qin["lbx"][nb:], qin["ubx"][nb:] = 0.0, np.inf
+        # every interval of a block within the limits (the blocks are runs of consecutive intervals)
+        qin["lbx"][:nb] = np.maximum.reduceat(-self.limit - self.U, self._starts, axis=0).reshape(-1)
+        qin["ubx"][:nb] = np.minimum.reduceat(self.limit - self.U, self._starts, axis=0).reshape(-1)
+        if nt:  # |w_k| <= tip_limit + s at the end of every interval (one slack s per flexible link)
             A = qin["a"]
             A[: N * nt, :nb], A[N * nt:, :nb] = Aw, Aw
             qin["uba"][: N * nt], qin["lba"][N * nt:] = self.tip_limit - w0, -self.tip_limit - w0
-        else:
-            qin["lba"][:], qin["uba"][:] = -np.inf, np.inf
-        qin["x0"][:] = 0.0
         self._solve_qp()
         stats = self._solve_qp.buffer.stats()
         ok = bool(stats.get("success", False))

@@ -42,7 +42,8 @@ import numpy as np
 from ..schema import MAX_MODES, PLAN_KEYS, PLAN_OBJECTIVES
 from .design import ControlError
 
-__all__ = ["PlanSettings", "PlanReport", "plan_motion", "rigid_min_time", "collocation_plan", "SMOOTHING",
+__all__ = ["PlanSettings", "PlanReport", "plan_motion", "rigid_min_time", "collocation_plan", "radau_interval",
+           "SMOOTHING",
            "COLLOCATION_DEGREE", "ENERGY_TIME_FACTOR"]
 
 _LOG = logging.getLogger("flexarm.plan")
@@ -155,6 +156,24 @@ def _radau(d: int) -> tuple[np.ndarray, np.ndarray]:
     return tau, C
 
 
+def radau_interval(cm, pts: list, uk, zk, h) -> tuple[list, list, list]:
+    """One collocation interval of the CasADi model ``cm`` on symbols (SX or MX): ``pts`` the state at the interval's
+    start and at its d collocation points (the last is its end), ``uk`` the interval's torque, ``zk`` (n_fast × d)
+    an AIM's fast coordinates there, ``h`` its length. Returns the collocation defects and the manifold residuals
+    (each a list over the points, to be zero) and the tip deflections ``w_tip_*`` at each point."""
+    d = len(pts) - 1
+    _, C = _radau(d)
+    tips = [i for i, name in enumerate(cm.output_names) if name.startswith("w_tip_")]
+    defects, residuals, tipvals = [], [], []
+    for j in range(1, d + 1):
+        out = cm.implicit(pts[j], uk, zk[:, j - 1] if cm.n_fast else type(uk)(0, 1))
+        defects.append(sum(float(C[r, j]) * pts[r] for r in range(d + 1)) - h * out[0])
+        if cm.n_fast:
+            residuals.append(out[1])
+        tipvals.append([out[2 + i] for i in tips])
+    return defects, residuals, tipvals
+
+
 @dataclass
 class _Solution:
     T: float
@@ -176,7 +195,6 @@ def collocation_plan(cm, x0: np.ndarray, xf: np.ndarray, limit: np.ndarray, inte
     import casadi as ca
 
     d = COLLOCATION_DEGREE
-    _, C = _radau(d)
     nx, nz, nu, N = len(cm.state_names), cm.n_fast, limit.size, intervals
     ns = nx // 2
     opti = ca.Opti()
@@ -186,19 +204,11 @@ def collocation_plan(cm, x0: np.ndarray, xf: np.ndarray, limit: np.ndarray, inte
     Z = opti.variable(nz, N * d) if nz else None
     U = opti.variable(nu, N)
     h = T / N
-    names = cm.output_names
-    tips = [i for i, s in enumerate(names) if s.startswith("w_tip_")]
     xk, xi, xn, uk, zk = (ca.MX.sym(s, *shape) for s, shape in
                           (("xk", (nx, 1)), ("xi", (nx, d - 1)), ("xn", (nx, 1)), ("uk", (nu, 1)), ("zk", (nz, d))))
     hk = ca.MX.sym("h")
-    pts = [xk] + [xi[:, j] for j in range(d - 1)] + [xn]
-    defects, residuals, tipvals = [], [], []
-    for j in range(1, d + 1):
-        out = cm.implicit(pts[j], uk, zk[:, j - 1] if nz else ca.MX(0, 1))
-        defects.append(sum(float(C[r, j]) * pts[r] for r in range(d + 1)) - hk * out[0])
-        if nz:
-            residuals.append(out[1])
-        tipvals += [out[2 + i] for i in tips]
+    defects, residuals, tipvals = radau_interval(cm, [xk] + [xi[:, j] for j in range(d - 1)] + [xn], uk, zk, hk)
+    tipvals = [w for point in tipvals for w in point]
     interval = ca.Function("interval", [xk, xi, xn, uk, zk, hk],
                            [ca.vertcat(*defects), ca.vertcat(*residuals) if nz else ca.MX(0, 1),
                             ca.vertcat(*tipvals) if tipvals else ca.MX(0, 1)])
@@ -213,7 +223,7 @@ def collocation_plan(cm, x0: np.ndarray, xf: np.ndarray, limit: np.ndarray, inte
     opti.subject_to(X[:, N] == xf)
     for j in range(nu):
         opti.subject_to(opti.bounded(-float(limit[j]), U[j, :], float(limit[j])))
-    if tip_limit is not None and tips:
+    if tip_limit is not None and tipvals:
         opti.subject_to(opti.bounded(-tip_limit, ca.vec(tip), tip_limit))
     if rate_limit is not None:
         for j in range(nu):
@@ -332,7 +342,7 @@ def _band_time(t: np.ndarray, theta: np.ndarray, target: np.ndarray, tips: list[
     return float(t[bad[-1] + 1]) if bad.size else float(t[0])
 
 
-def _zvd_pd(scenario, ps: PlanSettings, plant_modes: int, theta0: np.ndarray, start: float) -> dict[str, Any]:
+def _zvd_pd(scenario, ps: PlanSettings, own: int, plant_modes: int, start: float) -> dict[str, Any]:
     """The ZVD-shaped PD move of the same target (gains ``compare_kp``/``compare_kd``): the shortest minimum-jerk
     reference whose PD torques keep within the limits (on the scenario's arm, its own modes), then that move on
     the plant, and the time from which it stays within the residual and the angle tolerance."""
@@ -340,10 +350,8 @@ def _zvd_pd(scenario, ps: PlanSettings, plant_modes: int, theta0: np.ndarray, st
     from .experiment import ControllerSettings, run_controller
 
     kd = ps.compare_kd
-    if kd is None:  # critically damped on the rigid arm's joint inertia at the target
-        q = np.zeros(Model(scenario.arm.rigid()).n_q)
-        q[: ps.target.size] = ps.target
-        kd = 2.0 * np.sqrt(ps.compare_kp * np.diag(Model(scenario.arm.rigid()).mass_matrix(q)))
+    if kd is None:  # critically damped on the rigid arm's joint inertia at the target (its q: the joint angles)
+        kd = 2.0 * np.sqrt(ps.compare_kp * np.diag(Model(scenario.arm.rigid()).mass_matrix(ps.target)))
 
     def run(move: float, modes: int, extra: float):
         cs = ControllerSettings(type="pd", target=ps.target, move_time=move, shaper="zvd", kp=ps.compare_kp,
@@ -351,8 +359,6 @@ def _zvd_pd(scenario, ps: PlanSettings, plant_modes: int, theta0: np.ndarray, st
         sim = dataclasses.replace(scenario.simulation, t_start=0.0, t_end=move + extra)
         rep = run_controller(dataclasses.replace(scenario, controller=cs, simulation=sim), energies=False)
         return rep, rep.result, rep.result.tau
-
-    own = max((ld.modes for ld in scenario.arm.links if ld.kind == "flexible"), default=1)
 
     def fits(move: float) -> bool:
         rep, res, tau = run(move, own, 1.0)
@@ -421,7 +427,8 @@ def plan_motion(scenario) -> PlanReport:
     _LOG.info("plan: %.4g s (%s, %d iterations, %.3g s)", sol.T, sol.status, sol.iterations, sol.seconds)
     knots = np.linspace(0.0, sol.T, ps.intervals + 1)
     report = PlanReport(ps, False, "", knots, sol.u, None)
-    plant_modes = ps.plant_modes or max((ld.modes for ld in arm.links if ld.kind == "flexible"), default=1)
+    own = max((ld.modes for ld in arm.links if ld.kind == "flexible"), default=1)
+    plant_modes = ps.plant_modes or own
     plant = Model(arm.with_modes(plant_modes)) if arm.flexible_indices else Model(arm)
     t_tab, v_tab = report.table()
     law = TabulatedTorque(t_tab, v_tab, field="plan")
@@ -468,7 +475,7 @@ def plan_motion(scenario) -> PlanReport:
     report.message = "; ".join(problems) if problems else (
         f"{ps.objective}-optimal plan of {sol.T:.4g} s, checked on the plant")
     if ps.compare_kp is not None:
-        pd = _zvd_pd(scenario, ps, plant_modes, theta0, rigid.T if rigid.success else sol.T)
+        pd = _zvd_pd(scenario, ps, own, plant_modes, rigid.T if rigid.success else sol.T)
         report.pd_result, report.pd_reference = pd.pop("_result", None), pd.pop("_reference", None)
         info["zvd_pd"] = pd
         if pd.get("settled_s") and settled is not None:
