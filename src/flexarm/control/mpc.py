@@ -418,14 +418,16 @@ def run_mpc(plant, mpc: RealTimeMPC, y0: np.ndarray, t_span: tuple[float, float]
     from ..schema import SMALL_DEFLECTION_LIMIT
     from ..simulation import integrators as ig
     from ..simulation.result import FAILED, SUCCESS, build_result
+    from ..simulation.simulate import stiff_method, switch_ratio
 
     t0, t1 = t_span
     nj, ns = plant.n_joints, plant.n_state
     law = laws.compile_law(HeldTorque(nj), nj)
     z0 = np.concatenate([np.asarray(y0, float), [0.0, 0.0]])  # the loop's state carries ∫τ·θ̇ and the dissipation
     te = np.asarray(t_eval, dtype=float)
-    run = ig.CompiledRun(plant.form, dy.scratch(plant.form), law, "DOP853-compiled", z0, t0, rtol=rtol, atol=atol,
-                         t_eval=te)
+    # the plant steps as flexarm simulate's default does: "auto", explicit until the arm is stiff
+    run = ig.CompiledRun(plant.form, dy.scratch(plant.form), law, "auto", z0, t0, rtol=rtol, atol=atol, t_eval=te,
+                         ratio=switch_ratio(plant, rtol), stiff=stiff_method(plant))
     dt = mpc.dt
     n = int(np.ceil((t1 - t0) / dt - 1e-9))
     x = run.carry.z[:ns][select]
@@ -453,7 +455,9 @@ def run_mpc(plant, mpc: RealTimeMPC, y0: np.ndarray, t_span: tuple[float, float]
     st = run.stats()
     res = build_result(plant, outputs, buf.TT[:m].copy(), Y[:ns], buf.Tau[:, :m].copy(), Y[ns], Y[ns + 1],
                        status=SUCCESS if status == 0 else FAILED, message=message, nfev=int(st["nfev"]),
-                       njev=int(st["njev"]), nlu=int(st["nlu"]), wall=wall, method="DOP853-compiled",
+                       njev=int(st["njev"]), nlu=int(st["nlu"]), wall=wall,
+                       method=("DOP853-compiled" if run.method.explicit else "RK45-compiled")
+                       + (f" + {stiff_method(plant)}" if st["switches"] > 0 else ""),
                        attrs={"rtol": rtol, "atol": atol, "t_span": (t0, t1), "controller": "mpc",
                               "steps": int(st["steps"])}, deflection_limit=SMALL_DEFLECTION_LIMIT)
     return MPCRun(res, T, U, S, OK)
