@@ -2,8 +2,10 @@
 
     python benchmarks/envs.py [--steps 50000] [--arms 64]
 
-One environment (the AIM(1 of 3) seed arm, dt = 2 ms, random actions, resets included), then a
-``gymnasium.vector.SyncVectorEnv`` of ``--arms`` environments stepped together.
+One environment (the AIM(1 of 3) seed arm, dt = 2 ms, random actions, resets included), then ``--arms``
+arms stepped together, side by side in one run: ``gymnasium.make_vec`` at its default (the environment's
+vector entry point, ``FlexibleArmVectorEnv``: one compiled call per step, threads over the cores allowed),
+the same with one thread, and Gymnasium's ``SyncVectorEnv`` of ``gym.make`` environments.
 """
 
 from __future__ import annotations
@@ -40,19 +42,27 @@ def main() -> None:
     print(f"model: {env.model.describe()}, dt = {env.dt * 1e3:g} ms, {args.steps} steps, {resets} resets")
     print(f"  one environment:  {args.steps / wall:10,.0f} steps/s   real-time factor {env.dt * args.steps / wall:7.1f}"
           f"   {1e6 * wall / args.steps:6.1f} µs per step")
-    vec = gym.vector.SyncVectorEnv([lambda: gym.make("flexarm/FlexibleArm-v0") for _ in range(args.arms)])
-    vec.reset(seed=0)
     n = max(1, args.steps // args.arms)
     acts = np.random.default_rng(1).uniform(-1, 1, (n, args.arms, env.n)).astype(np.float32)
-    vec.step(acts[0])
-    start = time.perf_counter()
-    for a in acts:
-        vec.step(a)
-    wall = time.perf_counter() - start
-    total = n * args.arms
-    print(f"  {args.arms} arms (SyncVectorEnv): {total / wall:10,.0f} arm-steps/s   "
-          f"{1e6 * wall / n:8.0f} µs per vector step")
 
+    def run(vec, label: str) -> float:
+        vec.reset(seed=0)
+        vec.step(acts[0])  # load the compiled calls
+        start = time.perf_counter()
+        for a in acts:
+            vec.step(a)
+        wall = time.perf_counter() - start
+        vec.close()
+        rate = n * args.arms / wall
+        print(f"  {args.arms} arms, {label}: {rate:10,.0f} arm-steps/s   {1e6 * wall / n:8.0f} µs per vector step")
+        return rate
+
+    batched = run(gym.make_vec("flexarm/FlexibleArm-v0", num_envs=args.arms), "make_vec (vector entry point)")
+    single = run(gym.make_vec("flexarm/FlexibleArm-v0", num_envs=args.arms, threads=1),
+                 "make_vec, threads=1")
+    sync = run(gym.vector.SyncVectorEnv([lambda: gym.make("flexarm/FlexibleArm-v0") for _ in range(args.arms)]),
+               "SyncVectorEnv")
+    print(f"  ratios: make_vec / SyncVectorEnv {batched / sync:.2f}, threads / one thread {batched / single:.2f}")
 
 if __name__ == "__main__":
     main()

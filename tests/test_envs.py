@@ -128,3 +128,50 @@ def test_randomize_ranges_are_checked_when_the_environment_is_made():
     env = FlexibleArmEnv(randomize={"link2.EI": (20.0, 30.0)})
     env.reset(seed=3)
     assert 20.0 <= env.params["link2.EI"] <= 30.0
+
+
+def test_the_reach_settings_for_a_learner_scale_the_observation_and_reward_a_solved_step():
+    """flexarm/FlexibleArmReach-v0: the same arm at a 10 ms period. Its observation is the plain one divided by
+    the documented scales, its reward the linear one, and the PD's solving step earns the success bonus."""
+    from flexarm.envs import REACH_SETTINGS
+    from flexarm.envs.arm import DEFLECTION_SCALE, RATE_SCALE
+
+    scaled = gym.make("flexarm/FlexibleArmReach-v0").unwrapped
+    plain = FlexibleArmEnv(**{**REACH_SETTINGS, "scale_observations": False, "success_bonus": 0.0})
+    names = scaled.observation_names
+    assert names == plain.observation_names and scaled.dt == 0.01
+    reach = 0.63
+    expect = {"theta_1": 1.0, "omega_1": 1 / RATE_SCALE, "w_tip_2": 1 / DEFLECTION_SCALE, "target_x": 1 / reach}
+    for name, value in expect.items():
+        assert scaled._scale[names.index(name)] == pytest.approx(value, rel=1e-12)
+    obs_s, _ = scaled.reset(seed=7)
+    obs_p, _ = plain.reset(seed=7)
+    policy = PDPolicy(plain)
+    for _ in range(300):
+        a = policy(obs_p)
+        np.testing.assert_allclose(obs_s, (obs_p * scaled._scale).astype(np.float32), rtol=2e-7, atol=1e-12)
+        obs_s, r_s, term_s, trunc_s, info = scaled.step(a)
+        obs_p, r_p, term_p, trunc_p, info_p = plain.step(a)
+        assert term_s == term_p and trunc_s == trunc_p
+        d, w = info_p["tip_error"], float(obs_p[names.index("w_tip_2")])
+        linear = -(0.01 / 0.01) * (d / 0.1 + 0.1 * w * w / 1e-6 + 0.01 * float(np.sum(np.asarray(a, float) ** 2)))
+        assert r_p == pytest.approx(linear, rel=1e-6, abs=1e-9)  # (w is the float32 observation)
+        assert r_s == pytest.approx(r_p + (10.0 if term_s else 0.0), rel=1e-12)
+        if term_s:
+            break
+    assert term_s and info["tip_error"] < scaled.tolerance
+    # the strain gauge's entry: 1 at the reading of the first mode bending the tip by 1 mm
+    i = names.index("strain_2_0")
+    y = np.zeros(plain.model.n_state)
+    y[2] = 1e-6
+    assert abs(scaled._scale[i] * (plain._C @ y[: plain.model.n_q])[0]) == pytest.approx(
+        abs(plain._deflections(y)[0]) / DEFLECTION_SCALE, rel=1e-9)
+
+
+def test_bad_learning_settings_are_refused():
+    with pytest.raises(ValueError, match="reward = 'cubic' is not allowed; expected one of quadratic, linear"):
+        FlexibleArmEnv(reward="cubic")
+    with pytest.raises(ValueError, match="success_bonus"):
+        FlexibleArmEnv(success_bonus=-1.0)
+    with pytest.raises(ValueError, match="scale_observations = True is not allowed with observe = 'state'"):
+        FlexibleArmEnv(scale_observations=True, observe="state")

@@ -3,8 +3,9 @@
 Run once after installing (``make install`` does): it runs a tiny arm through every compiled function —
 the kernel for real and complex states, the model's evaluation (AIM manifold included), the geometry
 and energy series, the torque laws, and the one integration loop (explicit pairs, Rodas4, the switch of
-``auto``) — so that no later run compiles. The real and the complex kernels are independent, so they
-compile in two processes at once; the loop, which calls both, is compiled last. Loading the cache
+``auto``) and the loop over many runs of the batched environment — so that no later run compiles. The real
+and the complex kernels are independent, so they compile in two processes at once; the loop, which calls
+both, is compiled next, beside the batched loop, which compiles its own copy of the loop. Loading the cache
 afterwards takes well under a second.
 """
 
@@ -16,7 +17,7 @@ import time
 
 import numpy as np
 
-PARTS = ("complex", "real", "loop")
+PARTS = ("complex", "real", "loop", "batch")
 
 
 def _model():
@@ -31,7 +32,8 @@ def _model():
 
 def compile_part(part: str) -> None:
     """Compile one part: "complex" (complex-step kernel, Jacobian, geometry), "real" (the kernel, the
-    model's evaluation and series, the laws) or "loop" (the integration loop and what calls it)."""
+    model's evaluation and series, the laws), "loop" (the integration loop and what calls it) or "batch" (the
+    loop over many runs, :func:`~flexarm.simulation.integrators.advance_batch`)."""
     model = _model()
     nq = model.n_q
     q = np.zeros(nq)
@@ -65,6 +67,21 @@ def compile_part(part: str) -> None:
                  np.ones(nu), np.zeros((N, nu)), np.arange(N, dtype=np.int64), 0, np.zeros((N, ns, nx + nu + 1)),
                  np.zeros((N + 1, nx, nb)), np.zeros((N + 1, nx)), np.zeros((nb, nb)), np.zeros(nb),
                  np.zeros((N * nt, nb)), np.zeros(N * nt))
+    elif part == "batch":  # the loop over many runs of the batched environment (FlexibleArmVectorEnv)
+        from .equations import dynamics as dy
+        from .inputs import laws
+        from .inputs.torques import HeldTorque
+        from .reduction import AIM
+        from .simulation import integrators as ig
+
+        m = AIM(1).reduce(model)
+        run = ig.CompiledRun(m.form, dy.scratch(m.form), laws.compile_law(HeldTorque(2), 2), "RK45-compiled",
+                             np.zeros(m.n_state + 2), 0.0, rtol=1e-6, atol=1e-9, t_eval=np.zeros(1))
+        runs = ig.new_runs(run.parts, 2)
+        ig.set_run(runs, 1, run.parts)
+        ig.advance_batch(0, 2, np.ones(2, dtype=bool), np.full(2, 1e-3), np.zeros((2, 2)), runs, run.method,
+                         run.tol, run.law, np.zeros(2, dtype=np.int64), np.zeros((2, run.carry.z.size)),
+                         np.zeros((2, *run.ws.kw.frame.shape)))
     elif part == "loop":
         from .analysis import linearize
         from .inputs.torques import ExpressionTorque
@@ -88,7 +105,10 @@ def precompile() -> float:
     compile_part("real")
     if other.wait() != 0:
         raise RuntimeError("flexarm.precompile: compiling the complex kernel failed")
+    other = subprocess.Popen([sys.executable, "-m", "flexarm.precompile", "--part", "batch"])
     compile_part("loop")
+    if other.wait() != 0:
+        raise RuntimeError("flexarm.precompile: compiling the batched loop failed")
     return time.perf_counter() - start
 
 

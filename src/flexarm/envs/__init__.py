@@ -1,4 +1,5 @@
-"""Gymnasium environments of flexarm models: ``gymnasium.make("flexarm/FlexibleArm-v0")``.
+"""Gymnasium environments of flexarm models: ``gymnasium.make("flexarm/FlexibleArm-v0")``, and N arms stepped in
+one compiled call: ``gymnasium.make_vec("flexarm/FlexibleArm-v0", num_envs=N)``.
 
 Importing this package registers the environment (Gymnasium's ``gymnasium.envs`` entry point does it
 too, so that ``gymnasium.make`` finds it without the import).
@@ -6,17 +7,24 @@ too, so that ``gymnasium.make`` finds it without the import).
 
 from __future__ import annotations
 
-__all__ = ["FlexibleArmEnv", "register_envs", "ENV_ID"]
+__all__ = ["FlexibleArmEnv", "FlexibleArmVectorEnv", "register_envs", "ENV_ID", "REACH_ID", "REACH_SETTINGS"]
 
 ENV_ID = "flexarm/FlexibleArm-v0"
+#: ``reach`` set for a standard learner (docs/envs.md: the settings and their reasons).
+REACH_ID = "flexarm/FlexibleArmReach-v0"
+REACH_SETTINGS = {"task": "reach", "dt": 0.01, "horizon": 3.0, "reward": "linear", "success_bonus": 10.0,
+                  "scale_observations": True}
 
 
 def register_envs() -> None:
-    """Register ``flexarm/FlexibleArm-v0`` with Gymnasium (idempotent)."""
+    """Register ``flexarm/FlexibleArm-v0`` and ``flexarm/FlexibleArmReach-v0`` with Gymnasium (idempotent)."""
     import gymnasium as gym
 
-    if ENV_ID not in gym.registry:
-        gym.register(id=ENV_ID, entry_point="flexarm.envs.arm:FlexibleArmEnv", max_episode_steps=None)
+    for env_id, kwargs in ((ENV_ID, {}), (REACH_ID, REACH_SETTINGS)):
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point="flexarm.envs.arm:FlexibleArmEnv",
+                         vector_entry_point="flexarm.envs.vector:FlexibleArmVectorEnv", max_episode_steps=None,
+                         kwargs=dict(kwargs))
 
 
 def __getattr__(name: str):
@@ -24,6 +32,10 @@ def __getattr__(name: str):
         from .arm import FlexibleArmEnv
 
         return FlexibleArmEnv
+    if name == "FlexibleArmVectorEnv":
+        from .vector import FlexibleArmVectorEnv
+
+        return FlexibleArmVectorEnv
     raise AttributeError(name)
 
 

@@ -22,6 +22,7 @@ torque sequence to round-off.
 
 from __future__ import annotations
 
+import copy
 import math
 from pathlib import Path
 from typing import Any, Mapping
@@ -38,10 +39,40 @@ from ..scenario import Scenario
 from ..inputs import laws
 from ..simulation import integrators as ig
 
-__all__ = ["FlexibleArmEnv", "DEFAULT_SCENARIO", "TASKS"]
+__all__ = ["FlexibleArmEnv", "DEFAULT_SCENARIO", "TASKS", "reach_reward", "at_rest"]
 
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[3] / "examples" / "seed000_pulse_realtime.toml"
 TASKS = ("reach", "track")
+
+#: the reward's scales: tip error (m), tip deflection (m), and the weights of the deflection and action terms
+TIP_SCALE, DEFLECTION_SCALE, DEFLECTION_WEIGHT, ACTION_WEIGHT = 0.01, 1e-3, 0.1, 0.01
+#: at rest: every joint rate below (rad/s) and every tip deflection below (m)
+REST_RATE, REST_DEFLECTION = 0.02, 2e-4
+
+
+def reach_reward(dt, d, ww, aa):
+    """The reward of a step of length dt: −dt [(d/TIP_SCALE)² + c_w Σw²/w₀² + c_u ‖a‖²], from the tip error d,
+    the sum of squared tip deflections ww and the squared action aa (floats, or arrays of a batch alike)."""
+    e = d / TIP_SCALE  # (squared by a product, not a power: the same bits for a float and an array)
+    return -dt * (e * e + DEFLECTION_WEIGHT * ww / DEFLECTION_SCALE**2 + ACTION_WEIGHT * aa)
+
+
+#: ``reward="linear"``: per 10 ms, −[d/LINEAR_TIP_SCALE + c_w Σw²/w₀² + c_u ‖a‖²] (the scales of a learner)
+LINEAR_TIP_SCALE, LINEAR_PERIOD = 0.1, 0.01
+REWARDS = ("quadratic", "linear")
+#: ``scale_observations``: joint rates are divided by this (rad/s); tip deflections by DEFLECTION_SCALE
+RATE_SCALE = 5.0
+
+
+def linear_reward(dt, d, ww, aa):
+    """``reward="linear"``: −(dt/10 ms) [d/0.1 m + c_w Σw²/w₀² + c_u ‖a‖²], linear in the tip error (floats or arrays)."""
+    return -(dt / LINEAR_PERIOD) * (d / LINEAR_TIP_SCALE + DEFLECTION_WEIGHT * ww / DEFLECTION_SCALE**2
+                                    + ACTION_WEIGHT * aa)
+
+
+def at_rest(rate_max, w_max):
+    """Whether the arm is still: the largest |joint rate| and the largest |tip deflection| (−inf: no flexible link)."""
+    return (rate_max < REST_RATE) & (w_max < REST_DEFLECTION)
 
 
 class FlexibleArmEnv(gym.Env):
@@ -53,7 +84,8 @@ class FlexibleArmEnv(gym.Env):
                  horizon: float = 3.0, max_torque: float | list[float] = 1.0, observe: str = "sensors",
                  randomize: Mapping[str, tuple[float, float]] | None = None, sensor_noise: float = 0.0,
                  tolerance: float = 0.005, render_mode: str | None = None, rtol: float = 1e-6,
-                 atol: float = 1e-9, render_magnify: float = 10.0) -> None:
+                 atol: float = 1e-9, render_magnify: float = 10.0, reward: str = "quadratic",
+                 success_bonus: float = 0.0, scale_observations: bool = False) -> None:
         sc = scenario if isinstance(scenario, Scenario) else Scenario.from_toml(scenario or DEFAULT_SCENARIO)
         if task not in TASKS:
             raise ValueError(f"task = {task!r} is not allowed; expected one of {', '.join(TASKS)}")
@@ -86,6 +118,16 @@ class FlexibleArmEnv(gym.Env):
             prm.check(lo, f"randomize[{prm.name!r}] low:")
             prm.check(hi, f"randomize[{prm.name!r}] high:")
         self.sensor_noise, self.tolerance = float(sensor_noise), float(tolerance)
+        if reward not in REWARDS:
+            raise ValueError(f"reward = {reward!r} is not allowed; expected one of {', '.join(REWARDS)}")
+        if not (np.isfinite(success_bonus) and success_bonus >= 0):
+            raise ValueError(f"success_bonus = {success_bonus!r} is not allowed; expected a number >= 0 (added to "
+                             "the reward of the step that solves reach)")
+        if scale_observations and observe != "sensors":
+            raise ValueError("scale_observations = True is not allowed with observe = 'state'; expected "
+                             "observe = 'sensors'")
+        self.reward, self.success_bonus = reward, float(success_bonus)
+        self._reward = reach_reward if reward == "quadratic" else linear_reward
         self.render_mode = render_mode
         if not (np.isfinite(render_magnify) and render_magnify > 0):
             raise ValueError(f"render_magnify = {render_magnify!r} is not allowed; expected a number > 0 (the "
@@ -101,6 +143,8 @@ class FlexibleArmEnv(gym.Env):
         self._steps = int(round(self.horizon / self.dt))
         self._names = self._observation_names()
         self._obs = np.zeros(obs_size)
+        self.scale_observations = bool(scale_observations)
+        self._scale = self._observation_scales(reach) if scale_observations else None
 
     # ------------------------------------------------------------------ model and integrator
     def _build(self, sc: Scenario) -> None:
@@ -158,6 +202,22 @@ class FlexibleArmEnv(gym.Env):
         q, _ = self.model.coordinates(y[: self.model.n_state])
         return self.model.full.frames(q).tips[self._flex_rows, 1]
 
+    def _observation_scales(self, reach: float) -> np.ndarray:
+        """What ``scale_observations`` multiplies each entry by (nominal arm): 1/rad, 1/RATE_SCALE, 1/1 mm of tip
+        deflection, 1/(each sensor's reading when the first mode bends the tip by 1 mm), 1/reach."""
+        nj, nf, m = self.n, len(self._flex), self._C.shape[0]
+        scale = np.ones(self._obs.size)
+        scale[nj : 2 * nj] = 1.0 / RATE_SCALE
+        scale[2 * nj : 2 * nj + nf] = 1.0 / DEFLECTION_SCALE
+        if m:
+            y = np.zeros(self.model.n_state)
+            y[nj] = 1e-6  # the first modal coordinate, small: the readings are linear in it
+            w = float(np.max(np.abs(self._deflections(y))))
+            reading = np.abs(self._C[:, nj]) * 1e-6 * (DEFLECTION_SCALE / w)
+            scale[2 * nj + nf : 2 * nj + nf + m] = 1.0 / np.where(reading > 0, reading, 1.0)
+        scale[-2:] = 1.0 / reach
+        return scale
+
     def _observation(self, target: np.ndarray | None = None, w: np.ndarray | None = None) -> np.ndarray:
         y = self._z
         nq, nj = self.model.n_q, self.n
@@ -173,9 +233,29 @@ class FlexibleArmEnv(gym.Env):
             if self._C.shape[0]:
                 obs[k : k + self._C.shape[0]] = self._C @ y[:nq]
         obs[-2:] = target
-        if self.sensor_noise:
-            return (obs + self.np_random.normal(0.0, self.sensor_noise, obs.size)).astype(np.float32)
-        return obs.astype(np.float32)
+        out = obs + self.np_random.normal(0.0, self.sensor_noise, obs.size) if self.sensor_noise else obs
+        if self._scale is not None:
+            out = out * self._scale
+        return out.astype(np.float32)
+
+    def _observation_batch(self, Z: np.ndarray, W: np.ndarray, targets: np.ndarray, C: np.ndarray | None) -> np.ndarray:
+        """The observations of a batch of these arms (float64; before noise): states Z (N, n_state), tip
+        deflections W (N, n_flex), targets (N, 2) and the sensors' rows C (N, m, n_q), or None for this arm's own."""
+        nq, nj = self.model.n_q, self.n
+        obs = np.empty((Z.shape[0], self._obs.size))
+        if self.observe == "state":
+            obs[:, : 2 * nq] = Z[:, : 2 * nq]
+        else:
+            obs[:, :nj] = Z[:, :nj]
+            obs[:, nj : 2 * nj] = Z[:, nq : nq + nj]
+            k = 2 * nj + len(self._flex)
+            obs[:, 2 * nj : k] = W
+            m = self._C.shape[0]
+            if m:
+                obs[:, k : k + m] = (Z[:, :nq] @ self._C.T if C is None
+                                     else np.einsum("imj,ij->im", C, Z[:, :nq]))
+        obs[:, -2:] = targets
+        return obs
 
     # ------------------------------------------------------------------ Gymnasium API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -225,12 +305,19 @@ class FlexibleArmEnv(gym.Env):
         dx, dy_ = frame[n][0] - float(target[0]), frame[n][1] - float(target[1])
         d = math.sqrt(dx * dx + dy_ * dy_)
         w = [frame[r][4] for r in self._flex_rows]  # every flexible link's tip deflection w(L)
-        ww = sum(v * v for v in w)
-        reward = -self.dt * ((d / 0.01) ** 2 + 0.1 * ww / 1e-6 + 0.01 * sum(v * v for v in act))
+        ww = 0.0
+        for v in w:
+            ww += v * v
+        aa = 0.0
+        for v in act:
+            aa += v * v
+        reward = self._reward(self.dt, d, ww, aa)
         nq = self.model.n_q
         rates = self._z[nq : nq + n].tolist()
-        still = max(abs(v) for v in rates) < 0.02 and (not w or max(abs(v) for v in w) < 2e-4)
+        still = at_rest(max(abs(v) for v in rates), max((abs(v) for v in w), default=-math.inf))
         terminated = bool(self.task == "reach" and d < self.tolerance and still)
+        if terminated and self.success_bonus:
+            reward += self.success_bonus
         failed = status < 0 or status == 2 or not math.isfinite(d)
         truncated = bool(self._k >= self._steps or failed)
         info = self._info(d)
@@ -244,6 +331,16 @@ class FlexibleArmEnv(gym.Env):
         if d is not None:
             info["tip_error"] = d
         return info
+
+    def spawn(self) -> "FlexibleArmEnv":
+        """Another environment of the same arm and settings, sharing the built model (not rebuilt), with its own
+        generator and episode: call ``reset`` on it first. A batch of arms (``FlexibleArmVectorEnv``) is spawned."""
+        other = copy.copy(self)
+        other._np_random, other._np_random_seed = None, None
+        other._obs = np.zeros_like(self._obs)
+        other._run = None
+        other.params = {}
+        return other
 
     @property
     def observation_names(self) -> list[str]:

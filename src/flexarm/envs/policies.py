@@ -40,6 +40,8 @@ class PDPolicy:
         self.i_target = [names.index("target_x"), names.index("target_y")]
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
+        if self.env._scale is not None:  # scale_observations: back to rad, rad/s and m
+            obs = obs / self.env._scale
         theta, omega = obs[self.i_theta].astype(float), obs[self.i_omega].astype(float)
         goal = two_link_ik(float(obs[self.i_target[0]]), float(obs[self.i_target[1]]), *self.lengths, theta)
         tau = self.kp * (goal - theta) - self.kd * omega

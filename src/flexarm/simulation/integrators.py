@@ -45,6 +45,7 @@ from typing import NamedTuple
 
 import numpy as np
 from numba import njit
+from numba.typed import List
 from numpy.typing import NDArray
 
 from ..equations import dynamics as dy
@@ -1050,6 +1051,53 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
     return 0
 
 
+# ====================================================================== many runs at once
+
+
+@njit(cache=True, nogil=True)
+def advance_batch(lo, hi, active, t1, hold, runs, mth, tol, law, status, z_out, frame_out):
+    """Advance the runs ``runs[lo:hi]`` that are ``active``, each from its time to ``t1[i]`` with the held input
+    ``hold[i]`` (new, so each restarts its slope, as after a breakpoint); their status, state and the kernel's
+    frame of their last evaluation (at the new state) into ``status[i]``, ``z_out[i]`` and ``frame_out[i]``.
+
+    ``runs`` is a typed list of (Buffers, Carry, form, scratch), one per run (:func:`new_runs`), sharing ``mth``,
+    ``tol`` and ``law``. The GIL is released: threads may advance disjoint ranges at once.
+    """
+    nj = hold.shape[1]
+    for i in range(lo, hi):
+        if not active[i]:
+            continue
+        buf, carry, form, ws = runs[i]
+        for j in range(nj):
+            buf.hold[j] = hold[i, j]
+        carry.s[S_RESTART] = 1.0
+        carry.s[S_KOUT] = 0.0
+        if buf.t_eval.size:
+            buf.t_eval[0] = t1[i]
+        status[i] = advance(t1[i], 1_000_000, mth, tol, buf, carry, law, form, ws)
+        for j in range(z_out.shape[1]):
+            z_out[i, j] = carry.z[j]
+        fr = ws.kw.frame
+        for r in range(fr.shape[0]):
+            for c in range(fr.shape[1]):
+                frame_out[i, r, c] = fr[r, c]
+
+
+@njit(cache=True)
+def new_runs(run, n):
+    """A typed list of ``n`` references to ``run`` = (Buffers, Carry, form, scratch) (set each with :func:`set_run`)."""
+    runs = List()
+    for _ in range(n):
+        runs.append(run)
+    return runs
+
+
+@njit(cache=True)
+def set_run(runs, i, run):
+    """runs[i] = run."""
+    runs[i] = run
+
+
 # ====================================================================== a run from Python
 
 
@@ -1115,6 +1163,11 @@ class CompiledRun:
         cres = advance.overloads.get(tuple(advance.typeof_pyval(a) for a in args))
         self._entry = cres.entry_point if cres is not None else advance
         return status
+
+    @property
+    def parts(self) -> tuple:
+        """(Buffers, Carry, form, scratch): what :func:`advance_batch` takes of each run."""
+        return (self.buf, self.carry, self.form, self.ws)
 
     def torque(self, t: float, z: NDArray) -> NDArray:
         """The law's torques at (t, z) as the loop applies them (a sampled controller's held output included)."""

@@ -1,0 +1,161 @@
+"""The batched environment: N arms in one compiled call equal N single environments in a SyncVectorEnv."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+gym = pytest.importorskip("gymnasium")
+
+import flexarm.envs  # noqa: E402  (registers flexarm/FlexibleArm-v0)
+from flexarm.envs.arm import FlexibleArmEnv  # noqa: E402
+from flexarm.envs.policies import PDPolicy  # noqa: E402
+from flexarm.envs.vector import FlexibleArmVectorEnv  # noqa: E402
+
+N = 4
+RANDOMIZED = {"randomize": {"link2.tip_mass": (0.4, 0.6), "link2.EI": (24.0, 28.0)}, "sensor_noise": 1e-4}
+
+
+def _same(a, b, path="info") -> None:
+    """Exactly equal, nested infos included (dicts of arrays, object arrays of strings or arrays)."""
+    if isinstance(a, dict):
+        assert set(a) == set(b), f"{path}: keys {sorted(set(a) ^ set(b))} differ"
+        for key in a:
+            _same(a[key], b[key], f"{path}[{key!r}]")
+    elif isinstance(a, np.ndarray) and a.dtype == object:
+        assert a.shape == b.shape, path
+        for x, y in zip(a, b):
+            if isinstance(x, dict):
+                _same(x, y, path)
+            elif isinstance(x, np.ndarray):
+                np.testing.assert_array_equal(x, y, err_msg=path)
+            else:
+                assert x == y, f"{path}: {x!r} != {y!r}"
+    else:
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=path)
+        assert np.asarray(a).dtype == np.asarray(b).dtype, path
+
+
+def _compare(kwargs: dict, mode: str, steps: int, seed: int = 3) -> int:
+    """Step the batched and the synchronous vector env with the same actions; returns the episodes ended."""
+    vec = FlexibleArmVectorEnv(N, autoreset_mode=mode, **kwargs)
+    ref = gym.vector.SyncVectorEnv([lambda: FlexibleArmEnv(**kwargs) for _ in range(N)],
+                                   autoreset_mode=gym.vector.AutoresetMode(mode))
+    obs, info = vec.reset(seed=seed)
+    obs_ref, info_ref = ref.reset(seed=seed)
+    np.testing.assert_array_equal(obs, obs_ref)
+    _same(info, info_ref)
+    actions = np.random.default_rng(seed).uniform(-1.2, 1.2, (steps, N, 2)).astype(np.float32)
+    ended = 0
+    for k, a in enumerate(actions):
+        out, out_ref = vec.step(a), ref.step(a)
+        for x, y, name in zip(out[:4], out_ref[:4], ("observation", "reward", "terminated", "truncated")):
+            np.testing.assert_array_equal(x, y, err_msg=f"step {k}: {name}")
+            assert x.dtype == y.dtype and x.shape == y.shape, name
+        _same(out[4], out_ref[4], f"step {k}: info")
+        ended += int(np.sum(out[2] | out[3]))
+    vec.close()
+    return ended
+
+
+def test_make_vec_builds_the_batched_env_and_sync_mode_still_gives_gymnasiums():
+    vec = gym.make_vec("flexarm/FlexibleArm-v0", num_envs=3)
+    assert isinstance(vec.unwrapped, FlexibleArmVectorEnv)
+    single = FlexibleArmEnv().observation_space
+    assert vec.num_envs == 3 and vec.observation_space.shape == (3, *single.shape) and vec.action_space.shape == (3, 2)
+    assert vec.single_observation_space == single
+    assert vec.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
+    assert 1 <= vec.unwrapped.threads <= 3
+    vec.close()
+    sync = gym.make_vec("flexarm/FlexibleArm-v0", num_envs=2, vectorization_mode="sync")
+    assert isinstance(sync, gym.vector.SyncVectorEnv)
+    sync.close()
+
+
+def test_equals_sync_vector_env_step_for_step_through_next_step_resets():
+    """Short episodes (horizon 0.1 s = 50 steps): every arm is reset twice on the way, its action ignored."""
+    assert _compare({"horizon": 0.1}, "NextStep", 130) == 2 * N
+
+
+def test_equals_sync_vector_env_with_randomized_arms_noise_and_same_step_resets():
+    """Each arm's parameters, targets and noise come from its own generator (seed + i), as in N single envs."""
+    assert _compare({"horizon": 0.06, **RANDOMIZED}, "SameStep", 70, seed=8) == 2 * N
+
+
+def test_equals_sync_vector_env_on_track_with_the_state_observed():
+    assert _compare({"horizon": 0.08, "task": "track", "observe": "state"}, "NextStep", 90, seed=1) == 2 * N
+
+
+def test_reset_seeds_arm_i_with_seed_plus_i_and_threads_do_not_change_the_result():
+    singles = [FlexibleArmEnv() for _ in range(N)]
+    obs_single = np.array([env.reset(seed=21 + i)[0] for i, env in enumerate(singles)])
+    runs = []
+    for threads in (1, 2):
+        vec = FlexibleArmVectorEnv(N, threads=threads)
+        obs, _ = vec.reset(seed=21)
+        np.testing.assert_array_equal(obs, obs_single)
+        actions = np.random.default_rng(2).uniform(-1, 1, (40, N, 2))
+        runs.append(np.array([vec.step(a)[0] for a in actions]))
+        vec.close()
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_the_pd_baseline_solves_reach_on_every_arm_of_a_batch():
+    vec = FlexibleArmVectorEnv(N)
+    policy = PDPolicy(vec.envs[0])
+    obs, _ = vec.reset(seed=100)
+    solved = np.zeros(N, dtype=bool)
+    errors = np.full(N, np.inf)
+    for _ in range(1500):
+        obs, _, terminated, truncated, info = vec.step(np.array([policy(o) for o in obs]))
+        first = terminated & ~solved
+        errors[first] = info["tip_error"][first]
+        solved |= terminated
+        assert not np.any(truncated & ~solved)
+        if solved.all():
+            break
+    vec.close()
+    assert solved.all()
+    assert np.all(errors < vec.envs[0].tolerance)
+
+
+def test_a_partial_reset_keeps_the_other_arms():
+    vec = FlexibleArmVectorEnv(N)
+    vec.reset(seed=4)
+    for a in np.random.default_rng(0).uniform(-1, 1, (20, N, 2)):
+        obs, *_ = vec.step(a)
+    mask = np.array([True, False, True, False])
+    again, info = vec.reset(seed=4, options={"reset_mask": mask})
+    fresh, _ = FlexibleArmVectorEnv(N).reset(seed=4)
+    np.testing.assert_array_equal(again[mask], fresh[mask])
+    np.testing.assert_array_equal(again[~mask], obs[~mask])
+    assert info["_t"].tolist() == mask.tolist()
+    vec.close()
+
+
+@pytest.mark.parametrize("kwargs, field", [({"num_envs": 0}, "num_envs"), ({"threads": 999}, "threads"),
+                                           ({"autoreset_mode": "sometimes"}, "autoreset_mode"),
+                                           ({"task": "fly"}, "task")])
+def test_bad_arguments_are_refused_by_name(kwargs, field):
+    with pytest.raises(ValueError, match=field):
+        FlexibleArmVectorEnv(**{"num_envs": 2, **kwargs})
+
+
+def test_a_bad_reset_mask_or_step_before_reset_is_refused():
+    vec = FlexibleArmVectorEnv(2)
+    with pytest.raises(RuntimeError, match="reset"):
+        vec.step(np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="reset every arm first"):
+        vec.reset(options={"reset_mask": np.array([True, False])})
+    vec.reset(seed=0)
+    with pytest.raises(ValueError, match="reset_mask"):
+        vec.reset(options={"reset_mask": np.array([1, 0])})
+    with pytest.raises(ValueError, match="seed"):
+        vec.reset(seed=[1, 2, 3])
+    vec.close()
+
+
+def test_equals_sync_vector_env_on_the_learners_reach_settings():
+    from flexarm.envs import REACH_SETTINGS
+
+    assert _compare({**REACH_SETTINGS, "horizon": 0.15, "sensor_noise": 1e-4}, "SameStep", 40, seed=5) == 2 * N
