@@ -131,40 +131,57 @@ def test_randomize_ranges_are_checked_when_the_environment_is_made():
 
 
 def test_the_reach_settings_for_a_learner_scale_the_observation_and_reward_a_solved_step():
-    """flexarm/FlexibleArmReach-v0: the same arm at a 10 ms period. Its observation is the plain one divided by
-    the documented scales, its reward the linear one, and the PD's solving step earns the success bonus."""
+    """flexarm/FlexibleArmReach-v0: the same arm at a 10 ms period, its observation the task's (cos θ, sin θ,
+    scaled rates, deflections and sensors, the tip's error and the target), its reward linear in the tip
+    error, and the PD's solving step earns the success bonus."""
     from flexarm.envs import REACH_SETTINGS
     from flexarm.envs.arm import DEFLECTION_SCALE, RATE_SCALE
 
-    scaled = gym.make("flexarm/FlexibleArmReach-v0").unwrapped
-    plain = FlexibleArmEnv(**{**REACH_SETTINGS, "scale_observations": False, "success_bonus": 0.0})
-    names = scaled.observation_names
-    assert names == plain.observation_names and scaled.dt == 0.01
+    task = gym.make("flexarm/FlexibleArmReach-v0").unwrapped
+    plain = FlexibleArmEnv(**{**REACH_SETTINGS, "observe": "sensors", "success_bonus": 0.0})
+    names, plain_names = task.observation_names, plain.observation_names
+    assert names == ["cos_theta_1", "cos_theta_2", "sin_theta_1", "sin_theta_2", "omega_1", "omega_2", "w_tip_2",
+                     "strain_2_0", "error_x", "error_y", "near_x", "near_y", "target_x", "target_y"]
+    assert task.dt == 0.01 and task.observation_space.shape == (14,)
     reach = 0.63
-    expect = {"theta_1": 1.0, "omega_1": 1 / RATE_SCALE, "w_tip_2": 1 / DEFLECTION_SCALE, "target_x": 1 / reach}
+    expect = {"cos_theta_1": 1.0, "omega_1": 1 / RATE_SCALE, "w_tip_2": 1 / DEFLECTION_SCALE, "error_x": 1 / reach,
+              "target_y": 1 / reach}
     for name, value in expect.items():
-        assert scaled._scale[names.index(name)] == pytest.approx(value, rel=1e-12)
-    obs_s, _ = scaled.reset(seed=7)
+        assert task._scale[names.index(name)] == pytest.approx(value, rel=1e-12)
+    obs_t, _ = task.reset(seed=7)
     obs_p, _ = plain.reset(seed=7)
     policy = PDPolicy(plain)
     for _ in range(300):
         a = policy(obs_p)
-        np.testing.assert_allclose(obs_s, (obs_p * scaled._scale).astype(np.float32), rtol=2e-7, atol=1e-12)
-        obs_s, r_s, term_s, trunc_s, info = scaled.step(a)
+        np.testing.assert_allclose(policy(obs_p), PDPolicy(task)(obs_t), rtol=1e-5, atol=1e-6)
+        x = dict(zip(plain_names, obs_p.astype(float)))
+        for j in (1, 2):
+            assert obs_t[names.index(f"cos_theta_{j}")] == pytest.approx(np.cos(x[f"theta_{j}"]), abs=1e-6)
+            assert obs_t[names.index(f"sin_theta_{j}")] == pytest.approx(np.sin(x[f"theta_{j}"]), abs=1e-6)
+            assert obs_t[names.index(f"omega_{j}")] == pytest.approx(x[f"omega_{j}"] / RATE_SCALE, rel=1e-6, abs=1e-9)
+        assert obs_t[names.index("w_tip_2")] == pytest.approx(x["w_tip_2"] / DEFLECTION_SCALE, rel=1e-6, abs=1e-9)
+        tip = task.model.full.tip_position(task.model.embed(task._z[: task.model.n_state])[0])
+        err = (task._target - tip) / reach
+        np.testing.assert_allclose(obs_t[names.index("error_x"): names.index("error_y") + 1], err, rtol=1e-5, atol=1e-7)
+        np.testing.assert_allclose(obs_t[names.index("near_x"): names.index("near_y") + 1], np.tanh(err * reach / 0.01),
+                                   rtol=1e-5, atol=1e-6)
+        obs_t, r_t, term_t, trunc_t, info = task.step(a)
         obs_p, r_p, term_p, trunc_p, info_p = plain.step(a)
-        assert term_s == term_p and trunc_s == trunc_p
-        d, w = info_p["tip_error"], float(obs_p[names.index("w_tip_2")])
-        linear = -(0.01 / 0.01) * (d / 0.1 + 0.1 * w * w / 1e-6 + 0.01 * float(np.sum(np.asarray(a, float) ** 2)))
+        assert term_t == term_p and trunc_t == trunc_p
+        d, w = info_p["tip_error"], float(obs_p[plain_names.index("w_tip_2")])
+        linear = -(0.01 / 1.0) * (d / 0.1 + 0.1 * w * w / 1e-6 + 0.01 * float(np.sum(np.asarray(a, float) ** 2)))
         assert r_p == pytest.approx(linear, rel=1e-6, abs=1e-9)  # (w is the float32 observation)
-        assert r_s == pytest.approx(r_p + (10.0 if term_s else 0.0), rel=1e-12)
-        if term_s:
+        assert r_t == pytest.approx(r_p + (1.0 if term_t else 0.0), rel=1e-12)
+        if term_t:
             break
-    assert term_s and info["tip_error"] < scaled.tolerance
+    assert term_t and info["tip_error"] < task.tolerance
+    assert np.hypot(*obs_t[names.index("error_x"): names.index("error_y") + 1]) * reach == pytest.approx(
+        info["tip_error"], rel=1e-5)
     # the strain gauge's entry: 1 at the reading of the first mode bending the tip by 1 mm
     i = names.index("strain_2_0")
     y = np.zeros(plain.model.n_state)
     y[2] = 1e-6
-    assert abs(scaled._scale[i] * (plain._C @ y[: plain.model.n_q])[0]) == pytest.approx(
+    assert abs(task._scale[i] * (plain._C @ y[: plain.model.n_q])[0]) == pytest.approx(
         abs(plain._deflections(y)[0]) / DEFLECTION_SCALE, rel=1e-9)
 
 
@@ -173,5 +190,5 @@ def test_bad_learning_settings_are_refused():
         FlexibleArmEnv(reward="cubic")
     with pytest.raises(ValueError, match="success_bonus"):
         FlexibleArmEnv(success_bonus=-1.0)
-    with pytest.raises(ValueError, match="scale_observations = True is not allowed with observe = 'state'"):
-        FlexibleArmEnv(scale_observations=True, observe="state")
+    with pytest.raises(ValueError, match="observe = 'all' is not allowed; expected one of sensors, state, task"):
+        FlexibleArmEnv(observe="all")

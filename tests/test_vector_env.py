@@ -152,6 +152,8 @@ def test_a_bad_reset_mask_or_step_before_reset_is_refused():
         vec.reset(options={"reset_mask": np.array([1, 0])})
     with pytest.raises(ValueError, match="seed"):
         vec.reset(seed=[1, 2, 3])
+    with pytest.raises(ValueError, match=r"actions of shape \(3,\) are not allowed; expected \(2, 2\)"):
+        vec.step(np.zeros(3))
     vec.close()
 
 
@@ -159,3 +161,22 @@ def test_equals_sync_vector_env_on_the_learners_reach_settings():
     from flexarm.envs import REACH_SETTINGS
 
     assert _compare({**REACH_SETTINGS, "horizon": 0.15, "sensor_noise": 1e-4}, "SameStep", 40, seed=5) == 2 * N
+
+
+def test_parameters_set_at_reset_reach_the_batch():
+    """reset(options={"params": ...}) rebuilds the arm; the batch then uses its sensor rows, as the single env."""
+    kwargs = {"horizon": 0.04}
+    opts = {"params": {"link2.EI": 20.0, "link2.tip_mass": 0.7}}
+    vec = FlexibleArmVectorEnv(2, **kwargs)
+    ref = gym.vector.SyncVectorEnv([lambda: FlexibleArmEnv(**kwargs) for _ in range(2)])
+    for env in (vec, ref):
+        env.reset(seed=0)
+        env.reset(seed=0, options={**opts, "reset_mask": np.array([False, True])})  # arm 1 alone rebuilt
+    assert vec.envs[1].model.full.arm.links[1].EI == 20.0 and vec.envs[0].model.full.arm.links[1].EI != 20.0
+    assert not np.allclose(vec.envs[0]._C, vec.envs[1]._C)
+    for a in np.random.default_rng(0).uniform(-1, 1, (30, 2, 2)):
+        out, out_ref = vec.step(a), ref.step(a)
+        for x, y in zip(out[:4], out_ref[:4]):
+            np.testing.assert_array_equal(x, y)
+        _same(out[4], out_ref[4])
+    vec.close()

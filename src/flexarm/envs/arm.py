@@ -8,9 +8,13 @@ torque sequence to round-off.
 - **Actions**: joint torques scaled to [−1, 1] by ``max_torque`` (N m per joint).
 - **Observations** (``observe="sensors"``): joint angles and rates, the tip deflection of every
   flexible link, the scenario's linear sensors (strain gauges, moments), and the target; with
-  ``observe="state"``, the model's whole state (θ, e, θ̇, ė) and the target. Bounds are finite.
+  ``observe="state"``, the model's whole state (θ, e, θ̇, ė) and the target; with ``observe="task"``, a
+  learner's: cos θ and sin θ, the rates, deflections and sensors, the tip's error to the target (also as
+  tanh(error/1 cm)) and the target, each divided by a scale of its own
+  (:meth:`FlexibleArmEnv._observation_scales`). Bounds are finite.
 - **Task** ``reach``: bring the end effector to a target and hold it still. Reward per step
-  −dt [ (d/d₀)² + c_w (w/w₀)² + c_u ‖a‖² ] with d the tip error, w the tip deflections; terminated when
+  −dt [ (d/d₀)² + c_w (w/w₀)² + c_u ‖a‖² ] with d the tip error, w the tip deflections (``reward="linear"``:
+  −(dt/1 s) [d/0.1 m + …], and ``success_bonus`` on the solving step); terminated when
   d < ``tolerance`` with the joints and the link at rest, truncated at ``horizon``. ``track``: follow a
   moving target (the tip of a reference joint motion); never terminated.
 - **Randomization**: ``randomize={"link2.tip_mass": (0.4, 0.6), "link2.EI": (24, 28), ...}`` draws
@@ -57,15 +61,21 @@ def reach_reward(dt, d, ww, aa):
     return -dt * (e * e + DEFLECTION_WEIGHT * ww / DEFLECTION_SCALE**2 + ACTION_WEIGHT * aa)
 
 
-#: ``reward="linear"``: per 10 ms, −[d/LINEAR_TIP_SCALE + c_w Σw²/w₀² + c_u ‖a‖²] (the scales of a learner)
-LINEAR_TIP_SCALE, LINEAR_PERIOD = 0.1, 0.01
+#: ``reward="linear"``: −(dt/1 s) [d/LINEAR_TIP_SCALE + c_w Σw²/w₀² + c_u ‖a‖²]. Per second, so that an episode's
+#: return is of order one (a learner's value and policy losses share its gradient's norm: a return of hundreds
+#: starves the policy)
+LINEAR_TIP_SCALE, LINEAR_PERIOD = 0.1, 1.0
 REWARDS = ("quadratic", "linear")
-#: ``scale_observations``: joint rates are divided by this (rad/s); tip deflections by DEFLECTION_SCALE
+#: ``observe="task"``: joint rates are divided by this (rad/s); tip deflections by DEFLECTION_SCALE
 RATE_SCALE = 5.0
+#: ``observe="task"``: the tip's error also enters as tanh(error/NEAR_SCALE) (m), which resolves the last millimetres
+NEAR_SCALE = 0.01
+OBSERVATIONS = ("sensors", "state", "task")
 
 
 def linear_reward(dt, d, ww, aa):
-    """``reward="linear"``: −(dt/10 ms) [d/0.1 m + c_w Σw²/w₀² + c_u ‖a‖²], linear in the tip error (floats or arrays)."""
+    """``reward="linear"``: −(dt/1 s) [d/0.1 m + c_w Σw²/w₀² + c_u ‖a‖²], linear in the tip error (floats or
+    arrays)."""
     return -(dt / LINEAR_PERIOD) * (d / LINEAR_TIP_SCALE + DEFLECTION_WEIGHT * ww / DEFLECTION_SCALE**2
                                     + ACTION_WEIGHT * aa)
 
@@ -85,12 +95,12 @@ class FlexibleArmEnv(gym.Env):
                  randomize: Mapping[str, tuple[float, float]] | None = None, sensor_noise: float = 0.0,
                  tolerance: float = 0.005, render_mode: str | None = None, rtol: float = 1e-6,
                  atol: float = 1e-9, render_magnify: float = 10.0, reward: str = "quadratic",
-                 success_bonus: float = 0.0, scale_observations: bool = False) -> None:
+                 success_bonus: float = 0.0) -> None:
         sc = scenario if isinstance(scenario, Scenario) else Scenario.from_toml(scenario or DEFAULT_SCENARIO)
         if task not in TASKS:
             raise ValueError(f"task = {task!r} is not allowed; expected one of {', '.join(TASKS)}")
-        if observe not in ("sensors", "state"):
-            raise ValueError(f"observe = {observe!r} is not allowed; expected 'sensors' or 'state'")
+        if observe not in OBSERVATIONS:
+            raise ValueError(f"observe = {observe!r} is not allowed; expected one of {', '.join(OBSERVATIONS)}")
         if not (np.isfinite(dt) and dt > 0) or not (np.isfinite(horizon) and horizon >= dt):
             raise ValueError(f"dt = {dt!r}, horizon = {horizon!r} are not allowed; expected 0 < dt <= horizon (s)")
         if render_mode not in (None, "rgb_array"):
@@ -123,9 +133,6 @@ class FlexibleArmEnv(gym.Env):
         if not (np.isfinite(success_bonus) and success_bonus >= 0):
             raise ValueError(f"success_bonus = {success_bonus!r} is not allowed; expected a number >= 0 (added to "
                              "the reward of the step that solves reach)")
-        if scale_observations and observe != "sensors":
-            raise ValueError("scale_observations = True is not allowed with observe = 'state'; expected "
-                             "observe = 'sensors'")
         self.reward, self.success_bonus = reward, float(success_bonus)
         self._reward = reach_reward if reward == "quadratic" else linear_reward
         self.render_mode = render_mode
@@ -136,15 +143,16 @@ class FlexibleArmEnv(gym.Env):
         self.rtol, self.atol = float(rtol), float(atol)
         self._build(sc)
         reach = sum(link.length for link in sc.arm.links)
-        obs_size = (2 * self.model.n_q if observe == "state" else 2 * self.n + len(self._flex) + self._C.shape[0]) + 2
+        sensed = len(self._flex) + self._C.shape[0]
+        obs_size = {"state": 2 * self.model.n_q + 2, "sensors": 2 * self.n + sensed + 2,
+                    "task": 3 * self.n + sensed + 6}[observe]
         high = np.full(obs_size, np.float32(1e3 * max(reach, 1.0)), dtype=np.float32)
         self.observation_space = spaces.Box(-high, high, dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(self.n,), dtype=np.float32)
         self._steps = int(round(self.horizon / self.dt))
         self._names = self._observation_names()
         self._obs = np.zeros(obs_size)
-        self.scale_observations = bool(scale_observations)
-        self._scale = self._observation_scales(reach) if scale_observations else None
+        self._scale = self._observation_scales(reach) if observe == "task" else None
 
     # ------------------------------------------------------------------ model and integrator
     def _build(self, sc: Scenario) -> None:
@@ -203,28 +211,43 @@ class FlexibleArmEnv(gym.Env):
         return self.model.full.frames(q).tips[self._flex_rows, 1]
 
     def _observation_scales(self, reach: float) -> np.ndarray:
-        """What ``scale_observations`` multiplies each entry by (nominal arm): 1/rad, 1/RATE_SCALE, 1/1 mm of tip
-        deflection, 1/(each sensor's reading when the first mode bends the tip by 1 mm), 1/reach."""
+        """What ``observe="task"`` multiplies each entry by (the nominal arm's): 1 for cos θ and sin θ, 1/RATE_SCALE,
+        1/DEFLECTION_SCALE, 1/(each sensor's reading when the first mode bends the tip by 1 mm), 1/reach for
+        the tip's error and the target, 1 for tanh(error/NEAR_SCALE)."""
         nj, nf, m = self.n, len(self._flex), self._C.shape[0]
         scale = np.ones(self._obs.size)
-        scale[nj : 2 * nj] = 1.0 / RATE_SCALE
-        scale[2 * nj : 2 * nj + nf] = 1.0 / DEFLECTION_SCALE
+        scale[2 * nj : 3 * nj] = 1.0 / RATE_SCALE
+        scale[3 * nj : 3 * nj + nf] = 1.0 / DEFLECTION_SCALE
         if m:
             y = np.zeros(self.model.n_state)
             y[nj] = 1e-6  # the first modal coordinate, small: the readings are linear in it
             w = float(np.max(np.abs(self._deflections(y))))
             reading = np.abs(self._C[:, nj]) * 1e-6 * (DEFLECTION_SCALE / w)
-            scale[2 * nj + nf : 2 * nj + nf + m] = 1.0 / np.where(reading > 0, reading, 1.0)
+            scale[3 * nj + nf : 3 * nj + nf + m] = 1.0 / np.where(reading > 0, reading, 1.0)
+        scale[-6:-4] = 1.0 / reach
         scale[-2:] = 1.0 / reach
         return scale
 
-    def _observation(self, target: np.ndarray | None = None, w: np.ndarray | None = None) -> np.ndarray:
+    def _observation(self, target: np.ndarray | None = None, w: np.ndarray | None = None,
+                     tip: tuple[float, float] | None = None) -> np.ndarray:
         y = self._z
         nq, nj = self.model.n_q, self.n
         target = self._target_at(self._t) if target is None else target
         obs = self._obs
         if self.observe == "state":
             obs[: 2 * nq] = y[: 2 * nq]
+        elif self.observe == "task":
+            obs[:nj] = np.cos(y[:nj])
+            obs[nj : 2 * nj] = np.sin(y[:nj])
+            obs[2 * nj : 3 * nj] = y[nq : nq + nj]
+            k = 3 * nj + len(self._flex)
+            obs[3 * nj : k] = self._deflections(y) if w is None else w
+            if self._C.shape[0]:
+                obs[k : k + self._C.shape[0]] = self._C @ y[:nq]
+            tx, ty = self._tip(y[: self.model.n_state]) if tip is None else tip
+            obs[-6] = float(target[0]) - tx
+            obs[-5] = float(target[1]) - ty
+            obs[-4:-2] = np.tanh(obs[-6:-4] / NEAR_SCALE)
         else:
             obs[:nj] = y[:nj]
             obs[nj : 2 * nj] = y[nq : nq + nj]
@@ -238,13 +261,27 @@ class FlexibleArmEnv(gym.Env):
             out = out * self._scale
         return out.astype(np.float32)
 
-    def _observation_batch(self, Z: np.ndarray, W: np.ndarray, targets: np.ndarray, C: np.ndarray | None) -> np.ndarray:
-        """The observations of a batch of these arms (float64; before noise): states Z (N, n_state), tip
-        deflections W (N, n_flex), targets (N, 2) and the sensors' rows C (N, m, n_q), or None for this arm's own."""
+    def _observation_batch(self, Z: np.ndarray, W: np.ndarray, tips: np.ndarray, targets: np.ndarray,
+                           C: np.ndarray | None) -> np.ndarray:
+        """The observations of a batch of these arms (float64; before noise and scales): states Z (N, n_state),
+        tip deflections W (N, n_flex), tips and targets (N, 2) and the sensors' rows C (N, m, n_q), or None for
+        this arm's own."""
         nq, nj = self.model.n_q, self.n
         obs = np.empty((Z.shape[0], self._obs.size))
         if self.observe == "state":
             obs[:, : 2 * nq] = Z[:, : 2 * nq]
+        elif self.observe == "task":
+            obs[:, :nj] = np.cos(Z[:, :nj])
+            obs[:, nj : 2 * nj] = np.sin(Z[:, :nj])
+            obs[:, 2 * nj : 3 * nj] = Z[:, nq : nq + nj]
+            k = 3 * nj + len(self._flex)
+            obs[:, 3 * nj : k] = W
+            m = self._C.shape[0]
+            if m:
+                obs[:, k : k + m] = (Z[:, :nq] @ self._C.T if C is None
+                                     else np.einsum("imj,ij->im", C, Z[:, :nq]))
+            obs[:, -6:-4] = targets - tips
+            obs[:, -4:-2] = np.tanh(obs[:, -6:-4] / NEAR_SCALE)
         else:
             obs[:, :nj] = Z[:, :nj]
             obs[:, nj : 2 * nj] = Z[:, nq : nq + nj]
@@ -323,7 +360,7 @@ class FlexibleArmEnv(gym.Env):
         info = self._info(d)
         if failed:
             info["failure"] = ig.STATUS.get(status, f"status {status}")
-        return self._observation(target, w), float(reward), terminated, truncated, info
+        return self._observation(target, w, (frame[n][0], frame[n][1])), float(reward), terminated, truncated, info
 
     def _info(self, d: float | None = None) -> dict[str, Any]:
         y = self._z[: self.model.n_state]
@@ -352,6 +389,10 @@ class FlexibleArmEnv(gym.Env):
 
         if self.observe == "state":
             return state_labels(self.model) + ["target_x", "target_y"]
+        if self.observe == "task":
+            return ([f"cos_theta_{i + 1}" for i in range(self.n)] + [f"sin_theta_{i + 1}" for i in range(self.n)]
+                    + [f"omega_{i + 1}" for i in range(self.n)] + [f"w_tip_{ld.index + 1}" for ld in self._flex]
+                    + self._sensor_names + ["error_x", "error_y", "near_x", "near_y", "target_x", "target_y"])
         return ([f"theta_{i + 1}" for i in range(self.n)] + [f"omega_{i + 1}" for i in range(self.n)]
                 + [f"w_tip_{ld.index + 1}" for ld in self._flex] + self._sensor_names + ["target_x", "target_y"])
 

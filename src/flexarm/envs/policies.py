@@ -35,14 +35,22 @@ class PDPolicy:
         self.kp, self.kd = np.asarray(kp, dtype=float), np.asarray(kd, dtype=float)
         self.lengths = [link.length for link in e.scenario.arm.links]
         names = e.observation_names
-        self.i_theta = [names.index(f"theta_{i + 1}") for i in range(2)]
+        self.task = e.observe == "task"  # cos θ and sin θ, scaled rates and target
+        if self.task:
+            self.i_cos = [names.index(f"cos_theta_{i + 1}") for i in range(2)]
+            self.i_sin = [names.index(f"sin_theta_{i + 1}") for i in range(2)]
+        else:
+            self.i_theta = [names.index(f"theta_{i + 1}") for i in range(2)]
         self.i_omega = [names.index(f"omega_{i + 1}") for i in range(2)]
         self.i_target = [names.index("target_x"), names.index("target_y")]
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        if self.env._scale is not None:  # scale_observations: back to rad, rad/s and m
+        if self.task:  # back to rad/s and m, θ from its cosine and sine
             obs = obs / self.env._scale
-        theta, omega = obs[self.i_theta].astype(float), obs[self.i_omega].astype(float)
+            theta = np.arctan2(obs[self.i_sin].astype(float), obs[self.i_cos].astype(float))
+        else:
+            theta = obs[self.i_theta].astype(float)
+        omega = obs[self.i_omega].astype(float)
         goal = two_link_ik(float(obs[self.i_target[0]]), float(obs[self.i_target[1]]), *self.lengths, theta)
         tau = self.kp * (goal - theta) - self.kd * omega
         return np.clip(tau / self.env.max_torque, -1.0, 1.0).astype(np.float32)

@@ -94,7 +94,7 @@ class FlexibleArmVectorEnv(VectorEnv):
         self._t1 = np.zeros(N)
         self._status = np.zeros(N, dtype=np.int64)
         self._targets = np.zeros((N, 2))
-        self._C = None  # each arm's sensor rows where the parameters are randomized (else the first arm's)
+        self._C = None  # each arm's sensor rows once a reset has set parameters (until then the first arm's)
         self._params: dict[str, np.ndarray] = {}  # each arm's drawn parameters by name, and where drawn
         self._params_mask: dict[str, np.ndarray] = {}
         self._runs = None
@@ -121,9 +121,9 @@ class FlexibleArmVectorEnv(VectorEnv):
             self._params[name][i] = value
         for name, mask in self._params_mask.items():
             mask[i] = name in env.params
-        if env._params:
-            if self._C is None:
-                self._C = np.zeros((self.num_envs, *env._C.shape))
+        if env.params and self._C is None:  # a rebuilt model from here on: each arm's own sensor rows
+            self._C = np.array([e._C if e._run is not None else env._C for e in self.envs])
+        if self._C is not None:
             self._C[i] = env._C
 
     def _reset_arm(self, i: int, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
@@ -170,7 +170,10 @@ class FlexibleArmVectorEnv(VectorEnv):
             raise RuntimeError("FlexibleArmVectorEnv.step: call reset() first")
         N, nj, nq, ns = self.num_envs, self._nj, self._nq, self._ns
         first = self.envs[0]
-        act = np.clip(np.asarray(actions, dtype=np.float64).reshape(N, nj), -1.0, 1.0)
+        act = np.asarray(actions, dtype=np.float64)
+        if act.size != N * nj:
+            raise ValueError(f"actions of shape {act.shape} are not allowed; expected ({N}, {nj}): one action per arm")
+        act = np.clip(act.reshape(N, nj), -1.0, 1.0)
         np.multiply(act, first.max_torque, out=self._hold)
         resets = np.flatnonzero(self._autoreset) if self.autoreset_mode == AutoresetMode.NEXT_STEP else []
         reset_obs = {}
@@ -208,7 +211,7 @@ class FlexibleArmVectorEnv(VectorEnv):
         terminated &= active
         if first.success_bonus:
             rewards = rewards + np.where(terminated, first.success_bonus, 0.0)
-        obs64 = first._observation_batch(Z, W, targets, self._C)
+        obs64 = first._observation_batch(Z, W, tip, targets, self._C)
         if first.sensor_noise:
             for i in np.flatnonzero(active):
                 obs64[i] += self.envs[i].np_random.normal(0.0, first.sensor_noise, obs64.shape[1])
