@@ -25,6 +25,7 @@ bench: $(STAMP)
 	MPLBACKEND=Agg $(PY) benchmarks/run.py $(BENCH_ARGS)
 	MPLBACKEND=Agg $(PY) benchmarks/defaults.py $(BENCH_ARGS)
 	MPLBACKEND=Agg $(PY) benchmarks/optimal_control.py
+	MPLBACKEND=Agg $(PY) benchmarks/envs.py
 
 clean:
 	rm -rf $(VENV) out build src/*.egg-info

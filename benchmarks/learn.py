@@ -1,0 +1,207 @@
+"""PPO (stable-baselines3, documented hyperparameters) on ``reach`` with the batched environment.
+
+    pip install 'flexarm[rl]'        # stable-baselines3 (and torch)
+    python benchmarks/learn.py [--steps 1000000] [--arms 64] [--out out/learn]
+
+The task is ``flexarm/FlexibleArmReach-v0`` (docs/envs.md gives its settings and their reasons): the seed
+arm, AIM(1 of 3), a 10 ms control period over a 3 s horizon, the task's observation (order one), a reward
+linear in the tip error and a success bonus. PPO trains on ``--arms`` arms of ``gymnasium.make_vec`` (the
+compiled batch, autoreset "SameStep"). Afterwards the deterministic policy, the joint PD baseline and an LQR
+(the AIM(1 of 3) model linearized at each episode's goal angles, reading the model's state, the entries of
+``observe="state"``) each run the same 10 held-out seeds. The script prints each one's success rate (reach
+solved: tip within 5 mm, joints and link at rest) and mean time to solve, and writes the learning curve
+(``learning.png``) and ``learn.json`` under ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+HELD_OUT = tuple(range(10_000, 10_010))  # the seeds of the evaluation episodes (training draws others)
+
+#: PPO's hyperparameters: stable-baselines3's defaults but for the rollout length and the batch size, which
+#: scale with the 64 arms (64 x 64 = 4,096 samples per update, in 4 minibatches of 1,024).
+PPO_SETTINGS = {"n_steps": 64, "batch_size": 1024, "n_epochs": 10, "learning_rate": 3e-4, "gamma": 0.99,
+                "gae_lambda": 0.95, "clip_range": 0.2, "ent_coef": 0.0, "vf_coef": 0.5, "max_grad_norm": 0.5}
+
+
+def sb3_vec_env(vec):
+    """stable-baselines3's VecEnv over a FlexibleArmVectorEnv built with autoreset_mode="SameStep"."""
+    from stable_baselines3.common.vec_env import VecEnv
+
+    class Batch(VecEnv):
+        def __init__(self) -> None:
+            super().__init__(vec.num_envs, vec.single_observation_space, vec.single_action_space)
+            self._actions = None
+
+        def reset(self):
+            seed = self._seeds[0] if self._seeds and self._seeds[0] is not None else None
+            obs, _ = vec.reset(seed=seed)
+            self._reset_seeds()
+            return obs
+
+        def step_async(self, actions) -> None:
+            self._actions = actions
+
+        def step_wait(self):
+            obs, rewards, terminated, truncated, info = vec.step(self._actions)
+            dones = terminated | truncated
+            infos = [{} for _ in range(vec.num_envs)]
+            for i in np.flatnonzero(dones):
+                infos[i]["terminal_observation"] = info["final_obs"][i]
+                infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+                infos[i]["is_success"] = bool(terminated[i])
+            return obs, rewards.astype(np.float32), dones, infos
+
+        def close(self) -> None:
+            vec.close()
+
+        def get_attr(self, attr_name, indices=None):
+            return [getattr(vec.envs[i], attr_name) for i in self._get_indices(indices)]
+
+        def set_attr(self, attr_name, value, indices=None) -> None:
+            for i in self._get_indices(indices):
+                setattr(vec.envs[i], attr_name, value)
+
+        def env_method(self, method_name, *args, indices=None, **kwargs):
+            return [getattr(vec.envs[i], method_name)(*args, **kwargs) for i in self._get_indices(indices)]
+
+        def env_is_wrapped(self, wrapper_class, indices=None):
+            return [False for _ in self._get_indices(indices)]
+
+    return Batch()
+
+
+def evaluate(policy, seeds=HELD_OUT, **kwargs) -> dict:
+    """Run ``policy(obs, env)`` on one episode per seed; success rate and mean time to solve."""
+    import gymnasium as gym
+
+    env = gym.make("flexarm/FlexibleArmReach-v0", **kwargs).unwrapped
+    solved, times, returns = 0, [], []
+    for seed in seeds:
+        obs, _ = env.reset(seed=seed)
+        total = 0.0
+        while True:
+            obs, reward, terminated, truncated, info = env.step(policy(obs, env))
+            total += reward
+            if terminated or truncated:
+                break
+        solved += bool(terminated)
+        returns.append(total)
+        if terminated:
+            times.append(info["t"])
+    return {"success": solved / len(seeds), "mean_time_s": float(np.mean(times)) if times else None,
+            "mean_return": float(np.mean(returns))}
+
+
+def lqr_policy():
+    """An LQR on the environment's model linearized at each episode's goal angles, reading the model's state
+    (Q: 100 on the joint angles, 1 on the modal coordinates and the joint rates, 0.01 on the modal rates; R = I)."""
+    import control as ct
+
+    from flexarm.analysis.linear import linearize
+    from flexarm.envs.policies import two_link_ik
+
+    cache = {}
+
+    def act(obs, env):
+        if env._k == 0 or id(env) not in cache:
+            lengths = [link.length for link in env.scenario.arm.links]
+            goal = two_link_ik(*env._target, *lengths, env._theta_start)
+            lin = linearize(env.model, list(goal))
+            nq = env.model.n_q
+            Q = np.diag([100.0] * env.n + [1.0] * (nq - env.n) + [1.0] * env.n + [0.01] * (nq - env.n))
+            K, _, _ = ct.lqr(lin.A, lin.B, Q, np.eye(env.n))
+            cache[id(env)] = (K, goal)
+        K, goal = cache[id(env)]
+        x = env._z[: env.model.n_state].copy()
+        x[: env.n] -= goal
+        return np.clip(-(K @ x) / env.max_torque, -1, 1).astype(np.float32)
+
+    return act
+
+
+def main() -> None:
+    import gymnasium as gym
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    import flexarm.envs  # noqa: F401
+    from flexarm.envs.policies import PDPolicy
+
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--steps", type=int, default=1_000_000)
+    ap.add_argument("--arms", type=int, default=64)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="out/learn")
+    args = ap.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    vec = gym.make_vec("flexarm/FlexibleArmReach-v0", num_envs=args.arms, autoreset_mode="SameStep")
+    venv = sb3_vec_env(vec.unwrapped)
+    venv.seed(args.seed)
+
+    class Curve(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.rows: list[tuple[int, float, float, float]] = []
+            self.ep_returns = np.zeros(args.arms)
+            self.window: list[tuple[float, bool]] = []
+            self.start = time.perf_counter()
+
+        def _on_step(self) -> bool:
+            self.ep_returns += self.locals["rewards"]
+            for i in np.flatnonzero(self.locals["dones"]):
+                self.window.append((self.ep_returns[i], bool(self.locals["infos"][i].get("is_success"))))
+                self.ep_returns[i] = 0.0
+            if self.num_timesteps % (args.arms * PPO_SETTINGS["n_steps"] * 4) < args.arms and self.window:
+                last = self.window[-200:]
+                row = (self.num_timesteps, float(np.mean([r for r, _ in last])), float(np.mean([s for _, s in last])),
+                       time.perf_counter() - self.start)
+                self.rows.append(row)
+                print(f"  {row[0]:>9,} steps  return {row[1]:8.2f}  success {row[2]:5.2f}  {row[3]:6.0f} s", flush=True)
+            return True
+
+    curve = Curve()
+    model = PPO("MlpPolicy", venv, seed=args.seed, verbose=0, device="cpu", **PPO_SETTINGS)
+    start = time.perf_counter()
+    model.learn(total_timesteps=args.steps, callback=curve)
+    train_s = time.perf_counter() - start
+    model.save(out / "ppo_reach")
+
+    results = {
+        "ppo": evaluate(lambda obs, env: model.predict(obs, deterministic=True)[0]),
+        "pd": evaluate(lambda obs, env: PDPolicy(env)(obs)),
+        "lqr": evaluate(lqr_policy()),
+    }
+    summary = {"steps": args.steps, "arms": args.arms, "train_s": train_s, "ppo_settings": PPO_SETTINGS,
+               "held_out_seeds": list(HELD_OUT), "results": results, "curve": curve.rows}
+    (out / "learn.json").write_text(json.dumps(summary, indent=2))
+    fig, ax = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
+    rows = np.array(curve.rows) if curve.rows else np.zeros((0, 4))
+    ax[0].plot(rows[:, 0], rows[:, 1])
+    ax[0].set_ylabel("episode return")
+    ax[1].plot(rows[:, 0], rows[:, 2])
+    ax[1].set_ylabel("success (last 200 episodes)")
+    ax[1].set_xlabel("environment steps")
+    fig.suptitle("PPO on flexarm/FlexibleArmReach-v0")
+    fig.savefig(out / "learning.png", dpi=120)
+    print(f"trained {args.steps:,} steps in {train_s:.0f} s")
+    for name, r in results.items():
+        print(f"  {name:4s}: success {r['success']:.0%} on {len(HELD_OUT)} held-out seeds, mean time "
+              f"{r['mean_time_s'] if r['mean_time_s'] is None else round(r['mean_time_s'], 2)} s, "
+              f"return {r['mean_return']:.1f}")
+
+
+if __name__ == "__main__":
+    main()
