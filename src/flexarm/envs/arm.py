@@ -236,25 +236,24 @@ class FlexibleArmEnv(gym.Env):
         obs = self._obs
         if self.observe == "state":
             obs[: 2 * nq] = y[: 2 * nq]
-        elif self.observe == "task":
-            obs[:nj] = np.cos(y[:nj])
-            obs[nj : 2 * nj] = np.sin(y[:nj])
-            obs[2 * nj : 3 * nj] = y[nq : nq + nj]
-            k = 3 * nj + len(self._flex)
-            obs[3 * nj : k] = self._deflections(y) if w is None else w
+        else:  # sensors: θ, θ̇, w, readings; task: cos θ, sin θ, θ̇, w, readings, the tip's error and its tanh
+            task = self.observe == "task"
+            a = 2 * nj if task else nj  # where the rates start
+            if task:
+                obs[:nj] = np.cos(y[:nj])
+                obs[nj:a] = np.sin(y[:nj])
+            else:
+                obs[:nj] = y[:nj]
+            obs[a : a + nj] = y[nq : nq + nj]
+            k = a + nj + len(self._flex)
+            obs[a + nj : k] = self._deflections(y) if w is None else w
             if self._C.shape[0]:
                 obs[k : k + self._C.shape[0]] = self._C @ y[:nq]
-            tx, ty = self._tip(y[: self.model.n_state]) if tip is None else tip
-            obs[-6] = float(target[0]) - tx
-            obs[-5] = float(target[1]) - ty
-            obs[-4:-2] = np.tanh(obs[-6:-4] / NEAR_SCALE)
-        else:
-            obs[:nj] = y[:nj]
-            obs[nj : 2 * nj] = y[nq : nq + nj]
-            k = 2 * nj + len(self._flex)
-            obs[2 * nj : k] = self._deflections(y) if w is None else w
-            if self._C.shape[0]:
-                obs[k : k + self._C.shape[0]] = self._C @ y[:nq]
+            if task:
+                tx, ty = self._tip(y[: self.model.n_state]) if tip is None else tip
+                obs[-6] = float(target[0]) - tx
+                obs[-5] = float(target[1]) - ty
+                obs[-4:-2] = np.tanh(obs[-6:-4] / NEAR_SCALE)
         obs[-2:] = target
         out = obs + self.np_random.normal(0.0, self.sensor_noise, obs.size) if self.sensor_noise else obs
         if self._scale is not None:
@@ -270,27 +269,24 @@ class FlexibleArmEnv(gym.Env):
         obs = np.empty((Z.shape[0], self._obs.size))
         if self.observe == "state":
             obs[:, : 2 * nq] = Z[:, : 2 * nq]
-        elif self.observe == "task":
-            obs[:, :nj] = np.cos(Z[:, :nj])
-            obs[:, nj : 2 * nj] = np.sin(Z[:, :nj])
-            obs[:, 2 * nj : 3 * nj] = Z[:, nq : nq + nj]
-            k = 3 * nj + len(self._flex)
-            obs[:, 3 * nj : k] = W
+        else:  # the layouts of _observation
+            task = self.observe == "task"
+            a = 2 * nj if task else nj
+            if task:
+                obs[:, :nj] = np.cos(Z[:, :nj])
+                obs[:, nj:a] = np.sin(Z[:, :nj])
+            else:
+                obs[:, :nj] = Z[:, :nj]
+            obs[:, a : a + nj] = Z[:, nq : nq + nj]
+            k = a + nj + len(self._flex)
+            obs[:, a + nj : k] = W
             m = self._C.shape[0]
             if m:
                 obs[:, k : k + m] = (Z[:, :nq] @ self._C.T if C is None
                                      else np.einsum("imj,ij->im", C, Z[:, :nq]))
-            obs[:, -6:-4] = targets - tips
-            obs[:, -4:-2] = np.tanh(obs[:, -6:-4] / NEAR_SCALE)
-        else:
-            obs[:, :nj] = Z[:, :nj]
-            obs[:, nj : 2 * nj] = Z[:, nq : nq + nj]
-            k = 2 * nj + len(self._flex)
-            obs[:, 2 * nj : k] = W
-            m = self._C.shape[0]
-            if m:
-                obs[:, k : k + m] = (Z[:, :nq] @ self._C.T if C is None
-                                     else np.einsum("imj,ij->im", C, Z[:, :nq]))
+            if task:
+                obs[:, -6:-4] = targets - tips
+                obs[:, -4:-2] = np.tanh(obs[:, -6:-4] / NEAR_SCALE)
         obs[:, -2:] = targets
         return obs
 
@@ -351,7 +347,7 @@ class FlexibleArmEnv(gym.Env):
         reward = self._reward(self.dt, d, ww, aa)
         nq = self.model.n_q
         rates = self._z[nq : nq + n].tolist()
-        still = at_rest(max(abs(v) for v in rates), max((abs(v) for v in w), default=-math.inf))
+        still = at_rest(max(abs(v) for v in rates), max(abs(v) for v in w) if w else -math.inf)
         terminated = bool(self.task == "reach" and d < self.tolerance and still)
         if terminated and self.success_bonus:
             reward += self.success_bonus
