@@ -31,8 +31,13 @@ PPO_SETTINGS = {"n_steps": 64, "batch_size": 1024, "n_epochs": 10, "learning_rat
 
 
 def sb3_vec_env(vec):
-    """stable-baselines3's VecEnv over a FlexibleArmVectorEnv built with autoreset_mode="SameStep"."""
+    """stable-baselines3's VecEnv over a FlexibleArmVectorEnv built with autoreset_mode="SameStep" (the arm is
+    reset in the step that ends its episode, its last observation in info["final_obs"], as SB3 expects)."""
+    from gymnasium.vector import AutoresetMode
     from stable_baselines3.common.vec_env import VecEnv
+
+    if vec.autoreset_mode != AutoresetMode.SAME_STEP:
+        raise ValueError(f"autoreset_mode = {vec.autoreset_mode.value!r} is not allowed; expected 'SameStep'")
 
     class Batch(VecEnv):
         def __init__(self) -> None:
@@ -40,8 +45,8 @@ def sb3_vec_env(vec):
             self._actions = None
 
         def reset(self):
-            seed = self._seeds[0] if self._seeds and self._seeds[0] is not None else None
-            obs, _ = vec.reset(seed=seed)
+            seeds = list(self._seeds) if self._seeds and self._seeds[0] is not None else None
+            obs, _ = vec.reset(seed=seeds)
             self._reset_seeds()
             return obs
 
@@ -52,9 +57,11 @@ def sb3_vec_env(vec):
             obs, rewards, terminated, truncated, info = vec.step(self._actions)
             dones = terminated | truncated
             infos = [{} for _ in range(vec.num_envs)]
+            failed = info.get("final_info", {}).get("_failure", np.zeros(vec.num_envs, dtype=bool))
             for i in np.flatnonzero(dones):
                 infos[i]["terminal_observation"] = info["final_obs"][i]
-                infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+                # a time limit is bootstrapped from the last observation; a failed integration is not
+                infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i] and not failed[i])
                 infos[i]["is_success"] = bool(terminated[i])
             return obs, rewards.astype(np.float32), dones, infos
 
@@ -99,6 +106,20 @@ def evaluate(policy, seeds=HELD_OUT, **kwargs) -> dict:
             "mean_return": float(np.mean(returns))}
 
 
+def pd_policy():
+    """The joint PD baseline (flexarm.envs.policies.PDPolicy), one per environment."""
+    from flexarm.envs.policies import PDPolicy
+
+    policies = {}
+
+    def act(obs, env):
+        if id(env) not in policies:
+            policies[id(env)] = PDPolicy(env)
+        return policies[id(env)](obs)
+
+    return act
+
+
 def lqr_policy():
     """An LQR on the environment's model linearized at each episode's goal angles, reading the model's state
     (Q: 100 on the joint angles, 1 on the modal coordinates and the joint rates, 0.01 on the modal rates; R = I)."""
@@ -136,8 +157,6 @@ def main() -> None:
     from stable_baselines3.common.callbacks import BaseCallback
 
     import flexarm.envs  # noqa: F401
-    from flexarm.envs.policies import PDPolicy
-
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--steps", type=int, default=1_000_000)
     ap.add_argument("--arms", type=int, default=64)
@@ -181,7 +200,7 @@ def main() -> None:
 
     results = {
         "ppo": evaluate(lambda obs, env: model.predict(obs, deterministic=True)[0]),
-        "pd": evaluate(lambda obs, env: PDPolicy(env)(obs)),
+        "pd": evaluate(pd_policy()),
         "lqr": evaluate(lqr_policy()),
     }
     summary = {"steps": args.steps, "arms": args.arms, "train_s": train_s, "ppo_settings": PPO_SETTINGS,

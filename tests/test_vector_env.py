@@ -36,8 +36,10 @@ def _same(a, b, path="info") -> None:
         assert np.asarray(a).dtype == np.asarray(b).dtype, path
 
 
-def _compare(kwargs: dict, mode: str, steps: int, seed: int = 3) -> int:
-    """Step the batched and the synchronous vector env with the same actions; returns the episodes ended."""
+def _compare(kwargs: dict, mode: str, steps: int, seed: int = 3, stagger: int | None = None) -> int:
+    """Step the batched and the synchronous vector env with the same actions; returns the episodes ended.
+    ``stagger``: at that step, arms 0 and 2 alone are reset (with parameters set), so that afterwards some
+    arms end their episodes while the others step."""
     vec = FlexibleArmVectorEnv(N, autoreset_mode=mode, **kwargs)
     ref = gym.vector.SyncVectorEnv([lambda: FlexibleArmEnv(**kwargs) for _ in range(N)],
                                    autoreset_mode=gym.vector.AutoresetMode(mode))
@@ -48,6 +50,15 @@ def _compare(kwargs: dict, mode: str, steps: int, seed: int = 3) -> int:
     actions = np.random.default_rng(seed).uniform(-1.2, 1.2, (steps, N, 2)).astype(np.float32)
     ended = 0
     for k, a in enumerate(actions):
+        if k == stagger:
+            mask = np.array([True, False, True, False])
+            opts = {"params": {"link2.EI": 22.0 + k}}
+            for env in (vec, ref):
+                obs, info = env.reset(seed=seed + 100, options={**opts, "reset_mask": mask.copy()})
+                if env is vec:
+                    first = (obs, info)
+            np.testing.assert_array_equal(first[0], obs)
+            _same(first[1], info)
         out, out_ref = vec.step(a), ref.step(a)
         for x, y, name in zip(out[:4], out_ref[:4], ("observation", "reward", "terminated", "truncated")):
             np.testing.assert_array_equal(x, y, err_msg=f"step {k}: {name}")
@@ -82,6 +93,13 @@ def test_equals_sync_vector_env_with_randomized_arms_noise_and_same_step_resets(
     assert _compare({"horizon": 0.06, **RANDOMIZED}, "SameStep", 70, seed=8) == 2 * N
 
 
+@pytest.mark.parametrize("mode", ["NextStep", "SameStep"])
+def test_equals_sync_vector_env_when_some_arms_reset_while_others_step(mode):
+    """Arms 0 and 2 reset alone at step 7 with a parameter set; their episodes then end 7 steps after the others'."""
+    ended = _compare({"horizon": 0.05, **RANDOMIZED}, mode, 70, seed=2, stagger=7)
+    assert ended == 2 * N  # 25 steps an episode: arms 1 and 3 end near steps 25 and 50, arms 0 and 2 near 32 and 57
+
+
 def test_equals_sync_vector_env_on_track_with_the_state_observed():
     assert _compare({"horizon": 0.08, "task": "track", "observe": "state"}, "NextStep", 90, seed=1) == 2 * N
 
@@ -89,15 +107,17 @@ def test_equals_sync_vector_env_on_track_with_the_state_observed():
 def test_reset_seeds_arm_i_with_seed_plus_i_and_threads_do_not_change_the_result():
     singles = [FlexibleArmEnv() for _ in range(N)]
     obs_single = np.array([env.reset(seed=21 + i)[0] for i, env in enumerate(singles)])
+    from flexarm.envs.vector import _cores
+
     runs = []
-    for threads in (1, 2):
+    for threads in sorted({1, min(2, _cores())}):
         vec = FlexibleArmVectorEnv(N, threads=threads)
         obs, _ = vec.reset(seed=21)
         np.testing.assert_array_equal(obs, obs_single)
         actions = np.random.default_rng(2).uniform(-1, 1, (40, N, 2))
         runs.append(np.array([vec.step(a)[0] for a in actions]))
         vec.close()
-    np.testing.assert_array_equal(runs[0], runs[1])
+    np.testing.assert_array_equal(runs[0], runs[-1])
 
 
 def test_the_pd_baseline_solves_reach_on_every_arm_of_a_batch():

@@ -5,7 +5,7 @@ the kernel for real and complex states, the model's evaluation (AIM manifold inc
 and energy series, the torque laws, and the one integration loop (explicit pairs, Rodas4, the switch of
 ``auto``) and the loop over many runs of the batched environment — so that no later run compiles. The real
 and the complex kernels are independent, so they compile in two processes at once; the loop, which calls
-both, is compiled next, beside the batched loop, which compiles its own copy of the loop. Loading the cache
+both, is compiled next, then the batched loop, which links it. Loading the cache
 afterwards takes well under a second.
 """
 
@@ -105,10 +105,8 @@ def precompile() -> float:
     compile_part("real")
     if other.wait() != 0:
         raise RuntimeError("flexarm.precompile: compiling the complex kernel failed")
-    other = subprocess.Popen([sys.executable, "-m", "flexarm.precompile", "--part", "batch"])
     compile_part("loop")
-    if other.wait() != 0:
-        raise RuntimeError("flexarm.precompile: compiling the batched loop failed")
+    compile_part("batch")  # in this process, after the loop: it links the loop just compiled (no cache race)
     return time.perf_counter() - start
 
 

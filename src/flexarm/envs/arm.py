@@ -85,6 +85,20 @@ def at_rest(rate_max, w_max):
     return (rate_max < REST_RATE) & (w_max < REST_DEFLECTION)
 
 
+def step_outcome(reach, d, tolerance, rate_max, w_max, status, k, steps):
+    """(terminated, truncated, failed) of a step, for floats or the arrays of a batch alike: ``reach`` solved
+    (tip error d below the tolerance, at rest), the loop's status a failure (:data:`~flexarm.simulation.
+    integrators.STATUS`) or d not finite, and truncated at ``steps`` or on a failure."""
+    terminated = reach & (d < tolerance) & at_rest(rate_max, w_max)
+    failed = (status < 0) | (status == 2) | (d != d) | (abs(d) == math.inf)
+    return terminated, (k >= steps) | failed, failed
+
+
+def failure_text(status: int) -> str:
+    """What a failed step's status means."""
+    return ig.STATUS.get(int(status), f"status {int(status)}")
+
+
 class FlexibleArmEnv(gym.Env):
     """A planar flexible arm driven by joint torques (see the module notes)."""
 
@@ -153,6 +167,7 @@ class FlexibleArmEnv(gym.Env):
         self._names = self._observation_names()
         self._obs = np.zeros(obs_size)
         self._scale = self._observation_scales(reach) if observe == "task" else None
+        self.params: dict[str, float] = {}  # the parameters set for the current episode (info["params"])
 
     # ------------------------------------------------------------------ model and integrator
     def _build(self, sc: Scenario) -> None:
@@ -230,6 +245,9 @@ class FlexibleArmEnv(gym.Env):
 
     def _observation(self, target: np.ndarray | None = None, w: np.ndarray | None = None,
                      tip: tuple[float, float] | None = None) -> np.ndarray:
+        """This arm's observation (float32), filled entry by entry: the layouts of :meth:`_observation_batch`,
+        kept apart for speed (the batch's array calls on one row cost 4–5 µs more, an eighth of a step); the
+        tests hold the two equal bit for bit in every layout."""
         y = self._z
         nq, nj = self.model.n_q, self.n
         target = self._target_at(self._t) if target is None else target
@@ -264,7 +282,7 @@ class FlexibleArmEnv(gym.Env):
                            C: np.ndarray | None) -> np.ndarray:
         """The observations of a batch of these arms (float64; before noise and scales): states Z (N, n_state),
         tip deflections W (N, n_flex), tips and targets (N, 2) and the sensors' rows C (N, m, n_q), or None for
-        this arm's own."""
+        this arm's own. The layouts (sensors, state, task) are :meth:`_observation`'s, for a batch."""
         nq, nj = self.model.n_q, self.n
         obs = np.empty((Z.shape[0], self._obs.size))
         if self.observe == "state":
@@ -304,6 +322,8 @@ class FlexibleArmEnv(gym.Env):
             self._build(scenario_with(self.scenario, params, vals))
             self.params = dict(zip(names, map(float, vals)))
         else:
+            if self.params:  # the last episode's parameters were set: this one is the nominal arm again
+                self._build(self.scenario)
             self.params = {}
         nq = self.model.n_q
         th0 = np.asarray(options.get("theta0", self.np_random.uniform(-0.2, 0.2, self.n)), dtype=float)
@@ -347,22 +367,23 @@ class FlexibleArmEnv(gym.Env):
         reward = self._reward(self.dt, d, ww, aa)
         nq = self.model.n_q
         rates = self._z[nq : nq + n].tolist()
-        still = at_rest(max(abs(v) for v in rates), max(abs(v) for v in w) if w else -math.inf)
-        terminated = bool(self.task == "reach" and d < self.tolerance and still)
+        terminated, truncated, failed = step_outcome(self.task == "reach", d, self.tolerance,
+                                                     max(abs(v) for v in rates), max(abs(v) for v in w) if w else -math.inf,
+                                                     status, self._k, self._steps)
+        terminated, truncated = bool(terminated), bool(truncated)
         if terminated and self.success_bonus:
             reward += self.success_bonus
-        failed = status < 0 or status == 2 or not math.isfinite(d)
-        truncated = bool(self._k >= self._steps or failed)
-        info = self._info(d)
-        if failed:
-            info["failure"] = ig.STATUS.get(status, f"status {status}")
+        info = self._info(d, status if failed else None)
         return self._observation(target, w, (frame[n][0], frame[n][1])), float(reward), terminated, truncated, info
 
-    def _info(self, d: float | None = None) -> dict[str, Any]:
+    def _info(self, d: float | None = None, failure: int | None = None) -> dict[str, Any]:
+        """The info of a reset (no d) or of a step (its tip error d, and the loop's status where it failed)."""
         y = self._z[: self.model.n_state]
         info = {"t": self._t, "state": y.copy(), "target": self._target_at(self._t).copy(), "params": dict(self.params)}
         if d is not None:
             info["tip_error"] = d
+        if failure is not None:
+            info["failure"] = failure_text(failure)
         return info
 
     def spawn(self) -> "FlexibleArmEnv":

@@ -29,7 +29,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ..simulation import integrators as ig
-from .arm import FlexibleArmEnv, at_rest
+from .arm import FlexibleArmEnv, failure_text, step_outcome
 
 __all__ = ["FlexibleArmVectorEnv", "AUTORESET_MODES"]
 
@@ -114,13 +114,13 @@ class FlexibleArmVectorEnv(VectorEnv):
         self._k[i] = 0
         self._targets[i] = env._target
         self._z[i] = env._z
-        for name, value in env.params.items():
+        for name in env.params:
             if name not in self._params:
                 self._params[name] = np.zeros(self.num_envs)
                 self._params_mask[name] = np.zeros(self.num_envs, dtype=bool)
-            self._params[name][i] = value
         for name, mask in self._params_mask.items():
             mask[i] = name in env.params
+            self._params[name][i] = env.params.get(name, 0.0)
         if env.params and self._C is None:  # a rebuilt model from here on: each arm's own sensor rows
             self._C = np.array([e._C if e._run is not None else env._C for e in self.envs])
         if self._C is not None:
@@ -171,9 +171,9 @@ class FlexibleArmVectorEnv(VectorEnv):
         N, nj, nq, ns = self.num_envs, self._nj, self._nq, self._ns
         first = self.envs[0]
         act = np.asarray(actions, dtype=np.float64)
-        if act.size != N * nj:
+        if act.shape != (N, nj):
             raise ValueError(f"actions of shape {act.shape} are not allowed; expected ({N}, {nj}): one action per arm")
-        act = np.clip(act.reshape(N, nj), -1.0, 1.0)
+        act = np.clip(act, -1.0, 1.0)
         np.multiply(act, first.max_torque, out=self._hold)
         resets = np.flatnonzero(self._autoreset) if self.autoreset_mode == AutoresetMode.NEXT_STEP else []
         reset_obs = {}
@@ -202,13 +202,10 @@ class FlexibleArmVectorEnv(VectorEnv):
             aa = aa + act[:, j] * act[:, j]
         rewards = first._reward(first.dt, d, ww, aa)
         w_max = np.abs(W).max(axis=1) if W.shape[1] else np.full(N, -np.inf)
-        still = at_rest(np.abs(Z[:, nq : nq + nj]).max(axis=1), w_max)
-        terminated = (first.task == "reach") & (d < first.tolerance) & still
-        status = self._status
-        failed = (status < 0) | (status == 2) | ~np.isfinite(d)
-        failed &= active
-        truncated = ((self._k >= first._steps) | failed) & active
-        terminated &= active
+        terminated, truncated, failed = step_outcome(first.task == "reach", d, first.tolerance,
+                                                     np.abs(Z[:, nq : nq + nj]).max(axis=1), w_max, self._status,
+                                                     self._k, first._steps)
+        terminated, truncated, failed = terminated & active, truncated & active, failed & active
         if first.success_bonus:
             rewards = rewards + np.where(terminated, first.success_bonus, 0.0)
         obs64 = first._observation_batch(Z, W, tip, targets, self._C)
@@ -227,16 +224,19 @@ class FlexibleArmVectorEnv(VectorEnv):
         if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
             final_obs = np.full(N, None, dtype=object)
             final_info: dict[str, Any] = {}
-            single = self._single_infos(t, Z, targets, d, failed)
             for i in np.flatnonzero(done):
                 final_obs[i] = obs[i].copy()
-                final_info = self._add_info(final_info, single(int(i)), int(i))
+                env = self.envs[int(i)]
+                env._k, env._t = int(self._k[i]), float(t[i])  # (the single env's counters, for its info)
+                final = env._info(float(d[i]), int(self._status[i]) if failed[i] else None)
+                final_info = self._add_info(final_info, final, int(i))
                 obs[i], info = self._reset_arm(int(i))
                 self._fill_info(infos, int(i), info)
             infos["final_obs"], infos["_final_obs"] = final_obs, done.copy()
             infos["final_info"], infos["_final_info"] = final_info, done.copy()
         else:
             self._autoreset = done
+        infos["params"] = self._params_info()  # (after this step's resets)
         for key in ("tip_error", "failure"):  # no arm has it after its reset in this step: no key, as SyncVectorEnv
             if key in infos and not infos[f"_{key}"].any():
                 del infos[key], infos[f"_{key}"]
@@ -261,28 +261,23 @@ class FlexibleArmVectorEnv(VectorEnv):
         every = np.ones(N, dtype=bool)
         infos: dict[str, Any] = {"t": t.astype(float), "_t": every.copy(), "state": Z.copy(), "_state": every.copy(),
                                  "target": np.array(targets, dtype=float), "_target": every.copy()}
-        params: dict[str, Any] = {}
-        for name, v in self._params.items():
-            if self._params_mask[name].any():
-                params[name], params[f"_{name}"] = v.copy(), self._params_mask[name].copy()
-        infos["params"], infos["_params"] = params, every.copy()
+        infos["_params"] = every.copy()  # (infos["params"] is set at the end of the step)
         if active.any():
             infos["tip_error"], infos["_tip_error"] = np.where(active, d, 0.0), active.copy()
         if failed.any():
             failure = np.full(N, None, dtype=object)
             for i in np.flatnonzero(failed):
-                failure[i] = ig.STATUS.get(int(self._status[i]), f"status {int(self._status[i])}")
+                failure[i] = failure_text(self._status[i])
             infos["failure"], infos["_failure"] = failure, failed.copy()
         return infos
 
-    def _single_infos(self, t, Z, targets, d, failed):
-        def info(i: int) -> dict[str, Any]:
-            out = {"t": float(t[i]), "state": Z[i].copy(), "target": np.array(targets[i], dtype=float),
-                   "params": dict(self.envs[i].params), "tip_error": float(d[i])}
-            if failed[i]:
-                out["failure"] = ig.STATUS.get(int(self._status[i]), f"status {int(self._status[i])}")
-            return out
-        return info
+    def _params_info(self) -> dict[str, Any]:
+        """info["params"] as SyncVectorEnv gathers the arms' own: each name set in some arm, with its mask."""
+        params: dict[str, Any] = {}
+        for name, v in self._params.items():
+            if self._params_mask[name].any():
+                params[name], params[f"_{name}"] = v.copy(), self._params_mask[name].copy()
+        return params
 
     def _fill_info(self, infos: dict[str, Any], i: int, info: dict[str, Any]) -> None:
         """Arm i's entries from a reset's info (it has no tip error or failure in this step)."""
@@ -291,8 +286,6 @@ class FlexibleArmVectorEnv(VectorEnv):
                 infos[f"_{key}"][i] = False
                 infos[key][i] = None if key == "failure" else 0.0
         infos["t"][i], infos["state"][i], infos["target"][i] = info["t"], info["state"], info["target"]
-        for name, value in info["params"].items():
-            infos["params"][name][i] = value
 
     # ------------------------------------------------------------------ the rest
     def render(self):
