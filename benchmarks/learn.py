@@ -121,11 +121,11 @@ def pd_policy():
 
 
 def lqr_policy():
-    """An LQR on the environment's model linearized at each episode's goal angles, reading the model's state
-    (Q: 100 on the joint angles, 1 on the modal coordinates and the joint rates, 0.01 on the modal rates; R = I)."""
-    import control as ct
-
+    """flexarm's LQR (control.design.lqr) of the environment's model linearized at each episode's goal angles,
+    reading the model's state (weights: 100 on the joint angles, 1 on the modal coordinates and the joint
+    rates, 0.01 on the modal rates; r = 1)."""
     from flexarm.analysis.linear import linearize
+    from flexarm.control.design import lqr
     from flexarm.envs.policies import two_link_ik
 
     cache = {}
@@ -135,14 +135,12 @@ def lqr_policy():
             lengths = [link.length for link in env.scenario.arm.links]
             goal = two_link_ik(*env._target, *lengths, env._theta_start)
             lin = linearize(env.model, list(goal))
-            nq = env.model.n_q
-            Q = np.diag([100.0] * env.n + [1.0] * (nq - env.n) + [1.0] * env.n + [0.01] * (nq - env.n))
-            K, _, _ = ct.lqr(lin.A, lin.B, Q, np.eye(env.n))
-            cache[id(env)] = (K, goal)
-        K, goal = cache[id(env)]
-        x = env._z[: env.model.n_state].copy()
-        x[: env.n] -= goal
-        return np.clip(-(K @ x) / env.max_torque, -1, 1).astype(np.float32)
+            nq, nj = env.model.n_q, env.n
+            weights = [100.0] * nj + [1.0] * (nq - nj) + [1.0] * nj + [0.01] * (nq - nj)
+            cache[id(env)] = lqr(lin, dict(zip(lin.state_labels, weights)), r=1.0)
+        fb = cache[id(env)]
+        x = env._z[: env.model.n_state] - fb.x0
+        return np.clip((fb.tau0 - fb.K @ x) / env.max_torque, -1, 1).astype(np.float32)
 
     return act
 

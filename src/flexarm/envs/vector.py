@@ -97,8 +97,7 @@ class FlexibleArmVectorEnv(VectorEnv):
         self._C = None  # each arm's sensor rows once a reset has set parameters (until then the first arm's)
         self._params: dict[str, np.ndarray] = {}  # each arm's drawn parameters by name, and where drawn
         self._params_mask: dict[str, np.ndarray] = {}
-        self._runs = None
-        self._ready = False
+        self._runs = None  # the compiled list of the arms' runs, made at the first reset (which resets every arm)
 
     # ------------------------------------------------------------------ arms
     def _take(self, i: int) -> None:
@@ -148,7 +147,7 @@ class FlexibleArmVectorEnv(VectorEnv):
             if mask.shape != (self.num_envs,) or mask.dtype != np.bool_ or not mask.any():
                 raise ValueError(f"options['reset_mask'] = {mask!r} is not allowed; expected a boolean array of "
                                  f"shape ({self.num_envs},) with at least one True")
-            if not self._ready:
+            if self._runs is None:
                 raise ValueError("options['reset_mask']: reset every arm first (reset() without a mask)")
         else:
             mask = np.ones(self.num_envs, dtype=bool)
@@ -161,12 +160,11 @@ class FlexibleArmVectorEnv(VectorEnv):
         if not mask.all():
             for i in np.flatnonzero(~mask):  # the arms not reset: their current observation
                 obs[i] = self._last_obs[i]
-        self._ready = True
         self._last_obs = obs
         return obs.copy(), infos
 
     def step(self, actions):
-        if not self._ready:
+        if self._runs is None:
             raise RuntimeError("FlexibleArmVectorEnv.step: call reset() first")
         N, nj, nq, ns = self.num_envs, self._nj, self._nq, self._ns
         first = self.envs[0]
@@ -226,8 +224,7 @@ class FlexibleArmVectorEnv(VectorEnv):
             final_info: dict[str, Any] = {}
             for i in np.flatnonzero(done):
                 final_obs[i] = obs[i].copy()
-                env = self.envs[int(i)]
-                env._k, env._t = int(self._k[i]), float(t[i])  # (the single env's counters, for its info)
+                env = self._synced(int(i))
                 final = env._info(float(d[i]), int(self._status[i]) if failed[i] else None)
                 final_info = self._add_info(final_info, final, int(i))
                 obs[i], info = self._reset_arm(int(i))
@@ -288,10 +285,15 @@ class FlexibleArmVectorEnv(VectorEnv):
         infos["t"][i], infos["state"][i], infos["target"][i] = info["t"], info["state"], info["target"]
 
     # ------------------------------------------------------------------ the rest
+    def _synced(self, i: int) -> FlexibleArmEnv:
+        """Arm i's single environment with the batch's step count and time (which the batch keeps)."""
+        env = self.envs[i]
+        env._k = int(self._k[i])
+        env._t = env._k * env.dt
+        return env
+
     def render(self):
-        for env, k in zip(self.envs, self._k.tolist()):
-            env._k, env._t = k, k * env.dt
-        return tuple(env.render() for env in self.envs)
+        return tuple(self._synced(i).render() for i in range(self.num_envs))
 
     def close_extras(self, **kwargs: Any) -> None:
         if self._pool is not None:
