@@ -1074,7 +1074,9 @@ def advance_batch(lo, hi, active, t1, hold, runs, mth, tol, law, status, z_out, 
         carry.s[S_KOUT] = 0.0
         if buf.t_eval.size:
             buf.t_eval[0] = t1[i]
-        status[i] = advance(t1[i], 1_000_000, mth, tol, buf, carry, law, form, ws)
+        # max_steps as an int64, not the literal 1_000_000: a literal argument would type (and compile) a
+        # second specialization of the whole loop
+        status[i] = advance(t1[i], np.int64(1_000_000), mth, tol, buf, carry, law, form, ws)
         for j in range(z_out.shape[1]):
             z_out[i, j] = carry.z[j]
         fr = ws.kw.frame
