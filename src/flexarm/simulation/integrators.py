@@ -397,9 +397,12 @@ def _factor(en, order, fac_max, rejected):
     return f
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@njit(cache=True, _nrt=False)
 def _initial_step(t0, z, f0, t1, order, tol, form, law, buf, ws):
-    """scipy's select_initial_step (Hairer, Nørsett & Wanner); returns (h, status)."""
+    """scipy's select_initial_step (Hairer, Nørsett & Wanner); returns (h, status).
+
+    Called, not inlined (like :func:`_system_jacobian`): it runs once per start or breakpoint, and each inlined
+    copy of the evaluation it holds made the loop take longer to compile."""
     n = z.size
     sc = buf.tmp[0]
     z1 = buf.tmp[6]
@@ -501,10 +504,11 @@ def _explicit_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, s):
     return abs(h) * e5 / np.sqrt((e5 + 0.01 * e3) * n), 0
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@njit(cache=True, _nrt=False)
 def _system_jacobian(t, z, form, law, buf, ws):
     """∂ż/∂z into Jz and ∂ż/∂t into tmp[3]. The law is linear in θ, ω (∂τ/∂θ = −kp, ∂τ/∂ω = −kd); a continuous
-    feedback adds ∂u/∂y = D G, ∂u/∂x_c = C, ∂u/∂t = F ρ'(t) and its own rows; a clipped torque has none."""
+    feedback adds ∂u/∂y = D G, ∂u/∂x_c = C, ∂u/∂t = F ρ'(t) and its own rows; a clipped torque has none.
+    Called, not inlined: the loop has two call sites, and a Jacobian costs far more than a call."""
     n2 = z.size - 2
     fb = buf.fb
     nz = fb.nz
