@@ -4,7 +4,8 @@ Run once after installing (``make install`` does): it runs a tiny arm through ev
 the kernel for real and complex states, the model's evaluation (AIM manifold included), the geometry
 and energy series, the torque laws, and the one integration loop (explicit pairs, Rodas4, the switch of
 ``auto``) and the loop over many runs of the batched environment — so that no later run compiles. The real
-and the complex kernels are independent, so they compile in two processes at once; the loop, which calls
+and the complex kernels are independent, so they compile in two processes at once (the torque laws and the
+MPC's condensing, which call no kernel, beside the complex one, the shorter part); the loop, which calls
 both, is compiled next, then the batched loop, which links it. Loading the cache
 afterwards takes well under a second.
 """
@@ -30,9 +31,27 @@ def _model():
     return Model(arm)
 
 
+def _laws_and_condensing() -> None:
+    """The torque laws' programs and the MPC's condensing, which call no kernel."""
+    from .control.mpc import condense
+    from .inputs import laws
+    from .inputs.torques import ExpressionTorque
+
+    law = laws.compile_law(ExpressionTorque(["0.1*step(0.005 - t)", "0.05"]), 2)
+    stack, out = np.zeros(laws.stack_size(law)), np.zeros(2)
+    laws.torque(0.0, np.zeros(2), np.zeros(2), law, stack, out)
+    laws.torque_rate(0.0, np.zeros(2), np.zeros(2), law, stack, out)
+    N, ns, nx, nu, nt, nb = 2, 3, 1, 1, 1, 2  # the condensing's array shapes: N, ns, nx, nu, nt, blocks
+    condense(np.tile(np.eye(ns), (N, 1, 1)), np.ones((N, ns, nx + nu + 1)), np.zeros((N, nt)),
+             np.zeros((N, nt, ns + nu)), np.zeros((N, nx)), np.ones((N + 1, nx, nx)), np.zeros((N + 1, nx)),
+             np.ones(nu), np.zeros((N, nu)), np.arange(N, dtype=np.int64), 0, np.zeros((N, ns, nx + nu + 1)),
+             np.zeros((N + 1, nx, nb)), np.zeros((N + 1, nx)), np.zeros((nb, nb)), np.zeros(nb),
+             np.zeros((N * nt, nb)), np.zeros(N * nt))
+
+
 def compile_part(part: str) -> None:
-    """Compile one part: "complex" (complex-step kernel, Jacobian, geometry), "real" (the kernel, the
-    model's evaluation and series, the laws), "loop" (the integration loop and what calls it) or "batch" (the
+    """Compile one part: "complex" (complex-step kernel, Jacobian, geometry; the laws and the MPC's
+    condensing), "real" (the kernel, the model's evaluation and series), "loop" (the integration loop and what calls it) or "batch" (the
     loop over many runs, :func:`~flexarm.simulation.integrators.advance_batch`)."""
     model = _model()
     nq = model.n_q
@@ -43,9 +62,8 @@ def compile_part(part: str) -> None:
         kn.forces_c(q.astype(complex), q.astype(complex), model.form.kd, kn.work(model.form.kd, np.complex128))
         model.state_jacobian(np.zeros(2 * nq), np.zeros(model.n_joints))
         model.frames(q.astype(complex))
+        _laws_and_condensing()  # (independent of the kernel: here, where they balance the real kernel's part)
     elif part == "real":
-        from .inputs import laws
-        from .inputs.torques import ExpressionTorque
         from .reduction import AIM
 
         aim = AIM(1).reduce(model)
@@ -55,18 +73,6 @@ def compile_part(part: str) -> None:
             m.coordinates(np.zeros(m.n_state))
         model.energies(np.zeros((1, nq)), np.zeros((1, nq)))
         model.points(q, [(2, 0.1)])
-        law = laws.compile_law(ExpressionTorque(["0.1*step(0.005 - t)", "0.05"]), 2)
-        stack, out = np.zeros(laws.stack_size(law)), np.zeros(2)
-        laws.torque(0.0, np.zeros(2), np.zeros(2), law, stack, out)
-        laws.torque_rate(0.0, np.zeros(2), np.zeros(2), law, stack, out)
-        from .control.mpc import condense  # the MPC's condensing (its arrays' shapes: N, ns, nx, nu, nt, blocks)
-
-        N, ns, nx, nu, nt, nb = 2, 3, 1, 1, 1, 2
-        condense(np.tile(np.eye(ns), (N, 1, 1)), np.ones((N, ns, nx + nu + 1)), np.zeros((N, nt)),
-                 np.zeros((N, nt, ns + nu)), np.zeros((N, nx)), np.ones((N + 1, nx, nx)), np.zeros((N + 1, nx)),
-                 np.ones(nu), np.zeros((N, nu)), np.arange(N, dtype=np.int64), 0, np.zeros((N, ns, nx + nu + 1)),
-                 np.zeros((N + 1, nx, nb)), np.zeros((N + 1, nx)), np.zeros((nb, nb)), np.zeros(nb),
-                 np.zeros((N * nt, nb)), np.zeros(N * nt))
     elif part == "batch":  # the loop over many runs of the batched environment (FlexibleArmVectorEnv)
         from .equations import dynamics as dy
         from .inputs import laws
