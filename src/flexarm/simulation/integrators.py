@@ -195,7 +195,11 @@ def _rodas4():
 
 
 #: accepted steps one Jacobian serves in ROS34PW2 (a rejected step with an older one takes a new one first).
-JACOBIAN_AGE = 25
+#: Measured on the seed arm's full model with Kelvin–Voigt 1e-3 s, a PD step of both joints (2 s): 100 against
+#: 25 keeps the steps the same and takes a third of the Jacobians (3 and 10 modes, rtol 1e-6 and 1e-8), 5–18 %
+#: less time; the LQR/LQG loops of the examples on their 10-mode plant, 20–25 % less, the tips within 1e-9 of
+#: range. Much older (200, or never but on a rejection) made the free seed arm's pulse take 6–43 % more steps.
+JACOBIAN_AGE = 100
 
 
 def _ros34pw2():

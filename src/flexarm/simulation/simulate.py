@@ -170,7 +170,10 @@ def has_exact_jacobian(model: DynamicsModel) -> bool:
 #: evaluations of ẏ (3 (n_state + n_joints), about 2 per complex-step column), else RODAS4. Measured on the seed
 #: arm's full model, a PD step of both joints (2 s): with 10 modes (78 evaluations) ROS34PW2 takes 0.26 s against
 #: RODAS4's 0.49 s at rtol 1e-6 and 0.94 s against 1.46 s at 1e-8; with 3 modes (36) they tie at 1e-6 and RODAS4
-#: is faster at 1e-8 (0.13 s against 0.17 s).
+#: is faster at 1e-8 (0.13 s against 0.17 s). With one Jacobian for up to 100 steps (``JACOBIAN_AGE``, was 25),
+#: in one run: 10 modes 128 ms against 316 ms (1e-6), 472 ms against 945 ms (1e-8); 5 modes (48) 30 ms against
+#: 47 ms and 121 ms against 144 ms, where ``auto`` still takes RODAS4; 3 modes 18 ms against 22 ms and 73 ms
+#: against 70 ms.
 W_METHOD_JACOBIAN = 60.0
 
 
