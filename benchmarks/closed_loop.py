@@ -4,7 +4,8 @@
 
 1. ``flexarm control examples/seed000_lqg.toml`` (LQG on AIM(1 of 3), two 4096-count encoders and the root
    strain gauge, the 10-mode plant) over 10 s against the same over 1 s: the real-time factor of the closed
-   loop, 9 s / (T₁₀ − T₁), with and without the PD baseline the command also runs; the final angles;
+   loop, 9 s / (T₁₀ − T₁), with and without the PD baseline the command also runs; the final angles; and the
+   same command's work in one process (``run_controller``, the fastest of 5), free of a process's start;
 2. the same closed loop (10 s) in one process: the compiled loop (``simulate_closed_loop``) against the loop
    written in Python on scipy's LSODA (``tests/oracle.py``), and sampled every 1 ms (zero-order hold,
    quantized encoders);
@@ -69,6 +70,29 @@ def control_cli(repeats: int) -> list[dict]:
         rows.append({"pd_baseline": pd, "t_1s": t[1], "t_10s": t[10], "real_time": 9.0 / (t[10] - t[1]),
                      "final_theta": finals})
     return rows
+
+
+def control_work(repeats: int) -> dict:
+    """The same ``flexarm control`` run (no PD baseline) in one process, the fastest of ``repeats``: the command's
+    own work over 10 s against 1 s, without a process's start (±0.3 s here, more than the 9 s of motion cost)."""
+    from flexarm.control.experiment import run_controller
+    from flexarm.scenario import Scenario
+
+    t = {}
+    for T in (1, 10):
+        path = edited(EXAMPLES / "seed000_lqg.toml", f"lqg_work_{T}",
+                      ("plant_modes = 10", f"plant_modes = 10\nt_end = {T}.0\ncompare_pd = false"),
+                      ("t_end = 3.0", "t_end = 10.0"))
+        sc = Scenario.from_toml(path)
+        run_controller(sc)  # (loads the compiled loop)
+        times = []
+        for _ in range(max(repeats, 5)):
+            t0 = time.perf_counter()
+            rep = run_controller(sc)
+            times.append(time.perf_counter() - t0)
+        t[T] = (min(times), rep.result.wall_time)
+    return {"t_1s": t[1][0], "t_10s": t[10][0], "loop_1s": t[1][1], "loop_10s": t[10][1],
+            "real_time": 9.0 / (t[10][0] - t[1][0])}
 
 
 def in_process(repeats: int) -> dict:
@@ -139,13 +163,17 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--quick", action="store_true")
     args = ap.parse_args()
-    results = {"control_cli": control_cli(args.repeats), "in_process": in_process(args.repeats),
+    results = {"control_cli": control_cli(args.repeats), "control_work": control_work(args.repeats),
+               "in_process": in_process(args.repeats),
                "robustness": robustness(args.quick)}
     print("| flexarm control seed000_lqg.toml | 1 s | 10 s | real time (9 s / difference) | final θ |")
     print("|---|---:|---:|---:|---|")
     for r in results["control_cli"]:
         print(f"| {'with' if r['pd_baseline'] else 'without'} the PD baseline | {r['t_1s']:.2f} s | {r['t_10s']:.2f} s "
               f"| {r['real_time']:.0f}× | {', '.join(f'{v:.6f}' for v in r['final_theta'])} |")
+    w = results["control_work"]
+    print(f"| the same without the PD baseline, in one process (fastest of {max(args.repeats, 5)}) | {w['t_1s']:.3f} s "
+          f"| {w['t_10s']:.3f} s | {w['real_time']:.0f}× (loop {w['loop_1s']:.3f} s, {w['loop_10s']:.3f} s) | |")
     p = results["in_process"]
     print("\n| the LQG closed loop, 10 s, 10-mode plant | wall | evaluations |")
     print("|---|---:|---:|")

@@ -258,7 +258,7 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True)
         raise ControlError("the scenario has no [controller] table (or give a saved design)")
     given = design is not None
     nj = arm.n_links
-    design_model = scenario.model()
+    design_model = scenario.model() if design is None else None  # (a given design carries its own)
     if design is None and cs.type in ("lqr", "lqg"):
         design = make_design(scenario, design_model)
     plant_arm = arm.with_modes(cs.plant_modes) if cs.plant_modes else arm

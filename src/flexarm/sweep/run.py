@@ -227,6 +227,8 @@ def evaluate(scenario, metrics: Sequence[str], design=None) -> dict[str, float]:
     if design is not None:
         out.update(_evaluate_closed_loop(scenario, metrics, design))
         metrics = [m for m in metrics if m not in _SIMULATED and m != "stable"]
+    if not metrics:  # (a robustness sweep's metrics are the closed loop's)
+        return out
     model = scenario.model()
     if any(m in _SIMULATED for m in metrics):
         res = scenario.run(energies=False, model=model)
@@ -351,10 +353,7 @@ def run_sweep(scenario_path: str | Path, spec: SweepSpec, out: str | Path, worke
     (part / "batches").mkdir(parents=True, exist_ok=True)
     with atomic_path(meta) as tmp:
         tmp.write_text(json.dumps({"digest": digest, "names": list(spec.names), "metrics": list(spec.metrics)}))
-    done = np.zeros(spec.n_cases, dtype=bool)
-    for f in (part / "batches").glob("batch_*.npz"):
-        with np.load(f, allow_pickle=False) as z:
-            done[int(z["first"]) : int(z["first"]) + z["status"].size] = True
+    done = _kept(part, spec.n_cases)
     todo = [(i, min(i + spec.batch, spec.n_cases)) for i in range(0, spec.n_cases, spec.batch)
             if not np.all(done[i : min(i + spec.batch, spec.n_cases)])]
     resumed = bool(np.any(done))
@@ -390,8 +389,8 @@ def run_sweep(scenario_path: str | Path, spec: SweepSpec, out: str | Path, worke
                 client.close()
                 if cluster is not None:
                     cluster.close()
-        if interrupted:
-            raise SweepInterrupted(int(done.sum()) + computed, spec.n_cases, part)
+        if interrupted:  # (counted on disk: a batch may have landed between its write and the count)
+            raise SweepInterrupted(int(_kept(part, spec.n_cases).sum()), spec.n_cases, part)
     ds = _assemble(spec, part, text, digest)
     tmp_out = out.with_name(out.name + ".tmp")
     if tmp_out.exists():
@@ -403,6 +402,15 @@ def run_sweep(scenario_path: str | Path, spec: SweepSpec, out: str | Path, worke
     shutil.rmtree(part)
     failed = int(np.count_nonzero(ds["status"].values))
     return {"cases": spec.n_cases, "computed": computed, "failed": failed, "resumed": resumed, "complete": True}
+
+
+def _kept(part: Path, n_cases: int) -> np.ndarray:
+    """Which cases the batch files in ``part`` hold."""
+    done = np.zeros(n_cases, dtype=bool)
+    for f in (part / "batches").glob("batch_*.npz"):
+        with np.load(f, allow_pickle=False) as z:
+            done[int(z["first"]) : int(z["first"]) + z["status"].size] = True
+    return done
 
 
 def _assemble(spec: SweepSpec, part: Path, text: str, digest: str):
