@@ -120,7 +120,7 @@ class RealTimeMPC:
         self.X = np.tile(self.x_ref, (N + 1, 1))
         self.S = np.tile(self._stage_guess(self.x_ref), (N, 1))
         self.U = np.tile(self.u_ref, (N, 1))
-        self._Rd = np.ascontiguousarray(np.diag(self.R))
+        self._Rd = np.diag(self.R).copy()  # (writable: np.diag gives a read-only view, which numba types apart)
         # move blocking: the torque is one unknown over each block of intervals (BLOCKS, scaled to the horizon)
         sizes = _blocks(N)
         self.blocks = sizes
