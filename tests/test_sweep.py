@@ -191,9 +191,7 @@ def test_closed_loop_metrics_need_a_controller(tmp_path):
 
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_a_stopped_sweep_says_what_it_kept_and_dask_stays_quiet(tmp_path, sig, code):
-    # the example's own 20 s, not 2 s: 200 cases of 2 s could all finish between the first batch file and the
-    # signal (about 0.2 s), and the sweep then ends with status 0
-    scenario = _short(tmp_path, t_end=20.0)
+    scenario = _short(tmp_path, t_end=2.0)
     out = tmp_path / "s.zarr"
     cmd = [sys.executable, "-m", "flexarm.cli", "sweep", str(scenario), "--vary", "link2.EI=20:30:200", "--metrics",
            "peak_tip", "--batch", "1", "--workers", "1", "--out", str(out), "-q"]

@@ -934,18 +934,21 @@ def sweep(
 
         stopped_by: list[int] = []
 
-        def _term(signum, frame):  # SIGTERM stops the sweep as Ctrl-C does: the finished batches are kept
+        def _stop(signum, frame):  # Ctrl-C and SIGTERM stop the sweep alike: the finished batches are kept
             stopped_by.append(signum)
             raise KeyboardInterrupt
 
-        previous = signal.signal(signal.SIGTERM, _term)
+        # both handlers set here, as a simulation's monitor sets them: a process started with Ctrl-C ignored (a
+        # shell's background job) would otherwise never see it
+        previous = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
             summary = run_sweep(scenario_file, spec, out, workers=workers, scheduler=scheduler, progress=not quiet)
         except SweepInterrupted as exc:
             typer.echo(f"stopped: {exc}", err=True)
-            raise typer.Exit(143 if stopped_by else 130) from None
+            raise typer.Exit(143 if stopped_by and stopped_by[0] == signal.SIGTERM else 130) from None
         finally:
-            signal.signal(signal.SIGTERM, previous)
+            for s, handler in previous.items():
+                signal.signal(s, handler)
         wall = time.perf_counter() - start
         ds = open_sweep(out)
         written = []
