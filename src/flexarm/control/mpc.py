@@ -497,7 +497,7 @@ def _loop(run, mpc, plant, select, te, t0, t1, dt, n, T, U, S, OK, z0, progress,
         reached = float(run.carry.s[ig.S_T])
         if status < 0 or status == 2:
             message = (f"the plant's integration failed at t = {reached:.6g} s under MPC: "
-                       f"{ig.STATUS.get(status, f'status {status}')}")
+                       f"{ig.status_text(status)}")
             break
         if progress is not None:
             progress(k + 1, n)

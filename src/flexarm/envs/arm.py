@@ -94,11 +94,6 @@ def step_outcome(reach, d, tolerance, rate_max, w_max, status, k, steps):
     return terminated, (k >= steps) | failed, failed
 
 
-def failure_text(status: int) -> str:
-    """What a failed step's status means."""
-    return ig.STATUS.get(int(status), f"status {int(status)}")
-
-
 class FlexibleArmEnv(gym.Env):
     """A planar flexible arm driven by joint torques (see the module notes)."""
 
@@ -383,7 +378,7 @@ class FlexibleArmEnv(gym.Env):
         if d is not None:
             info["tip_error"] = d
         if failure is not None:
-            info["failure"] = failure_text(failure)
+            info["failure"] = ig.status_text(failure)
         return info
 
     def spawn(self) -> "FlexibleArmEnv":

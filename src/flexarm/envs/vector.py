@@ -29,7 +29,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ..simulation import integrators as ig
-from .arm import FlexibleArmEnv, failure_text, step_outcome
+from .arm import FlexibleArmEnv, step_outcome
 
 __all__ = ["FlexibleArmVectorEnv", "AUTORESET_MODES"]
 
@@ -264,7 +264,7 @@ class FlexibleArmVectorEnv(VectorEnv):
         if failed.any():
             failure = np.full(N, None, dtype=object)
             for i in np.flatnonzero(failed):
-                failure[i] = failure_text(self._status[i])
+                failure[i] = ig.status_text(self._status[i])
             infos["failure"], infos["_failure"] = failure, failed.copy()
         return infos
 

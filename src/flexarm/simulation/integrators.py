@@ -64,6 +64,11 @@ STATUS = {**dy.STATUS, -1: "the step size became too small", -3: "the state beca
           -6: "the torque law returned a non-finite value", -7: "the Rosenbrock stage matrix is singular",
           2: "the state left the range the model describes (kernel.divergence_margin)"}
 
+
+def status_text(status: int) -> str:
+    """What a status of the loop means (:data:`STATUS`)."""
+    return STATUS.get(int(status), f"status {int(status)}")
+
 #: the fields of :attr:`Carry.s`, in order (read them by name with :meth:`CompiledRun.stats`).
 STATS = ("t", "h", "nfev", "njev", "nlu", "steps", "k_out", "mode", "stiff_count", "nonstiff_count",
          "rodas_steps", "failed_trials", "switches", "rodas_steps_total", "margin", "restart", "samples", "jacobian_age")

@@ -438,7 +438,7 @@ def _simulate_compiled(model, t_span, inputs, law, y0, method, rtol, atol, t_eva
                    "(kernel.divergence_margin; docs/conventions.md)")
     else:
         code = FAILED
-        message = f"{ran} failed at t = {t_reached:.6g} s: {ig.STATUS.get(status, f'status {status}')}"
+        message = f"{ran} failed at t = {t_reached:.6g} s: {ig.status_text(status)}"
         bad = _bad_torque(inputs, model, run.carry.z[:ns], t_reached) if not fb.active else ""
         if bad:
             message = f"{bad}; {message}"
