@@ -12,6 +12,7 @@ import logging
 import math
 import signal
 import sys
+import threading
 import time
 import warnings
 from contextlib import contextmanager
@@ -933,16 +934,20 @@ def sweep(
         from .sweep.run import SweepInterrupted
 
         stopped_by: list[int] = []
+        stop = threading.Event()
 
         def _stop(signum, frame):  # Ctrl-C and SIGTERM stop the sweep alike: the finished batches are kept
+            if stop.is_set():
+                raise KeyboardInterrupt  # the second: now
             stopped_by.append(signum)
-            raise KeyboardInterrupt
+            stop.set()
 
         # both handlers set here, as a simulation's monitor sets them: a process started with Ctrl-C ignored (a
         # shell's background job) would otherwise never see it
         previous = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
         try:
-            summary = run_sweep(scenario_file, spec, out, workers=workers, scheduler=scheduler, progress=not quiet)
+            summary = run_sweep(scenario_file, spec, out, workers=workers, scheduler=scheduler, progress=not quiet,
+                                stop=stop)
         except SweepInterrupted as exc:
             typer.echo(f"stopped: {exc}", err=True)
             raise typer.Exit(143 if stopped_by and stopped_by[0] == signal.SIGTERM else 130) from None

@@ -10,7 +10,9 @@ import hashlib
 import json
 import os
 import shutil
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -51,7 +53,7 @@ class SweepError(ValueError):
 
 
 class SweepInterrupted(Exception):
-    """Ctrl-C (or SIGTERM, turned into it by the command line) stopped a sweep; the finished batches are kept."""
+    """Ctrl-C (or the caller's ``stop`` event) stopped a sweep; the finished batches are kept."""
 
     def __init__(self, kept: int, total: int, partial: Path) -> None:
         self.kept, self.total, self.partial = kept, total, partial
@@ -322,13 +324,46 @@ def _quiet_dask():
         log.setLevel(level)
 
 
+#: seconds between two looks at a sweep's stop event while it waits for batches.
+STOP_POLL = 0.05
+
+
 def _partial(out: Path) -> Path:
     return out.with_name(out.name + ".partial")
 
 
+@contextlib.contextmanager
+def _ctrl_c_sets(stop: threading.Event):
+    """While the sweep runs, Ctrl-C sets ``stop`` (a second one raises KeyboardInterrupt); the handler is restored.
+
+    An exception raised by a signal handler lands wherever the main thread is, and inside Dask's ``sync`` it can
+    land before its future exists (a ``NameError`` printed from the event loop). A flag checked between batches
+    stops the sweep at a known place.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def _set(signum, frame):
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+
+    previous = signal.signal(signal.SIGINT, _set)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def run_sweep(scenario_path: str | Path, spec: SweepSpec, out: str | Path, workers: int | None = None,
-              scheduler: str | None = None, progress: bool = False) -> dict[str, Any]:
-    """Run (or resume) the sweep; returns a summary. The dataset is written to ``out`` (Zarr) at the end."""
+              scheduler: str | None = None, progress: bool = False,
+              stop: threading.Event | None = None) -> dict[str, Any]:
+    """Run (or resume) the sweep; returns a summary. The dataset is written to ``out`` (Zarr) at the end.
+
+    ``stop``: an event the caller sets (from its own signal handlers, say) to stop the sweep; the finished batches
+    are kept and :class:`SweepInterrupted` is raised. Without it, Ctrl-C in the main thread does the same.
+    """
     from ..io import atomic_path
 
     scenario_path = Path(scenario_path)
@@ -358,37 +393,12 @@ def run_sweep(scenario_path: str | Path, spec: SweepSpec, out: str | Path, worke
             if not np.all(done[i : min(i + spec.batch, spec.n_cases)])]
     resumed = bool(np.any(done))
     computed = 0
-    interrupted = False
     if todo:
-        from distributed import Client, LocalCluster, as_completed
-
-        cluster = None
-        if scheduler is None:
-            cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                                   dashboard_address=":0", silence_logs=logging.ERROR)
-            client = Client(cluster)
-        else:
-            client = Client(scheduler)
-        bar = _Progress(spec.n_cases, int(done.sum()), progress)
-        try:
-            futures = [client.submit(run_batch, text, str(scenario_path.parent), scenario_path.stem, spec.names,
-                                     spec.metrics, a, spec.values[a:b], pure=False) for a, b in todo]
-            for fut in as_completed(futures):
-                r = fut.result()
-                with atomic_path(part / "batches" / f"batch_{r['first']:08d}.npz") as tmp:
-                    with tmp.open("wb") as fh:
-                        np.savez(fh, first=r["first"], data=r["data"], status=r["status"],
-                                 messages=json.dumps(r["messages"]), columns=json.dumps(r["columns"]))
-                computed += r["status"].size
-                bar.update(r["status"].size)
-        except KeyboardInterrupt:
-            interrupted = True
-        finally:
-            bar.close()
-            with _quiet_dask():
-                client.close()
-                if cluster is not None:
-                    cluster.close()
+        own_stop = stop is None
+        stop = threading.Event() if stop is None else stop
+        with _ctrl_c_sets(stop) if own_stop else contextlib.nullcontext():
+            computed, interrupted = _run_batches(text, scenario_path, spec, part, todo, done, workers, scheduler,
+                                                 progress, stop)
         if interrupted:  # (counted on disk: a batch may have landed between its write and the count)
             raise SweepInterrupted(int(_kept(part, spec.n_cases).sum()), spec.n_cases, part)
     ds = _assemble(spec, part, text, digest)
@@ -402,6 +412,59 @@ def run_sweep(scenario_path: str | Path, spec: SweepSpec, out: str | Path, worke
     shutil.rmtree(part)
     failed = int(np.count_nonzero(ds["status"].values))
     return {"cases": spec.n_cases, "computed": computed, "failed": failed, "resumed": resumed, "complete": True}
+
+
+
+def _run_batches(text: str, scenario_path: Path, spec: SweepSpec, part: Path, todo, done: np.ndarray,
+                 workers: int | None, scheduler: str | None, progress: bool,
+                 stop: threading.Event) -> tuple[int, bool]:
+    """The batches on Dask, each written to ``part`` as it lands; returns (cases computed, interrupted).
+
+    ``stop`` is looked at every ``STOP_POLL`` seconds between landings.
+    """
+    from distributed import Client, LocalCluster, as_completed
+
+    from ..io import atomic_path
+
+    computed = 0
+    if stop.is_set():
+        return computed, True
+    cluster = None
+    if scheduler is None:
+        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                               dashboard_address=":0", silence_logs=logging.ERROR)
+        client = Client(cluster)
+    else:
+        client = Client(scheduler)
+    bar = _Progress(spec.n_cases, int(done.sum()), progress)
+    interrupted = False
+    try:
+        futures = [client.submit(run_batch, text, str(scenario_path.parent), scenario_path.stem, spec.names,
+                                 spec.metrics, a, spec.values[a:b], pure=False) for a, b in todo]
+        landed = as_completed(futures)
+        while not landed.is_empty():
+            if stop.is_set():
+                interrupted = True
+                break
+            if not landed.has_ready():
+                time.sleep(STOP_POLL)
+                continue
+            r = next(landed).result()
+            with atomic_path(part / "batches" / f"batch_{r['first']:08d}.npz") as tmp:
+                with tmp.open("wb") as fh:
+                    np.savez(fh, first=r["first"], data=r["data"], status=r["status"],
+                             messages=json.dumps(r["messages"]), columns=json.dumps(r["columns"]))
+            computed += r["status"].size
+            bar.update(r["status"].size)
+    except KeyboardInterrupt:  # a second Ctrl-C
+        interrupted = True
+    finally:
+        bar.close()
+        with _quiet_dask():
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    return computed, interrupted
 
 
 def _kept(part: Path, n_cases: int) -> np.ndarray:
