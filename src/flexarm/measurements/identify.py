@@ -402,32 +402,38 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
     best: dict[str, Any] = {"cost": np.inf, "x": None}
     clock = {"start": time.perf_counter(), "line": -np.inf}
 
-    def simulate_at(x, tight=False):
+    def simulate_at(x, tight=False, k=t.size):
+        """The run at x, over the first ``k`` output times."""
         sc = scenario_with(scenario, params, b + x * p0)
         tol = rtol * SENSITIVITY_RTOL if tight else rtol
-        sc = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation, rtol=tol, atol=tol * 1e-3))
+        sim = dataclasses.replace(sc.simulation, rtol=tol, atol=tol * 1e-3)
+        if k < t.size:  # the same output grid, cut: t_start + dt_output * (0 … k − 1)
+            sim = dataclasses.replace(sim, t_end=float(t[k - 1]))
         count[0] += 1
-        return sc.run()
+        return dataclasses.replace(sc, simulation=sim).run()
 
-    window: dict[str, NDArray] = {}  # per sensor: which of its samples the search fits now
+    window = [t.size]  # the search fits the samples at the first window[0] output times (runs end there)
 
-    def sensor_residuals(x, tight=False):
-        """The weighted residuals per sensor over the full log, and the run; raises when the run fails."""
+    def sensor_residuals(x, tight=False, k=t.size):
+        """The weighted residuals per sensor over the first ``k`` output times, and the run; raises when the run
+        fails."""
         try:
-            res = simulate_at(x, tight)
+            res = simulate_at(x, tight, k)
         except ValueError as exc:
             raise IdentificationError(f"the simulation at {_point(params, b + x * p0)} failed: {exc}") from None
-        if not res.success or res.t.size != t.size:
+        if not res.success or res.t.size != k:
             raise IdentificationError(f"the simulation at {_point(params, b + x * p0)} failed: {res.message}")
-        return {n: (res.outputs[model_name[n]][masks[n]] - meas[n][masks[n]]) / sigma[n] for n in names}, res
+        return {n: (res.outputs[model_name[n]][:k][masks[n][:k]] - meas[n][:k][masks[n][:k]]) / sigma[n]
+                for n in names}, res
 
     def residuals(x):
         """The search's residuals: those of the samples in the window, or 1e6 each where the run fails."""
+        k = window[0]
         try:
-            parts, _ = sensor_residuals(x)
+            parts, _ = sensor_residuals(x, k=k)
         except IdentificationError:
-            return np.full(sum(int(w.sum()) for w in window.values()), 1e6)
-        r = np.concatenate([parts[n][window[n]] for n in names])
+            return np.full(sum(int(masks[n][:k].sum()) for n in names), 1e6)
+        r = np.concatenate([parts[n] for n in names])
         cost = 0.5 * float(r @ r)
         if cost < best["cost"]:
             best.update(cost=cost, x=np.array(x, dtype=float))
@@ -447,14 +453,13 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
     x0 = np.clip(x, lo, hi)
     warnings = [start_note] if start_note else []
     # a long log of a lightly damped arm makes the cost oscillate in the frequency (the phase slips a cycle
-    # per cycles of error): fit the first quarter of the log first, then all of it
+    # per cycles of error): fit the first quarter of the log first (its runs end there), then all of it
     duration = float(t[-1] - t[0])
     interrupted = False
     sol = None
     try:
         for fraction in (0.25, 1.0):
-            window.update({n: t[masks[n]] - t[0] <= fraction * duration if fraction < 1.0 else
-                           np.ones(int(masks[n].sum()), bool) for n in names})
+            window[0] = max(2, int(np.count_nonzero(t - t[0] <= fraction * duration))) if fraction < 1.0 else t.size
             best.update(cost=np.inf, x=None)
             sol = least_squares(residuals, np.clip(x, lo, hi), bounds=(lo, hi), x_scale="jac", diff_step=1e-5,
                                 max_nfev=max_evaluations, method="trf", ftol=1e-12, xtol=1e-12, gtol=1e-12)
