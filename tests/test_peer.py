@@ -9,6 +9,7 @@ max − min of the Exudyn signal over the window).
 from __future__ import annotations
 
 import dataclasses
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +34,7 @@ from flexarm.validation.exudyn_peer import (  # noqa: E402
 pytestmark = pytest.mark.peer
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+DATA = Path(__file__).resolve().parent / "data"
 TIP_TARGET = 0.01  # RMS / range
 ANGLE_TARGET = 0.001
 
@@ -276,12 +278,26 @@ def test_exact_kinematics_two_flexible_links_bang_bang():
     puts θ1 and both tips within 1e-4 of their range from converged ANCF (the second-order beam: 1.1e-3,
     a floor that more modes do not lower). Reference: 16 elements with the strips' EA, extrapolated at first
     order from h = 1.25e-4 and 6.25e-5 s (the torque steps make generalized-α first order here;
-    docs/validation.md: 1.0e-5, 1.2e-5 and 5.9e-5 of range from the h = 6.25e-5 / 3.125e-5 s level)."""
-    from flexarm.validation.exudyn_peer import richardson
+    docs/validation.md: 1.0e-5, 1.2e-5 and 5.9e-5 of range from the h = 6.25e-5 / 3.125e-5 s level).
+
+    The two Exudyn runs are read from tests/data (``make_peer_runs.py`` writes them, a minute of finite
+    elements); the first 0.5 s of the coarse one is run again here and must be the stored run to round-off."""
+    from flexarm.validation.exudyn_peer import PeerResult, richardson
+
+    sys.path.insert(0, str(DATA))
+    from make_peer_runs import N_ELEMENTS, RUNS, T_EVAL
 
     sc = scenario("deluca_bang_bang")
-    t = np.round(np.arange(0.0, 3.0 + 1e-9, 0.005), 12)
-    runs = [peer_from_scenario(sc, t_eval=t, n_elements=16, step=h) for h in (1.25e-4, 6.25e-5)]
+    runs = [PeerResult.load(DATA / name) for name in RUNS]
+    for run, h in zip(runs, RUNS.values()):
+        assert run.settings["step"] == h and run.settings["n_elements"] == N_ELEMENTS and run.success
+        np.testing.assert_array_equal(run.t, T_EVAL)
+    head = T_EVAL[T_EVAL <= 0.5]
+    again = peer_from_scenario(sc, t_eval=head, n_elements=N_ELEMENTS, step=runs[0].settings["step"])
+    k = head.size
+    for stored, live in ((runs[0].theta, again.theta), (runs[0].tip_deflection, again.tip_deflection)):
+        for a, b in zip(stored, live):
+            assert np.max(np.abs(a[:k] - b)) <= 1e-9 * np.ptp(a), (np.max(np.abs(a[:k] - b)), np.ptp(a))
     ref = richardson(*runs, order=1)
     assert 0.03 < ref.max_deflection_ratio < 0.04
     d = _exact_vs_second_order(sc, ref, 6, 3.0)

@@ -156,6 +156,36 @@ class PeerResult:
         flexarm's strain sensor defines it."""
         return -y * self.curvature[(link, float(x))]
 
+    def save(self, path) -> None:
+        """Write the run to ``path`` (NumPy ``.npz``; the settings as JSON, so integer keys become strings)."""
+        import json
+
+        from ..io import atomic_path
+
+        keys = list(self.curvature)
+        with atomic_path(path) as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, t=self.t, theta=self.theta, tip_deflection=self.tip_deflection,
+                         flexible_links=np.asarray(self.flexible_links, dtype=np.int64),
+                         curvature_at=np.asarray(keys, dtype=float).reshape(len(keys), 2),
+                         curvature=np.asarray([self.curvature[k] for k in keys]).reshape(len(keys), self.t.size),
+                         meta=json.dumps({"wall_time": self.wall_time, "success": self.success,
+                                          "max_deflection_ratio": self.max_deflection_ratio,
+                                          "settings": self.settings}, default=str))
+
+    @classmethod
+    def load(cls, path) -> PeerResult:
+        """A run written by :meth:`save`."""
+        import json
+
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            curvature = {(int(k[0]), float(k[1])): np.array(v) for k, v in zip(z["curvature_at"], z["curvature"])}
+            return cls(t=np.array(z["t"]), theta=np.array(z["theta"]), tip_deflection=np.array(z["tip_deflection"]),
+                       flexible_links=[int(j) for j in z["flexible_links"]], wall_time=float(meta["wall_time"]),
+                       settings=meta["settings"], success=bool(meta["success"]),
+                       max_deflection_ratio=float(meta["max_deflection_ratio"]), curvature=curvature)
+
 # ============================================================================ inputs
 
 
