@@ -78,6 +78,29 @@ def test_seed000_pulse_short():
     assert np.ptp(w[cmp.peer.t > 0.6]) > 0.1 * np.ptp(w)
 
 
+def stored_runs(sc) -> list:
+    """The two Exudyn runs (coarse, fine) of case ``sc.name`` that tests/data/make_peer_runs.py wrote (a minute of
+    finite elements saved per run of the suite). This Exudyn must still give them: the first part of the coarse
+    run (``CHECKED``) is run again and must equal the stored one to 1e-9 of each signal's range."""
+    from flexarm.validation.exudyn_peer import PeerResult
+
+    sys.path.insert(0, str(DATA))
+    from make_peer_runs import CASES, CHECKED, path
+
+    t, n_elements, steps = CASES[sc.name]
+    runs = [PeerResult.load(path(sc.name, h)) for h in steps]
+    for run, h in zip(runs, steps):
+        assert run.settings["step"] == h and run.settings["n_elements"] == n_elements and run.success
+        np.testing.assert_array_equal(run.t, t)
+    head = t[t <= CHECKED[sc.name] + 1e-12]
+    again = peer_from_scenario(sc, t_eval=head, n_elements=n_elements, step=steps[0])
+    for stored, live in ((runs[0].theta, again.theta), (runs[0].tip_deflection, again.tip_deflection)):
+        for a, b in zip(stored, live):
+            assert np.max(np.abs(a[: head.size] - b)) <= 1e-9 * np.ptp(a), (np.max(np.abs(a[: head.size] - b)),
+                                                                            np.ptp(a))
+    return runs
+
+
 def test_seed002_forward():
     """Two flexible links (clamped-body modes), τ = 0.011 / 0.007 N m, first 0.5 s.
 
@@ -85,13 +108,14 @@ def test_seed002_forward():
     so Exudyn's time step, not its element count, limits the reference (docs/validation.md: over 2 s,
     halving h from 6.25e-5 to 3.125e-5 s still moves the tips by 1.7 % / 2.8 % RMS of the range, second
     order; 16 → 32 elements by 0.01–0.02 %). The comparison is therefore against the Richardson
-    extrapolation of h = 6.25e-5 and 3.125e-5 s, which removes that leading step error.
+    extrapolation of h = 6.25e-5 and 3.125e-5 s, which removes that leading step error. The two runs are
+    read from tests/data (see :func:`stored_runs`).
     """
     from flexarm.validation.exudyn_peer import compare, flexarm_runner, richardson
 
     sc = scenario("seed002_forward")
     t = np.round(np.arange(0.0, 0.5 + 1e-9, 0.001), 12)
-    coarse, fine = (peer_from_scenario(sc, t_eval=t, n_elements=16, step=h) for h in (6.25e-5, 3.125e-5))
+    coarse, fine = stored_runs(sc)
     peer = richardson(coarse, fine)
     cmp = compare(sc.arm, peer, flexarm_runner(sc, 0.5, t), (2, 5), name=sc.name)
     check(cmp, 5)
@@ -280,24 +304,11 @@ def test_exact_kinematics_two_flexible_links_bang_bang():
     order from h = 1.25e-4 and 6.25e-5 s (the torque steps make generalized-α first order here;
     docs/validation.md: 1.0e-5, 1.2e-5 and 5.9e-5 of range from the h = 6.25e-5 / 3.125e-5 s level).
 
-    The two Exudyn runs are read from tests/data (``make_peer_runs.py`` writes them, a minute of finite
-    elements); the first 0.5 s of the coarse one is run again here and must be the stored run to round-off."""
-    from flexarm.validation.exudyn_peer import PeerResult, richardson
-
-    sys.path.insert(0, str(DATA))
-    from make_peer_runs import N_ELEMENTS, RUNS, T_EVAL
+    The two Exudyn runs are read from tests/data (see :func:`stored_runs`)."""
+    from flexarm.validation.exudyn_peer import richardson
 
     sc = scenario("deluca_bang_bang")
-    runs = [PeerResult.load(DATA / name) for name in RUNS]
-    for run, h in zip(runs, RUNS.values()):
-        assert run.settings["step"] == h and run.settings["n_elements"] == N_ELEMENTS and run.success
-        np.testing.assert_array_equal(run.t, T_EVAL)
-    head = T_EVAL[T_EVAL <= 0.5]
-    again = peer_from_scenario(sc, t_eval=head, n_elements=N_ELEMENTS, step=runs[0].settings["step"])
-    k = head.size
-    for stored, live in ((runs[0].theta, again.theta), (runs[0].tip_deflection, again.tip_deflection)):
-        for a, b in zip(stored, live):
-            assert np.max(np.abs(a[:k] - b)) <= 1e-9 * np.ptp(a), (np.max(np.abs(a[:k] - b)), np.ptp(a))
+    runs = stored_runs(sc)
     ref = richardson(*runs, order=1)
     assert 0.03 < ref.max_deflection_ratio < 0.04
     d = _exact_vs_second_order(sc, ref, 6, 3.0)
