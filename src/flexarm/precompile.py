@@ -11,10 +11,7 @@ processes compile at once where the parts are independent:
 2. the loop's larger callees, in two groups (:func:`_loop_helpers`), which call both kernels;
 3. then the loop, which loads them, and the batched loop, which links the loop, in this process.
 
-Each larger function is compiled by one process only. The small callees that both groups of the second stage
-share (the feedback's, through the evaluation) are compiled by both, with the same signature, so both write
-the same entry of their index (numba replaces cache files in one rename); a callee with a second
-specialization (``_measure``'s quantized one) is left to the loop, so that no index loses an entry.
+Each function is compiled by one process only, so the cache's index files are never written by two at once.
 Loading the cache afterwards takes well under a second.
 """
 
