@@ -3,16 +3,11 @@
 Run once after installing (``make install`` does): it runs a tiny arm through every compiled function —
 the kernel for real and complex states, the model's evaluation (AIM manifold included), the geometry
 and energy series, the torque laws, and the one integration loop (explicit pairs, Rodas4, the switch of
-``auto``) and the loop over many runs of the batched environment — so that no later run compiles. Two
-processes compile at once where the parts are independent:
-
-1. the real and the complex kernels (the torque laws and the MPC's condensing, which call no kernel, beside
-   the complex one, the shorter part);
-2. the loop's larger callees, in two groups (:func:`_loop_helpers`), which call both kernels;
-3. then the loop, which loads them, and the batched loop, which links the loop, in this process.
-
-Each function is compiled by one process only, so the cache's index files are never written by two at once.
-Loading the cache afterwards takes well under a second.
+``auto``) and the loop over many runs of the batched environment — so that no later run compiles. The real
+and the complex kernels are independent, so they compile in two processes at once (the torque laws and the
+MPC's condensing, which call no kernel, beside the complex one, the shorter part); the loop, which calls
+both, is compiled next, then the batched loop, which links it. Loading the cache
+afterwards takes well under a second.
 """
 
 from __future__ import annotations
@@ -23,7 +18,7 @@ import time
 
 import numpy as np
 
-PARTS = ("complex", "real", "helpers-a", "helpers-b", "loop", "batch")
+PARTS = ("complex", "real", "loop", "batch")
 
 
 def _model():
@@ -54,33 +49,6 @@ def _laws_and_condensing() -> None:
              np.zeros((N * nt, nb)), np.zeros(N * nt))
 
 
-def _loop_helpers(group: str) -> None:
-    """The integration loop's larger callees, each compiled on its own, called with the loop's own argument types
-    (one run's named tuples), in two groups of about equal compile time that two processes compile at once:
-    "a" the converged evaluation, the first step and the divergence crossing; "b" the system Jacobian, ∂ż/∂t,
-    the Newton iterations' choice and the batched loop's typed-list helpers. The loop then loads them."""
-    from .equations import dynamics as dy
-    from .inputs import laws
-    from .inputs.torques import ExpressionTorque
-    from .simulation import integrators as ig
-
-    model = _model()
-    law = laws.compile_law(ExpressionTorque(["0.1*step(0.005 - t)", "0.05"]), 2)
-    run = ig.CompiledRun(model.form, dy.scratch(model.form), law, "auto", np.zeros(model.n_state + 2), 0.0,
-                         rtol=1e-6, atol=1e-9, t_eval=np.zeros(1), ratio=1.0)
-    buf, carry, form, ws = run.parts
-    z, f, s = carry.z, carry.f, carry.s
-    if group == "a":
-        ig._converged_rhs(0.0, z, f, form, law, buf, ws)
-        ig._initial_step(0.0, z, f, 0.01, 4, run.tol, form, law, buf, ws)
-        ig._locate_divergence(0.0, 1e-3, z, f, buf.tmp[0], buf.tmp[8], 1.0, -1.0, form, law, buf, ws, s)
-    else:
-        ig._system_jacobian(0.0, z, form, law, buf, ws)
-        ig._time_derivative(0.0, z, form, law, buf, ws)
-        dy.end_step(form, ws, 1e-3)
-        ig.set_run(ig.new_runs(run.parts, 2), 1, run.parts)
-
-
 def compile_part(part: str) -> None:
     """Compile one part: "complex" (complex-step kernel, Jacobian, geometry; the laws and the MPC's
     condensing), "real" (the kernel, the model's evaluation and series), "loop" (the integration loop and what calls it) or "batch" (the
@@ -105,8 +73,6 @@ def compile_part(part: str) -> None:
             m.coordinates(np.zeros(m.n_state))
         model.energies(np.zeros((1, nq)), np.zeros((1, nq)))
         model.points(q, [(2, 0.1)])
-    elif part in ("helpers-a", "helpers-b"):
-        _loop_helpers(part[-1])
     elif part == "batch":  # the loop over many runs of the batched environment (FlexibleArmVectorEnv)
         from .equations import dynamics as dy
         from .inputs import laws
@@ -141,11 +107,10 @@ def compile_part(part: str) -> None:
 def precompile() -> float:
     """Compile everything (the complex kernel in a second process meanwhile); returns the seconds it took."""
     start = time.perf_counter()
-    for mine, theirs in (("real", "complex"), ("helpers-a", "helpers-b")):
-        other = subprocess.Popen([sys.executable, "-m", "flexarm.precompile", "--part", theirs])
-        compile_part(mine)
-        if other.wait() != 0:
-            raise RuntimeError(f"flexarm.precompile: compiling the part {theirs!r} failed")
+    other = subprocess.Popen([sys.executable, "-m", "flexarm.precompile", "--part", "complex"])
+    compile_part("real")
+    if other.wait() != 0:
+        raise RuntimeError("flexarm.precompile: compiling the complex kernel failed")
     compile_part("loop")
     compile_part("batch")  # in this process, after the loop: it links the loop just compiled (no cache race)
     return time.perf_counter() - start
