@@ -207,3 +207,32 @@ def test_a_stopped_sweep_says_what_it_kept_and_dask_stays_quiet(tmp_path, sig, c
     assert kept >= 1 and f"stopped: interrupted: {kept} of 200 cases are kept in" in err
     assert "the same command resumes" in err
     assert "WARNING" not in err and "Traceback" not in err and "leaked" not in err, err
+
+
+def test_ctrl_c_stops_a_library_sweep_at_a_landing_and_gives_its_handler_back(tmp_path, cluster):
+    """In the main thread, run_sweep takes Ctrl-C as a stop between landings: the finished batches are kept, it raises
+    SweepInterrupted, and the caller's handler is back afterwards; the same sweep then resumes to the end."""
+    import threading
+
+    from flexarm.sweep.run import SweepInterrupted
+
+    scenario = _short(tmp_path, t_end=2.0)
+    spec = _spec([np.linspace(20.0, 30.0, 60)], ["link2.EI"], ("peak_tip",), batch=1)
+    out = tmp_path / "lib.zarr"
+    batches = out.with_name(out.name + ".partial") / "batches"
+
+    def interrupt():
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not (batches.exists() and any(batches.glob("batch_*.npz"))):
+            time.sleep(0.05)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    before = signal.getsignal(signal.SIGINT)
+    threading.Thread(target=interrupt, daemon=True).start()
+    with pytest.raises(SweepInterrupted) as stopped:
+        run_sweep(scenario, spec, out, scheduler=cluster.scheduler_address)
+    assert signal.getsignal(signal.SIGINT) is before
+    kept = len(list(batches.glob("batch_*.npz")))
+    assert 1 <= stopped.value.kept == kept < 60 and not out.exists()
+    summary = run_sweep(scenario, spec, out, scheduler=cluster.scheduler_address)
+    assert summary["resumed"] and summary["computed"] == 60 - kept and summary["failed"] == 0
