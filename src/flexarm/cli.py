@@ -12,7 +12,6 @@ import logging
 import math
 import signal
 import sys
-import threading
 import time
 import warnings
 from contextlib import contextmanager
@@ -931,29 +930,19 @@ def sweep(
                          sampling=sampling, batch=batch)
         _progress_logging(quiet)
         start = time.perf_counter()
+        from .simulation.monitor import StopSignals
         from .sweep.run import SweepInterrupted
 
-        stopped_by: list[int] = []
-        stop = threading.Event()
-
-        def _stop(signum, frame):  # Ctrl-C and SIGTERM stop the sweep alike: the finished batches are kept
-            if stop.is_set():
-                raise KeyboardInterrupt  # the second: now
-            stopped_by.append(signum)
-            stop.set()
-
-        # both handlers set here, as a simulation's monitor sets them: a process started with Ctrl-C ignored (a
-        # shell's background job) would otherwise never see it
-        previous = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
-        try:
-            summary = run_sweep(scenario_file, spec, out, workers=workers, scheduler=scheduler, progress=not quiet,
-                                stop=stop)
-        except SweepInterrupted as exc:
-            typer.echo(f"stopped: {exc}", err=True)
-            raise typer.Exit(143 if stopped_by and stopped_by[0] == signal.SIGTERM else 130) from None
-        finally:
-            for s, handler in previous.items():
-                signal.signal(s, handler)
+        # Ctrl-C and SIGTERM stop the sweep alike, the finished batches kept; both handlers are set here, as a
+        # simulation's monitor sets them: a process started with Ctrl-C ignored (a shell's background job) would
+        # otherwise never see it
+        with StopSignals() as stop:
+            try:
+                summary = run_sweep(scenario_file, spec, out, workers=workers, scheduler=scheduler,
+                                    progress=not quiet, stop=stop)
+            except SweepInterrupted as exc:
+                typer.echo(f"stopped: {exc}", err=True)
+                raise typer.Exit(STOP_EXIT.get(stop.stop_signal, 130)) from None
         wall = time.perf_counter() - start
         ds = open_sweep(out)
         written = []

@@ -423,7 +423,7 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
             raise IdentificationError(f"the simulation at {_point(params, b + x * p0)} failed: {exc}") from None
         if not res.success or res.t.size != k:
             raise IdentificationError(f"the simulation at {_point(params, b + x * p0)} failed: {res.message}")
-        return {n: (res.outputs[model_name[n]][:k][masks[n][:k]] - meas[n][:k][masks[n][:k]]) / sigma[n]
+        return {n: (res.outputs[model_name[n]][masks[n][:k]] - meas[n][:k][masks[n][:k]]) / sigma[n]
                 for n in names}, res
 
     def residuals(x):

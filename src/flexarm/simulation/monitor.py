@@ -20,7 +20,7 @@ import time
 from types import FrameType
 from typing import Literal
 
-__all__ = ["RunMonitor", "LINE_EVERY", "Progress", "progress_line", "Interrupted", "Terminated", "SIGNAL_POLICIES",
+__all__ = ["RunMonitor", "StopSignals", "LINE_EVERY", "Progress", "progress_line", "Interrupted", "Terminated", "SIGNAL_POLICIES",
            "raise_if_stopped"]
 
 #: seconds between progress lines when stderr is not a terminal.
@@ -64,26 +64,23 @@ def raise_if_stopped(result, on_signal: str):
     raise Terminated(result) if stop == "SIGTERM" else Interrupted(result)
 
 
-class RunMonitor:
-    """Progress display and stop requests for one run over [t0, t1] (a context manager)."""
+class StopSignals:
+    """While entered (a context manager), SIGINT and SIGTERM (or ``signals``) are a request to stop: the first
+    sets :attr:`stop_signal` ("SIGINT" or "SIGTERM"), a second Ctrl-C raises KeyboardInterrupt. The previous
+    handlers come back on exit. Signals are only caught in the main thread.
 
-    def __init__(self, progress: Progress, label: str, t0: float, t1: float) -> None:
-        if progress not in (None, False, True, "bar", "lines"):
-            raise ValueError(f"progress = {progress!r} is not allowed; expected False, True, 'bar' or 'lines'")
-        mode = "off" if not progress else progress
-        if mode is True:
-            mode = "bar" if sys.stderr.isatty() else "lines"
-        self.mode = mode
-        self.label, self.t0, self.t1 = label, float(t0), float(t1)
+    The work checks :attr:`stopped` at places where it can stop cleanly: an exception raised by the handler
+    would land wherever the main thread is (inside a library's own event loop, say).
+    """
+
+    def __init__(self, signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)) -> None:
+        self.signals = tuple(signals)
         self.stop_signal: str | None = None
         self._old: dict[int, object] = {}
-        self._bar = None
-        self._start = self._last = 0.0
 
-    # -- stop requests
     @property
     def stopped(self) -> bool:
-        """True once SIGINT or SIGTERM asked the run to stop."""
+        """True once a signal asked the work to stop."""
         return self.stop_signal is not None
 
     def _handler(self, signum: int, frame: FrameType | None) -> None:
@@ -91,13 +88,38 @@ class RunMonitor:
             raise KeyboardInterrupt  # the second Ctrl-C: abort now
         self.stop_signal = signal.Signals(signum).name
 
-    def __enter__(self) -> "RunMonitor":
+    def __enter__(self) -> "StopSignals":
         if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
+            for sig in self.signals:
                 try:
                     self._old[sig] = signal.signal(sig, self._handler)
                 except (ValueError, OSError):  # pragma: no cover - e.g. an embedded interpreter
                     pass
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old.clear()
+
+
+class RunMonitor(StopSignals):
+    """Progress display and stop requests (:class:`StopSignals`) for one run over [t0, t1] (a context manager)."""
+
+    def __init__(self, progress: Progress, label: str, t0: float, t1: float) -> None:
+        if progress not in (None, False, True, "bar", "lines"):
+            raise ValueError(f"progress = {progress!r} is not allowed; expected False, True, 'bar' or 'lines'")
+        super().__init__()
+        mode = "off" if not progress else progress
+        if mode is True:
+            mode = "bar" if sys.stderr.isatty() else "lines"
+        self.mode = mode
+        self.label, self.t0, self.t1 = label, float(t0), float(t1)
+        self._bar = None
+        self._start = self._last = 0.0
+
+    def __enter__(self) -> "RunMonitor":
+        super().__enter__()
         self._start = self._last = time.monotonic()
         if self.mode == "bar":
             from rich.progress import Progress as Bar
@@ -112,9 +134,7 @@ class RunMonitor:
     def __exit__(self, *exc) -> None:
         if self._bar is not None:
             self._bar.stop()
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
-        self._old.clear()
+        super().__exit__(*exc)
 
     # -- progress
     def update(self, t: float) -> None:

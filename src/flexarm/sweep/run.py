@@ -12,7 +12,6 @@ import os
 import shutil
 import signal
 import sys
-import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,7 +19,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..simulation.monitor import LINE_EVERY, progress_line
+from ..simulation.monitor import LINE_EVERY, StopSignals, progress_line
 
 __all__ = ["SweepSpec", "SweepError", "SweepInterrupted", "METRICS", "CONTROL_METRICS", "run_sweep", "open", "parse_vary", "case_values",
            "closed_loop"]
@@ -53,7 +52,7 @@ class SweepError(ValueError):
 
 
 class SweepInterrupted(Exception):
-    """Ctrl-C (or the caller's ``stop`` event) stopped a sweep; the finished batches are kept."""
+    """Ctrl-C (or a signal the caller's ``stop`` caught) stopped a sweep; the finished batches are kept."""
 
     def __init__(self, kept: int, total: int, partial: Path) -> None:
         self.kept, self.total, self.partial = kept, total, partial
@@ -332,37 +331,14 @@ def _partial(out: Path) -> Path:
     return out.with_name(out.name + ".partial")
 
 
-@contextlib.contextmanager
-def _ctrl_c_sets(stop: threading.Event):
-    """While the sweep runs, Ctrl-C sets ``stop`` (a second one raises KeyboardInterrupt); the handler is restored.
-
-    An exception raised by a signal handler lands wherever the main thread is, and inside Dask's ``sync`` it can
-    land before its future exists (a ``NameError`` printed from the event loop). A flag checked between batches
-    stops the sweep at a known place.
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def _set(signum, frame):
-        if stop.is_set():
-            raise KeyboardInterrupt
-        stop.set()
-
-    previous = signal.signal(signal.SIGINT, _set)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-
-
 def run_sweep(scenario_path: str | Path, spec: SweepSpec, out: str | Path, workers: int | None = None,
               scheduler: str | None = None, progress: bool = False,
-              stop: threading.Event | None = None) -> dict[str, Any]:
+              stop: StopSignals | None = None) -> dict[str, Any]:
     """Run (or resume) the sweep; returns a summary. The dataset is written to ``out`` (Zarr) at the end.
 
-    ``stop``: an event the caller sets (from its own signal handlers, say) to stop the sweep; the finished batches
-    are kept and :class:`SweepInterrupted` is raised. Without it, Ctrl-C in the main thread does the same.
+    ``stop``: the caller's entered :class:`~flexarm.simulation.monitor.StopSignals` (the command line's catches
+    SIGTERM too); once it is stopped the sweep ends at the next landing, keeps the finished batches and raises
+    :class:`SweepInterrupted`. Without it, Ctrl-C in the main thread does the same.
     """
     from ..io import atomic_path
 
@@ -394,11 +370,9 @@ def run_sweep(scenario_path: str | Path, spec: SweepSpec, out: str | Path, worke
     resumed = bool(np.any(done))
     computed = 0
     if todo:
-        own_stop = stop is None
-        stop = threading.Event() if stop is None else stop
-        with _ctrl_c_sets(stop) if own_stop else contextlib.nullcontext():
-            computed, interrupted = _run_batches(text, scenario_path, spec, part, todo, done, workers, scheduler,
-                                                 progress, stop)
+        with StopSignals((signal.SIGINT,)) if stop is None else contextlib.nullcontext(stop) as stops:
+            computed, interrupted = _run_batches(text, scenario_path, spec, part, todo, int(done.sum()), workers,
+                                                 scheduler, progress, stops)
         if interrupted:  # (counted on disk: a batch may have landed between its write and the count)
             raise SweepInterrupted(int(_kept(part, spec.n_cases).sum()), spec.n_cases, part)
     ds = _assemble(spec, part, text, digest)
@@ -414,20 +388,17 @@ def run_sweep(scenario_path: str | Path, spec: SweepSpec, out: str | Path, worke
     return {"cases": spec.n_cases, "computed": computed, "failed": failed, "resumed": resumed, "complete": True}
 
 
-
-def _run_batches(text: str, scenario_path: Path, spec: SweepSpec, part: Path, todo, done: np.ndarray,
+def _run_batches(text: str, scenario_path: Path, spec: SweepSpec, part: Path, todo, kept: int,
                  workers: int | None, scheduler: str | None, progress: bool,
-                 stop: threading.Event) -> tuple[int, bool]:
-    """The batches on Dask, each written to ``part`` as it lands; returns (cases computed, interrupted).
-
-    ``stop`` is looked at every ``STOP_POLL`` seconds between landings.
-    """
+                 stop: StopSignals) -> tuple[int, bool]:
+    """The batches on Dask, each written to ``part`` as it lands (``kept`` cases were already there); returns
+    (cases computed, interrupted). ``stop`` is looked at every ``STOP_POLL`` seconds between landings."""
     from distributed import Client, LocalCluster, as_completed
 
     from ..io import atomic_path
 
     computed = 0
-    if stop.is_set():
+    if stop.stopped:
         return computed, True
     cluster = None
     if scheduler is None:
@@ -436,14 +407,14 @@ def _run_batches(text: str, scenario_path: Path, spec: SweepSpec, part: Path, to
         client = Client(cluster)
     else:
         client = Client(scheduler)
-    bar = _Progress(spec.n_cases, int(done.sum()), progress)
+    bar = _Progress(spec.n_cases, kept, progress)
     interrupted = False
     try:
         futures = [client.submit(run_batch, text, str(scenario_path.parent), scenario_path.stem, spec.names,
                                  spec.metrics, a, spec.values[a:b], pure=False) for a, b in todo]
         landed = as_completed(futures)
         while not landed.is_empty():
-            if stop.is_set():
+            if stop.stopped:
                 interrupted = True
                 break
             if not landed.has_ready():
