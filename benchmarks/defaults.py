@@ -6,11 +6,11 @@
    then free joints, Kelvin–Voigt 1e-3 s, AIM(1 of 3), rtol 1e-8, 20 s): evaluations of AIM(1 of 3) and
    TGM(1); ``flexarm simulate`` process time minus that of the same scenario over 0.01 s with the same
    output rows (the real-time factor); the tip's error against a converged TGM(10) (rtol 1e-10);
-2. ``auto`` against the compiled DOP853 and Rodas4 on: AIM(2 of 10) and the full 10-mode model of that arm
-   (2 s, rtol 1e-6), De Luca and Siciliano's undamped arm with the bang-bang torque (0.3 s; second-order
+2. ``auto`` against the compiled DOP853, Rodas4 and ROS34PW2 (the fastest of 5 interleaved runs each) on:
+   AIM(2 of 10) and the full 10-mode model of that arm (2 s, rtol 1e-6), De Luca and Siciliano's undamped arm with the bang-bang torque (0.3 s; second-order
    and exact beam), the flexible pendulum (0.3 s); and AIM(2 of 10) against the full model's fastest;
 3. the command line's start-up: ``--help``, ``--version``, refusals of a missing file and a bad ``--out``;
-4. the README's sweep command (fewer cases), 2 workers: cases per second;
+4. the README's sweep command over 40 × 40 cases (``--quick``: 5 × 5), 2 workers: cases per second;
 5. ``gym.make("flexarm/FlexibleArm-v0")`` with its default wrappers, one process: steps per second;
 6. with ``--compile``: ``python -m flexarm.precompile`` into an empty ``NUMBA_CACHE_DIR``.
 
@@ -141,12 +141,29 @@ def auto_cases(quick: bool) -> dict[str, tuple[Path, tuple[str, ...]]]:
     return cases
 
 
+def interleaved(paths: dict[str, Path], repeats: int) -> dict[str, tuple[float, object]]:
+    """The fastest integration wall time (s) of each scenario over ``repeats`` rounds that run every scenario
+    once in turn, so that all of them see the same machine (its speed here drifts by 2× within minutes);
+    a scenario whose first run (compile, load) takes over 2 s is measured by that run alone."""
+    scs = {k: Scenario.from_toml(p) for k, p in paths.items()}
+    best: dict[str, tuple[float, object]] = {}
+    for k, sc in scs.items():
+        r = sc.run(energies=False)
+        best[k] = (r.wall_time, r)
+    fast = [k for k in scs if best[k][0] <= 2.0]
+    for _ in range(repeats):
+        for k in fast:
+            r = scs[k].run(energies=False)
+            if r.wall_time < best[k][0]:
+                best[k] = (r.wall_time, r)
+    return best
+
+
 def auto(repeats: int, quick: bool) -> list[dict]:
     rows, results = [], []
     for case, (path, methods) in auto_cases(quick).items():
         runs, res = {}, {}
-        for m in methods:
-            wall, r = integration(method(path, m), repeats)
+        for m, (wall, r) in interleaved({m: method(path, m) for m in methods}, max(repeats, 5)).items():
             runs[m] = {"wall_s": wall, "nfev": r.nfev, "method": r.method, "success": bool(r.success)}
             res[m] = r
         best = min((m for m in methods if m != "auto" and runs[m]["success"]), key=lambda m: runs[m]["wall_s"])
@@ -178,7 +195,7 @@ def startup(repeats: int) -> dict:
 
 # ---------------------------------------------------------------------------------------------- 4
 def sweep(quick: bool) -> dict:
-    n = 5 if quick else 10
+    n = 5 if quick else 40  # 1,600 cases: Dask's start-up (a few seconds) is a small part of the rate
     out = TMP / "sweep.zarr"
     args = ["sweep", str(EXAMPLES / "seed000_pulse_realtime.toml"), "--vary", f"link2.tip_mass=0.3:0.7:{n}",
             "--vary", f"link2.EI=22:30:{n}", "--metrics", "peak_tip,f1", "--out", str(out), "--workers", "2", "--quiet"]

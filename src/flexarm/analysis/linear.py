@@ -336,7 +336,7 @@ def _joint_setting(joints: Any, nj: int) -> tuple[str, NDArray, NDArray]:
 
 
 def linearize(model: DynamicsModel, theta: ArrayLike, omega: ArrayLike | None = None, joints: Any = "free",
-              outputs: OutputMap | None = None) -> LinearModel:
+              outputs: OutputMap | None = None, signals: Sequence[str] | None = None) -> LinearModel:
     """The linear model of ``model`` (full, TGM or AIM) about joint angles ``theta`` and a spin ``omega``.
 
     Parameters
@@ -344,6 +344,8 @@ def linearize(model: DynamicsModel, theta: ArrayLike, omega: ArrayLike | None = 
     theta : joint angles (rad); omega : joint rates (rad/s), only joint 1 may spin (gravity off).
     joints : "free", "clamped" or PD gains {"kp": [...], "kd": [...]}.
     outputs : the output map of ``model.full`` (sensors); default its built-in signals.
+    signals : the outputs to linearize, in this order (default every linearizable signal of the map; an empty
+        list: A and B alone, without the output map's derivatives).
     """
     full = model.full
     omap = outputs if outputs is not None else OutputMap(full)
@@ -374,7 +376,14 @@ def linearize(model: DynamicsModel, theta: ArrayLike, omega: ArrayLike | None = 
         exact = False
     names = [s.name for s in omap.signals if s.name not in NOT_LINEARIZED and not s.name.startswith("theta_ref_")
              and not s.name.startswith("tau_")]
-    G = output_jacobian(omap, names, q_full, qd_full, tau0)  # (n_out, n_q + n_q + nj)
+    if signals is not None:
+        unknown = [k for k in signals if k not in names]
+        if unknown:
+            raise LinearizationError(f"signals: {unknown[0]!r} is not a linearizable output of the model; "
+                                     f"expected names among {names}")
+        names = list(signals)
+    G = (output_jacobian(omap, names, q_full, qd_full, tau0) if names  # (n_out, n_q + n_q + nj)
+         else np.zeros((0, 2 * full.n_q + tau0.size)))
     nf = full.n_q
     Gq, Gv, Gt = G[:, :nf], G[:, nf : 2 * nf], G[:, 2 * nf :]
     Ct = Gq @ Tq + Gv @ Tv

@@ -422,7 +422,7 @@ def linear_stability_margin(plant, design, target, outputs=None) -> float:
     from .design import closed_loop_poles
 
     fb, ob = design.feedback, design.observer
-    lp = linearize(plant, target, outputs=outputs)
+    lp = linearize(plant, target, outputs=outputs, signals=[] if ob is None else list(ob.measurements))
     if ob is None:
         return float(np.max(closed_loop_poles(lp, fb).real))
     Gp = lp.C[[lp.output_labels.index(m) for m in ob.measurements]]

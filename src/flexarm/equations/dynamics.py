@@ -234,8 +234,10 @@ def _manifold(form, ws):
         rn = 0.0
         for i in range(nf):
             rn += r[i] * r[i]
-        # converged: the correction is at round-off, or has stopped shrinking (the floor of round-off)
-        if dn <= 1e-13 * np.sqrt(rn) or (it > 1 and dn >= prev):
+        # converged: the correction is at round-off, or the next one would be (θ/(1 − θ)·|Δr| with the
+        # contraction θ = |Δr|/|Δr_prev|), or it has stopped shrinking (the floor of round-off)
+        tol = 1e-13 * np.sqrt(rn)
+        if dn <= tol or (it > 0 and dn < prev and dn * dn <= tol * (prev - dn)) or (it > 1 and dn >= prev):
             for i in range(nf):
                 ws.rv[4, i] = r[i]
                 ws.rv[5, i] = 0.0
@@ -410,7 +412,12 @@ def reconstruct(Y, T, form, ws, Q, QD):
     """
     nt = Y.shape[0]
     out = np.empty(Y.shape[1])
+    fast = form.fast
     for k in range(nt):
+        if k >= 3 and form.manifold != NONE:  # Newton's start: r extrapolated from the last three rows
+            for i in range(fast.size):
+                j = fast[i]
+                ws.rv[0, i] = 3.0 * (Q[k - 1, j] - Q[k - 2, j]) + Q[k - 3, j]
         st = dynamics(Y[k], T[k], out, form, ws)
         if st < 0:
             return st

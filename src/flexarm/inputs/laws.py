@@ -34,6 +34,7 @@ there.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from typing import Any, NamedTuple
@@ -659,8 +660,11 @@ def _snap(f, x: float, before: float, after: float, a: float, b: float) -> float
     return x
 
 
-def _zeros(g: Node, t0: float, t1: float, samples: int) -> list[float]:
+@functools.lru_cache(maxsize=256)
+def _zeros(g: Node, t0: float, t1: float, samples: int) -> tuple[float, ...]:
     """Where the sign of g (-1, 0 or +1) changes on [t0, t1].
+
+    Kept for the expression and interval (nodes compare by value): the cases of a sweep share their input.
 
     Sign changes between samples are located by ``brentq`` (opposite signs) or by bisection to the last
     double where g is 0 (an isolated zero on a sample, or the edge of an interval where g vanishes).
@@ -699,7 +703,7 @@ def _zeros(g: Node, t0: float, t1: float, samples: int) -> list[float]:
                     b = m
             x = a if zero_at_a else b
         roots.append(float(x))
-    return roots
+    return tuple(roots)
 
 
 def breakpoints(law: Any, t0: float, t1: float, *, samples: int | None = None) -> NDArray[np.float64]:

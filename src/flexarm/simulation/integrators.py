@@ -1122,6 +1122,16 @@ def torque_at(t, z, law, buf):
     _torque(t, z, law, buf, buf.tau.size)
 
 
+def _entry_point(dispatcher, args: tuple):
+    """The entry point of the overload of ``dispatcher`` that ``args`` just ran: its only one without typing
+    the arguments again in Python (about 1.4 ms for the loop's named tuples), else the one of their types."""
+    overloads = dispatcher.overloads
+    if len(overloads) == 1:
+        return next(iter(overloads.values())).entry_point
+    cres = overloads.get(tuple(dispatcher.typeof_pyval(a) for a in args))
+    return cres.entry_point if cres is not None else dispatcher
+
+
 class CompiledRun:
     """One run of the compiled loop: its named tuples, built once, and the loop's own entry point.
 
@@ -1175,8 +1185,7 @@ class CompiledRun:
         if self._entry is not None:
             return self._entry(*args)
         status = advance(*args)  # compiles or loads, then keeps the compiled overload's own entry point
-        cres = advance.overloads.get(tuple(advance.typeof_pyval(a) for a in args))
-        self._entry = cres.entry_point if cres is not None else advance
+        self._entry = _entry_point(advance, args)
         return status
 
     @property
