@@ -150,6 +150,25 @@ def test_output_rows_equal_the_output_map_derivatives():
         assert lm.C[lm.output_labels.index(name), 3] == pytest.approx(fd, rel=1e-7, abs=1e-12)
 
 
+def test_chosen_signals_are_rows_of_the_whole_linearization_and_none_leaves_a_and_b():
+    model = AIM(1).reduce(_seed(3))
+    whole = linearize(model, [0.2, 0.7])
+    some = linearize(model, [0.2, 0.7], signals=["w_tip_2", "theta_1"])
+    bare = linearize(model, [0.2, 0.7], signals=[])
+    assert some.output_labels == ("w_tip_2", "theta_1") and bare.output_labels == ()
+    rows = [whole.output_labels.index(k) for k in some.output_labels]
+    np.testing.assert_array_equal(some.C, whole.C[rows])
+    np.testing.assert_array_equal(some.D, whole.D[rows])
+    assert bare.C.shape == (0, whole.A.shape[0]) and bare.D.shape == (0, whole.B.shape[1])
+    for lm in (some, bare):  # the dynamics do not depend on the outputs asked for
+        np.testing.assert_array_equal(lm.A, whole.A)
+        np.testing.assert_array_equal(lm.B, whole.B)
+    w = whole.C[whole.output_labels.index("theta_1")]
+    assert w[whole.state_labels.index("theta_1")] == 1.0 and np.count_nonzero(w) == 1  # θ1 reads itself
+    with pytest.raises(LinearizationError, match="signals: 'w_tip_3' is not a linearizable output"):
+        linearize(model, [0.2, 0.7], signals=["w_tip_3"])
+
+
 def test_bad_operating_points_are_refused():
     model = _seed()
     with pytest.raises(LinearizationError, match="theta = .* expected 2 finite joint angles"):
