@@ -234,10 +234,8 @@ def _manifold(form, ws):
         rn = 0.0
         for i in range(nf):
             rn += r[i] * r[i]
-        # converged: the correction is at round-off, or the next one would be (θ/(1 − θ)·|Δr| with the
-        # contraction θ = |Δr|/|Δr_prev|), or it has stopped shrinking (the floor of round-off)
-        tol = 1e-13 * np.sqrt(rn)
-        if dn <= tol or (it > 0 and dn < prev and dn * dn <= tol * (prev - dn)) or (it > 1 and dn >= prev):
+        # converged: the correction is at round-off, or has stopped shrinking (the floor of round-off)
+        if dn <= 1e-13 * np.sqrt(rn) or (it > 1 and dn >= prev):
             for i in range(nf):
                 ws.rv[4, i] = r[i]
                 ws.rv[5, i] = 0.0
