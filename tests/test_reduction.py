@@ -62,6 +62,21 @@ def test_aim_fast_rows_vanish_at_every_output(variant):
         assert np.abs(resid).max() <= 1e-9 * scale
 
 
+def test_output_rows_are_the_manifold_of_each_state_solved_alone():
+    """A result's rows (a series: extrapolated starts, the predicted-correction stop) against each state's
+    own solve to round-off (a single state), through a pulse's switch."""
+    full = seed000(5, kelvin_voigt=1e-4)
+    red = AIM(keep=1).reduce(full)
+    res = simulate(red, (0, 0.4), ["0.412*step(0.2 - t)", "0.412*step(0.2 - t)"], t_eval=np.linspace(0, 0.4, 81))
+    assert res.success
+    alone = np.array([red.coordinates(res.y[:, k], res.tau[:, k])[0] for k in range(res.t.size)])
+    r = res.q[:, red.fast]
+    scale = np.abs(alone[:, red.fast]).max(axis=0)
+    assert np.all(scale > 1e-11)  # the fast modes move
+    np.testing.assert_array_less(np.abs(r - alone[:, red.fast]).max(axis=0), 1e-12 * scale)
+    np.testing.assert_array_equal(res.q[:, red.slow], alone[:, red.slow])
+
+
 def test_aim_without_fast_modes_is_tgm():
     full = seed000(3)
     t = np.linspace(0, 0.2, 21)

@@ -71,19 +71,19 @@ class Scratch(NamedTuple):
     J: NDArray  # (nf, nf) LU factors of dF/dr
     piv: NDArray  # (nf,) int64
     Sd: NDArray  # (ns, nf) ds̈/dr
-    stats: NDArray  # (15,) counters and the state of the stages' solves, by the STAT_* indices below
+    stats: NDArray  # (16,) counters and the state of the stages' solves, by the STAT_* indices below
 
 
-#: indices of Scratch.stats
+#: indices of Scratch.stats (STAT_PREDICT: 1 while :func:`reconstruct` solves a series of output rows)
 (STAT_JVALID, STAT_STEPS, STAT_JACOBIANS, STAT_EVALS, STAT_ONE, STAT_ITERS, STAT_DEV, STAT_DEVMAX, STAT_T,
- STAT_TBASE, STAT_DTOLD, STAT_WAIT, STAT_FRESH, STAT_BACKOFF, STAT_STALE) = range(15)
+ STAT_TBASE, STAT_DTOLD, STAT_WAIT, STAT_FRESH, STAT_BACKOFF, STAT_STALE, STAT_PREDICT) = range(16)
 
 
 def scratch(form: Form) -> Scratch:
     """A fresh workspace for ``form`` (a new run starts from r = 0 and no Jacobian)."""
     nq, ns, nf = form.kd.nq, form.slow.size, form.fast.size
     z, zc = (lambda *s: np.zeros(s)), (lambda *s: np.zeros(s, np.complex128))
-    stats = np.zeros(15)
+    stats = np.zeros(16)
     stats[STAT_BACKOFF] = stats[STAT_ITERS] = 1.0
     return Scratch(kw=kn.work(form.kd), ckw=kn.work(form.kd, np.complex128), y3=z(3, nq), cy3=zc(3, nq),
                    Mss=z(ns, ns), cMss=zc(ns, ns), sv=z(4, ns), csdd=zc(ns), rv=z(8, nf), J=z(nf, nf),
@@ -234,8 +234,12 @@ def _manifold(form, ws):
         rn = 0.0
         for i in range(nf):
             rn += r[i] * r[i]
-        # converged: the correction is at round-off, or has stopped shrinking (the floor of round-off)
-        if dn <= 1e-13 * np.sqrt(rn) or (it > 1 and dn >= prev):
+        # converged: the correction is at round-off, or has stopped shrinking (the floor of round-off); on a
+        # series of output rows also when the next correction would be at round-off (θ/(1 − θ)·|Δr|, the
+        # contraction θ = |Δr|/|Δr_prev|)
+        tol = 1e-13 * np.sqrt(rn)
+        if dn <= tol or (it > 1 and dn >= prev) or (
+                stats[STAT_PREDICT] != 0.0 and it > 0 and dn < prev and dn * dn <= tol * (prev - dn)):
             for i in range(nf):
                 ws.rv[4, i] = r[i]
                 ws.rv[5, i] = 0.0
@@ -406,20 +410,26 @@ def state_jacobian(y, tau, Jy, Jtau, form, ws):
 def reconstruct(Y, T, form, ws, Q, QD):
     """Kernel coordinates (q, q̇) for states Y (nt, 2ns) under torques T (nt, nj) into Q, QD (nt, nq).
 
-    Slaved coordinates are solved on the form's manifold (ṙ = 0). Returns the status (0 ok).
+    Slaved coordinates are solved on the form's manifold (ṙ = 0). From the fourth row on (a series of output
+    rows) each row's Newton iteration starts from the last three rows' extrapolation and stops when the next
+    correction would be at round-off; a single state, or the first rows, iterate to round-off.
+    Returns the status (0 ok).
     """
     nt = Y.shape[0]
     out = np.empty(Y.shape[1])
     fast = form.fast
     for k in range(nt):
-        if k >= 3 and form.manifold != NONE:  # Newton's start: r extrapolated from the last three rows
+        if k >= 3 and form.manifold != NONE:
+            ws.stats[STAT_PREDICT] = 1.0
             for i in range(fast.size):
                 j = fast[i]
                 ws.rv[0, i] = 3.0 * (Q[k - 1, j] - Q[k - 2, j]) + Q[k - 3, j]
         st = dynamics(Y[k], T[k], out, form, ws)
         if st < 0:
+            ws.stats[STAT_PREDICT] = 0.0
             return st
         for i in range(Q.shape[1]):
             Q[k, i] = ws.y3[0, i]
             QD[k, i] = ws.y3[1, i]
+    ws.stats[STAT_PREDICT] = 0.0
     return 0
