@@ -351,6 +351,14 @@ def linearize(model: DynamicsModel, theta: ArrayLike, omega: ArrayLike | None = 
     omap = outputs if outputs is not None else OutputMap(full)
     if omap.model is not full:
         raise LinearizationError("outputs must be an OutputMap of model.full")
+    names = [s.name for s in omap.signals if s.name not in NOT_LINEARIZED and not s.name.startswith("theta_ref_")
+             and not s.name.startswith("tau_")]
+    if signals is not None:
+        unknown = [k for k in signals if k not in names]
+        if unknown:
+            raise LinearizationError(f"signals: {unknown[0]!r} is not a linearizable output of the model; "
+                                     f"expected names among {names}")
+        names = list(signals)
     so = _second_order(model, theta, omega, joints)
     M, E, K, B2, keep, P, a, r = so.M, so.E, so.K, so.B2, so.keep, so.P, so.a, so.r
     y0, tau0, q_full, qd_full, Mf, Kf, Ef = so.y0, so.tau0, so.q_full, so.qd_full, so.Mf, so.Kf, so.Ef
@@ -374,14 +382,6 @@ def linearize(model: DynamicsModel, theta: ArrayLike, omega: ArrayLike | None = 
     elif model.reconstruction == "euler" and r.size:
         Tq[r] = _reconstruction_differences(model, y0, tau0, keep, nu)[r]
         exact = False
-    names = [s.name for s in omap.signals if s.name not in NOT_LINEARIZED and not s.name.startswith("theta_ref_")
-             and not s.name.startswith("tau_")]
-    if signals is not None:
-        unknown = [k for k in signals if k not in names]
-        if unknown:
-            raise LinearizationError(f"signals: {unknown[0]!r} is not a linearizable output of the model; "
-                                     f"expected names among {names}")
-        names = list(signals)
     G = (output_jacobian(omap, names, q_full, qd_full, tau0) if names  # (n_out, n_q + n_q + nj)
          else np.zeros((0, 2 * full.n_q + tau0.size)))
     nf = full.n_q
