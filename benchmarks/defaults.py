@@ -7,8 +7,9 @@
    TGM(1); ``flexarm simulate`` process time minus that of the same scenario over 0.01 s with the same
    output rows (the real-time factor); the tip's error against a converged TGM(10) (rtol 1e-10);
 2. ``auto`` against the compiled DOP853, Rodas4 and ROS34PW2 (the fastest of 5 interleaved runs each) on:
-   AIM(2 of 10) and the full 10-mode model of that arm (2 s, rtol 1e-6), De Luca and Siciliano's undamped arm with the bang-bang torque (0.3 s; second-order
-   and exact beam), the flexible pendulum (0.3 s); and AIM(2 of 10) against the full model's fastest;
+   AIM(2 of 10) and the full 10-mode model of that arm (2 s, rtol 1e-6), De Luca and Siciliano's undamped
+   arm with the bang-bang torque (0.3 s; second-order and exact beam), the flexible pendulum (0.3 s); and
+   AIM(2 of 10) against the full model's fastest;
 3. the command line's start-up: ``--help``, ``--version``, refusals of a missing file and a bad ``--out``;
 4. the README's sweep command over 40 × 40 cases (``--quick``: 5 × 5), 2 workers: cases per second;
 5. ``gym.make("flexarm/FlexibleArm-v0")`` with its default wrappers, one process: steps per second;
@@ -42,6 +43,8 @@ EXAMPLES = ROOT / "examples"
 FREE = EXAMPLES / "seed000_pulse_free.toml"
 FLEXARM = str(Path(sys.executable).parent / "flexarm")
 TMP = Path(tempfile.mkdtemp(prefix="flexarm_bench_"))
+#: a run whose first integration (compile or load included) takes longer than this (s) is measured by it alone
+SLOW_S = 2.0
 
 
 def edited(path: Path, name: str, *edits: tuple[str, str]) -> Path:
@@ -74,7 +77,7 @@ def integration(path: Path, repeats: int) -> tuple[float, object]:
     """Median integration wall time (s) of the scenario's run, and the last result."""
     sc = Scenario.from_toml(path)
     res = sc.run(energies=False)  # compile, load
-    if res.wall_time > 2.0:  # a slow case: its first run is the measurement
+    if res.wall_time > SLOW_S:  # a slow case: its first run is the measurement
         return res.wall_time, res
     walls = []
     for _ in range(repeats):
@@ -144,13 +147,13 @@ def auto_cases(quick: bool) -> dict[str, tuple[Path, tuple[str, ...]]]:
 def interleaved(paths: dict[str, Path], repeats: int) -> dict[str, tuple[float, object]]:
     """The fastest integration wall time (s) of each scenario over ``repeats`` rounds that run every scenario
     once in turn, so that all of them see the same machine (its speed here drifts by 2× within minutes);
-    a scenario whose first run (compile, load) takes over 2 s is measured by that run alone."""
+    a scenario whose first run takes over ``SLOW_S`` is measured by that run alone."""
     scs = {k: Scenario.from_toml(p) for k, p in paths.items()}
     best: dict[str, tuple[float, object]] = {}
     for k, sc in scs.items():
         r = sc.run(energies=False)
         best[k] = (r.wall_time, r)
-    fast = [k for k in scs if best[k][0] <= 2.0]
+    fast = [k for k in scs if best[k][0] <= SLOW_S]
     for _ in range(repeats):
         for k in fast:
             r = scs[k].run(energies=False)

@@ -382,8 +382,7 @@ def linearize(model: DynamicsModel, theta: ArrayLike, omega: ArrayLike | None = 
     elif model.reconstruction == "euler" and r.size:
         Tq[r] = _reconstruction_differences(model, y0, tau0, keep, nu)[r]
         exact = False
-    G = (output_jacobian(omap, names, q_full, qd_full, tau0) if names  # (n_out, n_q + n_q + nj)
-         else np.zeros((0, 2 * full.n_q + tau0.size)))
+    G = output_jacobian(omap, names, q_full, qd_full, tau0)  # (n_out, n_q + n_q + nj)
     nf = full.n_q
     Gq, Gv, Gt = G[:, :nf], G[:, nf : 2 * nf], G[:, 2 * nf :]
     Ct = Gq @ Tq + Gv @ Tv
@@ -501,6 +500,8 @@ def output_jacobian(omap: OutputMap, names: list[str], q: NDArray, qd: NDArray, 
     nf, nj = q.size, tau.size
     z0 = np.concatenate([q, qd, tau]).astype(complex)
     G = np.zeros((len(names), z0.size))
+    if not names:  # no rows: no complex steps
+        return G
     step = 1e-30
     for j in range(z0.size):
         z = z0.copy()

@@ -418,9 +418,11 @@ def reconstruct(Y, T, form, ws, Q, QD):
     nt = Y.shape[0]
     out = np.empty(Y.shape[1])
     fast = form.fast
+    slaved = form.manifold != NONE
     for k in range(nt):
-        if k >= 3 and form.manifold != NONE:
-            ws.stats[STAT_PREDICT] = 1.0
+        if slaved and k >= 3:
+            if k == 3:
+                ws.stats[STAT_PREDICT] = 1.0
             for i in range(fast.size):
                 j = fast[i]
                 ws.rv[0, i] = 3.0 * (Q[k - 1, j] - Q[k - 2, j]) + Q[k - 3, j]
