@@ -40,14 +40,31 @@ def outputs(r):
     return np.vstack([r.theta, r.tip_deflection(2)])
 
 
-@pytest.mark.parametrize("reduce", [None, TGM(2), AIM(1), AIM(2, variant="euler")], ids=["full", "tgm", "aim", "euler"])
+REDUCTIONS = {"full": None, "tgm": TGM(2), "aim": AIM(1), "euler": AIM(2, variant="euler")}
+
+
+@pytest.fixture(scope="module")
+def references(model):
+    """scipy's DOP853 at rtol 1e-11 per (model, law), shared by the two explicit pairs compared against it."""
+    cache: dict = {}
+
+    def reference(reduce: str, kind: str):
+        if (reduce, kind) not in cache:
+            m = model if REDUCTIONS[reduce] is None else REDUCTIONS[reduce].reduce(model)
+            cache[reduce, kind] = (m, simulate(m, (0, 0.3), law_of(kind), method="DOP853", rtol=1e-11, atol=1e-14,
+                                               t_eval=np.linspace(0, 0.3, 31)))
+        return cache[reduce, kind]
+
+    return reference
+
+
+@pytest.mark.parametrize("reduce", list(REDUCTIONS))
 @pytest.mark.parametrize("kind", ["constant", "pd", "table", "expression"])
 @pytest.mark.parametrize("method", ["RK45", "DOP853"])
-def test_compiled_explicit_matches_scipy(model, reduce, kind, method):
-    m = model if reduce is None else reduce.reduce(model)
+def test_compiled_explicit_matches_scipy(references, reduce, kind, method):
+    m, ref = references(reduce, kind)
     u = law_of(kind)
     t = np.linspace(0, 0.3, 31)
-    ref = simulate(m, (0, 0.3), u, method="DOP853", rtol=1e-11, atol=1e-14, t_eval=t)
     scale = np.ptp(outputs(ref), axis=1, keepdims=True)
     for rtol in (1e-5, 1e-8):
         a = simulate(m, (0, 0.3), u, method=method, rtol=rtol, atol=rtol * 1e-3, t_eval=t)

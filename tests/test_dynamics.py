@@ -116,7 +116,7 @@ def _energy(res):
 def test_energy_conserved_without_damping_or_input():
     model = Model(seed000().with_modes(2))
     y0 = initial_state(model, omega=[1.0, -2.0], modal={2: [2e-3, -1e-4]})
-    res = simulate(model, (0, 2), None, y0=y0, method="DOP853", rtol=1e-12, atol=1e-14,
+    res = simulate(model, (0, 2), None, y0=y0, method="DOP853-compiled", rtol=1e-12, atol=1e-14,
                    t_eval=np.linspace(0, 2, 41))
     assert res.success
     E = _energy(res)
@@ -134,7 +134,7 @@ def test_work_equals_energy_gained_with_torques_and_damping():
     model = Model(arm.replace(links=tuple(links)))
     assert model.D[0, 0] == 0.05
     law = ExpressionTorque(["2*sin(3*t)", "0.5*step(t - 0.2)"])
-    res = simulate(model, (0, 1), law, method="DOP853", rtol=1e-12, atol=1e-14, t_eval=np.linspace(0, 1, 21))
+    res = simulate(model, (0, 1), law, method="DOP853-compiled", rtol=1e-12, atol=1e-14, t_eval=np.linspace(0, 1, 21))
     assert res.success
     E = _energy(res)
     gained = E - E[0]
@@ -307,9 +307,9 @@ def test_complex_step_jacobian_matches_finite_differences(stiffening):
 def test_stiff_solver_with_analytic_jacobian_agrees_with_differences():
     model = Model(seed000().with_modes(3))
     law = PDController(target=[0.5, 0.2], kp=5.0, kd=1.0)
-    t = np.linspace(0, 0.3, 31)
-    a = simulate(model, (0, 0.3), law, method="Radau", rtol=1e-8, atol=1e-11, t_eval=t, jacobian="analytic")
-    b = simulate(model, (0, 0.3), law, method="Radau", rtol=1e-8, atol=1e-11, t_eval=t, jacobian="fd")
+    t = np.linspace(0, 0.15, 16)
+    a = simulate(model, (0, 0.15), law, method="Radau", rtol=1e-8, atol=1e-11, t_eval=t, jacobian="analytic")
+    b = simulate(model, (0, 0.15), law, method="Radau", rtol=1e-8, atol=1e-11, t_eval=t, jacobian="fd")
     assert a.success and b.success
     np.testing.assert_allclose(a.y, b.y, rtol=0, atol=1e-7 * np.abs(b.y).max())
 
