@@ -19,7 +19,7 @@ run: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m flexarm.main
 
 test: $(STAMP)
-	MPLBACKEND=Agg $(PY) -m pytest -q -n auto --dist loadfile
+	MPLBACKEND=Agg $(PY) -m pytest -q -n auto --dist loadfile --no-loadscope-reorder
 
 bench: $(STAMP)
 	MPLBACKEND=Agg $(PY) benchmarks/run.py $(BENCH_ARGS)
