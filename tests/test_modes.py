@@ -196,3 +196,25 @@ def test_bad_modes_request():
         beam_modes(1.0, 1.0, -1.0, 3)
     with pytest.raises(ValueError, match="first_moment"):
         TipBody(mass=1.0, first_moment=2.0, inertia=1.0)
+
+
+def test_brackets_refined_together_reach_round_off():
+    """The roots of cos in brackets around (k + ½)π, all refined at once, to the tolerance; an end that is itself
+    within the tolerance of its root closes the bracket at once."""
+    from flexarm.modes.beam import _refine
+
+    k = np.arange(40)
+    exact = (k + 0.5) * np.pi
+    lo, hi = exact - 0.05 - 0.25 * np.cos(k) ** 2, exact + 0.01 + 0.2 * np.sin(k) ** 2
+    calls = []
+
+    def f(x):
+        calls.append(x.size)
+        return np.cos(x)
+
+    roots = _refine(lo, hi, np.cos(lo), np.cos(hi), f)
+    assert np.all(np.abs(roots - exact) <= 1e-15 + 1e-15 * exact)
+    assert len(calls) <= 6 and calls[0] == 40  # one call per step on every open bracket (measured: 4)
+    near = _refine(np.array([exact[0] - 1e-16]), np.array([exact[0] + 0.1]), np.cos([exact[0] - 1e-16]),
+                   np.cos([exact[0] + 0.1]), np.cos)
+    assert abs(near[0] - exact[0]) <= 2e-15

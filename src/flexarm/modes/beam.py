@@ -31,7 +31,6 @@ from functools import cached_property
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import brentq
 
 __all__ = [
     "TipBody",
@@ -154,7 +153,7 @@ def frequency_roots(n: int, a: float = 0.0, b: float = 0.0, s: float = 0.0) -> N
 
     The characteristic determinant is sampled on a fine grid (sign changes bracket every simple root;
     the roots of this self-adjoint problem are simple and at least ~1 apart beyond the first two)
-    and each bracket is refined with Brent's method to machine precision.
+    and the brackets are refined together to machine precision (:func:`_refine`).
     """
     if not (isinstance(n, (int, np.integer)) and 1 <= n <= MAX_MODES):
         raise ValueError(f"modes = {n!r} is not allowed; expected an integer 1..{MAX_MODES}")
@@ -169,20 +168,50 @@ def _roots(n: int, a: float, b: float, s: float) -> NDArray[np.float64]:
     grids = [np.geomspace(1e-3, 0.2, 200), np.arange(0.2, lam_max + _GRID_STEP, _GRID_STEP)]
     grid = np.unique(np.concatenate(grids + [[_SWITCH]]))
     f = _char(grid, a, b, s)
-    roots: list[float] = []
-    for i in np.nonzero(np.sign(f[:-1]) * np.sign(f[1:]) < 0)[0]:
-        lo, hi = grid[i], grid[i + 1]
-        roots.append(brentq(lambda x: float(_char(np.array([x]), a, b, s)[0]), lo, hi, xtol=1e-15, rtol=1e-15, maxiter=200))
-        if len(roots) == n:
-            break
-    if len(roots) < n:
+    i = np.nonzero(np.sign(f[:-1]) * np.sign(f[1:]) < 0)[0][:n]
+    if i.size < n:
         raise ValueError(
-            f"frequency equation: found {len(roots)} of {n} roots below λ = {lam_max:.3f} "
+            f"frequency equation: found {i.size} of {n} roots below λ = {lam_max:.3f} "
             f"(tip ratios a = {a!r}, b = {b!r}, s = {s!r}; tip loads beyond ~1e12 beam masses are out of range)"
         )
-    out = np.asarray(roots)
+    out = _refine(grid[i], grid[i + 1], f[i], f[i + 1], lambda x: _char(x, a, b, s))
     out.flags.writeable = False  # shared by every caller of the cache
     return out
+
+
+def _refine(lo: NDArray, hi: NDArray, flo: NDArray, fhi: NDArray, f, xtol: float = 1e-15,
+            rtol: float = 1e-15) -> NDArray[np.float64]:
+    """The root in each bracket [lo, hi] of ``f`` (f(lo) f(hi) < 0) to ``xtol + rtol |x|``, all brackets at once.
+
+    Illinois steps (regula falsi that halves the value at an end kept twice in a row; superlinear, and the bracket
+    always shrinks), one vectorized call of ``f`` on the brackets still open per step, rather than Brent's method
+    run bracket by bracket on scalars: the frequency function costs about the same for one λ as for forty.
+    """
+    lo, hi, flo, fhi = (np.array(v, dtype=float) for v in (lo, hi, flo, fhi))
+    root = np.where(np.abs(flo) < np.abs(fhi), lo, hi)
+    kept = np.zeros(lo.size)  # +1: hi was kept by the last step, −1: lo was
+    open_ = np.ones(lo.size, dtype=bool)
+    for _ in range(200):
+        open_ &= (hi - lo) > xtol + rtol * np.abs(root)
+        k = np.nonzero(open_)[0]
+        if k.size == 0:
+            return root
+        l, h, fl, fh = lo[k], hi[k], flo[k], fhi[k]
+        x = h - fh * (h - l) / (fh - fl)
+        # at least half the tolerance inside the bracket (Brent's rule): a step that rounding left on an end, or
+        # one next to a root within the tolerance of an end, then lands across it, and the bracket closes
+        t = 0.5 * (xtol + rtol * np.abs(x))
+        x = np.minimum(np.maximum(x, l + t), h - t)
+        fx = f(x)
+        new_hi = np.sign(fx) == np.sign(fh)  # the root is in [l, x]
+        lo[k] = np.where(new_hi, l, x)
+        hi[k] = np.where(new_hi, x, h)
+        flo[k] = np.where(new_hi, np.where(kept[k] < 0, 0.5 * fl, fl), fx)  # lo kept twice: halve its value
+        fhi[k] = np.where(new_hi, fx, np.where(kept[k] > 0, 0.5 * fh, fh))
+        kept[k] = np.where(new_hi, -1.0, 1.0)
+        root[k] = x
+        open_[k[fx == 0.0]] = False
+    raise RuntimeError(f"frequency equation: the roots in {lo[open_]} … {hi[open_]} did not converge in 200 steps")
 
 
 def clamped_free_roots(n: int) -> NDArray[np.float64]:
