@@ -317,3 +317,26 @@ def test_as_function():
 def test_as_function_rejects(value):
     with pytest.raises(ExpressionError):
         as_function(value)
+
+
+def test_scalar_and_array_evaluations_are_numpys_ufuncs_bit_for_bit():
+    """An expression is built once into a function of t; at a float and on an array it gives what numpy's ufuncs
+    give, bit for bit, inf and nan included."""
+    t = np.linspace(-2.0, 3.0, 41)  # (holds t = 0)
+    cases = {
+        "2*sin(3*t)^2 - t/7": lambda x: np.subtract(np.multiply(2.0, np.power(np.sin(np.multiply(3.0, x)), 2.0)),
+                                                   np.true_divide(x, 7.0)),
+        "1/t + log(t)": lambda x: np.add(np.true_divide(1.0, x), np.log(x)),
+        "-exp(-t^2)*step(t - 0.5) + max(t, 0.3, -t)": lambda x: np.add(
+            np.multiply(np.negative(np.exp(np.negative(np.power(x, 2.0)))), np.heaviside(np.subtract(x, 0.5), 1.0)),
+            np.maximum(np.maximum(x, 0.3), np.negative(x))),
+        "(-8)^(1/3) + t*0": lambda x: np.add(np.power(-8.0, np.true_divide(1.0, 3.0)), np.multiply(x, 0.0)),
+    }
+    with np.errstate(all="ignore"):
+        for text, ufuncs in cases.items():
+            e = Expression(text)
+            ref = ufuncs(t)
+            np.testing.assert_array_equal(e(t), ref, err_msg=text)
+            np.testing.assert_array_equal([e(float(x)) for x in t], ref, err_msg=text)
+            np.testing.assert_array_equal(e.derivative()(t), [e.derivative()(x) for x in t.tolist()])
+    assert Expression("1/t")(0.0) == np.inf and np.isnan(Expression("log(t)")(-1.0))

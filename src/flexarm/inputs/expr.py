@@ -20,6 +20,7 @@ so ``-t^2 == -(t^2)``, ``2^3^2 == 2^(3^2)`` and ``2^-1 == 0.5``.
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 from dataclasses import dataclass
@@ -145,15 +146,41 @@ _MAX_DEPTH = 250  # depth of the finished tree (e.g. long sums)
 
 def evaluate(node: Node, t):
     """Evaluate the tree ``node`` at ``t`` (numpy semantics; call inside ``np.errstate``)."""
+    return function_of(node)(t)
+
+
+@functools.lru_cache(maxsize=1024)
+def function_of(node: Node) -> Callable:
+    """The tree ``node`` as one Python function of t, built once: nested closures over numpy float64 constants,
+    so that a scalar t is computed in numpy's scalar arithmetic (the same IEEE results as its ufuncs on arrays,
+    and the same inf/nan where they give them) without walking the tree at each call (about 1 µs instead of
+    7–10 µs for the derivatives of a sine)."""
     if isinstance(node, Num):
-        return node.value
+        v = np.float64(node.value)
+        return lambda t: v
     if isinstance(node, Var):
-        return t
+        return lambda t: t
     if isinstance(node, Neg):
-        return np.negative(evaluate(node.a, t))
+        a = function_of(node.a)
+        return lambda t: -a(t)
     if isinstance(node, Bin):
-        return _BINOPS[node.op](evaluate(node.a, t), evaluate(node.b, t))
-    return _FUNCS[node.name][0](*(evaluate(a, t) for a in node.args))
+        a, b = function_of(node.a), function_of(node.b)
+        if node.op == "+":
+            return lambda t: a(t) + b(t)
+        if node.op == "-":
+            return lambda t: a(t) - b(t)
+        if node.op == "*":
+            return lambda t: a(t) * b(t)
+        if node.op == "/":
+            return lambda t: a(t) / b(t)
+        f = _BINOPS[node.op]  # "^": numpy's power itself (an array's ** takes shortcuts for some exponents)
+        return lambda t: f(a(t), b(t))
+    f = _FUNCS[node.name][0]
+    args = tuple(function_of(x) for x in node.args)
+    if len(args) == 1:
+        a = args[0]
+        return lambda t: f(a(t))
+    return lambda t: f(*[g(t) for g in args])
 
 
 def has_t(node: Node) -> bool:
@@ -689,7 +716,7 @@ class Expression:
     '6.283185307179586*cos(6.283185307179586*t)'
     """
 
-    __slots__ = ("text", "_node", "_derivative")
+    __slots__ = ("text", "_node", "_derivative", "_fn")
 
     text: str
 
@@ -699,6 +726,7 @@ class Expression:
         self.text = text
         self._node: Node = _Parser(text).parse()
         self._derivative: Expression | None = None
+        self._fn = function_of(self._node)
 
     @property
     def node(self) -> Node:
@@ -716,6 +744,7 @@ class Expression:
         obj.text = _to_text(node) if text is None else text
         obj._node = node
         obj._derivative = None
+        obj._fn = function_of(node)
         return obj
 
     def __call__(self, t: float | np.ndarray) -> float | np.ndarray:
@@ -724,11 +753,14 @@ class Expression:
         Invalid operations (``log``/``sqrt`` of negatives, division by zero)
         give ``nan``/``inf`` silently; callers check finiteness.
         """
+        if isinstance(t, float):  # (and numpy's float64)
+            with np.errstate(all="ignore"):
+                return float(self._fn(np.float64(t)))
         ta = np.asarray(t, dtype=float)
         with np.errstate(all="ignore"):
             if ta.ndim == 0:
-                return float(evaluate(self._node, np.float64(ta)))
-            out = evaluate(self._node, ta)
+                return float(self._fn(np.float64(ta)))
+            out = self._fn(ta)
         return np.array(np.broadcast_to(out, ta.shape), dtype=float)
 
     def derivative(self) -> "Expression":
