@@ -143,6 +143,17 @@ class DynamicsModel(Protocol):
     def describe(self) -> str: ...
 
 
+def entry_point(dispatcher, args: tuple):
+    """The entry point of the overload of the compiled function ``dispatcher`` that ``args`` just ran: its only one,
+    so that later calls skip numba's typing of the arguments in Python (about 7 µs for an evaluation's named
+    tuples, 1.4 ms for the loop's), else the one of their types. Call it only with arguments of those types."""
+    overloads = dispatcher.overloads
+    if len(overloads) == 1:
+        return next(iter(overloads.values())).entry_point
+    cres = overloads.get(tuple(dispatcher.typeof_pyval(a) for a in args))
+    return cres.entry_point if cres is not None else dispatcher
+
+
 class Evaluator:
     """A per-run workspace bound to a model's compiled form: ẏ, its Jacobian and the divergence test.
 
@@ -157,12 +168,18 @@ class Evaluator:
         n = model.n_state
         self._Jy = np.zeros((n, n))
         self._Jtau = np.zeros((n, model.n_joints))
+        self._dynamics = None  # the compiled evaluation's own entry point, after the first call
 
     def rhs(self, y: NDArray, tau: NDArray) -> tuple[NDArray, int]:
         """(ẏ, status); status < 0 names a failure in :data:`flexarm.equations.dynamics.STATUS`."""
         out = np.empty(self.model.n_state)
-        status = dy.dynamics(np.ascontiguousarray(y, dtype=float), np.ascontiguousarray(tau, dtype=float), out,
-                             self.form, self.scratch)
+        args = (np.ascontiguousarray(y, dtype=float), np.ascontiguousarray(tau, dtype=float), out, self.form,
+                self.scratch)
+        if self._dynamics is not None and args[0].ndim == 1 and args[1].ndim == 1:
+            return out, self._dynamics(*args)
+        status = dy.dynamics(*args)  # (numba types the arguments, and refuses what it cannot take)
+        if args[0].ndim == 1 and args[1].ndim == 1:
+            self._dynamics = entry_point(dy.dynamics, args)
         return out, status
 
     def margin(self, y: NDArray, tau: NDArray) -> float:

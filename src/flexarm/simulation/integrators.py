@@ -50,6 +50,7 @@ from numpy.typing import NDArray
 
 from ..equations import dynamics as dy
 from ..equations import kernel as kn
+from ..equations.model import entry_point
 from ..inputs import laws as lw
 from ..inputs.feedback import FeedbackData, no_feedback
 from ..schema import COMPILED_METHODS
@@ -1122,16 +1123,6 @@ def torque_at(t, z, law, buf):
     _torque(t, z, law, buf, buf.tau.size)
 
 
-def _entry_point(dispatcher, args: tuple):
-    """The entry point of the overload of ``dispatcher`` that ``args`` just ran: its only one without typing
-    the arguments again in Python (about 1.4 ms for the loop's named tuples), else the one of their types."""
-    overloads = dispatcher.overloads
-    if len(overloads) == 1:
-        return next(iter(overloads.values())).entry_point
-    cres = overloads.get(tuple(dispatcher.typeof_pyval(a) for a in args))
-    return cres.entry_point if cres is not None else dispatcher
-
-
 class CompiledRun:
     """One run of the compiled loop: its named tuples, built once, and the loop's own entry point.
 
@@ -1185,7 +1176,7 @@ class CompiledRun:
         if self._entry is not None:
             return self._entry(*args)
         status = advance(*args)  # compiles or loads, then keeps the compiled overload's own entry point
-        self._entry = _entry_point(advance, args)
+        self._entry = entry_point(advance, args)
         return status
 
     @property
