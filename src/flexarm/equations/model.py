@@ -173,14 +173,15 @@ class Evaluator:
     def rhs(self, y: NDArray, tau: NDArray) -> tuple[NDArray, int]:
         """(ẏ, status); status < 0 names a failure in :data:`flexarm.equations.dynamics.STATUS`."""
         out = np.empty(self.model.n_state)
-        args = (np.ascontiguousarray(y, dtype=float), np.ascontiguousarray(tau, dtype=float), out, self.form,
-                self.scratch)
-        if self._dynamics is not None and args[0].ndim == 1 and args[1].ndim == 1:
-            return out, self._dynamics(*args)
-        status = dy.dynamics(*args)  # (numba types the arguments, and refuses what it cannot take)
-        if args[0].ndim == 1 and args[1].ndim == 1:
+        y, tau = np.ascontiguousarray(y, dtype=float), np.ascontiguousarray(tau, dtype=float)
+        args = (y, tau, out, self.form, self.scratch)
+        if y.ndim != 1 or tau.ndim != 1:  # (numba types the arguments, and refuses what it cannot take)
+            return out, dy.dynamics(*args)
+        if self._dynamics is None:
+            status = dy.dynamics(*args)
             self._dynamics = entry_point(dy.dynamics, args)
-        return out, status
+            return out, status
+        return out, self._dynamics(*args)
 
     def margin(self, y: NDArray, tau: NDArray) -> float:
         """:func:`~flexarm.equations.kernel.divergence_margin` of the state y under τ (slaved coordinates on the

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import functools
 import math
+import operator
 import re
 from dataclasses import dataclass
 from typing import Callable
@@ -132,11 +133,13 @@ _FUNCS: dict[str, tuple[Callable, int, int | None]] = {
 FUNCTIONS: tuple[str, ...] = tuple(sorted(_FUNCS))
 """Names of the functions an expression may call."""
 
+# Python's operators on numpy float64 scalars and arrays: the same IEEE results as np.add … np.true_divide, without
+# a ufunc call's overhead on a scalar; "^" is numpy's power itself (an array's ** takes shortcuts for some exponents)
 _BINOPS: dict[str, Callable] = {
-    "+": np.add,
-    "-": np.subtract,
-    "*": np.multiply,
-    "/": np.true_divide,
+    "+": operator.add,
+    "-": operator.sub,
+    "*": operator.mul,
+    "/": operator.truediv,
     "^": np.power,
 }
 
@@ -164,17 +167,8 @@ def function_of(node: Node) -> Callable:
         a = function_of(node.a)
         return lambda t: -a(t)
     if isinstance(node, Bin):
-        a, b = function_of(node.a), function_of(node.b)
-        if node.op == "+":
-            return lambda t: a(t) + b(t)
-        if node.op == "-":
-            return lambda t: a(t) - b(t)
-        if node.op == "*":
-            return lambda t: a(t) * b(t)
-        if node.op == "/":
-            return lambda t: a(t) / b(t)
-        f = _BINOPS[node.op]  # "^": numpy's power itself (an array's ** takes shortcuts for some exponents)
-        return lambda t: f(a(t), b(t))
+        a, b, op = function_of(node.a), function_of(node.b), _BINOPS[node.op]
+        return lambda t: op(a(t), b(t))
     f = _FUNCS[node.name][0]
     args = tuple(function_of(x) for x in node.args)
     if len(args) == 1:
@@ -753,12 +747,10 @@ class Expression:
         Invalid operations (``log``/``sqrt`` of negatives, division by zero)
         give ``nan``/``inf`` silently; callers check finiteness.
         """
-        if isinstance(t, float):  # (and numpy's float64)
-            with np.errstate(all="ignore"):
-                return float(self._fn(np.float64(t)))
-        ta = np.asarray(t, dtype=float)
+        scalar = isinstance(t, float)  # (and numpy's float64: no array conversion for the common case)
+        ta = t if scalar else np.asarray(t, dtype=float)
         with np.errstate(all="ignore"):
-            if ta.ndim == 0:
+            if scalar or ta.ndim == 0:
                 return float(self._fn(np.float64(ta)))
             out = self._fn(ta)
         return np.array(np.broadcast_to(out, ta.shape), dtype=float)
