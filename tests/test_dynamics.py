@@ -85,6 +85,23 @@ def test_kernel_equals_node_sum_oracle(n_links, modes, stiffening, slope):
         assert np.abs(model.accelerations(q, qd, tau) - a_ref).max() <= 1e-9 * np.abs(a_ref).max()
 
 
+
+@pytest.mark.parametrize("n", [1, 3, 10])
+def test_packed_foreshortening_tensor_holds_each_entry_once(n):
+    """T_kalb = ∫G_ka G_lb dμ is stored once per pair k ≤ a (kernel.pack_t), every entry where t_index says."""
+    from flexarm.equations import kernel as kn
+
+    rng = np.random.default_rng(n)
+    G = rng.normal(size=(7, n, n))
+    G = G + G.transpose(0, 2, 1)  # the cumulative slope Gram at 7 nodes: symmetric
+    T = np.einsum("k,kab,kcd->abcd", rng.uniform(0.1, 1.0, 7), G, G)
+    packed, index = kn.pack_t(T), kn.t_index(n)
+    assert packed.size == index.shape[0] == n * n * (n + 1) // 2 * n
+    np.testing.assert_array_equal(packed, T[tuple(index.T)])
+    assert np.all(index[:, 0] <= index[:, 1])  # k ≤ a only; T[a, k, l, b] is the same entry
+    assert len({tuple(r) for r in index}) == packed.size
+
+
 def test_rigid_two_link_matches_textbook():
     m1, l1, lc1, I1 = 1.2, 0.5, 0.2, 0.08  # I about the joint
     m2, l2, lc2, I2 = 0.7, 0.4, 0.15, 0.03

@@ -85,8 +85,8 @@ class KernelData(NamedTuple):
     #                part of the inertia about the joint), tip point mass, tip body inertia, hub + tip inertia
     vec: NDArray  # (nl, 4, N): P = ∫φ dμ, Qa = ∫xφ dμ + J_tip φ'(L), φ(L), φ'(L)
     mat: NDArray  # (nl, 5, N, N): Mφ = ∫φφᵀ dμ, Mee = Mφ + J_tip φ'(L)φ'(L)ᵀ, Γ = ∫G dμ, Γx = ∫xG dμ, G(L)
-    Lam: NDArray  # (nl, N, N, N) ∫φₖ Gₐᵦ dμ
-    T: NDArray  # (nl, N, N, N, N) ∫Gₐᵦ G꜀ₔ dμ
+    Lam: NDArray  # (nl, N, N, N) Λₖₐᵦ = ∫φₖ Gₐᵦ dμ, stored [k, b, a]
+    T: NDArray  # (nl, n·n(n+1)/2·n) Tₖₐₗᵦ = ∫Gₖₐ Gₗᵦ dμ, packed (:func:`pack_t`): [b][pair k ≤ a][l]
     xnode: NDArray  # (nl, 2 + 2N, G) exact beam, per node (G = panels × points): x, ρ·weight, φ (N rows), φ' (N rows)
     xpanel: NDArray  # (nl, P + 1, P) exact beam: the running-integral matrix of one panel (P rows), its weights
     xrule: NDArray  # (nl, 1 + N, G) exact beam: the tip's rule for :func:`link_point` (node weights, φ' at nodes)
@@ -100,7 +100,8 @@ class Work(NamedTuple):
     vq: NDArray  # (4, nq): c (velocity terms), gy (Σ m ∂p_y/∂q), h = c + D q̇ + K q + g, a = ∂α/∂q
     A: NDArray  # (2, 2, nq): ∂o/∂q of the current link origin in the base frame, and in the link frame
     lin: NDArray  # (29, max(N, 9)): per-link modal vectors (0-15), per-mode link sums (16-23), exact beam (24-28)
-    X: NDArray  # (N + 3, N, N): Λ contractions (0, 1), the modal block Σm DᵀD (2), T contractions (3 + k)
+    X: NDArray  # (N + 3, N, N): Λ contractions (0, 1), the modal block Σm DᵀD (2)
+    W3: NDArray  # (N(N+1)/2·N,): the T contractions Σᵦ Tₖₐₗᵦ eᵦ, packed like T's rows ([pair k ≤ a][l])
     act: NDArray  # (nq,) int64 active columns
     xs: NDArray  # (2N + 6, P) exact beam, one panel: integrands of D (2N rows), of r, ṙ, β (6 rows)
     s: NDArray  # (4,): bias acceleration of the current link origin (2), spare
@@ -123,6 +124,21 @@ def _pad(rows: list[NDArray], shape: tuple[int, ...]) -> NDArray:
         if r is not None and r.size:
             out[(i,) + tuple(slice(0, s) for s in r.shape)] = r
     return out
+
+
+def pack_t(T: NDArray) -> NDArray:
+    """The tensor Tₖₐₗᵦ (n, n, n, n), symmetric in (k, a), as :func:`_second_order_link` reads it: flat, b outermost,
+    then the pairs k ≤ a (row by row: (0, 0), (0, 1), …, (1, 1), …), then l; see :func:`t_index`."""
+    n = T.shape[0]
+    k, a = np.triu_indices(n)
+    return np.ascontiguousarray(T[k, a].transpose(2, 0, 1)).reshape(-1)  # (b, pair, l)
+
+
+def t_index(n: int) -> NDArray:
+    """(k, a, l, b) of every entry of :func:`pack_t`'s flat array, in its order, shape (n·n(n+1)/2·n, 4)."""
+    k, a = np.triu_indices(n)
+    b, p, l_ = np.meshgrid(np.arange(n), np.arange(k.size), np.arange(n), indexing="ij")
+    return np.stack([k[p], a[p], l_, b], axis=-1).reshape(-1, 4)
 
 
 def kernel_data(arm, links, K: NDArray, D: NDArray, nq: int) -> KernelData:
@@ -171,8 +187,9 @@ def kernel_data(arm, links, K: NDArray, D: NDArray, nq: int) -> KernelData:
             G = np.concatenate([bm.slope_gram_at(quad.x), bm.integrals.slope_gram[None]], axis=0)  # (nodes, n, n)
             mat[i, XGAM, :n, :n] = np.einsum("k,kab->ab", m, G)
             mat[i, XGAMX, :n, :n] = np.einsum("k,kab->ab", m * x, G)
-            rows["Lam"][i] = np.einsum("k,pk,kab->pab", m, phi, G)
-            rows["T"][i] = np.einsum("k,kab,kcd->abcd", m, G, G)
+            # stored contiguous in the index that _second_order_link runs over innermost: Lam[p, b, a] = Λ[p, a, b]
+            rows["Lam"][i] = np.einsum("k,pk,kab->pab", m, phi, G).transpose(0, 2, 1).copy()
+            rows["T"][i] = pack_t(np.einsum("k,kab,kcd->abcd", m, G, G))
         if exact:
             ilink[i, PANELS] = quad.panels
             rows["xnode"][i] = (quad.x, lk.mass_per_length * quad.w, bm.shape(quad.x), bm.shape(quad.x, 1))
@@ -194,7 +211,7 @@ def kernel_data(arm, links, K: NDArray, D: NDArray, nq: int) -> KernelData:
     return KernelData(
         nq=int(nq), nj=nl, grav=float(arm.gravity), slope=bool(arm.tip_slope_coupling), stiff=stiff, exact=exact,
         ilink=ilink, link=link, vec=vec, mat=mat,
-        Lam=_pad(rows["Lam"], (N3, N3, N3)), T=_pad(rows["T"], (N3, N3, N3, N3)),
+        Lam=_pad(rows["Lam"], (N3, N3, N3)), T=_pad(rows["T"], (N3 * N3 * (N3 + 1) // 2 * N3,)),
         xnode=_pad(rows["xnode"], (2 + 2 * N, G)), xpanel=_pad(rows["xpanel"], (P + 1, P)), xrule=xrule,
         KD=np.ascontiguousarray(np.stack([K, D]), dtype=float),
     )
@@ -205,6 +222,7 @@ def work(kd: KernelData, dtype=np.float64) -> Work:
     nq, N, P, nl = kd.nq, kd.vec.shape[2], kd.xpanel.shape[2], kd.nj
     z = lambda *s: np.zeros(s, dtype)  # noqa: E731
     return Work(M=z(nq, nq), vq=z(4, nq), A=z(2, 2, nq), lin=z(29, max(N, 9)), X=z(N + 3, N, N),
+                W3=z(N * (N + 1) // 2 * N),
                 act=np.zeros(nq, np.int64), xs=z(2 * N + 6, P), s=z(4), frame=z(nl + 1, 5))
 
 
@@ -401,6 +419,14 @@ def divergence_margin(q, kd):
 
 
 @njit(cache=True, _nrt=False, inline="always")
+def _w3_row(k, a, n):
+    """Where the row W3[k, a, :] starts in the packed T contractions (the pair k ≤ a; symmetric in k, a)."""
+    if a < k:
+        k, a = a, k
+    return (k * n - (k * (k - 1)) // 2 + a - k) * n
+
+
+@njit(cache=True, _nrt=False, inline="always")
 def _second_order_link(li, q, qd, kd, w, z):
     """Link sums of a rigid link or a second-order beam, polynomials in e through the modal tensors.
 
@@ -474,49 +500,76 @@ def _second_order_link(li, q, qd, kd, w, z):
                 uL -= 0.5 * ep * gle
                 uLd -= ep * gled
                 uLb -= edp * gled
+            # The contractions below run their sums as updates of whole rows (the innermost loop over an output
+            # index, the tensors stored contiguous in it), not as one scalar accumulator each: no chain of
+            # dependent additions, so the loops run at the processor's throughput rather than its latency; and
+            # they use T's symmetries (k ↔ a, and H symmetric) to do each product once.
             # Λ contractions: X[0][k, a] = Σ_b Λ[k,a,b] e_b, X[1][k, a] = Σ_b Λ[k,a,b] ė_b
             for k in range(n):
                 for aa in range(n):
-                    x0 = z
-                    x1 = z
-                    for bb in range(n):
-                        lam = kd.Lam[li, k, aa, bb]
-                        x0 += lam * q[off + bb]
-                        x1 += lam * qd[off + bb]
-                    X[0, k, aa] = x0
-                    X[1, k, aa] = x1
-            # T contractions: W3[k, a, l] = X[3 + k, a, l] = Σ_b T[k,a,l,b] e_b (symmetric in k, a)
+                    X[0, k, aa] = z
+                    X[1, k, aa] = z
+                for bb in range(n):
+                    eb = q[off + bb]
+                    edb = qd[off + bb]
+                    for aa in range(n):
+                        lam = kd.Lam[li, k, bb, aa]  # (stored Λ[k, b, a])
+                        X[0, k, aa] += lam * eb
+                        X[1, k, aa] += lam * edb
+            # T contractions W3[k, a, l] = Σ_b T[k,a,l,b] e_b (symmetric in k, a: the pairs k ≤ a), one pass over
+            # the packed T per coordinate e_b
+            W3 = w.W3
+            m3 = n * (n * (n + 1) // 2)
+            for r in range(m3):
+                W3[r] = z
+            for bb in range(n):
+                eb = q[off + bb]
+                o = bb * m3
+                for r in range(m3):
+                    W3[r] += kd.T[li, o + r] * eb
+            # T3[k] = Σ_l Σ_a W3[l, a, k] ė_l ė_a into lin[11]: over the pairs l ≤ a (twice off the diagonal)
             for k in range(n):
-                for aa in range(k, n):
-                    for l in range(n):
-                        s = z
-                        for bb in range(n):
-                            s += kd.T[li, k, aa, l, bb] * q[off + bb]
-                        X[3 + k, aa, l] = s
-                        X[3 + aa, k, l] = s
+                lin[11, k] = z
+            for l in range(n):
+                edl = qd[off + l]
+                o = _w3_row(l, l, n)
+                cla = edl * edl
+                for k in range(n):
+                    lin[11, k] += W3[o + k] * cla
+                for aa in range(l + 1, n):
+                    o += n
+                    cla = 2.0 * edl * qd[off + aa]
+                    for k in range(n):
+                        lin[11, k] += W3[o + k] * cla
+            # H[k, l] = Σ_a W3[k, a, l] e_a = Σ_ab T[k,a,l,b] e_a e_b, symmetric in (k, l): its upper triangle, then
+            # mirrored, into X[2] (the modal mass block is Mee + H, completed below; M reads its upper triangle)
+            for k in range(n):
+                for l in range(k, n):
+                    X[2, k, l] = z
+                for aa in range(n):
+                    ea = q[off + aa]
+                    o = _w3_row(k, aa, n)
+                    for l in range(k, n):
+                        X[2, k, l] += W3[o + l] * ea
+                for l in range(k + 1, n):
+                    X[2, l, k] = X[2, k, l]
             eT1 = z
             edT1 = z
             for k in range(n):
                 t1 = z
-                t3 = z
                 la = z
                 lb = z
                 lc = z
                 ldd = z
                 le = z
                 for l in range(n):
-                    hkl = z
-                    for aa in range(n):
-                        hkl += X[3 + k, aa, l] * q[off + aa]
-                        t3 += X[3 + l, aa, k] * qd[off + l] * qd[off + aa]
-                    t1 += hkl * q[off + l]
+                    t1 += X[2, k, l] * q[off + l]
                     la += q[off + l] * X[0, l, k]
                     lb += X[0, k, l] * q[off + l]
                     lc += qd[off + l] * X[0, l, k]
                     ldd += X[0, k, l] * qd[off + l]
                     le += X[1, k, l] * qd[off + l]
                 lin[10, k] = t1
-                lin[11, k] = t3
                 lin[12, k] = la
                 lin[13, k] = lb
                 lin[14, k] = lc - ldd
@@ -536,11 +589,7 @@ def _second_order_link(li, q, qd, kd, w, z):
         lin[LS + 6, p] = -lin[9, p] if stiff else z
         lin[LS + 7, p] = vec[li, VTV, p] + z
         for r in range(p, n):
-            mpr = mat[li, XMEE, p, r] + z
-            if stiff:
-                for aa in range(n):
-                    mpr += X[3 + p, aa, r] * q[off + aa]
-            X[2, p, r] = mpr
+            X[2, p, r] = mat[li, XMEE, p, r] + (X[2, p, r] if stiff else z)
     return s1x, s1y, s1dx, s1dy, sub, z, Iaa, rrd, wub, L + uL, wL, uLd, wLd, uLb, z
 
 

@@ -326,6 +326,7 @@ def symbolic_equations(model) -> SymbolicEquations:
         return s
 
     arrays = {}
+    t_order: dict = {}
     for fieldname in ("link", "vec", "mat", "Lam", "T"):
         a = np.asarray(getattr(kd, fieldname))
         out = np.empty(a.shape, dtype=object)
@@ -337,9 +338,16 @@ def symbolic_equations(model) -> SymbolicEquations:
                 if fieldname == "mat":  # symmetric in its two modal indices: one name per pair
                     sub = [str(li)] + [str(k + 1) for k in sorted(rest[1:])]
                     key = (fieldname, idx[0], rest[0], tuple(sorted(rest[1:])))
-            else:
-                stem = r"\Lambda" if fieldname == "Lam" else "T"
-                sub = [str(li)] + [str(k + 1) for k in rest]
+            elif fieldname == "Lam":  # stored [k, b, a]: named Λ_{k,a,b}
+                stem = r"\Lambda"
+                sub = [str(li)] + [str(rest[0] + 1), str(rest[2] + 1), str(rest[1] + 1)]
+                key = None
+            else:  # packed (kernel.pack_t): named T_{k,a,l,b}
+                stem = "T"
+                n = int(kd.ilink[idx[0], kn.NMODES])
+                r = rest[0]
+                kalb = t_order[n][r] if r < len(t_order.setdefault(n, kn.t_index(n))) else (0, 0, 0, 0)
+                sub = [str(li)] + [str(int(v) + 1) for v in kalb]
                 key = None
             name = f"{stem}_{{{','.join(sub)}}}"
             if fieldname == "mat":
