@@ -505,15 +505,18 @@ def _second_order_link(li, q, qd, kd, w, z):
             # dependent additions, so the loops run at the processor's throughput rather than its latency; and
             # they use T's symmetries (k ↔ a, and H symmetric) to do each product once.
             # Λ contractions: X[0][k, a] = Σ_b Λ[k,a,b] e_b, X[1][k, a] = Σ_b Λ[k,a,b] ė_b
+            e0 = q[off]
+            ed0 = qd[off]
             for k in range(n):
                 for aa in range(n):
-                    X[0, k, aa] = z
-                    X[1, k, aa] = z
-                for bb in range(n):
+                    lam = kd.Lam[li, k, 0, aa]  # (stored Λ[k, b, a])
+                    X[0, k, aa] = lam * e0
+                    X[1, k, aa] = lam * ed0
+                for bb in range(1, n):
                     eb = q[off + bb]
                     edb = qd[off + bb]
                     for aa in range(n):
-                        lam = kd.Lam[li, k, bb, aa]  # (stored Λ[k, b, a])
+                        lam = kd.Lam[li, k, bb, aa]
                         X[0, k, aa] += lam * eb
                         X[1, k, aa] += lam * edb
             # T contractions W3[k, a, l] = Σ_b T[k,a,l,b] e_b (symmetric in k, a: the pairs k ≤ a), one pass over
@@ -521,8 +524,8 @@ def _second_order_link(li, q, qd, kd, w, z):
             W3 = w.W3
             m3 = n * (n * (n + 1) // 2)
             for r in range(m3):
-                W3[r] = z
-            for bb in range(n):
+                W3[r] = kd.T[li, r] * e0
+            for bb in range(1, n):
                 eb = q[off + bb]
                 o = bb * m3
                 for r in range(m3):
