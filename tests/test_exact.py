@@ -19,7 +19,7 @@ from flexarm.inputs.torques import ExpressionTorque, PrescribedMotion
 from flexarm.simulation.inverse import inverse_dynamics
 from flexarm.simulation.simulate import initial_state, simulate
 
-from oracle import lagrangian_terms
+from oracle import centreline, lagrangian_terms
 
 FLEX = dict(length=0.5, mass_per_length=0.2, EI=1.0, hub_inertia=0.1)
 
@@ -239,3 +239,24 @@ def test_compiled_and_scipy_paths_share_one_divergence_test():
         assert not r.success and r.message.startswith("diverged at t = ") and "1×L" in r.message
     assert stops[0].t[-1] == pytest.approx(stops[1].t[-1], rel=0.02)
     assert abs(float(second.tip_deflection(stops[0].q[-1], 1))) / 0.5 >= 0.99
+
+
+@pytest.mark.parametrize("kinematics", ["second-order", "exact"])
+def test_deflection_is_the_centreline_and_the_kernels_points(kinematics):
+    """model.deflection (the kernel's transverse-only pass) equals the independent centreline of tests/oracle.py,
+    and bit for bit the transverse coordinate of model.points; one state and many give the same values."""
+    model = Model(deluca(kinematics, modes=4))
+    rng = np.random.default_rng(3)
+    Q = np.zeros((50, model.n_q))
+    Q[:, model.n_joints:] = 0.02 * rng.normal(size=(50, model.n_q - model.n_joints))
+    for ld in model.flexible:
+        x = np.linspace(0.0, ld.link.length, 9)
+        w = model.deflection(Q, ld.index + 1, x)
+        _, w_ref = centreline(ld.modes, Q[:, ld.modal], x, kinematics)
+        assert np.abs(w_ref).max() > 1e-3  # deflected
+        np.testing.assert_allclose(w, w_ref, rtol=0, atol=1e-13 * np.abs(w_ref).max())
+        local, _ = model.points(Q, [(ld.index + 1, xk) for xk in x])
+        np.testing.assert_array_equal(w, local[..., 1])
+        np.testing.assert_array_equal(model.deflection(Q[7], ld.index + 1, x), w[7])
+        np.testing.assert_array_equal(w[:, -1], model.tip_deflection(Q, ld.index + 1))
+

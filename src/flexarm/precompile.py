@@ -73,6 +73,7 @@ def compile_part(part: str) -> None:
             m.coordinates(np.zeros(m.n_state))
         model.energies(np.zeros((1, nq)), np.zeros((1, nq)))
         model.points(q, [(2, 0.1)])
+        model.deflection(q, 2, [0.1])
     elif part == "batch":  # the loop over many runs of the batched environment (FlexibleArmVectorEnv)
         from .equations import dynamics as dy
         from .inputs import laws

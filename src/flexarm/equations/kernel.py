@@ -48,7 +48,7 @@ from numpy.typing import NDArray
 
 __all__ = ["KernelData", "Work", "PointSet", "kernel_data", "work", "point_set", "forces", "forces_c",
            "accel", "accel_c", "chol_solve", "lu_factor", "lu_solve", "energy_series", "frames", "frames_series",
-           "frames_series_c", "points_series", "divergence_margin", "link_point", "FRAME_COLUMNS", "PANEL_TURN_LIMIT"]
+           "frames_series_c", "points_series", "deflection_series", "divergence_margin", "link_point", "FRAME_COLUMNS", "PANEL_TURN_LIMIT"]
 
 # rows of KernelData.ilink
 KIND, OFFSET, NMODES, PANELS = 0, 1, 2, 3
@@ -226,11 +226,12 @@ def work(kd: KernelData, dtype=np.float64) -> Work:
                 act=np.zeros(nq, np.int64), xs=z(2 * N + 6, P), s=z(4), frame=z(nl + 1, 5))
 
 
-def point_set(model, where) -> PointSet:
+def point_set(model, where, axial: bool = True) -> PointSet:
     """The :class:`PointSet` of the points ``where`` = [(link (0-based), x (m)), ...] of ``model``'s links.
 
     The exact beam's points get the Gauss rule of :meth:`~flexarm.modes.beam.BeamModes.integral_rule` on
     [0, x]: at x = L it is the kernel's own node set, so a tip placed here is the kernel's tip.
+    ``axial=False`` leaves G(x) zero: the set is then for :func:`deflection_series` only, which does not read it.
     """
     kd = model.form.kd
     N = kd.vec.shape[2]
@@ -250,7 +251,7 @@ def point_set(model, where) -> PointSet:
         xs = [where[k][1] for k in ks]
         n = bm.n
         phi[ks, :n] = bm.shape(xs).T  # every point of the link at once
-        if kd.stiff:
+        if kd.stiff and axial:
             G[ks, :n, :n] = bm.slope_gram_at(xs)
         for k in ks:
             nodes, weights = rules[k]
@@ -374,6 +375,18 @@ def points_series(Q, kd, pts, w, out):
             out[k, j, 1] = ry
             out[k, j, 2] = w.frame[li, FOX] + ca * rx - sa * ry
             out[k, j, 3] = w.frame[li, FOY] + sa * rx + ca * ry
+
+
+@njit(cache=True, _nrt=False)
+def deflection_series(Q, kd, pts, out):
+    """The transverse coordinate w of the points ``pts`` in their link's base frame for every row of Q (nt, nq)
+    into out (nt, np): :func:`link_point`'s second coordinate, without the axial one or the frames (inlined,
+    the compiler drops what w does not need)."""
+    for k in range(Q.shape[0]):
+        q = Q[k]
+        for j in range(pts.link.size):
+            _, ry = link_point(pts.link[j], q, kd, pts.x[j], pts.phi[j], pts.G[j], pts.rule[j])
+            out[k, j] = ry
 
 
 @njit(cache=True, _nrt=False)

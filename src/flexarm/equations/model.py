@@ -608,8 +608,14 @@ class Model(ModelBase):
         if np.any((x < 0) | (x > ld.link.length)) or not np.all(np.isfinite(x)):
             raise ModelError(f"x = {x.tolist()!r} is not allowed; expected 0 <= x <= {ld.link.length} (link {link})")
         if derivative == 0:
-            local, _ = self.points(q, [(link, xk) for xk in x])
-            return local[..., 1]
+            Q, one = self._rows(q)
+            if Q.dtype != np.float64:
+                local, _ = self.points(q, [(link, xk) for xk in x])
+                return local[..., 1]
+            out = np.zeros((Q.shape[0], x.size))
+            if x.size:
+                kn.deflection_series(Q, self._kd, kn.point_set(self, [(link - 1, xk) for xk in x], axial=False), out)
+            return out[0] if one else out
         return self.modal(q, link) @ ld.modes.shape(x, derivative)
 
     def tip_deflection(self, q: ArrayLike, link: int) -> NDArray:
