@@ -100,7 +100,7 @@ class Work(NamedTuple):
     vq: NDArray  # (4, nq): c (velocity terms), gy (Σ m ∂p_y/∂q), h = c + D q̇ + K q + g, a = ∂α/∂q
     A: NDArray  # (2, 2, nq): ∂o/∂q of the current link origin in the base frame, and in the link frame
     lin: NDArray  # (29, max(N, 9)): per-link modal vectors (0-15), per-mode link sums (16-23), exact beam (24-28)
-    X: NDArray  # (N + 3, N, N): Λ contractions (0, 1), the modal block Σm DᵀD (2)
+    X: NDArray  # (3, N, N): Λ contractions (0, 1), the modal block Σm DᵀD (2)
     W3: NDArray  # (N(N+1)/2·N,): the T contractions Σᵦ Tₖₐₗᵦ eᵦ, packed like T's rows ([pair k ≤ a][l])
     act: NDArray  # (nq,) int64 active columns
     xs: NDArray  # (2N + 6, P) exact beam, one panel: integrands of D (2N rows), of r, ṙ, β (6 rows)
@@ -221,7 +221,7 @@ def work(kd: KernelData, dtype=np.float64) -> Work:
     """Scratch for :func:`forces` / :func:`frames` (``dtype`` of the state)."""
     nq, N, P, nl = kd.nq, kd.vec.shape[2], kd.xpanel.shape[2], kd.nj
     z = lambda *s: np.zeros(s, dtype)  # noqa: E731
-    return Work(M=z(nq, nq), vq=z(4, nq), A=z(2, 2, nq), lin=z(29, max(N, 9)), X=z(N + 3, N, N),
+    return Work(M=z(nq, nq), vq=z(4, nq), A=z(2, 2, nq), lin=z(29, max(N, 9)), X=z(3, N, N),
                 W3=z(N * (N + 1) // 2 * N),
                 act=np.zeros(nq, np.int64), xs=z(2 * N + 6, P), s=z(4), frame=z(nl + 1, 5))
 
