@@ -48,7 +48,8 @@ from numpy.typing import NDArray
 
 __all__ = ["KernelData", "Work", "PointSet", "kernel_data", "work", "point_set", "forces", "forces_c",
            "accel", "accel_c", "chol_solve", "lu_factor", "lu_solve", "energy_series", "frames", "frames_series",
-           "frames_series_c", "points_series", "deflection_series", "divergence_margin", "link_point", "FRAME_COLUMNS", "PANEL_TURN_LIMIT"]
+           "frames_series_c", "points_series", "deflection_series", "divergence_margin", "link_point", "FRAME_COLUMNS",
+           "PANEL_TURN_LIMIT", "pack_t", "t_index"]
 
 # rows of KernelData.ilink
 KIND, OFFSET, NMODES, PANELS = 0, 1, 2, 3

@@ -345,8 +345,10 @@ def symbolic_equations(model) -> SymbolicEquations:
             else:  # packed (kernel.pack_t): named T_{k,a,l,b}
                 stem = "T"
                 n = int(kd.ilink[idx[0], kn.NMODES])
-                r = rest[0]
-                kalb = t_order[n][r] if r < len(t_order.setdefault(n, kn.t_index(n))) else (0, 0, 0, 0)
+                if n not in t_order:
+                    t_order[n] = kn.t_index(n)
+                order = t_order[n]
+                kalb = order[rest[0]] if rest[0] < len(order) else (0, 0, 0, 0)  # (past the link's own: padding, 0)
                 sub = [str(li)] + [str(int(v) + 1) for v in kalb]
                 key = None
             name = f"{stem}_{{{','.join(sub)}}}"
