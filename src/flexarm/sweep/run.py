@@ -323,6 +323,11 @@ def _quiet_dask():
         log.setLevel(level)
 
 
+def _silence_dask_logs() -> None:
+    """Run on a sweep's own workers before they are closed: :func:`_quiet_dask` for their processes."""
+    logging.getLogger("distributed").setLevel(logging.CRITICAL)
+
+
 #: seconds between two looks at a sweep's stop event while it waits for batches.
 STOP_POLL = 0.05
 
@@ -432,6 +437,9 @@ def _run_batches(text: str, scenario_path: Path, spec: SweepSpec, part: Path, to
     finally:
         bar.close()
         with _quiet_dask():
+            if cluster is not None:  # our workers too: a heartbeat in flight as the scheduler closes logs an error
+                with contextlib.suppress(Exception):
+                    client.run(_silence_dask_logs, on_error="ignore")
             client.close()
             if cluster is not None:
                 cluster.close()
