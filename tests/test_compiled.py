@@ -135,6 +135,29 @@ def test_ros34pw2_is_third_order_with_a_kept_jacobian_and_l_stable():
     assert ex.nfev * 10 > 5 * w.nfev
 
 
+@pytest.mark.parametrize("ns, nc", [(1, 0), (12, 0), (5, 6)])
+def test_the_reduced_stage_solve_is_the_dense_one(ns, nc):
+    """The Rosenbrock stage (I/(hγ) − J) x = b solved with q eliminated equals numpy's dense solve, for a
+    Jacobian of the system's shape: z = (q, v, x_c, p), rows q̇ = v, columns of p zero."""
+    from flexarm.simulation.integrators import _stage_matrix, _stage_solve
+
+    rng = np.random.default_rng(ns + 7 * nc)
+    n2 = 2 * ns + nc
+    n = n2 + 2
+    J = np.zeros((n, n))
+    J[:ns, ns:2 * ns] = np.eye(ns)
+    J[ns:, :n2] = rng.standard_normal((n - ns, n2)) * 10.0 ** rng.uniform(-2, 5, (n - ns, n2))
+    hg = 3e-4
+    G, piv = np.zeros((ns + nc, ns + nc)), np.zeros(ns + nc, np.int64)
+    assert _stage_matrix(J, G, piv, hg)
+    for _ in range(3):
+        b = rng.standard_normal(n)
+        x = b.copy()
+        _stage_solve(J, G, piv, x, np.zeros(ns + nc), hg, ns)
+        dense = np.linalg.solve(np.eye(n) / hg - J, b)
+        assert np.abs(x - dense).max() < 1e-12 * np.abs(dense).max()
+
+
 def test_auto_takes_ros34pw2_where_the_jacobian_is_costly():
     from flexarm.simulation.simulate import stiff_method
 

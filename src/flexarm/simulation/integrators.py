@@ -139,8 +139,8 @@ class Buffers(NamedTuple):
     K: NDArray  # (16, n) stages
     tmp: NDArray  # (10, n)
     Jz: NDArray  # (n, n) Rosenbrock: ∂ż/∂z
-    G: NDArray  # (n, n) its stage matrix, factored
-    piv: NDArray  # (n,) int64
+    G: NDArray  # (n − 2 − ns, n − 2 − ns) its stage matrix with q eliminated, factored
+    piv: NDArray  # int64, G's pivots
     Jy: NDArray  # (ns, ns) ∂ẏ/∂y
     Jtau: NDArray  # (ns, nj) ∂ẏ/∂τ
     rate: NDArray  # (nj,) ∂τ/∂t
@@ -620,21 +620,63 @@ def _time_derivative(t, z, form, law, buf, ws):
     return 0
 
 
+@njit(cache=True, _nrt=False)
+def _stage_matrix(J, G, piv, hg):
+    """The stage matrix I/(hγ) − J with q eliminated (:func:`_stage_solve`) into G, factored; False when singular.
+    Called, not inlined, like the LU it wraps: one compiled copy serves every loop."""
+    nr = G.shape[0]
+    ns = J.shape[0] - 2 - nr
+    for i in range(nr):
+        for j in range(nr):
+            G[i, j] = -J[ns + i, ns + j]
+        for j in range(ns):
+            G[i, j] -= hg * J[ns + i, j]
+        G[i, i] += 1.0 / hg
+    return kn.lu_factor(G, piv)
+
+
+@njit(cache=True, _nrt=False)
+def _stage_solve(J, G, piv, x, red, hg, ns):
+    """x ← (I/(hγ) − J)⁻¹ x for the system's Jacobian J, with the reduced stage matrix G factored.
+
+    z = (q, v, x_c, p): the rows of q read q̇ = v (J's rows [0 I 0 0]), and nothing depends on the energy
+    integrals p (J's last two columns are zero). So x_q = hγ (b_q + x_v) and x_p = hγ (b_p + J_p x); in the
+    rows of (v, x_c) that leaves G (x_v, x_c) = (b_v, b_c) + hγ J_{·q} b_q with
+    G = I/(hγ) − J_{(v,x_c),(v,x_c)} − hγ J_{(v,x_c),q} on its q̇ columns: (ns + n_c)² instead of (2ns + n_c + 2)².
+    """
+    nr = red.size
+    n2 = ns + nr
+    for i in range(nr):
+        acc = x[ns + i]
+        for j in range(ns):
+            acc += hg * J[ns + i, j] * x[j]
+        red[i] = acc
+    kn.lu_solve(G, piv, red)
+    for i in range(ns):
+        x[i] = hg * (x[i] + red[i])
+    for i in range(nr):
+        x[ns + i] = red[i]
+    for k in range(n2, x.size):
+        acc = x[k]
+        for j in range(n2):
+            acc += J[k, j] * x[j]
+        x[k] = hg * acc
+
+
 @njit(cache=True, _nrt=False, inline="always")
 def _rodas_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, s):
     """One Rosenbrock step (RODAS4 or ROS34PW2) with the Jacobian in Jz: the new state into tmp[0]; returns
     (error norm, status)."""
     Ar, Cr, Mr, alpha, gamma = mth.RA, mth.RC, mth.RM, mth.Ralpha, mth.Rgamma
     g = gamma[0]
-    K, G, piv = buf.K, buf.G, buf.piv
+    K, G, piv, J = buf.K, buf.G, buf.piv, buf.Jz
     n = z.size
+    nr = G.shape[0]
+    ns = n - 2 - nr  # the rows q̇ = v of y = (q, v)
+    hg = h * g
     zn, ys, sc, fdt, rhs = buf.tmp[0], buf.tmp[1], buf.tmp[2], buf.tmp[3], buf.tmp[4]
-    for i in range(n):
-        for j in range(n):
-            G[i, j] = -buf.Jz[i, j]
-        G[i, i] += 1.0 / (h * g)
     s[S_NLU] += 1
-    if not kn.lu_factor(G, piv):
+    if not _stage_matrix(J, G, piv, hg):
         return 0.0, -7
     S = mth.rstages
     for st in range(S):
@@ -657,7 +699,7 @@ def _rodas_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, s):
                 acc += Cr[st, j] * K[j, i]
             rhs[i] += acc / h + gamma[st] * h * fdt[i]
             K[st, i] = rhs[i]
-        kn.lu_solve(G, piv, K[st])
+        _stage_solve(J, G, piv, K[st], rhs[:nr], hg, ns)
     err = buf.tmp[6]
     for i in range(n):
         acc = 0.0
@@ -1152,12 +1194,13 @@ class CompiledRun:
         cap = capacity if store else int(np.asarray(t_eval).size)
         rodas = self.method.start == ROSENBROCK or self.method.auto
         m = n if rodas else 0
+        mr = n - 2 - ns // 2 if rodas else 0  # the reduced stage matrix (v, x_c): see _stage_solve
         self.tol = Tolerances(rtol=float(rtol), atol=float(atol), max_step=float(max_step), store_steps=bool(store))
         self.buf = Buffers(
             t_eval=np.zeros(0) if store else np.ascontiguousarray(t_eval, dtype=float),
             breaks=np.zeros(0) if breaks is None else np.ascontiguousarray(breaks, dtype=float),
             Y=np.zeros((cap, n)), TT=np.zeros(cap), Tau=np.zeros((nj, cap)), K=np.zeros((16, n)), tmp=np.zeros((10, n)),
-            Jz=np.zeros((m, m)), G=np.zeros((m, m)), piv=np.zeros(m, np.int64),
+            Jz=np.zeros((m, m)), G=np.zeros((mr, mr)), piv=np.zeros(mr, np.int64),
             Jy=np.zeros((ns if rodas else 0, ns if rodas else 0)), Jtau=np.zeros((ns if rodas else 0, nj)),
             rate=np.zeros(nj), tau=np.zeros(nj), hold=np.zeros(nj), stack=np.zeros(lw.stack_size(law)),
             fm=np.zeros(fb.m0.size), fr=np.zeros(fb.r0.size), frd=np.zeros(fb.r0.size),
