@@ -84,11 +84,11 @@ def control_work(repeats: int) -> dict:
                       ("plant_modes = 10", f"plant_modes = 10\nt_end = {T}.0\ncompare_pd = false"),
                       ("t_end = 3.0", "t_end = 10.0"))
         sc = Scenario.from_toml(path)
-        run_controller(sc)  # (loads the compiled loop)
+        run_controller(sc, energies=False)  # (loads the compiled loop)
         times = []
         for _ in range(max(repeats, 5)):
             t0 = time.perf_counter()
-            rep = run_controller(sc)
+            rep = run_controller(sc, energies=False)  # as `flexarm control` runs it: no energy outputs
             times.append(time.perf_counter() - t0)
         t[T] = (min(times), rep.result.wall_time)
     return {"t_1s": t[1][0], "t_10s": t[10][0], "loop_1s": t[1][1], "loop_10s": t[10][1],

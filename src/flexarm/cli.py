@@ -547,7 +547,8 @@ def control(
             raise ValueError(f"{scenario_file}: no [controller] table (or give --design DESIGN.json)")
         _progress_logging(quiet)
         from .control.experiment import run_controller
-        report = run_controller(sc, progress=False if quiet else True, design=design)
+        # the command reports metrics and plots angles, torques and deflections: no energy outputs
+        report = run_controller(sc, progress=False if quiet else True, design=design, energies=False)
         report.result.attrs["scenario"] = sc.name
         written = []
         if save_design is not None:

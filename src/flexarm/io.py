@@ -111,7 +111,7 @@ def write_netcdf(result: "SimulationResult", path: str | os.PathLike, **attrs) -
     """Write the result to NetCDF (scipy engine, NetCDF3) atomically; extra ``attrs`` are stored too."""
     ds = result.to_xarray()
     for k, v in attrs.items():
-        ds.attrs[k] = v if isinstance(v, (str, int, float)) else json.dumps(v, default=str)
+        ds.attrs[k] = v if isinstance(v, (str, int, float)) else json.dumps(v, default=json_default)
     with atomic_path(path) as tmp:
         ds.to_netcdf(tmp, engine="scipy")
     return Path(path)
@@ -140,8 +140,17 @@ def write_csv(result: "SimulationResult", path: str | os.PathLike, **extra) -> P
     return Path(path)
 
 
+def json_default(obj):
+    """``json.dumps``'s ``default``: NumPy arrays and scalars as lists and numbers, anything else as its text."""
+    import numpy as np
+
+    if isinstance(obj, (np.ndarray, np.generic)):
+        return obj.tolist()
+    return str(obj)
+
+
 def write_json(obj, path: str | os.PathLike) -> Path:
     """Write ``obj`` as indented JSON atomically."""
     with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(obj, indent=2, default=str, ensure_ascii=False) + "\n")
+        tmp.write_text(json.dumps(obj, indent=2, default=json_default, ensure_ascii=False) + "\n")
     return Path(path)

@@ -190,7 +190,7 @@ def simulate_closed_loop(
     Returns
     -------
     The plant's :class:`~flexarm.simulation.result.SimulationResult` (``tau`` the applied torques);
-    ``attrs["observer"]`` holds a continuous observer's estimate δx̂ at the output times.
+    ``attrs["observer"]`` holds a continuous observer's estimate δx̂ at the output times, an (nt, n_x̂) array.
     """
     omap = outputs if outputs is not None else OutputMap(plant.full)
     ns, nj = plant.n_state, plant.n_joints
@@ -214,7 +214,7 @@ def simulate_closed_loop(
     res.attrs.update({"controller": "lqg" if observer is not None else "lqr", "design": controller.design.model,
                       "sample_time": float(sample_time)})
     if observer is not None and "controller_state" in res.attrs:
-        res.attrs["observer"] = res.attrs.pop("controller_state").tolist()
+        res.attrs["observer"] = res.attrs.pop("controller_state")
     return res
 
 

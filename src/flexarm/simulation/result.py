@@ -208,6 +208,8 @@ class SimulationResult:
 
         import xarray as xr
 
+        from ..io import json_default
+
         data = {s.name: ("t", np.asarray(self.outputs[s.name]), {"units": s.unit, "long_name": s.description})
                 for s in self.signals}
         data["y"] = (("t", "state"), np.asarray(self.y).T, {"long_name": "state y = (q, q̇) of the simulated model"})
@@ -225,7 +227,7 @@ class SimulationResult:
             }
         )
         for k, v in self.attrs.items():
-            ds.attrs[k] = v if isinstance(v, (str, int, float)) else json.dumps(v, default=str)
+            ds.attrs[k] = v if isinstance(v, (str, int, float)) else json.dumps(v, default=json_default)
         return ds
 
     def to_pandas(self):

@@ -451,7 +451,7 @@ def _simulate_compiled(model, t_span, inputs, law, y0, method, rtol, atol, t_eva
     if fb.active:
         attrs["samples"] = int(st["samples"])
         if nz:
-            attrs["controller_state"] = Y[ns:ns + nz].T
+            attrs["controller_state"] = np.ascontiguousarray(Y[ns:ns + nz].T)
     return build_result(model, finish["outputs"], TT, Y[:ns], Tau, Y[ns + nz], Y[ns + nz + 1], status=code,
                         message=message,
                         nfev=int(st["nfev"]), njev=int(st["njev"]), nlu=int(st["nlu"]), wall=wall, method=ran,
