@@ -57,7 +57,9 @@ def test_compiled_closed_loop_equals_the_python_loop(setup, with_observer):
     assert np.max(np.abs(res.theta - Y[:2])) < 1e-8  # measured 1.1e-10 (LQR), 1.3e-10 (LQG) rad
     assert np.max(np.abs(res.y - Y)) < 1e-7
     if with_observer:
-        assert np.max(np.abs(np.array(res.attrs["observer"]).T - X)) < 1e-7  # the observer's own states
+        assert np.max(np.abs(res.attrs["observer"].T - X)) < 1e-7  # the observer's own states
+        stored = json.loads(res.to_xarray().attrs["observer"])  # (a file keeps the estimate, every row)
+        assert np.array_equal(np.array(stored), res.attrs["observer"])
 
 
 def test_closed_loop_energy_balance(setup):
