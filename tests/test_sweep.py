@@ -131,6 +131,16 @@ def test_a_local_process_cluster_gives_the_same_results(tmp_path, cluster):
     xr.testing.assert_identical(open_sweep(tmp_path / "a.zarr"), open_sweep(tmp_path / "b.zarr"))
 
 
+def test_the_sweeps_own_workers_keep_one_blas_thread_and_glibcs_adaptive_malloc():
+    """Dask's nannies set MALLOC_TRIM_THRESHOLD_, which turns off glibc's adaptive mmap threshold (every array
+    above 128 kB is then mapped afresh); the sweep's own cluster leaves it out and keeps the rest."""
+    from flexarm.sweep.run import _worker_environ
+
+    env = _worker_environ()
+    assert "MALLOC_TRIM_THRESHOLD_" not in env
+    assert str(env["OPENBLAS_NUM_THREADS"]) == "1" and str(env["OMP_NUM_THREADS"]) == "1"
+
+
 def test_sweep_refuses_a_misspelled_field_and_values_out_of_range_before_it_starts(tmp_path):
     """The messages name --vary (not --fit) and the value given; every value is checked against the registry's
     range before a worker starts, so nothing is written."""

@@ -393,11 +393,25 @@ def run_sweep(scenario_path: str | Path, spec: SweepSpec, out: str | Path, worke
     return {"cases": spec.n_cases, "computed": computed, "failed": failed, "resumed": resumed, "complete": True}
 
 
+def _worker_environ() -> dict[str, Any]:
+    """The environment Dask's nannies give the sweep's own workers: theirs (one BLAS thread each) without
+    ``MALLOC_TRIM_THRESHOLD_``. Setting any of glibc's malloc variables turns off its adaptive mmap threshold,
+    so every array above 128 kB is mapped and faulted in afresh. A case allocates many (the loop's buffers,
+    the result): with the variable, 16 robustness cases took 10–15 % longer (docs/sweeps.md)."""
+    import dask
+    import distributed  # noqa: F401  (registers its configuration's defaults)
+
+    env = dict(dask.config.get("distributed.nanny.pre-spawn-environ", default={}) or {})
+    env.pop("MALLOC_TRIM_THRESHOLD_", None)
+    return env
+
+
 def _run_batches(text: str, scenario_path: Path, spec: SweepSpec, part: Path, todo, kept: int,
                  workers: int | None, scheduler: str | None, progress: bool,
                  stop: StopSignals) -> tuple[int, bool]:
     """The batches on Dask, each written to ``part`` as it lands (``kept`` cases were already there); returns
     (cases computed, interrupted). ``stop`` is looked at every ``STOP_POLL`` seconds between landings."""
+    import dask
     from distributed import Client, LocalCluster, as_completed
 
     from ..io import atomic_path
@@ -407,8 +421,9 @@ def _run_batches(text: str, scenario_path: Path, spec: SweepSpec, part: Path, to
         return computed, True
     cluster = None
     if scheduler is None:
-        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                               dashboard_address=":0", silence_logs=logging.ERROR)
+        with dask.config.set({"distributed.nanny.pre-spawn-environ": _worker_environ()}):
+            cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                                   dashboard_address=":0", silence_logs=logging.ERROR)
         client = Client(cluster)
     else:
         client = Client(scheduler)
