@@ -135,6 +135,32 @@ def test_ros34pw2_is_third_order_with_a_kept_jacobian_and_l_stable():
     assert ex.nfev * 10 > 5 * w.nfev
 
 
+@pytest.mark.parametrize("modes, kv", [(1, 0.0), (10, 1e-3)])
+def test_the_w_methods_difference_jacobian_is_the_complex_step_one_to_half_the_digits(modes, kv):
+    """ROS34PW2 takes ∂ẏ/∂y and ∂ẏ/∂τ by forward differences (any Jacobian keeps a W-method's order); they
+    equal the complex-step Jacobian that RODAS4 takes to about 1e-6 of their row's or column's scale (2.2e-6 at
+    the worst of these states, every mode bent by about 1e-3 kg½ m)."""
+    from flexarm.equations import dynamics as dy
+
+    m = Model(seed_arm(modes, kelvin_voigt=kv))
+    ev = m.evaluator()
+    rng = np.random.default_rng(modes)
+    ns, nj = m.n_state // 2, m.n_joints
+    for _ in range(3):
+        y = np.concatenate([rng.uniform(-1, 1, nj), rng.normal(0, 1e-3, ns - nj), rng.uniform(-5, 5, nj),
+                            rng.normal(0, 0.1, ns - nj)])
+        tau = rng.uniform(-1, 1, nj)
+        Jy, Jtau, status = ev.jacobian(y, tau)
+        assert status == 0
+        Fy, Ftau = np.zeros_like(Jy), np.zeros_like(Jtau)
+        assert dy.state_jacobian_fd(y, tau, Fy, Ftau, ev.form, dy.scratch(ev.form)) == 0
+        rows = np.abs(np.hstack([Jy, Jtau])).max(axis=1, keepdims=True)  # a difference's round-off scales with
+        for J, F in ((Jy, Fy), (Jtau, Ftau)):                          # its row, its truncation with its column
+            scale = np.maximum(rows, np.abs(J).max(axis=0, keepdims=True))
+            assert np.all(np.abs(F - J) <= 1e-5 * scale)
+        assert np.array_equal(Fy[:ns], Jy[:ns])  # the rows q̇ = v exactly
+
+
 @pytest.mark.parametrize("ns, nc", [(1, 0), (12, 0), (5, 6)])
 def test_the_reduced_stage_solve_is_the_dense_one(ns, nc):
     """The Rosenbrock stage (I/(hγ) − J) x = b solved with q eliminated equals numpy's dense solve, for a

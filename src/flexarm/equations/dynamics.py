@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 from . import kernel as kn
 from .kernel import KernelData, Work
 
-__all__ = ["Form", "Scratch", "scratch", "dynamics", "state_jacobian", "STATUS"]
+__all__ = ["Form", "Scratch", "scratch", "dynamics", "state_jacobian", "state_jacobian_fd", "STATUS"]
 
 NONE, STEADY, EULER = 0, 1, 2
 
@@ -403,6 +403,72 @@ def state_jacobian(y, tau, Jy, Jtau, form, ws):
             cqd[slow[col - ns]] = y[col]
         else:
             cf[col - 2 * ns] = tau[col - 2 * ns]
+    return 0
+
+
+#: the step of :func:`state_jacobian_fd`: about √ε times max(|x|, floor),
+#: the floor 1 for joint angles, rates and torques and FD_MODAL for modal coordinates (kg½ m: 1e-3 bends the
+#: seed arm's link by about 5 mm, and the stiffening terms make a high mode's row curve on that scale)
+FD_STEP = 1.5e-8
+FD_MODAL = 1e-3
+
+
+@njit(cache=True, _nrt=False)
+def state_jacobian_fd(y, tau, Jy, Jtau, form, ws):
+    """:func:`state_jacobian` by forward differences, in real arithmetic: one real evaluation per column
+    instead of a complex one, to about 1e-6 of each row's scale (``tests/test_compiled.py``).
+
+    For the W-method ROS34PW2, whose order holds for any approximation of the Jacobian (RODAS4 takes the exact
+    one). Models without a manifold only. Returns the status (0 ok).
+    """
+    slow = form.slow
+    ns = slow.size
+    nj = form.kd.nj
+    nq = form.kd.nq
+    q, qd, f = ws.y3[0], ws.y3[1], ws.y3[2]
+    base, out = ws.sv[2], ws.sv[3]
+    Jy[:, :] = 0.0
+    Jtau[:, :] = 0.0
+    for i in range(ns):
+        Jy[i, ns + i] = 1.0
+    for i in range(nq):
+        q[i] = 0.0
+        qd[i] = 0.0
+        f[i] = 0.0
+    for i in range(ns):
+        q[slow[i]] = y[i]
+        qd[slow[i]] = y[ns + i]
+    for i in range(nj):
+        f[i] = tau[i]
+    for col in range(-1, 2 * ns + nj):  # -1: the unperturbed state
+        x0 = 0.0
+        d = 1.0
+        if col >= 0:
+            x0 = y[col] if col < 2 * ns else tau[col - 2 * ns]
+            floor = FD_MODAL if col < ns and slow[col] >= nj else 1.0
+            d = (x0 + FD_STEP * max(abs(x0), floor)) - x0  # the step as the perturbed value holds it
+            if col < ns:
+                q[slow[col]] = x0 + d
+            elif col < 2 * ns:
+                qd[slow[col - ns]] = x0 + d
+            else:
+                f[col - 2 * ns] = x0 + d
+        if not kn.accel(q, qd, f, form.kd, ws.kw, base if col < 0 else out):
+            return -2
+        if col < 0:
+            continue
+        for i in range(ns):
+            v = (out[i] - base[i]) / d
+            if col < 2 * ns:
+                Jy[ns + i, col] = v
+            else:
+                Jtau[ns + i, col - 2 * ns] = v
+        if col < ns:
+            q[slow[col]] = x0
+        elif col < 2 * ns:
+            qd[slow[col - ns]] = x0
+        else:
+            f[col - 2 * ns] = x0
     return 0
 
 

@@ -515,8 +515,9 @@ def _explicit_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, s):
 
 
 @njit(cache=True, _nrt=False)
-def _system_jacobian(t, z, form, law, buf, ws):
-    """∂ż/∂z into Jz and ∂ż/∂t into tmp[3]. The law is linear in θ, ω (∂τ/∂θ = −kp, ∂τ/∂ω = −kd); a continuous
+def _system_jacobian(t, z, form, law, buf, ws, exact):
+    """∂ż/∂z into Jz and ∂ż/∂t into tmp[3]; the arm's block by complex steps when ``exact`` (RODAS4), else by
+    forward differences (the W-method ROS34PW2: its order holds for any Jacobian). The law is linear in θ, ω (∂τ/∂θ = −kp, ∂τ/∂ω = −kd); a continuous
     feedback adds ∂u/∂y = D G, ∂u/∂x_c = C, ∂u/∂t = F ρ'(t) and its own rows; a clipped torque has none.
     Called, not inlined: the loop has two call sites, and a Jacobian costs far more than a call."""
     n2 = z.size - 2
@@ -543,7 +544,10 @@ def _system_jacobian(t, z, form, law, buf, ws):
             if buf.sat[k] == 0.0:
                 for j in range(n2):
                     Tz[k, j] = 0.0
-    code = dy.state_jacobian(z[:ny], tau, Jy, Jtau, form, ws)
+    if exact:
+        code = dy.state_jacobian(z[:ny], tau, Jy, Jtau, form, ws)
+    else:
+        code = dy.state_jacobian_fd(z[:ny], tau, Jy, Jtau, form, ws)
     if code < 0:
         return code
     Jz[:, :] = 0.0
@@ -955,7 +959,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
             t_end = breaks[ib]
         if rodas:
             if s[S_JAGE] < 0 or s[S_JAGE] >= mth.reuse:
-                code = _system_jacobian(t, z, form, law, buf, ws)
+                code = _system_jacobian(t, z, form, law, buf, ws, mth.reuse == 0)
                 s[S_NJEV] += 1
                 s[S_JAGE] = 0
             else:  # a W-method keeps its Jacobian; ∂f/∂t is taken new (the kept ∂f/∂τ times the law's rate now)
@@ -996,7 +1000,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
             h_abs *= fac
             rejected = True
             if rodas and s[S_JAGE] > 0:  # rejected with a kept Jacobian: a new one before the next trial
-                code = _system_jacobian(t, z, form, law, buf, ws)
+                code = _system_jacobian(t, z, form, law, buf, ws, mth.reuse == 0)
                 s[S_NJEV] += 1
                 s[S_JAGE] = 0
                 if code < 0:
