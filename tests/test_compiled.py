@@ -136,7 +136,7 @@ def test_ros34pw2_is_third_order_with_a_kept_jacobian_and_l_stable():
 
 
 @pytest.mark.parametrize("modes, kv", [(1, 0.0), (10, 1e-3)])
-def test_the_w_methods_difference_jacobian_is_the_complex_step_one_to_half_the_digits(modes, kv):
+def test_the_w_methods_difference_jacobian_is_the_complex_step_one_within_1e_5_of_scale(modes, kv):
     """ROS34PW2 takes ∂ẏ/∂y and ∂ẏ/∂τ by forward differences (any Jacobian keeps a W-method's order); they
     equal the complex-step Jacobian that RODAS4 takes to about 1e-6 of their row's or column's scale (2.2e-6 at
     the worst of these states, every mode bent by about 1e-3 kg½ m)."""
