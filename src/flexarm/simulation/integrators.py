@@ -12,9 +12,11 @@ law, :func:`flexarm.equations.dynamics.dynamics`, the power terms). No Python ru
   (1/(hγ) − J)). It needs the exact Jacobian each step and no Newton iteration. Output between steps
   is the cubic Hermite interpolant of the step's end values and slopes.
 - ``ROS34PW2``: the 4-stage, order-3(2), L-stable and stiffly accurate Rosenbrock–W method of Rang &
-  Angermann (2005). Its order holds for any Jacobian, so one Jacobian serves up to :data:`JACOBIAN_AGE`
-  steps (a rejected step with an older one takes a new one): cheaper than RODAS4 where the Jacobian is
-  costly (many modes), with more, smaller steps.
+  Angermann (2005). Its order holds for any Jacobian, so one Jacobian, taken by forward differences,
+  serves up to :data:`JACOBIAN_AGE` steps (a rejected step with an older one takes a new one): cheaper
+  than RODAS4 where the Jacobian is costly (many modes), with more, smaller steps.
+- Both solve their stages with q eliminated (the rows q̇ = v) and the energy integrals after the rest:
+  :func:`_stage_solve`.
 - ``auto`` (models with an exact Jacobian): starts with the explicit pair and switches to Rodas4 (or
   ROS34PW2, :func:`flexarm.simulation.simulate.stiff_method`) and
   back by expected cost, the way LSODA does. The explicit pair detects stiffness from its own stages
@@ -516,9 +518,9 @@ def _explicit_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, s):
 
 @njit(cache=True, _nrt=False)
 def _system_jacobian(t, z, form, law, buf, ws, exact):
-    """∂ż/∂z into Jz and ∂ż/∂t into tmp[3]; the arm's block by complex steps when ``exact`` (RODAS4), else by
-    forward differences (the W-method ROS34PW2: its order holds for any Jacobian). The law is linear in θ, ω (∂τ/∂θ = −kp, ∂τ/∂ω = −kd); a continuous
-    feedback adds ∂u/∂y = D G, ∂u/∂x_c = C, ∂u/∂t = F ρ'(t) and its own rows; a clipped torque has none.
+    """∂ż/∂z into Jz and ∂ż/∂t into tmp[3]; the arm's block by complex steps when ``exact`` (RODAS4), else
+    by forward differences (the W-method ROS34PW2: its order holds for any Jacobian). The law is linear in
+    θ, ω (∂τ/∂θ = −kp, ∂τ/∂ω = −kd); a continuous feedback adds ∂u/∂y = D G, ∂u/∂x_c = C, ∂u/∂t = F ρ'(t) and its own rows; a clipped torque has none.
     Called, not inlined: the loop has two call sites, and a Jacobian costs far more than a call."""
     n2 = z.size - 2
     fb = buf.fb
