@@ -355,6 +355,26 @@ def dynamics(y, tau, out, form, ws):
     return 0
 
 
+@njit(cache=True, _nrt=False, inline="always")
+def _jacobian_start(y, tau, Jy, Jtau, slow, nj, q, qd, f):
+    """The Jacobians' common start: Jy = [0 I; 0 0], Jtau = 0, and the kernel's (q, q̇, f) from (y, τ)
+    (real or complex arrays; the fast coordinates zero)."""
+    ns = slow.size
+    Jy[:, :] = 0.0
+    Jtau[:, :] = 0.0
+    for i in range(ns):
+        Jy[i, ns + i] = 1.0
+    for i in range(q.size):
+        q[i] = 0.0
+        qd[i] = 0.0
+        f[i] = 0.0
+    for i in range(ns):
+        q[slow[i]] = y[i]
+        qd[slow[i]] = y[ns + i]
+    for i in range(nj):
+        f[i] = tau[i]
+
+
 @njit(cache=True, _nrt=False)
 def state_jacobian(y, tau, Jy, Jtau, form, ws):
     """∂ẏ/∂y (at fixed τ) into Jy (2ns, 2ns) and ∂ẏ/∂τ into Jtau (2ns, nj), exact by complex steps.
@@ -366,22 +386,9 @@ def state_jacobian(y, tau, Jy, Jtau, form, ws):
     slow = form.slow
     ns = slow.size
     nj = form.kd.nj
-    nq = form.kd.nq
     h = 1e-30
     cq, cqd, cf = ws.cy3[0], ws.cy3[1], ws.cy3[2]
-    Jy[:, :] = 0.0
-    Jtau[:, :] = 0.0
-    for i in range(ns):
-        Jy[i, ns + i] = 1.0
-    for i in range(nq):
-        cq[i] = 0.0
-        cqd[i] = 0.0
-        cf[i] = 0.0
-    for i in range(ns):
-        cq[slow[i]] = y[i]
-        cqd[slow[i]] = y[ns + i]
-    for i in range(nj):
-        cf[i] = tau[i]
+    _jacobian_start(y, tau, Jy, Jtau, slow, nj, cq, cqd, cf)
     for col in range(2 * ns + nj):
         if col < ns:
             cq[slow[col]] += 1j * h
@@ -424,22 +431,9 @@ def state_jacobian_fd(y, tau, Jy, Jtau, form, ws):
     slow = form.slow
     ns = slow.size
     nj = form.kd.nj
-    nq = form.kd.nq
     q, qd, f = ws.y3[0], ws.y3[1], ws.y3[2]
     base, out = ws.sv[2], ws.sv[3]
-    Jy[:, :] = 0.0
-    Jtau[:, :] = 0.0
-    for i in range(ns):
-        Jy[i, ns + i] = 1.0
-    for i in range(nq):
-        q[i] = 0.0
-        qd[i] = 0.0
-        f[i] = 0.0
-    for i in range(ns):
-        q[slow[i]] = y[i]
-        qd[slow[i]] = y[ns + i]
-    for i in range(nj):
-        f[i] = tau[i]
+    _jacobian_start(y, tau, Jy, Jtau, slow, nj, q, qd, f)
     for col in range(-1, 2 * ns + nj):  # -1: the unperturbed state
         x0 = 0.0
         d = 1.0
