@@ -179,7 +179,7 @@ def test_the_reduced_stage_solve_is_the_dense_one(ns, nc):
     for _ in range(3):
         b = rng.standard_normal(n)
         x = b.copy()
-        _stage_solve(J, G, piv, x, np.zeros(ns + nc), hg, ns)
+        _stage_solve(J, G, piv, x, np.zeros(ns + nc), hg)
         dense = np.linalg.solve(np.eye(n) / hg - J, b)
         assert np.abs(x - dense).max() < 1e-12 * np.abs(dense).max()
 

@@ -642,7 +642,7 @@ def _stage_matrix(J, G, piv, hg):
 
 
 @njit(cache=True, _nrt=False)
-def _stage_solve(J, G, piv, x, red, hg, ns):
+def _stage_solve(J, G, piv, x, red, hg):
     """x ← (I/(hγ) − J)⁻¹ x for the system's Jacobian J, with the reduced stage matrix G factored.
 
     z = (q, v, x_c, p): the rows of q read q̇ = v (J's rows [0 I 0 0]), and nothing depends on the energy
@@ -650,7 +650,8 @@ def _stage_solve(J, G, piv, x, red, hg, ns):
     rows of (v, x_c) that leaves G (x_v, x_c) = (b_v, b_c) + hγ J_{·q} b_q with
     G = I/(hγ) − J_{(v,x_c),(v,x_c)} − hγ J_{(v,x_c),q} on its q̇ columns: (ns + n_c)² instead of (2ns + n_c + 2)².
     """
-    nr = red.size
+    nr = G.shape[0]
+    ns = x.size - 2 - nr
     n2 = ns + nr
     for i in range(nr):
         acc = x[ns + i]
@@ -677,8 +678,6 @@ def _rodas_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, s):
     g = gamma[0]
     K, G, piv, J = buf.K, buf.G, buf.piv, buf.Jz
     n = z.size
-    nr = G.shape[0]
-    ns = n - 2 - nr  # the rows q̇ = v of y = (q, v)
     hg = h * g
     zn, ys, sc, fdt, rhs = buf.tmp[0], buf.tmp[1], buf.tmp[2], buf.tmp[3], buf.tmp[4]
     s[S_NLU] += 1
@@ -705,7 +704,7 @@ def _rodas_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, s):
                 acc += Cr[st, j] * K[j, i]
             rhs[i] += acc / h + gamma[st] * h * fdt[i]
             K[st, i] = rhs[i]
-        _stage_solve(J, G, piv, K[st], rhs[:nr], hg, ns)
+        _stage_solve(J, G, piv, K[st], rhs[:G.shape[0]], hg)
     err = buf.tmp[6]
     for i in range(n):
         acc = 0.0
