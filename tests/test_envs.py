@@ -131,9 +131,9 @@ def test_randomize_ranges_are_checked_when_the_environment_is_made():
 
 
 def test_the_reach_settings_for_a_learner_scale_the_observation_and_reward_a_solved_step():
-    """flexarm/FlexibleArmReach-v0: the same arm at a 10 ms period, its observation the task's (cos θ, sin θ,
+    """flexarm/FlexibleArmReach-v0: the same arm at a 20 ms period, its observation the task's (cos θ, sin θ,
     scaled rates, deflections and sensors, the tip's error and the target), its reward linear in the tip
-    error, and the PD's solving step earns the success bonus."""
+    error plus the precision term 1 − exp(−(d/1 cm)²), and the PD's solving step earns the success bonus."""
     from flexarm.envs import REACH_SETTINGS
     from flexarm.envs.arm import DEFLECTION_SCALE, RATE_SCALE
 
@@ -142,7 +142,7 @@ def test_the_reach_settings_for_a_learner_scale_the_observation_and_reward_a_sol
     names, plain_names = task.observation_names, plain.observation_names
     assert names == ["cos_theta_1", "cos_theta_2", "sin_theta_1", "sin_theta_2", "omega_1", "omega_2", "w_tip_2",
                      "strain_2_0", "error_x", "error_y", "near_x", "near_y", "target_x", "target_y"]
-    assert task.dt == 0.01 and task.observation_space.shape == (14,)
+    assert task.dt == 0.02 and task.reward == "precision" and task.observation_space.shape == (14,)
     reach = 0.63
     expect = {"cos_theta_1": 1.0, "omega_1": 1 / RATE_SCALE, "w_tip_2": 1 / DEFLECTION_SCALE, "error_x": 1 / reach,
               "target_y": 1 / reach}
@@ -151,7 +151,7 @@ def test_the_reach_settings_for_a_learner_scale_the_observation_and_reward_a_sol
     obs_t, _ = task.reset(seed=7)
     obs_p, _ = plain.reset(seed=7)
     policy = PDPolicy(plain)
-    for _ in range(300):
+    for _ in range(150):
         a = policy(obs_p)
         np.testing.assert_allclose(policy(obs_p), PDPolicy(task)(obs_t), rtol=1e-5, atol=1e-6)
         x = dict(zip(plain_names, obs_p.astype(float)))
@@ -169,8 +169,9 @@ def test_the_reach_settings_for_a_learner_scale_the_observation_and_reward_a_sol
         obs_p, r_p, term_p, trunc_p, info_p = plain.step(a)
         assert term_t == term_p and trunc_t == trunc_p
         d, w = info_p["tip_error"], float(obs_p[plain_names.index("w_tip_2")])
-        linear = -(0.01 / 1.0) * (d / 0.1 + 0.1 * w * w / 1e-6 + 0.01 * float(np.sum(np.asarray(a, float) ** 2)))
-        assert r_p == pytest.approx(linear, rel=1e-6, abs=1e-9)  # (w is the float32 observation)
+        expect = -0.02 * (d / 0.1 + 0.1 * w * w / 1e-6 + 0.01 * float(np.sum(np.asarray(a, float) ** 2))
+                          + 1.0 - np.exp(-((d / 0.01) ** 2)))
+        assert r_p == pytest.approx(expect, rel=1e-6, abs=1e-9)  # (w is the float32 observation)
         assert r_t == pytest.approx(r_p + (1.0 if term_t else 0.0), rel=1e-12)
         if term_t:
             break
@@ -186,7 +187,7 @@ def test_the_reach_settings_for_a_learner_scale_the_observation_and_reward_a_sol
 
 
 def test_bad_learning_settings_are_refused():
-    with pytest.raises(ValueError, match="reward = 'cubic' is not allowed; expected one of quadratic, linear"):
+    with pytest.raises(ValueError, match="reward = 'cubic' is not allowed; expected one of quadratic, linear, precision"):
         FlexibleArmEnv(reward="cubic")
     with pytest.raises(ValueError, match="success_bonus"):
         FlexibleArmEnv(success_bonus=-1.0)

@@ -180,7 +180,7 @@ def test_a_bad_reset_mask_or_step_before_reset_is_refused():
 def test_equals_sync_vector_env_on_the_learners_reach_settings():
     from flexarm.envs import REACH_SETTINGS
 
-    assert _compare({**REACH_SETTINGS, "horizon": 0.15, "sensor_noise": 1e-4}, "SameStep", 40, seed=5) == 2 * N
+    assert _compare({**REACH_SETTINGS, "horizon": 0.3, "sensor_noise": 1e-4}, "SameStep", 40, seed=5) == 2 * N
 
 
 def test_parameters_set_at_reset_reach_the_batch():

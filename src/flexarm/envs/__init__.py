@@ -12,7 +12,7 @@ __all__ = ["FlexibleArmEnv", "FlexibleArmVectorEnv", "register_envs", "ENV_ID", 
 ENV_ID = "flexarm/FlexibleArm-v0"
 #: ``reach`` set for a standard learner (docs/envs.md: the settings and their reasons).
 REACH_ID = "flexarm/FlexibleArmReach-v0"
-REACH_SETTINGS = {"task": "reach", "dt": 0.01, "horizon": 3.0, "reward": "linear", "success_bonus": 1.0,
+REACH_SETTINGS = {"task": "reach", "dt": 0.02, "horizon": 3.0, "reward": "precision", "success_bonus": 1.0,
                   "observe": "task"}
 
 

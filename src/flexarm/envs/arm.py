@@ -14,7 +14,8 @@ torque sequence to round-off.
   (:meth:`FlexibleArmEnv._observation_scales`). Bounds are finite.
 - **Task** ``reach``: bring the end effector to a target and hold it still. Reward per step
   −dt [ (d/d₀)² + c_w (w/w₀)² + c_u ‖a‖² ] with d the tip error, w the tip deflections (``reward="linear"``:
-  −(dt/1 s) [d/0.1 m + …], and ``success_bonus`` on the solving step); terminated when
+  −(dt/1 s) [d/0.1 m + …]; ``reward="precision"``: the linear one plus −(dt/1 s) (1 − exp(−(d/1 cm)²)); and
+  ``success_bonus`` on the solving step); terminated when
   d < ``tolerance`` with the joints and the link at rest, truncated at ``horizon``. ``track``: follow a
   moving target (the tip of a reference joint motion); never terminated.
 - **Randomization**: ``randomize={"link2.tip_mass": (0.4, 0.6), "link2.EI": (24, 28), ...}`` draws
@@ -65,7 +66,10 @@ def reach_reward(dt, d, ww, aa):
 #: return is of order one (a learner's value and policy losses share its gradient's norm: a return of hundreds
 #: starves the policy)
 LINEAR_TIP_SCALE, LINEAR_PERIOD = 0.1, 1.0
-REWARDS = ("quadratic", "linear")
+#: ``reward="precision"``: the linear reward plus −(dt/1 s) PRECISION_WEIGHT (1 − exp(−(d/PRECISION_SCALE)²)), a
+#: slope of up to 86 per m per second in the last centimetre, where the linear term's 10 per m per second is weak
+PRECISION_SCALE, PRECISION_WEIGHT = 0.01, 1.0
+REWARDS = ("quadratic", "linear", "precision")
 #: ``observe="task"``: joint rates are divided by this (rad/s); tip deflections by DEFLECTION_SCALE
 RATE_SCALE = 5.0
 #: ``observe="task"``: the tip's error also enters as tanh(error/NEAR_SCALE) (m), which resolves the last millimetres
@@ -78,6 +82,13 @@ def linear_reward(dt, d, ww, aa):
     arrays)."""
     return -(dt / LINEAR_PERIOD) * (d / LINEAR_TIP_SCALE + DEFLECTION_WEIGHT * ww / DEFLECTION_SCALE**2
                                     + ACTION_WEIGHT * aa)
+
+
+def precision_reward(dt, d, ww, aa):
+    """``reward="precision"``: the linear reward plus −(dt/1 s) (1 − exp(−(d/1 cm)²)), never positive, so that
+    solving the task (which ends the episode) never costs reward (floats or arrays)."""
+    e = d / PRECISION_SCALE
+    return linear_reward(dt, d, ww, aa) - (dt / LINEAR_PERIOD) * PRECISION_WEIGHT * (1.0 - np.exp(-(e * e)))
 
 
 def at_rest(rate_max, w_max):
@@ -143,7 +154,7 @@ class FlexibleArmEnv(gym.Env):
             raise ValueError(f"success_bonus = {success_bonus!r} is not allowed; expected a number >= 0 (added to "
                              "the reward of the step that solves reach)")
         self.reward, self.success_bonus = reward, float(success_bonus)
-        self._reward = reach_reward if reward == "quadratic" else linear_reward
+        self._reward = {"quadratic": reach_reward, "linear": linear_reward, "precision": precision_reward}[reward]
         self.render_mode = render_mode
         if not (np.isfinite(render_magnify) and render_magnify > 0):
             raise ValueError(f"render_magnify = {render_magnify!r} is not allowed; expected a number > 0 (the "
