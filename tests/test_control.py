@@ -112,6 +112,7 @@ def test_lqr_joint_bandwidth_is_the_closed_loop_one():
     Acl = lm.A - lm.B @ fb.K
     H = lambda f: (np.linalg.solve(2j * np.pi * f * np.eye(Acl.shape[0]) - Acl, lm.B @ fb.K[:, j]))[j]  # noqa: E731
     assert abs(H(bw)) == pytest.approx(abs(H(1e-4)) / np.sqrt(2), rel=1e-3)
+    assert fb.joint_bandwidth_hz == (lqr_joint_bandwidth(fb, 1), bw)  # (the feedback's own, computed once)
 
 
 @pytest.mark.parametrize("change, message", [

@@ -15,6 +15,7 @@ coordinates from a plant with more modes.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 from dataclasses import dataclass
@@ -44,6 +45,13 @@ class StateFeedback:
     tau0: NDArray  # the torques that hold it (N m)
     design: LinearModel
     poles: NDArray  # closed-loop poles of the design model
+
+    @functools.cached_property
+    def joint_bandwidth_hz(self) -> tuple[float, ...]:
+        """The bandwidth (Hz) of θ_ref → θ of every joint on the design model (:func:`lqr_joint_bandwidth`),
+        computed once: a robustness sweep runs one design on many plants."""
+        joints = sum(1 for s in self.state_labels if s.startswith("theta_"))
+        return tuple(lqr_joint_bandwidth(self, j + 1) for j in range(joints))
 
 
 @dataclass(frozen=True)
@@ -302,6 +310,10 @@ class Design:
     def digest(self) -> str:
         """SHA-256 (16 hex digits) of everything the file holds: the arm it was designed on, the settings, every
         matrix; a file edited by hand or damaged no longer matches it."""
+        return self._digest
+
+    @functools.cached_property
+    def _digest(self) -> str:  # (once per design: a robustness sweep reports it for every case)
         text = json.dumps(self._body(), sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 

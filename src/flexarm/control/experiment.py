@@ -237,7 +237,7 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True)
     from ..inputs.torques import PDController
     from ..simulation.simulate import simulate
     from .closed_loop import settling_time, simulate_closed_loop, step_metrics, vibration
-    from .design import gain_units, lqr_joint_bandwidth, pd_equal_bandwidth
+    from .design import gain_units, pd_equal_bandwidth
     from .shaping import make, shape_expression
 
     arm = scenario.arm
@@ -285,7 +285,7 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True)
         mode = None
     else:
         fb = design.feedback
-        bw = [lqr_joint_bandwidth(fb, j + 1) for j in range(nj)]
+        bw = list(fb.joint_bandwidth_hz)
         info.update({"K": fb.K.tolist(), "K_states": list(fb.state_labels), "K_units": gain_units(fb.state_labels),
                      "design_poles": [complex(p) for p in fb.poles], "joint_bandwidth_hz": bw,
                      "sample_time_s": cs.sample_time})
