@@ -3,14 +3,14 @@
     pip install 'flexarm[rl]'        # stable-baselines3 (and torch)
     python benchmarks/learn.py [--steps 1000000] [--arms 64] [--out out/learn]
 
-The task is ``flexarm/FlexibleArmReach-v0`` (docs/envs.md gives its settings and their reasons): the seed
-arm, AIM(1 of 3), a 20 ms control period over a 3 s horizon, the task's observation (order one), a reward
-linear in the tip error with a precision term in its last centimetre, and a success bonus. PPO trains on
-``--arms`` arms of ``gymnasium.make_vec`` (the compiled batch, autoreset "SameStep"). Afterwards the deterministic policy, the joint PD baseline and an LQR
-(the AIM(1 of 3) model linearized at each episode's goal angles, reading the model's state, the entries of
-``observe="state"``) each run the same 10 held-out seeds. The script prints each one's success rate (reach
-solved: tip within 5 mm, joints and link at rest) and mean time to solve, and writes the learning curve
-(``learning.png``) and ``learn.json`` under ``--out``.
+The task is ``flexarm/FlexibleArmReach-v0`` (docs/envs.md gives its settings and their reasons): the seed arm,
+AIM(1 of 3), a 20 ms control period over a 3 s horizon, the task's observation (order one), a reward linear in
+the tip error with a precision term in its last centimetre, and a success bonus. PPO trains on ``--arms`` arms
+of ``gymnasium.make_vec`` (the compiled batch, autoreset "SameStep"). Afterwards the deterministic policy, the
+joint PD baseline and an LQR (the AIM(1 of 3) model linearized at each episode's goal angles, reading the
+model's state, the entries of ``observe="state"``) each run the same 10 held-out seeds. The script prints each
+one's success rate (reach solved: tip within 5 mm, joints and link at rest) and mean time to solve, and writes
+the learning curve (``learning.png``) and ``learn.json`` under ``--out``.
 """
 
 from __future__ import annotations

@@ -169,9 +169,9 @@ def test_the_reach_settings_for_a_learner_scale_the_observation_and_reward_a_sol
         obs_p, r_p, term_p, trunc_p, info_p = plain.step(a)
         assert term_t == term_p and trunc_t == trunc_p
         d, w = info_p["tip_error"], float(obs_p[plain_names.index("w_tip_2")])
-        expect = -0.02 * (d / 0.1 + 0.1 * w * w / 1e-6 + 0.01 * float(np.sum(np.asarray(a, float) ** 2))
+        formula = -0.02 * (d / 0.1 + 0.1 * w * w / 1e-6 + 0.01 * float(np.sum(np.asarray(a, float) ** 2))
                           + 1.0 - np.exp(-((d / 0.01) ** 2)))
-        assert r_p == pytest.approx(expect, rel=1e-6, abs=1e-9)  # (w is the float32 observation)
+        assert r_p == pytest.approx(formula, rel=1e-6, abs=1e-9)  # (w is the float32 observation)
         assert r_t == pytest.approx(r_p + (1.0 if term_t else 0.0), rel=1e-12)
         if term_t:
             break
