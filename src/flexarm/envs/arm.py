@@ -189,6 +189,7 @@ class FlexibleArmEnv(gym.Env):
         G = (output_jacobian(omap, names, np.zeros(full.n_q), np.zeros(full.n_q), np.zeros(self.n))
              if names else np.zeros((0, 2 * full.n_q + self.n)))
         self._C = G[:, : full.n_q][:, np.asarray(self.model.own_index)]  # the sensors on the model's own q
+        self._C_rows = self._C.tolist()
         self._sensor_names = names
         self._law = laws.compile_law(HeldTorque(self.n), self.n)  # the action is the run's held input
         self._z0 = np.zeros(self.model.n_state + 2)
@@ -271,8 +272,11 @@ class FlexibleArmEnv(gym.Env):
             obs[a : a + nj] = y[nq : nq + nj]
             k = a + nj + len(self._flex)
             obs[a + nj : k] = self._deflections(y) if w is None else w
-            if self._C.shape[0]:
-                obs[k : k + self._C.shape[0]] = self._C @ y[:nq]
+            for r, row in enumerate(self._C_rows):  # (summed in order: the batch's sums, bit for bit)
+                acc = 0.0
+                for c, v in zip(row, y[:nq].tolist()):
+                    acc += c * v
+                obs[k + r] = acc
             if task:
                 tx, ty = self._tip(y[: self.model.n_state]) if tip is None else tip
                 obs[-6] = float(target[0]) - tx
@@ -304,10 +308,12 @@ class FlexibleArmEnv(gym.Env):
             obs[:, a : a + nj] = Z[:, nq : nq + nj]
             k = a + nj + len(self._flex)
             obs[:, a + nj : k] = W
-            m = self._C.shape[0]
-            if m:
-                obs[:, k : k + m] = (Z[:, :nq] @ self._C.T if C is None
-                                     else np.einsum("imj,ij->im", C, Z[:, :nq]))
+            rows = self._C[None] if C is None else C  # (1 or N, m, n_q)
+            for r in range(rows.shape[1]):  # summed in order, as :meth:`_observation` sums one arm's
+                acc = np.zeros(Z.shape[0])
+                for j in range(nq):
+                    acc += rows[:, r, j] * Z[:, j]
+                obs[:, k + r] = acc
             if task:
                 obs[:, -6:-4] = targets - tips
                 obs[:, -4:-2] = np.tanh(obs[:, -6:-4] / NEAR_SCALE)
@@ -348,10 +354,13 @@ class FlexibleArmEnv(gym.Env):
         # a step is a few compiled integration steps; the rest is kept to Python scalars (no small-array
         # NumPy calls, each of which costs microseconds)
         n = self.n
-        act = [min(max(float(v), -1.0), 1.0) for v in np.asarray(action).reshape(n).tolist()]
-        hold = self._run.buf.hold
+        act = np.asarray(action).reshape(n).tolist()
+        hold, torque = self._run.buf.hold, self._max_torque
+        aa = 0.0
         for i in range(n):
-            hold[i] = act[i] * self._max_torque[i]
+            v = act[i] = min(max(float(act[i]), -1.0), 1.0)
+            hold[i] = v * torque[i]
+            aa += v * v
         self._run.restart()  # the torque changed: the slope again (as after a breakpoint)
         t1 = (self._k + 1) * self.dt
         status = self._advance(t1)
@@ -367,15 +376,12 @@ class FlexibleArmEnv(gym.Env):
         ww = 0.0
         for v in w:
             ww += v * v
-        aa = 0.0
-        for v in act:
-            aa += v * v
         reward = self._reward(self.dt, d, ww, aa)
         nq = self.model.n_q
         rates = self._z[nq : nq + n].tolist()
-        terminated, truncated, failed = step_outcome(self.task == "reach", d, self.tolerance,
-                                                     max(abs(v) for v in rates), max(abs(v) for v in w) if w else -math.inf,
-                                                     status, self._k, self._steps)
+        terminated, truncated, failed = step_outcome(self.task == "reach", d, self.tolerance, max(map(abs, rates)),
+                                                     max(map(abs, w)) if w else -math.inf, status, self._k,
+                                                     self._steps)
         terminated, truncated = bool(terminated), bool(truncated)
         if terminated and self.success_bonus:
             reward += self.success_bonus
