@@ -1,7 +1,7 @@
 """PPO (stable-baselines3, documented hyperparameters) on ``reach`` with the batched environment.
 
     pip install 'flexarm[rl]'        # stable-baselines3 (and torch)
-    python benchmarks/learn.py [--steps 1000000] [--arms 64] [--out out/learn]
+    python benchmarks/learn.py [--steps 1000000] [--arms 64] [--seeds 0 1 2 3 4] [--out out/learn]
 
 The task is ``flexarm/FlexibleArmReach-v0`` (docs/envs.md gives its settings and their reasons): the seed arm,
 AIM(1 of 3), a 20 ms control period over a 3 s horizon, the task's observation (order one), a reward linear in
@@ -10,7 +10,9 @@ of ``gymnasium.make_vec`` (the compiled batch, autoreset "SameStep"). Afterwards
 joint PD baseline and an LQR (the AIM(1 of 3) model linearized at each episode's goal angles, reading the
 model's state, the entries of ``observe="state"``) each run the same 10 held-out seeds. The script prints each
 one's success rate (reach solved: tip within 5 mm, joints and link at rest) and mean time to solve, and writes
-the learning curve (``learning.png``) and ``learn.json`` under ``--out``.
+the learning curve (``learning.png``) and ``learn.json`` under ``--out``. With several ``--seeds`` each training
+seed is trained in turn, its files under ``--out``/seed<N>, and a table of them all is printed and written to
+``seeds.json``: one training seed is not a result.
 """
 
 from __future__ import annotations
@@ -145,7 +147,10 @@ def lqr_policy():
     return act
 
 
-def main() -> None:
+def train(seed: int, steps: int, arms: int, out: Path) -> dict:
+    """Train PPO with training seed ``seed`` for ``steps`` environment steps on ``arms`` batched arms, then run the
+    policy, the PD and the LQR on the held-out seeds; writes ``ppo_reach.zip``, ``learn.json`` and
+    ``learning.png`` under ``out`` and returns the summary."""
     import gymnasium as gym
     import matplotlib
 
@@ -155,24 +160,19 @@ def main() -> None:
     from stable_baselines3.common.callbacks import BaseCallback
 
     import flexarm.envs  # noqa: F401
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--steps", type=int, default=1_000_000)
-    ap.add_argument("--arms", type=int, default=64)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default="out/learn")
-    args = ap.parse_args()
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    from flexarm.io import write_json
+    from flexarm.plots import save_figure
 
-    vec = gym.make_vec("flexarm/FlexibleArmReach-v0", num_envs=args.arms, autoreset_mode="SameStep")
+    out.mkdir(parents=True, exist_ok=True)
+    vec = gym.make_vec("flexarm/FlexibleArmReach-v0", num_envs=arms, autoreset_mode="SameStep")
     venv = sb3_vec_env(vec.unwrapped)
-    venv.seed(args.seed)
+    venv.seed(seed)
 
     class Curve(BaseCallback):
         def __init__(self) -> None:
             super().__init__()
             self.rows: list[tuple[int, float, float, float]] = []
-            self.ep_returns = np.zeros(args.arms)
+            self.ep_returns = np.zeros(arms)
             self.window: list[tuple[float, bool]] = []
             self.start = time.perf_counter()
 
@@ -181,18 +181,19 @@ def main() -> None:
             for i in np.flatnonzero(self.locals["dones"]):
                 self.window.append((self.ep_returns[i], bool(self.locals["infos"][i].get("is_success"))))
                 self.ep_returns[i] = 0.0
-            if self.num_timesteps % (args.arms * PPO_SETTINGS["n_steps"] * 4) < args.arms and self.window:
+            if self.num_timesteps % (arms * PPO_SETTINGS["n_steps"] * 4) < arms and self.window:
                 last = self.window[-200:]
                 row = (self.num_timesteps, float(np.mean([r for r, _ in last])), float(np.mean([s for _, s in last])),
                        time.perf_counter() - self.start)
                 self.rows.append(row)
-                print(f"  {row[0]:>9,} steps  return {row[1]:8.2f}  success {row[2]:5.2f}  {row[3]:6.0f} s", flush=True)
+                print(f"  seed {seed}: {row[0]:>9,} steps  return {row[1]:8.2f}  success {row[2]:5.2f}  "
+                      f"{row[3]:6.0f} s", flush=True)
             return True
 
     curve = Curve()
-    model = PPO("MlpPolicy", venv, seed=args.seed, verbose=0, device="cpu", **PPO_SETTINGS)
+    model = PPO("MlpPolicy", venv, seed=seed, verbose=0, device="cpu", **PPO_SETTINGS)
     start = time.perf_counter()
-    model.learn(total_timesteps=args.steps, callback=curve)
+    model.learn(total_timesteps=steps, callback=curve)
     train_s = time.perf_counter() - start
     model.save(out / "ppo_reach")
 
@@ -201,9 +202,9 @@ def main() -> None:
         "pd": evaluate(pd_policy()),
         "lqr": evaluate(lqr_policy()),
     }
-    summary = {"steps": args.steps, "arms": args.arms, "train_s": train_s, "ppo_settings": PPO_SETTINGS,
+    summary = {"seed": seed, "steps": steps, "arms": arms, "train_s": train_s, "ppo_settings": PPO_SETTINGS,
                "held_out_seeds": list(HELD_OUT), "results": results, "curve": curve.rows}
-    (out / "learn.json").write_text(json.dumps(summary, indent=2))
+    write_json(summary, out / "learn.json")
     fig, ax = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
     rows = np.array(curve.rows) if curve.rows else np.zeros((0, 4))
     ax[0].plot(rows[:, 0], rows[:, 1])
@@ -211,13 +212,43 @@ def main() -> None:
     ax[1].plot(rows[:, 0], rows[:, 2])
     ax[1].set_ylabel("success (last 200 episodes)")
     ax[1].set_xlabel("environment steps")
-    fig.suptitle("PPO on flexarm/FlexibleArmReach-v0")
-    fig.savefig(out / "learning.png", dpi=120)
-    print(f"trained {args.steps:,} steps in {train_s:.0f} s")
+    fig.suptitle(f"PPO on flexarm/FlexibleArmReach-v0, training seed {seed}")
+    save_figure(fig, out / "learning.png")
+    plt.close(fig)
+    print(f"seed {seed}: trained {steps:,} steps in {train_s:.0f} s")
     for name, r in results.items():
         print(f"  {name:4s}: success {r['success']:.0%} on {len(HELD_OUT)} held-out seeds, mean time "
               f"{r['mean_time_s'] if r['mean_time_s'] is None else round(r['mean_time_s'], 2)} s, "
               f"return {r['mean_return']:.1f}")
+    return summary
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--steps", type=int, default=1_000_000)
+    ap.add_argument("--arms", type=int, default=64)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0], help="PPO training seeds, trained one after another")
+    ap.add_argument("--out", default="out/learn")
+    args = ap.parse_args()
+    for name in ("steps", "arms"):
+        if getattr(args, name) < 1:
+            ap.error(f"--{name} = {getattr(args, name)} is not allowed; expected an integer >= 1")
+    out = Path(args.out)
+    runs = [train(seed, args.steps, args.arms, out / f"seed{seed}" if len(args.seeds) > 1 else out)
+            for seed in args.seeds]
+    if len(runs) > 1:
+        from flexarm.io import write_json
+
+        solved = [round(r["results"]["ppo"]["success"] * len(HELD_OUT)) for r in runs]
+        print(f"\n| PPO training seed | held-out success | mean time to solve | training |\n|---|---:|---:|---:|")
+        for r, k in zip(runs, solved):
+            t = r["results"]["ppo"]["mean_time_s"]
+            print(f"| {r['seed']} | {k} of {len(HELD_OUT)} | {'-' if t is None else f'{t:.2f} s'} | {r['train_s']:.0f} s |")
+        print(f"all seeds: {sum(solved)} of {len(HELD_OUT) * len(runs)} held-out episodes solved "
+              f"({sum(solved) / (len(HELD_OUT) * len(runs)):.0%})")
+        write_json({"seeds": list(args.seeds), "solved": solved, "episodes_per_seed": len(HELD_OUT),
+                    "success": sum(solved) / (len(HELD_OUT) * len(runs)),
+                    "runs": [{k: r[k] for k in ("seed", "train_s", "results")} for r in runs]}, out / "seeds.json")
 
 
 if __name__ == "__main__":
