@@ -272,11 +272,13 @@ class FlexibleArmEnv(gym.Env):
             obs[a : a + nj] = y[nq : nq + nj]
             k = a + nj + len(self._flex)
             obs[a + nj : k] = self._deflections(y) if w is None else w
-            for r, row in enumerate(self._C_rows):  # (summed in order: the batch's sums, bit for bit)
-                acc = 0.0
-                for c, v in zip(row, y[:nq].tolist()):
-                    acc += c * v
-                obs[k + r] = acc
+            if self._C_rows:
+                q = y[:nq].tolist()
+                for r, row in enumerate(self._C_rows):  # (summed in order: the batch's sums, bit for bit)
+                    acc = 0.0
+                    for c, v in zip(row, q):
+                        acc += c * v
+                    obs[k + r] = acc
             if task:
                 tx, ty = self._tip(y[: self.model.n_state]) if tip is None else tip
                 obs[-6] = float(target[0]) - tx
