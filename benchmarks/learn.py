@@ -1,7 +1,7 @@
 """PPO (stable-baselines3, documented hyperparameters) on ``reach`` with the batched environment.
 
     pip install 'flexarm[rl]'        # stable-baselines3 (and torch)
-    python benchmarks/learn.py [--steps 1000000] [--arms 64] [--seeds 0 1 2 3 4] [--out out/learn]
+    python benchmarks/learn.py [--steps 1000000] [--arms 64] [--seeds 0 1 2 3 4] [--scenario TOML] [--out out/learn]
 
 The task is ``flexarm/FlexibleArmReach-v0`` (docs/envs.md gives its settings and their reasons): the seed arm,
 AIM(1 of 3), a 20 ms control period over a 3 s horizon, the task's observation (order one), a reward linear in
@@ -147,10 +147,10 @@ def lqr_policy():
     return act
 
 
-def train(seed: int, steps: int, arms: int, out: Path) -> dict:
-    """Train PPO with training seed ``seed`` for ``steps`` environment steps on ``arms`` batched arms, then run the
-    policy, the PD and the LQR on the held-out seeds; writes ``ppo_reach.zip``, ``learn.json`` and
-    ``learning.png`` under ``out`` and returns the summary."""
+def train(seed: int, steps: int, arms: int, out: Path, scenario: str | None = None) -> dict:
+    """Train PPO with training seed ``seed`` for ``steps`` environment steps on ``arms`` batched arms of
+    ``scenario`` (None: the environment's default arm), then run the policy, the PD and the LQR on the held-out
+    seeds; writes ``ppo_reach.zip``, ``learn.json`` and ``learning.png`` under ``out`` and returns the summary."""
     import gymnasium as gym
     import matplotlib
 
@@ -164,7 +164,8 @@ def train(seed: int, steps: int, arms: int, out: Path) -> dict:
     from flexarm.plots import save_figure
 
     out.mkdir(parents=True, exist_ok=True)
-    vec = gym.make_vec("flexarm/FlexibleArmReach-v0", num_envs=arms, autoreset_mode="SameStep")
+    kw = {} if scenario is None else {"scenario": scenario}
+    vec = gym.make_vec("flexarm/FlexibleArmReach-v0", num_envs=arms, autoreset_mode="SameStep", **kw)
     venv = sb3_vec_env(vec.unwrapped)
     venv.seed(seed)
 
@@ -198,11 +199,11 @@ def train(seed: int, steps: int, arms: int, out: Path) -> dict:
     model.save(out / "ppo_reach")
 
     results = {
-        "ppo": evaluate(lambda obs, env: model.predict(obs, deterministic=True)[0]),
-        "pd": evaluate(pd_policy()),
-        "lqr": evaluate(lqr_policy()),
+        "ppo": evaluate(lambda obs, env: model.predict(obs, deterministic=True)[0], **kw),
+        "pd": evaluate(pd_policy(), **kw),
+        "lqr": evaluate(lqr_policy(), **kw),
     }
-    summary = {"seed": seed, "steps": steps, "arms": arms, "train_s": train_s, "ppo_settings": PPO_SETTINGS,
+    summary = {"seed": seed, "scenario": scenario, "steps": steps, "arms": arms, "train_s": train_s, "ppo_settings": PPO_SETTINGS,
                "held_out_seeds": list(HELD_OUT), "results": results, "curve": curve.rows}
     write_json(summary, out / "learn.json")
     fig, ax = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
@@ -228,13 +229,16 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=1_000_000)
     ap.add_argument("--arms", type=int, default=64)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0], help="PPO training seeds, trained one after another")
+    ap.add_argument("--scenario", default=None, help="the arm (a scenario TOML; default: the environment's)")
     ap.add_argument("--out", default="out/learn")
     args = ap.parse_args()
+    if args.scenario is not None and not Path(args.scenario).is_file():
+        ap.error(f"--scenario = {args.scenario!r} is not allowed; expected a scenario TOML file")
     for name in ("steps", "arms"):
         if getattr(args, name) < 1:
             ap.error(f"--{name} = {getattr(args, name)} is not allowed; expected an integer >= 1")
     out = Path(args.out)
-    runs = [train(seed, args.steps, args.arms, out / f"seed{seed}" if len(args.seeds) > 1 else out)
+    runs = [train(seed, args.steps, args.arms, out / f"seed{seed}" if len(args.seeds) > 1 else out, args.scenario)
             for seed in args.seeds]
     if len(runs) > 1:
         from flexarm.io import write_json
