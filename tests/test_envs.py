@@ -56,6 +56,32 @@ def test_an_episode_equals_flexarm_simulate_of_its_torques():
     assert res.nfev == int(env._run.stats()["nfev"])  # the same evaluations
 
 
+def test_a_new_action_solves_the_manifold_to_the_integrators_share_not_to_round_off():
+    """At each new action the AIM's manifold is solved anew for the new torque. It stops where the error of s̈ a
+    Newton step leaves is within the integrator's share, as the stages' solves do: two Newton steps instead of
+    the four that round-off took, with the episode as accurate against a run at rtol 1e-10."""
+    from flexarm.equations import dynamics as dy
+
+    actions = np.random.default_rng(0).uniform(-1, 1, (300, 2))
+    runs = {}
+    for rtol, atol in ((1e-6, 1e-9), (1e-10, 1e-13)):
+        env = FlexibleArmEnv(rtol=rtol, atol=atol)
+        env.reset(seed=3)
+        for a in actions[:20]:  # past the start's converged solve
+            env.step(a)
+        stats0, s0 = env._run.ws.stats.copy(), env._run.stats()
+        states = np.array([env.step(a)[4]["state"] for a in actions[20:]])
+        tips = np.array([env._tip(y) for y in states])
+        newton = env._run.ws.stats[dy.STAT_STEPS] - stats0[dy.STAT_STEPS]
+        runs[rtol] = (states, tips, newton / 280, (env._run.stats()["nfev"] - s0["nfev"]) / 280)
+    states, tips, newton, nfev = runs[1e-6]
+    assert nfev == 8  # the new slope, the six stages of one RK45 step, the manifold's check at the new state
+    assert newton <= 9.05  # one Newton step each, and two for the new slope (four when solved to round-off)
+    ref_states, ref_tips = runs[1e-10][:2]
+    assert np.abs(tips - ref_tips).max() / np.ptp(ref_tips, axis=0).max() < 1e-7  # (3e-9 measured; rtol 1e-6)
+    assert np.max(np.abs(states - ref_states) / np.abs(ref_states).max(axis=0)) < 1e-5  # (1.1e-6 measured)
+
+
 def test_the_pd_baseline_solves_reach_and_a_random_policy_does_not():
     env = gym.make("flexarm/FlexibleArm-v0")
     policy = PDPolicy(env)

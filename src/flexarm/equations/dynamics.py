@@ -71,19 +71,20 @@ class Scratch(NamedTuple):
     J: NDArray  # (nf, nf) LU factors of dF/dr
     piv: NDArray  # (nf,) int64
     Sd: NDArray  # (ns, nf) ds̈/dr
-    stats: NDArray  # (16,) counters and the state of the stages' solves, by the STAT_* indices below
+    stats: NDArray  # (17,) counters and the state of the stages' solves, by the STAT_* indices below
 
 
-#: indices of Scratch.stats (STAT_PREDICT: 1 while :func:`reconstruct` solves a series of output rows)
+#: indices of Scratch.stats (STAT_PREDICT: 1 while :func:`reconstruct` solves a series of output rows;
+#: STAT_ALLOWED: > 0 while a restart's solve may stop at that error of s̈, the integrator's share)
 (STAT_JVALID, STAT_STEPS, STAT_JACOBIANS, STAT_EVALS, STAT_ONE, STAT_ITERS, STAT_DEV, STAT_DEVMAX, STAT_T,
- STAT_TBASE, STAT_DTOLD, STAT_WAIT, STAT_FRESH, STAT_BACKOFF, STAT_STALE, STAT_PREDICT) = range(16)
+ STAT_TBASE, STAT_DTOLD, STAT_WAIT, STAT_FRESH, STAT_BACKOFF, STAT_STALE, STAT_PREDICT, STAT_ALLOWED) = range(17)
 
 
 def scratch(form: Form) -> Scratch:
     """A fresh workspace for ``form`` (a new run starts from r = 0 and no Jacobian)."""
     nq, ns, nf = form.kd.nq, form.slow.size, form.fast.size
     z, zc = (lambda *s: np.zeros(s)), (lambda *s: np.zeros(s, np.complex128))
-    stats = np.zeros(16)
+    stats = np.zeros(17)
     stats[STAT_BACKOFF] = stats[STAT_ITERS] = 1.0
     return Scratch(kw=kn.work(form.kd), ckw=kn.work(form.kd, np.complex128), y3=z(3, nq), cy3=zc(3, nq),
                    Mss=z(ns, ns), cMss=zc(ns, ns), sv=z(4, ns), csdd=zc(ns), rv=z(8, nf), J=z(nf, nf),
@@ -194,8 +195,10 @@ def _manifold(form, ws):
 
     Two modes (``ws.stats[STAT_ONE]``):
 
-    - converge (0, the default): Newton's method from the last r until the correction is at round-off;
-      the result is also the base of the stages' solves (ws.rv[4]);
+    - converge (0, the default): Newton's method from the last r until the correction is at round-off, or, at
+      a restart (``ws.stats[STAT_ALLOWED]`` > 0, the integrator's share of the error of s̈), until the error a
+      Newton step leaves (the kernel's s̈ against the step's linear prediction) is within that share, after
+      which one more step is taken; the result is also the base of the stages' solves (ws.rv[4]);
     - stage (1, inside an integration step): ``ws.stats[STAT_ITERS]`` (1 or 2) Newton steps from the base r
       carried to the evaluation's time (by the rate and curvature of r over the last steps), with the Jacobian
       as it is. Every stage of a step starts from the same base and takes the same path, so ẏ is a smooth
@@ -215,14 +218,18 @@ def _manifold(form, ws):
         for i in range(nf):
             r[i] = ws.rv[4, i] + dt * (ws.rv[5, i] + 0.5 * dt * ws.rv[6, i])
     iters = int(stats[STAT_ITERS]) if stage else form.max_iter
+    allowed = 0.0 if stage else stats[STAT_ALLOWED]
     prev = 0.0
     for it in range(iters):
         for i in range(nf):
             q[fast[i]] = r[i]
         if not _slow_and_fast(q, ws.y3[1], ws.y3[2], form, ws.kw, ws.Mss, sdd, ws.rv[1]):
             return -2
+        within = False
         if it == 1 and stage:  # what one Newton step would have left: the next step's choice of iterations
             stats[STAT_DEVMAX] = max(stats[STAT_DEVMAX], _prediction_error(ws))
+        elif it > 0 and allowed > 0.0:  # a restart: the last step's error within the share, this step the last
+            within = _prediction_error(ws) <= allowed
         dn = _newton_step(form, ws)
         if not np.isfinite(dn):
             return -5
@@ -238,7 +245,7 @@ def _manifold(form, ws):
         # series of output rows also when the next correction would be at round-off (θ/(1 − θ)·|Δr|, the
         # contraction θ = |Δr|/|Δr_prev|)
         tol = 1e-13 * np.sqrt(rn)
-        if dn <= tol or (it > 1 and dn >= prev) or (
+        if within or dn <= tol or (it > 1 and dn >= prev) or (
                 stats[STAT_PREDICT] != 0.0 and it > 0 and dn < prev and dn * dn <= tol * (prev - dn)):
             for i in range(nf):
                 ws.rv[4, i] = r[i]

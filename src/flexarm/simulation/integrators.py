@@ -380,13 +380,29 @@ def system_rhs(t, z, out, form, law, buf, ws):
 
 
 @njit(cache=True, _nrt=False)
-def _converged_rhs(t, z, out, form, law, buf, ws):
-    """:func:`system_rhs` with a slaved model's manifold converged (the start, a restart), after which its
-    stages start their Newton steps from that solution (:func:`flexarm.equations.dynamics.end_step`)."""
+def _converged_rhs(t, z, out, form, law, buf, ws, allowed):
+    """:func:`system_rhs` with a slaved model's manifold solved anew (the start, a restart), after which its
+    stages start their Newton steps from that solution (:func:`flexarm.equations.dynamics.end_step`).
+
+    ``allowed``: 0 at the start (converged to round-off); at a restart or breakpoint the integrator's share of
+    the error of s̈ (:func:`_newton_allowed`), within which the solve stops, as the stages' solves do."""
     ws.stats[dy.STAT_ONE] = 0.0
+    ws.stats[dy.STAT_ALLOWED] = allowed
     code = system_rhs(t, z, out, form, law, buf, ws)
+    ws.stats[dy.STAT_ALLOWED] = 0.0
     ws.stats[dy.STAT_ONE] = 1.0 if form.manifold != 0 else 0.0
     return code
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _newton_allowed(z, h, tol, buf):
+    """The error of s̈ a slaved model's Newton steps may leave: NEWTON_FRACTION of what the step-size control
+    resolves in the rates over a step h, (atol + rtol·max|q̇|)/h."""
+    ny = z.size - 2 - buf.fb.nz
+    vmax = 0.0
+    for i in range(ny // 2, ny):
+        vmax = max(vmax, abs(z[i]))
+    return NEWTON_FRACTION * (tol.atol + tol.rtol * vmax) / h
 
 
 @njit(cache=True, _nrt=False, inline="always")
@@ -922,7 +938,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
     if s[S_H] <= 0.0:  # the first call: the slope and the first step
         s[S_MODE] = mth.start
         _samples_due(t, z, law, buf, s)
-        code = _converged_rhs(t, z, f, form, law, buf, ws)
+        code = _converged_rhs(t, z, f, form, law, buf, ws, 0.0)
         s[S_NFEV] += 1
         if code < 0:
             return code
@@ -933,7 +949,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
         if code < 0:
             return code
     elif s[S_RESTART] != 0.0:  # the input changed at t (a new action): the slope again, as after a breakpoint
-        code = _converged_rhs(t, z, f, form, law, buf, ws)
+        code = _converged_rhs(t, z, f, form, law, buf, ws, _newton_allowed(z, s[S_H], tol, buf))
         s[S_NFEV] += 1
         if code < 0:
             return code
@@ -1018,12 +1034,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
         slaved = form.manifold != 0
         refined = False
         if slaved:  # the manifold at the new state: the base of the next step and its Newton iterations per stage
-            # (the error of s̈ allowed: NEWTON_FRACTION of what the step-size control resolves in the rates over h)
-            vmax = 0.0
-            ny_ = n - 2 - buf.fb.nz
-            for i in range(ny_ // 2, ny_):
-                vmax = max(vmax, abs(zn[i]))
-            code = dy.end_step(form, ws, NEWTON_FRACTION * (tol.atol + tol.rtol * vmax) / h_abs)
+            code = dy.end_step(form, ws, _newton_allowed(zn, h_abs, tol, buf))
             if code < 0:
                 s[S_T] = t
                 s[S_KOUT] = k_out
@@ -1080,7 +1091,8 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
         if ib < breaks.size and t >= breaks[ib]:
             ib += 1
             _samples_due(t, z, law, buf, s)
-            code = _converged_rhs(np.nextafter(t, np.inf), z, f, form, law, buf, ws)
+            code = _converged_rhs(np.nextafter(t, np.inf), z, f, form, law, buf, ws,
+                                  _newton_allowed(z, h_abs, tol, buf))
             s[S_NFEV] += 1
             if code < 0:
                 s[S_T] = t
