@@ -28,6 +28,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from ..equations.model import entry_point
 from ..simulation import integrators as ig
 from .arm import FlexibleArmEnv, step_outcome
 
@@ -98,6 +99,7 @@ class FlexibleArmVectorEnv(VectorEnv):
         self._params: dict[str, np.ndarray] = {}  # each arm's drawn parameters by name, and where drawn
         self._params_mask: dict[str, np.ndarray] = {}
         self._runs = None  # the compiled list of the arms' runs, made at the first reset (which resets every arm)
+        self._entry = None  # the batched loop's compiled entry point, kept at the first step
 
     # ------------------------------------------------------------------ arms
     def _take(self, i: int) -> None:
@@ -243,12 +245,16 @@ class FlexibleArmVectorEnv(VectorEnv):
     def _advance(self, active: np.ndarray) -> None:
         args = (active, self._t1, self._hold, self._runs, self._method, self._tol, self._law, self._status,
                 self._z, self._frame)
+        call = self._entry
+        if call is None:  # the first step: compiles or loads, then keeps the compiled overload's own entry point
+            ig.advance_batch(0, 0, *args)
+            call = self._entry = entry_point(ig.advance_batch, (0, 0, *args))
         if self._pool is None:
-            ig.advance_batch(0, self.num_envs, *args)
+            call(0, self.num_envs, *args)
             return
-        futures = [self._pool.submit(ig.advance_batch, lo, hi, *args) for lo, hi in self._ranges[1:]]
+        futures = [self._pool.submit(call, lo, hi, *args) for lo, hi in self._ranges[1:]]
         lo, hi = self._ranges[0]
-        ig.advance_batch(lo, hi, *args)
+        call(lo, hi, *args)
         for f in futures:
             f.result()
 
