@@ -171,7 +171,7 @@ class FlexibleArmEnv(gym.Env):
         self.action_space = spaces.Box(-1.0, 1.0, shape=(self.n,), dtype=np.float32)
         self._steps = int(round(self.horizon / self.dt))
         self._names = self._observation_names()
-        self._obs = np.zeros(obs_size)
+        self._obs_size = obs_size
         self._scale = self._observation_scales(reach) if observe == "task" else None
         self.params: dict[str, float] = {}  # the parameters set for the current episode (info["params"])
 
@@ -237,7 +237,7 @@ class FlexibleArmEnv(gym.Env):
         1/DEFLECTION_SCALE, 1/(each sensor's reading when the first mode bends the tip by 1 mm), 1/reach for
         the tip's error and the target, 1 for tanh(error/NEAR_SCALE)."""
         nj, nf, m = self.n, len(self._flex), self._C.shape[0]
-        scale = np.ones(self._obs.size)
+        scale = np.ones(self._obs_size)
         scale[2 * nj : 3 * nj] = 1.0 / RATE_SCALE
         scale[3 * nj : 3 * nj + nf] = 1.0 / DEFLECTION_SCALE
         if m:
@@ -250,45 +250,40 @@ class FlexibleArmEnv(gym.Env):
         scale[-2:] = 1.0 / reach
         return scale
 
-    def _observation(self, target: np.ndarray | None = None, w: np.ndarray | None = None,
+    def _observation(self, target: np.ndarray | None = None, w: list[float] | None = None,
                      tip: tuple[float, float] | None = None) -> np.ndarray:
-        """This arm's observation (float32), filled entry by entry: the layouts of :meth:`_observation_batch`,
-        kept apart for speed (the batch's array calls on one row cost 4–5 µs more, an eighth of a step); the
-        tests hold the two equal bit for bit in every layout."""
+        """This arm's observation (float32): the layouts of :meth:`_observation_batch`, gathered as Python floats
+        and made an array once (the batch's array calls on one row cost 4–5 µs more, an eighth of a step; slice
+        assignments into an array, 1 µs more). The tests hold the two equal bit for bit in every layout."""
         y = self._z
         nq, nj = self.model.n_q, self.n
         target = self._target_at(self._t) if target is None else target
-        obs = self._obs
         if self.observe == "state":
-            obs[: 2 * nq] = y[: 2 * nq]
+            vals = y[: 2 * nq].tolist()
         else:  # sensors: θ, θ̇, w, readings; task: cos θ, sin θ, θ̇, w, readings, the tip's error and its tanh
             task = self.observe == "task"
-            a = 2 * nj if task else nj  # where the rates start
-            if task:
-                obs[:nj] = np.cos(y[:nj])
-                obs[nj:a] = np.sin(y[:nj])
-            else:
-                obs[:nj] = y[:nj]
-            obs[a : a + nj] = y[nq : nq + nj]
-            k = a + nj + len(self._flex)
-            obs[a + nj : k] = self._deflections(y) if w is None else w
+            yl = y[: nq + nj].tolist()
+            vals = np.cos(y[:nj]).tolist() + np.sin(y[:nj]).tolist() if task else yl[:nj]
+            vals += yl[nq:]
+            vals += self._deflections(y).tolist() if w is None else w
             if self._C_rows:
-                q = y[:nq].tolist()
-                for r, row in enumerate(self._C_rows):  # (summed in order: the batch's sums, bit for bit)
+                q = yl[:nq]
+                for row in self._C_rows:  # (summed in order: the batch's sums, bit for bit)
                     acc = 0.0
                     for c, v in zip(row, q):
                         acc += c * v
-                    obs[k + r] = acc
+                    vals.append(acc)
             if task:
                 tx, ty = self._tip(y[: self.model.n_state]) if tip is None else tip
-                obs[-6] = float(target[0]) - tx
-                obs[-5] = float(target[1]) - ty
-                obs[-4:-2] = np.tanh(obs[-6:-4] / NEAR_SCALE)
-        obs[-2:] = target
-        out = obs + self.np_random.normal(0.0, self.sensor_noise, obs.size) if self.sensor_noise else obs
+                err = [float(target[0]) - tx, float(target[1]) - ty]
+                vals += err + np.tanh(np.array(err) / NEAR_SCALE).tolist()
+        vals += target.tolist()
+        obs = np.array(vals)
+        if self.sensor_noise:
+            obs = obs + self.np_random.normal(0.0, self.sensor_noise, obs.size)
         if self._scale is not None:
-            out = out * self._scale
-        return out.astype(np.float32)
+            obs = obs * self._scale
+        return obs.astype(np.float32)
 
     def _observation_batch(self, Z: np.ndarray, W: np.ndarray, tips: np.ndarray, targets: np.ndarray,
                            C: np.ndarray | None) -> np.ndarray:
@@ -296,7 +291,7 @@ class FlexibleArmEnv(gym.Env):
         tip deflections W (N, n_flex), tips and targets (N, 2) and the sensors' rows C (N, m, n_q), or None for
         this arm's own. The layouts (sensors, state, task) are :meth:`_observation`'s, for a batch."""
         nq, nj = self.model.n_q, self.n
-        obs = np.empty((Z.shape[0], self._obs.size))
+        obs = np.empty((Z.shape[0], self._obs_size))
         if self.observe == "state":
             obs[:, : 2 * nq] = Z[:, : 2 * nq]
         else:  # the layouts of _observation
@@ -405,7 +400,6 @@ class FlexibleArmEnv(gym.Env):
         generator and episode: call ``reset`` on it first. A batch of arms (``FlexibleArmVectorEnv``) is spawned."""
         other = copy.copy(self)
         other._np_random, other._np_random_seed = None, None
-        other._obs = np.zeros_like(self._obs)
         other._run = None
         other.params = {}
         return other
