@@ -72,14 +72,43 @@ def test_a_new_action_solves_the_manifold_to_the_integrators_share_not_to_round_
         stats0, s0 = env._run.ws.stats.copy(), env._run.stats()
         states = np.array([env.step(a)[4]["state"] for a in actions[20:]])
         tips = np.array([env._tip(y) for y in states])
-        newton = env._run.ws.stats[dy.STAT_STEPS] - stats0[dy.STAT_STEPS]
-        runs[rtol] = (states, tips, newton / 280, (env._run.stats()["nfev"] - s0["nfev"]) / 280)
-    states, tips, newton, nfev = runs[1e-6]
+        d = env._run.ws.stats - stats0
+        kernel = d[dy.STAT_KERNEL] - 2 * env.model.form.fast.size * d[dy.STAT_JACOBIANS]  # (a Jacobian's own)
+        runs[rtol] = (states, tips, d[dy.STAT_STEPS] / 280, (env._run.stats()["nfev"] - s0["nfev"]) / 280,
+                      kernel / 280)
+    states, tips, newton, nfev, kernel = runs[1e-6]
     assert nfev == 8  # the new slope, the six stages of one RK45 step, the manifold's check at the new state
     assert newton <= 9.05  # one Newton step each, and two for the new slope (four when solved to round-off)
+    # kernel evaluations: one per stage and the check; the new slope's first Newton step starts from the check's
+    # evaluation under the new torque (F and s̈ are affine in it), so it makes one, not two
+    assert kernel == 8
     ref_states, ref_tips = runs[1e-10][:2]
     assert np.abs(tips - ref_tips).max() / np.ptp(ref_tips, axis=0).max() < 1e-7  # (3e-9 measured; rtol 1e-6)
     assert np.max(np.abs(states - ref_states) / np.abs(ref_states).max(axis=0)) < 1e-5  # (1.1e-6 measured)
+
+
+def test_the_new_slopes_first_newton_step_from_the_kept_check_equals_one_from_a_kernel_evaluation():
+    """Two arms with the same history; at one new action the second cannot use the kept evaluation (its flag
+    cleared), so it evaluates the kernel under the new torque. The steps agree to round-off, one kernel evaluation
+    apart."""
+    from flexarm.equations import dynamics as dy
+
+    actions = np.random.default_rng(1).uniform(-1, 1, (40, 2))
+    envs = [FlexibleArmEnv(), FlexibleArmEnv()]
+    for env in envs:
+        env.reset(seed=4)
+        for a in actions[:30]:
+            env.step(a)
+    assert envs[0]._run.ws.stats[dy.STAT_KEPT] == 1.0
+    envs[1]._run.ws.stats[dy.STAT_KEPT] = 0.0
+    before = [env._run.ws.stats[dy.STAT_KERNEL] for env in envs]
+    states = [env.step(actions[30])[4]["state"] for env in envs]
+    used = [env._run.ws.stats[dy.STAT_KERNEL] - b for env, b in zip(envs, before)]
+    assert used[1] - used[0] == 1
+    assert np.max(np.abs(states[0] - states[1]) / np.abs(states[1]).max()) < 1e-12
+    for a in actions[31:]:  # and on from there, both with their kept checks
+        states = [env.step(a)[4]["state"] for env in envs]
+    assert np.max(np.abs(states[0] - states[1]) / np.abs(states[1]).max()) < 1e-12
 
 
 def test_the_pd_baseline_solves_reach_and_a_random_policy_does_not():

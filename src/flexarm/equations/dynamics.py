@@ -71,24 +71,30 @@ class Scratch(NamedTuple):
     J: NDArray  # (nf, nf) LU factors of dF/dr
     piv: NDArray  # (nf,) int64
     Sd: NDArray  # (ns, nf) ds̈/dr
-    stats: NDArray  # (17,) counters and the state of the stages' solves, by the STAT_* indices below
+    stats: NDArray  # (19,) counters and the state of the stages' solves, by the STAT_* indices below
+    kept: NDArray  # (5, nq): the manifold's check at a step's end (:func:`end_step`), kept for a new input there:
+    #                the kernel's q, q̇ and f, then F (first nf entries) and s̈ (first ns)
+    keptM: NDArray  # (ns + nf, ns): there, the Cholesky factor of M_ss (lower triangle), then M_fs
 
 
 #: indices of Scratch.stats (STAT_PREDICT: 1 while :func:`reconstruct` solves a series of output rows;
-#: STAT_ALLOWED: > 0 while a restart's solve may stop at that error of s̈, the integrator's share)
+#: STAT_ALLOWED: > 0 while a restart's solve may stop at that error of s̈, the integrator's share; STAT_KEPT: 1 once
+#: Scratch.kept holds an evaluation; STAT_KERNEL counts the kernel evaluations of a slaved model's solves, its
+#: Jacobians' included)
 (STAT_JVALID, STAT_STEPS, STAT_JACOBIANS, STAT_EVALS, STAT_ONE, STAT_ITERS, STAT_DEV, STAT_DEVMAX, STAT_T,
- STAT_TBASE, STAT_DTOLD, STAT_WAIT, STAT_FRESH, STAT_BACKOFF, STAT_STALE, STAT_PREDICT, STAT_ALLOWED) = range(17)
+ STAT_TBASE, STAT_DTOLD, STAT_WAIT, STAT_FRESH, STAT_BACKOFF, STAT_STALE, STAT_PREDICT, STAT_ALLOWED,
+ STAT_KEPT, STAT_KERNEL) = range(19)
 
 
 def scratch(form: Form) -> Scratch:
     """A fresh workspace for ``form`` (a new run starts from r = 0 and no Jacobian)."""
     nq, ns, nf = form.kd.nq, form.slow.size, form.fast.size
     z, zc = (lambda *s: np.zeros(s)), (lambda *s: np.zeros(s, np.complex128))
-    stats = np.zeros(17)
+    stats = np.zeros(19)
     stats[STAT_BACKOFF] = stats[STAT_ITERS] = 1.0
     return Scratch(kw=kn.work(form.kd), ckw=kn.work(form.kd, np.complex128), y3=z(3, nq), cy3=zc(3, nq),
                    Mss=z(ns, ns), cMss=zc(ns, ns), sv=z(4, ns), csdd=zc(ns), rv=z(8, nf), J=z(nf, nf),
-                   piv=np.zeros(nf, np.int64), Sd=z(ns, nf), stats=stats)
+                   piv=np.zeros(nf, np.int64), Sd=z(ns, nf), stats=stats, kept=z(5, nq), keptM=z(ns + nf, ns))
 
 
 @njit(cache=True, _nrt=False)
@@ -141,6 +147,7 @@ def _newton_matrix(form, ws):
         for i in range(ns):
             ws.Sd[i, j] = (sp[i] - sm[i]) / (2.0 * h)
     ws.stats[STAT_JACOBIANS] += 1.0
+    ws.stats[STAT_KERNEL] += 2.0 * nf
     ws.stats[STAT_FRESH] = 1.0
     return kn.lu_factor(ws.J, ws.piv)
 
@@ -190,6 +197,64 @@ def _prediction_error(ws):
 
 
 @njit(cache=True, _nrt=False, inline="always")
+def _keep(form, ws):
+    """Keep the evaluation just made (:func:`end_step`'s check at a step's end): the kernel's (q, q̇, f), F, s̈, the
+    factor of M_ss and M_fs, from which a new input at the same state needs no kernel evaluation (:func:`_kept`)."""
+    slow, fast = form.slow, form.fast
+    ns, nf = slow.size, fast.size
+    kept, km = ws.kept, ws.keptM
+    for r in range(3):
+        for i in range(kept.shape[1]):
+            kept[r, i] = ws.y3[r, i]
+    for i in range(nf):
+        kept[3, i] = ws.rv[1, i]
+        for j in range(ns):
+            km[ns + i, j] = ws.kw.M[fast[i], slow[j]]
+    for i in range(ns):
+        kept[4, i] = ws.sv[0, i]
+        for j in range(i + 1):
+            km[i, j] = ws.Mss[i, j]
+    ws.stats[STAT_KEPT] = 1.0
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _kept(form, ws):
+    """At the state of the kept evaluation (its q and q̇ exactly) under another input f: r, F and s̈ there without a
+    kernel evaluation, as F and s̈ are affine in f at a fixed state (s̈ = M_ss⁻¹(f_s − h_s), F = h_f − f_f + M_fs s̈).
+    Returns False (and changes nothing) at another state."""
+    slow, fast = form.slow, form.fast
+    ns, nf = slow.size, fast.size
+    kept, km, y3 = ws.kept, ws.keptM, ws.y3
+    if ws.stats[STAT_KEPT] == 0.0:
+        return False
+    for i in range(ns):
+        if y3[0, slow[i]] != kept[0, slow[i]] or y3[1, slow[i]] != kept[1, slow[i]]:
+            return False
+    x = ws.sv[2]
+    for i in range(ns):  # x = M_ss⁻¹ Δf_s by the kept factor
+        acc = y3[2, slow[i]] - kept[2, slow[i]]
+        for k in range(i):
+            acc -= km[i, k] * x[k]
+        x[i] = acc / km[i, i]
+    for i in range(ns - 1, -1, -1):
+        acc = x[i]
+        for k in range(i + 1, ns):
+            acc -= km[k, i] * x[k]
+        x[i] = acc / km[i, i]
+    for i in range(ns):
+        ws.sv[0, i] = kept[4, i] + x[i]
+    for i in range(nf):
+        fi = fast[i]
+        acc = kept[3, i] - (y3[2, fi] - kept[2, fi])
+        for j in range(ns):
+            acc += km[ns + i, j] * x[j]
+        ws.rv[1, i] = acc
+        ws.rv[0, i] = kept[0, fi]
+        y3[0, fi] = kept[0, fi]
+    return True
+
+
+@njit(cache=True, _nrt=False, inline="always")
 def _manifold(form, ws):
     """Solve the manifold for r and the slow accelerations (ws.sv[0]). Returns the status.
 
@@ -219,12 +284,17 @@ def _manifold(form, ws):
             r[i] = ws.rv[4, i] + dt * (ws.rv[5, i] + 0.5 * dt * ws.rv[6, i])
     iters = int(stats[STAT_ITERS]) if stage else form.max_iter
     allowed = 0.0 if stage else stats[STAT_ALLOWED]
+    # a restart where the last step's check was made (a new input at a step's end): its first Newton step from that
+    # evaluation, under the new input, with no kernel evaluation
+    kept = allowed > 0.0 and _kept(form, ws)
     prev = 0.0
     for it in range(iters):
-        for i in range(nf):
-            q[fast[i]] = r[i]
-        if not _slow_and_fast(q, ws.y3[1], ws.y3[2], form, ws.kw, ws.Mss, sdd, ws.rv[1]):
-            return -2
+        if it > 0 or not kept:
+            for i in range(nf):
+                q[fast[i]] = r[i]
+            stats[STAT_KERNEL] += 1.0
+            if not _slow_and_fast(q, ws.y3[1], ws.y3[2], form, ws.kw, ws.Mss, sdd, ws.rv[1]):
+                return -2
         within = False
         if it == 1 and stage:  # what one Newton step would have left: the next step's choice of iterations
             stats[STAT_DEVMAX] = max(stats[STAT_DEVMAX], _prediction_error(ws))
@@ -302,8 +372,10 @@ def end_step(form, ws, allowed):
     if stats[STAT_ITERS] == 1.0:
         q = ws.y3[0]
         stats[STAT_EVALS] += 1.0
+        stats[STAT_KERNEL] += 1.0
         if not _slow_and_fast(q, ws.y3[1], ws.y3[2], form, ws.kw, ws.Mss, ws.sv[0], ws.rv[1]):
             return -2
+        _keep(form, ws)
         dev = _prediction_error(ws)
         if not np.isfinite(_newton_step(form, ws)):
             return -5
