@@ -263,7 +263,9 @@ def _manifold(form, ws):
     - converge (0, the default): Newton's method from the last r until the correction is at round-off, or, at
       a restart (``ws.stats[STAT_ALLOWED]`` > 0, the integrator's share of the error of s̈), until the error a
       Newton step leaves (the kernel's s̈ against the step's linear prediction) is within that share, after
-      which one more step is taken; the result is also the base of the stages' solves (ws.rv[4]);
+      which one more step is taken; there, at the state of the last step's check, the first step starts from
+      that evaluation under the new input (:func:`_kept`); the result is also the base of the stages' solves
+      (ws.rv[4]);
     - stage (1, inside an integration step): ``ws.stats[STAT_ITERS]`` (1 or 2) Newton steps from the base r
       carried to the evaluation's time (by the rate and curvature of r over the last steps), with the Jacobian
       as it is. Every stage of a step starts from the same base and takes the same path, so ẏ is a smooth
