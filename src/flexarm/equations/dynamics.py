@@ -231,16 +231,9 @@ def _kept(form, ws):
         if y3[0, slow[i]] != kept[0, slow[i]] or y3[1, slow[i]] != kept[1, slow[i]]:
             return False
     x = ws.sv[2]
-    for i in range(ns):  # x = M_ss⁻¹ Δf_s by the kept factor
-        acc = y3[2, slow[i]] - kept[2, slow[i]]
-        for k in range(i):
-            acc -= km[i, k] * x[k]
-        x[i] = acc / km[i, i]
-    for i in range(ns - 1, -1, -1):
-        acc = x[i]
-        for k in range(i + 1, ns):
-            acc -= km[k, i] * x[k]
-        x[i] = acc / km[i, i]
+    for i in range(ns):
+        x[i] = y3[2, slow[i]] - kept[2, slow[i]]
+    kn.chol_subst(km, x)  # x = M_ss⁻¹ Δf_s by the kept factor
     for i in range(ns):
         ws.sv[0, i] = kept[4, i] + x[i]
     for i in range(nf):

@@ -47,8 +47,8 @@ from numba import njit
 from numpy.typing import NDArray
 
 __all__ = ["KernelData", "Work", "PointSet", "kernel_data", "work", "point_set", "forces", "forces_c",
-           "accel", "accel_c", "chol_solve", "lu_factor", "lu_solve", "energy_series", "frames", "frames_series",
-           "frames_series_c", "points_series", "deflection_series", "divergence_margin", "link_point", "FRAME_COLUMNS",
+           "accel", "accel_c", "chol_solve", "chol_subst", "lu_factor", "lu_solve", "energy_series", "frames",
+           "frames_series", "frames_series_c", "points_series", "deflection_series", "divergence_margin", "link_point", "FRAME_COLUMNS",
            "PANEL_TURN_LIMIT", "pack_t", "t_index"]
 
 # rows of KernelData.ilink
@@ -933,17 +933,25 @@ def chol_solve(A, b):
             for k in range(j):
                 s -= A[i, k] * A[j, k]
             A[i, j] = s / d
+    chol_subst(A, b)
+    return True
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def chol_subst(L, b):
+    """Solve L Lᵀ x = b in place (x in b) with a Cholesky factor in the lower triangle of L's first b.size rows
+    (as :func:`chol_solve` leaves it)."""
+    n = b.size
     for i in range(n):
         s = b[i]
         for k in range(i):
-            s -= A[i, k] * b[k]
-        b[i] = s / A[i, i]
+            s -= L[i, k] * b[k]
+        b[i] = s / L[i, i]
     for i in range(n - 1, -1, -1):
         s = b[i]
         for k in range(i + 1, n):
-            s -= A[k, i] * b[k]
-        b[i] = s / A[i, i]
-    return True
+            s -= L[k, i] * b[k]
+        b[i] = s / L[i, i]
 
 
 
