@@ -203,8 +203,8 @@ def train(seed: int, steps: int, arms: int, out: Path, scenario: str | None = No
         "pd": evaluate(pd_policy(), **kw),
         "lqr": evaluate(lqr_policy(), **kw),
     }
-    summary = {"seed": seed, "scenario": scenario, "steps": steps, "arms": arms, "train_s": train_s, "ppo_settings": PPO_SETTINGS,
-               "held_out_seeds": list(HELD_OUT), "results": results, "curve": curve.rows}
+    summary = {"seed": seed, "scenario": scenario, "steps": steps, "arms": arms, "train_s": train_s,
+               "ppo_settings": PPO_SETTINGS, "held_out_seeds": list(HELD_OUT), "results": results, "curve": curve.rows}
     write_json(summary, out / "learn.json")
     fig, ax = plt.subplots(2, 1, figsize=(6, 5), sharex=True)
     rows = np.array(curve.rows) if curve.rows else np.zeros((0, 4))

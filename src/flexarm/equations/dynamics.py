@@ -350,9 +350,10 @@ def _new_base(form, ws):
 
 
 @njit(cache=True, _nrt=False)
-def end_step(form, ws, allowed):
+def end_step(form, ws, allowed, keep):
     """After an accepted integration step, at the state of its last evaluation (a stage solve at the new state):
-    set the base of the next step and choose its Newton iterations per stage.
+    set the base of the next step and choose its Newton iterations per stage; with ``keep`` (the step ends where
+    the input may jump: a breakpoint, the end of the call) the check's evaluation is kept for that new input.
 
     One iteration when its error (the prediction error, below) stays under ``allowed`` (|δs̈|, the integrator's
     share), else two. With one iteration the error is measured here, by one kernel evaluation at the updated
@@ -370,7 +371,8 @@ def end_step(form, ws, allowed):
         stats[STAT_KERNEL] += 1.0
         if not _slow_and_fast(q, ws.y3[1], ws.y3[2], form, ws.kw, ws.Mss, ws.sv[0], ws.rv[1]):
             return -2
-        _keep(form, ws)
+        if keep:
+            _keep(form, ws)
         dev = _prediction_error(ws)
         if not np.isfinite(_newton_step(form, ws)):
             return -5

@@ -1034,7 +1034,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
         slaved = form.manifold != 0
         refined = False
         if slaved:  # the manifold at the new state: the base of the next step and its Newton iterations per stage
-            code = dy.end_step(form, ws, _newton_allowed(zn, h_abs, tol, buf))
+            code = dy.end_step(form, ws, _newton_allowed(zn, h_abs, tol, buf), t_new == t_end)
             if code < 0:
                 s[S_T] = t
                 s[S_KOUT] = k_out
