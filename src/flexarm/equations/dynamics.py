@@ -97,7 +97,7 @@ def scratch(form: Form) -> Scratch:
                    piv=np.zeros(nf, np.int64), Sd=z(ns, nf), stats=stats, kept=z(5, nq), keptM=z(ns + nf, ns))
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def _slow_and_fast(q, qd, f, form, w, Mss, sdd, F):
     """Kernel at (q, q̇): s̈ = M_ss⁻¹(f_s − h_s) into sdd and the manifold residual F; False if M_ss is not SPD."""
     slow, fast = form.slow, form.fast
@@ -349,7 +349,7 @@ def _new_base(form, ws):
     stats[STAT_DTOLD] = dt
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def end_step(form, ws, allowed, keep):
     """After an accepted integration step, at the state of its last evaluation (a stage solve at the new state):
     set the base of the next step and choose its Newton iterations per stage; with ``keep`` (the step ends where

@@ -956,7 +956,7 @@ def chol_subst(L, b):
 
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def lu_factor(A, piv):
     """LU factorization with partial pivoting in place; False when A is singular."""
     n = A.shape[0]
@@ -984,7 +984,7 @@ def lu_factor(A, piv):
     return True
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def lu_solve(A, piv, b):
     """Solve with the factors of :func:`lu_factor` in place (b becomes x)."""
     n = b.size
@@ -1023,8 +1023,8 @@ def _variant(fn, name: str, **names):
 
 
 #: the exact beam's link sums (the node loops are long: compiled apart, a call per link is cheap).
-_exact_link = njit(cache=True, _nrt=False)(_variant(_exact_link_sums, "_exact_link"))
-_exact_link_c = njit(cache=True, _nrt=False)(_variant(_exact_link_sums, "_exact_link_c"))
+_exact_link = njit(cache=True, _nrt=False, no_cpython_wrapper=True)(_variant(_exact_link_sums, "_exact_link"))
+_exact_link_c = njit(cache=True, _nrt=False, no_cpython_wrapper=True)(_variant(_exact_link_sums, "_exact_link_c"))
 #: M, c, g, h and the frames of a state (:func:`_forces`); ``forces_c`` for complex states (complex steps:
 #: Rodas4's Jacobian, the linearization).
 forces = njit(cache=True, _nrt=False)(_variant(_forces, "forces"))

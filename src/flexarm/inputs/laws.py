@@ -412,7 +412,7 @@ def stack_size(law: LawData) -> int:
 # argument array in the entry block, and report bad arguments as nan instead of raising.
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", no_cpython_wrapper=True)
 def _run(law, start, length, t, stack):
     """Value at ``t`` of the program ``law.ops/vals[start:start + length]`` (numpy semantics)."""
     sp = 0
@@ -501,7 +501,7 @@ def _run(law, start, length, t, stack):
 run_program = _run
 
 
-@njit(cache=True)
+@njit(cache=True, no_cpython_wrapper=True)
 def _segment(law, t):
     """Index k with t_k <= t < t_k+1 of the table, for t_0 <= t < t_m-1."""
     lo = 0

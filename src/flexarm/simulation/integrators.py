@@ -280,14 +280,14 @@ def _affine(P, Q, R, x, off, m, r, out, out_off, accumulate):
         out[out_off + i] = acc
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def _feedback_torque(t, z, ny, law, buf):
     """A continuous feedback's u = C x_c + D m + F r added to buf.tau, then the torque limits (a function of its
     own, not inlined: open-loop laws never pay for it)."""
     fb = buf.fb
     nj = buf.tau.size
     if fb.sample == 0.0:
-        _measure(t, z, ny, False, law, buf)
+        _measure(t, z, ny, law, buf)
         _affine(fb.C, fb.D, fb.F, z, ny, buf.fm, buf.fr, buf.tau, 0, True)
     if fb.saturate:
         for i in range(nj):
@@ -300,17 +300,20 @@ def _feedback_torque(t, z, ny, law, buf):
                 buf.sat[i] = 0.0
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def _controller_rates(z, ny, out, law, buf):
     """A continuous controller's ẋ_c = A x_c + B m + E r into out[ny:ny + nz] (m, r from the torque just taken)."""
     fb = buf.fb
     _affine(fb.A, fb.B, fb.E, z, ny, buf.fm, buf.fr, out, ny, False)
 
 
-@njit(cache=True, _nrt=False)
-def _measure(t, z, ny, quantize, law, buf):
-    """The feedback's m = G y − m0 (quantized when ``quantize``) into buf.fm and r = ρ(t) − r0 into buf.fr."""
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True)
+def _measure(t, z, ny, law, buf):
+    """The feedback's m = G y − m0 (quantized for a sampled controller, whose encoders are read at the samples)
+    into buf.fm and r = ρ(t) − r0 into buf.fr. (Whether to quantize comes from the feedback, not from a literal
+    argument: a True and a False would compile two specializations.)"""
     fb = buf.fb
+    quantize = fb.sample > 0.0
     for k in range(fb.m0.size):
         v = 0.0
         for j in range(ny):
@@ -323,19 +326,19 @@ def _measure(t, z, ny, quantize, law, buf):
         buf.fr[j] = v - fb.r0[j]
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def _sample(t, z, law, buf):
     """A sampled controller's update at the sample instant t: u_k = C x + D m + F r into buf.hold (held until the
     next sample), x ← A x + B m + E r."""
     fb = buf.fb
-    _measure(t, z, z.size - 2, True, law, buf)
+    _measure(t, z, z.size - 2, law, buf)
     _affine(fb.C, fb.D, fb.F, buf.fx, 0, buf.fm, buf.fr, buf.hold, 0, False)
     _affine(fb.A, fb.B, fb.E, buf.fx, 0, buf.fm, buf.fr, buf.fx2, 0, False)
     for a in range(buf.fx.size):
         buf.fx[a] = buf.fx2[a]
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def _samples_due(t, z, law, buf, s):
     """Every sample instant t0 + k T ≤ t not yet taken (the loop's steps land on them: they are breakpoints)."""
     fb = buf.fb
@@ -379,7 +382,7 @@ def system_rhs(t, z, out, form, law, buf, ws):
     return 0
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def _converged_rhs(t, z, out, form, law, buf, ws, allowed):
     """:func:`system_rhs` with a slaved model's manifold solved anew (the start, a restart), after which its
     stages start their Newton steps from that solution (:func:`flexarm.equations.dynamics.end_step`).
@@ -425,7 +428,7 @@ def _factor(en, order, fac_max, rejected):
     return f
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def _initial_step(t0, z, f0, t1, order, tol, form, law, buf, ws):
     """scipy's select_initial_step (Hairer, Nørsett & Wanner); returns (h, status).
 
@@ -532,7 +535,7 @@ def _explicit_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, s):
     return abs(h) * e5 / np.sqrt((e5 + 0.01 * e3) * n), 0
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def _system_jacobian(t, z, form, law, buf, ws, exact):
     """∂ż/∂z into Jz and ∂ż/∂t into tmp[3]; the arm's block by complex steps when ``exact`` (RODAS4), else
     by forward differences (the W-method ROS34PW2: its order holds for any Jacobian). The law is linear in
@@ -600,7 +603,7 @@ def _system_jacobian(t, z, form, law, buf, ws, exact):
     return _time_derivative(t, z, form, law, buf, ws)  # ∂ż/∂t with this ∂ẏ/∂τ
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def _time_derivative(t, z, form, law, buf, ws):
     """∂ż/∂t into tmp[3] from ∂ẏ/∂τ (Jtau: the Jacobian's, or a W-method's kept one) and the law's rate at t
     (its expressions' derivatives, a continuous feedback's F ρ'(t); none where a torque is clipped)."""
@@ -812,7 +815,7 @@ def _dense_hermite(t, h, t_new, k_out, z, f, zn, fn, law, form, buf):
 # ====================================================================== divergence
 
 
-@njit(cache=True, _nrt=False)
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def _locate_divergence(t, h, z, f, zn, fn, m0, m1, form, law, buf, ws, s):
     """Where in the step (t, t + h] the divergence margin crosses zero (m0 > 0 at z, m1 ≤ 0 at zn): the Illinois
     method on the margin of the step's cubic Hermite interpolant, the kernel evaluated at each trial state.
