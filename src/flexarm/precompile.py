@@ -6,8 +6,8 @@ and energy series, the torque laws, and the one integration loop (explicit pairs
 ``auto``) and the loop over many runs of the batched environment — so that no later run compiles. The real
 and the complex kernels are independent, so they compile in two processes at once (the torque laws and the
 MPC's condensing, which call no kernel, beside the complex one, the shorter part); the loop, which calls
-both, is compiled next, then the batched loop, which links it. Loading the cache
-afterwards takes well under a second.
+both, is compiled next, with the batched loop's typed list of runs (which calls no loop) in a second process
+beside it, then the batched loop, which links the loop. Loading the cache afterwards takes well under a second.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-PARTS = ("complex", "real", "loop", "batch")
+PARTS = ("complex", "real", "loop", "lists", "batch")
 
 
 def _model():
@@ -51,8 +51,9 @@ def _laws_and_condensing() -> None:
 
 def compile_part(part: str) -> None:
     """Compile one part: "complex" (complex-step kernel, Jacobian, geometry; the laws and the MPC's
-    condensing), "real" (the kernel, the model's evaluation and series), "loop" (the integration loop and what calls it) or "batch" (the
-    loop over many runs, :func:`~flexarm.simulation.integrators.advance_batch`)."""
+    condensing), "real" (the kernel, the model's evaluation and series), "loop" (the integration loop and what
+    calls it), "lists" (the typed list of runs of the batched loop) or "batch" (the loop over many runs,
+    :func:`~flexarm.simulation.integrators.advance_batch`, and the lists)."""
     model = _model()
     nq = model.n_q
     q = np.zeros(nq)
@@ -74,7 +75,7 @@ def compile_part(part: str) -> None:
         model.energies(np.zeros((1, nq)), np.zeros((1, nq)))
         model.points(q, [(2, 0.1)])
         model.deflection(q, 2, [0.1])
-    elif part == "batch":  # the loop over many runs of the batched environment (FlexibleArmVectorEnv)
+    elif part in ("lists", "batch"):  # the batched environment's runs (FlexibleArmVectorEnv), then its loop
         from .equations import dynamics as dy
         from .inputs import laws
         from .inputs.torques import HeldTorque
@@ -84,8 +85,10 @@ def compile_part(part: str) -> None:
         m = AIM(1).reduce(model)
         run = ig.CompiledRun(m.form, dy.scratch(m.form), laws.compile_law(HeldTorque(2), 2), "RK45-compiled",
                              np.zeros(m.n_state + 2), 0.0, rtol=1e-6, atol=1e-9, t_eval=np.zeros(1))
-        runs = ig.new_runs(run.parts, 2)
+        runs = ig.new_runs(run.parts, 2)  # (the typed list's code: it calls no loop)
         ig.set_run(runs, 1, run.parts)
+        if part == "lists":
+            return
         ig.advance_batch(0, 2, np.ones(2, dtype=bool), np.full(2, 1e-3), np.zeros((2, 2)), runs, run.method,
                          run.tol, run.law, np.zeros(2, dtype=np.int64), np.zeros((2, run.carry.z.size)),
                          np.zeros((2, *run.ws.kw.frame.shape)))
@@ -112,7 +115,10 @@ def precompile() -> float:
     compile_part("real")
     if other.wait() != 0:
         raise RuntimeError("flexarm.precompile: compiling the complex kernel failed")
+    lists = subprocess.Popen([sys.executable, "-m", "flexarm.precompile", "--part", "lists"])  # beside the loop
     compile_part("loop")
+    if lists.wait() != 0:
+        raise RuntimeError("flexarm.precompile: compiling the batched loop's list of runs failed")
     compile_part("batch")  # in this process, after the loop: it links the loop just compiled (no cache race)
     return time.perf_counter() - start
 
