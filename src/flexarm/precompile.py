@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-PARTS = ("complex", "real", "loop", "lists", "batch")
+PARTS = ("complex", "real", "loop", "helpers", "lists", "batch")
 
 
 def _model():
@@ -49,6 +49,29 @@ def _laws_and_condensing() -> None:
              np.zeros((N * nt, nb)), np.zeros(N * nt))
 
 
+def _loop_helpers(model) -> None:
+    """The loop's larger callees that it meets last (the system Jacobian with its finite differences and ∂ż/∂t,
+    the divergence location, the end of an accepted step), compiled for the types the loop passes them, so that
+    the loop, compiled meanwhile in another process, finds them in the cache instead of compiling them itself."""
+    from numba import typeof, types
+
+    from .equations import dynamics as dy
+    from .inputs import laws
+    from .inputs.torques import ExpressionTorque
+    from .simulation import integrators as ig
+
+    law = laws.compile_law(ExpressionTorque(["0.1*step(0.005 - t)", "0.05"]), 2)
+    run = ig.CompiledRun(model.form, dy.scratch(model.form), law, "auto", np.zeros(model.n_state + 2), 0.0,
+                         rtol=1e-6, atol=1e-9, t_eval=np.zeros(3), ratio=1.0)
+    F, B = types.float64, types.boolean
+    z, s = typeof(run.carry.z), typeof(run.carry.s)
+    form, law_t, buf, ws = (typeof(v) for v in (run.form, run.law, run.buf, run.ws))
+    row = typeof(run.buf.tmp[0])
+    ig._system_jacobian.compile((F, z, form, law_t, buf, ws, B))
+    ig._locate_divergence.compile((F, F, z, z, row, row, F, F, form, law_t, buf, ws, s))
+    dy.end_step.compile((form, ws, F, B))
+
+
 def compile_part(part: str) -> None:
     """Compile one part: "complex" (complex-step kernel, Jacobian, geometry; the laws and the MPC's
     condensing), "real" (the kernel, the model's evaluation and series), "loop" (the integration loop and what
@@ -75,6 +98,8 @@ def compile_part(part: str) -> None:
         model.energies(np.zeros((1, nq)), np.zeros((1, nq)))
         model.points(q, [(2, 0.1)])
         model.deflection(q, 2, [0.1])
+    elif part == "helpers":
+        _loop_helpers(model)
     elif part in ("lists", "batch"):  # the batched environment's runs (FlexibleArmVectorEnv), then its loop
         from .equations import dynamics as dy
         from .inputs import laws
@@ -115,10 +140,13 @@ def precompile() -> float:
     compile_part("real")
     if other.wait() != 0:
         raise RuntimeError("flexarm.precompile: compiling the complex kernel failed")
-    lists = subprocess.Popen([sys.executable, "-m", "flexarm.precompile", "--part", "lists"])  # beside the loop
+    # beside the loop: the callees it meets last, then the batched loop's list of runs (which calls no loop)
+    lists = subprocess.Popen([sys.executable, "-c", "from flexarm.precompile import compile_part as c; "
+                              "c('helpers'); c('lists')"])
     compile_part("loop")
     if lists.wait() != 0:
-        raise RuntimeError("flexarm.precompile: compiling the batched loop's list of runs failed")
+        raise RuntimeError("flexarm.precompile: compiling the loop's callees or the batched loop's list of runs "
+                           "failed")
     compile_part("batch")  # in this process, after the loop: it links the loop just compiled (no cache race)
     return time.perf_counter() - start
 
