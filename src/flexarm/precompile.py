@@ -112,7 +112,9 @@ def compile_part(part: str) -> None:
                              np.zeros(m.n_state + 2), 0.0, rtol=1e-6, atol=1e-9, t_eval=np.zeros(1))
         runs = ig.new_runs(run.parts, 2)  # (the typed list's code: it calls no loop)
         ig.set_run(runs, 1, run.parts)
-        if part == "lists":
+        if part == "lists":  # and two small functions that call no loop either, which the loop's part compiled last
+            run.torque(0.0, run.carry.z)
+            model.frames(q)
             return
         ig.advance_batch(0, 2, np.ones(2, dtype=bool), np.full(2, 1e-3), np.zeros((2, 2)), runs, run.method,
                          run.tol, run.law, np.zeros(2, dtype=np.int64), np.zeros((2, run.carry.z.size)),
