@@ -102,24 +102,35 @@ def per_evaluation(sc: Scenario, repeats: int) -> list[dict]:
 
 BASELINE_SCRIPT = r"""
 import json, sys, time, numpy as np
-from flexarm import AIM, TGM, Model, Scenario, TabulatedTorque
-from flexarm.simulation.compiled import simulate_compiled
+from flexarm import AIM, TGM, Model, Scenario
 sc = Scenario.from_toml(sys.argv[1])
 arm = sc.arm
 full3, full10 = Model(arm.with_modes(3)), Model(arm.with_modes(10))
 models = {"TGM(1)": TGM(1).reduce(full3), "TGM(3)": full3, "AIM(1 of 3)": AIM(1).reduce(full3),
           "TGM(10)": full10, "AIM(2 of 10)": AIM(2).reduce(full10)}
-# the 0.412 N m step of the scenario as a table (that revision's compiled loop takes tables)
-law = TabulatedTorque([0.0, 5.0, 5.0 + 1e-9, 20.0], [[0.412, 0.412], [0.412, 0.412], [0, 0], [0, 0]])
+try:  # a revision with the compiled methods behind simulate(): the same runs as per_evaluation()
+    from flexarm.simulation.compiled import simulate_compiled
+except ImportError:
+    simulate_compiled = None
+    from flexarm import simulate
+    law = sc.torque_law()
+else:  # the earliest compiled loop, which took tables: the 0.412 N m step of the scenario as one
+    from flexarm import TabulatedTorque
+    law = TabulatedTorque([0.0, 5.0, 5.0 + 1e-9, 20.0], [[0.412, 0.412], [0.412, 0.412], [0, 0], [0, 0]])
 out = []
 for name, m in models.items():
     t_end = 0.2 if name == "TGM(10)" else float(sys.argv[2])
+    method = "RK45-compiled" if name == "TGM(10)" else "DOP853-compiled"
     y0 = m.restrict(sc.initial_state(m.full)) if m is not m.full else sc.initial_state(m)
-    simulate_compiled(m, (0, 0.01), law, y0=y0)
+    te = np.round(np.arange(0, t_end + 1e-9, 0.01), 12)
+    if simulate_compiled is None:
+        go = lambda t1, te: simulate(m, (0, t1), law, y0=y0, method=method, rtol=1e-8, atol=1e-10, t_eval=te)
+    else:
+        go = lambda t1, te: simulate_compiled(m, (0, t1), law, y0=y0, rtol=1e-8, atol=1e-10, t_eval=te)
+    go(0.01, None)
     walls = []
     for _ in range(int(sys.argv[3])):
-        r = simulate_compiled(m, (0, t_end), law, y0=y0, rtol=1e-8, atol=1e-10,
-                              t_eval=np.round(np.arange(0, t_end + 1e-9, 0.01), 12))
+        r = go(t_end, te)
         walls.append(r.wall_time)
     w = sorted(walls)[len(walls) // 2]
     out.append({"model": name, "t_end": t_end, "nfev": r.nfev, "us_per_eval": 1e6 * w / r.nfev, "wall_s": w})
