@@ -4,10 +4,12 @@ Run once after installing (``make install`` does): it runs a tiny arm through ev
 the kernel for real and complex states, the model's evaluation (AIM manifold included), the geometry
 and energy series, the torque laws, and the one integration loop (explicit pairs, Rodas4, the switch of
 ``auto``) and the loop over many runs of the batched environment — so that no later run compiles. The real
-and the complex kernels are independent, so they compile in two processes at once (the torque laws and the
-MPC's condensing, which call no kernel, beside the complex one, the shorter part); the loop, which calls
-both, is compiled next, with the batched loop's typed list of runs (which calls no loop) in a second process
-beside it, then the batched loop, which links the loop. Loading the cache afterwards takes well under a second.
+and the complex kernels are independent, so they compile in two processes at once (beside the complex one,
+the shorter part, the torque laws and the MPC's condensing, which call no kernel, and the real kernel's
+series, which the real part has cached by then). The loop, which calls both, is compiled next; a second
+process compiles beside it the loop's callees that it meets last (:func:`_loop_helpers`), then what calls no
+loop (the batched loop's typed list of runs, the torque of a run, the real frames). The batched loop, which
+links the loop, comes last. Loading the cache afterwards takes well under a second.
 """
 
 from __future__ import annotations
@@ -74,8 +76,9 @@ def _loop_helpers(model) -> None:
 
 def compile_part(part: str) -> None:
     """Compile one part: "complex" (complex-step kernel, Jacobian, geometry; the laws and the MPC's
-    condensing), "real" (the kernel, the model's evaluation and series), "loop" (the integration loop and what
-    calls it), "lists" (the typed list of runs of the batched loop) or "batch" (the loop over many runs,
+    condensing; the real kernel's series), "real" (the kernel and the model's evaluation), "loop" (the
+    integration loop and what calls it), "helpers" (:func:`_loop_helpers`), "lists" (the typed list of runs of
+    the batched loop, a run's torque, the real frames) or "batch" (the loop over many runs,
     :func:`~flexarm.simulation.integrators.advance_batch`, and the lists)."""
     model = _model()
     nq = model.n_q
@@ -87,6 +90,10 @@ def compile_part(part: str) -> None:
         model.state_jacobian(np.zeros(2 * nq), np.zeros(model.n_joints))
         model.frames(q.astype(complex))
         _laws_and_condensing()  # (independent of the kernel: here, where they balance the real kernel's part)
+        # the real kernel's series, last: the real part has cached its kernel by then (else this compiles it too)
+        model.energies(np.zeros((1, nq)), np.zeros((1, nq)))
+        model.points(q, [(2, 0.1)])
+        model.deflection(q, 2, [0.1])
     elif part == "real":
         from .reduction import AIM
 
@@ -95,9 +102,6 @@ def compile_part(part: str) -> None:
             m.rhs(0.0, np.zeros(m.n_state), np.zeros(m.n_joints))
             m.divergence_margin(np.zeros(m.n_state))
             m.coordinates(np.zeros(m.n_state))
-        model.energies(np.zeros((1, nq)), np.zeros((1, nq)))
-        model.points(q, [(2, 0.1)])
-        model.deflection(q, 2, [0.1])
     elif part == "helpers":
         _loop_helpers(model)
     elif part in ("lists", "batch"):  # the batched environment's runs (FlexibleArmVectorEnv), then its loop
@@ -136,7 +140,7 @@ def compile_part(part: str) -> None:
 
 
 def precompile() -> float:
-    """Compile everything (the complex kernel in a second process meanwhile); returns the seconds it took."""
+    """Compile everything (in two processes where the parts are independent); returns the seconds it took."""
     start = time.perf_counter()
     other = subprocess.Popen([sys.executable, "-m", "flexarm.precompile", "--part", "complex"])
     compile_part("real")
