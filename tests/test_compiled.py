@@ -309,3 +309,17 @@ def test_compiled_loop_allocates_nothing_per_step():
         (n_short, a_short), (n_long, a_long) = ast.literal_eval(line)
         assert n_long > 3 * n_short  # ten times the span, many more evaluations ...
         assert a_long == a_short      # ... and not one more allocation
+
+
+def test_the_precompiled_loop_callees_have_the_loops_types():
+    """``flexarm.precompile`` compiles the loop's last-met callees in a second process, for the argument types it
+    expects the loop to pass (``precompile._loop_helpers``). Had it guessed a type wrong, the loop would have
+    compiled a second specialization of them, and the cache index would hold two: one each."""
+    from flexarm.equations import dynamics as dy
+    from flexarm.simulation import integrators as ig
+
+    for fn in (ig._system_jacobian, ig._locate_divergence, dy.end_step, ig._measure):
+        index = fn._cache._cache_file._load_index()  # numba's on-disk index: {(signature, target, flags): file}
+        if not index:
+            pytest.skip("numba's cache is not on disk here (no precompile)")
+        assert len(index) == 1, f"{fn.__name__}: {len(index)} specializations cached: {[k[0] for k in index]}"
