@@ -349,7 +349,7 @@ def _new_base(form, ws):
     stats[STAT_DTOLD] = dt
 
 
-@njit(cache=True, _nrt=False, no_cpython_wrapper=True)
+@njit(cache=True, _nrt=False)
 def end_step(form, ws, allowed, keep):
     """After an accepted integration step, at the state of its last evaluation (a stage solve at the new state):
     set the base of the next step and choose its Newton iterations per stage; with ``keep`` (the step ends where

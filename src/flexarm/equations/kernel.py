@@ -956,7 +956,7 @@ def chol_subst(L, b):
 
 
 
-@njit(cache=True, _nrt=False, no_cpython_wrapper=True)
+@njit(cache=True, _nrt=False)
 def lu_factor(A, piv):
     """LU factorization with partial pivoting in place; False when A is singular."""
     n = A.shape[0]
@@ -984,7 +984,7 @@ def lu_factor(A, piv):
     return True
 
 
-@njit(cache=True, _nrt=False, no_cpython_wrapper=True)
+@njit(cache=True, _nrt=False)
 def lu_solve(A, piv, b):
     """Solve with the factors of :func:`lu_factor` in place (b becomes x)."""
     n = b.size

@@ -280,6 +280,8 @@ def _affine(P, Q, R, x, off, m, r, out, out_off, accumulate):
         out[out_off + i] = acc
 
 
+# The private functions with ``no_cpython_wrapper=True`` are called by compiled code only: they have no Python
+# entry (numba would unbox their 100-odd arrays there), and are not to be called from Python.
 @njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def _feedback_torque(t, z, ny, law, buf):
     """A continuous feedback's u = C x_c + D m + F r added to buf.tau, then the torque limits (a function of its
