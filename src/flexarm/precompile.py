@@ -21,6 +21,9 @@ import time
 import numpy as np
 
 PARTS = ("complex", "real", "loop", "helpers", "lists", "batch")
+#: the torque of the runs that compile the loop: the loop's part and :func:`_loop_helpers` must pass the loop's
+#: callees the same law type
+LAW = ("0.1*step(0.005 - t)", "0.05")
 
 
 def _model():
@@ -39,7 +42,7 @@ def _laws_and_condensing() -> None:
     from .inputs import laws
     from .inputs.torques import ExpressionTorque
 
-    law = laws.compile_law(ExpressionTorque(["0.1*step(0.005 - t)", "0.05"]), 2)
+    law = laws.compile_law(ExpressionTorque(list(LAW)), 2)
     stack, out = np.zeros(laws.stack_size(law)), np.zeros(2)
     laws.torque(0.0, np.zeros(2), np.zeros(2), law, stack, out)
     laws.torque_rate(0.0, np.zeros(2), np.zeros(2), law, stack, out)
@@ -62,7 +65,7 @@ def _loop_helpers(model) -> None:
     from .inputs.torques import ExpressionTorque
     from .simulation import integrators as ig
 
-    law = laws.compile_law(ExpressionTorque(["0.1*step(0.005 - t)", "0.05"]), 2)
+    law = laws.compile_law(ExpressionTorque(list(LAW)), 2)
     run = ig.CompiledRun(model.form, dy.scratch(model.form), law, "auto", np.zeros(model.n_state + 2), 0.0,
                          rtol=1e-6, atol=1e-9, t_eval=np.zeros(3), ratio=1.0)
     F, B = types.float64, types.boolean
@@ -129,7 +132,7 @@ def compile_part(part: str) -> None:
         from .reduction import AIM
         from .simulation.simulate import simulate
 
-        law = ExpressionTorque(["0.1*step(0.005 - t)", "0.05"])
+        law = ExpressionTorque(list(LAW))
         t = np.linspace(0.0, 0.01, 3)
         for m in (model, AIM(1).reduce(model)):
             simulate(m, (0.0, 0.01), law, t_eval=t)
@@ -139,16 +142,20 @@ def compile_part(part: str) -> None:
         raise ValueError(f"part = {part!r} is not allowed; expected one of {', '.join(PARTS)}")
 
 
+def _spawn(*parts: str) -> subprocess.Popen:
+    """A second process compiling ``parts`` in turn."""
+    return subprocess.Popen([sys.executable, "-m", "flexarm.precompile", "--part", *parts])
+
+
 def precompile() -> float:
     """Compile everything (in two processes where the parts are independent); returns the seconds it took."""
     start = time.perf_counter()
-    other = subprocess.Popen([sys.executable, "-m", "flexarm.precompile", "--part", "complex"])
+    other = _spawn("complex")
     compile_part("real")
     if other.wait() != 0:
         raise RuntimeError("flexarm.precompile: compiling the complex kernel failed")
     # beside the loop: the callees it meets last, then the batched loop's list of runs (which calls no loop)
-    lists = subprocess.Popen([sys.executable, "-c", "from flexarm.precompile import compile_part as c; "
-                              "c('helpers'); c('lists')"])
+    lists = _spawn("helpers", "lists")
     compile_part("loop")
     if lists.wait() != 0:
         raise RuntimeError("flexarm.precompile: compiling the loop's callees or the batched loop's list of runs "
@@ -158,7 +165,8 @@ def precompile() -> float:
 
 
 if __name__ == "__main__":
-    if len(sys.argv) == 3 and sys.argv[1] == "--part":
-        compile_part(sys.argv[2])
+    if len(sys.argv) >= 3 and sys.argv[1] == "--part":
+        for name in sys.argv[2:]:
+            compile_part(name)
     else:
         print(f"flexarm: compiled kernels cached in {precompile():.1f} s")
