@@ -8,8 +8,9 @@ and the complex kernels are independent, so they compile in two processes at onc
 the shorter part, the torque laws and the MPC's condensing, which call no kernel, and the real kernel's
 series, which the real part has cached by then). The loop, which calls both, is compiled next; a second
 process compiles beside it the loop's callees that it meets last (:func:`_loop_helpers`), then what calls no
-loop (the batched loop's typed list of runs, the torque of a run, the real frames). The batched loop, which
-links the loop, comes last. Loading the cache afterwards takes well under a second.
+loop: the batched loop's typed list of runs, the torque of a run, the real frames, and the batched loop itself,
+which calls the loop through its address rather than linking it. Loading the cache afterwards takes well under a
+second.
 """
 
 from __future__ import annotations
@@ -123,7 +124,9 @@ def compile_part(part: str) -> None:
             run.torque(0.0, run.carry.z)
             model.frames(q)
             return
-        ig.advance_batch(0, 2, np.ones(2, dtype=bool), np.full(2, 1e-3), np.zeros((2, 2)), runs, run.method,
+        # no run active: compiles the batched loop without calling the loop (its address 0), which another process
+        # may be compiling meanwhile
+        ig.advance_batch(0, 2, 0, np.zeros(2, dtype=bool), np.full(2, 1e-3), np.zeros((2, 2)), runs, run.method,
                          run.tol, run.law, np.zeros(2, dtype=np.int64), np.zeros((2, run.carry.z.size)),
                          np.zeros((2, *run.ws.kw.frame.shape)))
     elif part == "loop":
@@ -154,13 +157,11 @@ def precompile() -> float:
     compile_part("real")
     if other.wait() != 0:
         raise RuntimeError("flexarm.precompile: compiling the complex kernel failed")
-    # beside the loop: the callees it meets last, then the batched loop's list of runs (which calls no loop)
-    lists = _spawn("helpers", "lists")
+    # beside the loop: the callees it meets last, then the batched loop and its list of runs (which link no loop)
+    lists = _spawn("helpers", "lists", "batch")
     compile_part("loop")
     if lists.wait() != 0:
-        raise RuntimeError("flexarm.precompile: compiling the loop's callees or the batched loop's list of runs "
-                           "failed")
-    compile_part("batch")  # in this process, after the loop: it links the loop just compiled (no cache race)
+        raise RuntimeError("flexarm.precompile: compiling the loop's callees or the batched loop failed")
     return time.perf_counter() - start
 
 

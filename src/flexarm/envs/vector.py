@@ -99,6 +99,7 @@ class FlexibleArmVectorEnv(VectorEnv):
         self._params: dict[str, np.ndarray] = {}  # each arm's drawn parameters by name, and where drawn
         self._params_mask: dict[str, np.ndarray] = {}
         self._runs = None  # the compiled list of the arms' runs, made at the first reset (which resets every arm)
+        self._loop = 0  # there also: the address of the compiled loop the batched loop calls for each arm
         self._entry = None  # the batched loop's compiled entry point, kept at the first step
 
     # ------------------------------------------------------------------ arms
@@ -109,6 +110,8 @@ class FlexibleArmVectorEnv(VectorEnv):
         if self._runs is None:
             self._runs = ig.new_runs(parts, self.num_envs)
             self._method, self._tol, self._law = env._run.method, env._run.tol, env._run.law
+            self._loop = ig.loop_address((0.0, 1_000_000, env._run.method, env._run.tol, *parts[:2], env._run.law,
+                                          *parts[2:]))
             self._z = np.zeros((self.num_envs, env._z.size))
             self._frame = np.zeros((self.num_envs, *env._run.ws.kw.frame.shape))
         ig.set_run(self._runs, i, parts)
@@ -243,8 +246,8 @@ class FlexibleArmVectorEnv(VectorEnv):
         return obs.copy(), rewards, terminated, truncated, infos
 
     def _advance(self, active: np.ndarray) -> None:
-        args = (active, self._t1, self._hold, self._runs, self._method, self._tol, self._law, self._status,
-                self._z, self._frame)
+        args = (self._loop, active, self._t1, self._hold, self._runs, self._method, self._tol, self._law,
+                self._status, self._z, self._frame)
         call = self._entry
         if call is None:  # the first step: compiles or loads, then keeps the compiled overload's own entry point
             ig.advance_batch(0, 0, *args)

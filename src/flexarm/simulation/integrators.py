@@ -46,7 +46,9 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 from numba.typed import List
 from numpy.typing import NDArray
 
@@ -1132,14 +1134,47 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
 # ====================================================================== many runs at once
 
 
+@intrinsic
+def _call_loop(typingctx, loop, t1, max_steps, mth, tol, buf, carry, law, form, ws):
+    """advance(t1, max_steps, mth, tol, buf, carry, law, form, ws) through the address ``loop`` of its compiled
+    native function (:func:`loop_address`): a call, not a link, so the batched loop compiles without the loop's
+    code (linking it would optimize and translate the whole loop a second time: about 22 s at install). An
+    exception the loop raises propagates as from a direct call."""
+    argtys = (t1, max_steps, mth, tol, buf, carry, law, form, ws)
+
+    def codegen(context, builder, signature, args):
+        fnty = context.call_conv.get_function_type(types.int64, argtys)
+        fn = builder.inttoptr(args[0], fnty.as_pointer())
+        status, out = context.call_conv.call_function(builder, fn, types.int64, argtys, args[1:])
+        with cgutils.if_unlikely(builder, status.is_error):
+            context.call_conv.return_status_propagate(builder, status)
+        return out
+
+    return types.int64(loop, *argtys), codegen
+
+
+def loop_address(args: tuple) -> int:
+    """The address of :func:`advance`'s compiled native function for the types of ``args`` (its arguments), which
+    :func:`advance_batch` calls; compiles or loads that specialization first."""
+    sig = tuple(advance.typeof_pyval(a) for a in args)
+    cres = advance.overloads.get(sig)
+    if cres is None:
+        advance.compile(sig)
+        cres = advance.overloads[sig]
+    if cres.signature.return_type != types.int64:  # (the declared type of _call_loop's call)
+        raise TypeError(f"the compiled loop returns {cres.signature.return_type}, not int64")
+    return int(cres.library.get_pointer_to_function(cres.fndesc.llvm_func_name))
+
+
 @njit(cache=True, nogil=True)
-def advance_batch(lo, hi, active, t1, hold, runs, mth, tol, law, status, z_out, frame_out):
+def advance_batch(lo, hi, loop, active, t1, hold, runs, mth, tol, law, status, z_out, frame_out):
     """Advance the runs ``runs[lo:hi]`` that are ``active``, each from its time to ``t1[i]`` with the held input
     ``hold[i]`` (new, so each restarts its slope, as after a breakpoint); their status, state and the kernel's
     frame of their last evaluation (at the new state) into ``status[i]``, ``z_out[i]`` and ``frame_out[i]``.
 
     ``runs`` is a typed list of (Buffers, Carry, form, scratch), one per run (:func:`new_runs`), sharing ``mth``,
-    ``tol`` and ``law``. The GIL is released: threads may advance disjoint ranges at once.
+    ``tol`` and ``law``; ``loop`` is the address of the compiled loop for their types (:func:`loop_address`). The
+    GIL is released: threads may advance disjoint ranges at once.
     """
     nj = hold.shape[1]
     for i in range(lo, hi):
@@ -1152,9 +1187,8 @@ def advance_batch(lo, hi, active, t1, hold, runs, mth, tol, law, status, z_out, 
         carry.s[S_KOUT] = 0.0
         if buf.t_eval.size:
             buf.t_eval[0] = t1[i]
-        # max_steps as an int64, not the literal 1_000_000: a literal argument would type (and compile) a
-        # second specialization of the whole loop
-        status[i] = advance(t1[i], np.int64(1_000_000), mth, tol, buf, carry, law, form, ws)
+        # max_steps as an int64, as CompiledRun.advance passes it: the loop's one specialization
+        status[i] = _call_loop(loop, t1[i], np.int64(1_000_000), mth, tol, buf, carry, law, form, ws)
         for j in range(z_out.shape[1]):
             z_out[i, j] = carry.z[j]
         fr = ws.kw.frame
