@@ -3,14 +3,14 @@
 Run once after installing (``make install`` does): it runs a tiny arm through every compiled function —
 the kernel for real and complex states, the model's evaluation (AIM manifold included), the geometry
 and energy series, the torque laws, and the one integration loop (explicit pairs, Rodas4, the switch of
-``auto``) and the loop over many runs of the batched environment — so that no later run compiles. The real
-and the complex kernels are independent, so they compile in two processes at once (beside the complex one,
-the shorter part, the torque laws and the MPC's condensing, which call no kernel, and the real kernel's
-series, which the real part has cached by then). The loop, which calls both, is compiled next; a second
-process compiles beside it the loop's callees that it meets last (:func:`_loop_helpers`), then what calls no
-loop: the batched loop's typed list of runs, the torque of a run, the real frames, and the batched loop itself,
-which calls the loop through its address rather than linking it. Loading the cache afterwards takes well under a
-second.
+``auto``) and the loop over many runs of the batched environment — so that no later run compiles. Two
+processes share the work in two stages. First the model's evaluation (beginning with the AIM's kernel solve)
+and the torque laws in one, and in the other the real kernel, which that evaluation calls too, then the
+complex-step kernel. Then the loop, which calls them all, in one; and in the other, beside it, the loop's callees
+that it meets last (:func:`_loop_helpers`), then what calls no loop: the slaved coordinates of output rows, the
+energy, point and deflection series, the MPC's condensing, the batched loop's typed list of runs, the torque of
+a run, the real frames, and the batched loop itself, which calls the loop through its address rather than
+linking it. Loading the cache afterwards takes well under a second.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-PARTS = ("complex", "real", "loop", "helpers", "lists", "batch")
+PARTS = ("complex", "real", "loop", "helpers", "series", "lists", "batch")
 #: the torque of the runs that compile the loop: the loop's part and :func:`_loop_helpers` must pass the loop's
 #: callees the same law type
 LAW = ("0.1*step(0.005 - t)", "0.05")
@@ -37,9 +37,8 @@ def _model():
     return Model(arm)
 
 
-def _laws_and_condensing() -> None:
-    """The torque laws' programs and the MPC's condensing, which call no kernel."""
-    from .control.mpc import condense
+def _laws() -> None:
+    """The torque laws' programs, which call no kernel."""
     from .inputs import laws
     from .inputs.torques import ExpressionTorque
 
@@ -47,6 +46,12 @@ def _laws_and_condensing() -> None:
     stack, out = np.zeros(laws.stack_size(law)), np.zeros(2)
     laws.torque(0.0, np.zeros(2), np.zeros(2), law, stack, out)
     laws.torque_rate(0.0, np.zeros(2), np.zeros(2), law, stack, out)
+
+
+def _condensing() -> None:
+    """The MPC's condensing, which calls no kernel."""
+    from .control.mpc import condense
+
     N, ns, nx, nu, nt, nb = 2, 3, 1, 1, 1, 2  # the condensing's array shapes: N, ns, nx, nu, nt, blocks
     condense(np.tile(np.eye(ns), (N, 1, 1)), np.ones((N, ns, nx + nu + 1)), np.zeros((N, nt)),
              np.zeros((N, nt, ns + nu)), np.zeros((N, nx)), np.ones((N + 1, nx, nx)), np.zeros((N + 1, nx)),
@@ -78,11 +83,24 @@ def _loop_helpers(model) -> None:
     dy.end_step.compile((form, ws, F, B))
 
 
+def _slow_and_fast(aim) -> None:
+    """The AIM's kernel solve (:func:`~flexarm.equations.dynamics._slow_and_fast`), compiled for the types the
+    model's evaluation passes it, without the kernel's other variants."""
+    from numba import typeof
+
+    from .equations import dynamics as dy
+
+    ws = dy.scratch(aim.form)
+    dy._slow_and_fast.compile(tuple(typeof(v) for v in (ws.y3[0], ws.y3[1], ws.y3[2], aim.form, ws.kw, ws.Mss,
+                                                         ws.sv[0], ws.rv[1])))
+
+
 def compile_part(part: str) -> None:
-    """Compile one part: "complex" (complex-step kernel, Jacobian, geometry; the laws and the MPC's
-    condensing; the real kernel's series), "real" (the kernel and the model's evaluation), "loop" (the
-    integration loop and what calls it), "helpers" (:func:`_loop_helpers`), "lists" (the typed list of runs of
-    the batched loop, a run's torque, the real frames) or "batch" (the loop over many runs,
+    """Compile one part: "complex" (the real kernel, then the complex-step kernel, Jacobian and geometry), "real"
+    (the AIM's kernel solve, then the model's evaluation, the torque laws), "loop" (the integration loop and what
+    calls it), "helpers" (:func:`_loop_helpers`), "series" (the slaved coordinates of output rows, the real
+    kernel's energy, point and deflection series, the MPC's condensing), "lists" (the typed list of runs of the
+    batched loop, a run's torque, the real frames) or "batch" (the loop over many runs,
     :func:`~flexarm.simulation.integrators.advance_batch`, and the lists)."""
     model = _model()
     nq = model.n_q
@@ -90,22 +108,28 @@ def compile_part(part: str) -> None:
     if part == "complex":
         from .equations import kernel as kn
 
+        model.mass_matrix(q)  # the real kernel, which the real part's evaluation calls (it compiles the AIM's solve)
         kn.forces_c(q.astype(complex), q.astype(complex), model.form.kd, kn.work(model.form.kd, np.complex128))
         model.state_jacobian(np.zeros(2 * nq), np.zeros(model.n_joints))
         model.frames(q.astype(complex))
-        _laws_and_condensing()  # (independent of the kernel: here, where they balance the real kernel's part)
-        # the real kernel's series, last: the real part has cached its kernel by then (else this compiles it too)
-        model.energies(np.zeros((1, nq)), np.zeros((1, nq)))
-        model.points(q, [(2, 0.1)])
-        model.deflection(q, 2, [0.1])
     elif part == "real":
         from .reduction import AIM
 
         aim = AIM(1).reduce(model)
+        _slow_and_fast(aim)  # (meanwhile the complex part compiles the real kernel, which the evaluation calls too)
         for m in (model, aim):
             m.rhs(0.0, np.zeros(m.n_state), np.zeros(m.n_joints))
             m.divergence_margin(np.zeros(m.n_state))
-            m.coordinates(np.zeros(m.n_state))
+        _laws()
+    elif part == "series":
+        from .reduction import AIM
+
+        aim = AIM(1).reduce(model)
+        aim.coordinates(np.zeros(aim.n_state))
+        model.energies(np.zeros((1, nq)), np.zeros((1, nq)))
+        model.points(q, [(2, 0.1)])
+        model.deflection(q, 2, [0.1])
+        _condensing()
     elif part == "helpers":
         _loop_helpers(model)
     elif part in ("lists", "batch"):  # the batched environment's runs (FlexibleArmVectorEnv), then its loop
@@ -158,7 +182,7 @@ def precompile() -> float:
     if other.wait() != 0:
         raise RuntimeError("flexarm.precompile: compiling the complex kernel failed")
     # beside the loop: the callees it meets last, then the batched loop and its list of runs (which link no loop)
-    lists = _spawn("helpers", "lists", "batch")
+    lists = _spawn("helpers", "series", "lists", "batch")
     compile_part("loop")
     if lists.wait() != 0:
         raise RuntimeError("flexarm.precompile: compiling the loop's callees or the batched loop failed")
