@@ -313,12 +313,13 @@ def test_compiled_loop_allocates_nothing_per_step():
 
 def test_the_precompiled_loop_callees_have_the_loops_types():
     """``flexarm.precompile`` compiles the loop's last-met callees in a second process, for the argument types it
-    expects the loop to pass (``precompile._loop_helpers``). Had it guessed a type wrong, the loop would have
-    compiled a second specialization of them, and the cache index would hold two: one each."""
+    expects the loop to pass (``precompile._loop_helpers``), and the AIM's kernel solve for those the model's
+    evaluation passes (``precompile._slow_and_fast``). Had it guessed a type wrong, the caller would have
+    compiled a second specialization, and the cache index would hold two: one each."""
     from flexarm.equations import dynamics as dy
     from flexarm.simulation import integrators as ig
 
-    for fn in (ig._system_jacobian, ig._locate_divergence, dy.end_step, ig._measure):
+    for fn in (ig._system_jacobian, ig._locate_divergence, dy.end_step, ig._measure, dy._slow_and_fast):
         index = fn._cache._cache_file._load_index()  # numba's on-disk index: {(signature, target, flags): file}
         if not index:
             pytest.skip("numba's cache is not on disk here (no precompile)")
