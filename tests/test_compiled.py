@@ -324,3 +324,45 @@ def test_the_precompiled_loop_callees_have_the_loops_types():
         if not index:
             pytest.skip("numba's cache is not on disk here (no precompile)")
         assert len(index) == 1, f"{fn.__name__}: {len(index)} specializations cached: {[k[0] for k in index]}"
+
+
+def test_the_batched_loop_calls_the_loop_through_its_address():
+    """The batched loop calls the compiled loop through the address of its native function (no link of its
+    code): two arms advanced by it, each under its own held torque, end bit for bit where the loop called from
+    Python takes a copy of each, and the arm it leaves inactive does not move."""
+    from flexarm.equations import dynamics as dy
+    from flexarm.inputs import laws
+    from flexarm.inputs.torques import HeldTorque
+    from flexarm.simulation import integrators as ig
+
+    aim = AIM(1).reduce(Model(seed_arm(3, kelvin_voigt=1e-3)))
+    law = laws.compile_law(HeldTorque(2), 2)
+
+    def run():
+        return ig.CompiledRun(aim.form, dy.scratch(aim.form), law, "RK45-compiled", np.zeros(aim.n_state + 2), 0.0,
+                              rtol=1e-6, atol=1e-9, t_eval=np.zeros(1))
+
+    hold = np.array([[0.3, -0.1], [0.0, 0.0], [-0.2, 0.4]])
+    active = np.array([True, False, True])
+    batch, alone = [run() for _ in range(3)], [run() for _ in range(3)]
+    runs = ig.new_runs(batch[0].parts, 3)
+    for i, r in enumerate(batch):
+        ig.set_run(runs, i, r.parts)
+    r0 = batch[0]
+    loop = ig.loop_address((0.0, 1_000_000, r0.method, r0.tol, r0.buf, r0.carry, r0.law, r0.form, r0.ws))
+    assert loop != 0
+    status, z, frame = np.full(3, -99, dtype=np.int64), np.zeros((3, r0.carry.z.size)), np.zeros((3, 3, 5))
+    for t1 in (0.05, 0.1):
+        ig.advance_batch(0, 3, loop, active, np.full(3, t1), hold, runs, r0.method, r0.tol, r0.law, status, z,
+                         frame)
+        for i in np.flatnonzero(active):
+            a = alone[i]
+            a.buf.hold[:] = hold[i]
+            a.restart()
+            a.reset_outputs()
+            a.buf.t_eval[0] = t1
+            assert a.advance(t1, 1_000_000) == 0 and status[i] == 0
+            np.testing.assert_array_equal(z[i], a.carry.z)
+            np.testing.assert_array_equal(batch[i].carry.z, a.carry.z)
+    assert status[1] == -99 and not np.any(batch[1].carry.z)  # the inactive arm: not advanced
+    assert abs(z[0, 0]) > 1e-4 and z[0, 0] * z[2, 0] < 0  # the torques moved the two arms, each its own way
