@@ -314,12 +314,14 @@ def test_compiled_loop_allocates_nothing_per_step():
 def test_the_precompiled_loop_callees_have_the_loops_types():
     """``flexarm.precompile`` compiles the loop's last-met callees in a second process, for the argument types it
     expects the loop to pass (``precompile._loop_helpers``), and the AIM's kernel solve for those the model's
-    evaluation passes (``precompile._slow_and_fast``). Had it guessed a type wrong, the caller would have
-    compiled a second specialization, and the cache index would hold two: one each."""
+    evaluation passes (``precompile._slow_and_fast``), and the batched loop without running it. Had it guessed a
+    type wrong, the caller would have compiled a second specialization, and the cache index would hold two: one
+    each, the loop's and the batched loop's included (simulate, the environments and the tests run the same)."""
     from flexarm.equations import dynamics as dy
     from flexarm.simulation import integrators as ig
 
-    for fn in (ig._system_jacobian, ig._locate_divergence, dy.end_step, ig._measure, dy._slow_and_fast):
+    for fn in (ig._system_jacobian, ig._locate_divergence, dy.end_step, ig._measure, dy._slow_and_fast,
+               ig.advance, ig.advance_batch):
         index = fn._cache._cache_file._load_index()  # numba's on-disk index: {(signature, target, flags): file}
         if not index:
             pytest.skip("numba's cache is not on disk here (no precompile)")
@@ -349,8 +351,7 @@ def test_the_batched_loop_calls_the_loop_through_its_address():
     for i, r in enumerate(batch):
         ig.set_run(runs, i, r.parts)
     r0 = batch[0]
-    loop = ig.loop_address((0.0, 1_000_000, r0.method, r0.tol, r0.buf, r0.carry, r0.law, r0.form, r0.ws))
-    assert loop != 0
+    loop = ig.loop_address(runs, r0.method, r0.tol, r0.law)
     status, z, frame = np.full(3, -99, dtype=np.int64), np.zeros((3, r0.carry.z.size)), np.zeros((3, 3, 5))
     for t1 in (0.05, 0.1):
         ig.advance_batch(0, 3, loop, active, np.full(3, t1), hold, runs, r0.method, r0.tol, r0.law, status, z,
@@ -365,4 +366,6 @@ def test_the_batched_loop_calls_the_loop_through_its_address():
             np.testing.assert_array_equal(z[i], a.carry.z)
             np.testing.assert_array_equal(batch[i].carry.z, a.carry.z)
     assert status[1] == -99 and not np.any(batch[1].carry.z)  # the inactive arm: not advanced
+    with pytest.raises(ValueError, match="address is 0"):  # no address: refused, not called
+        ig.advance_batch(0, 3, 0, active, np.full(3, 0.2), hold, runs, r0.method, r0.tol, r0.law, status, z, frame)
     assert abs(z[0, 0]) > 1e-4 and z[0, 0] * z[2, 0] < 0  # the torques moved the two arms, each its own way

@@ -10,7 +10,10 @@ complex-step kernel. Then the loop, which calls them all, in one; and in the oth
 that it meets last (:func:`_loop_helpers`), then what calls no loop: the slaved coordinates of output rows, the
 energy, point and deflection series, the MPC's condensing, the batched loop's typed list of runs, the torque of
 a run, the real frames, and the batched loop itself, which calls the loop through its address rather than
-linking it. Loading the cache afterwards takes well under a second.
+linking it. A part that needs a function the other process is still compiling compiles it too (numba finds
+no cache entry yet): the order keeps that to the beam's small link sums, which both processes compile at the
+start; the series are in the cache long before the loop, after its own compile, builds its first result.
+Loading the cache afterwards takes well under a second.
 """
 
 from __future__ import annotations
@@ -185,7 +188,7 @@ def precompile() -> float:
     lists = _spawn("helpers", "series", "lists", "batch")
     compile_part("loop")
     if lists.wait() != 0:
-        raise RuntimeError("flexarm.precompile: compiling the loop's callees or the batched loop failed")
+        raise RuntimeError("flexarm.precompile: compiling the loop's callees, the series or the batched loop failed")
     return time.perf_counter() - start
 
 

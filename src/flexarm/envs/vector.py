@@ -110,8 +110,7 @@ class FlexibleArmVectorEnv(VectorEnv):
         if self._runs is None:
             self._runs = ig.new_runs(parts, self.num_envs)
             self._method, self._tol, self._law = env._run.method, env._run.tol, env._run.law
-            self._loop = ig.loop_address((0.0, 1_000_000, env._run.method, env._run.tol, *parts[:2], env._run.law,
-                                          *parts[2:]))
+            self._loop = ig.loop_address(self._runs, self._method, self._tol, self._law)
             self._z = np.zeros((self.num_envs, env._z.size))
             self._frame = np.zeros((self.num_envs, *env._run.ws.kw.frame.shape))
         ig.set_run(self._runs, i, parts)

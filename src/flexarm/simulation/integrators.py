@@ -46,7 +46,7 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, types
+from numba import njit, typeof, types
 from numba.core import cgutils
 from numba.extending import intrinsic
 from numba.typed import List
@@ -1141,6 +1141,8 @@ def _call_loop(typingctx, loop, t1, max_steps, mth, tol, buf, carry, law, form, 
     code (linking it would optimize and translate the whole loop a second time: about 22 s at install). An
     exception the loop raises propagates as from a direct call."""
     argtys = (t1, max_steps, mth, tol, buf, carry, law, form, ws)
+    if not (isinstance(loop, types.Integer) and t1 == types.float64 and max_steps == types.int64):
+        return None  # (the loop's one specialization takes a float64 time and an int64 step limit)
 
     def codegen(context, builder, signature, args):
         fnty = context.call_conv.get_function_type(types.int64, argtys)
@@ -1153,17 +1155,23 @@ def _call_loop(typingctx, loop, t1, max_steps, mth, tol, buf, carry, law, form, 
     return types.int64(loop, *argtys), codegen
 
 
-def loop_address(args: tuple) -> int:
-    """The address of :func:`advance`'s compiled native function for the types of ``args`` (its arguments), which
-    :func:`advance_batch` calls; compiles or loads that specialization first."""
-    sig = tuple(advance.typeof_pyval(a) for a in args)
+def loop_address(runs, mth, tol, law) -> int:
+    """The address of :func:`advance`'s compiled native function for the runs of the typed list ``runs`` (the
+    types of its items) under ``mth``, ``tol`` and ``law``: the loop :func:`advance_batch` calls for them. Compiles
+    or loads that specialization first."""
+    buf, carry, form, ws = typeof(runs).item_type  # (Buffers, Carry, form, scratch): the types the list holds
+    sig = (types.float64, types.int64, advance.typeof_pyval(mth), advance.typeof_pyval(tol), buf, carry,
+           advance.typeof_pyval(law), form, ws)
     cres = advance.overloads.get(sig)
     if cres is None:
         advance.compile(sig)
         cres = advance.overloads[sig]
     if cres.signature.return_type != types.int64:  # (the declared type of _call_loop's call)
         raise TypeError(f"the compiled loop returns {cres.signature.return_type}, not int64")
-    return int(cres.library.get_pointer_to_function(cres.fndesc.llvm_func_name))
+    address = int(cres.library.get_pointer_to_function(cres.fndesc.llvm_func_name))
+    if address == 0:
+        raise RuntimeError("the compiled loop's native function was not found in its library")
+    return address
 
 
 @njit(cache=True, nogil=True)
@@ -1173,13 +1181,16 @@ def advance_batch(lo, hi, loop, active, t1, hold, runs, mth, tol, law, status, z
     frame of their last evaluation (at the new state) into ``status[i]``, ``z_out[i]`` and ``frame_out[i]``.
 
     ``runs`` is a typed list of (Buffers, Carry, form, scratch), one per run (:func:`new_runs`), sharing ``mth``,
-    ``tol`` and ``law``; ``loop`` is the address of the compiled loop for their types (:func:`loop_address`). The
-    GIL is released: threads may advance disjoint ranges at once.
+    ``tol`` and ``law``; ``loop`` is the address of the compiled loop for their types (:func:`loop_address` of the
+    same list: a loop compiled for other types would read its arguments wrongly). The GIL is released: threads
+    may advance disjoint ranges at once.
     """
     nj = hold.shape[1]
     for i in range(lo, hi):
         if not active[i]:
             continue
+        if loop == 0:
+            raise ValueError("advance_batch: no compiled loop to call (its address is 0; see loop_address)")
         buf, carry, form, ws = runs[i]
         for j in range(nj):
             buf.hold[j] = hold[i, j]
