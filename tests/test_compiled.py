@@ -314,7 +314,7 @@ def test_compiled_loop_allocates_nothing_per_step():
 def test_the_precompiled_loop_callees_have_the_loops_types():
     """``flexarm.precompile`` compiles the loop's last-met callees in a second process, for the argument types it
     expects the loop to pass (``precompile._loop_helpers``), and the AIM's kernel solve for those the model's
-    evaluation passes (``precompile._slow_and_fast``), and the batched loop without running it. Had it guessed a
+    evaluation passes (``precompile._compile_like``), and the batched loop without running it. Had it guessed a
     type wrong, the caller would have compiled a second specialization, and the cache index would hold two: one
     each, the loop's and the batched loop's included (simulate, the environments and the tests run the same)."""
     from flexarm.equations import dynamics as dy

@@ -63,12 +63,17 @@ def _condensing() -> None:
              np.zeros((N * nt, nb)), np.zeros(N * nt))
 
 
+def _compile_like(fn, *args) -> None:
+    """Compile ``fn`` for the numba types of the example ``args`` (as its callers pass them), without running it."""
+    from numba import typeof
+
+    fn.compile(tuple(typeof(a) for a in args))
+
+
 def _loop_helpers(model) -> None:
     """The loop's larger callees that it meets last (the system Jacobian with its finite differences and ∂ż/∂t,
     the divergence location, the end of an accepted step), compiled for the types the loop passes them, so that
     the loop, compiled meanwhile in another process, finds them in the cache instead of compiling them itself."""
-    from numba import typeof, types
-
     from .equations import dynamics as dy
     from .inputs import laws
     from .inputs.torques import ExpressionTorque
@@ -77,25 +82,10 @@ def _loop_helpers(model) -> None:
     law = laws.compile_law(ExpressionTorque(list(LAW)), 2)
     run = ig.CompiledRun(model.form, dy.scratch(model.form), law, "auto", np.zeros(model.n_state + 2), 0.0,
                          rtol=1e-6, atol=1e-9, t_eval=np.zeros(3), ratio=1.0)
-    F, B = types.float64, types.boolean
-    z, s = typeof(run.carry.z), typeof(run.carry.s)
-    form, law_t, buf, ws = (typeof(v) for v in (run.form, run.law, run.buf, run.ws))
-    row = typeof(run.buf.tmp[0])
-    ig._system_jacobian.compile((F, z, form, law_t, buf, ws, B))
-    ig._locate_divergence.compile((F, F, z, z, row, row, F, F, form, law_t, buf, ws, s))
-    dy.end_step.compile((form, ws, F, B))
-
-
-def _slow_and_fast(aim) -> None:
-    """The AIM's kernel solve (:func:`~flexarm.equations.dynamics._slow_and_fast`), compiled for the types the
-    model's evaluation passes it, without the kernel's other variants."""
-    from numba import typeof
-
-    from .equations import dynamics as dy
-
-    ws = dy.scratch(aim.form)
-    dy._slow_and_fast.compile(tuple(typeof(v) for v in (ws.y3[0], ws.y3[1], ws.y3[2], aim.form, ws.kw, ws.Mss,
-                                                         ws.sv[0], ws.rv[1])))
+    z, s, row, parts = run.carry.z, run.carry.s, run.buf.tmp[0], (run.form, run.law, run.buf, run.ws)
+    _compile_like(ig._system_jacobian, 0.0, z, *parts, True)
+    _compile_like(ig._locate_divergence, 0.0, 0.0, z, z, row, row, 0.0, 0.0, *parts, s)
+    _compile_like(dy.end_step, run.form, run.ws, 0.0, True)
 
 
 def compile_part(part: str) -> None:
@@ -118,8 +108,13 @@ def compile_part(part: str) -> None:
     elif part == "real":
         from .reduction import AIM
 
+        from .equations import dynamics as dy
+
         aim = AIM(1).reduce(model)
-        _slow_and_fast(aim)  # (meanwhile the complex part compiles the real kernel, which the evaluation calls too)
+        # first the AIM's kernel solve, for the types the evaluation passes it (meanwhile the complex part compiles
+        # the real kernel, which the evaluation calls too)
+        ws = dy.scratch(aim.form)
+        _compile_like(dy._slow_and_fast, ws.y3[0], ws.y3[1], ws.y3[2], aim.form, ws.kw, ws.Mss, ws.sv[0], ws.rv[1])
         for m in (model, aim):
             m.rhs(0.0, np.zeros(m.n_state), np.zeros(m.n_joints))
             m.divergence_margin(np.zeros(m.n_state))

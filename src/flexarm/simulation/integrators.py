@@ -1162,10 +1162,8 @@ def loop_address(runs, mth, tol, law) -> int:
     buf, carry, form, ws = typeof(runs).item_type  # (Buffers, Carry, form, scratch): the types the list holds
     sig = (types.float64, types.int64, advance.typeof_pyval(mth), advance.typeof_pyval(tol), buf, carry,
            advance.typeof_pyval(law), form, ws)
-    cres = advance.overloads.get(sig)
-    if cres is None:
-        advance.compile(sig)
-        cres = advance.overloads[sig]
+    advance.compile(sig)  # (loads or compiles it; nothing when it is there already)
+    cres = advance.overloads[sig]
     if cres.signature.return_type != types.int64:  # (the declared type of _call_loop's call)
         raise TypeError(f"the compiled loop returns {cres.signature.return_type}, not int64")
     address = int(cres.library.get_pointer_to_function(cres.fndesc.llvm_func_name))
