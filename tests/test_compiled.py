@@ -318,10 +318,12 @@ def test_the_precompiled_loop_callees_have_the_loops_types():
     type wrong, the caller would have compiled a second specialization, and the cache index would hold two: one
     each, the loop's and the batched loop's included (simulate, the environments and the tests run the same)."""
     from flexarm.equations import dynamics as dy
+    from flexarm.equations import kernel as kn
+    from flexarm.inputs import laws
     from flexarm.simulation import integrators as ig
 
     for fn in (ig._system_jacobian, ig._locate_divergence, dy.end_step, ig._measure, dy._slow_and_fast,
-               ig.advance, ig.advance_batch):
+               dy.dynamics_ref, kn.forces_ref, laws.torque_ref, ig.advance, ig.advance_batch):
         index = fn._cache._cache_file._load_index()  # numba's on-disk index: {(signature, target, flags): file}
         if not index:
             pytest.skip("numba's cache is not on disk here (no precompile)")

@@ -7,7 +7,7 @@ import re
 
 import numpy as np
 import pytest
-from numba import njit
+from numba import njit, typeof, types
 from numba.core.runtime import _nrt_python, rtsys
 
 from flexarm.inputs.expr import Expression
@@ -20,6 +20,7 @@ from flexarm.inputs.laws import (
     stack_size,
     torque,
     torque_rate,
+    torque_ref,
 )
 
 RTOL = 1e-14  # transcendental functions: libm (numba) vs numpy's SIMD kernels differ by ~1 ulp
@@ -377,13 +378,19 @@ def test_bad_arrays_give_nan_not_garbage():
         assert np.all(np.isfinite(out))
 
 
-@pytest.mark.parametrize("fn", [torque, torque_rate], ids=["torque", "torque_rate"])
+@pytest.mark.parametrize("fn", [torque, torque_ref, torque_rate], ids=["torque", "torque_ref", "torque_rate"])
 def test_no_reference_counting_per_call(fn):
-    """Numba's atomic refcount ops on the law's arrays must be pruned away (they cost ~150 ns a call)."""
-    fresh = njit(error_model="numpy")(fn.py_func)  # uncached, so that the LLVM IR can be inspected
+    """Numba's atomic refcount ops on the law's arrays must be pruned away (they cost ~150 ns a call): the function
+    compiled as flexarm compiles it (its own options), uncached, so that its LLVM IR can be inspected."""
+    options = {k: v for k, v in fn.targetoptions.items() if k not in ("cache", "nopython")}
+    fresh = njit(**options)(fn.py_func)
     data = compile_law(LAWS["pd_expression"], 3)
     z = np.zeros(3)
-    fresh(0.5, z, z, data, np.empty(stack_size(data)), np.empty(3))
+    args = (0.5, z, z, data, np.empty(stack_size(data)), np.empty(3))
+    if fn is torque_ref:  # the law by reference (flexarm.compiled.by_ref), as the integration loops pass it
+        fresh.compile(tuple(types.CPointer(typeof((a,))) if a is data else typeof(a) for a in args))
+    else:
+        fresh(*args)
     ir = next(iter(fresh.inspect_llvm().values()))
     name = fn.py_func.__name__
     body = re.search(rf"define [^\n]*laws\d*{len(name)}{name}B[^\n]*\{{\n(.*?)\n\}}\n", ir, re.S)

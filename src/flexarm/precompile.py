@@ -21,6 +21,7 @@ from __future__ import annotations
 import subprocess
 import sys
 import time
+from typing import NamedTuple
 
 import numpy as np
 
@@ -64,10 +65,17 @@ def _condensing() -> None:
 
 
 def _compile_like(fn, *args) -> None:
-    """Compile ``fn`` for the numba types of the example ``args`` (as its callers pass them), without running it."""
-    from numba import typeof
+    """Compile ``fn`` for the numba types of the example ``args`` (as its callers pass them), without running it;
+    a :class:`Ref` stands for :func:`~flexarm.compiled.by_ref` of its value."""
+    from numba import typeof, types
 
-    fn.compile(tuple(typeof(a) for a in args))
+    fn.compile(tuple(types.CPointer(typeof(a.value)) if isinstance(a, Ref) else typeof(a) for a in args))
+
+
+class Ref(NamedTuple):
+    """An example argument of :func:`_compile_like` that the callers pass by reference."""
+
+    value: tuple
 
 
 def _loop_helpers(model) -> None:
@@ -85,7 +93,7 @@ def _loop_helpers(model) -> None:
     z, s, row, parts = run.carry.z, run.carry.s, run.buf.tmp[0], (run.form, run.law, run.buf, run.ws)
     _compile_like(ig._system_jacobian, 0.0, z, *parts, True)
     _compile_like(ig._locate_divergence, 0.0, 0.0, z, z, row, row, 0.0, 0.0, *parts, s)
-    _compile_like(dy.end_step, run.form, run.ws, 0.0, True)
+    _compile_like(dy.end_step, Ref((run.form, run.ws)), 0.0, True)
 
 
 def compile_part(part: str) -> None:
@@ -114,7 +122,7 @@ def compile_part(part: str) -> None:
         # first the AIM's kernel solve, for the types the evaluation passes it (meanwhile the complex part compiles
         # the real kernel, which the evaluation calls too)
         ws = dy.scratch(aim.form)
-        _compile_like(dy._slow_and_fast, ws.y3[0], ws.y3[1], ws.y3[2], aim.form, ws.kw, ws.Mss, ws.sv[0], ws.rv[1])
+        _compile_like(dy._slow_and_fast, Ref((aim.form, ws)), ws.sv[0], ws.rv[1])
         for m in (model, aim):
             m.rhs(0.0, np.zeros(m.n_state), np.zeros(m.n_joints))
             m.divergence_margin(np.zeros(m.n_state))

@@ -30,10 +30,11 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from ..compiled import by_ref, deref, field_ref
 from . import kernel as kn
 from .kernel import KernelData, Work
 
-__all__ = ["Form", "Scratch", "scratch", "dynamics", "state_jacobian", "state_jacobian_fd", "STATUS"]
+__all__ = ["Form", "Scratch", "scratch", "dynamics", "dynamics_ref", "state_jacobian", "state_jacobian_fd", "STATUS"]
 
 NONE, STEADY, EULER = 0, 1, 2
 
@@ -98,8 +99,11 @@ def scratch(form: Form) -> Scratch:
 
 
 @njit(cache=True, _nrt=False, no_cpython_wrapper=True)
-def _slow_and_fast(q, qd, f, form, w, Mss, sdd, F):
-    """Kernel at (q, q̇): s̈ = M_ss⁻¹(f_s − h_s) into sdd and the manifold residual F; False if M_ss is not SPD."""
+def _slow_and_fast(model, sdd, F):
+    """Kernel at the workspace's (q, q̇, f) (ws.y3): s̈ = M_ss⁻¹(f_s − h_s) into sdd and the manifold residual F;
+    False if M_ss is not SPD. ``model`` = by_ref((form, ws))."""
+    form, ws = deref(model)
+    q, qd, f, w, Mss = ws.y3[0], ws.y3[1], ws.y3[2], ws.kw, ws.Mss
     slow, fast = form.slow, form.fast
     ns, nf = slow.size, fast.size
     kn.forces_inline(q, qd, form.kd, w)
@@ -127,7 +131,7 @@ def _slow_and_fast(q, qd, f, form, w, Mss, sdd, F):
 
 
 @njit(cache=True, _nrt=False, inline="always")
-def _newton_matrix(form, ws):
+def _newton_matrix(form, ws, model):
     """dF/dr and ds̈/dr at the current (q, q̇) by central differences of the kernel (step 1e-6·(1 + |r|): F is
     nearly linear in r, so they are exact to ~1e-10); LU of dF/dr into ws.J. False if singular."""
     fast = form.fast
@@ -138,9 +142,9 @@ def _newton_matrix(form, ws):
         rj = q[fast[j]]
         h = 1e-6 * (1.0 + abs(rj))
         q[fast[j]] = rj + h
-        _slow_and_fast(q, ws.y3[1], ws.y3[2], form, ws.kw, ws.Mss, sp, Fp)
+        _slow_and_fast(model, sp, Fp)
         q[fast[j]] = rj - h
-        _slow_and_fast(q, ws.y3[1], ws.y3[2], form, ws.kw, ws.Mss, sm, Fm)
+        _slow_and_fast(model, sm, Fm)
         q[fast[j]] = rj
         for i in range(nf):
             ws.J[i, j] = (Fp[i] - Fm[i]) / (2.0 * h)
@@ -157,7 +161,7 @@ REFRESH = 1e-2
 
 
 @njit(cache=True, _nrt=False, inline="always")
-def _newton_step(form, ws):
+def _newton_step(form, ws, model):
     """One Newton step at the kernel's current (q, q̇, f), with the Jacobian as it is: r −= J⁻¹F and s̈ −= ds̈/dr
     J⁻¹F (the prediction kept in ws.sv[1]); returns ‖Δr‖ (NaN if the Jacobian is singular)."""
     fast = form.fast
@@ -167,7 +171,7 @@ def _newton_step(form, ws):
     r, F = ws.rv[0], ws.rv[1]
     sdd, pred = ws.sv[0], ws.sv[1]
     if stats[STAT_JVALID] == 0.0:
-        if not _newton_matrix(form, ws):
+        if not _newton_matrix(form, ws, model):
             return np.nan
         stats[STAT_JVALID] = 1.0
     stats[STAT_STEPS] += 1.0
@@ -248,7 +252,7 @@ def _kept(form, ws):
 
 
 @njit(cache=True, _nrt=False, inline="always")
-def _manifold(form, ws):
+def _manifold(form, ws, model):
     """Solve the manifold for r and the slow accelerations (ws.sv[0]). Returns the status.
 
     Two modes (``ws.stats[STAT_ONE]``):
@@ -288,14 +292,14 @@ def _manifold(form, ws):
             for i in range(nf):
                 q[fast[i]] = r[i]
             stats[STAT_KERNEL] += 1.0
-            if not _slow_and_fast(q, ws.y3[1], ws.y3[2], form, ws.kw, ws.Mss, sdd, ws.rv[1]):
+            if not _slow_and_fast(model, sdd, ws.rv[1]):
                 return -2
         within = False
         if it == 1 and stage:  # what one Newton step would have left: the next step's choice of iterations
             stats[STAT_DEVMAX] = max(stats[STAT_DEVMAX], _prediction_error(ws))
         elif it > 0 and allowed > 0.0:  # a restart: the last step's error within the share, this step the last
             within = _prediction_error(ws) <= allowed
-        dn = _newton_step(form, ws)
+        dn = _newton_step(form, ws, model)
         if not np.isfinite(dn):
             return -5
         if it > 0 and prev > 0.0 and dn / prev > REFRESH:
@@ -350,7 +354,7 @@ def _new_base(form, ws):
 
 
 @njit(cache=True, _nrt=False)
-def end_step(form, ws, allowed, keep):
+def end_step(model, allowed, keep):
     """After an accepted integration step, at the state of its last evaluation (a stage solve at the new state):
     set the base of the next step and choose its Newton iterations per stage; with ``keep`` (the step ends where
     the input may jump: a breakpoint, the end of the call) the check's evaluation is kept for that new input.
@@ -359,22 +363,23 @@ def end_step(form, ws, allowed, keep):
     share), else two. With one iteration the error is measured here, by one kernel evaluation at the updated
     r, which also gives r and s̈ to second order (returns 1: ws.sv[0] holds the refined s̈); with two it was
     measured at every stage. An error over the tolerance asks for a fresh Jacobian, held back (doubling)
-    while fresh ones do not bring it under. Returns the status (< 0), 0, or 1 when s̈ was refined.
+    while fresh ones do not bring it under. Returns the status (< 0), 0, or 1 when s̈ was refined. ``model`` is
+    by_ref((form, ws)).
     """
+    form, ws = deref(model)
     fast = form.fast
     nf = fast.size
     stats = ws.stats
     refined = 0
     if stats[STAT_ITERS] == 1.0:
-        q = ws.y3[0]
         stats[STAT_EVALS] += 1.0
         stats[STAT_KERNEL] += 1.0
-        if not _slow_and_fast(q, ws.y3[1], ws.y3[2], form, ws.kw, ws.Mss, ws.sv[0], ws.rv[1]):
+        if not _slow_and_fast(model, ws.sv[0], ws.rv[1]):
             return -2
         if keep:
             _keep(form, ws)
         dev = _prediction_error(ws)
-        if not np.isfinite(_newton_step(form, ws)):
+        if not np.isfinite(_newton_step(form, ws, model)):
             return -5
         refined = 1
     else:
@@ -403,6 +408,14 @@ def end_step(form, ws, allowed, keep):
 @njit(cache=True, _nrt=False)
 def dynamics(y, tau, out, form, ws):
     """ẏ into ``out`` for the state y = (q_s, q̇_s) under joint torques τ; returns the status (0 ok)."""
+    return dynamics_ref(y, tau, out, by_ref((form, ws)))
+
+
+@njit(cache=True, _nrt=False)
+def dynamics_ref(y, tau, out, model):
+    """:func:`dynamics` with ``model`` = :func:`~flexarm.compiled.by_ref` of (form, ws): what the integration loops
+    call (the pair is about 420 words, copied at each call when passed by value)."""
+    form, ws = deref(model)
     slow, fast = form.slow, form.fast
     ns = slow.size
     nj = form.kd.nj
@@ -420,10 +433,10 @@ def dynamics(y, tau, out, form, ws):
     for i in range(nj):
         f[i] = tau[i]
     if form.manifold == NONE:
-        if not kn.accel(q, qd, f, form.kd, ws.kw, sdd):
+        if not kn.accel_ref(q, qd, f, field_ref(field_ref(model, 0), "kd"), field_ref(field_ref(model, 1), "kw"), sdd):
             return -2
     else:
-        st = _manifold(form, ws)
+        st = _manifold(form, ws, model)
         if st < 0:
             return st
     for i in range(ns):
@@ -555,6 +568,7 @@ def reconstruct(Y, T, form, ws, Q, QD):
     out = np.empty(Y.shape[1])
     fast = form.fast
     slaved = form.manifold != NONE
+    model = by_ref((form, ws))
     for k in range(nt):
         if slaved and k >= 3:
             if k == 3:
@@ -562,7 +576,7 @@ def reconstruct(Y, T, form, ws, Q, QD):
             for i in range(fast.size):
                 j = fast[i]
                 ws.rv[0, i] = 3.0 * (Q[k - 1, j] - Q[k - 2, j]) + Q[k - 3, j]
-        st = dynamics(Y[k], T[k], out, form, ws)
+        st = dynamics_ref(Y[k], T[k], out, model)
         if st < 0:
             ws.stats[STAT_PREDICT] = 0.0
             return st

@@ -46,8 +46,10 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-__all__ = ["KernelData", "Work", "PointSet", "kernel_data", "work", "point_set", "forces", "forces_c",
-           "accel", "accel_c", "chol_solve", "chol_subst", "lu_factor", "lu_solve", "energy_series", "frames",
+from ..compiled import by_ref, deref
+
+__all__ = ["KernelData", "Work", "PointSet", "kernel_data", "work", "point_set", "forces", "forces_ref", "forces_c",
+           "accel", "accel_ref", "accel_c", "chol_solve", "chol_subst", "lu_factor", "lu_solve", "energy_series", "frames",
            "frames_series", "frames_series_c", "points_series", "deflection_series", "divergence_margin", "link_point", "FRAME_COLUMNS",
            "PANEL_TURN_LIMIT", "pack_t", "t_index"]
 
@@ -1025,19 +1027,43 @@ def _variant(fn, name: str, **names):
 #: the exact beam's link sums (the node loops are long: compiled apart, a call per link is cheap).
 _exact_link = njit(cache=True, _nrt=False, no_cpython_wrapper=True)(_variant(_exact_link_sums, "_exact_link"))
 _exact_link_c = njit(cache=True, _nrt=False, no_cpython_wrapper=True)(_variant(_exact_link_sums, "_exact_link_c"))
-#: M, c, g, h and the frames of a state (:func:`_forces`); ``forces_c`` for complex states (complex steps:
+#: M, c, g, h and the frames of a complex state (:func:`_forces`: complex steps:
 #: Rodas4's Jacobian, the linearization).
-forces = njit(cache=True, _nrt=False)(_variant(_forces, "forces"))
 forces_c = njit(cache=True, _nrt=False)(_variant(_forces, "forces_c", _exact_link=_exact_link_c))
-#: the same kernel inlined where it is called: only in the stage solve of a slaved model
+#: the same kernel inlined where it is called: in :func:`forces_ref` and in the stage solve of a slaved model
 #: (flexarm.equations.dynamics._slow_and_fast, itself one compiled function), where LLVM then drops the parts of M
 #: and h that the solve does not read — an AIM(1 of 3) evaluation costs 1.5 µs instead of 2.9 µs
 forces_inline = njit(cache=True, _nrt=False, inline="always")(_variant(_forces, "forces_inline"))
 
 
+@njit(cache=True, _nrt=False)
+def forces_ref(q, qd, kd_ref, w_ref):
+    """:func:`forces` with the kernel data and the workspace by reference (:mod:`flexarm.compiled`; by value they
+    are about 200 words, copied at each call): the real kernel, compiled once, as the model's evaluation calls it."""
+    return forces_inline(q, qd, deref(kd_ref), deref(w_ref))
+
+
+@njit(cache=True, _nrt=False)
+def forces(q, qd, kd, w):
+    """M into w.M, c, gy and h into w.vq, the link frames into w.frame of a real state; returns the gravity
+    potential (:func:`_forces`)."""
+    return forces_ref(q, qd, by_ref(kd), by_ref(w))
+
+
 def _accel(q, qd, f, kd, w, out):
     """q̈ = M⁻¹ (f − h) into ``out``; False when M is not positive definite. Leaves M's factor in w.M."""
     forces(q, qd, kd, w)
+    h = w.vq[VH]
+    for i in range(out.size):
+        out[i] = f[i] - h[i]
+    return chol_solve(w.M, out)
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def accel_ref(q, qd, f, kd_ref, w_ref, out):
+    """:func:`accel` with the kernel data and the workspace by reference (:func:`forces_ref`)."""
+    forces_ref(q, qd, kd_ref, w_ref)
+    w = deref(w_ref)
     h = w.vq[VH]
     for i in range(out.size):
         out[i] = f[i] - h[i]

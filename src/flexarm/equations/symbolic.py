@@ -29,6 +29,7 @@ from typing import Any, Callable
 import numpy as np
 from numba.core.registry import CPUDispatcher
 
+from ..compiled import PURE
 from . import kernel as kn
 from .dynamics import EULER, NONE
 
@@ -52,6 +53,8 @@ def pure(fn: Callable) -> Callable:
     for name in py.__code__.co_names:
         if isinstance(glob.get(name), CPUDispatcher):
             glob[name] = pure(glob[name])
+        elif any(glob.get(name) is f for f in PURE):  # by_ref, deref, field_ref: the value is its own reference
+            glob[name] = PURE[glob[name]]
     return out
 
 

@@ -43,11 +43,12 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from ..compiled import by_ref, deref
 from .expr import Bin, Call, Expression, Neg, Node, Var, evaluate, has_t
 from .feedback import FeedbackData, LinearFeedback, readonly
 from .torques import ExpressionTorque, HeldTorque, PDController, TabulatedTorque, ZeroTorque
 
-__all__ = ["LawData", "LawError", "breakpoints", "compile_law", "compile_closed_loop", "stack_size", "torque", "torque_rate"]
+__all__ = ["LawData", "LawError", "breakpoints", "compile_law", "compile_closed_loop", "stack_size", "torque", "torque_ref", "torque_rate"]
 
 
 class LawError(ValueError):
@@ -413,13 +414,14 @@ def stack_size(law: LawData) -> int:
 
 
 @njit(cache=True, error_model="numpy", no_cpython_wrapper=True)
-def _run(law, start, length, t, stack):
-    """Value at ``t`` of the program ``law.ops/vals[start:start + length]`` (numpy semantics)."""
+def _run(ops, vals, start, length, t, stack):
+    """Value at ``t`` of the program ``ops/vals[start:start + length]`` (a law's ``ops`` and ``vals``; numpy
+    semantics)."""
     sp = 0
     for k in range(start, start + length):
-        op = law.ops[k]
+        op = ops[k]
         if op == 0:  # _PUSH_C
-            stack[sp] = law.vals[k]
+            stack[sp] = vals[k]
             sp += 1
         elif op == 1:  # _PUSH_T
             stack[sp] = t
@@ -445,7 +447,7 @@ def _run(law, start, length, t, stack):
             stack[sp - 1] = r
         elif op <= 16:  # with the constant operand c
             x = stack[sp - 1]
-            c = law.vals[k]
+            c = vals[k]
             if op == 9:
                 r = x + c
             elif op == 10:
@@ -515,7 +517,7 @@ def _segment(law, t):
     return lo
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, _nrt=False, error_model="numpy")
 def torque(t, theta, omega, law, stack, out):
     """Joint torques τ(t, θ, ω) into ``out``.
 
@@ -533,6 +535,14 @@ def torque(t, theta, omega, law, stack, out):
         Receives the torques (N m); all nan if an array has the wrong size (``stack`` shorter than
         ``stack_size(law)``, or ``theta``, ``omega``, ``out`` not of size n). Nothing is allocated.
     """
+    torque_ref(t, theta, omega, by_ref((law,)), stack, out)
+
+
+@njit(cache=True, _nrt=False, error_model="numpy", no_cpython_wrapper=True)
+def torque_ref(t, theta, omega, law_ref, stack, out):
+    """:func:`torque` with the law by reference (``law_ref = by_ref((law,))``, :mod:`flexarm.compiled`): what the
+    integration loops call, once per evaluation (the law is about 90 words, copied at each call by value)."""
+    law, = deref(law_ref)
     n = law.tau0.size
     # one basic block, no short-circuit: theta/omega may be dead after it (see the performance note)
     bad = (stack.size < law.depth) | (out.size != n) | (theta.size != n) | (omega.size != n)
@@ -562,13 +572,13 @@ def torque(t, theta, omega, law, stack, out):
         return
     for i in range(n):
         if law.target[i, 1] > 0:
-            target = _run(law, law.target[i, 0], law.target[i, 1], t, stack)
+            target = _run(law.ops, law.vals, law.target[i, 0], law.target[i, 1], t, stack)
             out[i] += law.kp[i] * (target - theta[i]) - law.kd[i] * omega[i]
         if law.ff[i, 1] > 0:
-            out[i] += _run(law, law.ff[i, 0], law.ff[i, 1], t, stack)
+            out[i] += _run(law.ops, law.vals, law.ff[i, 0], law.ff[i, 1], t, stack)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, _nrt=False, error_model="numpy")
 def torque_rate(t, theta, omega, law, stack, out):
     """∂τ/∂t at fixed θ, ω into ``out`` (same arguments as :func:`torque`).
 
@@ -599,9 +609,9 @@ def torque_rate(t, theta, omega, law, stack, out):
         return
     for i in range(n):
         if law.dtarget[i, 1] > 0:
-            out[i] += law.kp[i] * _run(law, law.dtarget[i, 0], law.dtarget[i, 1], t, stack)
+            out[i] += law.kp[i] * _run(law.ops, law.vals, law.dtarget[i, 0], law.dtarget[i, 1], t, stack)
         if law.dff[i, 1] > 0:
-            out[i] += _run(law, law.dff[i, 0], law.dff[i, 1], t, stack)
+            out[i] += _run(law.ops, law.vals, law.dff[i, 0], law.dff[i, 1], t, stack)
 
 
 # --------------------------------------------------------------------------

@@ -52,6 +52,7 @@ from numba.extending import intrinsic
 from numba.typed import List
 from numpy.typing import NDArray
 
+from ..compiled import by_ref
 from ..equations import dynamics as dy
 from ..equations import kernel as kn
 from ..equations.model import entry_point
@@ -253,13 +254,14 @@ def method_data(name: str, rtol: float, ratio: float = 1.0, stiff: str = "Rodas4
 
 
 @njit(cache=True, _nrt=False, inline="always")
-def _torque(t, z, law, buf, nj):
+def _torque(t, z, law, buf, nj, law_ref):
     """τ(t, θ, ω) of the law at the state z into buf.tau (plus the held input of a law with ``held``, the output
-    of a continuous feedback, the torque limits); the feedback's measurement and reference go to buf.fm, buf.fr."""
+    of a continuous feedback, the torque limits); the feedback's measurement and reference go to buf.fm, buf.fr.
+    ``law_ref`` = by_ref((law,))."""
     fb = buf.fb
     ny = z.size - 2 - fb.nz
     ns = ny // 2
-    lw.torque(t, z[:nj], z[ns:ns + nj], law, buf.stack, buf.tau)
+    lw.torque_ref(t, z[:nj], z[ns:ns + nj], law_ref, buf.stack, buf.tau)
     if law.held:
         for i in range(nj):
             buf.tau[i] += buf.hold[i]
@@ -326,7 +328,7 @@ def _measure(t, z, ny, law, buf):
             v = np.rint(v / fb.qstep[k]) * fb.qstep[k]
         buf.fm[k] = v - fb.m0[k]
     for j in range(fb.r0.size):
-        v = lw.run_program(law, fb.ref[j, 0], fb.ref[j, 1], t, buf.stack) if fb.ref[j, 1] > 0 else 0.0
+        v = lw.run_program(law.ops, law.vals, fb.ref[j, 0], fb.ref[j, 1], t, buf.stack) if fb.ref[j, 1] > 0 else 0.0
         buf.fr[j] = v - fb.r0[j]
 
 
@@ -353,22 +355,30 @@ def _samples_due(t, z, law, buf, s):
 
 
 @njit(cache=True, _nrt=False, inline="always")
-def system_rhs(t, z, out, form, law, buf, ws):
-    """ż = (ẏ, τ·θ̇, q̇ᵀDq̇) into ``out``; returns the status (0 ok)."""
+def _refs(form, ws, law):
+    """(by_ref((form, ws)), by_ref((law,))): the data of the equations and of the law, by reference
+    (:mod:`flexarm.compiled`), for :func:`system_rhs` and the functions that call it inside the loop."""
+    return by_ref((form, ws)), by_ref((law,))
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def system_rhs(t, z, out, form, law, buf, ws, refs):
+    """ż = (ẏ, τ·θ̇, q̇ᵀDq̇) into ``out``; returns the status (0 ok). ``refs`` = :func:`_refs` (form, ws, law): the
+    equations and the law take their data by reference, made once by the loop that holds them."""
     n2 = z.size - 2
     fb = buf.fb
     ny = n2 - fb.nz
     ns = ny // 2
     nj = form.kd.nj
     tau = buf.tau
-    _torque(t, z, law, buf, nj)
+    _torque(t, z, law, buf, nj, refs[1])
     ws.stats[dy.STAT_T] = t
     p = 0.0
     for i in range(nj):
         if not np.isfinite(tau[i]):
             return -6
         p += tau[i] * z[ns + i]
-    st = dy.dynamics(z[:ny], tau, out[:ny], form, ws)
+    st = dy.dynamics_ref(z[:ny], tau, out[:ny], refs[0])
     if st < 0:
         return st
     if fb.nz > 0:  # a continuous controller's states
@@ -395,7 +405,7 @@ def _converged_rhs(t, z, out, form, law, buf, ws, allowed):
     the error of s̈ (:func:`_newton_allowed`), within which the solve stops, as the stages' solves do."""
     ws.stats[dy.STAT_ONE] = 0.0
     ws.stats[dy.STAT_ALLOWED] = allowed
-    code = system_rhs(t, z, out, form, law, buf, ws)
+    code = system_rhs(t, z, out, form, law, buf, ws, _refs(form, ws, law))
     ws.stats[dy.STAT_ALLOWED] = 0.0
     ws.stats[dy.STAT_ONE] = 1.0 if form.manifold != 0 else 0.0
     return code
@@ -433,7 +443,7 @@ def _factor(en, order, fac_max, rejected):
 
 
 @njit(cache=True, _nrt=False, no_cpython_wrapper=True)
-def _initial_step(t0, z, f0, t1, order, tol, form, law, buf, ws):
+def _initial_step(t0, z, f0, t1, order, tol, form, law, buf, ws, refs):
     """scipy's select_initial_step (Hairer, Nørsett & Wanner); returns (h, status).
 
     Called, not inlined (like :func:`_system_jacobian`): it runs once per start or breakpoint, and each inlined
@@ -450,7 +460,7 @@ def _initial_step(t0, z, f0, t1, order, tol, form, law, buf, ws):
     h0 = min(h0, t1 - t0)
     for i in range(n):
         z1[i] = z[i] + h0 * f0[i]
-    st = system_rhs(t0 + h0, z1, f1, form, law, buf, ws)
+    st = system_rhs(t0 + h0, z1, f1, form, law, buf, ws, refs)
     if st < 0:
         return h0, st
     d2 = 0.0
@@ -468,7 +478,7 @@ def _initial_step(t0, z, f0, t1, order, tol, form, law, buf, ws):
 def _output_torque(k, law, form, buf):
     """τ at the output (TT[k], Y[k]) into Tau[:, k]: the applied torques, from the output state."""
     nj = form.kd.nj
-    _torque(buf.TT[k], buf.Y[k], law, buf, nj)
+    _torque(buf.TT[k], buf.Y[k], law, buf, nj, by_ref((law,)))
     for i in range(nj):
         buf.Tau[i, k] = buf.tau[i]
 
@@ -477,7 +487,7 @@ def _output_torque(k, law, form, buf):
 
 
 @njit(cache=True, _nrt=False, inline="always")
-def _explicit_stage(st, t, h, t_cut, z, mth, form, law, buf, ws, s):
+def _explicit_stage(st, t, h, t_cut, z, mth, form, law, buf, ws, refs, s):
     """Stage ``st`` of the explicit tableau from the slopes K[0:st]: its state into tmp[1] (which the stiffness
     test reads after the last stage), its slope into K[st]; returns the status of the evaluation."""
     A, K, ys = mth.A, buf.K, buf.tmp[1]
@@ -486,13 +496,13 @@ def _explicit_stage(st, t, h, t_cut, z, mth, form, law, buf, ws, s):
         for j in range(st):
             acc += A[st, j] * K[j, i]
         ys[i] = z[i] + h * acc
-    code = system_rhs(min(t + mth.C[st] * h, t_cut), ys, K[st], form, law, buf, ws)
+    code = system_rhs(min(t + mth.C[st] * h, t_cut), ys, K[st], form, law, buf, ws, refs)
     s[S_NFEV] += 1
     return code
 
 
 @njit(cache=True, _nrt=False, inline="always")
-def _explicit_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, s):
+def _explicit_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, refs, s):
     """One step of the explicit pair: the new state into tmp[0], stages into K; returns (error norm, status)."""
     B, E, E3 = mth.B, mth.E, mth.E3
     S = mth.stages
@@ -502,7 +512,7 @@ def _explicit_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, s):
     for i in range(n):
         K[0, i] = f[i]
     for st in range(1, S):
-        code = _explicit_stage(st, t, h, t_cut, z, mth, form, law, buf, ws, s)
+        code = _explicit_stage(st, t, h, t_cut, z, mth, form, law, buf, ws, refs, s)
         if code < 0:
             return 0.0, code
     for i in range(n):
@@ -510,7 +520,7 @@ def _explicit_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, s):
         for j in range(S):
             acc += B[j] * K[j, i]
         zn[i] = z[i] + h * acc
-    code = system_rhs(min(t + h, t_cut), zn, K[S], form, law, buf, ws)
+    code = system_rhs(min(t + h, t_cut), zn, K[S], form, law, buf, ws, refs)
     s[S_NFEV] += 1
     if code < 0:
         return 0.0, code
@@ -552,7 +562,7 @@ def _system_jacobian(t, z, form, law, buf, ws, exact):
     ns = ny // 2
     nj = form.kd.nj
     Jz, Jy, Jtau, tau, Tz = buf.Jz, buf.Jy, buf.Jtau, buf.tau, buf.Tz
-    _torque(t, z, law, buf, nj)
+    _torque(t, z, law, buf, nj, by_ref((law,)))
     for k in range(nj):  # ∂τ/∂z into Tz
         for j in range(n2):
             Tz[k, j] = 0.0
@@ -618,12 +628,12 @@ def _time_derivative(t, z, form, law, buf, ws):
     ns = ny // 2
     nj = form.kd.nj
     rate, fdt = buf.rate, buf.tmp[3]
-    _torque(t, z, law, buf, nj)
+    _torque(t, z, law, buf, nj, by_ref((law,)))
     lw.torque_rate(t, z[:nj], z[ns:ns + nj], law, buf.stack, rate)
     nr = fb.r0.size
     if fb.active and fb.sample == 0.0:
         for j in range(nr):
-            buf.frd[j] = lw.run_program(law, fb.dref[j, 0], fb.dref[j, 1], t, buf.stack) if fb.dref[j, 1] > 0 else 0.0
+            buf.frd[j] = lw.run_program(law.ops, law.vals, fb.dref[j, 0], fb.dref[j, 1], t, buf.stack) if fb.dref[j, 1] > 0 else 0.0
         for k in range(nj):
             for j in range(nr):
                 rate[k] += fb.F[k, j] * buf.frd[j]
@@ -694,7 +704,7 @@ def _stage_solve(J, G, piv, x, red, hg):
 
 
 @njit(cache=True, _nrt=False, inline="always")
-def _rodas_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, s):
+def _rodas_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, refs, s):
     """One Rosenbrock step (RODAS4 or ROS34PW2) with the Jacobian in Jz: the new state into tmp[0]; returns
     (error norm, status)."""
     Ar, Cr, Mr, alpha, gamma = mth.RA, mth.RC, mth.RM, mth.Ralpha, mth.Rgamma
@@ -717,7 +727,7 @@ def _rodas_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, s):
                 for j in range(st):
                     acc += Ar[st, j] * K[j, i]
                 ys[i] = z[i] + acc
-            code = system_rhs(min(t + alpha[st] * h, t_cut), ys, rhs, form, law, buf, ws)
+            code = system_rhs(min(t + alpha[st] * h, t_cut), ys, rhs, form, law, buf, ws, refs)
             s[S_NFEV] += 1
             if code < 0:
                 return 0.0, code
@@ -745,7 +755,7 @@ def _rodas_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, s):
 
 
 @njit(cache=True, _nrt=False, inline="always")
-def _dense_explicit(t, h, t_new, t_cut, k_out, z, f, mth, form, law, buf, ws, s):
+def _dense_explicit(t, h, t_new, t_cut, k_out, z, f, mth, form, law, buf, ws, refs, s):
     """Outputs at t_eval inside (t, t_new] from the explicit pair's interpolant; returns (k_out, status)."""
     P, D = mth.P, mth.D
     S = mth.stages
@@ -754,7 +764,7 @@ def _dense_explicit(t, h, t_new, t_cut, k_out, z, f, mth, form, law, buf, ws, s)
     zn, tmp = buf.tmp[0], buf.tmp
     if mth.explicit == 1:
         for st in range(S + 1, S + 4):
-            code = _explicit_stage(st, t, h, t_cut, z, mth, form, law, buf, ws, s)
+            code = _explicit_stage(st, t, h, t_cut, z, mth, form, law, buf, ws, refs, s)
             if code < 0:
                 return k_out, code
         # the interpolant's coefficients F0..F6 into tmp[1:8] (the stage scratch is free now)
@@ -824,6 +834,7 @@ def _locate_divergence(t, h, z, f, zn, fn, m0, m1, form, law, buf, ws, s):
     """Where in the step (t, t + h] the divergence margin crosses zero (m0 > 0 at z, m1 ≤ 0 at zn): the Illinois
     method on the margin of the step's cubic Hermite interpolant, the kernel evaluated at each trial state.
     Returns x ∈ (0, 1] (the crossing at t + x h) with the state there in tmp[9]."""
+    refs = _refs(form, ws, law)
     y = buf.tmp[9]
     n = z.size
     a, b = 0.0, 1.0
@@ -842,7 +853,7 @@ def _locate_divergence(t, h, z, f, zn, fn, m0, m1, form, law, buf, ws, s):
         h11 = x * x * (x - 1)
         for i in range(n):
             y[i] = h00 * z[i] + h10 * h * f[i] + h01 * zn[i] + h11 * h * fn[i]
-        code = system_rhs(t + x * h, y, buf.tmp[7], form, law, buf, ws)
+        code = system_rhs(t + x * h, y, buf.tmp[7], form, law, buf, ws, refs)
         s[S_NFEV] += 1
         if code < 0:
             break
@@ -936,6 +947,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
     with ``tol.store_steps``, at every accepted step; carry.s[k_out] counts them.
     """
     z, f, s = carry.z, carry.f, carry.s
+    refs = _refs(form, ws, law)  # the equations' and the law's data, by reference to each evaluation
     n = z.size
     t = s[S_T]
     k_out = int(s[S_KOUT])
@@ -950,7 +962,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
         if code < 0:
             return code
         order = mth.order if s[S_MODE] == EXPLICIT else 3
-        h0, code = _initial_step(t, z, f, t1, order, tol, form, law, buf, ws)
+        h0, code = _initial_step(t, z, f, t1, order, tol, form, law, buf, ws, refs)
         s[S_NFEV] += 1
         s[S_H] = h0
         if code < 0:
@@ -1008,9 +1020,9 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
             # a step that lands on a breakpoint sees the input's left limit there (the restart after it the right one)
             t_cut = np.nextafter(t_end, -np.inf) if (t_new == t_end and t_end < t1) else np.inf
             if rodas:
-                en, code = _rodas_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, s)
+                en, code = _rodas_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, refs, s)
             else:
-                en, code = _explicit_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, s)
+                en, code = _explicit_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, refs, s)
             if code == 0 and not np.isfinite(en):
                 code = -3
             if code < 0:  # a stage the equations cannot take (a step far too long): reject, shorten
@@ -1032,7 +1044,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
                     s[S_KOUT] = k_out
                     return code
         if rodas:  # the slope at the new state (the explicit pair has it as its last stage)
-            code = system_rhs(min(t_new, t_cut), zn, fn, form, law, buf, ws)
+            code = system_rhs(min(t_new, t_cut), zn, fn, form, law, buf, ws, refs)
             s[S_NFEV] += 1
             if code < 0:
                 s[S_T] = t
@@ -1041,7 +1053,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
         slaved = form.manifold != 0
         refined = False
         if slaved:  # the manifold at the new state: the base of the next step and its Newton iterations per stage
-            code = dy.end_step(form, ws, _newton_allowed(zn, h_abs, tol, buf), t_new == t_end)
+            code = dy.end_step(refs[0], _newton_allowed(zn, h_abs, tol, buf), t_new == t_end)
             if code < 0:
                 s[S_T] = t
                 s[S_KOUT] = k_out
@@ -1069,7 +1081,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
             if rodas:
                 k_out = _dense_hermite(t, h, t_out, k_out, z, f, zn, fn, law, form, buf)
             elif k_out < buf.t_eval.size and buf.t_eval[k_out] <= t_out:
-                k_out, code = _dense_explicit(t, h, t_out, t_cut, k_out, z, f, mth, form, law, buf, ws, s)
+                k_out, code = _dense_explicit(t, h, t_out, t_cut, k_out, z, f, mth, form, law, buf, ws, refs, s)
                 if code < 0:
                     s[S_T] = t
                     s[S_KOUT] = k_out
@@ -1227,7 +1239,7 @@ def set_run(runs, i, run):
 @njit(cache=True, _nrt=False)
 def torque_at(t, z, law, buf):
     """τ at (t, z) into buf.tau, as the loop evaluates it."""
-    _torque(t, z, law, buf, buf.tau.size)
+    _torque(t, z, law, buf, buf.tau.size, by_ref((law,)))
 
 
 class CompiledRun:
