@@ -323,7 +323,7 @@ def test_the_precompiled_loop_callees_have_the_loops_types():
     from flexarm.simulation import integrators as ig
 
     for fn in (ig._system_jacobian, ig._locate_divergence, dy.end_step, ig._measure, dy._slow_and_fast,
-               dy.dynamics_ref, kn.forces_ref, laws.torque_ref, ig.advance, ig.advance_batch):
+               dy.dynamics_ref, kn.forces_ref, laws.torque_ref, ig.advance, ig.advance_ref, ig.advance_batch):
         index = fn._cache._cache_file._load_index()  # numba's on-disk index: {(signature, target, flags): file}
         if not index:
             pytest.skip("numba's cache is not on disk here (no precompile)")
@@ -332,7 +332,7 @@ def test_the_precompiled_loop_callees_have_the_loops_types():
 
 def test_the_batched_loop_calls_the_loop_through_its_address():
     """The batched loop calls the compiled loop through the address of its native function (no link of its
-    code): two arms advanced by it, each under its own held torque, end bit for bit where the loop called from
+    code), each run by reference where the typed list holds it: two arms advanced by it, each under its own held torque, end bit for bit where the loop called from
     Python takes a copy of each, and the arm it leaves inactive does not move."""
     from flexarm.equations import dynamics as dy
     from flexarm.inputs import laws
@@ -370,4 +370,7 @@ def test_the_batched_loop_calls_the_loop_through_its_address():
     assert status[1] == -99 and not np.any(batch[1].carry.z)  # the inactive arm: not advanced
     with pytest.raises(ValueError, match="address is 0"):  # no address: refused, not called
         ig.advance_batch(0, 3, 0, active, np.full(3, 0.2), hold, runs, r0.method, r0.tol, r0.law, status, z, frame)
+    with pytest.raises(ValueError, match="outside the list"):  # the runs are read where the list holds them
+        ig.advance_batch(0, 4, loop, np.ones(4, dtype=bool), np.full(4, 0.2), np.zeros((4, 2)), runs, r0.method,
+                         r0.tol, r0.law, np.zeros(4, dtype=np.int64), np.zeros((4, z.shape[1])), np.zeros((4, 3, 5)))
     assert abs(z[0, 0]) > 1e-4 and z[0, 0] * z[2, 0] < 0  # the torques moved the two arms, each its own way

@@ -19,7 +19,7 @@ from numba import types
 from numba.core import cgutils, errors
 from numba.extending import intrinsic
 
-__all__ = ["by_ref", "deref", "field_ref", "PURE"]
+__all__ = ["by_ref", "deref", "field_ref", "item_ref", "PURE"]
 
 
 @intrinsic
@@ -98,6 +98,26 @@ def field_ref(typingctx, ptr, key):
         return cgutils.gep_inbounds(builder, args[0], 0, i)
 
     return types.CPointer(tup.types[i])(ptr, key), codegen
+
+
+@intrinsic
+def item_ref(typingctx, lst, index):
+    """A pointer to item ``index`` of the typed list ``lst`` where the list holds it: no copy of the item and no
+    reference counting of its arrays (the list keeps them alive). No bounds check: the caller checks ``index``
+    against ``len(lst)``, and the list must not grow while the pointer is used."""
+    if not isinstance(lst, types.ListType) or not isinstance(index, types.Integer):
+        return None
+
+    def codegen(context, builder, signature, args):
+        from numba.typed.listobject import _container_get_data, ll_list_type, ll_voidptr_type
+
+        fnty = ir.FunctionType(ll_voidptr_type, [ll_list_type])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "numba_list_base_ptr")
+        base = builder.call(fn, [_container_get_data(context, builder, signature.args[0], args[0])])
+        items = builder.bitcast(base, context.get_data_type(signature.args[0].item_type).as_pointer())
+        return cgutils.gep(builder, items, args[1])
+
+    return types.CPointer(lst.item_type)(lst, index), codegen
 
 
 #: their pure-Python twins (a reference is the value itself), for compiled code run as Python on symbolic arrays
