@@ -60,7 +60,7 @@ from ..inputs import laws as lw
 from ..inputs.feedback import FeedbackData, no_feedback
 from ..schema import COMPILED_METHODS
 
-__all__ = ["Method", "Tolerances", "Buffers", "Carry", "CompiledRun", "method_data", "system_rhs", "advance", "advance_ref",
+__all__ = ["Method", "Tolerances", "Buffers", "Carry", "CompiledRun", "method_data", "system_rhs", "advance",
            "STATUS", "METHODS", "STATS"]
 
 METHODS = COMPILED_METHODS
@@ -946,16 +946,6 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
     Outputs go to Y[k] / TT[k] / Tau[:, k] (state, time, torques) at the times t_eval[k] (dense output) or,
     with ``tol.store_steps``, at every accepted step; carry.s[k_out] counts them.
     """
-    return advance_ref(t1, max_steps, by_ref((mth, tol, law)), by_ref((buf, carry, form, ws)))
-
-
-@njit(cache=True, _nrt=False)
-def advance_ref(t1, max_steps, shared, run):
-    """:func:`advance` with (mth, tol, law) and the run's (buf, carry, form, ws) by reference
-    (:mod:`flexarm.compiled`): the loop itself, which the batched loop calls for each run where it lies in the
-    typed list (by value the arguments are about 1,500 words, copied at every call)."""
-    mth, tol, law = deref(shared)
-    buf, carry, form, ws = deref(run)
     z, f, s = carry.z, carry.f, carry.s
     refs = _refs(form, ws, law)  # the equations' and the law's data, by reference to each evaluation
     n = z.size
@@ -1157,15 +1147,14 @@ def advance_ref(t1, max_steps, shared, run):
 
 
 @intrinsic
-def _call_loop(typingctx, loop, t1, max_steps, shared, run):
-    """advance_ref(t1, max_steps, shared, run) through the address ``loop`` of its compiled native function
-    (:func:`loop_address`): a call, not a link, so the batched loop compiles without the loop's code (linking it
-    would optimize and translate the whole loop a second time: about 22 s at install). An exception the loop
-    raises propagates as from a direct call."""
-    argtys = (t1, max_steps, shared, run)
-    if not (isinstance(loop, types.Integer) and t1 == types.float64 and max_steps == types.int64
-            and isinstance(shared, types.CPointer) and isinstance(run, types.CPointer)):
-        return None  # (the loop's one specialization takes a float64 time, an int64 step limit and references)
+def _call_loop(typingctx, loop, t1, max_steps, mth, tol, buf, carry, law, form, ws):
+    """advance(t1, max_steps, mth, tol, buf, carry, law, form, ws) through the address ``loop`` of its compiled
+    native function (:func:`loop_address`): a call, not a link, so the batched loop compiles without the loop's
+    code (linking it would optimize and translate the whole loop a second time: about 22 s at install). An
+    exception the loop raises propagates as from a direct call."""
+    argtys = (t1, max_steps, mth, tol, buf, carry, law, form, ws)
+    if not (isinstance(loop, types.Integer) and t1 == types.float64 and max_steps == types.int64):
+        return None  # (the loop's one specialization takes a float64 time and an int64 step limit)
 
     def codegen(context, builder, signature, args):
         fnty = context.call_conv.get_function_type(types.int64, argtys)
@@ -1179,14 +1168,14 @@ def _call_loop(typingctx, loop, t1, max_steps, shared, run):
 
 
 def loop_address(runs, mth, tol, law) -> int:
-    """The address of :func:`advance_ref`'s compiled native function for the runs of the typed list ``runs`` (the
+    """The address of :func:`advance`'s compiled native function for the runs of the typed list ``runs`` (the
     types of its items) under ``mth``, ``tol`` and ``law``: the loop :func:`advance_batch` calls for them. Compiles
     or loads that specialization first."""
-    item = typeof(runs).item_type  # (Buffers, Carry, form, scratch): the types the list holds
-    shared = types.Tuple((advance.typeof_pyval(mth), advance.typeof_pyval(tol), advance.typeof_pyval(law)))
-    sig = (types.float64, types.int64, types.CPointer(shared), types.CPointer(item))
-    advance_ref.compile(sig)  # (loads or compiles it; nothing when it is there already)
-    cres = advance_ref.overloads[sig]
+    buf, carry, form, ws = typeof(runs).item_type  # (Buffers, Carry, form, scratch): the types the list holds
+    sig = (types.float64, types.int64, advance.typeof_pyval(mth), advance.typeof_pyval(tol), buf, carry,
+           advance.typeof_pyval(law), form, ws)
+    advance.compile(sig)  # (loads or compiles it; nothing when it is there already)
+    cres = advance.overloads[sig]
     if cres.signature.return_type != types.int64:  # (the declared type of _call_loop's call)
         raise TypeError(f"the compiled loop returns {cres.signature.return_type}, not int64")
     address = int(cres.library.get_pointer_to_function(cres.fndesc.llvm_func_name))
@@ -1203,9 +1192,10 @@ def advance_batch(lo, hi, loop, active, t1, hold, runs, mth, tol, law, status, z
 
     ``runs`` is a typed list of (Buffers, Carry, form, scratch), one per run (:func:`new_runs`), sharing ``mth``,
     ``tol`` and ``law``; ``loop`` is the address of the compiled loop for their types (:func:`loop_address` of the
-    same list: a loop compiled for other types would read its arguments wrongly). Each run is passed on where it
-    lies in the list (:func:`~flexarm.compiled.item_ref`), with no copy and no reference counting. The GIL is
-    released: threads may advance disjoint ranges at once.
+    same list: a loop compiled for other types would read its arguments wrongly). Each run is read where it lies
+    in the list (:func:`~flexarm.compiled.item_ref`), with no copy and no reference counting of its arrays (a
+    getitem counted references to each of its 110 arrays, about 1.3 µs an arm). The GIL is released: threads may
+    advance disjoint ranges at once.
     """
     if lo < 0 or hi > len(runs):
         raise ValueError("advance_batch: the range of runs is outside the list")
@@ -1220,8 +1210,10 @@ def advance_batch(lo, hi, loop, active, t1, hold, runs, mth, tol, law, status, z
 
 @njit(cache=True, _nrt=False, no_cpython_wrapper=True)
 def _advance_run(loop, t1, hold, i, shared, run, status, z_out, frame_out):
-    """Run ``i`` of :func:`advance_batch`, by reference: its new held input, the loop to ``t1``, then its status,
-    state and frame into row i of ``status``, ``z_out``, ``frame_out``."""
+    """Run ``i`` of :func:`advance_batch` (``run`` its item of the list, ``shared`` by_ref((mth, tol, law))): its new
+    held input, the loop to ``t1``, then its status, state and frame into row i of ``status``, ``z_out``,
+    ``frame_out``."""
+    mth, tol, law = deref(shared)
     buf, carry, form, ws = deref(run)
     for j in range(hold.shape[1]):
         buf.hold[j] = hold[i, j]
@@ -1230,7 +1222,7 @@ def _advance_run(loop, t1, hold, i, shared, run, status, z_out, frame_out):
     if buf.t_eval.size:
         buf.t_eval[0] = t1
     # max_steps as an int64, as CompiledRun.advance passes it: the loop's one specialization
-    status[i] = _call_loop(loop, t1, np.int64(1_000_000), shared, run)
+    status[i] = _call_loop(loop, t1, np.int64(1_000_000), mth, tol, buf, carry, law, form, ws)
     for j in range(z_out.shape[1]):
         z_out[i, j] = carry.z[j]
     fr = ws.kw.frame
