@@ -25,7 +25,7 @@ __all__ = ["by_ref", "deref", "field_ref", "item_ref", "PURE"]
 @intrinsic
 def by_ref(typingctx, value):
     """A pointer to a copy of ``value`` in the caller's frame (one store of it, at this call)."""
-    if isinstance(value, (types.Array, types.Number)) or not isinstance(value, types.BaseTuple):
+    if not isinstance(value, types.BaseTuple):
         return None  # (for tuples of arrays: an array alone is cheaper passed as it is)
 
     def codegen(context, builder, signature, args):

@@ -897,8 +897,9 @@ def _forces(q, qd, kd, w):
 def energy_series(Q, QD, kd, w, T, Vg):
     """Kinetic energy ½ q̇ᵀM(q)q̇ into T[k] and the gravity potential into Vg[k] for every row of Q, QD."""
     nq = kd.nq
+    kd_ref, w_ref = by_ref(kd), by_ref(w)
     for k in range(Q.shape[0]):
-        Vg[k] = forces(Q[k], QD[k], kd, w)
+        Vg[k] = forces_ref(Q[k], QD[k], kd_ref, w_ref)
         s = 0.0
         for i in range(nq):
             for j in range(nq):
@@ -1050,24 +1051,27 @@ def forces(q, qd, kd, w):
     return forces_ref(q, qd, by_ref(kd), by_ref(w))
 
 
-def _accel(q, qd, f, kd, w, out):
-    """q̈ = M⁻¹ (f − h) into ``out``; False when M is not positive definite. Leaves M's factor in w.M."""
-    forces(q, qd, kd, w)
+@njit(cache=True, _nrt=False, inline="always")
+def _solve_accel(f, w, out):
+    """q̈ = M⁻¹ (f − h) into ``out`` from the M and h of the workspace ``w``; False when M is not positive definite.
+    Leaves M's factor in w.M."""
     h = w.vq[VH]
     for i in range(out.size):
         out[i] = f[i] - h[i]
     return chol_solve(w.M, out)
+
+
+def _accel(q, qd, f, kd, w, out):
+    """q̈ = M⁻¹ (f − h) into ``out``; False when M is not positive definite. Leaves M's factor in w.M."""
+    forces(q, qd, kd, w)
+    return _solve_accel(f, w, out)
 
 
 @njit(cache=True, _nrt=False, inline="always")
 def accel_ref(q, qd, f, kd_ref, w_ref, out):
     """:func:`accel` with the kernel data and the workspace by reference (:func:`forces_ref`)."""
     forces_ref(q, qd, kd_ref, w_ref)
-    w = deref(w_ref)
-    h = w.vq[VH]
-    for i in range(out.size):
-        out[i] = f[i] - h[i]
-    return chol_solve(w.M, out)
+    return _solve_accel(f, deref(w_ref), out)
 
 
 #: :func:`_accel` for real states (through :func:`forces`) and for complex ones (through :func:`forces_c`)

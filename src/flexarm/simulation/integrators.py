@@ -475,10 +475,11 @@ def _initial_step(t0, z, f0, t1, order, tol, form, law, buf, ws, refs):
 
 
 @njit(cache=True, _nrt=False, inline="always")
-def _output_torque(k, law, form, buf):
-    """τ at the output (TT[k], Y[k]) into Tau[:, k]: the applied torques, from the output state."""
+def _output_torque(k, law, form, buf, law_ref):
+    """τ at the output (TT[k], Y[k]) into Tau[:, k]: the applied torques, from the output state (``law_ref`` =
+    by_ref((law,)), the loop's)."""
     nj = form.kd.nj
-    _torque(buf.TT[k], buf.Y[k], law, buf, nj, by_ref((law,)))
+    _torque(buf.TT[k], buf.Y[k], law, buf, nj, law_ref)
     for i in range(nj):
         buf.Tau[i, k] = buf.tau[i]
 
@@ -802,13 +803,13 @@ def _dense_explicit(t, h, t_new, t_cut, k_out, z, f, mth, form, law, buf, ws, re
                     else:
                         v *= 1 - x
                 Y[k_out, i] = z[i] + v
-        _output_torque(k_out, law, form, buf)
+        _output_torque(k_out, law, form, buf, refs[1])
         k_out += 1
     return k_out, 0
 
 
 @njit(cache=True, _nrt=False, inline="always")
-def _dense_hermite(t, h, t_new, k_out, z, f, zn, fn, law, form, buf):
+def _dense_hermite(t, h, t_new, k_out, z, f, zn, fn, law, form, buf, refs):
     """Outputs at t_eval inside (t, t_new] from the cubic Hermite interpolant of (z, f) → (zn, fn)."""
     te, Y, TT = buf.t_eval, buf.Y, buf.TT
     n = z.size
@@ -821,7 +822,7 @@ def _dense_hermite(t, h, t_new, k_out, z, f, zn, fn, law, form, buf):
         TT[k_out] = te[k_out]
         for i in range(n):
             Y[k_out, i] = h00 * z[i] + h10 * h * f[i] + h01 * zn[i] + h11 * h * fn[i]
-        _output_torque(k_out, law, form, buf)
+        _output_torque(k_out, law, form, buf, refs[1])
         k_out += 1
     return k_out
 
@@ -1079,7 +1080,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
         # outputs inside (t, t_out]
         if not tol.store_steps:
             if rodas:
-                k_out = _dense_hermite(t, h, t_out, k_out, z, f, zn, fn, law, form, buf)
+                k_out = _dense_hermite(t, h, t_out, k_out, z, f, zn, fn, law, form, buf, refs)
             elif k_out < buf.t_eval.size and buf.t_eval[k_out] <= t_out:
                 k_out, code = _dense_explicit(t, h, t_out, t_cut, k_out, z, f, mth, form, law, buf, ws, refs, s)
                 if code < 0:
@@ -1100,7 +1101,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
             TT[k_out] = t
             for i in range(n):
                 Y[k_out, i] = z[i]
-            _output_torque(k_out, law, form, buf)
+            _output_torque(k_out, law, form, buf, refs[1])
             k_out += 1
         if margin <= 0.0:
             s[S_T] = t
