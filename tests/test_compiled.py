@@ -76,6 +76,9 @@ def test_compiled_explicit_matches_scipy(references, reduce, kind, method):
         # the torques the loop applied are the law's at its own states; the two runs' states differ by their
         # integration errors, and so do a state feedback's torques (a PD: by kp and kd times those errors)
         near = 1e-6
+        if hasattr(u, "torque"):  # scipy's path runs the compiled program of the law too: the Python evaluation's
+            own_a = np.array([u.torque(tk, *a.model.joints(a.y[:, k])) for k, tk in enumerate(a.t)]).T
+            np.testing.assert_allclose(a.tau, own_a, rtol=1e-12, atol=1e-12 * np.abs(own_a).max())
         if kind == "pd":
             own = np.array([u.torque(tk, *b.model.joints(b.y[:, k])) for k, tk in enumerate(b.t)]).T
             np.testing.assert_allclose(b.tau, own, rtol=1e-12, atol=1e-12 * np.abs(own).max())

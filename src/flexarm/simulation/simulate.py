@@ -9,6 +9,7 @@ Ctrl-C or SIGTERM ends a run cleanly with what it has computed (:mod:`.monitor`)
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any, Callable, Sequence
 
@@ -72,6 +73,35 @@ def _as_torque_law(model: Model, inputs: Any) -> Callable[[float, NDArray, NDArr
     if arr.size != n or not np.all(np.isfinite(arr)):
         raise SimulationError(f"inputs = {inputs!r} is not allowed; expected {n} finite constant torques (N m)")
     return lambda t, th, om: arr
+
+
+def _compiled_torque(inputs: Any, n: int) -> Callable[[float, NDArray, NDArray], NDArray] | None:
+    """τ(t, θ, ω) of ``inputs`` by the compiled torque law (:func:`flexarm.inputs.laws.torque`, what the compiled
+    loops run) for scipy's methods, or None for a law that does not compile (a Python callable). One program of
+    the law then serves both paths, at a few µs a call where the Python evaluation of an expression takes tens."""
+    from ..equations.model import entry_point
+
+    try:
+        data = laws.compile_law(inputs, n)
+    except laws.LawError:
+        return None
+    stack, probe = np.zeros(laws.stack_size(data)), np.zeros(n)
+    call = laws.torque
+    state = {"call": None}
+
+    def torque(t: float, theta: NDArray, omega: NDArray) -> NDArray:
+        out = np.empty(n)
+        args = (float(t), np.ascontiguousarray(theta, dtype=float), np.ascontiguousarray(omega, dtype=float), data,
+                stack, out)
+        if state["call"] is None:
+            call(*args)
+            state["call"] = entry_point(call, args)
+        else:
+            state["call"](*args)
+        return out
+
+    torque(0.0, probe, probe)
+    return torque
 
 
 def initial_state(
@@ -298,8 +328,8 @@ def simulate(
         res = _simulate_compiled(model, (t0, t1), inputs, compiled, y0, method, rtol, atol, t_eval, max_step,
                                  monitor, attrs, finish, feedback_data if feedback is not None else None)
     else:
-        res = _simulate_scipy(model, (t0, t1), law, y0, method, rtol, atol, t_eval, max_step, monitor, jacobian,
-                              attrs, finish)
+        res = _simulate_scipy(model, (t0, t1), _compiled_torque(inputs, model.n_joints) or law, y0, method, rtol,
+                              atol, t_eval, max_step, monitor, jacobian, attrs, finish)
     return raise_if_stopped(res, on_signal)
 
 
@@ -334,14 +364,18 @@ def _simulate_scipy(model, t_span, law, y0, method, rtol, atol, t_eval, max_step
         y = z[:ns]
         theta, omega = model.joints(y)
         tau = np.asarray(law(t, theta, omega), dtype=float)
-        if not np.all(np.isfinite(tau)):
+        if not all(map(math.isfinite, tau.tolist())):
             trouble.append(f"the torque law returned {tau.tolist()} at t = {t:.6g} s")
             return np.full(ns + 2, np.nan)
         dy_, status = ev.rhs(y, tau)
         if status < 0:
             trouble.append(f"{dy.STATUS.get(status, status)} at t = {t:.6g} s")
             return np.full(ns + 2, np.nan)
-        return np.concatenate([dy_, [float(tau @ omega), model.dissipation_power(y)]])
+        out = np.empty(ns + 2)
+        out[:ns] = dy_
+        out[ns] = tau @ omega  # the input power τ·ω and the damping losses (W), integrated alongside
+        out[ns + 1] = model.dissipation_power(y)
+        return out
 
     jac = None
     if method in ("Radau", "BDF", "LSODA") and jacobian == "analytic":
