@@ -84,6 +84,11 @@ ZERO_START_SCALE = {"damping_ratio": 0.01, "kelvin_voigt": 1e-4, "joint_damping"
 ENCODER_NOISE = ("quantized", "white")
 #: the integration tolerance of the sensitivities, relative to the fit's.
 SENSITIVITY_RTOL = 1e-2
+#: the search stops when a step changes the relative parameters (1 at the start) by less than this: about 1e-3
+#: of the rig's smallest standard error, below the scatter that the runs' own tolerance leaves in the optimum (near
+#: it, the trust region's trials are rejected by that noise, and each shrinks the region four times: with 1e-12
+#: a fit spent a quarter to a half of its simulations there).
+SEARCH_XTOL = 1e-7
 #: draws of the linearized estimator's error over the encoders' phases, whose quantiles are the intervals.
 ERROR_DRAWS = 4000
 #: Fourier terms of an encoder's rounding-error covariance.
@@ -462,7 +467,7 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
             window[0] = max(2, int(np.count_nonzero(t - t[0] <= fraction * duration))) if fraction < 1.0 else t.size
             best.update(cost=np.inf, x=None)
             sol = least_squares(residuals, np.clip(x, lo, hi), bounds=(lo, hi), x_scale="jac", diff_step=1e-5,
-                                max_nfev=max_evaluations, method="trf", ftol=1e-12, xtol=1e-12, gtol=1e-12)
+                                max_nfev=max_evaluations, method="trf", ftol=1e-12, xtol=SEARCH_XTOL, gtol=1e-12)
             x = sol.x
     except KeyboardInterrupt:
         interrupted = True
