@@ -4,6 +4,8 @@ strain gauges (a file of its own, so that this Exudyn log and test_measurements.
 from __future__ import annotations
 
 import dataclasses
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,23 +18,38 @@ from test_measurements import EXAMPLES, TRUTH, _write_log
 PEER_STEP_ORDER = 1
 
 
+def rig(modes: int = 6) -> Scenario:
+    """examples/seed000_rig.toml with ``modes`` modes on its flexible link."""
+    sc = Scenario.from_toml(EXAMPLES / "seed000_rig.toml")
+    return dataclasses.replace(sc, arm=sc.arm.replace(links=(sc.arm.links[0],
+                                                             dataclasses.replace(sc.arm.links[1], modes=modes))))
+
+
+def rig_truth():
+    """(the rig at the known parameters TRUTH, the gauges' positions on link 2): the peer runs' scenario."""
+    sc = rig()
+    truth = scenario_with(sc, parse_parameters(list(TRUTH), sc.arm), list(TRUTH.values()))
+    return truth, {2: [s.x for s in sc.sensors if s.type == "strain"]}
+
+
 @pytest.fixture(scope="module")
 def peer_rig_log(tmp_path_factory):
     """The rig of examples/seed000_rig.toml in Exudyn (ANCF, 32 elements, steps 1.25e-4 and 6.25e-5 s extrapolated
     to 0) at known parameters: 4096-count encoders zeroed at t = 0 with their count grids at random phases, and
-    three strain gauges (the cable's curvature) with 0.2 µε white noise."""
+    three strain gauges (the cable's curvature) with 0.2 µε white noise. The two Exudyn runs are read from
+    tests/data (``make_peer_runs.py``, case ``seed000_rig_truth``)."""
     pytest.importorskip("exudyn")
-    from flexarm.validation.exudyn_peer import peer_from_scenario, richardson
+    from flexarm.validation.exudyn_peer import richardson
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent / "data"))
+    from make_peer_runs import stored
 
     tmp = tmp_path_factory.mktemp("peer_rig")
-    sc = Scenario.from_toml(EXAMPLES / "seed000_rig.toml")
-    sc = dataclasses.replace(sc, arm=sc.arm.replace(links=(sc.arm.links[0],
-                                                           dataclasses.replace(sc.arm.links[1], modes=6))))
-    truth = scenario_with(sc, parse_parameters(list(TRUTH), sc.arm), list(TRUTH.values()))
+    sc = rig()
     t = sc.simulation.t_eval()
     gauges = {s.name: s.x for s in sc.sensors if s.type == "strain"}
-    runs = [peer_from_scenario(truth, t_eval=t, n_elements=32, step=h, curvature_at={2: list(gauges.values())})
-            for h in (1.25e-4, 6.25e-5)]
+    runs = stored("seed000_rig_truth")
+    np.testing.assert_array_equal(runs[0].t, t)
     peer = richardson(*runs, order=PEER_STEP_ORDER)
     h = 2 * np.pi / 4096
     rng = np.random.default_rng(11)

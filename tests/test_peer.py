@@ -79,26 +79,13 @@ def test_seed000_pulse_short():
 
 
 def stored_runs(sc) -> list:
-    """The two Exudyn runs (coarse, fine) of case ``sc.name`` that tests/data/make_peer_runs.py wrote (a minute of
+    """The Exudyn runs (coarse, fine) of case ``sc.name`` that tests/data/make_peer_runs.py wrote (a minute of
     finite elements saved per run of the suite). This Exudyn must still give them: the first part of the coarse
-    run (``CHECKED``) is run again and must equal the stored one to 1e-9 of each signal's range."""
-    from flexarm.validation.exudyn_peer import PeerResult
-
+    run is run again and must equal the stored one to 1e-9 of each signal's range (``make_peer_runs.stored``)."""
     sys.path.insert(0, str(DATA))
-    from make_peer_runs import CASES, CHECKED, path
+    from make_peer_runs import stored
 
-    t, n_elements, steps = CASES[sc.name]
-    runs = [PeerResult.load(path(sc.name, h)) for h in steps]
-    for run, h in zip(runs, steps):
-        assert run.settings["step"] == h and run.settings["n_elements"] == n_elements and run.success
-        np.testing.assert_array_equal(run.t, t)
-    head = t[t <= CHECKED[sc.name] + 1e-12]
-    again = peer_from_scenario(sc, t_eval=head, n_elements=n_elements, step=steps[0])
-    for stored, live in ((runs[0].theta, again.theta), (runs[0].tip_deflection, again.tip_deflection)):
-        for a, b in zip(stored, live):
-            assert np.max(np.abs(a[: head.size] - b)) <= 1e-9 * np.ptp(a), (np.max(np.abs(a[: head.size] - b)),
-                                                                            np.ptp(a))
-    return runs
+    return stored(sc.name)
 
 
 def test_seed002_forward():
