@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import types
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Any, Callable
 
 import numpy as np
@@ -73,7 +74,11 @@ def spd_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def kernel_terms(kd: kn.KernelData, q, qd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(M, h, frames) of the kernel at symbolic ``q``, ``qd`` (sequences of scalars of one symbolic type): the
-    compiled :func:`~flexarm.equations.kernel.forces`, run as Python on object arrays."""
+    compiled :func:`~flexarm.equations.kernel.forces`, run as Python on object arrays. The model's float arrays
+    become object arrays of Python floats: a symbol times a Python float is one operation, times a NumPy float a
+    round through NumPy's ufunc dispatch (on CasADi's symbols, the exact beam's node sums took 3 times as long)."""
+    kd = kd._replace(**{name: v.astype(object) for name, v in kd._asdict().items()
+                        if isinstance(v, np.ndarray) and v.dtype == np.float64})
     w = kn.work(kd, object)
     qa = np.empty(kd.nq, dtype=object)
     qda = np.empty(kd.nq, dtype=object)
@@ -267,15 +272,20 @@ class SymbolicEquations:
         return "\n".join(lines) + "\n"
 
     def numeric(self, q, qd) -> tuple[np.ndarray, np.ndarray]:
-        """(M, h) with the constants and the state (q, q̇) substituted: the kernel's values, for a check."""
+        """(M, h) at the state (q, q̇) and the constants' values, in floating point: the kernel's values, for a
+        check. The expressions are translated to NumPy once (``sympy.lambdify``; substituting into them each time
+        takes seconds)."""
+        fn, values = self._numeric
+        M, h = fn(np.asarray(q, dtype=float), np.asarray(qd, dtype=float), values)
+        return np.array(M, dtype=float), np.array(h, dtype=float).ravel()
+
+    @cached_property
+    def _numeric(self):
         import sympy
 
-        subs = dict(self.constants)
-        subs.update({s: float(v) for s, v in zip(self.q, q)})
-        subs.update({s: float(v) for s, v in zip(self.qd, qd)})
-        M = np.array(self.M.subs(subs).evalf(), dtype=float)
-        h = np.array(self.h.subs(subs).evalf(), dtype=float).ravel()
-        return M, h
+        consts = list(self.constants)
+        fn = sympy.lambdify([list(self.q), list(self.qd), consts], [self.M, self.h], modules="numpy", cse=True)
+        return fn, np.array([self.constants[c] for c in consts], dtype=float)
 
 
 #: the most coordinates :func:`symbolic_equations` takes (the expressions grow fast with the modes).
@@ -296,7 +306,12 @@ def _tidy(theta):
     def tidy(e):
         e = sympy.expand(sympy.expand_trig(sympy.sympify(e))).xreplace(to_cs)
         if e.free_symbols & set(C + S):
-            e = sympy.reduced(e, ideal, *S, *C)[1]
+            # every other symbol and function (a tip slope's cos(φ'(L) e)) a generator too: the coefficients are
+            # then numbers, and the division runs in a polynomial ring over them rather than over expressions
+            # (several times faster; the remainder is the same, {c² + s² − 1} being a Gröbner basis in any order
+            # that puts each s before its c)
+            others = sorted((e.free_symbols | e.atoms(sympy.Function)) - set(C + S), key=str)
+            e = sympy.reduced(e, ideal, *S, *C, *others)[1]
         e = sympy.expand(e.xreplace(back))
         return e.xreplace({f: sympy.nsimplify(f, rational=True) for f in e.atoms(sympy.Float)
                            if abs(float(f) * 64 - round(float(f) * 64)) < 1e-12})
