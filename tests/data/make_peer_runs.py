@@ -64,6 +64,7 @@ def stored(case: str) -> list:
     sc, curvature_at = case_scenario(case)
     head = t[t <= CHECKED[case] + 1e-12]
     again = peer_from_scenario(sc, t_eval=head, n_elements=n_elements, step=steps[0], curvature_at=curvature_at)
+    assert again.settings["t_end"] == head[-1]  # (a run ends at its last output time)
     pairs = [(runs[0].theta, again.theta), (runs[0].tip_deflection, again.tip_deflection)]
     pairs += [([runs[0].curvature[k]], [again.curvature[k]]) for k in again.curvature]
     for stored_rows, live_rows in pairs:

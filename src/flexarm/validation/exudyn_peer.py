@@ -541,7 +541,7 @@ def peer_simulate(
         else:  # tangent of the cable at the tip, relative to the hub frame
             sx, sy = tip[2], tip[3]
             prev_distal = phi + np.arctan2(c * sy - s * sx, c * sx + s * sy)
-    used = dict(n_elements=n_elements, step=step, spectral_radius=spectral_radius,
+    used = dict(n_elements=n_elements, step=step, t_end=t_end, spectral_radius=spectral_radius,
                 axial_stiffness={j: EA[j] for j in EA}, integrator="generalized-alpha (index 3)", linear_solver="EigenSparse" if SPARSE else "dense",
                 newton_rtol=NEWTON_RTOL, newton_atol=atol, exudyn=getattr(exu, "__version__", "?"))
     ok = success and t_last >= t_end - 0.5 * step
@@ -553,7 +553,8 @@ def peer_simulate(
 def peer_from_scenario(scenario, *, t_end: float | None = None, t_eval: ArrayLike | None = None,
                        **kw: Any) -> PeerResult:
     """:func:`peer_simulate` for a :class:`~flexarm.scenario.Scenario` (forward dynamics from rest
-    or from a rigid motion; an initial deflection or modal state is refused)."""
+    or from a rigid motion; an initial deflection or modal state is refused). The run ends at ``t_end``, by default
+    the scenario's end, or the last of ``t_eval`` where that comes first."""
     parts = scenario._initial_parts()
     for key in ("modal", "deflection"):
         if parts[key]:
@@ -563,7 +564,10 @@ def peer_from_scenario(scenario, *, t_end: float | None = None, t_eval: ArrayLik
     s = scenario.simulation
     if s.t_start != 0.0:
         raise ValueError(f"simulation.t_start = {s.t_start!r} is not supported by the Exudyn peer; expected 0")
-    t_end = s.t_end if t_end is None else float(t_end)
+    if t_end is None:
+        last = float(np.max(t_eval)) if t_eval is not None and np.size(t_eval) else s.t_end
+        t_end = s.t_end if not 0.0 < last < s.t_end else last
+    t_end = float(t_end)
     if kw.get("axial_stiffness") is None:
         kw["axial_stiffness"] = axial_stiffness_for(scenario)
     return peer_simulate(scenario.arm, scenario.torque_law(), t_end, t_eval=t_eval, theta0=parts["theta"],
