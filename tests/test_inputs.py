@@ -243,6 +243,28 @@ def test_prescribed_constant_expression():
     np.testing.assert_allclose(m.alpha(np.array([0.0, 1.0])), [[0.0, 0.0], [1.0, 1.0]])
 
 
+def test_inverse_dynamics_reads_a_prescribed_motion_from_its_compiled_program():
+    """θ, ω and α of a motion of expressions, from one call of the compiled program inverse dynamics runs, equal the
+    closed forms (and the Python evaluation) to round-off; a table keeps its spline."""
+    from flexarm.simulation.inverse import _trajectory
+
+    m = PrescribedMotion(["0.4*sin(3*t) + 0.1*t^2", "0.2*exp(-t)*cos(5*t)"])
+    traj = _trajectory(m, 2)
+    for t in (0.0, 0.37, 1.9):
+        th, om, al = traj(t)
+        e = np.exp(-t)
+        np.testing.assert_allclose(th, [0.4 * np.sin(3 * t) + 0.1 * t**2, 0.2 * e * np.cos(5 * t)], rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(om, [1.2 * np.cos(3 * t) + 0.2 * t, -0.2 * e * (np.cos(5 * t) + 5 * np.sin(5 * t))],
+                                   rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(al, [-3.6 * np.sin(3 * t) + 0.2, 0.2 * e * (-24 * np.cos(5 * t) + 10 * np.sin(5 * t))],
+                                   rtol=1e-12, atol=1e-14)
+        for got, own in zip((th, om, al), (m.theta(t), m.omega(t), m.alpha(t))):
+            np.testing.assert_allclose(got, own, rtol=1e-14, atol=1e-15)
+    table = PrescribedMotion(table_t=[0.0, 1.0, 2.0], table_theta=[[0.0], [1.0], [0.5]])
+    assert table.expressions() is None
+    np.testing.assert_array_equal(_trajectory(table, 1)(0.5)[0], table.theta(0.5))
+
+
 def test_prescribed_from_table_spline_derivatives():
     t = np.linspace(0, 2 * np.pi, 401)
     m = PrescribedMotion(table_t=t, table_theta=np.column_stack([np.sin(t), 2 * np.sin(t)]))

@@ -530,6 +530,11 @@ class PrescribedMotion:
             return self._table(self._ddspline, t, hold=False)
         return _evaluate(self._ddf, t)
 
+    def expressions(self) -> tuple[Expression, ...] | None:
+        """θ, ω and α of every joint as expressions of t (3n: the angles, their rates, their accelerations), or
+        None for a table."""
+        return None if self._spline is not None else (*self._f, *self._df, *self._ddf)
+
     def __repr__(self) -> str:
         if self._spline is not None:
             return f"PrescribedMotion(<table, t in [{self.t_span[0]:g}, {self.t_span[1]:g}]>, n={self.n})"

@@ -13,10 +13,13 @@ no physics is written twice; the tests compare with τ = M_θθ θ̈ + M_θe ë 
 
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..equations.model import DynamicsModel, Model
+from ..inputs.torques import ExpressionTorque
 from ..outputs import OutputMap
 from .monitor import Progress, RunMonitor, raise_if_stopped
 from .result import FAILED, SimulationResult, build_result
@@ -27,6 +30,7 @@ from .simulate import (
     SimulationError,
     _check_outputs,
     _check_settings,
+    _compiled_torque,
     _integrate,
 )
 
@@ -93,6 +97,24 @@ class InverseSolver:
         return None
 
 
+def _trajectory(motion, nj: int) -> Callable[[float], tuple[NDArray, NDArray, NDArray]]:
+    """t → (θ, ω, α) of the prescribed motion: one call of the compiled program of its expressions and their
+    derivatives (the torque laws' language, :func:`flexarm.inputs.laws.torque`) where it is made of expressions,
+    else its own functions (a table's spline)."""
+    exprs = motion.expressions()
+    call = _compiled_torque(ExpressionTorque(list(exprs)), 3 * nj) if exprs is not None else None
+    if call is None:
+        return lambda t: (np.asarray(motion.theta(t), dtype=float), np.asarray(motion.omega(t), dtype=float),
+                          np.asarray(motion.alpha(t), dtype=float))
+    zero = np.zeros(3 * nj)
+
+    def trajectory(t: float) -> tuple[NDArray, NDArray, NDArray]:
+        v = call(t, zero, zero)
+        return v[:nj], v[nj : 2 * nj], v[2 * nj :]
+
+    return trajectory
+
+
 def inverse_dynamics(
     model: DynamicsModel,
     t_span: tuple[float, float],
@@ -142,17 +164,21 @@ def inverse_dynamics(
     solver = InverseSolver(model)
     trouble: list[str] = []
 
-    def state(t: float, z: NDArray) -> NDArray:
+    trajectory = _trajectory(motion, nj)
+
+    def state(t: float, z: NDArray) -> tuple[NDArray, NDArray]:
+        """(y, α): the model's state at t from the integrated modal part z, and the prescribed accelerations."""
+        theta, omega, alpha = trajectory(t)
         y = np.empty(2 * nq)
-        y[:nj] = motion.theta(t)
+        y[:nj] = theta
         y[nj:nq] = z[:ne]
-        y[nq : nq + nj] = motion.omega(t)
+        y[nq : nq + nj] = omega
         y[nq + nj :] = z[ne : 2 * ne]
-        return y
+        return y, alpha
 
     def fun(t: float, z: NDArray) -> NDArray:
-        y = state(t, z)
-        got = solver.solve(y, np.asarray(motion.alpha(t), dtype=float))
+        y, alpha = state(t, z)
+        got = solver.solve(y, alpha)
         if got is None:
             trouble.append(f"the torques for the prescribed motion could not be solved at t = {t:.6g} s")
             return np.full(z.size, np.nan)
@@ -162,7 +188,7 @@ def inverse_dynamics(
     margin_ev = model.evaluator()
 
     def margin(t: float, z: NDArray) -> float:
-        y = state(t, z)
+        y, _ = state(t, z)
         m = margin_ev.margin(y, solver.tau)  # the torques of the last solve: the slaved modes at this state
         return m if np.isfinite(m) else 1.0
 
@@ -176,8 +202,8 @@ def inverse_dynamics(
     Y = np.full((model.n_state, nt), np.nan)
     tau = np.full((nj, nt), np.nan)
     for k in range(nt):
-        Y[:, k] = state(sol.t[k], sol.y[:, k])
-        got = solver.solve(Y[:, k], np.asarray(motion.alpha(sol.t[k]), dtype=float))
+        Y[:, k], alpha = state(sol.t[k], sol.y[:, k])
+        got = solver.solve(Y[:, k], alpha)
         if got is not None:
             tau[:, k] = got[0]
     attrs = {"rtol": rtol, "atol": atol, "t_span": (t0, t1), "inverse": True, "newton_steps": solver.steps}
