@@ -77,8 +77,9 @@ def _as_torque_law(model: Model, inputs: Any) -> Callable[[float, NDArray, NDArr
 
 def _compiled_torque(inputs: Any, n: int) -> Callable[[float, NDArray, NDArray], NDArray] | None:
     """τ(t, θ, ω) of ``inputs`` by the compiled torque law (:func:`flexarm.inputs.laws.torque`, what the compiled
-    loops run) for scipy's methods, or None for a law that does not compile (a Python callable). One program of
-    the law then serves both paths, at a few µs a call where the Python evaluation of an expression takes tens."""
+    loops run) for what calls a law from Python (scipy's methods, inverse dynamics' prescribed motion), or None for
+    a law that does not compile (a Python callable). One program of the law then serves every path, at a few µs a
+    call where the Python evaluation of an expression takes tens."""
     from ..equations.model import entry_point
 
     try:
