@@ -6,17 +6,18 @@ from __future__ import annotations
 #: the files that take longest (seconds of test time, one run on this 2-core machine), longest first; the
 #: others follow in their own order
 LONGEST_FIRST = (
-    "test_compiled.py",  # 115
-    "test_identify.py",  # 67
-    "test_peer.py",  # 67
-    "test_symbolic.py",  # 61
-    "test_identify_peer.py",  # 57
-    "test_measurements.py",  # 57
-    "test_runs.py",  # 47
-    "test_sweep.py",  # 45
-    "test_dynamics.py",  # 30
-    "test_reduction.py",  # 18
+    "test_compiled.py",  # 69
+    "test_identify.py",  # 44
+    "test_sweep.py",  # 43
+    "test_peer.py",  # 41
+    "test_measurements.py",  # 39
+    "test_runs.py",  # 37
+    "test_symbolic.py",  # 30
+    "test_identify_peer.py",  # 26
+    "test_dynamics.py",  # 22
     "test_figures.py",  # 16
+    "test_reduction.py",  # 16
+    "test_by_ref.py",  # 15
 )
 
 
