@@ -87,21 +87,16 @@ def _compiled_torque(inputs: Any, n: int) -> Callable[[float, NDArray, NDArray],
     except laws.LawError:
         return None
     stack, probe = np.zeros(laws.stack_size(data)), np.zeros(n)
-    call = laws.torque
-    state = {"call": None}
+    args = (0.0, probe, probe, data, stack, np.empty(n))
+    laws.torque(*args)
+    call = entry_point(laws.torque, args)
 
     def torque(t: float, theta: NDArray, omega: NDArray) -> NDArray:
         out = np.empty(n)
-        args = (float(t), np.ascontiguousarray(theta, dtype=float), np.ascontiguousarray(omega, dtype=float), data,
-                stack, out)
-        if state["call"] is None:
-            call(*args)
-            state["call"] = entry_point(call, args)
-        else:
-            state["call"](*args)
+        call(float(t), np.ascontiguousarray(theta, dtype=float), np.ascontiguousarray(omega, dtype=float), data,
+             stack, out)
         return out
 
-    torque(0.0, probe, probe)
     return torque
 
 

@@ -565,8 +565,9 @@ def peer_from_scenario(scenario, *, t_end: float | None = None, t_eval: ArrayLik
     if s.t_start != 0.0:
         raise ValueError(f"simulation.t_start = {s.t_start!r} is not supported by the Exudyn peer; expected 0")
     if t_end is None:
-        last = float(np.max(t_eval)) if t_eval is not None and np.size(t_eval) else s.t_end
-        t_end = s.t_end if not 0.0 < last < s.t_end else last
+        t_end = s.t_end
+        if t_eval is not None and np.size(t_eval) and 0.0 < np.max(t_eval) < t_end:
+            t_end = np.max(t_eval)
     t_end = float(t_end)
     if kw.get("axial_stiffness") is None:
         kw["axial_stiffness"] = axial_stiffness_for(scenario)
