@@ -81,11 +81,13 @@ def test_reduce_command_rejects_bad_options(args, match):
 
 
 def test_budget_stops_slow_cases_and_reports_them():
+    # scipy's RK45 on TGM(5) takes about 46,000 evaluations per simulated second here, 1.4 s of wall time for 1 s on
+    # a quick hour of this machine (about 3 times the budget), while the 1-mode models take 0.05 s
     sc = Scenario.from_toml(EXAMPLES / "seed000_constant_torque_damped.toml")
     st = reduction_study(sc, modes=(5,), keep=(1,), methods=("RK45",), variants=("steady",), reference_modes=6,
-                         repeats=1, t_end=0.2, budget=0.3)
+                         repeats=1, t_end=1.0, budget=0.5)
     full = st.cases[0]
-    assert full.label == "TGM(5)" and not full.success and full.message.startswith("stopped after 0.3 s")
+    assert full.label == "TGM(5)" and not full.success and full.message.startswith("stopped after 0.5 s")
     assert full.nfev > 0 and np.isnan(full.tip_rms)
     assert all(c.success for c in st.cases[1:])  # the cheap reduced models finish
     assert "(stopped:" in st.to_markdown()
