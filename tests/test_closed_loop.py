@@ -173,8 +173,20 @@ def test_design_save_load_round_trip_and_another_arm(tmp_path, setup):
     links[1] = dataclasses.replace(links[1], tip_mass=0.6)
     other = dataclasses.replace(sc, arm=sc.arm.replace(links=tuple(links)))
     rep2 = run_controller(other, design=back)
-    assert rep2.info["design_file"]["arm_differs"] == ["arm.links[1].tip_mass: 0.5 → 0.6"]
+    assert rep2.info["design_file"]["arm_differs"] == ["link2.tip_mass: 0.5 → 0.6"]
     assert rep2.result.success and abs(rep2.metrics["final_theta_2"] - 0.3) < 1e-3
+    # on the rig that `flexarm identify` fits (its root gauge has the design's name), with a fitted EI: reported
+    # under the name --fit uses
+    rig = Scenario.from_toml(ROOT / "examples" / "seed000_rig.toml")
+    rig_links = list(rig.arm.links)
+    rig_links[1] = dataclasses.replace(rig_links[1], EI=26.8)
+    rep3 = run_controller(dataclasses.replace(rig, arm=rig.arm.replace(links=tuple(rig_links))), design=back)
+    assert rep3.info["design_file"]["arm_differs"] == ["link2.EI: 26.055 → 26.8"]
+    assert rep3.result.success and max(abs(rep3.metrics[f"final_theta_{j}"] - 0.3) for j in (1, 2)) < 1e-2
+    # on a scenario without the observer's sensors: refused, saying the design reads them
+    with pytest.raises(ControlError, match="--design: the saved design's observer reads the measurements enc1, "
+                                           "enc2, sg_0, and: 'enc1' is not a signal of this scenario"):
+        run_controller(Scenario.from_toml(ROOT / "examples" / "seed000_pulse.toml"), design=back)
     # on an arm of other links: refused, naming them
     rigid = dataclasses.replace(sc, arm=sc.arm.replace(links=(links[0], links[0])))
     with pytest.raises(ControlError, match=r"links \['rigid', 'flexible'\]; this arm has links \['rigid', 'rigid'\]"):
@@ -207,8 +219,8 @@ def test_cli_control_saves_and_runs_a_design(tmp_path, name):
 
 
 @pytest.mark.parametrize("change, message", [
-    ('measurements = ["enc1", "enc2", "sg"]', None),
-    ('measurements = ["enc1", "enc3", "sg"]', "controller.measurements: 'enc3' is not a signal of this scenario"),
+    ('measurements = ["enc1", "enc2", "sg_0"]', None),
+    ('measurements = ["enc1", "enc3", "sg_0"]', "controller.measurements: 'enc3' is not a signal of this scenario"),
     ("sample_time = 0.0", "controller.sample_time = 0.0 is not allowed; expected a finite number > 0"),
     ("torque_limit = [1.0, -0.5]", "controller.torque_limit = [1.0, -0.5] is not allowed"),
 ])
@@ -216,8 +228,8 @@ def test_bad_closed_loop_settings_are_refused_when_read(tmp_path, change, messag
     text = LQG.read_text()
     key = change.split(" = ")[0]
     if key == "measurements":
-        text = text.replace('measurements = ["enc1", "enc2", "sg"]', change)
-        text = text.replace("noise = { enc1 = 2e-7, enc2 = 2e-7, sg = 1e-12 }",
+        text = text.replace('measurements = ["enc1", "enc2", "sg_0"]', change)
+        text = text.replace("noise = { enc1 = 2e-7, enc2 = 2e-7, sg_0 = 1e-12 }",
                             "noise = { " + ", ".join(f"{n} = 1e-7" for n in json.loads(change.split(" = ")[1])) + " }")
     else:
         text = text.replace("plant_modes = 10", f"plant_modes = 10\n{change}")

@@ -326,8 +326,8 @@ class Design:
                 for k in sorted(set(a) | set(b)):
                     walk(a.get(k), b.get(k), f"{key}.{k}" if key else k)
             elif isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
-                for i, (x, y) in enumerate(zip(a, b)):
-                    walk(x, y, f"{key}[{i}]")
+                for i, (x, y) in enumerate(zip(a, b)):  # (links by the names --fit and --vary use: link2.EI)
+                    walk(x, y, f"link{i + 1}" if key == "arm.links" else f"{key}[{i}]")
             elif a != b:
                 out.append(f"{key}: {a!r} → {b!r}")
 

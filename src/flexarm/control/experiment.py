@@ -179,8 +179,9 @@ class ControllerSettings:
         return cls(**kw)
 
 
-def check_signals(cs: ControllerSettings, arm: Arm, sensors) -> None:
-    """Refuse, when the scenario is read, measurements that name no signal an observer can read (listing those)."""
+def check_signals(cs: ControllerSettings, arm: Arm, sensors, source: str = "controller.measurements") -> None:
+    """Refuse, when the scenario is read, measurements that name no signal an observer can read (listing those);
+    ``source`` names where the measurements come from in the message."""
     from ..outputs import builtin_names
     from .closed_loop import LINEAR_OUTPUTS, LINEAR_SENSORS
 
@@ -191,7 +192,7 @@ def check_signals(cs: ControllerSettings, arm: Arm, sensors) -> None:
     names += [c for s in sensors if s.type in LINEAR_SENSORS for c in s.columns]
     for m in cs.measurements:
         if m not in names:
-            raise ControlError(f"controller.measurements: {m!r} is not a signal of this scenario an observer can read; "
+            raise ControlError(f"{source}: {m!r} is not a signal of this scenario an observer can read; "
                                f"available: {', '.join(names)}")
 
 
@@ -251,7 +252,9 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True)
             raise ControlError(f"a saved {design.kind} design runs in place of an lqr or lqg controller; the "
                                f"scenario's [controller] is of type {cs.type!r}")
         if design.observer is not None:
-            check_signals(dataclasses.replace(cs, measurements=design.observer.measurements), arm, scenario.sensors)
+            check_signals(dataclasses.replace(cs, measurements=design.observer.measurements), arm, scenario.sensors,
+                          source="--design: the saved design's observer reads the measurements "
+                                 f"{', '.join(design.observer.measurements)}, and")
         cs = dataclasses.replace(cs, type=design.kind,
                                  sample_time=design.sample_time if design.sample_time > 0 else cs.sample_time)
     elif cs is None:
