@@ -234,3 +234,47 @@ def test_cli_reports_the_goodness_of_fit_and_a_stopped_fit_exits_130(tmp_path, m
     assert res.exit_code == 130, res.output
     assert "interrupted after" in res.output and "fit interrupted: the best point after" in fitted.read_text()
     assert Scenario.from_toml(fitted).arm.links[1].EI != sc.arm.links[1].EI
+
+
+def test_a_log_of_every_output_fits_the_sensors_and_a_fit_that_fails_writes_no_scenario(tmp_path, monkeypatch):
+    import functools
+    import json
+
+    from typer.testing import CliRunner
+
+    import flexarm.measurements as measurements
+    from flexarm.cli import app
+
+    text = RIG.read_text().replace("t_end = 1.5", "t_end = 0.8")
+    (tmp_path / "rig.toml").write_text(text)
+    (tmp_path / "truth.toml").write_text(text.replace("EI = 26.055", f"EI = {TRUTH['link2.EI']!r}"))
+    # the truth's run as `flexarm simulate --csv` writes it: every output, the energies and rates included
+    res = CliRunner().invoke(app, ["simulate", str(tmp_path / "truth.toml"), "--csv", str(tmp_path / "log.csv"), "-q"])
+    assert res.exit_code == 0, res.output
+    assert "energy_total" in (tmp_path / "log.csv").read_text().splitlines()[0]
+    args = ["identify", str(tmp_path / "rig.toml"), str(tmp_path / "log.csv"), "--fit", "link2.EI", "--quiet"]
+    res = CliRunner().invoke(app, [*args, "--json"])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)
+    used = set(out["goodness_of_fit"]["sensors"])
+    assert {"enc1", "enc2", "sg_0", "sg_100", "sg_200", "theta_2", "w_tip_2"} <= used  # sensors and responses
+    assert not used & {"energy_total", "energy_gravity", "work_in", "dissipated"}  # the energy balance: not fitted
+    assert {"tau_1", "tau_2"}.isdisjoint(used)  # the held pulse is exact: no noise to weigh it by, left out
+    assert any("left out of the fit" in w and "tau_1" in w for w in out["warnings"])
+    assert abs(out["parameters"]["link2.EI"]["value"] / TRUTH["link2.EI"] - 1) < 1e-3
+    # a fit stopped by its budget before it converged: exit 1, and no fitted scenario written
+    monkeypatch.setattr(measurements, "identify", functools.partial(measurements.identify, max_evaluations=1))
+    fitted = tmp_path / "fitted.toml"
+    res = CliRunner().invoke(app, [*args, "--out", str(fitted)])
+    assert res.exit_code == 1 and not fitted.exists()
+    assert "not written: the fit did not converge" in " ".join(res.output.split())
+
+
+def test_the_fitted_scenario_keeps_the_fitted_line_s_own_comment():
+    from flexarm.measurements import write_fitted
+
+    p = parse_parameters(["link2.tip_mass"], Scenario.from_toml(RIG).arm)
+    text = write_fitted(RIG.read_text(), p, [0.55123], [[0.54, 0.56]])
+    lines = [ln for ln in text.splitlines() if ln.startswith("tip_mass")]
+    assert lines == ["tip_mass = 0.721        # joint-2 motor (kg)",  # link 1's, untouched
+                     "tip_mass = 0.551  # fitted; 95 % interval [0.54, 0.56]; payload (kg)"]

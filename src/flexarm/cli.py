@@ -804,7 +804,9 @@ def identify(
                 raise ValueError(f"--noise {noise!r} is not allowed; expected name=σ pairs with σ > 0")
         omap = sc.output_map(sc.model())
         outputs = omap.names
-        fitted_to = [n for n in log.names if n in outputs]  # the columns the fit uses
+        from .measurements.identify import fit_columns
+
+        fitted_to = fit_columns(log, outputs)  # the columns the fit uses
         for name in sig:
             if name not in fitted_to:
                 raise ValueError(f"--noise {noise!r}: {name!r} is not a sensor the fit uses; expected one of "
@@ -815,7 +817,9 @@ def identify(
                      progress=not quiet)
         res.warnings[:0] = column_warnings(log, [c for s in sc.sensors for c in s.columns], outputs, used)
         written = []
-        if out is not None:
+        if out is not None and not (res.success or res.interrupted):
+            res.warnings.append(f"{out} not written: the fit did not converge, so its values are no estimate")
+        elif out is not None:
             text = write_fitted(Path(scenario_file).read_text(), res.parameters, res.values,
                                 None if res.interrupted else res.ci95,
                                 note=f"# fit interrupted: the best point after {res.evaluations} simulations, no "
@@ -827,8 +831,8 @@ def identify(
             from .plots import plot_log_comparison
 
             plot.mkdir(parents=True, exist_ok=True)
-            before = cmp_fn(sc.run(), log, offset=offset, modes=False)
-            after = cmp_fn(res.fitted.run(), log, offset=offset, modes=False)
+            before = cmp_fn(sc.run(), log, sensors=fitted_to, offset=offset, modes=False)
+            after = cmp_fn(res.fitted.run(), log, sensors=fitted_to, offset=offset, modes=False)
             written.append(plot_log_comparison(before, plot / "identify.png", fitted=after,
                                                title=f"{sc.name}: the scenario and the fit against {log_file.name}"))
     if json_output:

@@ -67,7 +67,7 @@ from numpy.typing import NDArray
 
 from .logs import Log
 
-__all__ = ["Parameter", "Identification", "identify", "parse_parameters", "scenario_with", "noise_level",
+__all__ = ["Parameter", "Identification", "identify", "parse_parameters", "scenario_with", "noise_level", "fit_columns",
            "IdentificationError", "CORRELATION_LIMIT", "quantization_product", "ljung_box", "START_FACTOR",
            "ZERO_START_SCALE", "ENCODER_NOISE", "SENSITIVITY_RTOL", "ERROR_DRAWS", "QUANTIZATION_TERMS", "LJUNG_BOX_LAGS", "WHITENESS_LEVEL", "CHI2_LIMIT",
            "ENCODER_COUNTS_LIMIT"]
@@ -287,6 +287,23 @@ def ljung_box(r: NDArray, lags: int = LJUNG_BOX_LAGS) -> float:
     return float(chi2.sf(q, lags))
 
 
+#: outputs no instrument measures (the run's energy balance): never fitted, nor compared by default
+UNMEASURED = ("energy_kinetic", "energy_elastic", "energy_gravity", "energy_total", "work_in", "dissipated")
+
+
+def fit_columns(log: Log, outputs) -> list[str]:
+    """The log columns a fit uses: those that are outputs of the model, less its energy balance
+    (:data:`UNMEASURED`), which a log written by ``flexarm simulate --csv`` holds too."""
+    return [n for n in log.names if n in outputs and n not in UNMEASURED]
+
+
+def _noiseless(y: NDArray) -> bool:
+    """Whether the second differences of ``y`` have no spread to estimate a noise from (MAD = 0)."""
+    d2 = np.diff(np.asarray(y, dtype=float), 2)
+    d2 = d2[np.isfinite(d2)]
+    return d2.size == 0 or float(np.median(np.abs(d2 - np.median(d2)))) == 0.0
+
+
 def noise_level(t: NDArray, y: NDArray, step: float = 0.0) -> float:
     """σ of a sensor's noise: a quantized encoder's step/√12, else 1.4826·MAD(Δ²y)/√6 (white noise has
     var Δ²y = 6σ²; a smooth signal sampled fast adds little to its second differences)."""
@@ -382,7 +399,7 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
     if not params:
         raise IdentificationError("--fit: name at least one parameter, e.g. link2.EI")
     base = scenario.run()
-    names = [n for n in (sensors or log.names) if n in base.outputs]
+    names = [n for n in sensors if n in base.outputs] if sensors else fit_columns(log, base.outputs)
     if not names:
         raise IdentificationError(f"{log.path}: no column matches an output of the model")
     t = base.t
@@ -390,6 +407,16 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
     kinds = {c: s for s in scenario.sensors for c in s.columns}
     steps = {n: 2 * np.pi / kinds[n].counts_per_rev for n in names
              if n in kinds and kinds[n].type == "encoder" and kinds[n].counts_per_rev}
+    # a column without noise to estimate (constant, or exact to round-off over most of the log, as a simulated
+    # torque pulse or a zero energy) would get a σ at round-off and swamp the fit: it is left out unless --noise
+    # gives its σ
+    silent = [n for n in names if not (noise and n in noise) and n not in steps and _noiseless(log.columns[n])]
+    if silent:
+        names = [n for n in names if n not in silent]
+        if not names:
+            raise IdentificationError(f"{log.path}: the columns {', '.join(silent)} have no noise to estimate (constant, "
+                                      "or exact to round-off); give their noise with --noise name=σ")
+        meas, masks = log.resample(t, names, offset)
     sigma = {}
     for n in names:
         sigma[n] = float(noise[n]) if noise and n in noise else noise_level(log.t, log.columns[n], steps.get(n, 0.0))
@@ -457,6 +484,9 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
     x, start_note = _frequency_start(params, base, meas, masks, names, t, set(steps))
     x0 = np.clip(x, lo, hi)
     warnings = [start_note] if start_note else []
+    if silent:
+        warnings.append(f"left out of the fit, having no noise to estimate (constant, or exact to round-off): "
+                        f"{', '.join(silent)}; give --noise name=σ to fit them")
     # a long log of a lightly damped arm makes the cost oscillate in the frequency (the phase slips a cycle
     # per cycles of error): fit the first quarter of the log first (its runs end there), then all of it
     duration = float(t[-1] - t[0])
@@ -654,8 +684,8 @@ def _supported(value: float, lo: float, hi: float) -> tuple[str, str, str]:
 def write_fitted(source_text: str, params: Sequence[Parameter], values: Sequence[float],
                  ci95: Sequence[Sequence[float]] | None = None, note: str | None = None) -> str:
     """The scenario file's text with the fitted values written in; a missing key is added. With ``ci95`` each
-    value is written to the digits its 95 % interval supports, and the interval replaces the line's comment;
-    ``note`` (a ``# …`` comment) replaces it otherwise."""
+    value is written to the digits its 95 % interval supports, with the interval in the line's comment (its own
+    comment after it); ``note`` (a ``# …`` comment) takes that place otherwise."""
     lines = source_text.splitlines()
     header = re.compile(r"^\s*\[")
     for p, v in zip(params, values):
@@ -678,7 +708,8 @@ def write_fitted(source_text: str, params: Sequence[Parameter], values: Sequence
         for k in range(i + 1, end):
             m = key.match(lines[k])
             if m:
-                kept = comment or (m.group(2).strip() if m.group(2) else "")
+                was = m.group(2).strip().lstrip("#").strip() if m.group(2) else ""  # the line's own note, kept
+                kept = f"{comment}; {was}" if comment and was else comment or (f"# {was}" if was else "")
                 lines[k] = f"{m.group(1)}{text}{'  ' + kept if kept else ''}"
                 break
         else:
