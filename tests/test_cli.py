@@ -152,6 +152,8 @@ def test_error_bad_theta():
     assert_user_error(invoke("modes", SEED002, "--theta", "0,1,2"), "--theta")
     assert_user_error(invoke("modes", SEED002, "--theta", "0,foo"), "--theta")
     assert_user_error(invoke("modes", SEED002, "--theta", "0,t"), "--theta")
+    # linearize's --omega is named as itself, with its unit
+    assert_user_error(invoke("linearize", SEED002, "--omega", "30"), "--omega '30'", "2 comma-separated joint rates (rad/s)")
 
 
 def test_error_bad_payload_spec():

@@ -244,6 +244,18 @@ def test_bad_closed_loop_settings_are_refused_when_read(tmp_path, change, messag
         assert "available: theta_1, theta_2" in str(info.value) and "enc1" in str(info.value)
 
 
+def test_an_observer_that_cannot_see_the_arm_says_what_failed(tmp_path):
+    # one joint's encoder alone: the other joint's rigid motion is not observable, so the Kalman Riccati equation
+    # has no stabilizing solution
+    text = LQG.read_text().replace('measurements = ["enc1", "enc2", "sg_0"]', 'measurements = ["enc1"]')
+    text = text.replace("noise = { enc1 = 2e-7, enc2 = 2e-7, sg_0 = 1e-12 }", "noise = { enc1 = 2e-7 }")
+    (tmp_path / "one.toml").write_text(text)
+    with pytest.raises(ControlError) as info:
+        run_controller(Scenario.from_toml(tmp_path / "one.toml"))
+    assert str(info.value).startswith("controller.measurements ['enc1']: the Kalman observer's Riccati equation has "
+                                      "no stabilizing solution")
+
+
 def test_ctrl_c_stops_flexarm_control_with_a_line_and_status_130(tmp_path):
     import signal
     import subprocess

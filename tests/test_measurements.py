@@ -136,6 +136,15 @@ def test_bad_logs_get_one_line_errors(tmp_path, content, message):
     assert message in str(info.value) and "\n" not in str(info.value)
 
 
+@pytest.mark.parametrize("content", [b"", b"t,a\n0,1\n"])
+def test_a_file_that_is_not_netcdf_is_named_in_one_line(tmp_path, content):
+    path = tmp_path / "log.nc"
+    path.write_bytes(content)
+    with pytest.raises(LogError) as info:
+        read_log(path)
+    assert str(info.value).startswith(f"{path}: not a NetCDF log that can be read (") and "\n" not in str(info.value)
+
+
 def test_missing_column_and_missing_file(tmp_path):
     path = _write_log(tmp_path / "a.csv", np.arange(20.0), {"a": np.ones(20)})
     with pytest.raises(LogError, match="no column 'sg1'"):

@@ -140,10 +140,12 @@ def test_progress_lines_when_not_a_terminal_and_quiet_silences_them(tmp_path):
     ("--csv", "{tmp}/r.nc", "--csv '{tmp}/r.nc': the extension must be .csv"),
     ("--animate", "{tmp}/a.avi", "--animate '{tmp}/a.avi': the extension must be .gif or .mp4"),
     ("--plot", "{tmp}/file.txt", "--plot '{tmp}/file.txt': exists and is not a directory"),
+    ("--out", "{tmp}/dir.nc", "--out '{tmp}/dir.nc': exists and is a directory; give a file's name"),
     ("--csv", "{tmp}/ro/r.csv", "--csv '{tmp}/ro/r.csv': the directory '{tmp}/ro' is not writable"),
 ])
 def test_bad_output_paths_fail_at_once_naming_the_path(tmp_path, option, value, message):
     (tmp_path / "file.txt").write_text("x")
+    (tmp_path / "dir.nc").mkdir()
     (tmp_path / "ro").mkdir()
     os.chmod(tmp_path / "ro", 0o500)
     if os.access(tmp_path / "ro", os.W_OK) and "ro/" in value:

@@ -148,6 +148,16 @@ def target(sec: schema.Section, data: dict[str, Any], key: schema.Key | None = N
         table = data["input"]["prescribed"]
     elif sec.name in ("initial", "simulation", "reduction"):
         table = data.setdefault(sec.name, {})
+        if sec.name == "reduction" and key is not None and key.name != "method":
+            # a reduction's keys apply to its method: keep and of to tgm (and aim), variant and tau to aim, tau to
+            # its euler variant; the parser refuses them elsewhere
+            table.setdefault("method", "aim" if key.name in ("variant", "tau") else "tgm")
+            if key.name in ("variant", "tau"):
+                table.setdefault("keep", 1)
+            else:  # the counts' whole documented range: a link of as many modes
+                data["arm"]["links"][-1]["modes"] = 40
+            if key.name == "tau":
+                table.setdefault("variant", "euler")
     elif sec.name == "gauges":
         table = data["gauges"][0]
     elif sec.name == "sensors":
@@ -781,3 +791,17 @@ def test_complete_example_is_a_valid_scenario(base_dir):
         alt = copy.deepcopy(data)
         alt["input"] = tomllib.loads(f"{m.group(1)} = {m.group(2)}")
         parse(alt, base_dir)
+
+
+@pytest.mark.parametrize("reduction, message", [
+    ({"method": "full", "keep": 1}, "reduction.keep does not apply to method = 'full'; it is a key of 'tgm' and 'aim'"),
+    ({"method": "tgm", "keep": 1, "variant": "euler"}, "reduction.variant does not apply to method = 'tgm'"),
+    ({"method": "aim", "keep": 1, "tau": 0.01}, "reduction.tau does not apply to variant = 'steady'"),
+    ({"method": "aim", "keep": 3, "of": 3}, "so keep must be less than of on at least one link"),
+])
+def test_reduction_keys_that_do_not_apply_are_refused(reduction, message, base_dir):
+    data = copy.deepcopy(BASE)
+    data["reduction"] = reduction
+    with pytest.raises(ScenarioError) as info:
+        parse(data, base_dir)
+    assert message in str(info.value)

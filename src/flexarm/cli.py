@@ -130,16 +130,17 @@ def _scenario(path: Path):
 # =========================================================================== modes
 
 
-def parse_theta(text: str, n: int) -> NDArray[np.float64]:
-    """Joint angles from ``"θ1,θ2,..."``: ``n`` numbers or constant expressions (``pi/2``), in rad."""
+def parse_theta(text: str, n: int, option: str = "--theta", what: str = "joint angles (rad)") -> NDArray[np.float64]:
+    """Joint angles from ``"θ1,θ2,..."``: ``n`` numbers or constant expressions (``pi/2``), in rad (or, with
+    ``option``/``what``, another per-joint list such as ``--omega``'s rates)."""
     import numpy as np
 
     from .inputs.expr import ExpressionError, parse
 
-    expected = f"expected {n} comma-separated joint angles (rad), e.g. {','.join(['0'] * n)}"
+    expected = f"expected {n} comma-separated {what}, e.g. {','.join(['0'] * n)}"
     parts = [p.strip() for p in str(text).split(",")]
     if len(parts) != n or any(not p for p in parts):
-        raise ValueError(f"--theta {text!r} is not allowed; {expected}")
+        raise ValueError(f"{option} {text!r} is not allowed; {expected}")
     out = []
     for p in parts:
         try:
@@ -148,7 +149,7 @@ def parse_theta(text: str, n: int) -> NDArray[np.float64]:
             expr = None
         value = expr(0.0) if expr is not None and expr.is_constant() else float("nan")
         if not math.isfinite(value):  # an angle is a number or a constant expression: pi and e, no t
-            raise ValueError(f"--theta {text!r} is not allowed: {p!r} is not a number or a constant expression "
+            raise ValueError(f"{option} {text!r} is not allowed: {p!r} is not a number or a constant expression "
                              f"(numbers, pi, e, + - * / ^ and functions such as sqrt); {expected}")
         out.append(float(value))
     return np.asarray(out)
@@ -486,7 +487,7 @@ def linearize(
         sc = _scenario(scenario_file)
         n = sc.arm.n_links
         th = parse_theta(theta, n) if theta is not None else np.asarray(sc.initial.get("theta") or [0.0] * n, float)
-        om = parse_theta(omega, n) if omega is not None else None
+        om = parse_theta(omega, n, "--omega", "joint rates (rad/s)") if omega is not None else None
         model = sc.model()
         from .analysis import linearize as lin
         from .studies.linear import linear_plots, tip_zeros
@@ -535,9 +536,14 @@ def control(
         if plot is not None:
             check_output_directory(plot, "--plot")
         if save_design is not None:
+            if save_design.suffix.lower() not in (".json", ".nc"):
+                raise ValueError(f"--save-design {str(save_design)!r}: the extension must be .json or .nc")
             check_output_path(save_design, "netcdf" if save_design.suffix.lower() == ".nc" else "json",
                               "--save-design")
         sc = _scenario(scenario_file)
+        if save_design is not None and design_file is None and sc.controller is not None \
+                and sc.controller.type not in ("lqr", "lqg"):
+            raise ValueError(f"--save-design: a {sc.controller.type} controller is not a saved design (lqr or lqg)")
         design = None
         if design_file is not None:
             from .control.design import Design

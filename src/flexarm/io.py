@@ -56,6 +56,8 @@ def check_output_path(path: str | os.PathLike, kind: str, option: str) -> Path:
     allowed = EXTENSIONS[kind]
     if p.suffix.lower() not in allowed:
         raise ValueError(f"{option} {str(path)!r}: the extension must be {' or '.join(allowed)}")
+    if p.is_dir():
+        raise ValueError(f"{option} {str(path)!r}: exists and is a directory; give a file's name")
     return _check_directory(p.parent if str(p.parent) else Path("."), option, path)
 
 

@@ -165,8 +165,26 @@ class ReductionSettings:
                     raise ScenarioError(f"reduction.{name} = {v!r} is not allowed; expected integers 1..40")
             return tuple(vals) if isinstance(v, list) else int(v)
 
+        # keys that do not apply to the method are refused rather than ignored
+        applies = {"full": (), "tgm": ("keep", "of"), "aim": ("keep", "of", "variant", "tau")}[method]
+        for key in ("keep", "of", "variant", "tau"):
+            if key in d and key not in applies:
+                raise ScenarioError(f"reduction.{key} does not apply to method = {method!r}; it is a key of "
+                                    + " and ".join(repr(m) for m, ks in (("tgm", ("keep", "of")), ("aim", ("keep",
+                                    "of", "variant", "tau"))) if key in ks))
+        if "tau" in d and variant != "euler":
+            raise ScenarioError(f"reduction.tau does not apply to variant = {variant!r}; it is the time constant of "
+                                "variant = 'euler'")
         tau = _num(d["tau"], "reduction.tau", positive=True) if "tau" in d else None
-        return cls(method=method, keep=counts("keep"), of=counts("of"), variant=variant, tau=tau)
+        keep, of = counts("keep"), counts("of")
+        if method == "aim" and keep is not None and of is not None:
+            n = max(len(v) if isinstance(v, tuple) else 1 for v in (keep, of))  # (per flexible link, or one for all)
+            ks, ns = ((v if isinstance(v, tuple) else (v,) * n) for v in (keep, of))
+            if all(k >= m for k, m in zip(ks, ns)):
+                raise ScenarioError(f"reduction.keep = {d['keep']!r} is not allowed with of = {d['of']!r}: an AIM "
+                                    "slaves of − keep modes of a link, so keep must be less than of on at least one "
+                                    "link (keep = of everywhere is method = 'tgm')")
+        return cls(method=method, keep=keep, of=of, variant=variant, tau=tau)
 
 
 @dataclass(frozen=True)

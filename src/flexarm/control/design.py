@@ -94,7 +94,13 @@ def lqr(lm: LinearModel, weights: Mapping[str, float], r: float | Sequence[float
     R = np.diag(np.broadcast_to(np.asarray(r, dtype=float), (lm.B.shape[1],)))
     if np.any(np.diag(R) <= 0):
         raise ControlError(f"r = {r!r} is not allowed; expected torque weights > 0")
-    K, _, E = control.lqr(lm.A, lm.B, _weights(lm, weights), R)
+    try:
+        K, _, E = control.lqr(lm.A, lm.B, _weights(lm, weights), R)
+    except Exception as exc:  # noqa: BLE001 - scipy's and python-control's Riccati failures, said as what failed
+        raise ControlError(f"the LQR's Riccati equation has no stabilizing solution for weights {dict(weights)!r} "
+                           f"({' '.join(str(exc).split()) or type(exc).__name__}): the design model's modes that do "
+                           "not decay by themselves (a joint's rigid motion, undamped vibration) must all be "
+                           "weighted and controllable") from None
     x0 = np.concatenate([lm.q0[_own_index(lm)], np.zeros(len(lm.coordinates))])
     return StateFeedback(K=np.asarray(K), state_labels=lm.state_labels, x0=x0, tau0=lm.tau.copy(), design=lm,
                          poles=np.asarray(E))
@@ -122,7 +128,13 @@ def kalman(lm: LinearModel, measurements: Sequence[str], noise: Mapping[str, flo
     Cm = lm.C[idx]
     RN = np.diag([float(noise[m]) for m in measurements])
     QN = process * np.eye(lm.B.shape[1])
-    L, _, E = control.lqe(lm.A, lm.B, Cm, QN, RN)
+    try:
+        L, _, E = control.lqe(lm.A, lm.B, Cm, QN, RN)
+    except Exception as exc:  # noqa: BLE001 - as in lqr
+        raise ControlError(f"controller.measurements {list(measurements)!r}: the Kalman observer's Riccati equation "
+                           f"has no stabilizing solution ({' '.join(str(exc).split()) or type(exc).__name__}): the "
+                           "design model's modes that do not decay by themselves (a joint's rigid motion, undamped "
+                           "vibration) are not all observable from these measurements; add a sensor that sees them (the other joint's encoder, a strain gauge on the link)") from None
     return Observer(L=np.asarray(L), Cm=Cm, measurements=tuple(measurements), m0=np.zeros(len(idx)), design=lm,
                     poles=np.asarray(E))
 

@@ -92,7 +92,12 @@ def _read_table(path: Path) -> tuple[list[str], NDArray]:
     if path.suffix.lower() in (".nc", ".netcdf"):
         import xarray as xr
 
-        with xr.open_dataset(path, engine="scipy") as ds:
+        try:
+            ds = xr.open_dataset(path, engine="scipy")
+        except (OSError, ValueError, TypeError) as exc:  # (scipy's reader: "not a valid NetCDF 3 file", an empty file)
+            raise LogError(f"{path}: not a NetCDF log that can be read ({' '.join(str(exc).split()) or type(exc).__name__}"
+                           "); a log is a NetCDF 3 file with a coordinate 't', or a CSV") from None
+        with ds:
             if "t" not in ds.coords and "t" not in ds:
                 raise LogError(f"{path}: no time coordinate 't'")
             t = np.asarray(ds["t"].values, dtype=float)

@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
+import math
+
 import numpy as np
 
 from ..simulation.monitor import LINE_EVERY, StopSignals, progress_line
@@ -88,6 +90,10 @@ class SweepSpec:
         return h.hexdigest()
 
 
+#: the most cases a sweep takes (10⁷: about 3 days on two workers at 40 cases/s, and its store about 1 GB a metric)
+MAX_CASES = 10_000_000
+
+
 def parse_vary(text: str) -> tuple[str, np.ndarray]:
     """``name=start:stop:count`` (linspace) or ``name=v1,v2,…``."""
     name, sep, rng = text.partition("=")
@@ -98,14 +104,14 @@ def parse_vary(text: str) -> tuple[str, np.ndarray]:
         if ":" in rng:
             a, b, n = rng.split(":")
             count = int(n)
-            if count < 1:
+            if not 1 <= count <= MAX_CASES:
                 raise ValueError
             vals = np.linspace(float(a), float(b), count)
         else:
             vals = np.array([float(v) for v in rng.split(",")])
     except ValueError:
-        raise SweepError(f"--vary {text!r} is not allowed; expected name=start:stop:count (count >= 1) or "
-                         "name=v1,v2,...") from None
+        raise SweepError(f"--vary {text!r} is not allowed; expected name=start:stop:count (1 <= count <= "
+                         f"{MAX_CASES:,}) or name=v1,v2,...") from None
     if not np.all(np.isfinite(vals)):
         raise SweepError(f"--vary {text!r}: the values must be finite")
     return name, vals
@@ -114,11 +120,15 @@ def parse_vary(text: str) -> tuple[str, np.ndarray]:
 def case_values(axes: Sequence[np.ndarray], sample: str | None = None, seed: int = 0) -> tuple[np.ndarray, str]:
     """The cases: the C-order grid of ``axes``, or ``lhs:N``, a seeded Latin hypercube over their ranges."""
     if sample is None:
+        total = math.prod(a.size for a in axes)
+        if total > MAX_CASES:
+            raise SweepError(f"--vary: the grid has {total:,} cases; at most {MAX_CASES:,} (fewer values, or "
+                             "--sample lhs:N)")
         mesh = np.meshgrid(*axes, indexing="ij")
         return np.column_stack([m.ravel() for m in mesh]), "grid"
     kind, _, n = sample.partition(":")
-    if kind != "lhs" or not n.isdigit() or int(n) < 1:
-        raise SweepError(f"--sample {sample!r} is not allowed; expected lhs:N (N >= 1)")
+    if kind != "lhs" or not n.isdigit() or not 1 <= int(n) <= MAX_CASES:
+        raise SweepError(f"--sample {sample!r} is not allowed; expected lhs:N (1 <= N <= {MAX_CASES:,})")
     from scipy.stats import qmc
 
     u = qmc.LatinHypercube(d=len(axes), seed=seed).random(int(n))
