@@ -111,14 +111,19 @@ def test_the_table_replays_the_plan_exactly(flexible_plan, tmp_path):
     assert law.torque(rep.t[-1], z, z)[0] == 0.0
 
 
-def test_an_infeasible_plan_is_marked_not_accepted():
-    """A tip bound the arm cannot keep under any torque that moves it: ipopt fails, and the report says so."""
+def test_an_infeasible_plan_is_marked_not_accepted(tmp_path):
+    """A tip bound the arm cannot keep under any torque that moves it: ipopt fails, and the report says so, as does
+    the table it writes (which an [input] still reads)."""
     data = copy.deepcopy(FLEXIBLE)
     data["plan"].update(tip_limit=1e-7, max_iter=15, plant_modes=2)
     rep = plan_motion(Scenario.from_dict(data, base_dir=ROOT))
     assert not rep.success
     assert "ipopt did not solve the plan" in rep.message
     assert rep.info["ipopt"]["status"] != "Solve_Succeeded"
+    path = rep.write_csv(tmp_path / "plan.csv")
+    assert path.read_text().splitlines()[1].startswith("# NOT A SOLVED PLAN: ipopt did not solve the plan")
+    law = input_from_dict({"table": path.name}, 1, base_dir=tmp_path)
+    assert law.torque(0.5 * rep.t[1], np.zeros(1), np.zeros(1))[0] == pytest.approx(rep.torque[0, 0], abs=1e-15)
 
 
 @pytest.mark.parametrize(("change", "fragment"), [

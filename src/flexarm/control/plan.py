@@ -316,8 +316,10 @@ class PlanReport:
         from ..io import atomic_path
 
         t, v = self.table()
-        lines = ["# flexarm plan: piecewise-constant torques (N m); a repeated time is a step",
-                 ", ".join(["t"] + [f"tau_{j + 1}" for j in range(v.shape[1])])]
+        lines = ["# flexarm plan: piecewise-constant torques (N m); a repeated time is a step"]
+        if not self.success:  # (still a table an [input] can read: the mark is a comment)
+            lines.append(f"# NOT A SOLVED PLAN: {' '.join(str(self.message).split())}")
+        lines.append(", ".join(["t"] + [f"tau_{j + 1}" for j in range(v.shape[1])]))
         lines += [", ".join(repr(float(x)) for x in (tk, *row)) for tk, row in zip(t, v)]
         with atomic_path(path) as tmp:
             tmp.write_text("\n".join(lines) + "\n")

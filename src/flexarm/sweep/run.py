@@ -369,13 +369,13 @@ def run_sweep(scenario_path: str | Path, spec: SweepSpec, out: str | Path, worke
         if done == digest:  # finished before: its failures are read from the store
             failed = int(np.count_nonzero(open(out)["status"].values))
             return {"cases": spec.n_cases, "computed": 0, "failed": failed, "resumed": True, "complete": True}
-        raise SweepError(f"{out}: exists and holds another sweep (scenario or parameters changed); use another "
-                         "--out or delete it")
+        raise SweepError(f"{out}: exists and holds another sweep (its scenario, parameters, values or metrics "
+                         "differ); use another --out or delete it")
     if part.exists():
         old = json.loads(meta.read_text()) if meta.exists() else {}
         if old.get("digest") != digest:
-            raise SweepError(f"{part}: a partial sweep of another scenario or parameter set; use another --out or "
-                             "delete it")
+            raise SweepError(f"{part}: a partial sweep of another scenario, parameter set or metrics; use another "
+                             "--out or delete it")
     (part / "batches").mkdir(parents=True, exist_ok=True)
     with atomic_path(meta) as tmp:
         tmp.write_text(json.dumps({"digest": digest, "names": list(spec.names), "metrics": list(spec.metrics)}))
