@@ -328,3 +328,19 @@ def test_settings_checked_against_the_arm_when_the_scenario_is_read(change, mess
     with pytest.raises(ScenarioError) as info:
         Scenario.from_dict(data)
     assert message in str(info.value)
+
+
+def test_an_output_that_cannot_be_written_leaves_the_others_written(tmp_path, monkeypatch):
+    import flexarm.io
+
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(flexarm.io, "write_netcdf", full_disk)
+    scenario = tmp_path / "short.toml"
+    scenario.write_text((EXAMPLES / "seed000_pulse_short.toml").read_text())
+    res = runner.invoke(app, ["simulate", str(scenario), "--out", str(tmp_path / "r.nc"), "--csv",
+                              str(tmp_path / "r.csv"), "-q"])
+    assert res.exit_code == 1
+    assert f"error: not written: --out '{tmp_path / 'r.nc'}': No space left on device" in res.stderr
+    assert (tmp_path / "r.csv").exists() and f"wrote {tmp_path / 'r.csv'}" in " ".join(res.stdout.split())

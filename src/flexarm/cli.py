@@ -309,28 +309,39 @@ def simulate(
             warnings.simplefilter("always")
             result = sc.run(progress=False if quiet else ("lines" if progress else True), on_signal="return")
         written: list[Path] = []
+        failed: list[str] = []
         nothing = result.t.size <= 1 and not result.success
         if nothing and (out or csv or plot or animate):
             console.print(f"nothing written: the run computed nothing past t = {sc.simulation.t_start:g} s",
                           style="yellow")
         else:
+            # each output is written on its own: one that cannot be written (a full disk, a path that refuses
+            # files) is reported at the end, and the others are still written
+            def attempt(option: str, path, write) -> None:
+                try:
+                    got = write()
+                except OSError as exc:
+                    failed.append(f"{option} {str(path)!r}: {exc.strerror or exc}")
+                    return
+                written.extend(got if isinstance(got, list) else [got])
+
             if out is not None:
-                written.append(write_netcdf(result, out, scenario=sc.name, source=str(scenario_file),
-                                            scenario_toml=Path(scenario_file).read_text()))
+                attempt("--out", out, lambda: write_netcdf(result, out, scenario=sc.name, source=str(scenario_file),
+                                                           scenario_toml=Path(scenario_file).read_text()))
             if csv is not None:
-                written += [write_csv(result, csv, scenario=sc.name, source=str(scenario_file))]
                 from .io import sidecar_path
 
-                written.append(sidecar_path(csv))
+                attempt("--csv", csv, lambda: [write_csv(result, csv, scenario=sc.name, source=str(scenario_file)),
+                                               sidecar_path(csv)])
             if result.t.size >= 2:
                 if plot is not None:
                     from .plots import plot_simulation
 
-                    written += plot_simulation(result, plot)
+                    attempt("--plot", plot, lambda: plot_simulation(result, plot))
                 if animate is not None:
                     from .animate import animate_result
 
-                    written.append(animate_result(result, animate, max_frames=frames))
+                    attempt("--animate", animate, lambda: animate_result(result, animate, max_frames=frames))
             elif plot is not None or animate is not None:
                 console.print("fewer than 2 output times: no plots or animation", style="yellow")
     from .report import simulation_tables
@@ -342,6 +353,9 @@ def simulate(
         console.print(Text("warning: ", style="yellow") + Text(note))
     for path in written:
         console.print(f"wrote {path}")
+    if failed:
+        typer.echo("error: not written: " + "; ".join(failed), err=True)
+        raise typer.Exit(1)
     if result.interrupted:
         where = f"; results up to t = {result.t[-1]:.6g} s written to {', '.join(map(str, written))}" if written else ""
         typer.echo(f"simulation {result.message}{where}", err=True)
