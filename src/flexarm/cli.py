@@ -182,6 +182,8 @@ def modes(
         from .description import Arm
         arm = Arm.from_toml(arm_file)
         if n_modes is not None:
+            if not 1 <= n_modes <= 40:  # (the registry's range of a link's modes)
+                raise ValueError(f"--modes {n_modes} is not allowed; expected an integer from 1 to 40")
             arm = arm.with_modes(n_modes)
         if not arm.flexible_indices:
             raise ValueError(f"{arm_file}: the arm has no flexible link")

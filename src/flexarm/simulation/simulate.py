@@ -529,8 +529,9 @@ def _check_settings(model, t_span, y0, method, rtol, atol, t_eval):
             raise SimulationError("t_eval must be a non-empty, increasing array of times inside t_span")
     margin = model.divergence_margin(y0) if model.flexible else 1.0
     if not margin > 0.0:
-        raise SimulationError(f"y0 is not allowed: it is outside the range the model describes ({_DIVERGED[model.form.kd.exact]}; "
-                              "kernel.divergence_margin)")
+        raise SimulationError(f"the initial state (y0) is outside the range the model describes: "
+                              f"{_DIVERGED[model.form.kd.exact]}; start inside it ([initial] deflection or modal "
+                              "coordinates; docs/conventions.md)")
     return t0, t1, y0, t_eval
 
 
