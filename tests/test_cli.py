@@ -156,6 +156,12 @@ def test_error_bad_theta():
     assert_user_error(invoke("linearize", SEED002, "--omega", "30"), "--omega '30'", "2 comma-separated joint rates (rad/s)")
 
 
+def test_modes_plot_folder_is_checked_like_simulates(tmp_path):
+    assert_user_error(invoke("modes", SEED002, "--plot", tmp_path / "no" / "x"), "--plot",
+                      f"the directory '{tmp_path / 'no'}' does not exist")
+    assert not (tmp_path / "no").exists()
+
+
 def test_error_bad_payload_spec():
     for spec in ("0:1", "1:0:5", "0:1:1", "-1:1:3", "0:x:3"):
         assert_user_error(invoke("modes", "--payload", spec, SEED002), "--payload", spec)
@@ -174,6 +180,10 @@ def test_error_bad_scenario_value(tmp_path):
     path.write_text(short_scenario(tmp_path).read_text().replace("torque = [0.011, 0.007]", 'torque = ["0.1*", 0]'))
     assert_user_error(invoke("simulate", path, "-q"), str(path))
     assert_user_error(invoke("simulate", short_scenario(tmp_path), "-q", "--frames", "0"), "--frames")
+    assert_user_error(invoke("simulate", short_scenario(tmp_path), "-q", "--frames", "5"),
+                      "--frames 5: it sets the frames of --animate, which is not given")
+    assert_user_error(invoke("simulate", short_scenario(tmp_path), "-q", "--frames", "0", "--animate",
+                             tmp_path / "a.gif"), "--frames 0 is not allowed; expected an integer from 1 to 100")
 
 
 # =========================================================================== simulate

@@ -263,3 +263,19 @@ def test_a_fitted_value_is_written_to_the_digits_its_interval_supports():
     assert _supported(3.195e-4, 3.11e-4, 3.28e-4) == ("0.0003195", "0.000311", "0.000328")
     assert _supported(26.0, 20.0, 32.0) == ("26.0", "20.0", "32.0")  # TOML floats keep their point
     assert _supported(1.5, float("nan"), float("nan"))[0] == "1.5"  # no interval: every digit
+
+
+def test_compare_json_is_strict_json_with_undefined_values_null(tmp_path):
+    from flexarm.measurements.synthetic import synthetic_log, write_log
+
+    rig = EXAMPLES / "seed000_rig.toml"
+    log = write_log(tmp_path / "log.csv", synthetic_log(Scenario.from_toml(rig), noise={"strain": 0.2e-6}, rng=1))
+    res = CliRunner().invoke(app, ["compare", str(rig), str(log), "--json"])
+    assert res.exit_code == 0, res.output
+
+    def refuse(constant):
+        raise AssertionError(f"{constant} is not JSON")
+
+    data = json.loads(res.output, parse_constant=refuse)
+    # joint 1's encoder holds no decaying oscillation to fit a damping ratio to: null, not NaN
+    assert data["sensors"]["enc1"]["damping_ratio"] is None and data["sensors"]["sg_0"]["damping_ratio"] > 0

@@ -161,6 +161,14 @@ def test_sweep_refuses_a_misspelled_field_and_values_out_of_range_before_it_star
     res = CliRunner().invoke(app, ["sweep", str(REALTIME), "--vary", "link2.EI=20:30:10000", "--vary",
                                    "link2.tip_mass=0.1:1:10000", "--out", str(out)])
     assert res.exit_code == 2 and "the grid has 100,000,000 cases; at most 10,000,000" in " ".join(res.output.split())
+    # a Latin hypercube samples ranges, not lists; a seed without a sample seeds nothing
+    res = CliRunner().invoke(app, ["sweep", str(REALTIME), "--vary", "link2.EI=20,30", "--sample", "lhs:4", "--out",
+                                   str(out)])
+    assert res.exit_code == 2 and "--vary 'link2.EI=20,30': --sample lhs:N samples each parameter's range" in \
+        " ".join(res.output.split())
+    res = CliRunner().invoke(app, ["sweep", str(REALTIME), "--vary", "link2.EI=20:30:3", "--seed", "5", "--out",
+                                   str(out)])
+    assert res.exit_code == 2 and "--seed 5: it seeds --sample, which is not given" in " ".join(res.output.split())
     assert not out.exists()
 
 

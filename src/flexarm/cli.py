@@ -127,6 +127,26 @@ def _scenario(path: Path):
     return Scenario.from_toml(path)
 
 
+def _json(data, **kw) -> str:
+    """``json.dumps`` of ``data`` with its non-finite numbers as null: JSON has no NaN or infinity, and a bare NaN
+    is not JSON that other tools read."""
+
+    def clean(x):
+        if isinstance(x, float) and not math.isfinite(x):
+            return None
+        if isinstance(x, complex):  # (as [re, im])
+            return [clean(x.real), clean(x.imag)]
+        if hasattr(x, "tolist") and not isinstance(x, (str, bytes)):  # NumPy arrays and scalars
+            return clean(x.tolist())
+        if isinstance(x, dict):
+            return {k: clean(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [clean(v) for v in x]
+        return x
+
+    return json.dumps(clean(data), allow_nan=False, **kw)
+
+
 # =========================================================================== modes
 
 
@@ -180,6 +200,10 @@ def modes(
     """Natural frequencies and mode shapes of the flexible links of an arm."""
     with _user_errors():
         from .description import Arm
+        from .io import check_output_directory
+
+        if plot is not None:  # (as simulate's: the folder, or a new one in an existing folder)
+            check_output_directory(plot, "--plot")
         arm = Arm.from_toml(arm_file)
         if n_modes is not None:
             if not 1 <= n_modes <= 40:  # (the registry's range of a link's modes)
@@ -203,7 +227,7 @@ def modes(
                 plot_mode_shapes(bm, Path(plot) / f"modes_link{i + 1}.png",
                                  title=mode_plot_title(arm, i, bm, Path(arm_file).stem))
         if json_output:
-            typer.echo(json.dumps(modes_json(found)))
+            typer.echo(_json(modes_json(found)))
             return
         console = _console()
         if th is not None:
@@ -224,7 +248,7 @@ def _payload_command(arm: Arm, arm_file: Path, spec: str, plot: Path | None, jso
 
         plot_payload_study(study, Path(plot) / "payload.png")
     if json_output:
-        typer.echo(json.dumps(study.to_dict()))
+        typer.echo(_json(study.to_dict()))
         return
     console = _console()
     from .report import payload_table
@@ -278,7 +302,8 @@ def simulate(
     animate: Annotated[
         Path | None, typer.Option("--animate", help="Write an animation of the moving arm (.gif; .mp4 with ffmpeg).")
     ] = None,
-    frames: Annotated[int, typer.Option("--frames", help="Frames of the --animate animation (1..100).")] = 100,
+    frames: Annotated[int | None, typer.Option("--frames", help="Frames of the --animate animation (1..100; "
+                                                                  "default 100).")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress display.")] = False,
     progress: Annotated[
         bool, typer.Option("--progress", help="Progress as a line every few seconds on stderr, even in a terminal.")
@@ -294,6 +319,9 @@ def simulate(
 
     console = _console()
     with _user_errors():
+        if frames is not None and animate is None:
+            raise ValueError(f"--frames {frames}: it sets the frames of --animate, which is not given")
+        frames = 100 if frames is None else frames
         if not 1 <= frames <= 100:
             raise ValueError(f"--frames {frames} is not allowed; expected an integer from 1 to 100")
         if quiet and progress:
@@ -514,7 +542,7 @@ def linearize(
     if json_output:
         data = lm.to_json()
         data["tip_zeros"] = zeros.to_json() if zeros is not None else None  # None: clamped joints
-        typer.echo(json.dumps(data))
+        typer.echo(_json(data))
         return
     from .report import linear_table
 
@@ -584,7 +612,7 @@ def control(
             written.append(plot_control(report, plot / "control.png"))
     from .report import control_tables
     if json_output:
-        typer.echo(json.dumps(report.to_json(), default=lambda c: [c.real, c.imag] if isinstance(c, complex) else str(c)))
+        typer.echo(_json(report.to_json(), default=lambda c: [c.real, c.imag] if isinstance(c, complex) else str(c)))
     else:
         console = _console()
         for table in control_tables(report):
@@ -640,7 +668,7 @@ def plan(
     report.info["plot"] = str(plot) if plot is not None else None
     report.info["table"] = str(out) if out is not None else None
     if json_output:
-        typer.echo(json.dumps(report.to_json()))
+        typer.echo(_json(report.to_json()))
     else:
         from .report import plan_table
 
@@ -749,7 +777,7 @@ def compare(
             plot.mkdir(parents=True, exist_ok=True)
             written.append(plot_log_comparison(cmp, plot / "compare.png", title=f"{sc.name} against {log_file.name}"))
     if json_output:
-        typer.echo(json.dumps(cmp.to_json()))
+        typer.echo(_json(cmp.to_json()))
         return
     console = _console()
     t = Table(title=f"{sc.name} against {log_file}", title_justify="left")
@@ -858,7 +886,7 @@ def identify(
             written.append(plot_log_comparison(before, plot / "identify.png", fitted=after,
                                                title=f"{sc.name}: the scenario and the fit against {log_file.name}"))
     if json_output:
-        typer.echo(json.dumps(res.to_json()))
+        typer.echo(_json(res.to_json()))
     else:
         console = _console()
         t = Table(title=f"fit of {sc.name} to {log_file} ({res.evaluations} simulations, {res.wall_time:.1f} s)",
@@ -905,7 +933,7 @@ def sweep(
     vary: Annotated[list[str], typer.Option("--vary", help="name=start:stop:count or name=v1,v2,... (repeat).")],
     out: Annotated[Path, typer.Option("--out", help="The results' Zarr store (e.g. run.zarr).")],
     sample: Annotated[str | None, typer.Option("--sample", help="lhs:N, a Latin hypercube over the --vary ranges.")] = None,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of --sample.")] = 0,
+    seed: Annotated[int | None, typer.Option("--seed", help="Seed of --sample (default 0).")] = None,
     metrics: Annotated[str, typer.Option("--metrics", help="Comma-separated: " + ", ".join(
         ("peak_tip", "final_tip", "rms_tip", "settling_time", "final_theta", "f1", "modes")) + ".")] = "peak_tip,f1",
     workers: Annotated[int | None, typer.Option("--workers", help="Workers of the local cluster (default: the cores).")] = None,
@@ -938,6 +966,14 @@ def sweep(
         if not closed_loop(sc) and any(m in CONTROL_METRICS for m in ms):
             raise ValueError(f"--metrics {', '.join(m for m in ms if m in CONTROL_METRICS)}: closed-loop metrics need "
                              "a scenario with an lqr or lqg [controller] (a robustness sweep)")
+        if seed is not None and sample is None:
+            raise ValueError(f"--seed {seed}: it seeds --sample, which is not given (a grid has no seed)")
+        seed = 0 if seed is None else seed
+        if sample is not None:  # a Latin hypercube samples ranges: a list of values would be read as its span
+            lists = [v for v in vary if ":" not in v.partition("=")[2]]
+            if lists:
+                raise ValueError(f"--vary {lists[0]!r}: --sample lhs:N samples each parameter's range, given as "
+                                 "name=start:stop:count; a list of values is a grid's")
         parsed = [parse_vary(v) for v in vary]
         names = tuple(n for n, _ in parsed)
         from .measurements.identify import parse_parameters
