@@ -250,8 +250,18 @@ def test_compare_defaults_to_the_scenarios_sensors_and_takes_signals(tmp_path):
     two = json.loads(CliRunner().invoke(app, ["compare", str(path), str(log), "--json", "--signals",
                                               "theta_2,strain_2_0"]).output)
     assert list(two["sensors"]) == ["theta_2", "strain_2_0"]
-    bad = CliRunner().invoke(app, ["compare", str(path), str(log), "--signals", "bogus"])
-    assert bad.exit_code == 2 and "--signals 'bogus'" in bad.output
+    import flexarm.scenario
+
+    def no_run(self, *args, **kwargs):
+        raise AssertionError("a bad --signals ran the model")
+
+    with pytest.MonkeyPatch.context() as mp:  # refused before the run, listing the outputs it could have named
+        mp.setattr(flexarm.scenario.Scenario, "run", no_run)
+        bad = CliRunner().invoke(app, ["compare", str(path), str(log), "--signals", "bogus"])
+        assert bad.exit_code == 2 and "--signals 'bogus' is not allowed: bogus is not an output" in bad.output
+        assert "its other outputs theta_1, theta_2" in " ".join(bad.output.split())
+        empty = CliRunner().invoke(app, ["compare", str(path), str(log), "--signals", ""])
+        assert empty.exit_code == 2 and "name at least one signal" in empty.output
     table = CliRunner().invoke(app, ["compare", str(path), str(log)])
     assert table.exit_code == 0 and "unit" in table.output
 

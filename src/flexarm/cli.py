@@ -749,23 +749,31 @@ def compare(
             raise ValueError(f"--offset {offset} is not allowed; expected a finite time (s)")
         sc = _scenario(scenario_file)
         sc, log, used = _log_and_input(sc, log_file, offset, input_from_log)
-        result = sc.run()
         from .measurements import column_warnings, compare as cmp_fn
 
+        # the signals are checked against the model's outputs before the run
+        outputs = list(sc.output_map(sc.model()).names)
+        sensor_labels = [c for s in sc.sensors for c in s.columns]
         if signals is not None:
             chosen = [n.strip() for n in signals.split(",") if n.strip()]
+            if not chosen:
+                raise ValueError(f"--signals {signals!r}: name at least one signal, e.g. "
+                                 f"{(sensor_labels or outputs)[0]}")
             inputs = [n for n in chosen if n in used]
             if inputs:
                 raise ValueError(f"--signals {signals!r}: {', '.join(inputs)} drives the model (--input-from-log) "
                                  "and is not compared")
-            unknown = [n for n in chosen if n not in result.outputs]
-            if unknown or not chosen:
-                raise ValueError(f"--signals {signals!r} is not allowed: {', '.join(unknown) or 'no name'} is not an "
-                                 f"output of the model; its sensors are {', '.join(result.sensor_labels) or 'none'}")
+            unknown = [n for n in chosen if n not in outputs]
+            if unknown:
+                others = [n for n in outputs if n not in sensor_labels]
+                raise ValueError(f"--signals {signals!r} is not allowed: {', '.join(unknown)} is not an output of the "
+                                 f"model; its sensors are {', '.join(sensor_labels) or 'none'}, and its other outputs "
+                                 f"{', '.join(others)}")
             missing = [n for n in chosen if n not in log.names]
             if missing:
                 raise ValueError(f"--signals {signals!r}: the log {log_file} has no column {', '.join(missing)}")
-        else:  # the scenario's sensors that the log holds; without sensors, every column that is an output
+        result = sc.run()
+        if signals is None:  # the scenario's sensors that the log holds; without sensors, every column that is an output
             chosen = [n for n in result.sensor_labels if n in log.names] or None
         cmp = cmp_fn(result, log, sensors=chosen, offset=offset)
         expected = [c for s in sc.sensors for c in s.columns] if signals is None else []
