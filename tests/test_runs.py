@@ -344,3 +344,19 @@ def test_an_output_that_cannot_be_written_leaves_the_others_written(tmp_path, mo
     assert res.exit_code == 1
     assert f"error: not written: --out '{tmp_path / 'r.nc'}': No space left on device" in res.stderr
     assert (tmp_path / "r.csv").exists() and f"wrote {tmp_path / 'r.csv'}" in " ".join(res.stdout.split())
+
+
+@pytest.mark.parametrize("theta, message", [
+    (["0", "step(t - 0.2)"], "joint 2's angle jumps by 1 rad at t = 0.2 s ('step(t - 0.2)')"),
+    (["abs(t - 0.3)", "0"], "joint 1's rate jumps by 2 rad/s at t = 0.3 s"),
+])
+def test_a_prescribed_motion_that_jumps_is_refused_before_the_run(theta, message):
+    from flexarm.simulation.inverse import _check_continuous
+    from flexarm.simulation.simulate import SimulationError
+
+    model = Scenario.from_toml(EXAMPLES / "seed002_inverse.toml").model()
+    with pytest.raises(SimulationError) as info:
+        inverse_dynamics(model, (0.0, 0.5), PrescribedMotion(theta))
+    assert message in str(info.value) and "no finite torque makes θ or ω jump" in str(info.value)
+    # continuous in angle and rate, its acceleration jumping at 0.2 s: accepted
+    _check_continuous(PrescribedMotion(["0", "step(t - 0.2)*(t - 0.2)^2"]), 0.0, 0.5)

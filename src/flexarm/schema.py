@@ -489,7 +489,9 @@ _PRESCRIBED = Section(
         Key("theta", "array of (float or string)", "rad", default_text="none",
             example=["1*sin(2*pi*t/1)", "1*sin(2*pi*t/0.5)"],
             allowed="one entry per joint: a finite number or an [expression](#expression-language) of t",
-            description="Joint angles θ(t); their rates and accelerations are the exact symbolic derivatives."),
+            description="Joint angles θ(t); their rates and accelerations are the exact symbolic derivatives. A motion whose "
+                        "angle or rate jumps (a `step` of θ, an `abs` kink) is refused: no finite torque makes them jump; "
+                        "its acceleration may."),
         Key("table", "string (path)", default_text="none", example="motion.csv",
             allowed="a CSV file with header `t, theta_1, ..., theta_n` (n = number of joints)",
             description=(

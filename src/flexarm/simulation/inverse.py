@@ -97,6 +97,30 @@ class InverseSolver:
         return None
 
 
+def _check_continuous(motion, t0: float, t1: float) -> None:
+    """Refuse a motion of expressions whose angle or rate jumps inside (t0, t1): no finite torque makes θ or ω jump
+    (α may). The jumps are looked for where its expressions switch (their step, sign, abs, ramp, min and max)."""
+    exprs = motion.expressions()
+    if exprs is None:  # (a table is a cubic spline: continuous)
+        return
+    from ..inputs.laws import breakpoints
+
+    n = motion.n
+    for b in breakpoints(ExpressionTorque(list(exprs[: 2 * n])), t0, t1):
+        eps = 1e-9 * max(1.0, abs(b))
+        for name, f, rate, unit in (("angle", motion.theta, motion.omega, "rad"),
+                                    ("rate", motion.omega, motion.alpha, "rad/s")):
+            lo, hi = np.asarray(f(b - eps), dtype=float), np.asarray(f(b + eps), dtype=float)
+            slope = np.maximum(np.abs(np.asarray(rate(b - eps), dtype=float)), np.abs(np.asarray(rate(b + eps), dtype=float)))
+            over = np.abs(hi - lo) > 1e-6 + 4 * eps * slope  # (beyond what the rate moves it across 2 eps)
+            if np.any(over):
+                j = int(np.argmax(over))
+                raise SimulationError(
+                    f"input.prescribed: joint {j + 1}'s {name} jumps by {hi[j] - lo[j]:.6g} {unit} at t = {b:.6g} s "
+                    f"({exprs[j].text!r}); no finite torque makes θ or ω jump: make the motion continuous in its "
+                    "angle and rate (its acceleration may jump)")
+
+
 def _trajectory(motion, nj: int) -> Callable[[float], tuple[NDArray, NDArray, NDArray]]:
     """t → (θ, ω, α) of the prescribed motion: one call of the compiled program of its expressions and their
     derivatives (the torque laws' language, :func:`flexarm.inputs.laws.torque`) where it is made of expressions,
@@ -157,6 +181,7 @@ def inverse_dynamics(
                               f"expected one of {', '.join(INVERSE_METHODS)}")
     t0, t1, y0, t_eval = _check_settings(model, t_span, y0, method, rtol, atol, t_eval)
     _check_outputs(model, outputs)
+    _check_continuous(motion, t0, t1)
     if method == "auto":
         method = "Radau" if model.stiffness_ratio > STIFF_RATIO else "RK45"
     nj, nq = model.n_joints, model.n_q
