@@ -223,6 +223,7 @@ def test_cli_control_saves_and_runs_a_design(tmp_path, name):
     ('measurements = ["enc1", "enc3", "sg_0"]', "controller.measurements: 'enc3' is not a signal of this scenario"),
     ("sample_time = 0.0", "controller.sample_time = 0.0 is not allowed; expected a finite number > 0"),
     ("torque_limit = [1.0, -0.5]", "controller.torque_limit = [1.0, -0.5] is not allowed"),
+    ("t_end = 5.0", "controller.t_end = 5.0 is not allowed; expected at most [simulation] t_end = 3 s"),
 ])
 def test_bad_closed_loop_settings_are_refused_when_read(tmp_path, change, message):
     text = LQG.read_text()

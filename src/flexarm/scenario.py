@@ -266,6 +266,9 @@ class Scenario:
                 check_signals(controller, arm, sensors)
             except ControlError as exc:
                 raise ScenarioError(str(exc)) from None
+            if controller.t_end is not None and controller.t_end > sim.t_end:  # (its outputs are [simulation]'s)
+                raise ScenarioError(f"controller.t_end = {controller.t_end!r} is not allowed; expected at most "
+                                    f"[simulation] t_end = {sim.t_end:g} s, where the run's output times end")
         plan = None
         if "plan" in data:
             from .control.design import ControlError
