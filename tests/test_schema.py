@@ -805,3 +805,10 @@ def test_reduction_keys_that_do_not_apply_are_refused(reduction, message, base_d
     with pytest.raises(ScenarioError) as info:
         parse(data, base_dir)
     assert message in str(info.value)
+
+
+def test_output_times_end_at_t_end_also_where_dt_output_does_not_divide_the_span():
+    t = scn.SimulationSettings.from_dict({"t_end": 0.5, "dt_output": 0.3}).t_eval()
+    np.testing.assert_array_equal(t, [0.0, 0.3, 0.5])
+    t = scn.SimulationSettings.from_dict({"t_end": 20.0, "dt_output": 0.01}).t_eval()
+    assert t.size == 2001 and t[-1] == 20.0 and np.all(np.diff(t) > 0)

@@ -112,12 +112,15 @@ class SimulationSettings:
             )
 
     def t_eval(self) -> np.ndarray | None:
-        """Output times t_start, t_start + dt, …, t_end."""
+        """Output times t_start, t_start + dt, …, t_end (t_end included also where dt does not divide the span)."""
         if self.dt_output is None:
             return None
         n = int(round((self.t_end - self.t_start) / self.dt_output))
         t = self.t_start + self.dt_output * np.arange(n + 1)
-        return t[t <= self.t_end + 1e-12 * max(1.0, abs(self.t_end))].clip(max=self.t_end)
+        t = t[t <= self.t_end + 1e-12 * max(1.0, abs(self.t_end))].clip(max=self.t_end)
+        if t[-1] < self.t_end - 1e-9 * self.dt_output:  # (the span's end: where a run's final values are read)
+            t = np.append(t, self.t_end)
+        return t
 
 
 @dataclass(frozen=True)

@@ -538,7 +538,8 @@ _SIMULATION = Section(
             description="End time."),
         Key("dt_output", "float", "s", 0.01, range=_POS,
             allowed="1 <= (t_end − t_start)/dt_output <= 10^7", example=0.001,
-            description="Spacing of the output times."),
+            description="Spacing of the output times; t_end is an output time too (the last interval is "
+                        "shorter where dt_output does not divide the span)."),
         Key("method", "string", default="auto", choices=METHODS, example="Radau",
             allowed=("with `[input.prescribed]` only `auto` and scipy's methods (`RK45` … `LSODA`); not "
                      "`Rodas4` or `ROS34PW2` with `[reduction] method = \"aim\"` unless "
