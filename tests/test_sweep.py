@@ -169,6 +169,14 @@ def test_sweep_refuses_a_misspelled_field_and_values_out_of_range_before_it_star
     res = CliRunner().invoke(app, ["sweep", str(REALTIME), "--vary", "link2.EI=20:30:3", "--seed", "5", "--out",
                                    str(out)])
     assert res.exit_code == 2 and "--seed 5: it seeds --sample, which is not given" in " ".join(res.output.split())
+    # a scheduler that is not one: named, and no partial store left behind; --workers beside it is contradictory
+    res = CliRunner().invoke(app, ["sweep", str(REALTIME), "--vary", "link2.EI=20:30:3", "--scheduler", "notanaddr",
+                                   "--out", str(out)])
+    assert res.exit_code == 2 and "--scheduler 'notanaddr': no Dask scheduler to connect to" in res.output
+    assert not Path(str(out) + ".partial").exists()
+    res = CliRunner().invoke(app, ["sweep", str(REALTIME), "--vary", "link2.EI=20:30:3", "--scheduler",
+                                   "tcp://127.0.0.1:8786", "--workers", "2", "--out", str(out)])
+    assert res.exit_code == 2 and "--workers sets the workers of the sweep's own local cluster" in res.output
     assert not out.exists()
 
 

@@ -964,6 +964,9 @@ def sweep(
             raise ValueError(f"--batch {batch} is not allowed; expected an integer >= 1")
         if workers is not None and workers < 1:
             raise ValueError(f"--workers {workers} is not allowed; expected an integer >= 1")
+        if workers is not None and scheduler is not None:
+            raise ValueError("--workers sets the workers of the sweep's own local cluster; a --scheduler's cluster "
+                             "has its own: give one of them")
         ms = tuple(m.strip() for m in metrics.split(",") if m.strip())
         from .sweep.run import (CONTROL_METRICS, METRICS, SweepSpec, case_values, closed_loop, metric_names,
                                 open as open_sweep, parse_vary, run_sweep)

@@ -90,6 +90,9 @@ class SweepSpec:
         return h.hexdigest()
 
 
+#: how long a sweep waits for a ``--scheduler`` to answer (s)
+SCHEDULER_TIMEOUT = 10.0
+
 #: the most cases a sweep takes (10⁷: about 3 days on two workers at 40 cases/s, and its store about 1 GB a metric)
 MAX_CASES = 10_000_000
 
@@ -376,6 +379,7 @@ def run_sweep(scenario_path: str | Path, spec: SweepSpec, out: str | Path, worke
         if old.get("digest") != digest:
             raise SweepError(f"{part}: a partial sweep of another scenario, parameter set or metrics; use another "
                              "--out or delete it")
+    new_part = not part.exists()
     (part / "batches").mkdir(parents=True, exist_ok=True)
     with atomic_path(meta) as tmp:
         tmp.write_text(json.dumps({"digest": digest, "names": list(spec.names), "metrics": list(spec.metrics)}))
@@ -386,8 +390,13 @@ def run_sweep(scenario_path: str | Path, spec: SweepSpec, out: str | Path, worke
     computed = 0
     if todo:
         with StopSignals((signal.SIGINT,)) if stop is None else contextlib.nullcontext(stop) as stops:
-            computed, interrupted = _run_batches(text, scenario_path, spec, part, todo, int(done.sum()), workers,
-                                                 scheduler, progress, stops)
+            try:
+                computed, interrupted = _run_batches(text, scenario_path, spec, part, todo, int(done.sum()), workers,
+                                                     scheduler, progress, stops)
+            except SweepError:  # (no scheduler to connect to): a partial store this call made, still empty, goes
+                if new_part and not any((part / "batches").iterdir()):
+                    shutil.rmtree(part)
+                raise
         if interrupted:  # (counted on disk: a batch may have landed between its write and the count)
             raise SweepInterrupted(int(_kept(part, spec.n_cases).sum()), spec.n_cases, part)
     ds = _assemble(spec, part, text, digest)
@@ -436,7 +445,12 @@ def _run_batches(text: str, scenario_path: Path, spec: SweepSpec, part: Path, to
                                    dashboard_address=":0", silence_logs=logging.ERROR)
         client = Client(cluster)
     else:
-        client = Client(scheduler)
+        try:
+            client = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
+        except (OSError, ValueError, TypeError) as exc:  # (a bad address, nothing listening: TimeoutError is an OSError)
+            raise SweepError(f"--scheduler {scheduler!r}: no Dask scheduler to connect to "
+                             f"({' '.join(str(exc).split()) or type(exc).__name__}); expected an address such as "
+                             "tcp://host:8786 of a running scheduler") from None
     bar = _Progress(spec.n_cases, kept, progress)
     interrupted = False
     try:
