@@ -127,6 +127,8 @@ def test_offset_jitter_and_gaps_are_resampled_and_reported(tmp_path):
     ("t,a\n" + "".join(f"{k},1\n" for k in range(5)), "5 samples; a log needs at least 10"),
     ("t,a\n" + "".join(f"{k},1\n" for k in (0, 1, 2, 3, 2, 5, 6, 7, 8, 9, 10)), "the time column is not increasing at row 6"),
     ("t,a\n" + "".join(f"{k},x\n" for k in range(12)), "row 2, column 'a': 'x' is not a number"),
+    ("t,a,b\n" + "".join(f"{k},1,2\n" for k in range(5)) + "5,1\n", "row 7 has 2 fields; the header has 3"),
+    ("t,a,a\n" + "".join(f"{k},1,2\n" for k in range(12)), "the column 'a' appears 2 times in the header"),
 ])
 def test_bad_logs_get_one_line_errors(tmp_path, content, message):
     path = tmp_path / "bad.csv"

@@ -115,8 +115,13 @@ def _read_table(path: Path) -> tuple[list[str], NDArray]:
     if not rows:
         raise LogError(f"{path}: the file is empty")
     names = [h.strip() for h in rows[0]]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise LogError(f"{path}: the column {twice[0]!r} appears {names.count(twice[0])} times in the header")
     data = np.full((len(rows) - 1, len(names)), np.nan)
     for i, r in enumerate(rows[1:]):
+        if len(r) != len(names):  # (a cut or merged line: refused, as a torque table's; an empty cell is a NaN)
+            raise LogError(f"{path}: row {i + 2} has {len(r)} fields; the header has {len(names)}")
         for j, cell in enumerate(r[: len(names)]):
             try:
                 data[i, j] = float(cell) if cell.strip() else np.nan
