@@ -443,10 +443,10 @@ def _run_batches(text: str, scenario_path: Path, spec: SweepSpec, part: Path, to
         with dask.config.set({"distributed.nanny.pre-spawn-environ": _worker_environ()}):
             cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
                                    dashboard_address=":0", silence_logs=logging.ERROR)
-        client = Client(cluster)
+        client = Client(cluster, set_as_default=False)
     else:
         try:
-            client = Client(scheduler, timeout=SCHEDULER_TIMEOUT)
+            client = Client(scheduler, timeout=SCHEDULER_TIMEOUT, set_as_default=False)  # (the sweep's own)
         except (OSError, ValueError, TypeError) as exc:  # (a bad address, nothing listening: TimeoutError is an OSError)
             raise SweepError(f"--scheduler {scheduler!r}: no Dask scheduler to connect to "
                              f"({' '.join(str(exc).split()) or type(exc).__name__}); expected an address such as "
@@ -456,7 +456,7 @@ def _run_batches(text: str, scenario_path: Path, spec: SweepSpec, part: Path, to
     try:
         futures = [client.submit(run_batch, text, str(scenario_path.parent), scenario_path.stem, spec.names,
                                  spec.metrics, a, spec.values[a:b], pure=False) for a, b in todo]
-        landed = as_completed(futures)
+        landed = as_completed(futures, loop=client.loop)  # (the sweep's client is not the default one)
         while not landed.is_empty():
             if stop.stopped:
                 interrupted = True
@@ -537,4 +537,5 @@ def open(path: str | Path):  # noqa: A001 - the module's reader, like xarray.ope
     """The sweep's dataset from its Zarr store."""
     import xarray as xr
 
-    return xr.open_zarr(path, consolidated=False).load()
+    # read here, in this thread: a Dask client the caller left as the default (or a dead one) is not asked
+    return xr.open_zarr(path, consolidated=False).load(scheduler="synchronous")
