@@ -29,7 +29,10 @@ from .description import Arm, load_toml
 from .outputs import OutputMap, Sensor, SensorError, builtin_names, sensors_from_list
 from .inputs.expr import ExpressionError, parse
 from .inputs.torques import InputError, PDController, PrescribedMotion, input_from_dict
-from .schema import AIM_VARIANTS, METHODS, REDUCTION_METHODS
+from .schema import AIM_VARIANTS, METHODS, REDUCTION_METHODS, section
+
+#: the methods each [reduction] key applies to, from the registry
+REDUCTION_KEY_METHODS = {k.name: k.applies_to for k in section("reduction").keys if k.applies_to}
 
 __all__ = ["Scenario", "ScenarioError", "SimulationSettings", "Gauge", "ReductionSettings"]
 
@@ -168,13 +171,11 @@ class ReductionSettings:
                     raise ScenarioError(f"reduction.{name} = {v!r} is not allowed; expected integers 1..40")
             return tuple(vals) if isinstance(v, list) else int(v)
 
-        # keys that do not apply to the method are refused rather than ignored
-        applies = {"full": (), "tgm": ("keep", "of"), "aim": ("keep", "of", "variant", "tau")}[method]
-        for key in ("keep", "of", "variant", "tau"):
-            if key in d and key not in applies:
+        # keys that do not apply to the method (the registry's applies_to) are refused rather than ignored
+        for key, methods in REDUCTION_KEY_METHODS.items():
+            if key in d and method not in methods:
                 raise ScenarioError(f"reduction.{key} does not apply to method = {method!r}; it is a key of "
-                                    + " and ".join(repr(m) for m, ks in (("tgm", ("keep", "of")), ("aim", ("keep",
-                                    "of", "variant", "tau"))) if key in ks))
+                                    + " and ".join(repr(m) for m in methods))
         if "tau" in d and variant != "euler":
             raise ScenarioError(f"reduction.tau does not apply to variant = {variant!r}; it is the time constant of "
                                 "variant = 'euler'")

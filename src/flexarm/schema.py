@@ -125,8 +125,8 @@ class Key:
         A valid value for the arm of ``EXAMPLE_TOML`` (rigid link 1, flexible link 2 of 0.3 m);
         ``None`` for tables, which are documented by their own section.
     applies_to : tuple of str
-        For ``[[sensors]]`` and ``[controller]``: the sensor or controller types that take this key
-        (empty: all).
+        For ``[[sensors]]``, ``[controller]`` and ``[reduction]``: the sensor or controller types, or the
+        reduction methods, that take this key (empty: all); the parsers refuse it elsewhere.
     """
 
     name: str
@@ -569,20 +569,22 @@ _REDUCTION = Section(
     keys=(
         Key("method", "string", default="full", choices=REDUCTION_METHODS, example="tgm",
             description="`full`: no reduction; `tgm`: drop the fast modes; `aim`: slave them."),
-        Key("keep", "integer or array of integer", range=_MODES, example=1,
+        Key("keep", "integer or array of integer", range=_MODES, example=1, applies_to=("tgm", "aim"),
             default_text="`tgm`: every mode; `aim`: required",
             allowed="one number for every flexible link or one per flexible link, each <= `of`",
             description="Retained (slow) modes per flexible link."),
         Key("of", "integer or array of integer", range=_MODES, example=3, default_text="each link's `modes`",
+            applies_to=("tgm", "aim"),
             allowed="one number for every flexible link or one per flexible link",
             description="Modes of the full model the reduction starts from (re-discretizes each flexible link)."),
-        Key("variant", "string", default="steady", choices=AIM_VARIANTS,
+        Key("variant", "string", default="steady", choices=AIM_VARIANTS, applies_to=("aim",),
             example="euler", description=(
                 "AIM only: `steady` solves the fast rows with r̈ = ṙ = 0 at every step; `euler` takes one "
                 "implicit Euler step of length `tau`; `postprocessed` integrates TGM(keep) and evaluates "
                 "the manifold only at the output times.")),
         Key("tau", "float", "s", range=_POS, example=0.01, default_text="the period of mode keep+1",
-            allowed="finite", description="Step length of the `euler` variant."),
+            allowed="finite; with `variant = \"euler\"` only", applies_to=("aim",),
+            description="Step length of the `euler` variant."),
     ),
 )
 
@@ -994,7 +996,8 @@ def _section_markdown(s: Section) -> list[str]:
     for k in s.keys:
         meaning = k.description
         if k.applies_to:
-            meaning += " Types: " + ", ".join(f"`{t}`" for t in k.applies_to) + "."
+            meaning += (" Methods: " if s.name == "reduction" else " Types: ") + ", ".join(
+                f"`{t}`" for t in k.applies_to) + "."
         cells = [f"`{k.name}`", k.type, k.unit or "—", k.default_cell(), k.allowed_cell(), meaning]
         out.append("| " + " | ".join(_cell(c) for c in cells) + " |")
     out.append("")
