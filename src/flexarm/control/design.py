@@ -134,7 +134,8 @@ def kalman(lm: LinearModel, measurements: Sequence[str], noise: Mapping[str, flo
         raise ControlError(f"controller.measurements {list(measurements)!r}: the Kalman observer's Riccati equation "
                            f"has no stabilizing solution ({' '.join(str(exc).split()) or type(exc).__name__}): the "
                            "design model's modes that do not decay by themselves (a joint's rigid motion, undamped "
-                           "vibration) are not all observable from these measurements; add a sensor that sees them (the other joint's encoder, a strain gauge on the link)") from None
+                           "vibration) are not all observable from these measurements; add a sensor that sees them "
+                           "(the other joint's encoder, a strain gauge on the link)") from None
     return Observer(L=np.asarray(L), Cm=Cm, measurements=tuple(measurements), m0=np.zeros(len(idx)), design=lm,
                     poles=np.asarray(E))
 

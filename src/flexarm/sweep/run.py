@@ -93,7 +93,7 @@ class SweepSpec:
 #: how long a sweep waits for a ``--scheduler`` to answer (s)
 SCHEDULER_TIMEOUT = 10.0
 
-#: the most cases a sweep takes (10⁷: about 3 days on two workers at 40 cases/s, and its store about 1 GB a metric)
+#: the most cases a sweep takes (10⁷: about 3 days at 40 cases/s, and 80 MB of its store a metric)
 MAX_CASES = 10_000_000
 
 
