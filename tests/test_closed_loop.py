@@ -245,6 +245,14 @@ def test_bad_closed_loop_settings_are_refused_when_read(tmp_path, change, messag
         assert "available: theta_1, theta_2" in str(info.value) and "enc1" in str(info.value)
 
 
+def test_a_measurement_listed_twice_is_named(tmp_path):
+    text = LQG.read_text().replace('measurements = ["enc1", "enc2", "sg_0"]', 'measurements = ["enc1", "enc1", "sg_0"]')
+    (tmp_path / "twice.toml").write_text(text)
+    with pytest.raises(ScenarioError, match=r"controller.measurements = \['enc1', 'enc1', 'sg_0'\] is not allowed: "
+                                            r"'enc1' is listed twice"):
+        Scenario.from_toml(tmp_path / "twice.toml")
+
+
 def test_an_observer_that_cannot_see_the_arm_says_what_failed(tmp_path):
     # one joint's encoder alone: the other joint's rigid motion is not observable, so the Kalman Riccati equation
     # has no stabilizing solution

@@ -291,3 +291,17 @@ def test_compare_json_is_strict_json_with_undefined_values_null(tmp_path):
     data = json.loads(res.output, parse_constant=refuse)
     # joint 1's encoder holds no decaying oscillation to fit a damping ratio to: null, not NaN
     assert data["sensors"]["enc1"]["damping_ratio"] is None and data["sensors"]["sg_0"]["damping_ratio"] > 0
+
+
+def test_a_log_outside_the_run_says_where_each_lies_and_t_is_no_torque(tmp_path):
+    from flexarm.measurements import scenario_with_log_input
+    from flexarm.measurements.synthetic import synthetic_log, write_log
+
+    rig = Scenario.from_toml(EXAMPLES / "seed000_rig.toml")
+    log = read_log(write_log(tmp_path / "log.csv", synthetic_log(rig, rng=1)))
+    with pytest.raises(ValueError) as info:
+        compare(rig.run(), log, offset=100.0)
+    assert ("covers fewer than 2 model times (with the offset 100 s the model's 0 … 1.5 s are the log's 100 … "
+            "101.5 s; the log holds 0 … 1.5 s)") in str(info.value)
+    with pytest.raises(LogError, match="'t' is the log's time column; name the torque columns"):
+        scenario_with_log_input(rig, log, "t, tau_1")

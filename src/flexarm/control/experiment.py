@@ -150,6 +150,9 @@ class ControllerSettings:
             if not isinstance(meas, list) or not meas or not all(isinstance(m, str) for m in meas):
                 raise ControlError(f"[controller]: an {kind} controller {'needs' if kind == 'lqg' else 'with an observer needs'} "
                                    "measurements = [names of sensors or outputs]")
+            twice = [m for k, m in enumerate(meas) if m in meas[:k]]
+            if twice:
+                raise ControlError(f"controller.measurements = {meas!r} is not allowed: {twice[0]!r} is listed twice")
             noise = d.get("noise", {})
             if not isinstance(noise, Mapping) or set(noise) != set(meas):
                 raise ControlError(f"controller.noise = {noise!r} is not allowed; expected one variance per measurement "

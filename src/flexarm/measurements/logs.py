@@ -201,6 +201,9 @@ def scenario_with_log_input(scenario, log: Log, columns: str | Sequence[str], of
         raise LogError(f"{option}: the scenario prescribes the joint motion ([input.prescribed], inverse dynamics); "
                        "measured torques can replace a torque [input] only")
     for c in names:
+        if c == "t":
+            raise LogError(f"{option} {text!r}: 't' is the log's time column; name the torque columns, one per joint "
+                           f"in joint order (e.g. {example})")
         if c not in log.columns:
             raise LogError(f"{option} {text!r}: the log {log.path} has no column {c!r} (columns: "
                            f"{', '.join(log.names)})")
