@@ -425,6 +425,22 @@ def _worker_environ() -> dict[str, Any]:
     return env
 
 
+def _client(scheduler: str):
+    """The sweep's own client of the scheduler at ``scheduler`` (not the process's default). distributed starts the
+    client's event-loop thread and asserts that it ran within 10 s; on a machine busy enough to miss that (once,
+    in a test run on two cores beside an in-process cluster) the client is made once more."""
+    from distributed import Client
+
+    try:
+        return Client(scheduler, timeout=SCHEDULER_TIMEOUT, set_as_default=False)
+    except AssertionError:  # (distributed.utils.LoopRunner: the loop thread did not start in time)
+        pass
+    try:
+        return Client(scheduler, timeout=SCHEDULER_TIMEOUT, set_as_default=False)
+    except AssertionError:
+        raise OSError("the Dask client's event loop did not start within 10 s, twice (a busy machine)") from None
+
+
 def _run_batches(text: str, scenario_path: Path, spec: SweepSpec, part: Path, todo, kept: int,
                  workers: int | None, scheduler: str | None, progress: bool,
                  stop: StopSignals) -> tuple[int, bool]:
@@ -445,8 +461,13 @@ def _run_batches(text: str, scenario_path: Path, spec: SweepSpec, part: Path, to
                                    dashboard_address=":0", silence_logs=logging.ERROR)
         client = Client(cluster, set_as_default=False)
     else:
-        try:
-            client = Client(scheduler, timeout=SCHEDULER_TIMEOUT, set_as_default=False)  # (the sweep's own)
+        from distributed.comm.addressing import parse_address, parse_host_port
+
+        try:  # a malformed address is refused before a client (and its event-loop thread) is made for it
+            scheme, location = parse_address(scheduler)
+            if scheme in ("tcp", "tls"):
+                parse_host_port(location)
+            client = _client(scheduler)
         except (OSError, ValueError, TypeError) as exc:  # (a bad address, nothing listening: TimeoutError is an OSError)
             raise SweepError(f"--scheduler {scheduler!r}: no Dask scheduler to connect to "
                              f"({' '.join(str(exc).split()) or type(exc).__name__}); expected an address such as "
