@@ -752,7 +752,8 @@ def compare(
         from .measurements import column_warnings, compare as cmp_fn
 
         # the signals are checked against the model's outputs before the run
-        outputs = list(sc.output_map(sc.model()).names)
+        model = sc.model()
+        outputs = list(sc.output_map(model).names)
         sensor_labels = [c for s in sc.sensors for c in s.columns]
         if signals is not None:
             chosen = [n.strip() for n in signals.split(",") if n.strip()]
@@ -772,7 +773,7 @@ def compare(
             missing = [n for n in chosen if n not in log.names]
             if missing:
                 raise ValueError(f"--signals {signals!r}: the log {log_file} has no column {', '.join(missing)}")
-        result = sc.run()
+        result = sc.run(model=model)
         if signals is None:  # the scenario's sensors that the log holds; without sensors, every column that is an output
             chosen = [n for n in result.sensor_labels if n in log.names] or None
         cmp = cmp_fn(result, log, sensors=chosen, offset=offset)

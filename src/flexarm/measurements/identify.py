@@ -297,11 +297,16 @@ def fit_columns(log: Log, outputs) -> list[str]:
     return [n for n in log.names if n in outputs and n not in UNMEASURED]
 
 
-def _noiseless(y: NDArray) -> bool:
-    """Whether the second differences of ``y`` have no spread to estimate a noise from (MAD = 0)."""
+def _second_difference_mad(y: NDArray) -> float:
+    """The median absolute deviation of the finite second differences of ``y`` (0 when there are none)."""
     d2 = np.diff(np.asarray(y, dtype=float), 2)
     d2 = d2[np.isfinite(d2)]
-    return d2.size == 0 or float(np.median(np.abs(d2 - np.median(d2)))) == 0.0
+    return float(np.median(np.abs(d2 - np.median(d2)))) if d2.size else 0.0
+
+
+def _noiseless(y: NDArray) -> bool:
+    """Whether the second differences of ``y`` have no spread to estimate a noise from (MAD = 0)."""
+    return _second_difference_mad(y) == 0.0
 
 
 def noise_level(t: NDArray, y: NDArray, step: float = 0.0) -> float:
@@ -309,9 +314,7 @@ def noise_level(t: NDArray, y: NDArray, step: float = 0.0) -> float:
     var Δ²y = 6σ²; a smooth signal sampled fast adds little to its second differences)."""
     if step > 0:
         return step / np.sqrt(12.0)
-    d2 = np.diff(np.asarray(y, dtype=float), 2)
-    d2 = d2[np.isfinite(d2)]
-    sigma = 1.4826 * float(np.median(np.abs(d2 - np.median(d2)))) / np.sqrt(6.0)
+    sigma = 1.4826 * _second_difference_mad(y) / np.sqrt(6.0)
     return sigma if sigma > 0 else 1e-12 * max(float(np.ptp(y)), 1e-300)
 
 
@@ -403,7 +406,6 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
     if not names:
         raise IdentificationError(f"{log.path}: no column matches an output of the model")
     t = base.t
-    meas, masks = log.resample(t, names, offset)
     kinds = {c: s for s in scenario.sensors for c in s.columns}
     steps = {n: 2 * np.pi / kinds[n].counts_per_rev for n in names
              if n in kinds and kinds[n].type == "encoder" and kinds[n].counts_per_rev}
@@ -411,12 +413,11 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
     # torque pulse or a zero energy) would get a σ at round-off and swamp the fit: it is left out unless --noise
     # gives its σ
     silent = [n for n in names if not (noise and n in noise) and n not in steps and _noiseless(log.columns[n])]
-    if silent:
-        names = [n for n in names if n not in silent]
-        if not names:
-            raise IdentificationError(f"{log.path}: the columns {', '.join(silent)} have no noise to estimate (constant, "
-                                      "or exact to round-off); give their noise with --noise name=σ")
-        meas, masks = log.resample(t, names, offset)
+    names = [n for n in names if n not in silent]
+    if not names:
+        raise IdentificationError(f"{log.path}: the columns {', '.join(silent)} have no noise to estimate (constant, "
+                                  "or exact to round-off); give their noise with --noise name=σ")
+    meas, masks = log.resample(t, names, offset)
     sigma = {}
     for n in names:
         sigma[n] = float(noise[n]) if noise and n in noise else noise_level(log.t, log.columns[n], steps.get(n, 0.0))
