@@ -122,7 +122,12 @@ def test_lqr_joint_bandwidth_is_the_closed_loop_one():
     ({"type": "mpc", "dt": 0.0}, "controller.dt = 0.0 is not allowed"),
     ({"dt": 0.01}, "controller.dt does not apply to type = 'lqr' (only mpc)"),
     ({"kp": [1.0, 1.0]}, "controller.kp does not apply to type = 'lqr'"),
-    ({"weights": {"w_tip_9": 1.0}}, None),
+    ({"weights": {"w_tip_9": 1.0}}, "controller.weights: 'w_tip_9' is neither an output nor a state of this "
+                                    "scenario; expected one of theta_1,"),
+    ({"weights": {"w_tip_2": 0.0, "theta_1": 0}}, "every weight is 0, so the lqr would apply no feedback"),
+    ({"type": "pd", "weights": None, "kp": [2.0, 0.0], "kd": [0.1, 0.1]},
+     "controller.kp = [2.0, 0.0] is not allowed; expected numbers > 0"),
+    ({"weights": {"edot_2_3": 1.0}}, None),
     ({"target": [0.3]}, "controller.target = [0.3] is not allowed; expected 2 finite numbers"),
     ({"shaper": "zvdd"}, "controller.shaper = 'zvdd' is not allowed"),
     ({"plant_modes": 0}, "controller.plant_modes = 0 is not allowed; expected an integer 1..40"),
@@ -142,11 +147,12 @@ def _toml(v):
 def _check_bad_setting(tmp_path, change, message):
     text = (EXAMPLES / "seed000_lqr.toml").read_text()
     data = {"type": "lqr", "target": [0.3, 0.3], "weights": {"w_tip_2": 1e6}, **change}
+    data = {k: v for k, v in data.items() if v is not None}
     body = "[controller]\n" + "\n".join(f"{k} = {_toml(v)}" for k, v in data.items())
     (tmp_path / "c.toml").write_text(text[: text.index("[controller]")] + body + "\n")
-    if message is None:  # an unknown weight is found when the design is made
+    if message is None:  # a state of the full model that the reduced design model lacks: found at the design
         sc = Scenario.from_toml(tmp_path / "c.toml")
-        with pytest.raises(ValueError, match="weights: 'w_tip_9' is neither an output nor a state"):
+        with pytest.raises(ValueError, match="weights: 'edot_2_3' is neither an output nor a state"):
             run_controller(sc)
         return
     with pytest.raises(ScenarioError) as info:

@@ -159,6 +159,20 @@ def test_bad_output_paths_fail_at_once_naming_the_path(tmp_path, option, value, 
     os.chmod(tmp_path / "ro", 0o700)
 
 
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="a directory that takes no files: Linux's /proc")
+def test_an_output_directory_that_takes_no_files_is_refused_before_the_run_even_for_root(tmp_path):
+    start = time.perf_counter()
+    res = runner.invoke(app, ["simulate", str(_long_scenario(tmp_path)), "--out", "/proc/r.nc"])
+    elapsed = time.perf_counter() - start
+    assert res.exit_code == 2
+    # the permission bits refuse a user; root passes them, and the file it cannot make there is what refuses it
+    assert res.output.strip() in ("error: --out '/proc/r.nc': the directory '/proc' is not writable",
+                                  "error: --out '/proc/r.nc': no file can be written in '/proc' "
+                                  "(No such file or directory)")
+    assert elapsed < 1.0  # before the 10⁴ s run
+    assert not [p for p in Path("/proc").iterdir() if p.name.startswith(".flexarm-check-")]
+
+
 def test_a_failure_at_the_start_writes_nothing_and_shows_the_value(tmp_path):
     text = (EXAMPLES / "seed000_pulse_short.toml").read_text()
     text = text.replace('torque = ["0.412*step(0.5 - t)", "0.412*step(0.5 - t)"]', 'torque = ["1/t", "0"]')

@@ -678,7 +678,10 @@ def test_controller_rules(base_dir):
         with_controller(**{**lqr, "weights": {}})
     with pytest.raises(ScenarioError, match=r"weights\.w_tip_2.*>= 0"):
         with_controller(**{**lqr, "weights": {"w_tip_2": -1.0}})
-    assert with_controller(**{**lqr, "weights": {"w_tip_2": 0}}).weights == {"w_tip_2": 0.0}
+    assert with_controller(**{**lqr, "weights": {"w_tip_2": 0, "theta_1": 1}}).weights == {"w_tip_2": 0.0,
+                                                                                         "theta_1": 1.0}
+    with pytest.raises(ScenarioError, match="every weight is 0"):  # at least one weight > 0
+        with_controller(**{**lqr, "weights": {"w_tip_2": 0}})
     assert with_controller(**{**lqr, "r": [1.0, 2.0]}).r.tolist() == [1.0, 2.0]  # one per joint
     assert with_controller(**{**lqr, "target": 0.3}).target.tolist() == [0.3, 0.3]  # one for all
     for key, bad in (("target", [0.3]), ("r", [1.0, 1.0, 1.0])):  # not one per joint

@@ -79,6 +79,15 @@ def _check_directory(d: Path, option: str, path) -> Path:
         raise ValueError(f"{option} {str(path)!r}: {str(d)!r} is not a directory")
     if not os.access(d, os.W_OK | os.X_OK):
         raise ValueError(f"{option} {str(path)!r}: the directory {str(d)!r} is not writable")
+    # the permission bits do not tell everything (root, /proc, a read-only mount): make and remove a file there,
+    # as the atomic write will
+    try:
+        fd, probe = tempfile.mkstemp(dir=d, prefix=".flexarm-check-")
+    except OSError as exc:
+        raise ValueError(f"{option} {str(path)!r}: no file can be written in {str(d)!r} "
+                         f"({exc.strerror or exc})") from None
+    os.close(fd)
+    os.unlink(probe)
     return Path(path)
 
 

@@ -134,12 +134,17 @@ class ControllerSettings:
             for key in ("kp", "kd"):
                 if key not in d:
                     raise ControlError(f"[controller]: a pd controller needs {key!r}")
-                kw[key] = _numbers(d[key], key, n, lo=0.0)
+            # kp = 0 leaves a joint without position feedback: it cannot be brought to, or held at, its target
+            kw["kp"] = _numbers(d["kp"], "kp", n, positive=True)
+            kw["kd"] = _numbers(d["kd"], "kd", n, lo=0.0)
         else:
             w = d.get("weights")
             if not isinstance(w, Mapping) or not w:
                 raise ControlError(f"[controller]: an {kind} controller needs weights = {{output or state = weight}}")
             kw["weights"] = {k: _number(v, f"weights.{k}", lo=0.0) for k, v in w.items()}
+            if not any(kw["weights"].values()):
+                raise ControlError(f"controller.weights = {dict(w)!r} is not allowed: every weight is 0, so the "
+                                   f"{kind} would apply no feedback; give at least one weight > 0")
             kw["r"] = _numbers(d.get("r", 1.0), "r", n, positive=True)
             if "compare_pd" in d:
                 if not isinstance(d["compare_pd"], bool):
@@ -182,12 +187,31 @@ class ControllerSettings:
         return cls(**kw)
 
 
+def _weighable(arm: Arm, sensors) -> list[str]:
+    """The names a design's ``weights`` may give: the linearized outputs and the sensors' columns, then the
+    full model's states (a reduced design model has some of them)."""
+    from ..analysis.linear import NOT_LINEARIZED
+    from ..outputs import builtin_names
+
+    names = [n for n in builtin_names(arm) if n not in NOT_LINEARIZED and not n.startswith("tau_")]
+    names += [c for s in sensors for c in s.columns]
+    names += [f"edot_{j + 1}_{k + 1}" for j in arm.flexible_indices for k in range(arm.links[j].modes)]
+    return names
+
+
 def check_signals(cs: ControllerSettings, arm: Arm, sensors, source: str = "controller.measurements") -> None:
-    """Refuse, when the scenario is read, measurements that name no signal an observer can read (listing those);
-    ``source`` names where the measurements come from in the message."""
+    """Refuse, when the scenario is read, weights that name neither an output nor a state, and measurements that
+    name no signal an observer can read (listing those); ``source`` names where the measurements come from in the
+    message."""
     from ..outputs import builtin_names
     from .closed_loop import LINEAR_OUTPUTS, LINEAR_SENSORS
 
+    if cs.weights:
+        weighable = _weighable(arm, sensors)
+        for name in cs.weights:
+            if name not in weighable:
+                raise ControlError(f"controller.weights: {name!r} is neither an output nor a state of this "
+                                   f"scenario; expected one of {', '.join(weighable)}")
     if not cs.measurements:
         return
     plant = arm.with_modes(cs.plant_modes) if cs.plant_modes else arm
