@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -15,7 +16,7 @@ import pytest
 
 from flexarm.scenario import Scenario
 from flexarm.studies.payload import payload_study
-from flexarm.sweep.run import SweepError, SweepSpec, case_values, open as open_sweep, run_sweep
+from flexarm.sweep.run import SweepError, SweepSpec, _evaluate_closed_loop, case_values, open as open_sweep, run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
@@ -209,6 +210,54 @@ def test_a_robustness_sweep_runs_the_nominal_design_on_each_plant(tmp_path, clus
 
     margin = linear_stability_margin(Model(sc.arm.with_modes(3)), design, [0.3, 0.3])
     assert margin < 0 and margin == pytest.approx(max(p.real for p in nominal.info["design_poles"]), rel=0.5)
+
+
+@pytest.mark.parametrize("example", ["seed000_lqr.toml", "seed000_lqg.toml"])
+def test_a_sampled_design_is_stable_as_its_sampled_loop_is(example):
+    """`stable` of a sampled design is the discrete loop's: the plant under a zero-order hold and the controller's
+    c2d, against python-control's own discrete feedback of the same systems; at 20 ms the seed LQR's sampled loop
+    is unstable although its continuous loop is not, and the simulated loop diverges."""
+    import control
+
+    from flexarm import Model
+    from flexarm.analysis import linearize
+    from flexarm.control.experiment import linear_stability_margin, make_design
+
+    sc = Scenario.from_toml(EXAMPLES / example)
+    design = make_design(sc)
+    plant = Model(sc.arm.with_modes(3))
+    fb, ob = design.feedback, design.observer
+    om = sc.output_map(plant)
+    lp = linearize(plant, sc.controller.target, outputs=om, signals=[] if ob is None else list(ob.measurements))
+    sel = [lp.state_labels.index(x) for x in fb.state_labels]
+    Kp = np.zeros((fb.K.shape[0], lp.A.shape[0]))
+    Kp[:, sel] = fb.K
+    n = lp.A.shape[0]
+    for T in (0.002, 0.01, 0.02):
+        margin = linear_stability_margin(plant, design, sc.controller.target, outputs=om, sample_time=T)
+        if ob is None:  # u = −K x: the plant's measured state
+            loop = control.feedback(control.c2d(control.ss(lp.A, lp.B, np.eye(n), 0), T), control.ss([], [], [], -Kp, T),
+                                    sign=1)
+        else:
+            Gp = lp.C[[lp.output_labels.index(m) for m in ob.measurements]]
+            Ao = ob.design.A - ob.design.B @ fb.K - ob.L @ ob.Cm
+            ctrl = control.c2d(control.ss(Ao, ob.L, -fb.K, 0), T, method=design.method)
+            loop = control.feedback(control.c2d(control.ss(lp.A, lp.B, Gp, 0), T), ctrl, sign=1)
+        assert margin == pytest.approx(np.log(np.max(np.abs(control.poles(loop)))) / T, rel=1e-9, abs=1e-9)
+    continuous = linear_stability_margin(plant, design, sc.controller.target, outputs=om)
+    assert continuous < 0
+    assert linear_stability_margin(plant, design, sc.controller.target, outputs=om, sample_time=0.002) == pytest.approx(
+        continuous, abs=0.05 * abs(continuous))  # fast sampling: the continuous loop's slowest pole
+    if ob is None:
+        assert linear_stability_margin(plant, design, sc.controller.target, outputs=om, sample_time=0.02) > 0
+        cs = dataclasses.replace(sc.controller, sample_time=0.02, compare_pd=False, plant_modes=3)
+        got = _evaluate_closed_loop(dataclasses.replace(sc, controller=cs), ["stable"], design)
+        assert got == {"stable": 0.0}
+        from flexarm.control.experiment import run_controller
+
+        res = run_controller(dataclasses.replace(sc, controller=cs), design=design.to_discrete(0.02),
+                             energies=False).result
+        assert not res.success or np.max(np.abs(res.theta[0] - 0.3)) > 1.0  # the sampled loop does not hold the arm
 
 
 def test_closed_loop_metrics_need_a_controller(tmp_path):

@@ -445,22 +445,64 @@ def make_design(scenario, model=None) -> Any:
                   settings=cs.to_dict(), scenario=scenario.name)
 
 
-def linear_stability_margin(plant, design, target, outputs=None) -> float:
+def linear_stability_margin(plant, design, target, outputs=None, sample_time: float = 0.0,
+                            method: str = "zoh") -> float:
     """Largest real part (1/s) of the closed-loop poles of ``plant`` linearized at ``target`` under ``design``
-    (continuous; the observer's loop included): negative when the loop is stable."""
+    (the observer's loop included): negative when the loop is stable.
+
+    With ``sample_time`` T > 0 the loop is the sampled one that runs: the plant's input held between samples
+    (zero-order hold), the controller's own dynamics discretized by python-control's ``c2d`` with ``method``, as
+    :func:`~flexarm.control.closed_loop.closed_loop_feedback` does; the margin is then ln(max |z|)/T of the
+    discrete loop's eigenvalues z, the continuous rate of the slowest-decaying one (quantization and torque limits
+    are left out of this linear test).
+    """
+    import control
+
     from ..analysis import linearize
     from .design import closed_loop_poles
 
     fb, ob = design.feedback, design.observer
     lp = linearize(plant, target, outputs=outputs, signals=[] if ob is None else list(ob.measurements))
-    if ob is None:
+    sampled = sample_time > 0
+    if not sampled and ob is None:
         return float(np.max(closed_loop_poles(lp, fb).real))
+    sel = np.array([lp.state_labels.index(s) for s in fb.state_labels])
+    Kp = np.zeros((fb.K.shape[0], lp.A.shape[0]))  # K on the plant's state (a plant may have more modes)
+    Kp[:, sel] = fb.K
+    if ob is None:  # u = −K x, sampled and held
+        Ad, Bd = _held(lp.A, lp.B, sample_time)
+        return _rate(np.linalg.eigvals(Ad - Bd @ Kp), sample_time)
     Gp = lp.C[[lp.output_labels.index(m) for m in ob.measurements]]
     lm = ob.design
     Ao = lm.A - lm.B @ fb.K - ob.L @ ob.Cm
-    # plant x' = A x + B u, observer x̂' = Ao x̂ + L G x, u = −K x̂ (deviations from the operating point)
-    big = np.block([[lp.A, -lp.B @ fb.K], [ob.L @ Gp, Ao]])
-    return float(np.max(np.linalg.eigvals(big).real))
+    if not sampled:
+        # plant x' = A x + B u, observer x̂' = Ao x̂ + L G x, u = −K x̂ (deviations from the operating point)
+        big = np.block([[lp.A, -lp.B @ fb.K], [ob.L @ Gp, Ao]])
+        return float(np.max(np.linalg.eigvals(big).real))
+    # the observer's update x̂ ← Ad x̂ + Bd m and output u = Cd x̂ + Dd m at each sample (closed_loop_feedback)
+    sysd = control.c2d(control.ss(Ao, ob.L, -fb.K, np.zeros((fb.K.shape[0], ob.L.shape[1]))), sample_time,
+                       method=method)
+    Ac, Bc, Cc, Dc = (np.asarray(m) for m in (sysd.A, sysd.B, sysd.C, sysd.D))
+    Ph, Gm = _held(lp.A, lp.B, sample_time)
+    big = np.block([[Ph + Gm @ Dc @ Gp, Gm @ Cc], [Bc @ Gp, Ac]])
+    return _rate(np.linalg.eigvals(big), sample_time)
+
+
+def _held(A: np.ndarray, B: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]:
+    """(Φ, Γ) of x' = A x + B u over T with u held: the exponential of [[A, B], [0, 0]] T."""
+    from scipy.linalg import expm
+
+    n, m = B.shape
+    big = np.zeros((n + m, n + m))
+    big[:n, :n], big[:n, n:] = A * T, B * T
+    E = expm(big)
+    return E[:n, :n], E[:n, n:]
+
+
+def _rate(z: np.ndarray, T: float) -> float:
+    """ln(max |z|)/T (1/s) of discrete eigenvalues z: negative when every one is inside the unit circle."""
+    r = float(np.max(np.abs(z)))
+    return float(np.log(r) / T) if r > 0 else float("-inf")
 
 
 def _dominant_flexible(lam: np.ndarray, open_loop_hz: list[float]) -> tuple[float, float]:

@@ -39,7 +39,8 @@ METRICS: dict[str, tuple[str, str]] = {
     "f1": ("Hz", "first flexible frequency of the linear model at the initial joint angles, free joints"),
     "modes": ("Hz", "f_<link>_<mode>: frequencies of each flexible link with its tip load at the initial angles"),
     "stable": ("1", "[controller]: 1 when the nominal design's closed loop on the case's plant, linearized at the "
-               "target, has every pole in the left half-plane, else 0"),
+               "target, has every pole in the left half-plane (a sampled design: the sampled loop, every pole inside "
+               "the unit circle), else 0"),
     "overshoot": ("%", "[controller]: the joints' step overshoot, the largest"),
     "vibration_settling": ("s", "[controller]: the last time the last flexible link's tip vibration exceeds 2 % of "
                            "its peak"),
@@ -229,7 +230,9 @@ def _evaluate_closed_loop(scenario, metrics: Sequence[str], design) -> dict[str,
     if "stable" in metrics:
         if plant is None:  # (the closed loop's own plant when it ran)
             plant = Model(sc.arm.with_modes(cs.plant_modes) if cs.plant_modes else sc.arm)
-        margin = linear_stability_margin(plant, design, cs.target, outputs=sc.output_map(plant))
+        margin = linear_stability_margin(plant, design, cs.target, outputs=sc.output_map(plant),
+                                         sample_time=design.sample_time if design.sample_time > 0 else cs.sample_time,
+                                         method=design.method)
         out["stable"] = 1.0 if margin < 0 else 0.0
     return out
 
