@@ -128,6 +128,24 @@ def test_continuous_loop_settles_the_lqg_example():
     assert rep.info["K_units"][rep.info["K_states"].index("theta_1")] == "N m/rad"
 
 
+@pytest.mark.parametrize("y0, yf, t0", [(0.0, 0.3, 0.0), (1.0, 1.3, 0.0), (0.3, 0.0, 0.0), (0.5, 0.3, 0.0),
+                                         (0.0, 0.3, 1.0)])
+def test_step_metrics_measure_the_move_from_any_angle_either_way_at_any_start(y0, yf, t0):
+    """A second-order step y0 → yf starting at t0: overshoot exp(−πζ/√(1−ζ²)), the 2 % settling time after t0 from
+    the response's own envelope crossing, the same for a move from 0 to 0.3 at t = 0."""
+    zeta, wn = 0.2, 10.0
+    wd = wn * np.sqrt(1 - zeta**2)
+    s = np.linspace(0.0, 3.0, 30001)
+    unit = 1 - np.exp(-zeta * wn * s) * (np.cos(wd * s) + zeta / np.sqrt(1 - zeta**2) * np.sin(wd * s))
+    m = step_metrics(s + t0, y0 + (yf - y0) * unit, final=yf)
+    assert m["overshoot_percent"] == pytest.approx(100 * np.exp(-np.pi * zeta / np.sqrt(1 - zeta**2)), rel=1e-4)
+    outside = np.flatnonzero(np.abs(unit - 1) > 0.02)
+    assert m["settling_time"] == pytest.approx(s[outside[-1] + 1], abs=2e-4)  # after the start, not a clock time
+    rise = s[np.argmax(unit >= 0.9)] - s[np.argmax(unit >= 0.1)]
+    assert m["rise_time"] == pytest.approx(rise, abs=2e-4)
+    assert m["peak"] == pytest.approx(np.max(np.abs(y0 + (yf - y0) * unit)))
+
+
 def test_a_run_too_short_to_settle_reports_null_metrics_with_a_reason():
     sc = Scenario.from_toml(LQG)
     sc = dataclasses.replace(sc, controller=dataclasses.replace(sc.controller, compare_pd=False, t_end=0.1,
@@ -135,6 +153,13 @@ def test_a_run_too_short_to_settle_reports_null_metrics_with_a_reason():
     rep = run_controller(sc)
     m = rep.metrics["joint_1"]
     assert m["settling_time"] is None and m["rise_time"] is None and "90 %" in m["reason"]
+    tip = rep.metrics["tip_2"]  # 0.1 s: the tip still bending and vibrating
+    assert tip["settling_time_s"] is None and tip["vibration_settling_time_s"] is None
+    assert tip["reason"] == ("the tip deflection is outside 2 % of its peak at the run's end (t = 0.1 s); the tip "
+                             "vibration is outside 2 % of its peak half a period before the run's end")
+    short = dataclasses.replace(sc, controller=dataclasses.replace(sc.controller, t_end=0.05))
+    tip = run_controller(short).metrics["tip_2"]  # shorter than one period of the first mode: no vibration
+    assert tip["vibration_peak_m"] is None and "shorter than one period of the first mode" in tip["reason"]
     t = np.linspace(0, 1, 101)
     assert step_metrics(t, 1 - np.exp(-t), final=1.0)["settling_time"] is None  # 37 % short at the end
     assert step_metrics(t, 1 - np.exp(-20 * t), final=1.0)["settling_time"] == pytest.approx(np.log(50) / 20, abs=0.01)

@@ -231,8 +231,9 @@ def residual_amplitude(t: NDArray, w: NDArray, after: float, trend: int = 3) -> 
 
 def step_metrics(t: NDArray, y: NDArray, final: float | None = None, threshold: float = 0.02
                  ) -> dict[str, float | str | None]:
-    """Rise time (10–90 %), settling time (within ``threshold`` of the final value), overshoot (%) of a step
-    response, through python-control's ``step_info``.
+    """Rise time (10–90 %), settling time (within ``threshold`` of the step), overshoot (%) of a step response
+    from y[0] at t[0] to ``final`` (default y[-1]), through python-control's ``step_info`` on the change y − y[0]
+    over the time since t[0]: a move from any angle, either way, at any start time. ``peak`` is the largest |y|.
 
     A run too short to tell (a response that has not reached 90 % of the step, or has not settled by the run's
     end) gives ``None`` for what cannot be measured and the ``reason``.
@@ -251,9 +252,8 @@ def step_metrics(t: NDArray, y: NDArray, final: float | None = None, threshold: 
     if not reached.size:
         out["reason"] = f"the response had not reached 90 % of the step by the run's end (t = {t[-1]:g} s)"
         return out
-    info = control.step_info(y, T=t, yfinal=yf, SettlingTimeThreshold=threshold)
-    out.update({"rise_time": float(info["RiseTime"]), "overshoot_percent": float(info["Overshoot"]),
-                "peak": float(info["Peak"])})
+    info = control.step_info(y - y[0], T=t - t[0], yfinal=step, SettlingTimeThreshold=threshold)
+    out.update({"rise_time": float(info["RiseTime"]), "overshoot_percent": float(info["Overshoot"])})
     if abs(y[-1] - yf) > threshold * abs(step):
         out["reason"] = (f"not settled within {threshold:.0%} of the final value by the run's end "
                          f"(t = {t[-1]:g} s)")
@@ -262,21 +262,32 @@ def step_metrics(t: NDArray, y: NDArray, final: float | None = None, threshold: 
     return out
 
 
-def settling_time(t: NDArray, w: NDArray, band: float) -> float:
-    """The last time |w| is above ``band`` (the time after which it stays inside ±band)."""
-    out = np.flatnonzero(np.abs(w) > band)
-    return float(t[out[-1]]) if out.size else float(t[0])
+def settling_time(t: NDArray, w: NDArray, band: float) -> float | None:
+    """The time after t[0] from which |w| stays inside ±``band``: the last output time it is outside (0 when it
+    never is). ``None`` when it is still outside at the last defined (not NaN) output: not settled by the run's
+    end."""
+    a = np.abs(np.asarray(w, dtype=float))
+    defined = np.flatnonzero(np.isfinite(a))
+    out = np.flatnonzero(a > band)
+    if not defined.size or out.size and out[-1] == defined[-1]:
+        return None
+    return float(t[out[-1]] - t[0]) if out.size else 0.0
 
 
 def vibration(t: NDArray, w: NDArray, period: float) -> NDArray:
     """The oscillating part of ``w``: w minus its centred moving average over one ``period`` (s) of the mode.
 
     A slow, quasi-static deflection (the bending that follows the joints' acceleration) passes through
-    the average, so what is left is the vibration at the mode's frequency (on a uniform time grid).
+    the average, so what is left is the vibration at the mode's frequency (on a uniform time grid). Within half
+    a period of either end the centred window does not fit: there it is NaN.
     """
+    w = np.asarray(w, dtype=float)
     dt = float(np.mean(np.diff(t)))
     n = max(1, int(round(period / dt)))
-    kernel = np.ones(n) / n
-    pad = np.pad(w, (n, n), mode="edge")
-    avg = np.convolve(pad, kernel, mode="same")[n:-n]
-    return w - avg
+    v = np.full(w.shape, np.nan)
+    if n > w.size:
+        return v
+    avg = np.convolve(w, np.ones(n) / n, mode="valid")  # avg[k]: the mean of w[k : k + n]
+    lo = n // 2
+    v[lo:lo + avg.size] = w[lo:lo + avg.size] - avg
+    return v

@@ -341,10 +341,21 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True)
         for j in res.flexible_links:
             w = res.tip_deflection(j)
             v = vibration(res.t, w, period)
-            out[f"tip_{j}"] = {"peak_m": float(np.max(np.abs(w))),
-                               "settling_time_s": settling_time(res.t, w, 0.02 * float(np.max(np.abs(w)))),
-                               "vibration_peak_m": float(np.max(np.abs(v))),
-                               "vibration_settling_time_s": settling_time(res.t, v, 0.02 * float(np.max(np.abs(v))))}
+            vmax = float(np.nanmax(np.abs(v))) if np.any(np.isfinite(v)) else None
+            tip = {"peak_m": float(np.max(np.abs(w))),
+                   "settling_time_s": settling_time(res.t, w, 0.02 * float(np.max(np.abs(w)))),
+                   "vibration_peak_m": vmax,
+                   "vibration_settling_time_s": None if vmax is None else settling_time(res.t, v, 0.02 * vmax)}
+            why = []
+            if tip["settling_time_s"] is None:
+                why.append(f"the tip deflection is outside 2 % of its peak at the run's end (t = {res.t[-1]:g} s)")
+            if vmax is None:
+                why.append(f"the run is shorter than one period of the first mode ({period:.3g} s): no vibration")
+            elif tip["vibration_settling_time_s"] is None:
+                why.append("the tip vibration is outside 2 % of its peak half a period before the run's end")
+            if why:
+                tip["reason"] = "; ".join(why)
+            out[f"tip_{j}"] = tip
         return out
 
     def references(res) -> dict[str, np.ndarray]:

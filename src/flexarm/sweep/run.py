@@ -42,8 +42,8 @@ METRICS: dict[str, tuple[str, str]] = {
                "target, has every pole in the left half-plane (a sampled design: the sampled loop, every pole inside "
                "the unit circle), else 0"),
     "overshoot": ("%", "[controller]: the joints' step overshoot, the largest"),
-    "vibration_settling": ("s", "[controller]: the last time the last flexible link's tip vibration exceeds 2 % of "
-                           "its peak"),
+    "vibration_settling": ("s", "[controller]: the time after the start from which the last flexible link's tip "
+                           "vibration stays within 2 % of its peak (nan when it has not by the run's end)"),
 }
 _SIMULATED = ("peak_tip", "final_tip", "rms_tip", "settling_time", "final_theta", "overshoot", "vibration_settling")
 #: metrics that need a scenario with an lqr/lqg [controller].
@@ -225,7 +225,8 @@ def _evaluate_closed_loop(scenario, metrics: Sequence[str], design) -> dict[str,
                                      default=nan),
                 "overshoot": max((nan if v["overshoot_percent"] is None else v["overshoot_percent"] for v in joints),
                                  default=nan),
-                "vibration_settling": tip["vibration_settling_time_s"], "final_theta": float(res.theta[-1][-1])}
+                "vibration_settling": nan if tip["vibration_settling_time_s"] is None else tip["vibration_settling_time_s"],
+                "final_theta": float(res.theta[-1][-1])}
         out.update({m: vals[m] for m in metrics if m in vals})
     if "stable" in metrics:
         if plant is None:  # (the closed loop's own plant when it ran)
