@@ -167,3 +167,28 @@ def test_cli_control_json():
     assert data["type"] == "pd" and data["shaper"]["kind"] == "zvd" and len(data["shaper"]["times"]) == 3
     assert sum(data["shaper"]["amplitudes"]) == pytest.approx(1.0)
     assert data["metrics"]["final_theta_1"] == pytest.approx(0.5, abs=1e-3)
+
+
+@pytest.mark.parametrize("w_tip", [1e6, 1e8, 1e10])
+def test_the_lqr_is_python_controls_for_the_documented_weights(w_tip):
+    """K is python-control's lqr on the exported linear model with Q = Σ w cᵀc exactly (no added weight, which had
+    changed K by 152 % at w = 1e10), until a mode neither decays nor is weighted: then every state gets 1e-9 of Q's
+    largest diagonal, and the design says so."""
+    import control
+
+    arm = Scenario.from_toml(EXAMPLES / "seed000_pulse.toml").arm
+    lm = linearize(AIM(1).reduce(Model(arm)), [0.3, 0.3])
+    weights = {**WEIGHTS, "w_tip_2": w_tip}
+    sys = lm.to_control()
+    C = np.asarray(sys.C)
+    Q = sum(w * np.outer(C[list(sys.output_labels).index(k)], C[list(sys.output_labels).index(k)]) if k in
+            sys.output_labels else w * np.outer(np.eye(6)[list(sys.state_labels).index(k)],
+                                                np.eye(6)[list(sys.state_labels).index(k)]) for k, w in weights.items())
+    K, _, _ = control.lqr(sys, Q, np.eye(2))
+    fb = lqr(lm, weights)
+    assert not fb.regularized
+    assert np.allclose(fb.K, K, rtol=1e-9, atol=1e-9 * np.max(np.abs(K)))
+    only_tip = lqr(lm, {"w_tip_2": 1e6})  # the joints' rigid motion unweighted: no solution without the addition
+    assert only_tip.regularized and np.max(only_tip.poles.real) < 0
+    with pytest.raises(ValueError, match="'edot_2_3' is neither an output nor a state"):  # not a Riccati failure
+        lqr(lm, {**WEIGHTS, "edot_2_3": 1.0})

@@ -353,3 +353,31 @@ def test_bad_simulation_settings_name_the_field(kwargs, match):
     args = {"inputs": [0.1, 0.1], **kwargs}
     with pytest.raises(SimulationError, match=match):
         simulate(model, (0, 0.01), **args)
+
+
+def test_states_of_the_wrong_size_are_refused_before_the_compiled_code_reads_them():
+    """The compiled evaluation checks no bounds: a short state read memory past its end, a long one was cut."""
+    from flexarm import AIM, TGM
+    from flexarm.equations.model import ModelError
+
+    m = Model(Arm.from_toml(EXAMPLES / "seed000_rigid_flexible.toml"))
+    for model in (m, TGM(1).reduce(m), AIM(1).reduce(m)):
+        n = model.n_state
+        for y, tau in ((np.ones(3), [1.0, 1.0]), (np.zeros(n + 4), [1.0, 1.0]), (np.zeros(n), [1.0])):
+            with pytest.raises(ModelError, match=rf"y must have shape \({n},\) and tau \(2,\)"):
+                model.rhs(0.0, y, tau)
+            with pytest.raises(ModelError, match="y must have shape"):
+                model.state_jacobian(y, tau)
+        assert np.all(np.isfinite(model.rhs(0.0, np.zeros(n), [1.0, 1.0])))
+
+
+def test_the_stiffness_and_damping_a_model_shows_cannot_be_changed():
+    from flexarm import TGM
+
+    m = Model(Arm.from_toml(EXAMPLES / "seed000_pulse.toml"))
+    K0, D0 = m.K.copy(), m.D.copy()
+    for a in (m.K, m.D):
+        with pytest.raises(ValueError, match="read-only"):
+            a /= 2.0
+    assert np.array_equal(m.K, K0) and np.array_equal(m.D, D0)
+    assert np.array_equal(TGM(2).reduce(m).K, K0[:4, :4])  # the reductions see the model's own

@@ -675,7 +675,9 @@ _CONTROLLER = Section(
         Key("weights", "table {name = float}", required=True, applies_to=("lqr", "lqg", "mpc"), example={"w_tip_2": 1e6},
             allowed=("{output or state name = weight >= 0}, at least one weight > 0; the names are checked when "
                      "the scenario is read (a state the reduced design model lacks, when the design is made)"),
-            description="LQR state weight Q = Σ w·cᵀc over outputs (their rows of C) or states."),
+            description="LQR state weight Q = Σ w·cᵀc over outputs (their rows of C) or states, as given; only "
+                        "when a mode that neither decays nor is weighted leaves no stabilizing LQR, 1e-9 of Q's "
+                        "largest diagonal is added on every state."),
         Key("r", "float or array of float", "1/(N m)^2", 1.0, range=_POS, applies_to=("lqr", "lqg", "mpc"), example=1.0,
             allowed="one number for every joint, or one per joint", description="LQR torque weight(s)."),
         Key("measurements", "array of string", required=True, applies_to=("lqg", "mpc"), example=["theta_1", "theta_2"],

@@ -45,6 +45,7 @@ class StateFeedback:
     tau0: NDArray  # the torques that hold it (N m)
     design: LinearModel
     poles: NDArray  # closed-loop poles of the design model
+    regularized: bool = False  # Q had 1e-9 of its largest diagonal added on every state (see lqr)
 
     @functools.cached_property
     def joint_bandwidth_hz(self) -> tuple[float, ...]:
@@ -66,8 +67,9 @@ class Observer:
     poles: NDArray  # observer poles (eigenvalues of A − L C_m)
 
 
-def _weights(lm: LinearModel, weights: Mapping[str, float]) -> NDArray:
-    """Q = Σ w_k c_kᵀ c_k over named outputs (their rows of C) or states + 1e-9 of the largest diagonal."""
+def _weights(lm: LinearModel, weights: Mapping[str, float], regularize: bool = True) -> NDArray:
+    """Q = Σ w_k c_kᵀ c_k over named outputs (their rows of C) or states, + 1e-9 of the largest diagonal on every
+    state with ``regularize``."""
     n = lm.A.shape[0]
     Q = np.zeros((n, n))
     for name, w in weights.items():
@@ -81,21 +83,37 @@ def _weights(lm: LinearModel, weights: Mapping[str, float]) -> NDArray:
         if not (np.isfinite(w) and w >= 0):
             raise ControlError(f"weights.{name} = {w!r} is not allowed; expected a number >= 0")
         Q += w * np.outer(c, c)
-    return Q + 1e-9 * max(float(np.max(np.diag(Q))), 1.0) * np.eye(n)
+    return Q + 1e-9 * max(float(np.max(np.diag(Q))), 1.0) * np.eye(n) if regularize else Q
 
 
 def lqr(lm: LinearModel, weights: Mapping[str, float], r: float | Sequence[float] = 1.0) -> StateFeedback:
     """The LQR of ``lm`` for the output weights ``weights`` ({output: weight}) and torque weight(s) ``r``.
 
-    The cost is ∫ Σ w_k y_k² + Σ r_i u_i² dt over deviations from the operating point.
+    The cost is ∫ Σ w_k y_k² + Σ r_i u_i² dt over deviations from the operating point, Q = Σ w_k c_kᵀ c_k exactly;
+    only when that Q leaves the Riccati equation without a stabilizing solution (a mode that neither decays nor
+    is weighted) is 1e-9 of its largest diagonal added on every state (``StateFeedback.regularized``).
     """
     import control
 
     R = np.diag(np.broadcast_to(np.asarray(r, dtype=float), (lm.B.shape[1],)))
     if np.any(np.diag(R) <= 0):
         raise ControlError(f"r = {r!r} is not allowed; expected torque weights > 0")
+    Q = _weights(lm, weights, regularize=False)  # (an unknown name is refused here, not as a Riccati failure)
+
+    def solve(Q):
+        K, _, E = control.lqr(lm.A, lm.B, Q, R)
+        E = np.asarray(E)
+        if not np.all(E.real < -1e-9 * max(1.0, float(np.max(np.abs(E))))):  # (a solver may return poles at 0)
+            raise ControlError(f"closed-loop poles up to Re = {float(np.max(E.real)):.3g} 1/s: not stabilizing")
+        return K, E
+
+    regularized = False
     try:
-        K, _, E = control.lqr(lm.A, lm.B, _weights(lm, weights), R)
+        try:
+            K, E = solve(Q)
+        except Exception:  # noqa: BLE001 - the same Q with every state weighted a little
+            K, E = solve(_weights(lm, weights))
+            regularized = True
     except Exception as exc:  # noqa: BLE001 - scipy's and python-control's Riccati failures, said as what failed
         raise ControlError(f"the LQR's Riccati equation has no stabilizing solution for weights {dict(weights)!r} "
                            f"({' '.join(str(exc).split()) or type(exc).__name__}): the design model's modes that do "
@@ -103,7 +121,7 @@ def lqr(lm: LinearModel, weights: Mapping[str, float], r: float | Sequence[float
                            "weighted and controllable") from None
     x0 = np.concatenate([lm.q0[_own_index(lm)], np.zeros(len(lm.coordinates))])
     return StateFeedback(K=np.asarray(K), state_labels=lm.state_labels, x0=x0, tau0=lm.tau.copy(), design=lm,
-                         poles=np.asarray(E))
+                         poles=np.asarray(E), regularized=regularized)
 
 
 def _own_index(lm: LinearModel) -> NDArray:

@@ -173,15 +173,22 @@ class Evaluator:
     def rhs(self, y: NDArray, tau: NDArray) -> tuple[NDArray, int]:
         """(ẏ, status); status < 0 names a failure in :data:`flexarm.equations.dynamics.STATUS`."""
         out = np.empty(self.model.n_state)
-        y, tau = np.ascontiguousarray(y, dtype=float), np.ascontiguousarray(tau, dtype=float)
+        y, tau = self._checked(y, tau)
         args = (y, tau, out, self.form, self.scratch)
-        if y.ndim != 1 or tau.ndim != 1:  # (numba types the arguments, and refuses what it cannot take)
-            return out, dy.dynamics(*args)
         if self._dynamics is None:
             status = dy.dynamics(*args)
             self._dynamics = entry_point(dy.dynamics, args)
             return out, status
         return out, self._dynamics(*args)
+
+    def _checked(self, y: NDArray, tau: NDArray) -> tuple[NDArray, NDArray]:
+        """y and τ as contiguous float arrays of the model's sizes (the compiled code checks no bounds)."""
+        y, tau = np.ascontiguousarray(y, dtype=float), np.ascontiguousarray(tau, dtype=float)
+        n, nj = self.model.n_state, self.model.n_joints
+        if y.shape != (n,) or tau.shape != (nj,):
+            raise ModelError(f"y must have shape ({n},) and tau ({nj},) for {self.model.describe()}; got "
+                             f"{y.shape} and {tau.shape}")
+        return y, tau
 
     def margin(self, y: NDArray, tau: NDArray) -> float:
         """:func:`~flexarm.equations.kernel.divergence_margin` of the state y under τ (slaved coordinates on the
@@ -193,11 +200,18 @@ class Evaluator:
 
     def jacobian(self, y: NDArray, tau: NDArray) -> tuple[NDArray, NDArray, int]:
         """(∂ẏ/∂y at fixed τ, ∂ẏ/∂τ, status), exact to round-off."""
+        y, tau = self._checked(y, tau)
         if self.model.slaved != "none":
             return _manifold_jacobian(self, y, tau)
-        status = dy.state_jacobian(np.ascontiguousarray(y, dtype=float), np.ascontiguousarray(tau, dtype=float),
-                                   self._Jy, self._Jtau, self.form, self.scratch)
+        status = dy.state_jacobian(y, tau, self._Jy, self._Jtau, self.form, self.scratch)
         return self._Jy.copy(), self._Jtau.copy(), status
+
+
+def _read_only(a: NDArray) -> NDArray:
+    """A view of ``a`` that refuses writes (the array itself keeps its type for the compiled code)."""
+    v = a.view()
+    v.flags.writeable = False
+    return v
 
 
 def _manifold_jacobian(ev: Evaluator, y: NDArray, tau: NDArray) -> tuple[NDArray, NDArray, int]:
@@ -259,13 +273,13 @@ class ModelBase:
 
     @property
     def K(self) -> NDArray:
-        """Stiffness of the model's own coordinates."""
-        return self._K
+        """Stiffness of the model's own coordinates (a read-only view: the model is immutable)."""
+        return _read_only(self._K)
 
     @property
     def D(self) -> NDArray:
-        """Damping of the model's own coordinates."""
-        return self._D
+        """Damping of the model's own coordinates (a read-only view)."""
+        return _read_only(self._D)
 
     @property
     def output_form(self) -> dy.Form:
@@ -300,13 +314,13 @@ class ModelBase:
     def rhs(self, t: float, y: NDArray, tau: ArrayLike) -> NDArray:
         """ẏ for y = (q, q̇) under joint torques ``tau`` (a fresh workspace per call; use :meth:`evaluator`
         for repeated calls)."""
-        out, status = self.evaluator().rhs(y, np.asarray(tau, dtype=float).reshape(self.n_joints))
+        out, status = self.evaluator().rhs(y, np.atleast_1d(np.asarray(tau, dtype=float)))
         self._status(status)
         return out
 
     def state_jacobian(self, y: NDArray, tau: ArrayLike) -> tuple[NDArray, NDArray]:
         """(∂ẏ/∂y at fixed τ, ∂q̈/∂τ): exact complex-step derivatives of the compiled evaluation."""
-        Jy, Jtau, status = self.evaluator().jacobian(y, np.asarray(tau, dtype=float).reshape(self.n_joints))
+        Jy, Jtau, status = self.evaluator().jacobian(y, np.atleast_1d(np.asarray(tau, dtype=float)))
         self._status(status)
         return Jy, Jtau[self.n_q:]
 
@@ -322,7 +336,7 @@ class ModelBase:
     def divergence_margin(self, y: NDArray, tau: ArrayLike | None = None) -> float:
         """How far the state y (under torques τ, default zero) is from the limit of the model: > 0 inside
         (:func:`~flexarm.equations.kernel.divergence_margin`, on the kernel's coordinates)."""
-        tau = np.zeros(self.n_joints) if tau is None else np.asarray(tau, dtype=float).reshape(self.n_joints)
+        tau = np.zeros(self.n_joints) if tau is None else np.atleast_1d(np.asarray(tau, dtype=float))
         return self.evaluator().margin(np.asarray(y, dtype=float), tau)
 
     def embed(self, y: NDArray) -> tuple[NDArray, NDArray]:
