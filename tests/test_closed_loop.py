@@ -193,6 +193,12 @@ def test_design_save_load_round_trip_and_another_arm(tmp_path, setup):
         assert ds.attrs["type"] == "lqg" and ds.attrs["digest"] == rep.saved.digest()
         assert dict(zip(ds["state"].values, ds["state_units"].values))["omega_1"] == "rad/s"
     assert Design.load(nc).digest() == rep.saved.digest()
+    sampled = back.to_discrete(0.005, "tustin")  # the same gains, sampled; the observer by c2d when it runs
+    assert np.array_equal(sampled.feedback.K, back.feedback.K) and Design.load(sampled.save(tmp_path / "d.json")).method \
+        == "tustin"
+    with pytest.raises(ControlError, match="method = 'matched' is not allowed; expected a python-control c2d method "
+                                           "of a state-space system: zoh, foh, tustin"):
+        back.to_discrete(0.005, "matched")  # (python-control's 'matched' is for transfer functions)
     # on an arm with another payload: runs, and says what differs
     links = list(sc.arm.links)
     links[1] = dataclasses.replace(links[1], tip_mass=0.6)
@@ -249,6 +255,10 @@ def test_cli_control_saves_and_runs_a_design(tmp_path, name):
     ("sample_time = 0.0", "controller.sample_time = 0.0 is not allowed; expected a finite number > 0"),
     ("torque_limit = [1.0, -0.5]", "controller.torque_limit = [1.0, -0.5] is not allowed"),
     ("t_end = 5.0", "controller.t_end = 5.0 is not allowed; expected at most [simulation] t_end = 3 s"),
+    ("sample_time = 10.0", "controller.sample_time = 10.0 is not allowed; expected at most the closed loop's "
+                           "length, 3 s"),
+    ("t_end = 0.5\nsample_time = 0.6", "controller.sample_time = 0.6 is not allowed; expected at most the closed "
+                                       "loop's length, 0.5 s"),
 ])
 def test_bad_closed_loop_settings_are_refused_when_read(tmp_path, change, message):
     text = LQG.read_text()
@@ -308,3 +318,16 @@ def test_ctrl_c_stops_flexarm_control_with_a_line_and_status_130(tmp_path):
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert "stopped: interrupted at t = " in err and "Traceback" not in err
+
+
+def test_a_controller_period_or_end_outside_the_run_is_refused_when_read(tmp_path):
+    mpc = (ROOT / "examples" / "seed000_mpc.toml").read_text()
+    (tmp_path / "m.toml").write_text(mpc.replace("dt = 0.01 ", "dt = 5.0 "))
+    with pytest.raises(ScenarioError, match=r"controller.dt = 5.0 is not allowed; expected at most the closed "
+                                            r"loop's length, 3 s"):
+        Scenario.from_toml(tmp_path / "m.toml")
+    text = LQG.read_text().replace("t_end = 3.0", "t_start = 1.0\nt_end = 3.0")
+    (tmp_path / "c.toml").write_text(text.replace("plant_modes = 10", "plant_modes = 10\nt_end = 0.5"))
+    with pytest.raises(ScenarioError, match=r"controller.t_end = 0.5 is not allowed; expected after \[simulation\] "
+                                            r"t_start = 1 s, where the closed loop starts"):
+        Scenario.from_toml(tmp_path / "c.toml")

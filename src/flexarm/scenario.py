@@ -273,6 +273,15 @@ class Scenario:
             if controller.t_end is not None and controller.t_end > sim.t_end:  # (its outputs are [simulation]'s)
                 raise ScenarioError(f"controller.t_end = {controller.t_end!r} is not allowed; expected at most "
                                     f"[simulation] t_end = {sim.t_end:g} s, where the run's output times end")
+            if controller.t_end is not None and controller.t_end <= sim.t_start:
+                raise ScenarioError(f"controller.t_end = {controller.t_end!r} is not allowed; expected after "
+                                    f"[simulation] t_start = {sim.t_start:g} s, where the closed loop starts")
+            length = (controller.t_end if controller.t_end is not None else sim.t_end) - sim.t_start
+            for key in ("sample_time",) + (("dt",) if controller.type == "mpc" else ()):  # a period, the MPC's step
+                v = getattr(controller, key, None)
+                if v and v > length:
+                    raise ScenarioError(f"controller.{key} = {v!r} is not allowed; expected at most the closed "
+                                        f"loop's length, {length:g} s")
         plan = None
         if "plan" in data:
             from .control.design import ControlError

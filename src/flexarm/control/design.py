@@ -35,6 +35,10 @@ class ControlError(ValueError):
     """Bad weights, measurements or design settings."""
 
 
+#: python-control's ``c2d`` methods for a state-space observer ('matched' is for transfer functions only)
+DISCRETIZATIONS = ("zoh", "foh", "tustin", "bilinear", "euler", "backward_diff")
+
+
 @dataclass(frozen=True)
 class StateFeedback:
     """u = τ* − K (x − x_ref): K over the design model's state ``state_labels`` (θ, e, θ̇, ė)."""
@@ -317,7 +321,7 @@ class Design:
 
     ``save(path)`` writes JSON (:data:`DESIGN_FORMAT`, with state and signal names and units); ``load(path)``
     reads it back to the same matrices. ``to_discrete(dt)`` gives the design sampled every ``dt`` seconds
-    (python-control's ``c2d`` with the named method when it runs).
+    (its observer by python-control's ``c2d`` with the named method when it runs).
     """
 
     feedback: StateFeedback
@@ -375,12 +379,17 @@ class Design:
         return self.differences(arm_dict)
 
     def to_discrete(self, dt: float, method: str = "zoh") -> "Design":
-        """The design sampled every ``dt`` s (its matrices by python-control's ``c2d`` with ``method``)."""
+        """The design sampled every ``dt`` s, with ``method`` for its observer.
+
+        The design keeps its continuous K and L; a run then samples the measurements every ``dt``, holds the torque
+        between samples, and discretizes the observer by python-control's ``c2d`` with ``method``
+        (:func:`~flexarm.control.closed_loop.closed_loop_feedback`).
+        """
         if not (isinstance(dt, (int, float)) and np.isfinite(dt) and dt > 0):
             raise ControlError(f"sample_time = {dt!r} is not allowed; expected a number > 0 (s)")
-        if method not in ("zoh", "foh", "tustin", "bilinear", "matched", "euler", "backward_diff"):
-            raise ControlError(f"method = {method!r} is not allowed; expected a python-control c2d method "
-                               "(zoh, foh, tustin, bilinear, matched, euler, backward_diff)")
+        if method not in DISCRETIZATIONS:
+            raise ControlError(f"method = {method!r} is not allowed; expected a python-control c2d method of a "
+                               f"state-space system: {', '.join(DISCRETIZATIONS)}")
         return dataclasses.replace(self, sample_time=float(dt), method=method)
 
     def to_dict(self) -> dict[str, Any]:
@@ -482,4 +491,7 @@ class Design:
             raise ControlError(f"design file {str(path)!r} is incomplete or damaged: {exc}") from None
         if design.digest() != d.get("digest"):
             raise ControlError(f"design file {str(path)!r}: its digest does not match its content (edited by hand?)")
+        if design.method not in DISCRETIZATIONS:
+            raise ControlError(f"design file {str(path)!r}: discretization = {design.method!r} is not allowed; expected "
+                               f"one of {', '.join(DISCRETIZATIONS)}")
         return design
