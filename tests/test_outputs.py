@@ -157,7 +157,7 @@ def test_output_map_of_another_model_is_refused():
                                                              r"flexible link: \[2\]"),
     ({"name": "a", "type": "strain", "link": 2, "y": 0.001, "x": 0.31}, r"x = 0.31 is not allowed; expected 0.0 <= x"),
     ({"name": "a", "type": "encoder", "joint": 3}, r"joint = 3 is not allowed; expected an integer 1..2"),
-    ({"name": "a", "type": "encoder", "joint": 1, "y": 0.1}, r"'y' does not apply to a encoder sensor"),
+    ({"name": "a", "type": "encoder", "joint": 1, "y": 0.1}, r"'y' does not apply to an encoder sensor"),
     ({"name": "w_tip_2", "type": "tip_deflection", "link": 2}, r"'w_tip_2' is already an output"),
     ({"name": "2x", "type": "encoder", "joint": 1}, r"name = '2x' is not allowed"),
     ({"name": "a", "type": "encoder", "joint": 1, "gain": 2}, r"unknown key 'gain'"),
@@ -204,3 +204,20 @@ def test_pd_runs_carry_their_setpoint():
 def test_outputs_reference_page_is_generated():
     page = (ROOT / "docs" / "outputs.md").read_text()
     assert page == outputs_markdown(), "regenerate with: python -m flexarm.outputs.signals > docs/outputs.md"
+
+
+@pytest.mark.parametrize("sensor, message", [
+    (Sensor("enc3", "encoder", joint=3), r"sensors\[0\] \(enc3\).joint = 3 is not allowed; expected an integer 1..2"),
+    (Sensor("enc0", "encoder", joint=0), r"sensors\[0\] \(enc0\).joint = 0 is not allowed"),
+    (Sensor("td1", "tip_deflection", link=1), r"a tip_deflection sensor sits on a flexible link: \[2\]"),
+    (Sensor("sg", "strain", link=2, x=0.5, y=0.0015), r"\(sg\).x = 0.5 is not allowed; expected 0.0 <= x <= 0.3"),
+    (Sensor("p", "tip_position", link=3), r"\(p\).link = 3 is not allowed"),
+    (Sensor("a", "encoder"), r"an encoder sensor needs 'joint'"),
+    (Sensor("a", "foo", link=2), r"sensors\[0\].type = 'foo' is not allowed"),
+    (Sensor("e", "encoder", joint=1, counts_per_rev=0), r"counts_per_rev = 0 is not allowed; expected an integer >= 1"),
+])
+def test_a_sensor_made_in_python_is_checked_as_a_scenarios_is_before_any_run(sensor, message):
+    """An encoder on joint 3 of a 2-joint arm had read the modal coordinate e_2_1 (joint 0: e_2_3), labelled rad."""
+    m = Model(Arm.from_toml(ROOT / "examples" / "seed000_rigid_flexible.toml"))
+    with pytest.raises(SensorError, match=message):
+        OutputMap(m, [sensor])

@@ -155,10 +155,11 @@ def sensor_from_dict(d: Mapping[str, Any], arm: "Arm", k: int = 0, reserved: fro
     required, optional, _, _ = SENSOR_TYPES[kind]
     for key in required:
         if key not in d:
-            raise SensorError(f"{where}: a {kind} sensor needs {key!r}")
+            raise SensorError(f"{where}: {'an' if kind[0] in 'aeiou' else 'a'} {kind} sensor needs {key!r}")
     extra = [key for key in d if key not in ("name", "type") + required + optional]
     if extra:
-        raise SensorError(f"{where}: {extra[0]!r} does not apply to a {kind} sensor; its keys are "
+        raise SensorError(f"{where}: {extra[0]!r} does not apply to {'an' if kind[0] in 'aeiou' else 'a'} {kind} "
+                          "sensor; its keys are "
                           f"{', '.join(('name', 'type') + required + optional)}")
     n = arm.n_links
     flex = [i + 1 for i in arm.flexible_indices]
@@ -183,6 +184,22 @@ def sensor_from_dict(d: Mapping[str, Any], arm: "Arm", k: int = 0, reserved: fro
         if col in reserved:
             raise SensorError(f"{where}.name = {name!r} is not allowed; {col!r} is already an output")
     return Sensor(name=name, type=kind, **kw)
+
+
+def check_sensor(sensor: Sensor, arm: "Arm", k: int = 0) -> Sensor:
+    """``sensor`` (the ``k``-th, 0-based) checked against ``arm`` as a ``[[sensors]]`` entry is: a sensor made in
+    Python is refused for what a scenario would refuse (an encoder on a joint the arm lacks, a gauge off its
+    link), before any run."""
+    if not isinstance(sensor, Sensor):
+        raise SensorError(f"sensors[{k}] = {sensor!r} is not allowed; expected a flexarm.outputs.Sensor")
+    d: dict[str, Any] = {"name": sensor.name, "type": sensor.type}
+    if sensor.type in SENSOR_TYPES:
+        required, optional, _, _ = SENSOR_TYPES[sensor.type]
+        for key in required + optional:
+            value = getattr(sensor, key)
+            if value is not None:
+                d[key] = value
+    return sensor_from_dict(d, arm, k)
 
 
 def sensors_from_list(entries: Any, arm: "Arm", reserved: frozenset[str] = frozenset()) -> tuple[Sensor, ...]:

@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING, Callable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from .sensors import Sensor, SENSOR_TYPES
+from .sensors import Sensor, SENSOR_TYPES, check_sensor
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..description import Arm
@@ -126,7 +126,7 @@ class OutputMap:
     def __init__(self, model: "Model", sensors: Sequence[Sensor] = (),
                  setpoint: Callable[[float], NDArray] | None = None, energies: bool = True) -> None:
         self.model = model
-        self.sensors = tuple(sensors)
+        self.sensors = tuple(check_sensor(s, model.arm, k) for k, s in enumerate(sensors))
         self.setpoint = setpoint
         self.energies = bool(energies)
         names = builtin_names(model.arm, setpoint is not None, {ld.index + 1: ld.n_modes for ld in model.flexible})
