@@ -236,3 +236,23 @@ def test_cli_linearize_names_zeros_at_the_origin_and_lists_all(tmp_path):
     assert len(z["zeros"]) == 8
     clamped = json.loads(CliRunner().invoke(app, ["linearize", str(pulse), "--joints", "clamped", "--json"]).output)
     assert "tip_zeros" in clamped and clamped["tip_zeros"] is None
+
+
+def test_an_inverted_link_is_a_divergent_mode_with_the_pendulums_growth_rate():
+    """A uniform rod (m = 1 kg, L = 1 m, J = mL²/3 about the joint) hangs with ω² = m g L/2 / J = 3g/2L and, upright,
+    diverges at that rate σ: a divergent mode has no frequency (it had been listed as σ/2π with ζ = 1)."""
+    from flexarm.analysis.linear import natural_frequencies
+
+    g, L = 9.81, 1.0
+    model = Model(Arm(links=(RigidLink(length=L, mass=1.0, com=L / 2, inertia=L**2 / 3),), gravity=g))
+    rate = np.sqrt(3 * g / (2 * L))
+    hanging = linearize(model, theta=[-np.pi / 2])
+    assert hanging.frequencies_hz == pytest.approx([rate / (2 * np.pi)], rel=1e-12)
+    assert not hanging.modes()[0].divergent
+    upright = linearize(model, theta=[np.pi / 2])
+    (mode,) = upright.modes()
+    assert mode.divergent and mode.growth_rate == pytest.approx(rate, rel=1e-12)
+    assert np.isnan(mode.frequency_hz) and np.isnan(mode.damping_ratio)
+    assert np.max(upright.poles().real) == pytest.approx(rate, rel=1e-12)
+    assert upright.to_json()["divergent_growth_rates"] == [pytest.approx(rate, rel=1e-12)]
+    assert np.isnan(natural_frequencies(model, [np.pi / 2])).all()

@@ -51,11 +51,16 @@ class LinearizationError(ValueError):
 
 @dataclass(frozen=True)
 class Mode:
-    """One mode of a linear model: undamped frequency (Hz), damping ratio, and whether it is a rigid-body mode."""
+    """One mode of a linear model: undamped frequency (Hz), damping ratio, and whether it is a rigid-body mode.
+
+    A divergent mode (the undamped pair real, ±σ: a statically unstable equilibrium, such as an inverted link or a
+    buckled beam) has no frequency: ``frequency_hz`` and ``damping_ratio`` are NaN and ``growth_rate`` is σ (1/s)."""
 
     frequency_hz: float
     damping_ratio: float
     rigid: bool
+    divergent: bool = False
+    growth_rate: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -123,12 +128,15 @@ class LinearModel:
         damping ratios of the damped eigenvalues (an overdamped mode has ζ ≥ 1), rigid-body modes marked."""
         if self.M.shape[0] == 0:
             return []
-        w0, rigid_mask = _undamped(self.M, self.E, self.K)
+        w0, rigid_mask, divergent = _undamped(self.M, self.E, self.K, divergent=True)
         lam = np.linalg.eigvals(self.A)
         out = []
-        for w, rigid in zip(w0, rigid_mask):
+        for w, rigid, div in zip(w0, rigid_mask, divergent):
             if rigid:
                 out.append(Mode(0.0, float("nan"), True))
+                continue
+            if div:
+                out.append(Mode(float("nan"), float("nan"), False, True, float(w)))
                 continue
             # the damped eigenvalue(s) of this mode: nearest |λ| to ω (a damped pair has |λ| = ω exactly
             # for proportional damping), ζ = −Re λ / |λ|
@@ -139,7 +147,7 @@ class LinearModel:
 
     @property
     def frequencies_hz(self) -> list[float]:
-        """Flexible-mode frequencies (Hz), ascending; rigid-body modes excluded."""
+        """Flexible-mode frequencies (Hz), ascending; rigid-body modes excluded; NaN for a divergent mode."""
         return [m.frequency_hz for m in self.modes() if not m.rigid]
 
     @property
@@ -177,8 +185,10 @@ class LinearModel:
         return z[np.argsort(np.abs(z), kind="stable")]
 
     def to_json(self) -> dict:
-        """``{"frequencies_hz", "damping_ratios", "theta", "omega", "joints", "rigid_modes", "model"}``."""
+        """``{"frequencies_hz", "damping_ratios", "divergent_growth_rates" (1/s), "theta", "omega", "joints",
+        "rigid_modes", "model"}``."""
         return {"frequencies_hz": self.frequencies_hz, "damping_ratios": self.damping_ratios,
+                "divergent_growth_rates": [m.growth_rate for m in self.modes() if m.divergent],
                 "theta": self.theta.tolist(), "omega": self.omega.tolist(), "joints": self.joints,
                 "rigid_modes": self.rigid_modes, "model": self.model}
 
@@ -463,17 +473,24 @@ def _second_order(model: DynamicsModel, theta: ArrayLike, omega: ArrayLike | Non
     return _SecondOrder(M, E, K, B2, keep, P, a, r, y0, tau0, q_full, qd_full, Mf, Kf, Ef, mode, kp, kdd, exact)
 
 
-def _undamped(M: NDArray, E: NDArray, K: NDArray) -> tuple[NDArray, NDArray]:
+def _undamped(M: NDArray, E: NDArray, K: NDArray, divergent: bool = False):
     """Undamped angular frequencies (rad/s, ascending) of M δq̈ + G δq̇ + K δq = 0 with G the gyroscopic
-    (skew) part of E, and which of them are rigid-body modes (below :data:`RIGID_TOL` of the largest)."""
+    (skew) part of E, and which of them are rigid-body modes (below :data:`RIGID_TOL` of the largest); with
+    ``divergent`` also which are divergent: a real pair ±σ (then σ stands in the first array)."""
     n = M.shape[0]
     Minv = np.linalg.inv(M)
     G = 0.5 * (E - E.T)  # gyroscopic (conservative) part
     A0 = np.block([[np.zeros((n, n)), np.eye(n)], [-Minv @ K, -Minv @ G]])
     lam0 = np.linalg.eigvals(A0)
-    w0 = np.sort(np.abs(lam0))[::2]  # each mode appears as a pair ±iω
+    order = np.argsort(np.abs(lam0), kind="stable")
+    w0 = np.abs(lam0[order])[::2]  # each mode appears as a pair ±iω (or ±σ)
     scale = max(float(np.max(np.abs(lam0))), 1e-300)
-    return w0, w0 < RIGID_TOL * scale
+    rigid = w0 < RIGID_TOL * scale
+    if not divergent:
+        return w0, rigid
+    pairs = lam0[order].reshape(-1, 2)
+    real = np.all(np.abs(pairs.imag) <= 1e-9 * np.abs(pairs), axis=1) & np.any(pairs.real > 0, axis=1)
+    return w0, rigid, real & ~rigid
 
 
 def natural_frequencies(model: DynamicsModel, theta: ArrayLike, omega: ArrayLike | None = None,
@@ -484,8 +501,8 @@ def natural_frequencies(model: DynamicsModel, theta: ArrayLike, omega: ArrayLike
     so = _second_order(model, theta, omega, joints)
     if so.M.shape[0] == 0:
         return np.zeros(0)
-    w0, rigid = _undamped(so.M, so.E, so.K)
-    return w0[~rigid] / (2 * np.pi)
+    w0, rigid, divergent = _undamped(so.M, so.E, so.K, divergent=True)
+    return np.where(divergent, np.nan, w0)[~rigid] / (2 * np.pi)
 
 
 def _own_names(model: DynamicsModel) -> list[str]:
