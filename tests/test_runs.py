@@ -374,3 +374,26 @@ def test_a_prescribed_motion_that_jumps_is_refused_before_the_run(theta, message
     assert message in str(info.value) and "no finite torque makes θ or ω jump" in str(info.value)
     # continuous in angle and rate, its acceleration jumping at 0.2 s: accepted
     _check_continuous(PrescribedMotion(["0", "step(t - 0.2)*(t - 0.2)^2"]), 0.0, 0.5)
+
+
+def test_a_table_that_ends_moving_inside_the_run_is_refused_and_one_that_ends_at_rest_runs():
+    """A table is held at rest outside its times: ending it at 1 rad/s inside the run had removed 0.27 J of
+    kinetic energy with no work done."""
+    from flexarm.simulation.simulate import SimulationError
+
+    model = Scenario.from_toml(EXAMPLES / "seed002_inverse.toml").model()
+    tt = np.linspace(0.0, 0.5, 51)
+    ramp = PrescribedMotion(table_t=tt, table_theta=np.column_stack([tt, 0 * tt]))
+    with pytest.raises(SimulationError, match=r"the table ends at t = 0.5 s with joint 1 moving at 1 rad/s, and is "
+                                              r"held at rest after it"):
+        inverse_dynamics(model, (0.0, 1.0), ramp)
+    with pytest.raises(SimulationError, match=r"the table starts at t = 0.5 s"):
+        inverse_dynamics(model, (0.0, 1.0), PrescribedMotion(table_t=tt + 0.5, table_theta=np.column_stack([tt, 0 * tt])))
+    s = tt / 0.5
+    rest = PrescribedMotion(table_t=tt, table_theta=np.column_stack([0.3 * (10 * s**3 - 15 * s**4 + 6 * s**5), 0 * tt]))
+    res = inverse_dynamics(model, (0.0, 1.0), rest, t_eval=np.linspace(0.0, 1.0, 101))
+    assert res.success
+    balance = res.outputs["energy_total"] - res.outputs["energy_total"][0] - res.outputs["work_in"] + res.outputs["dissipated"]
+    # (measured 2.0e-6: the spline of the table's 51 points ends at 4e-5 rad/s, not exactly at rest)
+    assert np.max(np.abs(balance)) < 1e-5 * np.max(res.outputs["energy_kinetic"])
+    assert inverse_dynamics(model, (0.0, 0.5), ramp, t_eval=[0.0, 0.25, 0.5]).success  # the table over the whole run

@@ -496,7 +496,8 @@ _PRESCRIBED = Section(
             allowed="a CSV file with header `t, theta_1, ..., theta_n` (n = number of joints)",
             description=(
                 "Tabulated joint angles (rad), interpolated by a natural cubic spline; outside the table "
-                "the motion is held at the end values with zero rate and acceleration. A relative path "
+                "the motion is held at the end values with zero rate and acceleration, so a table that "
+                "starts or ends inside the run must start or end at rest (refused otherwise). A relative path "
                 "is taken from the scenario file's folder.")),
     ),
 )

@@ -98,10 +98,24 @@ class InverseSolver:
 
 
 def _check_continuous(motion, t0: float, t1: float) -> None:
-    """Refuse a motion of expressions whose angle or rate jumps inside (t0, t1): no finite torque makes θ or ω jump
-    (α may). The jumps are looked for where its expressions switch (their step, sign, abs, ramp, min and max)."""
+    """Refuse a motion whose angle or rate jumps inside (t0, t1): no finite torque makes θ or ω jump (α may). The
+    jumps of expressions are looked for where they switch (their step, sign, abs, ramp, min and max); a table's at
+    its ends inside the run, where it is held at rest."""
     exprs = motion.expressions()
-    if exprs is None:  # (a table is a cubic spline: continuous)
+    if exprs is None:  # a table is a cubic spline, continuous inside; held at rest outside its times
+        ts = np.linspace(*motion.t_span, 201)
+        w_max = np.max(np.abs(np.asarray(motion.omega(ts), dtype=float)), axis=1)  # per joint, over the table
+        for end, which in zip(motion.t_span, ("starts", "ends")):
+            if t0 < end < t1:
+                w = np.asarray(motion.omega(end), dtype=float)
+                moving = np.abs(w) > 1e-3 * w_max + 1e-9  # (a table of a motion at rest ends within its spline's error)
+                if np.any(moving):
+                    j = int(np.argmax(moving))
+                    raise SimulationError(
+                        f"input.prescribed: the table {which} at t = {end:.6g} s with joint {j + 1} moving at "
+                        f"{w[j]:.6g} rad/s, and is held at rest {'before' if which == 'starts' else 'after'} it: no "
+                        f"finite torque makes ω jump; give the table over the whole run ({t0:g} to {t1:g} s), or "
+                        "let it start and end at rest")
         return
     from ..inputs.laws import breakpoints
 
