@@ -151,3 +151,19 @@ def test_scenario_reduction_settings_and_errors():
         AIM(keep=1, variant="slow").reduce(seed000(3))
     with pytest.raises(ReductionError, match="one per flexible link"):
         TGM(keep=[1, 2]).reduce(seed000(3))
+
+
+def test_initial_state_of_a_reduced_model_is_the_full_ones_restricted():
+    """modal= and deflection= on a TGM or AIM (they had raised AttributeError): the full model's state, its
+    retained coordinates kept, as a scenario's initial state is."""
+    from flexarm import initial_state
+
+    full = Model(Arm.from_toml(EXAMPLES / "seed000_rigid_flexible.toml"))
+    kw = {"theta": [0.1, 0.2], "omega": [0.0, 0.5], "modal": {2: [1e-3, 2e-4]}}
+    for reduced in (TGM(2).reduce(full), AIM(2).reduce(full)):
+        for args in (kw, {"deflection": {2: 1e-3}}):
+            y = initial_state(reduced, **args)
+            y_full = initial_state(full, **args)
+            n = full.n_q
+            assert y.shape == (reduced.n_state,)
+            assert np.array_equal(y, np.concatenate([y_full[:n][:4], y_full[n:][:4]]))

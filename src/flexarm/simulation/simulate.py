@@ -116,7 +116,12 @@ def initial_state(
     deflection : {link (1-based): w0(x) or a constant}: a physical initial deflection projected on the
         modes in the mass inner product (tip body included), e_k = ∫ρ φ_k w0 + tip terms, which is the
         least-squares fit in kinetic-energy norm (seed 002 eq. 13 with mass weighting).
+
+    For a reduced model the state is that of its full model restricted to the reduced model's own coordinates
+    (:meth:`restrict`; an AIM's slaved coordinates then come from its manifold), as a scenario's is.
     """
+    if model.full is not model:
+        return model.restrict(initial_state(model.full, theta, omega, modal, deflection))
     nj = model.n_joints
     q = np.zeros(model.n_q)
     qd = np.zeros(model.n_q)
