@@ -381,3 +381,17 @@ def test_the_stiffness_and_damping_a_model_shows_cannot_be_changed():
             a /= 2.0
     assert np.array_equal(m.K, K0) and np.array_equal(m.D, D0)
     assert np.array_equal(TGM(2).reduce(m).K, K0[:4, :4])  # the reductions see the model's own
+
+
+def test_modes_of_another_beam_are_refused_naming_what_differs():
+    """Modes given to Model are the link's own: those of a 1 m, EI = 1 beam on the seed's 0.3 m link had made an arm
+    of 0.35 Hz instead of 11.7 Hz, without a word."""
+    from flexarm import beam_modes
+    from flexarm.equations.model import ModelError
+
+    arm = Arm.from_toml(EXAMPLES / "seed000_rigid_flexible.toml")
+    link = arm.links[1]
+    with pytest.raises(ModelError, match=r"modes\[1\]: the modes are of a beam with length = 1; link 2 has length = 0.3"):
+        Model(arm, modes={1: beam_modes(1.0, link.mass_per_length, link.EI, 3)})
+    with pytest.raises(ModelError, match=r"with EI = 20; link 2 has EI = 26.055"):
+        Model(arm, modes={1: beam_modes(link.length, link.mass_per_length, 20.0, 3)})

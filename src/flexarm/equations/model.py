@@ -436,7 +436,13 @@ class Model(ModelBase):
             if isinstance(link, FlexibleLink):
                 if i not in modes:
                     raise ModelError(f"link {i + 1} (flexible): no modes given")
-                links.append(LinkData(index=i, link=link, modes=modes[i], offset=offset))
+                bm = modes[i]
+                for key in ("length", "mass_per_length", "EI"):  # modes of another beam make another arm
+                    mine, theirs = float(getattr(link, key)), float(getattr(bm, key))
+                    if not np.isclose(theirs, mine, rtol=1e-12, atol=0.0):
+                        raise ModelError(f"modes[{i}]: the modes are of a beam with {key} = {theirs:g}; link {i + 1} "
+                                         f"has {key} = {mine:g}")
+                links.append(LinkData(index=i, link=link, modes=bm, offset=offset))
                 offset += modes[i].n
             else:
                 links.append(LinkData(index=i, link=link))
