@@ -256,3 +256,21 @@ def test_an_inverted_link_is_a_divergent_mode_with_the_pendulums_growth_rate():
     assert np.max(upright.poles().real) == pytest.approx(rate, rel=1e-12)
     assert upright.to_json()["divergent_growth_rates"] == [pytest.approx(rate, rel=1e-12)]
     assert np.isnan(natural_frequencies(model, [np.pi / 2])).all()
+
+
+def test_unknown_signal_names_and_gains_of_the_wrong_size_are_named():
+    model = Model(Arm.from_toml(ROOT / "examples" / "seed000_rigid_flexible.toml"))
+    lm = linearize(model, [0.0, 0.0])
+    with pytest.raises(LinearizationError, match=r"output 'w_tip' is not an output of this linear model; its outputs "
+                                                 r"are theta_1, theta_2, omega_1, omega_2, w_tip_2"):
+        lm.zeros("w_tip", "tau_2")
+    with pytest.raises(LinearizationError, match=r"output 'wtip_2' is not an output"):
+        lm.select(["wtip_2"])
+    with pytest.raises(LinearizationError, match=r"input 'tau_9' is not an input of this linear model; its inputs are "
+                                                 r"tau_1, tau_2"):
+        lm.frequency_response([1.0], "w_tip_2", "tau_9")
+    with pytest.raises(LinearizationError, match=r"its inputs are none \(its joints are clamped\)"):
+        linearize(model, [0.0, 0.0], joints="clamped").zeros("w_tip_2", "tau_1")
+    with pytest.raises(LinearizationError, match=r"joints.kp = \[1.0, 2.0, 3.0\] is not allowed; expected one gain "
+                                                 r">= 0 for every joint, or 2"):
+        linearize(model, [0.0, 0.0], joints={"kp": [1.0, 2.0, 3.0], "kd": [1.0, 1.0]})

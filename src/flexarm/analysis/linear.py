@@ -165,17 +165,29 @@ class LinearModel:
         n = self.A.shape[0]
         H = np.array([self.C @ np.linalg.solve(2j * np.pi * fk * np.eye(n) - self.A, self.B) + self.D for fk in f])
         if output is not None or input is not None:
-            i = self.output_labels.index(output) if output is not None else slice(None)
-            j = self.input_labels.index(input) if input is not None else slice(None)
+            i = self._output(output) if output is not None else slice(None)
+            j = self._input(input) if input is not None else slice(None)
             return H[:, i, j]
         return H
+
+    def _output(self, name: str) -> int:
+        if name not in self.output_labels:
+            raise LinearizationError(f"output {name!r} is not an output of this linear model; its outputs are "
+                                     f"{', '.join(self.output_labels) or 'none'}")
+        return self.output_labels.index(name)
+
+    def _input(self, name: str) -> int:
+        if name not in self.input_labels:
+            raise LinearizationError(f"input {name!r} is not an input of this linear model; its inputs are "
+                                     f"{', '.join(self.input_labels) or 'none (its joints are clamped)'}")
+        return self.input_labels.index(name)
 
     def zeros(self, output: str, input: str) -> NDArray:
         """Transmission zeros (1/s) of the path ``input`` → ``output``: the finite generalized eigenvalues
         of the Rosenbrock pencil [[A, B], [C, D]] − z [[I, 0], [0, 0]], by increasing magnitude."""
         from scipy.linalg import eigvals
 
-        i, j = self.output_labels.index(output), self.input_labels.index(input)
+        i, j = self._output(output), self._input(input)
         n = self.A.shape[0]
         P = np.block([[self.A, self.B[:, j : j + 1]], [self.C[i : i + 1], self.D[i : i + 1, j : j + 1]]])
         Q = np.zeros_like(P)
@@ -216,7 +228,7 @@ class LinearModel:
 
     def select(self, outputs: Sequence[str]) -> "LinearModel":
         """The same model with only the named outputs."""
-        idx = [self.output_labels.index(o) for o in outputs]
+        idx = [self._output(o) for o in outputs]
         import dataclasses
 
         return dataclasses.replace(self, C=self.C[idx], D=self.D[idx], Cp=self.Cp[idx], Cv=self.Cv[idx],
@@ -334,10 +346,14 @@ def _joint_setting(joints: Any, nj: int) -> tuple[str, NDArray, NDArray]:
         raise LinearizationError(f"joints = {joints!r} is not allowed; expected 'free', 'clamped' or "
                                  "{'kp': [...], 'kd': [...]} (N m/rad, N m s/rad)")
     gains = []
-    for key in ("kp", "kd"):
-        g = np.broadcast_to(np.asarray(joints.get(key, 0.0), dtype=float), (nj,)).copy()
+    for key in ("kp", "kd"):  # (kd, when not given, is 0)
+        try:
+            g = np.broadcast_to(np.asarray(joints.get(key, 0.0), dtype=float), (nj,)).copy()
+        except (TypeError, ValueError):
+            g = np.full(nj, np.nan)
         if not np.all(np.isfinite(g)) or np.any(g < 0):
-            raise LinearizationError(f"joints.{key} = {joints.get(key)!r} is not allowed; expected {nj} gains >= 0")
+            raise LinearizationError(f"joints.{key} = {joints.get(key)!r} is not allowed; expected one gain >= 0 for "
+                                     f"every joint, or {nj}")
         gains.append(g)
     return "pd", gains[0], gains[1]
 
