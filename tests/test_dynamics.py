@@ -395,3 +395,23 @@ def test_modes_of_another_beam_are_refused_naming_what_differs():
         Model(arm, modes={1: beam_modes(1.0, link.mass_per_length, link.EI, 3)})
     with pytest.raises(ModelError, match=r"with EI = 20; link 2 has EI = 26.055"):
         Model(arm, modes={1: beam_modes(link.length, link.mass_per_length, 20.0, 3)})
+
+
+def test_python_calls_with_bad_arguments_get_one_line_naming_them():
+    from flexarm import inverse_dynamics, simulate
+    from flexarm.equations.model import ModelError
+    from flexarm.simulation.simulate import SimulationError
+
+    m = Model(Arm.from_toml(EXAMPLES / "seed000_rigid_flexible.toml"))
+    with pytest.raises(SimulationError, match=r"inputs = \{'tau_1': 1.0\} is not allowed; expected 2 finite constant "
+                                              r"torques \(N m\), 2 expressions of t"):
+        simulate(m, (0.0, 0.1), {"tau_1": 1.0})
+    with pytest.raises(SimulationError, match=r"deflection_limit = -1 is not allowed; expected \|w\|/L > 0"):
+        simulate(m, (0.0, 0.1), deflection_limit=-1)
+    with pytest.raises(ModelError, match=r"arm = 'arm.toml' is not allowed; expected an Arm \(Arm.from_toml"):
+        Model("arm.toml")
+    # NumPy scalars are numbers; a list of angle expressions is a prescribed motion, as in a scenario
+    assert simulate(m, (0.0, 0.01), rtol=np.float32(1e-6)).success
+    a = inverse_dynamics(m, (0.0, 0.1), ["0.1*t^3", "0"], t_eval=[0.0, 0.05, 0.1])
+    b = inverse_dynamics(m, (0.0, 0.1), PrescribedMotion(["0.1*t^3", "0"]), t_eval=[0.0, 0.05, 0.1])
+    assert a.success and np.array_equal(a.tau, b.tau)

@@ -167,3 +167,18 @@ def test_initial_state_of_a_reduced_model_is_the_full_ones_restricted():
             n = full.n_q
             assert y.shape == (reduced.n_state,)
             assert np.array_equal(y, np.concatenate([y_full[:n][:4], y_full[n:][:4]]))
+
+
+def test_an_aim_of_more_modes_keeps_per_mode_damping_or_refuses_to_invent_it():
+    """AIM(of=5) on a link with three distinct damping ratios had repeated the last for modes 4 and 5."""
+    base = Arm.from_toml(EXAMPLES / "seed000_rigid_flexible.toml")
+    links = list(base.links)
+    links[1] = dataclasses.replace(links[1], damping_ratio=(0.01, 0.02, 0.03))
+    model = Model(base.replace(links=tuple(links)))
+    with pytest.raises(ReductionError, match=r"of = 5 is not allowed for link 2: its damping_ratio = \[0.01, 0.02, "
+                                             r"0.03\] has distinct values for 3 modes"):
+        AIM(1, of=5).reduce(model)
+    assert AIM(1, of=2).reduce(model).full.arm.links[1].damping_ratio == (0.01, 0.02)
+    links[1] = dataclasses.replace(links[1], damping_ratio=(0.02, 0.02, 0.02))
+    same = AIM(1, of=5).reduce(Model(base.replace(links=tuple(links))))
+    assert same.full.arm.links[1].damping_ratio == (0.02,) * 5

@@ -427,6 +427,8 @@ class Model(ModelBase):
         modes: Mapping[int, BeamModes] | None = None,
         theta_ref: ArrayLike | None = None,
     ) -> None:
+        if not isinstance(arm, Arm):
+            raise ModelError(f"arm = {arm!r} is not allowed; expected an Arm (Arm.from_toml(path) reads a file)")
         self.arm = arm
         self.n_joints = arm.n_links
         modes = dict(modes) if modes is not None else link_modes(arm, theta_ref)

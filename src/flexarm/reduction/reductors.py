@@ -60,15 +60,22 @@ def _with_modes(model: Model, of: list[int]) -> Model:
     links = list(model.arm.links)
     for ld, n in zip(model.flexible, of):
         links[ld.index] = dataclasses.replace(links[ld.index], modes=n,
-                                              damping_ratio=_resize(links[ld.index].damping_ratio, n))
+                                              damping_ratio=_resize(links[ld.index].damping_ratio, n, ld.index + 1))
     return Model(model.arm.replace(links=tuple(links)), modes=modes)
 
 
-def _resize(zeta, n):
+def _resize(zeta, n: int, link: int):
+    """A per-mode damping_ratio for n modes: its first n, or one value for more (distinct ones cannot be extended,
+    as :meth:`Arm.with_modes` refuses)."""
     if zeta is None:
         return None
     z = list(zeta)
-    return tuple((z + [z[-1]] * n)[:n])
+    if n <= len(z):
+        return tuple(z[:n])
+    if any(v != z[0] for v in z):
+        raise ReductionError(f"of = {n} is not allowed for link {link}: its damping_ratio = {z} has distinct values "
+                             f"for {len(z)} modes, and none for the others; give the link one per mode for {n} modes")
+    return (z[0],) * n
 
 
 class ReducedModel(ModelBase):
@@ -243,6 +250,9 @@ class AIM:
     tau: float | None = None
 
     def reduce(self, model: Model) -> AIMModel:
+        if self.tau is not None and self.variant != "euler":
+            raise ReductionError(f"tau = {self.tau!r} does not apply to variant = {self.variant!r}: it is the step of "
+                                 "the 'euler' variant's manifold")
         of = _per_link(self.of, model, "of", [ld.n_modes for ld in model.flexible])
         full = _with_modes(model, of)
         keep = _per_link(self.keep, full, "keep", of)

@@ -186,6 +186,13 @@ def inverse_dynamics(
     -------
     SimulationResult with ``tau`` the joint torques that produce the motion.
     """
+    if isinstance(motion, (list, tuple)):  # angles of t, one per joint, as a scenario's [input.prescribed] gives
+        from ..inputs.torques import PrescribedMotion
+
+        try:
+            motion = PrescribedMotion(list(motion))
+        except ValueError as exc:
+            raise SimulationError(f"motion = {list(motion)!r}: {exc}") from None
     if getattr(motion, "n", None) != model.n_joints:
         raise SimulationError(
             f"prescribed motion has {getattr(motion, 'n', '?')} joints; the arm has {model.n_joints}"

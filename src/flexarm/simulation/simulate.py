@@ -69,9 +69,13 @@ def _as_torque_law(model: Model, inputs: Any) -> Callable[[float, NDArray, NDArr
                 raise SimulationError(f"inputs: the torque function returned {tau.size} values; the arm has {n} joints")
             return tau
         return law
-    arr = np.asarray(inputs, dtype=float).reshape(-1)
+    try:
+        arr = np.asarray(inputs, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        arr = np.full(1, np.nan)
     if arr.size != n or not np.all(np.isfinite(arr)):
-        raise SimulationError(f"inputs = {inputs!r} is not allowed; expected {n} finite constant torques (N m)")
+        raise SimulationError(f"inputs = {inputs!r} is not allowed; expected {n} finite constant torques (N m), "
+                              f"{n} expressions of t, a torque law or a function tau(t, theta, omega)")
     return lambda t, th, om: arr
 
 
@@ -324,6 +328,9 @@ def simulate(
                               "available for full and TGM models; a slaved model is not stiff (use 'auto')")
     attrs = {"rtol": rtol, "atol": atol, "t_span": (t0, t1), "method_requested": _method_name(requested)}
     monitor = RunMonitor(progress, model.describe(), t0, t1)
+    if isinstance(deflection_limit, bool) or not (isinstance(deflection_limit, (int, float, np.floating))
+                                                  and deflection_limit > 0):
+        raise SimulationError(f"deflection_limit = {deflection_limit!r} is not allowed; expected |w|/L > 0")
     finish = dict(outputs=outputs, deflection_limit=deflection_limit)
     if compiled is not None:
         res = _simulate_compiled(model, (t0, t1), inputs, compiled, y0, method, rtol, atol, t_eval, max_step,
@@ -515,7 +522,8 @@ def _check_settings(model, t_span, y0, method, rtol, atol, t_eval):
         raise SimulationError(f"method = {method!r} is not allowed; expected one of {', '.join(METHODS)} "
                               "or an OdeSolver subclass")
     for name, v in (("rtol", rtol), ("atol", atol)):
-        if not (isinstance(v, (int, float)) and np.isfinite(v) and 0 < v < 1):
+        if isinstance(v, bool) or not (isinstance(v, (int, float, np.integer, np.floating)) and np.isfinite(v)
+                                       and 0 < v < 1):
             raise SimulationError(f"{name} = {v!r} is not allowed; expected a number in (0, 1)")
     try:
         t0, t1 = (float(v) for v in t_span)
