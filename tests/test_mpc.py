@@ -184,9 +184,27 @@ def test_from_an_encoder_and_a_gauge_through_the_extended_kalman_filter(tmp_path
         Scenario.from_toml(bad)
 
 
-def test_cli_control_reports_the_solves(tmp_path):
+def test_cli_control_reports_the_solves(tmp_path, monkeypatch):
     path = _scenario(tmp_path)
+    here = tmp_path / "cwd"
+    here.mkdir()
+    monkeypatch.chdir(here)  # CasADi compiles the linearization elsewhere: the working directory gets no files
+    import os
+
+    import casadi
+
+    made_in = []
+    function = casadi.Function
+
+    def spy(*args, **kwargs):  # where each compiled function's C file and library are written
+        if len(args) > 3 and isinstance(args[3], dict) and args[3].get("jit"):
+            made_in.append(os.getcwd())
+        return function(*args, **kwargs)
+
+    monkeypatch.setattr(casadi, "Function", spy)
     r = CliRunner().invoke(app, ["control", str(path), "--json", "--quiet"])
+    assert made_in and str(here) not in made_in and os.getcwd() == str(here)
+    assert list(here.iterdir()) == []
     assert r.exit_code == 0, r.output
     out = json.loads(r.stdout)
     mp = out["mpc"]

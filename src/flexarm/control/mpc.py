@@ -361,15 +361,27 @@ def _bind(fn, inputs: list, outputs: list):
 def _compiled(name: str, inputs, outputs):
     """The CasADi function, generated as C and compiled by the C compiler (casadi's shell compiler), or run in
     CasADi's virtual machine when there is none (the same values, slower)."""
+    import os
     import shutil
+    import tempfile
 
     import casadi as ca
 
     if shutil.which("gcc") is not None or shutil.which("cc") is not None:
+        # CasADi writes its C file and library in the working directory, and removes them when the function goes:
+        # compile in a folder of the system's temporary directory, so that the user's directory gets no files and
+        # one that takes none does not cost the compiled code
+        here = os.getcwd()
         try:
-            return ca.Function(name, inputs, outputs, {"jit": True, "compiler": "shell",
-                                                       "jit_options": {"flags": ["-O2"], "verbose": False}})
-        except RuntimeError as exc:  # pragma: no cover - a compiler that fails
+            folder = os.path.join(tempfile.gettempdir(), f"flexarm-casadi-{os.getuid() if hasattr(os, 'getuid') else 0}")
+            os.makedirs(folder, exist_ok=True)
+            os.chdir(folder)
+            try:
+                return ca.Function(name, inputs, outputs, {"jit": True, "compiler": "shell",
+                                                           "jit_options": {"flags": ["-O2"], "verbose": False}})
+            finally:
+                os.chdir(here)
+        except (RuntimeError, OSError) as exc:  # pragma: no cover - a compiler that fails, no temporary directory
             _LOG.info("MPC: compiling the linearization failed (%s); it runs in CasADi's virtual machine", exc)
     else:  # pragma: no cover - no compiler
         _LOG.info("MPC: no C compiler: the linearization runs in CasADi's virtual machine")
