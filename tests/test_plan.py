@@ -187,3 +187,40 @@ def test_cli_plan_refuses_before_any_work(tmp_path):
     bare.write_text(scenario.read_text().split("[plan]")[0])
     r = CliRunner().invoke(app, ["plan", str(bare)])
     assert r.exit_code == 2 and "no [plan] table" in r.output
+
+
+def test_ctrl_c_during_a_solve_stops_it_and_is_raised_once_it_has_returned():
+    """CasADi catches the KeyboardInterrupt that stops ipopt and reports a failed solve: the signal is kept and
+    raised after the solve (SIGTERM as exit 143), so that `flexarm plan` stops instead of checking a failed plan."""
+    import os
+    import signal
+
+    from flexarm.control.plan import _interruptible
+
+    for sig, raised in ((signal.SIGINT, KeyboardInterrupt), (signal.SIGTERM, SystemExit)):
+        caught = []
+        with pytest.raises(raised) as info:
+            with _interruptible():
+                try:  # as CasADi's solve does
+                    os.kill(os.getpid(), sig)
+                    for _ in range(1000):
+                        math.sqrt(2.0)
+                except KeyboardInterrupt:
+                    caught.append(sig)
+        assert caught == [sig]
+        if raised is SystemExit:
+            assert info.value.code == 143
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handlers are given back
+
+
+def test_a_plan_whose_check_was_stopped_is_written_marked_not_checked(flexible_plan, tmp_path):
+    import dataclasses
+
+    report = copy.copy(flexible_plan[1])
+    report.result = dataclasses.replace(report.result, status=-2, success=False,
+                                        message="interrupted at t = 0.5 s (SIGINT)")
+    report.interrupted, report.message = "SIGINT", "the check on the plant was interrupted at t = 0.5 s (SIGINT)"
+    text = report.write_csv(tmp_path / "p.csv").read_text().splitlines()
+    assert text[1] == "# NOT CHECKED ON THE PLANT: the check on the plant was interrupted at t = 0.5 s (SIGINT)"
+    t, v = report.table()
+    assert np.array_equal(np.loadtxt(tmp_path / "p.csv", delimiter=",", comments="#", skiprows=3), np.column_stack([t, v]))

@@ -657,10 +657,20 @@ def plan(
         except KeyboardInterrupt:
             typer.echo("stopped: interrupted before the plan was found; nothing written", err=True)
             raise typer.Exit(STOP_EXIT["SIGINT"]) from None
+        except SystemExit as exc:
+            if exc.code != STOP_EXIT["SIGTERM"]:
+                raise
+            typer.echo("stopped: terminated before the plan was found; nothing written", err=True)
+            raise typer.Exit(STOP_EXIT["SIGTERM"]) from None
         report.result.attrs["scenario"] = sc.name
         written = []
         if out is not None:
             written.append(report.write_csv(out))
+        if report.interrupted:  # the solved plan is written; its check was stopped, so no figure or table of it
+            for path in written:
+                typer.echo(f"wrote {path}", err=True)
+            typer.echo(f"stopped: {report.message}", err=True)
+            raise typer.Exit(STOP_EXIT.get(report.interrupted, 130))
         if plot is not None:
             from .plots import plot_plan
 

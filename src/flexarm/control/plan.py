@@ -29,6 +29,8 @@ angles on the plant, is returned with ``success = False`` and the reason, never 
 
 from __future__ import annotations
 
+import contextlib
+
 import dataclasses
 import logging
 import math
@@ -299,6 +301,7 @@ class PlanReport:
     info: dict[str, Any] = field(default_factory=dict)
     pd_result: Any = None  # the ZVD-shaped PD move on the plant
     pd_reference: Any = None  # its shaped θ_ref at the result's times
+    interrupted: str | None = None  # "SIGINT" or "SIGTERM" when a signal stopped the check on the plant
 
     def table(self) -> tuple[np.ndarray, np.ndarray]:
         """(t, τ) rows of the ``[input] table``: a step at every knot, 0 from the end of the move on."""
@@ -317,7 +320,9 @@ class PlanReport:
 
         t, v = self.table()
         lines = ["# flexarm plan: piecewise-constant torques (N m); a repeated time is a step"]
-        if not self.success:  # (still a table an [input] can read: the mark is a comment)
+        if self.result is not None and self.result.interrupted:  # solved, its check on the plant stopped
+            lines.append(f"# NOT CHECKED ON THE PLANT: {' '.join(str(self.message).split())}")
+        elif not self.success:  # (still a table an [input] can read: the mark is a comment)
             lines.append(f"# NOT A SOLVED PLAN: {' '.join(str(self.message).split())}")
         lines.append(", ".join(["t"] + [f"tau_{j + 1}" for j in range(v.shape[1])]))
         lines += [", ".join(repr(float(x)) for x in (tk, *row)) for tk, row in zip(t, v)]
@@ -396,6 +401,39 @@ def _zvd_pd(scenario, ps: PlanSettings, own: int, plant_modes: int, start: float
     return out
 
 
+@contextlib.contextmanager
+def _interruptible():
+    """Ctrl-C or SIGTERM during an ipopt solve: CasADi turns the KeyboardInterrupt that stops ipopt into a failed
+    solve (NonIpopt_Exception_Thrown) and goes on; here the signal is remembered and raised again once the solve
+    has returned (a KeyboardInterrupt, or SystemExit(143) for SIGTERM)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    got: list[int] = []
+
+    def handler(sig, frame):
+        got.append(sig)
+        raise KeyboardInterrupt
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    except KeyboardInterrupt:
+        if got and got[0] == signal.SIGTERM:
+            raise SystemExit(128 + signal.SIGTERM) from None
+        raise
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    if got:
+        if got[0] == signal.SIGTERM:
+            raise SystemExit(128 + signal.SIGTERM)
+        raise KeyboardInterrupt
+
+
 def plan_motion(scenario) -> PlanReport:
     """Plan the scenario's ``[plan]`` on its model and check it on the plant (module notes)."""
     from ..equations.model import Model
@@ -414,7 +452,9 @@ def plan_motion(scenario) -> PlanReport:
     opts = {"max_iter": ps.max_iter, "tol": ps.tol}
     t_start = time.perf_counter()
     _LOG.info("rigid arm: the time-optimal move (%d intervals)", ps.intervals)
-    rigid = rigid_min_time(arm, theta0, ps.target, ps.torque_limit, ps.intervals, rate_limit=ps.rate_limit, **opts)
+    with _interruptible():
+        rigid = rigid_min_time(arm, theta0, ps.target, ps.torque_limit, ps.intervals, rate_limit=ps.rate_limit,
+                               **opts)
     _LOG.info("rigid arm: %.4g s (%s, %d iterations)", rigid.T, rigid.status, rigid.iterations)
     model = scenario.model()
     cm = model.to_casadi()
@@ -422,9 +462,10 @@ def plan_motion(scenario) -> PlanReport:
     move_time = None
     if ps.objective == "energy":
         move_time = ps.move_time if ps.move_time is not None else ENERGY_TIME_FACTOR * rigid.T
-    sol = collocation_plan(cm, _rest(cm, theta0), _rest(cm, ps.target), ps.torque_limit, ps.intervals,
-                           move_time=move_time, tip_limit=ps.tip_limit,
-                           rate_limit=ps.rate_limit, guess=rigid if rigid.success else None, **opts)
+    with _interruptible():
+        sol = collocation_plan(cm, _rest(cm, theta0), _rest(cm, ps.target), ps.torque_limit, ps.intervals,
+                               move_time=move_time, tip_limit=ps.tip_limit,
+                               rate_limit=ps.rate_limit, guess=rigid if rigid.success else None, **opts)
     solve_time = time.perf_counter() - t_start
     _LOG.info("plan: %.4g s (%s, %d iterations, %.3g s)", sol.T, sol.status, sol.iterations, sol.seconds)
     knots = np.linspace(0.0, sol.T, ps.intervals + 1)
@@ -441,8 +482,17 @@ def plan_motion(scenario) -> PlanReport:
     _LOG.info("checking the plan on %s over %.3g s", plant.describe(), t1)
     y0 = scenario.initial_state(plant)
     res = simulate(plant, (0.0, t1), law, y0=y0, t_eval=t_eval, rtol=sim.rtol, atol=sim.atol,
-                   outputs=scenario.output_map(plant, energies=False))
+                   outputs=scenario.output_map(plant, energies=False), on_signal="return")
     report.result = res
+    if res.interrupted:  # the plan is solved: it is kept, marked as not checked
+        report.interrupted = res.attrs.get("stop_signal", "SIGINT")
+        report.message = (f"the check on the plant was {res.message}; the table is ipopt's plan ({sol.status}), not "
+                          "checked on the plant")
+        report.info = {"objective": ps.objective, "move_time_s": sol.T, "ipopt": {"status": sol.status,
+                       "iterations": sol.iterations, "seconds": sol.seconds}, "solve_time_s": solve_time,
+                       "planning_model": model.describe(), "plant": plant.describe(), "intervals": ps.intervals,
+                       "target": ps.target.tolist(), "start": theta0.tolist(), "interrupted": report.interrupted}
+        return report
     after = res.t >= sol.T
     tips = {j: res.tip_deflection(j) for j in res.flexible_links}
     residual = max((float(np.max(np.abs(w[after]))) for w in tips.values()), default=0.0)
@@ -477,7 +527,15 @@ def plan_motion(scenario) -> PlanReport:
     report.message = "; ".join(problems) if problems else (
         f"{ps.objective}-optimal plan of {sol.T:.4g} s, checked on the plant")
     if ps.compare_kp is not None:
-        pd = _zvd_pd(scenario, ps, own, plant_modes, rigid.T if rigid.success else sol.T)
+        try:
+            pd = _zvd_pd(scenario, ps, own, plant_modes, rigid.T if rigid.success else sol.T)
+        except (KeyboardInterrupt, SystemExit) as exc:  # the plan is solved and checked: keep it
+            if isinstance(exc, SystemExit) and exc.code != 128 + 15:
+                raise
+            report.interrupted = "SIGTERM" if isinstance(exc, SystemExit) else "SIGINT"
+            report.message += f"; the ZVD-shaped PD comparison was stopped ({report.interrupted})"
+            report.info = info
+            return report
         report.pd_result, report.pd_reference = pd.pop("_result", None), pd.pop("_reference", None)
         info["zvd_pd"] = pd
         if pd.get("settled_s") and settled is not None:
