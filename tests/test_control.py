@@ -192,3 +192,25 @@ def test_the_lqr_is_python_controls_for_the_documented_weights(w_tip):
     assert only_tip.regularized and np.max(only_tip.poles.real) < 0
     with pytest.raises(ValueError, match="'edot_2_3' is neither an output nor a state"):  # not a Riccati failure
         lqr(lm, {**WEIGHTS, "edot_2_3": 1.0})
+
+
+def test_ctrl_c_during_the_pd_baseline_keeps_the_designs_complete_run(tmp_path, monkeypatch):
+    """The LQR's closed loop has run: a Ctrl-C while its PD baseline is being made keeps its metrics and the
+    saved design, says what was stopped, and exits 130 (it had said 'nothing more was computed')."""
+    import flexarm.control.design as design
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    text = (EXAMPLES / "seed000_lqr.toml").read_text().replace("plant_modes = 10", "plant_modes = 3\nt_end = 1.0")
+    (tmp_path / "lqr.toml").write_text(text)
+    monkeypatch.setattr(design, "pd_equal_bandwidth", interrupted)
+    rep = run_controller(Scenario.from_toml(tmp_path / "lqr.toml"), energies=False)
+    assert rep.interrupted == "SIGINT" and rep.baseline_metrics is None and rep.result.success
+    assert rep.metrics["final_theta_1"] == pytest.approx(0.3, abs=0.05)
+    assert rep.info["pd_equal_bandwidth"] == "the PD baseline was interrupted (SIGINT) before its run, not compared"
+    out = CliRunner().invoke(app, ["control", str(tmp_path / "lqr.toml"), "-q", "--save-design",
+                                   str(tmp_path / "d.json")])
+    assert out.exit_code == 130 and (tmp_path / "d.json").exists()
+    assert "stopped: the PD baseline was interrupted (SIGINT) before its run, not compared; the lqr's closed loop " \
+           "above is complete" in out.output

@@ -70,6 +70,9 @@ def _user_errors() -> Iterator[None]:
         if monitor is not None and isinstance(exc, (monitor.Interrupted, monitor.Terminated)):
             typer.echo(f"stopped: {exc.result.message}; nothing more was computed", err=True)
             raise typer.Exit(143 if isinstance(exc, monitor.Terminated) else 130) from None
+        if isinstance(exc, KeyboardInterrupt):  # before any run began (a design, a model being built)
+            typer.echo("stopped: interrupted (SIGINT) before a run began; nothing written", err=True)
+            raise typer.Exit(130) from None
         raise
 
 
@@ -619,6 +622,10 @@ def control(
             console.print(table)
         for path in written:
             console.print(f"wrote {path}")
+    if report.interrupted:
+        typer.echo(f"stopped: {report.info['pd_equal_bandwidth']}; the {report.settings.type}'s closed loop above "
+                   "is complete", err=True)
+        raise typer.Exit(STOP_EXIT.get(report.interrupted, 130))
     if not report.result.success:
         typer.echo(f"closed-loop simulation failed: {report.result.message}", err=True)
         raise typer.Exit(1)

@@ -237,6 +237,7 @@ class ControlReport:
     saved: Any = None  # the lqr/lqg design as a travelling Design (control.design)
     reference: Any = None  # (n_joints, nt) θ_ref at the result's output times (rad)
     unshaped_reference: Any = None  # the same move before the shaper, when there is one
+    interrupted: str | None = None  # "SIGINT" or "SIGTERM" when a signal stopped the PD baseline's run
 
     def to_json(self) -> dict:
         out = {"type": self.settings.type, "metrics": self.metrics, **self.info}
@@ -387,8 +388,17 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True)
                                discretization=design.method)
     report = ControlReport(cs, lm, res, metrics(res), info=info, saved=design, **references(res))
     if cs.compare_pd:
-        kp, kd = pd_equal_bandwidth(plant, cs.target, bw)
-        base = run_pd(kp, kd)
+        from ..simulation.monitor import Interrupted, Terminated
+
+        try:
+            kp, kd = pd_equal_bandwidth(plant, cs.target, bw)
+            base = run_pd(kp, kd)
+        except (KeyboardInterrupt, Terminated) as exc:  # the design's own run is complete: it is kept
+            report.interrupted = "SIGTERM" if isinstance(exc, Terminated) else "SIGINT"
+            what = (f"the PD baseline's run was {exc.result.message}" if isinstance(exc, (Interrupted, Terminated))
+                    else "the PD baseline was interrupted (SIGINT) before its run")
+            report.info["pd_equal_bandwidth"] = f"{what}, not compared"
+            return report
         report.baseline, report.baseline_metrics = base, metrics(base)
         report.baseline_metrics["kp"], report.baseline_metrics["kd"] = kp.tolist(), kd.tolist()
     return report
