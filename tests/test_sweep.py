@@ -272,16 +272,19 @@ def test_closed_loop_metrics_need_a_controller(tmp_path):
 
 @pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_a_stopped_sweep_says_what_it_kept_and_dask_stays_quiet(tmp_path, sig, code):
+    """The signal goes to the process group, as a terminal's Ctrl-C does: the workers, started with SIGINT ignored,
+    leave the stop to the sweep (each had printed a KeyboardInterrupt traceback)."""
     scenario = _short(tmp_path, t_end=2.0)
     out = tmp_path / "s.zarr"
     cmd = [sys.executable, "-m", "flexarm.cli", "sweep", str(scenario), "--vary", "link2.EI=20:30:200", "--metrics",
            "peak_tip", "--batch", "1", "--workers", "1", "--out", str(out), "-q"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                            start_new_session=True)
     batches = out.with_name(out.name + ".partial") / "batches"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not (batches.exists() and any(batches.glob("batch_*.npz"))):
         time.sleep(0.2)
-    proc.send_signal(sig)
+    os.killpg(proc.pid, sig)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == code, err
     kept = len(list(batches.glob("batch_*.npz")))

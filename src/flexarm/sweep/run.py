@@ -12,6 +12,7 @@ import os
 import shutil
 import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -460,9 +461,18 @@ def _run_batches(text: str, scenario_path: Path, spec: SweepSpec, part: Path, to
         return computed, True
     cluster = None
     if scheduler is None:
-        with dask.config.set({"distributed.nanny.pre-spawn-environ": _worker_environ()}):
-            cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                                   dashboard_address=":0", silence_logs=logging.ERROR)
+        # the workers are started with SIGINT ignored, which a process keeps across its start: a Ctrl-C at the
+        # terminal, sent to the whole process group, then stops the sweep here (which closes them) and does not
+        # interrupt each worker in the middle of a case with a traceback
+        ignore = threading.current_thread() is threading.main_thread()
+        held = signal.signal(signal.SIGINT, signal.SIG_IGN) if ignore else None
+        try:
+            with dask.config.set({"distributed.nanny.pre-spawn-environ": _worker_environ()}):
+                cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+                                       dashboard_address=":0", silence_logs=logging.ERROR)
+        finally:
+            if ignore:
+                signal.signal(signal.SIGINT, held)
         client = Client(cluster, set_as_default=False)
     else:
         from distributed.comm.addressing import parse_address, parse_host_port
