@@ -214,3 +214,14 @@ def test_ctrl_c_during_the_pd_baseline_keeps_the_designs_complete_run(tmp_path, 
     assert out.exit_code == 130 and (tmp_path / "d.json").exists()
     assert "stopped: the PD baseline was interrupted (SIGINT) before its run, not compared; the lqr's closed loop " \
            "above is complete" in out.output
+
+
+def test_ctrl_c_before_any_run_says_so(tmp_path, monkeypatch):
+    import flexarm.control.experiment as experiment
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(experiment, "make_design", interrupted)
+    out = CliRunner().invoke(app, ["control", str(EXAMPLES / "seed000_lqr.toml"), "-q"])
+    assert out.exit_code == 130 and "stopped: interrupted (SIGINT); nothing written" in out.output

@@ -70,8 +70,8 @@ def _user_errors() -> Iterator[None]:
         if monitor is not None and isinstance(exc, (monitor.Interrupted, monitor.Terminated)):
             typer.echo(f"stopped: {exc.result.message}; nothing more was computed", err=True)
             raise typer.Exit(143 if isinstance(exc, monitor.Terminated) else 130) from None
-        if isinstance(exc, KeyboardInterrupt):  # before any run began (a design, a model being built)
-            typer.echo("stopped: interrupted (SIGINT) before a run began; nothing written", err=True)
+        if isinstance(exc, KeyboardInterrupt):  # outside a run's own handling (a design, a model being built)
+            typer.echo("stopped: interrupted (SIGINT); nothing written", err=True)
             raise typer.Exit(130) from None
         raise
 
