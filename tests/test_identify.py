@@ -204,6 +204,25 @@ def test_ctrl_c_keeps_the_best_point_so_far(monkeypatch, caplog):
                                              r"cost [0-9.e+]+, \d+ s elapsed", lines[0])
 
 
+def test_ctrl_c_after_the_search_keeps_the_point_it_ended_at(monkeypatch):
+    """A Ctrl-C while the intervals are computed (the search has ended) keeps the search's point, not nothing."""
+    import sys
+
+    ident = sys.modules["flexarm.measurements.identify"]  # (the package's name `identify` is the function)
+    sc = _rig(0.8)
+    log = synthetic_log(_truth(sc), noise={"strain": 0.2e-6}, rng=6)
+    full = identify(sc, log, ["link2.EI"])
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(ident, "_central_jacobian", interrupted)
+    res = identify(sc, log, ["link2.EI"])
+    assert res.interrupted and not res.success and np.all(np.isnan(res.stderr))
+    assert "while the intervals were computed: the point the search ended at" in res.message
+    assert res.values[0] == full.values[0] and res.evaluations < full.evaluations
+
+
 def test_cli_reports_the_goodness_of_fit_and_a_stopped_fit_exits_130(tmp_path, monkeypatch):
     import json
 

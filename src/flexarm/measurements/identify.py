@@ -469,7 +469,7 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
         r = np.concatenate([parts[n] for n in names])
         cost = 0.5 * float(r @ r)
         if cost < best["cost"]:
-            best.update(cost=cost, x=np.array(x, dtype=float))
+            best.update(cost=cost, x=np.array(x, dtype=float), parts=parts if k == t.size else None)
         now = time.perf_counter()
         if progress and now - clock["line"] >= LINE_EVERY:
             clock["line"] = now
@@ -503,26 +503,40 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
     except KeyboardInterrupt:
         interrupted = True
         x = best["x"] if best["x"] is not None else x
-    parts, run = sensor_residuals(x)
+    n = len(params)
+    searched = not interrupted  # the search ended by itself: a Ctrl-C from here on keeps its point
+    try:
+        parts, run = sensor_residuals(x)
+    except KeyboardInterrupt:  # the search's best point over the whole log, with its residuals
+        if best.get("parts") is None:
+            raise
+        x, parts, run, interrupted = best["x"], best["parts"], None, True
     after = rms(parts)
     largest = {n: float(np.max(np.abs(r * sigma[n]))) if r.size else float("nan") for n, r in parts.items()}
     values = b + x * p0
-    n = len(params)
     m = sum(parts[k].size for k in names)
     q = float(student.ppf(0.975, max(m - n, 1)))
-    if interrupted:
-        stderr = np.full(n, np.nan)
-        corr = np.full((n, n), np.nan)
-        message = f"interrupted after {count[0]} simulations: the best point so far, without intervals"
-        success = False
-    else:
+    draws = None
+    if not interrupted:
         def tight(y):
             return np.concatenate(list(sensor_residuals(y, tight=True)[0].values()))
 
-        J = _central_jacobian(tight, x, lo, hi, rtol * SENSITIVITY_RTOL)
-        angles = {k: (run.outputs[model_name[k]][masks[k]] - run.outputs[model_name[k]][0]) / steps[k] for k in steps}
-        quantized = steps if encoder_noise == "quantized" else {}
-        cov_rel, draws, more = _covariance(J, parts, names, quantized, sigma, angles, m, n)
+        try:
+            J = _central_jacobian(tight, x, lo, hi, rtol * SENSITIVITY_RTOL)
+            angles = {k: (run.outputs[model_name[k]][masks[k]] - run.outputs[model_name[k]][0]) / steps[k]
+                      for k in steps}
+            quantized = steps if encoder_noise == "quantized" else {}
+            cov_rel, draws, more = _covariance(J, parts, names, quantized, sigma, angles, m, n)
+        except KeyboardInterrupt:
+            interrupted, draws = True, None
+    if interrupted:
+        stderr = np.full(n, np.nan)
+        corr = np.full((n, n), np.nan)
+        message = (f"interrupted after {count[0]} simulations, while the intervals were computed: the point the "
+                   f"search ended at ({sol.message}), without intervals" if searched else
+                   f"interrupted after {count[0]} simulations: the best point so far, without intervals")
+        success = False
+    else:
         warnings += more
         cov = cov_rel * np.outer(p0, p0)
         stderr = np.sqrt(np.abs(np.diag(cov)))
