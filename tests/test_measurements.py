@@ -125,9 +125,13 @@ def test_offset_jitter_and_gaps_are_resampled_and_reported(tmp_path):
 @pytest.mark.parametrize("content, message", [
     ("time,a\n0,1\n", "no time column 't'"),
     ("t,a\n" + "".join(f"{k},1\n" for k in range(5)), "5 samples; a log needs at least 10"),
-    ("t,a\n" + "".join(f"{k},1\n" for k in (0, 1, 2, 3, 2, 5, 6, 7, 8, 9, 10)), "the time column is not increasing at row 6"),
-    ("t,a\n" + "".join(f"{k},x\n" for k in range(12)), "row 2, column 'a': 'x' is not a number"),
-    ("t,a,b\n" + "".join(f"{k},1,2\n" for k in range(5)) + "5,1\n", "row 7 has 2 fields; the header has 3"),
+    ("t,a\n" + "".join(f"{k},1\n" for k in (0, 1, 2, 3, 2, 5, 6, 7, 8, 9, 10)), "the time column is not increasing at line 6"),
+    ("# two comment lines\n#\nt,a\n" + "".join(f"{k},1\n" for k in (0, 1, 2, 3, 2, 5, 6, 7, 8, 9, 10)),
+     "the time column is not increasing at line 8 (t = 2 after 3 s)"),  # the file's own line, comments counted
+    ("t,a\n" + "".join(f"{k},x\n" for k in range(12)), "line 2, column 'a': 'x' is not a number"),
+    ("t,a,b\n" + "".join(f"{k},1,2\n" for k in range(5)) + "5,1\n", "line 7 has 2 fields; the header has 3"),
+    ("t,a\n" + "".join(f"{'nan' if k == 4 else k},1\n" for k in range(12)),
+     "column 't' has 1 missing or non-finite times, the first at line 6"),
     ("t,a,a\n" + "".join(f"{k},1,2\n" for k in range(12)), "the column 'a' appears 2 times in the header"),
 ])
 def test_bad_logs_get_one_line_errors(tmp_path, content, message):
@@ -136,6 +140,35 @@ def test_bad_logs_get_one_line_errors(tmp_path, content, message):
     with pytest.raises(LogError) as info:
         read_log(path)
     assert message in str(info.value) and "\n" not in str(info.value)
+
+
+def test_a_byte_order_mark_is_not_part_of_the_first_name_and_a_dead_channel_is_named(tmp_path):
+    """A spreadsheet's CSV may begin with a UTF-8 byte-order mark; a column with too few samples is refused by name
+    when it is used (every cell empty had given numpy's "array of sample points is empty")."""
+    rows = "".join(f"{0.001 * k},{np.sin(k)},{'' if k > 4 else 1.0}\n" for k in range(50))
+    path = tmp_path / "bom.csv"
+    path.write_bytes(("\ufefft,a,dead\n" + rows).encode("utf-8"))
+    log = read_log(path, required=["a"])
+    assert log.names[:1] == ["a"] and log.t.size == 50
+    with pytest.raises(LogError, match=r"bom.csv: column 'dead' has 5 valid samples; at least 10 are needed"):
+        log.resample(log.t, ["a", "dead"])
+
+
+def test_a_log_outside_the_run_or_in_ms_is_refused_before_any_run(tmp_path):
+    from flexarm.measurements import check_time_span
+
+    path = tmp_path / "log.csv"
+    path.write_text("t,a\n" + "".join(f"{0.0005 * k},{k}\n" for k in range(3001)))  # 1.5 s at 2 kHz
+    log = read_log(path)
+    check_time_span(log, 0.0, 1.5)
+    with pytest.raises(LogError, match=r"with the offset 5 s is the model's -5 … -3.5 s: outside the run's 0 … 1.5 s"):
+        check_time_span(log, 0.0, 1.5, offset=5.0)
+    with pytest.raises(LogError, match=r"--offset nan is not allowed"):
+        check_time_span(log, 0.0, 1.5, offset=float("nan"))
+    path.write_text("t,a\n" + "".join(f"{0.5 * k},{k}\n" for k in range(3001)))  # the same log in ms
+    with pytest.raises(LogError, match=r"the log spans 1500 \(s\), 1000 times the run's 1.5 s: is its time column in "
+                                       r"ms\?"):
+        check_time_span(read_log(path), 0.0, 1.5)
 
 
 @pytest.mark.parametrize("content", [b"", b"t,a\n0,1\n"])

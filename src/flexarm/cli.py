@@ -711,10 +711,11 @@ def _log_for(sc, log_file: Path, offset: float):
 def _log_and_input(sc, log_file: Path, offset: float, input_from_log: str | None):
     """(scenario, log, torque columns): the log checked (its time in seconds) before any run; with
     ``--input-from-log`` the scenario driven by the log's torque columns, which leave the log's sensors."""
-    from .measurements import check_time_step, scenario_with_log_input
+    from .measurements import check_time_span, check_time_step, scenario_with_log_input
 
     log = _log_for(sc, log_file, offset)
     check_time_step(log, sc.simulation.dt_output)
+    check_time_span(log, sc.simulation.t_start, sc.simulation.t_end, offset)
     if input_from_log is None:
         return sc, log, []
     sc = scenario_with_log_input(sc, log, input_from_log, offset=offset)

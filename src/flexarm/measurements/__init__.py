@@ -7,10 +7,10 @@ with their uncertainties; :mod:`.synthetic` makes logs with flexarm itself, at k
 
 from .compare import Comparison, compare, dominant_mode, fit_percent
 from .identify import Identification, IdentificationError, identify, parse_parameters, scenario_with, write_fitted
-from .logs import (Log, LogError, bridge_strain, check_time_step, column_warnings, read_log, scenario_with_log_input,
+from .logs import (Log, LogError, bridge_strain, check_time_step, check_time_span, column_warnings, read_log, scenario_with_log_input,
                    to_strain)
 from .synthetic import synthetic_log, write_log
 
 __all__ = ["Log", "LogError", "read_log", "bridge_strain", "to_strain", "Comparison", "compare", "dominant_mode",
            "fit_percent", "Identification", "IdentificationError", "identify", "parse_parameters", "scenario_with",
-           "write_fitted", "scenario_with_log_input", "column_warnings", "check_time_step", "synthetic_log", "write_log"]
+           "write_fitted", "scenario_with_log_input", "column_warnings", "check_time_step", "check_time_span", "synthetic_log", "write_log"]

@@ -31,7 +31,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["Log", "LogError", "read_log", "bridge_strain", "to_strain", "scenario_with_log_input", "column_warnings",
-           "check_time_step", "BRIDGE_FACTORS", "MIN_SAMPLES", "TIME_STEP_FACTOR"]
+           "check_time_step", "check_time_span", "BRIDGE_FACTORS", "MIN_SAMPLES", "TIME_STEP_FACTOR",
+           "TIME_SPAN_FACTOR"]
 
 #: k / GF of each bridge: V = G·V_ex·(k/GF)·GF·ε + V₀.
 BRIDGE_FACTORS = {"quarter": 0.25, "half": 0.5, "full": 1.0}
@@ -40,6 +41,8 @@ MIN_SAMPLES = 10
 #: a log whose median time step is this factor (or more) off the model's output step, either way, has its time
 #: column in another unit than seconds, and is refused (:func:`check_time_step`).
 TIME_STEP_FACTOR = 1000.0
+#: a log spanning this many times the run (or more) has its time column in another unit (:func:`check_time_span`).
+TIME_SPAN_FACTOR = 200.0
 #: units a time column might be in by mistake, in seconds.
 _TIME_UNITS = {"ms": 1e-3, "µs": 1e-6, "ns": 1e-9, "min": 60.0, "h": 3600.0}
 
@@ -79,6 +82,9 @@ class Log:
         for name in names:
             y = self.columns[name]
             ok = np.isfinite(y)
+            if int(ok.sum()) < MIN_SAMPLES:  # (a dead channel: every cell empty)
+                raise LogError(f"{self.path}: column {name!r} has {int(ok.sum())} valid samples; at least "
+                               f"{MIN_SAMPLES} are needed")
             ts, ys = tl[ok], y[ok]
             v = np.interp(t, ts, ys)
             idx = np.clip(np.searchsorted(ts, t), 1, ts.size - 1)
@@ -103,31 +109,32 @@ def _read_table(path: Path) -> tuple[list[str], NDArray]:
             t = np.asarray(ds["t"].values, dtype=float)
             names = ["t"] + [str(v) for v in ds.data_vars if ds[v].dims == ("t",)]
             cols = [t] + [np.asarray(ds[v].values, dtype=float) for v in names[1:]]
-        return names, np.column_stack(cols)
+        return names, np.column_stack(cols), None
     import csv
 
-    try:
-        with open(path, newline="") as fh:
-            rows = list(csv.reader(fh))
-    except OSError as exc:
-        raise LogError(f"{path}: {exc.strerror or exc}") from None
-    rows = [r for r in rows if r and not r[0].lstrip().startswith("#")]
+    try:  # (utf-8-sig: the byte-order mark a spreadsheet may write is not part of the first name)
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            reader = csv.reader(fh)
+            rows = [(reader.line_num, r) for r in reader]
+    except (OSError, UnicodeDecodeError) as exc:
+        raise LogError(f"{path}: {getattr(exc, 'strerror', None) or exc}") from None
+    rows = [(k, r) for k, r in rows if r and not r[0].lstrip().startswith("#")]
     if not rows:
         raise LogError(f"{path}: the file is empty")
-    names = [h.strip() for h in rows[0]]
+    names = [h.strip() for h in rows[0][1]]
     twice = sorted({n for n in names if names.count(n) > 1})
     if twice:
         raise LogError(f"{path}: the column {twice[0]!r} appears {names.count(twice[0])} times in the header")
     data = np.full((len(rows) - 1, len(names)), np.nan)
-    for i, r in enumerate(rows[1:]):
+    for i, (line, r) in enumerate(rows[1:]):
         if len(r) != len(names):  # (a cut or merged line: refused, as a torque table's; an empty cell is a NaN)
-            raise LogError(f"{path}: row {i + 2} has {len(r)} fields; the header has {len(names)}")
+            raise LogError(f"{path}: line {line} has {len(r)} fields; the header has {len(names)}")
         for j, cell in enumerate(r[: len(names)]):
             try:
                 data[i, j] = float(cell) if cell.strip() else np.nan
             except ValueError:
-                raise LogError(f"{path}: row {i + 2}, column {names[j]!r}: {cell!r} is not a number") from None
-    return names, data
+                raise LogError(f"{path}: line {line}, column {names[j]!r}: {cell!r} is not a number") from None
+    return names, data, [k for k, _ in rows[1:]]
 
 
 def read_log(path: str | Path, required: Sequence[str] = ()) -> Log:
@@ -136,18 +143,25 @@ def read_log(path: str | Path, required: Sequence[str] = ()) -> Log:
     path = Path(path)
     if not path.exists():
         raise LogError(f"{path}: no such file")
-    names, data = _read_table(path)
+    names, data, lines = _read_table(path)
+
+    def where(k: int) -> str:  # sample k (0-based) as the user finds it: a CSV's line, a NetCDF's index
+        return f"line {lines[k]}" if lines is not None else f"sample {k}"
+
     if "t" not in names:
         raise LogError(f"{path}: no time column 't' (columns: {', '.join(names)})")
     t = data[:, names.index("t")]
     if not np.all(np.isfinite(t)):
-        raise LogError(f"{path}: column 't' has {int(np.count_nonzero(~np.isfinite(t)))} missing or non-finite times")
+        k = int(np.flatnonzero(~np.isfinite(t))[0])
+        raise LogError(f"{path}: column 't' has {int(np.count_nonzero(~np.isfinite(t)))} missing or non-finite times, "
+                       f"the first at {where(k)}")
     if t.size < MIN_SAMPLES:
         raise LogError(f"{path}: {t.size} samples; a log needs at least {MIN_SAMPLES}")
     bad = np.flatnonzero(np.diff(t) <= 0)
     if bad.size:
         k = int(bad[0])
-        raise LogError(f"{path}: the time column is not increasing at row {k + 3} (t = {t[k + 1]:g} after {t[k]:g} s)")
+        raise LogError(f"{path}: the time column is not increasing at {where(k + 1)} (t = {t[k + 1]:g} after "
+                       f"{t[k]:g} s)")
     missing = [c for c in required if c not in names]
     if missing:
         raise LogError(f"{path}: no column {missing[0]!r} (columns: {', '.join(names)})")
@@ -244,6 +258,22 @@ def column_warnings(log: Log, expected: Sequence[str], available: Sequence[str],
         if name not in log.columns and name not in skip:
             out.append(f"sensor {name!r} of the scenario has no column in the log {log.path}")
     return out
+
+
+def check_time_span(log: Log, t_start: float, t_end: float, offset: float = 0.0) -> None:
+    """Refuse, before any run, a log that does not overlap the run (log time = model time + ``offset``), and one
+    that spans :data:`TIME_SPAN_FACTOR` times the run or more: its time column is in ms (a log at a few kHz in ms has
+    a step within :func:`check_time_step`'s factor of the model's)."""
+    if not np.isfinite(offset):
+        raise LogError(f"--offset {offset} is not allowed; expected a finite time (s)")
+    a, b = float(log.t[0]) - offset, float(log.t[-1]) - offset
+    if b <= t_start or a >= t_end:
+        raise LogError(f"{log.path}: the log holds {float(log.t[0]):g} … {float(log.t[-1]):g} s, which with the offset "
+                       f"{offset:g} s is the model's {a:g} … {b:g} s: outside the run's {t_start:g} … {t_end:g} s")
+    if (b - a) >= TIME_SPAN_FACTOR * (t_end - t_start):
+        raise LogError(f"{log.path}: the log spans {b - a:g} (s), {(b - a) / (t_end - t_start):.0f} times the run's "
+                       f"{t_end - t_start:g} s: is its time column in ms? flexarm's logs are in seconds (a longer "
+                       "recording: cut it to the run, or run as long)")
 
 
 def check_time_step(log: Log, dt_model: float | None) -> None:
