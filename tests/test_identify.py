@@ -296,4 +296,4 @@ def test_the_fitted_scenario_keeps_the_fitted_line_s_own_comment():
     text = write_fitted(RIG.read_text(), p, [0.55123], [[0.54, 0.56]])
     lines = [ln for ln in text.splitlines() if ln.startswith("tip_mass")]
     assert lines == ["tip_mass = 0.721        # joint-2 motor (kg)",  # link 1's, untouched
-                     "tip_mass = 0.551  # fitted; 95 % interval [0.54, 0.56]; payload (kg)"]
+                     "tip_mass = 0.55123  # fitted; 95 % interval [0.54, 0.56]; payload (kg)"]

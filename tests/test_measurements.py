@@ -255,7 +255,7 @@ def test_cli_compare_and_identify(tmp_path):
     line = next(ln for ln in (tmp_path / "fitted.toml").read_text().splitlines() if ln.strip().startswith("EI ="))
     lo, hi = fit["ci95"]
     assert f"# fitted; 95 % interval [" in line and lo <= fitted.arm.links[1].EI <= hi
-    assert abs(fitted.arm.links[1].EI - fit["value"]) <= 0.05 * (hi - lo) + 1e-15  # rounded within its interval
+    assert fitted.arm.links[1].EI == fit["value"]  # every digit: the file reproduces the fit
     assert fitted.arm.links[1].mass_per_length == sc.arm.links[1].mass_per_length  # the rest untouched
     table = CliRunner().invoke(app, ["identify", str(path), str(log), "--fit", "link2.EI"])
     row = next(ln for ln in table.output.splitlines() if ln.strip().startswith("link2.EI"))

@@ -704,9 +704,9 @@ def _supported(value: float, lo: float, hi: float) -> tuple[str, str, str]:
 
 def write_fitted(source_text: str, params: Sequence[Parameter], values: Sequence[float],
                  ci95: Sequence[Sequence[float]] | None = None, note: str | None = None) -> str:
-    """The scenario file's text with the fitted values written in; a missing key is added. With ``ci95`` each
-    value is written to the digits its 95 % interval supports, with the interval in the line's comment (its own
-    comment after it); ``note`` (a ``# …`` comment) takes that place otherwise."""
+    """The scenario file's text with the fitted values written in, every digit (the file reproduces the fit); a
+    missing key is added. With ``ci95`` the line's comment gives the 95 % interval, to the digits it supports (the
+    line's own comment after it); ``note`` (a ``# …`` comment) takes that place otherwise."""
     lines = source_text.splitlines()
     header = re.compile(r"^\s*\[")
     for p, v in zip(params, values):
@@ -720,10 +720,10 @@ def write_fitted(source_text: str, params: Sequence[Parameter], values: Sequence
         i = starts[0]
         end = next((k for k in range(i + 1, len(lines)) if header.match(lines[k])), len(lines))
         key = re.compile(rf"^(\s*){re.escape(p.field)}\s*=\s*[^#]*?(\s*#.*)?$")
-        if ci95 is not None:
-            lo, hi = (float(x) for x in ci95[list(params).index(p)])
-            value, a, b = _supported(float(v), lo, hi)
-            text, comment = f"{p.field} = {value}", f"# fitted; 95 % interval [{a}, {b}]"
+        if ci95 is not None:  # the value in full: rounded to its own interval, a correlated pair (EI and payload)
+            lo, hi = (float(x) for x in ci95[list(params).index(p)])  # would leave the fit's point
+            _, a, b = _supported(float(v), lo, hi)
+            text, comment = f"{p.field} = {float(v)!r}", f"# fitted; 95 % interval [{a}, {b}]"
         else:
             text, comment = f"{p.field} = {float(v)!r}", note
         for k in range(i + 1, end):
