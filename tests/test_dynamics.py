@@ -415,3 +415,19 @@ def test_python_calls_with_bad_arguments_get_one_line_naming_them():
     a = inverse_dynamics(m, (0.0, 0.1), ["0.1*t^3", "0"], t_eval=[0.0, 0.05, 0.1])
     b = inverse_dynamics(m, (0.0, 0.1), PrescribedMotion(["0.1*t^3", "0"]), t_eval=[0.0, 0.05, 0.1])
     assert a.success and np.array_equal(a.tau, b.tau)
+
+
+def test_a_run_whose_energy_balance_does_not_close_is_warned_about():
+    """ode45's tolerances (RK45, rtol 1e-3) on the seed arm pass the run's own error test and miss the energy
+    balance by a third of the work done: the run says so; at rtol 1e-8 it closes to round-off and says nothing."""
+    from flexarm import simulate
+
+    model = Model(Arm.from_toml(EXAMPLES / "seed000_rigid_flexible.toml"))
+    t = np.linspace(0.0, 2.0, 201)
+    with pytest.warns(RuntimeWarning, match=r"the energy balance misses by .* of the .* J the run exchanged"):
+        loose = simulate(model, (0.0, 2.0), [0.412, 0.412], method="RK45", rtol=1e-3, atol=1e-4, t_eval=t)
+    assert loose.success and any("energy balance misses" in w for w in loose.warnings)
+    tight = simulate(model, (0.0, 2.0), [0.412, 0.412], rtol=1e-8, atol=1e-11, t_eval=t)
+    o = tight.outputs
+    gap = o["energy_total"] - o["energy_total"][0] - o["work_in"] + o["dissipated"]
+    assert np.max(np.abs(gap)) < 1e-9 * np.max(o["work_in"]) and not tight.warnings

@@ -420,6 +420,8 @@ def reduce(
     t_end: float | None = typer.Option(None, "--t-end", help="Shorten the scenario's time span (s)."),
     reference_modes: int = typer.Option(20, "--reference-modes", help="Modes of the converged reference."),
     reference_rtol: float = typer.Option(1e-9, "--reference-rtol", help="Tolerance of the reference."),
+    rtol: float = typer.Option(1e-8, "--rtol", help="Tolerance of the cases (atol = rtol·1e-3): tight enough that "
+                               "the integration's error stays below the models' own."),
     reference_method: str | None = typer.Option(
         None, "--reference-method",
         help="Integrator of the reference (default auto: Rodas4 if the damped model is stiff, else compiled DOP853)."),
@@ -429,7 +431,7 @@ def reduce(
 ) -> None:
     """Order-reduction study: full TGM(N), TGM(k) and AIM(k of N) against a converged reference."""
     import numpy as np
-    from .schema import METHODS
+    from .schema import MAX_MODES, METHODS
 
     with _user_errors():
         sc = _scenario(scenario)
@@ -457,12 +459,18 @@ def reduce(
                           style="yellow")
         if not 0 < reference_rtol < 1e-3:
             raise ValueError(f"--reference-rtol {reference_rtol} is not allowed; expected 0 < rtol < 1e-3")
+        if not 0 < rtol < 1e-3:
+            raise ValueError(f"--rtol {rtol} is not allowed; expected 0 < rtol < 1e-3")
+        if not 2 <= reference_modes <= MAX_MODES or reference_modes <= max(Ns):
+            raise ValueError(f"--reference-modes {reference_modes} is not allowed; expected more modes than --modes' "
+                             f"largest, {max(Ns)}, and at most {MAX_MODES}")
         if reference_method is not None and reference_method not in METHODS:
             raise ValueError(f"--reference-method {reference_method!r} is not allowed; expected one of "
                              f"{', '.join(METHODS)}")
         from .studies.reduction import reduction_study
         study = reduction_study(sc, modes=Ns, keep=ks, methods=ms, reference_modes=reference_modes,
-                                reference_method=reference_method, reference_rtol=reference_rtol, repeats=repeats,
+                                reference_method=reference_method, reference_rtol=reference_rtol, rtol=rtol,
+                                atol=rtol * 1e-3, repeats=repeats,
                                 budget=budget, t_end=t_end, log=lambda m: console.print(m, style="dim"))
         console.print(study.to_markdown())
         from .report import write_study

@@ -416,7 +416,8 @@ _FLEXIBLE = Section(
         Key("mode_shapes", "string", default="clamped-mass", choices=MODE_SHAPES, example="clamped-body",
             description=(
                 "Tip load of the assumed modes: all outboard mass (`clamped-mass`), the full rigid-body "
-                "load at the current configuration (`clamped-body`), none (`clamped-free`), or the "
+                "load of the outboard links with the arm straight, every joint angle 0 (`clamped-body`; in "
+                "Python `Model(arm, theta_ref=...)` takes other angles), none (`clamped-free`), or the "
                 "seed paper's cos² projection (`projected-mass`); docs/modes.md.")),
         Key("kelvin_voigt", "float", "s", 0.0, range=_NONNEG, example=2e-4,
             description="Kelvin–Voigt coefficient c: modal damping D = c·K (mode n gets the ratio c·ωn/2)."),
@@ -1083,8 +1084,9 @@ def render_markdown() -> str:
         "`[input] table` and `[input.prescribed] table` name CSV files (relative paths are taken from the "
         "scenario file's folder). The header is `t, tau_1, ..., tau_n` (torques, N m) or "
         "`t, theta_1, ..., theta_n` (angles, rad), with one column per joint, in any letter case; blank "
-        "lines and lines starting with `#` are skipped. The table needs at least 2 data rows, strictly "
-        "increasing finite times and finite values.",
+        "lines and lines starting with `#` are skipped. The table needs at least 2 data rows, finite values "
+        "and increasing finite times: strictly for angles, while a torque table may give a time twice, a step "
+        "there.",
         "",
         "- **Torques** are interpolated linearly between rows. Before the first time they are the first "
         "row's values, and **past the end of the table they are held at the last row's values** (not "

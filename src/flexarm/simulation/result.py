@@ -248,6 +248,29 @@ def _peak_deflection(model: "Model", q: NDArray) -> dict[int, float]:
     return out
 
 
+#: a run of a full or truncated model whose energy balance ΔE = W_in − W_diss misses by more than this fraction of
+#: the energy it exchanged (or held as kinetic and elastic energy) gets a warning: its tolerances are too loose.
+ENERGY_BALANCE_LIMIT = 1e-3
+
+
+def _check_energy_balance(res: SimulationResult) -> None:
+    """Warn when the run's energy balance does not close: a tolerance that lets the run pass its own error test
+    (atol is absolute, on modal coordinates of 1e-9 … 1e-4) and still says something physically wrong."""
+    o = res.outputs
+    gap = o["energy_total"] - o["energy_total"][0] - o["work_in"] + o["dissipated"]
+    scale = max(float(np.max(np.abs(o["work_in"]))), float(np.max(np.abs(o["dissipated"]))),
+                float(np.max(o["energy_kinetic"] + o["energy_elastic"])))
+    worst = float(np.max(np.abs(gap)))
+    if not (scale > 0.0 and np.isfinite(worst)) or worst <= ENERGY_BALANCE_LIMIT * scale:
+        return
+    rtol, atol = res.attrs.get("rtol"), res.attrs.get("atol")
+    msg = (f"the energy balance misses by {worst:.3g} J, {worst / scale:.2%} of the {scale:.3g} J the run exchanged "
+           f"(ΔE = W_in − W_diss): the integration is not accurate at rtol = {rtol}, atol = {atol}; tighten them "
+           "(atol is absolute, on modal coordinates of 1e-9 … 1e-4)")
+    res.warnings.append(msg)
+    warnings.warn(msg, RuntimeWarning, stacklevel=4)
+
+
 def build_result(model: "DynamicsModel", outputs: OutputMap | None, t: NDArray, y: NDArray, tau: NDArray,
                  work_in: NDArray, dissipated: NDArray, *, status: int, message: str, nfev: int, njev: int,
                  nlu: int, wall: float, method: str, attrs: dict[str, Any], deflection_limit: float
@@ -285,6 +308,8 @@ def build_result(model: "DynamicsModel", outputs: OutputMap | None, t: NDArray, 
         wall_time=float(wall), method=method, state_labels=state_labels(model),
         sensor_labels=[c for sensor in omap.sensors for c in sensor.columns], attrs=dict(attrs),
     )
+    if status == SUCCESS and t.size > 1 and "energy_total" in values and model.slaved == "none":
+        _check_energy_balance(res)  # (an AIM's slaved modes do not conserve it: there it tests the model)
     if t.size and full.flexible:
         res.peak_deflection = _peak_deflection(full, q)
         res.max_deflection_ratio = max(res.peak_deflection[ld.index + 1] / ld.link.length for ld in full.flexible)
