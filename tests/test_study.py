@@ -69,7 +69,10 @@ def test_reduce_command_writes_table_and_figures(tmp_path):
 @pytest.mark.parametrize("args,match", [
     (["--t-end", "inf"], "--t-end"),
     (["--methods", "Euler"], "--methods"),
-    (["--modes", "3", "--keep", "1", "--reference-modes", "2"], "reference_modes"),
+    (["--modes", "3", "--keep", "1", "--reference-modes", "2"], "--reference-modes 2 is not allowed; expected more "
+                                                                "modes than --modes' largest, 3, and at most 40"),
+    (["--reference-modes", "50"], "--reference-modes 50 is not allowed"),
+    (["--rtol", "0"], "--rtol 0.0 is not allowed; expected 0 < rtol < 1e-3"),
     (["--modes", "3,5", "--keep", "1,5"], "--keep '1,5' is not allowed: k = 5 is not smaller than the largest"),
     (["--keep", "0"], "--keep"),
     (["--reference-method", "Euler"], "--reference-method"),

@@ -420,7 +420,7 @@ def reduce(
     t_end: float | None = typer.Option(None, "--t-end", help="Shorten the scenario's time span (s)."),
     reference_modes: int = typer.Option(20, "--reference-modes", help="Modes of the converged reference."),
     reference_rtol: float = typer.Option(1e-9, "--reference-rtol", help="Tolerance of the reference."),
-    rtol: float = typer.Option(1e-8, "--rtol", help="Tolerance of the cases (atol = rtol·1e-3): tight enough that "
+    rtol: float = typer.Option(1e-9, "--rtol", help="Tolerance of the cases (atol = rtol·1e-3): tight enough that "
                                "the integration's error stays below the models' own."),
     reference_method: str | None = typer.Option(
         None, "--reference-method",
