@@ -338,3 +338,24 @@ def test_a_log_outside_the_run_says_where_each_lies_and_t_is_no_torque(tmp_path)
             "101.5 s; the log holds 0 … 1.5 s)") in str(info.value)
     with pytest.raises(LogError, match="'t' is the log's time column; name the torque columns"):
         scenario_with_log_input(rig, log, "t, tau_1")
+
+
+def test_an_encoder_is_compared_with_the_unquantized_angle(tmp_path):
+    """At the scenario's own parameters an encoder's log differs from the model's angle by its rounding alone: within
+    a count h, and at most h/√3 RMS for any phase of its grid (against the model's angle rounded on a grid of its
+    own phase it had been 0.67 counts RMS)."""
+    from typer.testing import CliRunner
+
+    from flexarm.cli import app
+    from flexarm.measurements.synthetic import synthetic_log
+
+    rig = ROOT / "examples" / "seed000_rig.toml"
+    sc = Scenario.from_toml(rig)
+    synthetic_log(sc, rng=3, path=tmp_path / "self.csv")
+    res = CliRunner().invoke(app, ["compare", str(rig), str(tmp_path / "self.csv"), "--json"])
+    assert res.exit_code == 0, res.output
+    sensors = json.loads(res.stdout)["sensors"]
+    for s in sc.sensors:
+        if s.type == "encoder":
+            h = 2 * np.pi / s.counts_per_rev
+            assert sensors[s.name]["max"] <= h * (1 + 1e-9) and sensors[s.name]["rms"] <= h / np.sqrt(3)

@@ -776,6 +776,7 @@ def compare(
         sc = _scenario(scenario_file)
         sc, log, used = _log_and_input(sc, log_file, offset, input_from_log)
         from .measurements import column_warnings, compare as cmp_fn
+        from .measurements.compare import unquantized
 
         # the signals are checked against the model's outputs before the run
         model = sc.model()
@@ -802,7 +803,7 @@ def compare(
         result = sc.run(model=model)
         if signals is None:  # the scenario's sensors that the log holds; without sensors, every column that is an output
             chosen = [n for n in result.sensor_labels if n in log.names] or None
-        cmp = cmp_fn(result, log, sensors=chosen, offset=offset)
+        cmp = cmp_fn(result, log, sensors=chosen, offset=offset, model_signals=unquantized(sc.sensors))
         expected = [c for s in sc.sensors for c in s.columns] if signals is None else []
         cmp.info["warnings"] = column_warnings(log, expected, list(result.outputs), used_as_input=used)
         written = []
@@ -897,6 +898,7 @@ def identify(
                 raise ValueError(f"--noise {noise!r}: {name!r} is not a sensor the fit uses; expected one of "
                                  f"{', '.join(fitted_to) or 'none'} (the log's sensors and outputs of the model)")
         from .measurements import column_warnings, compare as cmp_fn, identify as fit_fn, write_fitted
+        from .measurements.compare import unquantized
         _progress_logging(quiet)
         res = fit_fn(sc, log, [p for p in fit.split(",") if p.strip()], offset=offset, noise=sig or None,
                      progress=not quiet)
@@ -916,8 +918,9 @@ def identify(
             from .plots import plot_log_comparison
 
             plot.mkdir(parents=True, exist_ok=True)
-            before = cmp_fn(sc.run(), log, sensors=fitted_to, offset=offset, modes=False)
-            after = cmp_fn(res.fitted.run(), log, sensors=fitted_to, offset=offset, modes=False)
+            angles = unquantized(sc.sensors)
+            before = cmp_fn(sc.run(), log, sensors=fitted_to, offset=offset, modes=False, model_signals=angles)
+            after = cmp_fn(res.fitted.run(), log, sensors=fitted_to, offset=offset, modes=False, model_signals=angles)
             written.append(plot_log_comparison(before, plot / "identify.png", fitted=after,
                                                title=f"{sc.name}: the scenario and the fit against {log_file.name}"))
     if json_output:

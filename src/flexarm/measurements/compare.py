@@ -2,7 +2,9 @@
 
 Metrics per sensor, over the model times the log covers (``y`` measured, ``ŷ`` the model):
 
-- ``rms``, ``max``: of y − ŷ, in the sensor's unit;
+- ``rms``, ``max``: of y − ŷ, in the sensor's unit (a quantized encoder against the model's unquantized angle:
+  a right model then leaves the encoder's own rounding, zeroed at the start, within ±h for h = 2π/counts and
+  h/√12 to h/√3 RMS by its grid's phase);
 - ``nrms``: rms / (max y − min y);
 - ``fit_percent``: 100 (1 − ‖y − ŷ‖ / ‖y − ȳ‖), the usual system-identification fit (100 % is exact);
 - ``frequency_hz``, ``damping_ratio`` of each signal: a damped sine A e^(−ζωt) sin(ω_d t + φ) + c + d t
@@ -12,14 +14,14 @@ Metrics per sensor, over the model times the log covers (``y`` measured, ``ŷ`` 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
 from .logs import Log
 
-__all__ = ["Comparison", "compare", "dominant_mode", "fit_percent"]
+__all__ = ["Comparison", "compare", "dominant_mode", "fit_percent", "unquantized"]
 
 
 def fit_percent(y: NDArray, yhat: NDArray) -> float:
@@ -88,9 +90,21 @@ class Comparison:
         return {"sensors": self.metrics, "dropped_samples": self.dropped, **self.info}
 
 
+def unquantized(sensors) -> dict[str, str]:
+    """{encoder column: the joint angle it reads} for the quantized encoders among ``sensors``: the model's side of a
+    comparison or fit (the model's rounding, on a grid of another phase than the rig's encoder, would add its own
+    error to the log's)."""
+    return {s.name: f"theta_{s.joint}" for s in sensors if s.type == "encoder" and s.counts_per_rev}
+
+
 def compare(result, log: Log, sensors: Sequence[str] | None = None, offset: float = 0.0,
-            modes: bool = True) -> Comparison:
-    """Compare a run's outputs with a log on the run's output times (log time = model time + ``offset``)."""
+            modes: bool = True, model_signals: Mapping[str, str] | None = None) -> Comparison:
+    """Compare a run's outputs with a log on the run's output times (log time = model time + ``offset``).
+
+    ``model_signals``: {log column: the model output it is compared with} where the two differ (a quantized
+    encoder against its unquantized angle, :func:`unquantized`); by default each column's own output.
+    """
+    model_signals = dict(model_signals or {})
     names = [n for n in (sensors or log.names) if n in result.outputs]
     if not names:
         raise ValueError(f"{log.path}: no column matches an output of the model (outputs: "
@@ -99,7 +113,7 @@ def compare(result, log: Log, sensors: Sequence[str] | None = None, offset: floa
     metrics: dict[str, dict[str, float]] = {}
     for name in names:
         m = masks[name]
-        y, yhat, tt = values[name][m], result.outputs[name][m], result.t[m]
+        y, yhat, tt = values[name][m], result.outputs[model_signals.get(name, name)][m], result.t[m]
         if y.size < 2:
             t0, t1 = float(result.t[0]), float(result.t[-1])
             raise ValueError(f"{log.path}: column {name!r} covers fewer than 2 model times (with the offset {offset:g} s "
@@ -114,6 +128,7 @@ def compare(result, log: Log, sensors: Sequence[str] | None = None, offset: floa
             out["frequency_hz"], out["damping_ratio"] = dominant_mode(tt, y)
             out["model_frequency_hz"], out["model_damping_ratio"] = dominant_mode(tt, yhat)
         metrics[name] = out
-    return Comparison(t=result.t, measured=values, model={n: result.outputs[n] for n in names}, masks=masks,
+    return Comparison(t=result.t, measured=values, model={n: result.outputs[model_signals.get(n, n)] for n in names},
+                      masks=masks,
                       units={n: result.units.get(n, "") for n in names}, metrics=metrics,
                       dropped={n: log.dropped.get(n, 0) for n in names})
