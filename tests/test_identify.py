@@ -297,3 +297,19 @@ def test_the_fitted_scenario_keeps_the_fitted_line_s_own_comment():
     lines = [ln for ln in text.splitlines() if ln.startswith("tip_mass")]
     assert lines == ["tip_mass = 0.721        # joint-2 motor (kg)",  # link 1's, untouched
                      "tip_mass = 0.55123  # fitted; 95 % interval [0.54, 0.56]; payload (kg)"]
+
+
+def test_a_parameter_the_data_do_not_see_gets_no_interval_and_leaves_the_others_theirs(tmp_path):
+    """Link 1's mass has no effect at zero gravity (its inertia is given): fitted with EI it gets no interval, and EI
+    the one it has when fitted alone (every interval had been blank)."""
+    text = RIG.read_text().replace("inertia = 0.0812", "inertia = 0.0812\nmass = 1.0", 1)
+    (tmp_path / "rig.toml").write_text(text)
+    sc = dataclasses.replace(Scenario.from_toml(tmp_path / "rig.toml"))
+    sc = dataclasses.replace(sc, simulation=dataclasses.replace(sc.simulation, t_end=0.8))
+    log = synthetic_log(_truth(sc, {"link2.EI": TRUTH["link2.EI"]}), noise={"strain": 0.2e-6}, rng=9)
+    alone = identify(sc, log, ["link2.EI"])
+    both = identify(sc, log, ["link2.EI", "link1.mass"])
+    assert abs(both.values[0] - alone.values[0]) < 0.05 * alone.stderr[0]  # (measured 0.014: the searches stop at xtol)
+    assert both.stderr[0] == pytest.approx(alone.stderr[0], rel=1e-2) and np.isfinite(both.stderr[0])
+    assert np.isinf(both.stderr[1]) and both.values[1] == 1.0
+    assert any(w.startswith("link1.mass: no effect on these data") for w in both.warnings)

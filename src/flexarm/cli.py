@@ -900,8 +900,12 @@ def identify(
         from .measurements import column_warnings, compare as cmp_fn, identify as fit_fn, write_fitted
         from .measurements.compare import unquantized
         _progress_logging(quiet)
-        res = fit_fn(sc, log, [p for p in fit.split(",") if p.strip()], offset=offset, noise=sig or None,
-                     progress=not quiet)
+        with warnings.catch_warnings(record=True) as caught:  # (a run's warnings, once each, as warning lines)
+            warnings.simplefilter("always")
+            res = fit_fn(sc, log, [p for p in fit.split(",") if p.strip()], offset=offset, noise=sig or None,
+                         progress=not quiet)
+        for w in dict.fromkeys(str(c.message) for c in caught):
+            res.warnings.append(f"a run of the fit: {w}")
         res.warnings[:0] = column_warnings(log, [c for s in sc.sensors for c in s.columns], outputs, used)
         written = []
         if out is not None and not (res.success or res.interrupted):

@@ -533,7 +533,8 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
             angles = {k: (run.outputs[model_name[k]][masks[k]] - run.outputs[model_name[k]][0]) / steps[k]
                       for k in steps}
             quantized = steps if encoder_noise == "quantized" else {}
-            cov_rel, draws, more = _covariance(J, parts, names, quantized, sigma, angles, m, n)
+            cov_rel, draws, more = _covariance(J, parts, names, quantized, sigma, angles, m, n,
+                                               labels=[p.name for p in params])
         except KeyboardInterrupt:
             interrupted, draws = True, None
     if interrupted:
@@ -593,11 +594,25 @@ def _central_jacobian(r, x, lo, hi, rtol):
     return np.column_stack(cols)
 
 
-def _covariance(J, parts, names, steps, sigma, angles, m, n):
+def _covariance(J, parts, names, steps, sigma, angles, m, n, labels=None):
     """The sandwich H M H of the scaled parameters (module notes); with quantized encoders, also
     :data:`ERROR_DRAWS` draws of the linearized estimator's error H Jᵀε over the encoders' phases and the
     other sensors' Gaussian noise (None without encoders); and warnings."""
     rows = np.cumsum([0] + [parts[k].size for k in names])
+    # a parameter the data do not see (its column of J zero) gets no interval; the others theirs, it held fixed
+    norms = np.linalg.norm(J, axis=0)
+    seen = norms > 1e-12 * max(float(np.max(norms)), 1e-300)
+    if not np.all(seen) and np.any(seen):
+        cov, draws, more = _covariance(J[:, seen], parts, names, steps, sigma, angles, m, int(seen.sum()))
+        full = np.full((n, n), np.inf)
+        full[np.ix_(seen, seen)] = cov
+        if draws is not None:
+            wide = np.full((draws.shape[0], n), np.nan)
+            wide[:, seen] = draws
+            draws = wide
+        blind = ", ".join(labels[i] for i in np.flatnonzero(~seen)) if labels else f"{int((~seen).sum())} parameters"
+        return full, draws, more + [f"{blind}: no effect on these data (the sensitivity is zero), so no interval; the "
+                                    "others' intervals hold it fixed"]
     try:
         H = np.linalg.inv(J.T @ J)
     except np.linalg.LinAlgError:
