@@ -313,3 +313,13 @@ def test_a_parameter_the_data_do_not_see_gets_no_interval_and_leaves_the_others_
     assert both.stderr[0] == pytest.approx(alone.stderr[0], rel=1e-2) and np.isfinite(both.stderr[0])
     assert np.isinf(both.stderr[1]) and both.values[1] == 1.0
     assert any(w.startswith("link1.mass: no effect on these data") for w in both.warnings)
+
+
+def test_an_interval_ends_at_the_fields_bound():
+    """Two dampings the data cannot tell apart (correlated −1) have linearized intervals wider than their values:
+    those of fields that are >= 0 end at 0, and the fit says so (they had run to −0.28 and −0.0077)."""
+    sc = _rig(0.8)
+    log = synthetic_log(_truth(sc), noise={"strain": 0.2e-6}, rng=6)
+    res = identify(sc, log, ["link2.damping_ratio", "link2.kelvin_voigt"])
+    assert np.all(res.ci95[:, 0] >= 0.0) and np.all(res.ci95[:, 0] <= res.values)
+    assert any("reached past the field's allowed range and ends at its bound" in w for w in res.warnings)

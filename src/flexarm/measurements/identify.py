@@ -555,6 +555,14 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
     if not interrupted and draws is not None:  # x = x̂ − δ: the interval between the error's quantiles
         lo_q, hi_q = np.quantile(draws, [0.025, 0.975], axis=0)
         ci = np.column_stack([values - hi_q * p0, values - lo_q * p0])
+    bounds = np.array([[p.lo, p.hi] for p in params], dtype=float)
+    with np.errstate(invalid="ignore"):
+        cut = [params[i].name for i in range(n) if np.isfinite(ci[i]).all()
+               and (ci[i, 0] < bounds[i, 0] or ci[i, 1] > bounds[i, 1])]
+    ci = np.clip(ci, bounds[:, :1], bounds[:, 1:])  # an interval past a field's allowed range ends at its bound
+    if cut:
+        warnings.append(f"the 95 % interval of {', '.join(cut)} reached past the field's allowed range and ends at "
+                        "its bound there (a linearized interval that wide says little)")
     for i in range(n):
         for j in range(i + 1, n):
             if abs(corr[i, j]) > CORRELATION_LIMIT:
