@@ -64,6 +64,14 @@ def test_reduce_command_writes_table_and_figures(tmp_path):
     for suffix in (".md", ".csv", "_tip.png", "_error_cost.png"):
         assert Path(f"{stem}{suffix}").is_file()
     assert Path(f"{stem}_tip.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    import csv
+
+    with open(f"{stem}.csv") as fh:  # the CSV's errors are fractions of the range, named so; the table's in %
+        rows = list(csv.DictReader(fh))
+    assert "tip_rms_fraction" in rows[0] and "tip_rms" not in rows[0]
+    table = Path(f"{stem}.md").read_text()
+    first = next(ln for ln in table.splitlines() if ln.startswith(f"| {rows[0]['label']} |"))
+    assert float(first.split("|")[6]) == pytest.approx(100 * float(rows[0]["tip_rms_fraction"]), rel=1e-2)
 
 
 @pytest.mark.parametrize("args,match", [

@@ -106,8 +106,12 @@ class ReductionStudy:
             )
         return "\n".join(lines) + "\n"
 
+    #: the CSV's error columns, as fractions of the reference signal's range (the Markdown table gives them in %)
+    FRACTIONS = ("tip_rms", "tip_max", "strain_rms", "strain_max", "moment_rms", "moment_max")
+
     def write_csv(self, path: str | Path) -> Path:
-        rows = [c.row() for c in self.cases]
+        """The cases, one row each; the error columns are named ``…_fraction`` (of the reference's range)."""
+        rows = [{(f"{k}_fraction" if k in self.FRACTIONS else k): v for k, v in c.row().items()} for c in self.cases]
         with atomic_path(path) as tmp:
             with open(tmp, "w", newline="") as fh:
                 w = csv.DictWriter(fh, fieldnames=list(rows[0]))
