@@ -430,7 +430,6 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
     # an encoder is fitted against the model's unquantized angle: a quantized model output is piecewise
     # constant in the parameters, and has no useful derivative
     model_name = {n: f"theta_{kinds[n].joint}" if n in kinds and kinds[n].type == "encoder" else n for n in names}
-    # (every encoder: one without counts reads the angle itself)
     # the fit's variables: p = b + x p0, x = 1 at the start (p0 = the start, b = 0; for a start at 0, p0 its scale,
     # b = −p0), so that the search's relative difference steps never vanish
     p0 = np.array([p.scale for p in params])
