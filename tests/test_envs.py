@@ -248,3 +248,43 @@ def test_bad_learning_settings_are_refused():
         FlexibleArmEnv(success_bonus=-1.0)
     with pytest.raises(ValueError, match="observe = 'all' is not allowed; expected one of sensors, state, task"):
         FlexibleArmEnv(observe="all")
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"max_torque": float("inf")}, r"max_torque = inf is not allowed; expected one finite torque > 0"),
+    ({"max_torque": [1.0, 2.0, 3.0]}, r"max_torque = \[1.0, 2.0, 3.0\] is not allowed"),
+    ({"tolerance": -1.0}, r"tolerance = -1.0 is not allowed; expected a distance > 0"),
+    ({"sensor_noise": float("nan")}, r"sensor_noise = nan is not allowed; expected a number >= 0"),
+    ({"sensor_noise": -0.1}, r"sensor_noise = -0.1 is not allowed"),
+    ({"rtol": 0.0}, r"rtol = 0.0, atol = 1e-09 are not allowed; expected numbers in \(0, 1\)"),
+    ({"dt": "0.01"}, r"dt = '0.01' is not allowed; expected a number"),
+])
+def test_settings_out_of_range_are_refused_by_name(kwargs, message):
+    """Each had been accepted, then failed later (a NaN reward, NumPy's "scale < 0", a ZeroDivisionError)."""
+    with pytest.raises(ValueError, match=message):
+        FlexibleArmEnv(**kwargs)
+
+
+def test_bad_actions_and_reset_options_are_refused_and_inf_is_clipped():
+    env = FlexibleArmEnv()
+    with pytest.raises(RuntimeError, match="call reset"):
+        env.step(np.zeros(2, np.float32))
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action = \[nan, 0.0\] is not allowed; expected numbers"):
+        env.step(np.array([np.nan, 0.0], np.float32))  # (it had given a NaN reward)
+    for bad in (np.zeros(3, np.float32), np.zeros((1, 2), np.float32), np.float32(0.5)):
+        with pytest.raises(ValueError, match=r"action of shape .* is not allowed; expected \(2,\)"):
+            env.step(bad)
+    _, r_inf, *_ = env.step(np.array([np.inf, -np.inf], np.float32))
+    env.reset(seed=0)
+    _, r_one, *_ = env.step(np.array([1.0, -1.0], np.float32))
+    assert r_inf == r_one  # ±inf is ±1
+    for options, message in (({"target": [0.4, 0.1, 0.0]}, r"'target'.*expected 2 finite numbers"),
+                             ({"theta0": [np.nan, 0.0]}, r"'theta0'.*expected 2 finite numbers"),
+                             ({"thetta0": [1.0, 1.0]}, r"'thetta0'.* is not allowed; the options are params, theta0")):
+        with pytest.raises(ValueError, match=message):
+            env.reset(seed=0, options=options)
+    vec = flexarm.envs.FlexibleArmVectorEnv(num_envs=2)
+    vec.reset(seed=0)
+    with pytest.raises(ValueError, match=r"actions\[1\] = \[nan, 0.0\] is not allowed"):
+        vec.step(np.array([[0.0, 0.0], [np.nan, 0.0]]))

@@ -105,6 +105,10 @@ def step_outcome(reach, d, tolerance, rate_max, w_max, status, k, steps):
     return terminated, (k >= steps) | failed, failed
 
 
+#: the keys ``reset(options=...)`` takes
+RESET_OPTIONS = ("params", "theta0", "theta_goal", "target")
+
+
 class FlexibleArmEnv(gym.Env):
     """A planar flexible arm driven by joint torques (see the module notes)."""
 
@@ -121,16 +125,30 @@ class FlexibleArmEnv(gym.Env):
             raise ValueError(f"task = {task!r} is not allowed; expected one of {', '.join(TASKS)}")
         if observe not in OBSERVATIONS:
             raise ValueError(f"observe = {observe!r} is not allowed; expected one of {', '.join(OBSERVATIONS)}")
+        for name, v in (("dt", dt), ("horizon", horizon), ("tolerance", tolerance), ("sensor_noise", sensor_noise),
+                        ("rtol", rtol), ("atol", atol)):
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+                raise ValueError(f"{name} = {v!r} is not allowed; expected a number")
         if not (np.isfinite(dt) and dt > 0) or not (np.isfinite(horizon) and horizon >= dt):
             raise ValueError(f"dt = {dt!r}, horizon = {horizon!r} are not allowed; expected 0 < dt <= horizon (s)")
+        if not (np.isfinite(tolerance) and tolerance > 0):
+            raise ValueError(f"tolerance = {tolerance!r} is not allowed; expected a distance > 0 (m)")
+        if not (np.isfinite(sensor_noise) and sensor_noise >= 0):
+            raise ValueError(f"sensor_noise = {sensor_noise!r} is not allowed; expected a number >= 0")
+        if not (0 < rtol < 1 and 0 < atol < 1):
+            raise ValueError(f"rtol = {rtol!r}, atol = {atol!r} are not allowed; expected numbers in (0, 1)")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode = {render_mode!r} is not allowed; expected None or 'rgb_array'")
         self.scenario = sc
         self.task, self.dt, self.horizon, self.observe = task, float(dt), float(horizon), observe
         self.n = sc.arm.n_links
-        self.max_torque = np.broadcast_to(np.asarray(max_torque, dtype=float), (self.n,)).copy()
-        if np.any(self.max_torque <= 0):
-            raise ValueError(f"max_torque = {max_torque!r} is not allowed; expected torques > 0 (N m)")
+        try:
+            self.max_torque = np.broadcast_to(np.asarray(max_torque, dtype=float), (self.n,)).copy()
+        except (TypeError, ValueError):
+            self.max_torque = np.full(self.n, np.nan)
+        if not np.all(np.isfinite(self.max_torque) & (self.max_torque > 0)):
+            raise ValueError(f"max_torque = {max_torque!r} is not allowed; expected one finite torque > 0 (N m) for "
+                             f"every joint, or {self.n}")
         self._max_torque = self.max_torque.tolist()
         self.randomize = dict(randomize or {})
         from ..measurements.identify import parse_parameters
@@ -335,10 +353,14 @@ class FlexibleArmEnv(gym.Env):
                 self._build(self.scenario)
             self.params = {}
         nq = self.model.n_q
-        th0 = np.asarray(options.get("theta0", self.np_random.uniform(-0.2, 0.2, self.n)), dtype=float)
-        goal = np.asarray(options.get("theta_goal", th0 + self.np_random.uniform(-0.6, 0.6, self.n)), dtype=float)
+        unknown = [k for k in options if k not in RESET_OPTIONS]
+        if unknown:
+            raise ValueError(f"reset(options={{{unknown[0]!r}: ...}}) is not allowed; the options are "
+                             f"{', '.join(RESET_OPTIONS)}")
+        th0 = self._option(options, "theta0", self.n, lambda: self.np_random.uniform(-0.2, 0.2, self.n))
+        goal = self._option(options, "theta_goal", self.n, lambda: th0 + self.np_random.uniform(-0.6, 0.6, self.n))
         self._theta_start, self._theta_goal = th0, goal
-        self._target = np.asarray(options.get("target", self._rigid_tip(goal)), dtype=float)
+        self._target = self._option(options, "target", 2, lambda: self._rigid_tip(goal))
         z0 = np.zeros(self.model.n_state + 2)
         z0[: self.n] = th0
         self._new_run(z0)  # the first advance chooses its first step
@@ -347,15 +369,37 @@ class FlexibleArmEnv(gym.Env):
         del nq
         return self._observation(), self._info()
 
+    @staticmethod
+    def _option(options: dict, name: str, size: int, default) -> np.ndarray:
+        """A reset option of ``size`` finite numbers (one for all), or its ``default()``."""
+        if name not in options:
+            return np.asarray(default(), dtype=float)
+        try:
+            v = np.broadcast_to(np.asarray(options[name], dtype=float), (size,)).copy()
+        except (TypeError, ValueError):
+            v = np.full(size, np.nan)
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"reset(options={{{name!r}: {options[name]!r}}}) is not allowed; expected {size} finite "
+                             "numbers")
+        return v
+
     def step(self, action):
         # a step is a few compiled integration steps; the rest is kept to Python scalars (no small-array
         # NumPy calls, each of which costs microseconds)
         n = self.n
-        act = np.asarray(action).reshape(n).tolist()
+        if self._run is None:
+            raise RuntimeError("FlexibleArmEnv.step: call reset() first")
+        a = np.asarray(action)
+        if a.shape != (n,):
+            raise ValueError(f"action of shape {a.shape} is not allowed; expected ({n},): one number per joint")
+        act = a.tolist()
         hold, torque = self._run.buf.hold, self._max_torque
         aa = 0.0
         for i in range(n):
-            v = act[i] = min(max(float(act[i]), -1.0), 1.0)
+            v = float(act[i])
+            if v != v:  # (±inf clip to ±1, as every action outside [-1, 1]; a NaN has no torque)
+                raise ValueError(f"action = {act} is not allowed; expected numbers (clipped to [-1, 1])")
+            v = act[i] = min(max(v, -1.0), 1.0)
             hold[i] = v * torque[i]
             aa += v * v
         self._run.restart()  # the torque changed: the slope again (as after a breakpoint)

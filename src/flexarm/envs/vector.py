@@ -175,6 +175,9 @@ class FlexibleArmVectorEnv(VectorEnv):
         act = np.asarray(actions, dtype=np.float64)
         if act.shape != (N, nj):
             raise ValueError(f"actions of shape {act.shape} are not allowed; expected ({N}, {nj}): one action per arm")
+        if np.isnan(act).any():  # (±inf clip to ±1, as every action outside [-1, 1]; a NaN has no torque)
+            i = int(np.flatnonzero(np.isnan(act).any(axis=1))[0])
+            raise ValueError(f"actions[{i}] = {act[i].tolist()} is not allowed; expected numbers (clipped to [-1, 1])")
         act = np.clip(act, -1.0, 1.0)
         np.multiply(act, first.max_torque, out=self._hold)
         resets = np.flatnonzero(self._autoreset) if self.autoreset_mode == AutoresetMode.NEXT_STEP else []
