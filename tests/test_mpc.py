@@ -188,22 +188,22 @@ def test_cli_control_reports_the_solves(tmp_path, monkeypatch):
     path = _scenario(tmp_path)
     here = tmp_path / "cwd"
     here.mkdir()
-    monkeypatch.chdir(here)  # CasADi compiles the linearization elsewhere: the working directory gets no files
+    monkeypatch.chdir(here)  # the linearization is compiled elsewhere: the working directory gets no files
     import os
+    import subprocess
 
-    import casadi
+    compiled = []
+    run = subprocess.run
 
-    made_in = []
-    function = casadi.Function
+    def spy(args, *a, **k):  # the compiler's command: its source and library
+        if isinstance(args, list) and "-shared" in args:
+            compiled.append(args)
+        return run(args, *a, **k)
 
-    def spy(*args, **kwargs):  # where each compiled function's C file and library are written
-        if len(args) > 3 and isinstance(args[3], dict) and args[3].get("jit"):
-            made_in.append(os.getcwd())
-        return function(*args, **kwargs)
-
-    monkeypatch.setattr(casadi, "Function", spy)
+    monkeypatch.setattr(subprocess, "run", spy)
     r = CliRunner().invoke(app, ["control", str(path), "--json", "--quiet"])
-    assert made_in and str(here) not in made_in and os.getcwd() == str(here)
+    assert compiled and not any(str(here) in a for cmd in compiled for a in cmd) and os.getcwd() == str(here)
+    assert not any(os.path.exists(os.path.dirname(cmd[-1])) for cmd in compiled)  # its folder removed after loading
     assert list(here.iterdir()) == []
     assert r.exit_code == 0, r.output
     out = json.loads(r.stdout)
@@ -213,3 +213,16 @@ def test_cli_control_reports_the_solves(tmp_path, monkeypatch):
     assert (mp["iterations"], mp["failures"], mp["horizon"], mp["dt_s"]) == (250, 0, 20, 0.01)
     assert sum(mp["blocks"]) == 20
     assert out["type"] == "mpc" and out["metrics"]["peak_tau"] == [pytest.approx(0.5)]
+
+
+def test_ctrl_c_while_the_linearization_compiles_stops_the_command(tmp_path, monkeypatch):
+    """The compiler runs as Python's subprocess, so a Ctrl-C then is a KeyboardInterrupt (CasADi's shell compiler
+    ran it through system(), which ignores the signal in the caller: the run had gone on to its end)."""
+    import subprocess
+
+    def interrupted(args, *a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(subprocess, "run", interrupted)
+    r = CliRunner().invoke(app, ["control", str(_scenario(tmp_path)), "--json", "--quiet"])
+    assert r.exit_code == 130 and "stopped: interrupted (SIGINT); nothing written" in r.output

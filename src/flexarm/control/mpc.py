@@ -359,33 +359,40 @@ def _bind(fn, inputs: list, outputs: list):
 
 
 def _compiled(name: str, inputs, outputs):
-    """The CasADi function, generated as C and compiled by the C compiler (casadi's shell compiler), or run in
-    CasADi's virtual machine when there is none (the same values, slower)."""
+    """The CasADi function, generated as C and compiled by the C compiler, or run in CasADi's virtual machine when
+    there is none (the same values, slower).
+
+    The C file and library go to a folder of the system's temporary directory, removed once the library is loaded
+    (the user's directory gets no files, and one that takes none does not cost the compiled code). The compiler
+    runs as a subprocess of Python's: a Ctrl-C while it runs stops the command (CasADi's own shell compiler runs it
+    through ``system``, which ignores the signal in the caller, and the run went on)."""
     import os
     import shutil
+    import subprocess
     import tempfile
 
     import casadi as ca
 
-    if shutil.which("gcc") is not None or shutil.which("cc") is not None:
-        # CasADi writes its C file and library in the working directory, and removes them when the function goes:
-        # compile in a folder of the system's temporary directory, so that the user's directory gets no files and
-        # one that takes none does not cost the compiled code
-        here = os.getcwd()
-        try:
-            folder = os.path.join(tempfile.gettempdir(), f"flexarm-casadi-{os.getuid() if hasattr(os, 'getuid') else 0}")
-            os.makedirs(folder, exist_ok=True)
-            os.chdir(folder)
-            try:
-                return ca.Function(name, inputs, outputs, {"jit": True, "compiler": "shell",
-                                                           "jit_options": {"flags": ["-O2"], "verbose": False}})
-            finally:
-                os.chdir(here)
-        except (RuntimeError, OSError) as exc:  # pragma: no cover - a compiler that fails, no temporary directory
-            _LOG.info("MPC: compiling the linearization failed (%s); it runs in CasADi's virtual machine", exc)
-    else:  # pragma: no cover - no compiler
+    f = ca.Function(name, inputs, outputs)
+    cc = shutil.which("gcc") or shutil.which("cc")
+    if cc is None:  # pragma: no cover - no compiler
         _LOG.info("MPC: no C compiler: the linearization runs in CasADi's virtual machine")
-    return ca.Function(name, inputs, outputs)
+        return f
+    folder = tempfile.mkdtemp(prefix="flexarm-casadi-")
+    try:
+        gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})
+        gen.add(f)
+        source = gen.generate(folder + os.sep)
+        library = os.path.join(folder, f"{name}.so")
+        done = subprocess.run([cc, "-O2", "-fPIC", "-shared", source, "-o", library], capture_output=True,
+                              text=True)
+        if done.returncode != 0:  # pragma: no cover - a compiler that fails
+            _LOG.info("MPC: compiling the linearization failed (%s); it runs in CasADi's virtual machine",
+                      " ".join(done.stderr.split())[:200])
+            return f
+        return ca.external(name, library)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 @dataclass
