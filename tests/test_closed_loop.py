@@ -331,3 +331,24 @@ def test_a_controller_period_or_end_outside_the_run_is_refused_when_read(tmp_pat
     with pytest.raises(ScenarioError, match=r"controller.t_end = 0.5 is not allowed; expected after \[simulation\] "
                                             r"t_start = 1 s, where the closed loop starts"):
         Scenario.from_toml(tmp_path / "c.toml")
+
+
+def test_a_sampled_loop_started_late_samples_from_its_start():
+    """The arm and a constant reference are time-invariant: a sampled LQG run from t = 1 s equals the one from 0
+    (its controller had caught up the 500 samples between 0 and 1 s at the first instant)."""
+    from flexarm import Model
+    from flexarm.analysis import linearize
+
+    sc = Scenario.from_toml(LQG)
+    cs = sc.controller
+    dm = sc.model()
+    lm = linearize(dm, [0.3, 0.3], outputs=sc.output_map(dm))
+    fb, ob = lqr(lm, cs.weights, cs.r), kalman(lm, cs.measurements, cs.noise, cs.process_noise)
+    plant = Model(sc.arm.with_modes(4))
+    omap = sc.output_map(plant)
+    runs = [simulate_closed_loop(plant, (s, s + 0.1), fb, ["0.3", "0.3"], observer=ob, y0=np.zeros(plant.n_state),
+                                 t_eval=s + np.linspace(0.0, 0.1, 51), outputs=omap, sample_time=2e-3)
+            for s in (0.0, 1.0, 1.001)]
+    assert [r.attrs["samples"] for r in runs] == [50, 50, 50]  # (it had been 550 from t = 1 s)
+    for r in runs[1:]:
+        assert np.max(np.abs(r.theta - runs[0].theta)) < 1e-9 and np.max(np.abs(r.tau - runs[0].tau)) < 1e-6

@@ -13,6 +13,8 @@ integrates its observer alongside the plant.
 
 from __future__ import annotations
 
+import dataclasses
+
 from typing import Any, Sequence
 
 import numpy as np
@@ -195,13 +197,13 @@ def simulate_closed_loop(
     omap = outputs if outputs is not None else OutputMap(plant.full)
     ns, nj = plant.n_state, plant.n_joints
     y_start = np.zeros(ns) if y0 is None else np.asarray(y0, dtype=float).copy()
-    if y0 is None:
-        labels = state_labels(plant)
-        for s, v in zip(controller.state_labels, controller.x0):
-            y_start[labels.index(s)] = v
+    if y0 is None:  # (a design coordinate the plant lacks is named by state_rows)
+        y_start[state_rows(plant, controller.state_labels, "the design")] = controller.x0
     lf = closed_loop_feedback(plant, controller, reference, observer, y_start, omap, reference_rates=reference_rates,
                               sample_time=sample_time, quantize=quantize, torque_limit=torque_limit,
                               discretization=discretization)
+    if lf.sample > 0:  # the first sample at the run's start: the samples are t0 + k T
+        lf = dataclasses.replace(lf, t0=float(t_span[0]))
     tau0 = controller.tau0
     if feedforward is None:
         inputs: Any = [float(v) for v in tau0]
