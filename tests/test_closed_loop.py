@@ -352,3 +352,32 @@ def test_a_sampled_loop_started_late_samples_from_its_start():
     assert [r.attrs["samples"] for r in runs] == [50, 50, 50]  # (it had been 550 from t = 1 s)
     for r in runs[1:]:
         assert np.max(np.abs(r.theta - runs[0].theta)) < 1e-9 and np.max(np.abs(r.tau - runs[0].tau)) < 1e-6
+
+
+def test_a_kalman_observer_is_designed_under_gravity():
+    """Under gravity python-control had refused B Q Bᵀ left 2e-16 unsymmetric by rounding ("QN must be a symmetric
+    matrix", reported as unobservable) at 4 of these 5 targets; the observer equals lqe's on the symmetrized noise."""
+    import control
+
+    from flexarm import AIM, Model
+    from flexarm.analysis import linearize
+
+    sc = Scenario.from_toml(LQG)
+    cs = sc.controller
+    arm = sc.arm.replace(gravity=9.81)
+    scg = dataclasses.replace(sc, arm=arm)
+    d = AIM(1).reduce(Model(arm))
+    for target in ([0.3, 0.3], [0.5, -0.2], [1.5707963, 0.0], [0.0, 0.0], [1.0, 0.5]):
+        lm = linearize(d, target, outputs=scg.output_map(d))
+        ob = kalman(lm, cs.measurements, cs.noise, cs.process_noise)
+        assert np.max(ob.poles.real) < -5.0
+        idx = [lm.output_labels.index(m) for m in cs.measurements]
+        W = cs.process_noise * lm.B @ lm.B.T
+        L, _, _ = control.lqe(lm.A, np.eye(lm.A.shape[0]), lm.C[idx], 0.5 * (W + W.T),
+                              np.diag([cs.noise[m] for m in cs.measurements]))
+        # (the two W differ by rounding, which the Riccati solve amplifies: measured 1e-9 of the largest gain)
+        assert np.max(np.abs(ob.L - L)) < 1e-7 * np.max(np.abs(L))
+    with pytest.raises(ControlError, match=r"are not allowed; expected variances > 0"):
+        kalman(lm, cs.measurements, {**cs.noise, "enc1": -1e-7}, cs.process_noise)
+    with pytest.raises(ControlError, match=r"noise: no variance for 'enc2'"):
+        kalman(lm, ["enc1", "enc2"], {"enc1": 1e-7}, 1e-2)

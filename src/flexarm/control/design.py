@@ -146,12 +146,22 @@ def kalman(lm: LinearModel, measurements: Sequence[str], noise: Mapping[str, flo
     if missing or not measurements:
         raise ControlError(f"measurements {missing or list(measurements)!r} are not allowed; expected outputs of "
                            f"{', '.join(lm.output_labels)}")
+    unvalued = [m for m in measurements if m not in noise]
+    if unvalued:
+        raise ControlError(f"noise: no variance for {unvalued[0]!r}; expected one per measurement "
+                           f"{', '.join(measurements)}")
+    bad = {m: noise[m] for m in measurements if not (np.isfinite(float(noise[m])) and float(noise[m]) > 0)}
+    if bad or not (np.isfinite(process) and process > 0):
+        raise ControlError(f"noise = {dict(noise)!r}, process = {process!r} are not allowed; expected variances > 0")
     idx = [lm.output_labels.index(m) for m in measurements]
     Cm = lm.C[idx]
     RN = np.diag([float(noise[m]) for m in measurements])
-    QN = process * np.eye(lm.B.shape[1])
+    # the process noise B Q Bᵀ on the state, made exactly symmetric: python-control refuses one that rounding
+    # leaves 2e-16 off (as B Q Bᵀ with gravity's B is)
+    W = process * (lm.B @ lm.B.T)
+    W = 0.5 * (W + W.T)
     try:
-        L, _, E = control.lqe(lm.A, lm.B, Cm, QN, RN)
+        L, _, E = control.lqe(lm.A, np.eye(lm.A.shape[0]), Cm, W, RN)
     except Exception as exc:  # noqa: BLE001 - as in lqr
         raise ControlError(f"controller.measurements {list(measurements)!r}: the Kalman observer's Riccati equation "
                            f"has no stabilizing solution ({' '.join(str(exc).split()) or type(exc).__name__}): the "
