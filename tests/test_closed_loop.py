@@ -381,3 +381,25 @@ def test_a_kalman_observer_is_designed_under_gravity():
         kalman(lm, cs.measurements, {**cs.noise, "enc1": -1e-7}, cs.process_noise)
     with pytest.raises(ControlError, match=r"noise: no variance for 'enc2'"):
         kalman(lm, ["enc1", "enc2"], {"enc1": 1e-7}, 1e-2)
+
+
+@pytest.mark.parametrize("target", [[1.0, 0.5], [0.3, 0.3]])
+def test_an_lqg_holds_a_plant_at_rest_in_its_equilibrium_under_gravity(target):
+    """The observer's measurement offset is the plant's own at rest at the target (its sag included): the LQG then
+    leaves a plant in equilibrium there (it had drifted 1 mrad off at (1.0, 0.5) and 8.4 mrad at (0.3, 0.3))."""
+    from flexarm import AIM, Model
+    from flexarm.analysis import linearize
+
+    sc = Scenario.from_toml(LQG)
+    cs = sc.controller
+    arm = sc.arm.replace(gravity=9.81)
+    scg = dataclasses.replace(sc, arm=arm)
+    d = AIM(1).reduce(Model(arm))
+    lm = linearize(d, target, outputs=scg.output_map(d))
+    fb, ob = lqr(lm, cs.weights, cs.r), kalman(lm, cs.measurements, cs.noise, cs.process_noise)
+    plant = Model(arm.with_modes(4))
+    omap = scg.output_map(plant)
+    rest = linearize(plant, target, outputs=omap)
+    res = simulate_closed_loop(plant, (0.0, 5.0), fb, [repr(v) for v in target], observer=ob,
+                               y0=np.r_[rest.q0, 0 * rest.q0], outputs=omap)
+    assert np.max(np.abs(res.theta[:, -1] - target)) < 1e-8

@@ -122,8 +122,14 @@ def closed_loop_feedback(
         omap = outputs if outputs is not None else OutputMap(plant.full)
         lm = observer.design
         G, steps = _measurement_rows(plant, omap, observer.measurements)
-        y_op = np.zeros(ns)
-        y_op[sel] = x0
+        # the measurements at the operating point are the plant's at rest there: its static deflection under
+        # gravity (or a spin) included, which the design's coordinates alone miss (their offset had held an LQG
+        # under gravity 1–8 mrad off its target)
+        from ..analysis.linear import operating_point
+
+        th = [x0[dl.index(f"theta_{i + 1}")] for i in range(nj)]
+        om = [x0[dl.index(f"omega_{i + 1}")] for i in range(nj)]
+        y_op, _ = operating_point(plant, th, om if any(om) else None)
         m0 = G @ y_op
         A = lm.A - lm.B @ K - observer.L @ observer.Cm
         B, C, D, E = observer.L, -K, np.zeros((nj, G.shape[0])), lm.B @ Kr
