@@ -47,14 +47,20 @@ def _short(tmp_path: Path, t_end: float = 2.0) -> Path:
 
 def test_cases_equal_single_runs_and_failures_are_recorded(tmp_path, cluster):
     scenario = _short(tmp_path)
-    axes = [np.array([0.3, 0.5]), np.array([-1.0, 24.0, 28.0])]
+    # a value outside its field's range is refused before any case runs (the CLI's check, in the library too)
+    with pytest.raises(ValueError, match=r"link2.EI = -1 is not allowed; expected > 0"):
+        run_sweep(scenario, _spec([np.array([0.3]), np.array([-1.0, 24.0])], ["link2.tip_mass", "link2.EI"]),
+                  tmp_path / "bad.zarr", scheduler=cluster.scheduler_address)
+    assert not (tmp_path / "bad.zarr").exists() and not (tmp_path / "bad.zarr.partial").exists()
+    # a case whose run fails (a link so soft that it diverges) is recorded, and the others go on
+    axes = [np.array([0.3, 0.5]), np.array([0.0005, 24.0, 28.0])]
     summary = run_sweep(scenario, _spec(axes, ["link2.tip_mass", "link2.EI"]), tmp_path / "run.zarr",
                         scheduler=cluster.scheduler_address)
     ds = open_sweep(tmp_path / "run.zarr")
     assert summary["failed"] == 2 and ds["status"].sum() == 2
     failures = json.loads(ds.attrs["failures"])
-    assert len(failures) == 2 and all("EI" in m and "> 0" in m for m in failures.values())
-    assert np.all(np.isnan(ds["peak_tip"].sel({"link2.EI": -1.0}).values))
+    assert len(failures) == 2 and all(m for m in failures.values())
+    assert np.all(np.isnan(ds["peak_tip"].sel({"link2.EI": 0.0005}).values))
     for mass, ei in ((0.3, 24.0), (0.5, 28.0)):  # a single run of the same parameters, its file edited by hand
         text = scenario.read_text().replace("tip_mass = 0.5          # payload (kg)", f"tip_mass = {mass}")
         text = text.replace("EI = 26.055", f"EI = {ei}")
@@ -320,3 +326,20 @@ def test_ctrl_c_stops_a_library_sweep_at_a_landing_and_gives_its_handler_back(tm
     assert 1 <= stopped.value.kept == kept < 60 and not out.exists()
     summary = run_sweep(scenario, spec, out, scheduler=cluster.scheduler_address)
     assert summary["resumed"] and summary["computed"] == 60 - kept and summary["failed"] == 0
+
+
+def test_a_library_sweep_is_checked_before_any_case_runs(tmp_path):
+    """run_sweep checks its spec as the command line does: an unknown metric had been computed, written and then
+    failed at assembly (KeyError), leaving a partial store; values of the wrong shape gave an IndexError."""
+    scenario = _short(tmp_path)
+    cases = [
+        (SweepSpec(("link2.EI",), np.array([[26.0]]), ("peak_tipp",)), r"metrics \['peak_tipp'\] are not allowed"),
+        (SweepSpec(("link2.EI", "link2.tip_mass"), np.array([[26.0]]), ("peak_tip",)),
+         r"values of shape \(1, 1\) are not allowed; expected \(cases, 2\)"),
+        (SweepSpec(("link2.EJ",), np.array([[26.0]]), ("peak_tip",)), r"link2.EJ"),
+        (SweepSpec(("link2.EI",), np.array([[26.0]]), ("stable",)), r"closed-loop metrics need"),
+    ]
+    for spec, message in cases:
+        with pytest.raises(ValueError, match=message):
+            run_sweep(scenario, spec, tmp_path / "s.zarr", workers=1)
+        assert not (tmp_path / "s.zarr.partial").exists()

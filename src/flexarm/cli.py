@@ -1002,8 +1002,8 @@ def sweep(
             raise ValueError("--workers sets the workers of the sweep's own local cluster; a --scheduler's cluster "
                              "has its own: give one of them")
         ms = tuple(m.strip() for m in metrics.split(",") if m.strip())
-        from .sweep.run import (CONTROL_METRICS, METRICS, SweepSpec, case_values, closed_loop, metric_names,
-                                open as open_sweep, parse_vary, run_sweep)
+        from .sweep.run import (CONTROL_METRICS, METRICS, SweepSpec, case_values, check_spec, closed_loop,
+                                metric_names, open as open_sweep, parse_vary, run_sweep)
         bad = [m for m in ms if m not in METRICS]
         if bad or not ms:
             raise ValueError(f"--metrics {metrics!r} is not allowed; expected some of {', '.join(METRICS)}")
@@ -1021,21 +1021,11 @@ def sweep(
                                  "name=start:stop:count; a list of values is a grid's")
         parsed = [parse_vary(v) for v in vary]
         names = tuple(n for n, _ in parsed)
-        from .measurements.identify import parse_parameters
-
-        params = {p.name: p for p in parse_parameters([n for n in names if not n.startswith("initial.theta_")],
-                                                         sc.arm, option="--vary", start_required=False)}
-        for n in names:
-            if n.startswith("initial.theta_") and not (n[14:].isdigit() and 1 <= int(n[14:]) <= sc.arm.n_links):
-                raise ValueError(f"--vary {n!r}: expected initial.theta_<joint>, joints 1..{sc.arm.n_links}")
         axes = [a for _, a in parsed]
         values, sampling = case_values(axes, sample, seed)
-        for k, n in enumerate(names):  # every value against the registry's range, before a worker starts
-            if n in params:
-                for v in sorted(set(values[:, k].tolist())):
-                    params[n].check(v, "--vary")
         spec = SweepSpec(names=names, values=values, metrics=ms, grid=None if sample else tuple(axes),
                          sampling=sampling, batch=batch)
+        check_spec(sc, spec, option="--vary")  # every value against its field's range, before a worker starts
         _progress_logging(quiet)
         start = time.perf_counter()
         from .simulation.monitor import StopSignals

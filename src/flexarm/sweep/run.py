@@ -354,6 +354,34 @@ def _partial(out: Path) -> Path:
     return out.with_name(out.name + ".partial")
 
 
+def check_spec(scenario, spec: SweepSpec, option: str = "names") -> None:
+    """Refuse, before any case runs, a sweep that cannot give its metrics: unknown metrics (or closed-loop ones
+    without an lqr/lqg ``[controller]``), values of another shape than the names, an unknown parameter, or a value
+    outside its field's allowed range; ``option`` names the parameters in the messages (the CLI's ``--vary``)."""
+    from ..measurements.identify import parse_parameters
+
+    bad = [m for m in spec.metrics if m not in METRICS]
+    if bad or not spec.metrics:
+        raise SweepError(f"metrics {list(spec.metrics)!r} are not allowed; expected some of {', '.join(METRICS)}")
+    if not closed_loop(scenario) and any(m in CONTROL_METRICS for m in spec.metrics):
+        raise SweepError(f"metrics {', '.join(m for m in spec.metrics if m in CONTROL_METRICS)}: closed-loop metrics "
+                         "need a scenario with an lqr or lqg [controller] (a robustness sweep)")
+    values = np.asarray(spec.values)
+    if values.ndim != 2 or values.shape[1] != len(spec.names) or not values.shape[0]:
+        raise SweepError(f"values of shape {values.shape} are not allowed; expected (cases, {len(spec.names)}): one "
+                         f"column per parameter {list(spec.names)}")
+    n = scenario.arm.n_links
+    for name in spec.names:
+        if name.startswith("initial.theta_") and not (name[14:].isdigit() and 1 <= int(name[14:]) <= n):
+            raise SweepError(f"{option} {name!r}: expected initial.theta_<joint>, joints 1..{n}")
+    params = {p.name: p for p in parse_parameters([m for m in spec.names if not m.startswith("initial.theta_")],
+                                                     scenario.arm, option=option, start_required=False)}
+    for k, name in enumerate(spec.names):  # every value against the registry's range, before a worker starts
+        if name in params:
+            for v in sorted(set(values[:, k].tolist())):
+                params[name].check(v, option)
+
+
 def run_sweep(scenario_path: str | Path, spec: SweepSpec, out: str | Path, workers: int | None = None,
               scheduler: str | None = None, progress: bool = False,
               stop: StopSignals | None = None) -> dict[str, Any]:
@@ -367,6 +395,7 @@ def run_sweep(scenario_path: str | Path, spec: SweepSpec, out: str | Path, worke
 
     scenario_path = Path(scenario_path)
     text = scenario_path.read_text()
+    check_spec(_scenario(text, str(scenario_path.parent), scenario_path.stem), spec)
     out = Path(out)
     digest = spec.digest(text)
     part = _partial(out)
