@@ -9,6 +9,7 @@ and apply exactly the discrete law at its sample instants.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 from pathlib import Path
 
@@ -403,3 +404,30 @@ def test_an_lqg_holds_a_plant_at_rest_in_its_equilibrium_under_gravity(target):
     res = simulate_closed_loop(plant, (0.0, 5.0), fb, [repr(v) for v in target], observer=ob,
                                y0=np.r_[rest.q0, 0 * rest.q0], outputs=omap)
     assert np.max(np.abs(res.theta[:, -1] - target)) < 1e-8
+
+
+def test_closed_loop_arguments_are_named_when_wrong():
+    from flexarm import Model
+    from flexarm.analysis import linearize
+
+    sc = Scenario.from_toml(LQG)
+    cs = sc.controller
+    dm = sc.model()
+    lm = linearize(dm, [0.3, 0.3], outputs=sc.output_map(dm))
+    fb, ob = lqr(lm, cs.weights, cs.r), kalman(lm, cs.measurements, cs.noise, cs.process_noise)
+    plant = Model(sc.arm.with_modes(3))
+    omap = sc.output_map(plant)
+    run = functools.partial(simulate_closed_loop, plant, (0.0, 0.02), fb, outputs=omap)
+    with pytest.raises(ControlError, match=r"discretization = 'bogus' is not allowed; expected one of zoh"):
+        run(["0.3", "0.3"], observer=ob, sample_time=1e-3, discretization="bogus")
+    with pytest.raises(ControlError, match=r"reference = '0.3' is not allowed; expected 2 joint-angle expressions"):
+        run("0.3")
+    with pytest.raises(ControlError, match=r"sample_time = True is not allowed"):
+        run(["0.3", "0.3"], sample_time=True)
+    with pytest.raises(ControlError, match=r"torque_limit = \[1, 1, 1\] is not allowed; expected one limit > 0"):
+        run(["0.3", "0.3"], torque_limit=[1, 1, 1])
+    assert run(["0.3", "0.3"], sample_time=np.float32(1e-3)).success  # a NumPy number is a number
+    with pytest.raises(ControlError, match=r"r = \[1, 1, 1\] is not allowed; expected one torque weight > 0"):
+        lqr(lm, cs.weights, [1, 1, 1])
+    with pytest.raises(ControlError, match=r"r = nan is not allowed"):
+        lqr(lm, cs.weights, float("nan"))

@@ -88,6 +88,18 @@ def closed_loop_feedback(
     :func:`simulate_closed_loop` for the arguments); its reference channels are the joint angles (and rates)."""
     import control
 
+    from .design import DISCRETIZATIONS
+
+    if isinstance(sample_time, bool) or not isinstance(sample_time, (int, float, np.integer, np.floating)):
+        raise ControlError(f"sample_time = {sample_time!r} is not allowed; expected a number > 0 (s), or 0 "
+                           "(continuous)")
+    sample_time = float(sample_time)
+    if discretization not in DISCRETIZATIONS:
+        raise ControlError(f"discretization = {discretization!r} is not allowed; expected one of "
+                           f"{', '.join(DISCRETIZATIONS)}")
+    if isinstance(reference, (str, Expression)):  # (a string is one expression, not one per character)
+        raise ControlError(f"reference = {reference!r} is not allowed; expected {plant.n_joints} joint-angle "
+                           "expressions, one per joint")
     sel = state_rows(plant, controller.state_labels, "the design")
     ns, nj = plant.n_state, plant.n_joints
     K, x0 = controller.K, controller.x0
@@ -148,7 +160,11 @@ def closed_loop_feedback(
         B, E, D, F = BE[:, :nm], BE[:, nm:], DF[:, :nm], DF[:, nm:]
     limits = None
     if torque_limit is not None:
-        lim = np.broadcast_to(np.asarray(torque_limit, dtype=float), (nj,))
+        try:
+            lim = np.broadcast_to(np.asarray(torque_limit, dtype=float), (nj,))
+        except (TypeError, ValueError):
+            raise ControlError(f"torque_limit = {torque_limit!r} is not allowed; expected one limit > 0 (N m) for "
+                               f"every joint, or {nj}") from None
         if not np.all(lim > 0):
             raise ControlError(f"torque_limit = {np.asarray(torque_limit).tolist()} is not allowed; expected "
                                "numbers > 0 (N m)")

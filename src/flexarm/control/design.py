@@ -99,9 +99,13 @@ def lqr(lm: LinearModel, weights: Mapping[str, float], r: float | Sequence[float
     """
     import control
 
-    R = np.diag(np.broadcast_to(np.asarray(r, dtype=float), (lm.B.shape[1],)))
-    if np.any(np.diag(R) <= 0):
-        raise ControlError(f"r = {r!r} is not allowed; expected torque weights > 0")
+    nu = lm.B.shape[1]
+    try:
+        R = np.diag(np.broadcast_to(np.asarray(r, dtype=float), (nu,)))
+    except (TypeError, ValueError):
+        R = np.full((nu, nu), np.nan)
+    if not np.all(np.isfinite(np.diag(R))) or np.any(np.diag(R) <= 0):
+        raise ControlError(f"r = {r!r} is not allowed; expected one torque weight > 0 for every joint, or {nu}")
     Q = _weights(lm, weights, regularize=False)  # (an unknown name is refused here, not as a Riccati failure)
 
     def solve(Q):
