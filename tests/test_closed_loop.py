@@ -334,9 +334,9 @@ def test_a_controller_period_or_end_outside_the_run_is_refused_when_read(tmp_pat
         Scenario.from_toml(tmp_path / "c.toml")
 
 
-def test_a_sampled_loop_started_late_samples_from_its_start():
-    """The arm and a constant reference are time-invariant: a sampled LQG run from t = 1 s equals the one from 0
-    (its controller had caught up the 500 samples between 0 and 1 s at the first instant)."""
+def _lqg_design_and_plant(modes: int):
+    """The LQG example's design at (0.3, 0.3) (its linear model, LQR and Kalman observer), and a plant of ``modes``
+    modes with the scenario's output map."""
     from flexarm import Model
     from flexarm.analysis import linearize
 
@@ -345,8 +345,14 @@ def test_a_sampled_loop_started_late_samples_from_its_start():
     dm = sc.model()
     lm = linearize(dm, [0.3, 0.3], outputs=sc.output_map(dm))
     fb, ob = lqr(lm, cs.weights, cs.r), kalman(lm, cs.measurements, cs.noise, cs.process_noise)
-    plant = Model(sc.arm.with_modes(4))
-    omap = sc.output_map(plant)
+    plant = Model(sc.arm.with_modes(modes))
+    return lm, fb, ob, plant, sc.output_map(plant)
+
+
+def test_a_sampled_loop_started_late_samples_from_its_start():
+    """The arm and a constant reference are time-invariant: a sampled LQG run from t = 1 s equals the one from 0
+    (its controller had caught up the 500 samples between 0 and 1 s at the first instant)."""
+    lm, fb, ob, plant, omap = _lqg_design_and_plant(4)
     runs = [simulate_closed_loop(plant, (s, s + 0.1), fb, ["0.3", "0.3"], observer=ob, y0=np.zeros(plant.n_state),
                                  t_eval=s + np.linspace(0.0, 0.1, 51), outputs=omap, sample_time=2e-3)
             for s in (0.0, 1.0, 1.001)]
@@ -407,16 +413,7 @@ def test_an_lqg_holds_a_plant_at_rest_in_its_equilibrium_under_gravity(target):
 
 
 def test_closed_loop_arguments_are_named_when_wrong():
-    from flexarm import Model
-    from flexarm.analysis import linearize
-
-    sc = Scenario.from_toml(LQG)
-    cs = sc.controller
-    dm = sc.model()
-    lm = linearize(dm, [0.3, 0.3], outputs=sc.output_map(dm))
-    fb, ob = lqr(lm, cs.weights, cs.r), kalman(lm, cs.measurements, cs.noise, cs.process_noise)
-    plant = Model(sc.arm.with_modes(3))
-    omap = sc.output_map(plant)
+    lm, fb, ob, plant, omap = _lqg_design_and_plant(3)
     run = functools.partial(simulate_closed_loop, plant, (0.0, 0.02), fb, outputs=omap)
     with pytest.raises(ControlError, match=r"discretization = 'bogus' is not allowed; expected one of zoh"):
         run(["0.3", "0.3"], observer=ob, sample_time=1e-3, discretization="bogus")
@@ -428,6 +425,6 @@ def test_closed_loop_arguments_are_named_when_wrong():
         run(["0.3", "0.3"], torque_limit=[1, 1, 1])
     assert run(["0.3", "0.3"], sample_time=np.float32(1e-3)).success  # a NumPy number is a number
     with pytest.raises(ControlError, match=r"r = \[1, 1, 1\] is not allowed; expected one torque weight > 0"):
-        lqr(lm, cs.weights, [1, 1, 1])
+        lqr(lm, Scenario.from_toml(LQG).controller.weights, [1, 1, 1])
     with pytest.raises(ControlError, match=r"r = nan is not allowed"):
-        lqr(lm, cs.weights, float("nan"))
+        lqr(lm, Scenario.from_toml(LQG).controller.weights, float("nan"))
