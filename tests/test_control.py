@@ -225,3 +225,15 @@ def test_ctrl_c_before_any_run_says_so(tmp_path, monkeypatch):
     monkeypatch.setattr(experiment, "make_design", interrupted)
     out = CliRunner().invoke(app, ["control", str(EXAMPLES / "seed000_lqr.toml"), "-q"])
     assert out.exit_code == 130 and "stopped: interrupted (SIGINT); nothing written" in out.output
+
+
+def test_a_regularized_design_says_so_after_a_round_trip(tmp_path):
+    from flexarm.control.design import Design
+
+    arm = Scenario.from_toml(EXAMPLES / "seed000_pulse.toml").arm
+    lm = linearize(AIM(1).reduce(Model(arm)), [0.3, 0.3])
+    for weights, regularized in (({"w_tip_2": 1e6}, True), (WEIGHTS, False)):
+        fb = lqr(lm, weights)
+        back = Design.load(Design(fb).save(tmp_path / "d.json"))
+        assert fb.regularized is regularized and back.feedback.regularized is regularized
+        assert np.array_equal(back.feedback.K, fb.K)

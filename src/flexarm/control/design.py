@@ -419,6 +419,8 @@ class Design:
             "input_labels": list(fb.design.input_labels), "K": _plain(fb.K), "K_units": gain_units(fb.state_labels),
             "x0": _plain(fb.x0), "tau0": _plain(fb.tau0), "poles": _plain([complex(p) for p in fb.poles]),
             "arm": _plain(self.arm), "controller": _plain(self.settings), "linear_model": _linear_to_dict(fb.design)}
+        if fb.regularized:  # (only then: the files of the other designs, and their digests, stay as they were)
+            d["regularized"] = True
         if ob is not None:
             d["observer"] = {"measurements": list(ob.measurements),
                              "measurement_units": [fb.design.output_units.get(m, "") for m in ob.measurements],
@@ -491,7 +493,7 @@ class Design:
             lm = _linear_from_dict(d["linear_model"])
             fb = StateFeedback(K=np.asarray(d["K"], dtype=float), state_labels=tuple(d["state_labels"]),
                                x0=np.asarray(d["x0"], dtype=float), tau0=np.asarray(d["tau0"], dtype=float),
-                               design=lm, poles=_poles(d["poles"]))
+                               design=lm, poles=_poles(d["poles"]), regularized=bool(d.get("regularized", False)))
             ob = None
             if "observer" in d:
                 o = d["observer"]
