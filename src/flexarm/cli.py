@@ -1002,15 +1002,12 @@ def sweep(
             raise ValueError("--workers sets the workers of the sweep's own local cluster; a --scheduler's cluster "
                              "has its own: give one of them")
         ms = tuple(m.strip() for m in metrics.split(",") if m.strip())
-        from .sweep.run import (CONTROL_METRICS, METRICS, SweepSpec, case_values, check_spec, closed_loop,
-                                metric_names, open as open_sweep, parse_vary, run_sweep)
+        from .sweep.run import (METRICS, SweepSpec, case_values, check_spec, metric_names, open as open_sweep,
+                                parse_vary, run_sweep)
         bad = [m for m in ms if m not in METRICS]
         if bad or not ms:
             raise ValueError(f"--metrics {metrics!r} is not allowed; expected some of {', '.join(METRICS)}")
         sc = _scenario(scenario_file)
-        if not closed_loop(sc) and any(m in CONTROL_METRICS for m in ms):
-            raise ValueError(f"--metrics {', '.join(m for m in ms if m in CONTROL_METRICS)}: closed-loop metrics need "
-                             "a scenario with an lqr or lqg [controller] (a robustness sweep)")
         if seed is not None and sample is None:
             raise ValueError(f"--seed {seed}: it seeds --sample, which is not given (a grid has no seed)")
         seed = 0 if seed is None else seed
@@ -1025,7 +1022,7 @@ def sweep(
         values, sampling = case_values(axes, sample, seed)
         spec = SweepSpec(names=names, values=values, metrics=ms, grid=None if sample else tuple(axes),
                          sampling=sampling, batch=batch)
-        check_spec(sc, spec, option="--vary")  # every value against its field's range, before a worker starts
+        check_spec(sc, spec, option="--vary", metrics_option="--metrics")  # before a worker starts
         _progress_logging(quiet)
         start = time.perf_counter()
         from .simulation.monitor import StopSignals

@@ -45,6 +45,12 @@ NOT_LINEARIZED = ("energy_kinetic", "energy_elastic", "energy_gravity", "energy_
 RIGID_TOL = 1e-7
 
 
+def linearized(name: str) -> bool:
+    """Whether the output ``name`` is one a linear model carries: not an energy term, a setpoint or a torque (the
+    torques are its inputs)."""
+    return name not in NOT_LINEARIZED and not name.startswith(("theta_ref_", "tau_"))
+
+
 class LinearizationError(ValueError):
     """A bad operating point or joint setting, or an operating point that could not be found."""
 
@@ -377,8 +383,7 @@ def linearize(model: DynamicsModel, theta: ArrayLike, omega: ArrayLike | None = 
     omap = outputs if outputs is not None else OutputMap(full)
     if omap.model is not full:
         raise LinearizationError("outputs must be an OutputMap of model.full")
-    names = [s.name for s in omap.signals if s.name not in NOT_LINEARIZED and not s.name.startswith("theta_ref_")
-             and not s.name.startswith("tau_")]
+    names = [s.name for s in omap.signals if linearized(s.name)]
     if signals is not None:
         unknown = [k for k in signals if k not in names]
         if unknown:

@@ -90,7 +90,8 @@ def closed_loop_feedback(
 
     from .design import DISCRETIZATIONS
 
-    if isinstance(sample_time, bool) or not isinstance(sample_time, (int, float, np.integer, np.floating)):
+    if isinstance(sample_time, bool) or not (isinstance(sample_time, (int, float, np.integer, np.floating))
+                                             and np.isfinite(sample_time) and sample_time >= 0):
         raise ControlError(f"sample_time = {sample_time!r} is not allowed; expected a number > 0 (s), or 0 "
                            "(continuous)")
     sample_time = float(sample_time)
@@ -147,9 +148,6 @@ def closed_loop_feedback(
         B, C, D, E = observer.L, -K, np.zeros((nj, G.shape[0])), lm.B @ Kr
         xc0 = y_start[sel] - x0  # the observer starts at the plant's (known) initial state
     F = Kr
-    if not (isinstance(sample_time, (int, float)) and np.isfinite(sample_time) and sample_time >= 0):
-        raise ControlError(f"sample_time = {sample_time!r} is not allowed; expected a number > 0 (s), or 0 "
-                           "(continuous)")
     if quantize and not sample_time > 0:
         raise ControlError("quantize = true needs a sampled controller (sample_time > 0): a continuous one would "
                            "see a discontinuous measurement")

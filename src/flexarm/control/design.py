@@ -176,12 +176,17 @@ def kalman(lm: LinearModel, measurements: Sequence[str], noise: Mapping[str, flo
                     poles=np.asarray(E))
 
 
-def closed_loop_poles(lm: LinearModel, fb: StateFeedback) -> NDArray:
-    """Eigenvalues of A − B K of ``lm`` under ``fb`` (``lm`` may have more modes: K acts on the shared states)."""
+def gain_on(lm: LinearModel, fb: StateFeedback) -> NDArray:
+    """K of ``fb`` on the state of ``lm``, which may have more modes: K acts on the shared states, zero elsewhere."""
     sel = np.array([lm.state_labels.index(s) for s in fb.state_labels])
     Kp = np.zeros((fb.K.shape[0], lm.A.shape[0]))
     Kp[:, sel] = fb.K
-    return np.linalg.eigvals(lm.A - lm.B @ Kp)
+    return Kp
+
+
+def closed_loop_poles(lm: LinearModel, fb: StateFeedback) -> NDArray:
+    """Eigenvalues of A − B K of ``lm`` under ``fb`` (``lm`` may have more modes: K acts on the shared states)."""
+    return np.linalg.eigvals(lm.A - lm.B @ gain_on(lm, fb))
 
 
 def bandwidth(A: NDArray, B: NDArray, C: NDArray, f_max: float = 1e3) -> float:

@@ -190,10 +190,10 @@ class ControllerSettings:
 def _weighable(arm: Arm, sensors) -> list[str]:
     """The names a design's ``weights`` may give: the linearized outputs and the sensors' columns, then the
     full model's states (a reduced design model has some of them)."""
-    from ..analysis.linear import NOT_LINEARIZED
+    from ..analysis.linear import linearized
     from ..outputs import builtin_names
 
-    names = [n for n in builtin_names(arm) if n not in NOT_LINEARIZED and not n.startswith("tau_")]
+    names = [n for n in builtin_names(arm) if linearized(n)]
     names += [c for s in sensors for c in s.columns]
     names += [f"edot_{j + 1}_{k + 1}" for j in arm.flexible_indices for k in range(arm.links[j].modes)]
     return names
@@ -480,19 +480,18 @@ def linear_stability_margin(plant, design, target, outputs=None, sample_time: fl
     import control
 
     from ..analysis import linearize
-    from .design import closed_loop_poles
+    from .design import closed_loop_poles, gain_on
 
     fb, ob = design.feedback, design.observer
     lp = linearize(plant, target, outputs=outputs, signals=[] if ob is None else list(ob.measurements))
     sampled = sample_time > 0
     if not sampled and ob is None:
         return float(np.max(closed_loop_poles(lp, fb).real))
-    sel = np.array([lp.state_labels.index(s) for s in fb.state_labels])
-    Kp = np.zeros((fb.K.shape[0], lp.A.shape[0]))  # K on the plant's state (a plant may have more modes)
-    Kp[:, sel] = fb.K
+    if sampled:  # the plant under a zero-order hold: (Φ, Γ)
+        held = control.c2d(control.ss(lp.A, lp.B, np.eye(lp.A.shape[0]), 0), sample_time, method="zoh")
+        Ph, Gm = np.asarray(held.A), np.asarray(held.B)
     if ob is None:  # u = −K x, sampled and held
-        Ad, Bd = _held(lp.A, lp.B, sample_time)
-        return _rate(np.linalg.eigvals(Ad - Bd @ Kp), sample_time)
+        return _rate(np.linalg.eigvals(Ph - Gm @ gain_on(lp, fb)), sample_time)
     Gp = lp.C[[lp.output_labels.index(m) for m in ob.measurements]]
     lm = ob.design
     Ao = lm.A - lm.B @ fb.K - ob.L @ ob.Cm
@@ -504,20 +503,8 @@ def linear_stability_margin(plant, design, target, outputs=None, sample_time: fl
     sysd = control.c2d(control.ss(Ao, ob.L, -fb.K, np.zeros((fb.K.shape[0], ob.L.shape[1]))), sample_time,
                        method=method)
     Ac, Bc, Cc, Dc = (np.asarray(m) for m in (sysd.A, sysd.B, sysd.C, sysd.D))
-    Ph, Gm = _held(lp.A, lp.B, sample_time)
     big = np.block([[Ph + Gm @ Dc @ Gp, Gm @ Cc], [Bc @ Gp, Ac]])
     return _rate(np.linalg.eigvals(big), sample_time)
-
-
-def _held(A: np.ndarray, B: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]:
-    """(Φ, Γ) of x' = A x + B u over T with u held: the exponential of [[A, B], [0, 0]] T."""
-    from scipy.linalg import expm
-
-    n, m = B.shape
-    big = np.zeros((n + m, n + m))
-    big[:n, :n], big[:n, n:] = A * T, B * T
-    E = expm(big)
-    return E[:n, :n], E[:n, n:]
 
 
 def _rate(z: np.ndarray, T: float) -> float:

@@ -114,11 +114,6 @@ def compare(result, log: Log, sensors: Sequence[str] | None = None, offset: floa
     for name in names:
         m = masks[name]
         y, yhat, tt = values[name][m], result.outputs[model_signals.get(name, name)][m], result.t[m]
-        if y.size < 2:
-            t0, t1 = float(result.t[0]), float(result.t[-1])
-            raise ValueError(f"{log.path}: column {name!r} covers fewer than 2 model times (with the offset {offset:g} s "
-                             f"the model's {t0:g} … {t1:g} s are the log's {t0 + offset:g} … {t1 + offset:g} s; the "
-                             f"log holds {float(log.t[0]):g} … {float(log.t[-1]):g} s)")
         d = y - yhat
         rng = float(np.ptp(y)) or 1.0
         out = {"rms": float(np.sqrt(np.mean(d**2))), "max": float(np.max(np.abs(d))),

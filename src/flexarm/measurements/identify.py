@@ -417,13 +417,7 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
     if not names:
         raise IdentificationError(f"{log.path}: the columns {', '.join(silent)} have no noise to estimate (constant, "
                                   "or exact to round-off); give their noise with --noise name=σ")
-    meas, masks = log.resample(t, names, offset)
-    for n in names:  # (a log that covers too little of the run, with the offset, is refused before the search)
-        if int(masks[n].sum()) < 2:
-            raise IdentificationError(
-                f"{log.path}: column {n!r} covers fewer than 2 model times (with the offset {offset:g} s the model's "
-                f"{float(t[0]):g} … {float(t[-1]):g} s are the log's {float(t[0]) + offset:g} … {float(t[-1]) + offset:g}"
-                f" s; the log holds {float(log.t[0]):g} … {float(log.t[-1]):g} s)")
+    meas, masks = log.resample(t, names, offset)  # (refuses a column that covers too little of the run)
     sigma = {}
     for n in names:
         sigma[n] = float(noise[n]) if noise and n in noise else noise_level(log.t, log.columns[n], steps.get(n, 0.0))

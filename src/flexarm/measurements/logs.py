@@ -74,7 +74,8 @@ class Log:
                  ) -> tuple[dict[str, NDArray], dict[str, NDArray]]:
         """The columns ``names`` at model times ``t`` (log time = model time + ``offset``), linearly
         interpolated between valid samples; returns (values, masks). A model time outside the log, or in a
-        gap longer than ``max_gap`` (default 5 median sample intervals), is masked out."""
+        gap longer than ``max_gap`` (default 5 median sample intervals), is masked out; a column that covers
+        fewer than 2 model times is refused, saying where the model's times and the log's lie."""
         tl = self.t - offset
         dt = float(np.median(np.diff(self.t))) if self.t.size > 1 else 0.0
         gap = 5 * dt if max_gap is None else max_gap
@@ -90,6 +91,11 @@ class Log:
             idx = np.clip(np.searchsorted(ts, t), 1, ts.size - 1)
             span = ts[idx] - ts[idx - 1]
             mask = (t >= ts[0] - 1e-12) & (t <= ts[-1] + 1e-12) & (span <= gap + 1e-12)
+            if int(mask.sum()) < 2:
+                t0, t1 = float(t[0]), float(t[-1])
+                raise LogError(f"{self.path}: column {name!r} covers fewer than 2 model times (with the offset "
+                               f"{offset:g} s the model's {t0:g} … {t1:g} s are the log's {t0 + offset:g} … "
+                               f"{t1 + offset:g} s; the log holds {float(self.t[0]):g} … {float(self.t[-1]):g} s)")
             values[name], masks[name] = v, mask
         return values, masks
 

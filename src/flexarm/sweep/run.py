@@ -354,18 +354,20 @@ def _partial(out: Path) -> Path:
     return out.with_name(out.name + ".partial")
 
 
-def check_spec(scenario, spec: SweepSpec, option: str = "names") -> None:
+def check_spec(scenario, spec: SweepSpec, option: str = "names", metrics_option: str = "metrics") -> None:
     """Refuse, before any case runs, a sweep that cannot give its metrics: unknown metrics (or closed-loop ones
     without an lqr/lqg ``[controller]``), values of another shape than the names, an unknown parameter, or a value
-    outside its field's allowed range; ``option`` names the parameters in the messages (the CLI's ``--vary``)."""
+    outside its field's allowed range; ``option`` and ``metrics_option`` name the parameters and the metrics in the
+    messages (the CLI's ``--vary`` and ``--metrics``)."""
     from ..measurements.identify import parse_parameters
 
     bad = [m for m in spec.metrics if m not in METRICS]
     if bad or not spec.metrics:
-        raise SweepError(f"metrics {list(spec.metrics)!r} are not allowed; expected some of {', '.join(METRICS)}")
+        raise SweepError(f"{metrics_option} {list(spec.metrics)!r} are not allowed; expected some of "
+                         f"{', '.join(METRICS)}")
     if not closed_loop(scenario) and any(m in CONTROL_METRICS for m in spec.metrics):
-        raise SweepError(f"metrics {', '.join(m for m in spec.metrics if m in CONTROL_METRICS)}: closed-loop metrics "
-                         "need a scenario with an lqr or lqg [controller] (a robustness sweep)")
+        raise SweepError(f"{metrics_option} {', '.join(m for m in spec.metrics if m in CONTROL_METRICS)}: closed-loop "
+                         "metrics need a scenario with an lqr or lqg [controller] (a robustness sweep)")
     values = np.asarray(spec.values)
     if values.ndim != 2 or values.shape[1] != len(spec.names) or not values.shape[0]:
         raise SweepError(f"values of shape {values.shape} are not allowed; expected (cases, {len(spec.names)}): one "
