@@ -343,3 +343,25 @@ def test_a_library_sweep_is_checked_before_any_case_runs(tmp_path):
         with pytest.raises(ValueError, match=message):
             run_sweep(scenario, spec, tmp_path / "s.zarr", workers=1)
         assert not (tmp_path / "s.zarr.partial").exists()
+
+
+def test_open_loop_settling_time_counts_from_the_start_and_is_nan_until_the_tip_settles(tmp_path):
+    from flexarm.sweep.run import evaluate
+
+    def settling(t_start: float, t_end: float) -> tuple[float, object]:
+        text = (EXAMPLES / "seed000_pd_move.toml").read_text().replace("t_end = 3.0", f"t_start = {t_start}\nt_end = {t_end}")
+        text = text.replace("min(t,1)", f"min(t-{t_start},1)")  # the same move, started at t_start
+        (tmp_path / "s.toml").write_text(text)
+        sc = Scenario.from_toml(tmp_path / "s.toml")
+        return evaluate(sc, ["settling_time"])["settling_time"], sc.run(energies=False)
+
+    value, res = settling(0.0, 3.0)
+    w = np.abs(res.tip_deflection(2))
+    last = np.flatnonzero(w > 0.02 * w.max())[-1]
+    # the PD move's vibration rings down within the run, after the 1 s move
+    assert last < w.size - 1 and 1.0 < value < 3.0 and value == res.t[last] - res.t[0]
+    later, _ = settling(1.0, 4.0)  # the same move one second later: the same settling time from the start
+    assert later == pytest.approx(value, abs=0.006)
+    unsettled, res = settling(0.0, 1.2)  # 0.2 s after the move, still ringing
+    w = np.abs(res.tip_deflection(2))
+    assert w[-1] > 0.02 * w.max() and np.isnan(unsettled)

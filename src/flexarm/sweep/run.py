@@ -34,7 +34,8 @@ METRICS: dict[str, tuple[str, str]] = {
     "peak_tip": ("m", "largest |w_tip| of the last flexible link over the run"),
     "final_tip": ("m", "w_tip of the last flexible link at the end of the run"),
     "rms_tip": ("m", "RMS of w_tip of the last flexible link over the run"),
-    "settling_time": ("s", "the last time |w_tip| exceeds 2 % of its peak; with [controller]: the joints' step "
+    "settling_time": ("s", "the last time |w_tip| exceeds 2 % of its peak, from the run's start (nan when it "
+                      "still does at the end); with [controller]: the joints' step "
                       "settling time (2 %), the largest (nan when a joint has not settled)"),
     "final_theta": ("rad", "angle of the last joint at the end of the run"),
     "f1": ("Hz", "first flexible frequency of the linear model at the initial joint angles, free joints"),
@@ -258,7 +259,9 @@ def evaluate(scenario, metrics: Sequence[str], design=None) -> dict[str, float]:
         peak = float(np.max(np.abs(w)))
         over = np.flatnonzero(np.abs(w) > 0.02 * peak)
         vals = {"peak_tip": peak, "final_tip": float(w[-1]), "rms_tip": float(np.sqrt(np.mean(w**2))),
-                "settling_time": float(res.t[over[-1]]) if over.size else float(res.t[0]),
+                # from the run's start; nan while the tip is still beyond 2 % at the end (not settled)
+                "settling_time": (float(res.t[over[-1]] - res.t[0]) if over.size and over[-1] < w.size - 1
+                                  else math.nan if over.size else 0.0),
                 "final_theta": float(res.theta[-1][-1])}
         out.update({m: vals[m] for m in metrics if m in vals})
     if "f1" in metrics:
