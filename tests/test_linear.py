@@ -45,6 +45,26 @@ def test_clamped_frequencies_are_the_roots_of_the_frequency_equation():
     assert lm.rigid_modes == 0 and lm.input_labels == ()
 
 
+def test_the_euler_manifold_clamped_and_under_pd_joints_is_the_arm_held_by_its_torques():
+    """The implicit-Euler AIM is linearized in its accelerations' form (M = I, by differences): clamped joints need
+    the torques that hold θ̈ = 0 (their reaction reaches the flexible rows), PD gains act through B."""
+    model = Model(_seed(6).arm)
+    roots = link_modes(model.arm)[1].frequency_hz[:2]  # the clamped link with its tip: the frequency equation
+    euler = AIM(2, variant="euler").reduce(model)
+    clamped = linearize(euler, [0.0, 0.5], joints="clamped")
+    np.testing.assert_allclose(clamped.frequencies_hz, roots, rtol=1e-7)  # (differences: 2e-8)
+    kp, kd = np.array([20.0, 8.0]), np.array([5.0, 2.0])
+    free = linearize(euler, [0.0, 0.5])
+    pd = linearize(euler, [0.0, 0.5], joints={"kp": list(kp), "kd": list(kd)})
+    n = free.A.shape[0] // 2
+    gain = np.zeros((2, 2 * n))  # τ = −kp θ − kd θ̇ closed by hand on the free linear model
+    gain[[0, 1], [0, 1]], gain[[0, 1], [n, n + 1]] = kp, kd
+    by_hand = np.sort_complex(np.linalg.eigvals(free.A - free.B @ gain))
+    np.testing.assert_allclose(np.sort_complex(pd.poles()), by_hand, rtol=1e-9, atol=1e-9)
+    dc = pd.D - pd.C @ np.linalg.solve(pd.A, pd.B)
+    assert dc[pd.output_labels.index("theta_2"), 1] == pytest.approx(1 / kp[1], rel=1e-9)  # a static torque / kp
+
+
 def test_rotating_cantilever_matches_the_published_in_plane_frequencies():
     """Hamza-Cherif & Houmat's flapwise ω1*(μ), in plane ω*² = ω_flap*² − μ² (shared/reference)."""
     arm = Arm(links=(FlexibleLink(length=1.0, mass_per_length=1.0, EI=1.0, modes=8),))

@@ -482,10 +482,15 @@ def _second_order(model: DynamicsModel, theta: ArrayLike, omega: ArrayLike | Non
             Kar = Kf[np.ix_(a, r)]
             n = a.size
             K, E, M = K - Kar @ S[:, :n], E - Kar @ S[:, n : 2 * n], M - Kar @ S[:, 2 * n :]
-    # ---- joints
+    # ---- joints: PD gains act through the torques (B2 τ, τ = −kp θ − kd θ̇)
     K, E = K.copy(), E.copy()
-    K[:nj, :nj] += np.diag(kp)
-    E[:nj, :nj] += np.diag(kdd)
+    K[:, :nj] += B2 @ np.diag(kp)
+    E[:, :nj] += B2 @ np.diag(kdd)
+    if mode == "clamped" and model.slaved == "euler":
+        # the form solved for the accelerations (M = I): clamped joints need the torques that hold θ̈ = 0, whose
+        # reaction enters the flexible rows (in the mass-matrix form they only drop the joints' rows)
+        hold = np.linalg.solve(B2[:nj], np.hstack([K[:nj], E[:nj]]))
+        K, E = K - B2 @ hold[:, :nq], E - B2 @ hold[:, nq:]
     keep = np.arange(nq) if mode != "clamped" else np.arange(nj, nq)
     P = np.eye(nq)[:, keep]  # retained coordinates → the model's own coordinates
     M, E, K, B2 = M[np.ix_(keep, keep)], E[np.ix_(keep, keep)], K[np.ix_(keep, keep)], B2[keep]
