@@ -75,10 +75,13 @@ def test_rotating_cantilever_matches_the_published_in_plane_frequencies():
     assert 2 * np.pi * linearize(model, [0.0], joints="clamped").frequencies_hz[0] == pytest.approx(3.516015, 1e-6)
 
 
-@pytest.mark.parametrize("kind", ["full", "tgm", "aim"])
+@pytest.mark.parametrize("kind", ["full", "tgm", "aim", "postprocessed"])
 def test_linearization_equals_differences_of_the_nonlinear_model(kind):
+    """(The post-processed AIM integrates TGM(2): its A is TGM(2)'s, whose slaved modes are rebuilt only for the
+    outputs.)"""
     full = _seed(4, gravity=9.81)
-    model = {"full": full, "tgm": TGM(2).reduce(full), "aim": AIM(2).reduce(full)}[kind]
+    model = {"full": full, "tgm": TGM(2).reduce(full), "aim": AIM(2).reduce(full),
+             "postprocessed": AIM(2, variant="postprocessed").reduce(full)}[kind]
     theta = [0.4, -0.9]
     y, tau = operating_point(model, theta)
     np.testing.assert_allclose(model.rhs(0.0, y, tau)[model.n_q:], 0.0, atol=1e-10)  # an equilibrium

@@ -475,7 +475,13 @@ def _second_order(model: DynamicsModel, theta: ArrayLike, omega: ArrayLike | Non
         M, E, K, B2 = np.eye(nq), -Ad[nq:, nq:], -Ad[nq:, :nq], Bd[nq:]
         exact = False
     else:
-        M, E, K = Mf[np.ix_(a, a)], Ef[np.ix_(a, a)], Kf[np.ix_(a, a)]
+        Md, Kd, Ed = Mf, Kf, Ef
+        if model.slaved == "none" and r.size and np.any(q_full[r] != 0):
+            # a post-processed AIM integrates TGM(k): its dynamics at r = 0 (the rebuilt r serves the outputs)
+            q_own, qd_own = np.zeros_like(q_full), np.zeros_like(qd_full)
+            q_own[a], qd_own[a] = q_full[a], qd_full[a]
+            Md, Kd, Ed = _h_derivatives(full, q_own, qd_own)
+        M, E, K = Md[np.ix_(a, a)], Ed[np.ix_(a, a)], Kd[np.ix_(a, a)]
         B2 = np.eye(full.n_q, nj)[a]
         if model.slaved == "steady" and r.size:
             S = np.linalg.solve(Kf[np.ix_(r, r)], np.hstack([Kf[np.ix_(r, a)], Ef[np.ix_(r, a)], Mf[np.ix_(r, a)]]))
