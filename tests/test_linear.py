@@ -279,6 +279,13 @@ def test_an_inverted_link_is_a_divergent_mode_with_the_pendulums_growth_rate():
     assert np.max(upright.poles().real) == pytest.approx(rate, rel=1e-12)
     assert upright.to_json()["divergent_growth_rates"] == [pytest.approx(rate, rel=1e-12)]
     assert np.isnan(natural_frequencies(model, [np.pi / 2])).all()
+    from rich.console import Console
+
+    from flexarm.report import linear_table
+
+    console = Console(width=120, record=True)
+    console.print(linear_table(upright))  # the table names it, with σ (it had shown "nan  nan")
+    assert f"divergent, σ = {rate:.4g} 1/s" in console.export_text() and "nan" not in console.export_text()
 
 
 def test_unknown_signal_names_and_gains_of_the_wrong_size_are_named():

@@ -182,13 +182,16 @@ def write_study(study, out: Path) -> list[Path]:
 
 
 def linear_table(lm) -> Table:
-    """The modes of a linear model: frequency (Hz), damping ratio, rigid-body modes marked."""
+    """The modes of a linear model: frequency (Hz), damping ratio, rigid-body and divergent modes marked."""
     t = Table(title=f"modes of {lm.model}, joints {lm.joints}, θ = {', '.join(f'{v:g}' for v in lm.theta)} rad"
               + (f", ω = {', '.join(f'{v:g}' for v in lm.omega)} rad/s" if np.any(lm.omega) else ""),
               title_justify="left")
     for h in ("mode", "f (Hz)", "ζ", ""):
         t.add_column(h, justify="right")
     for k, m in enumerate(lm.modes()):
+        if m.divergent:  # a statically unstable pair ±σ: no frequency
+            t.add_row(str(k + 1), "-", "-", f"divergent, σ = {m.growth_rate:.4g} 1/s")
+            continue
         t.add_row(str(k + 1), "0" if m.rigid else f"{m.frequency_hz:.6g}", "-" if m.rigid else f"{m.damping_ratio:.4g}",
                   "rigid-body" if m.rigid else "")
     return t

@@ -256,6 +256,10 @@ class AIM:
         of = _per_link(self.of, model, "of", [ld.n_modes for ld in model.flexible])
         full = _with_modes(model, of)
         keep = _per_link(self.keep, full, "keep", of)
+        if all(k >= n for k, n in zip(keep, of)):
+            raise ReductionError(f"keep = {self.keep!r} is not allowed with of = {of!r}: an AIM slaves of − keep modes "
+                                 "of a link, so keep must be less than of on at least one link (keep = of everywhere "
+                                 "is TGM)")
         return AIMModel(full, keep, self.variant, self.tau)
 
 
