@@ -120,7 +120,9 @@ def _check_continuous(motion, t0: float, t1: float) -> None:
     from ..inputs.laws import breakpoints
 
     n = motion.n
+    _check_sampled(motion, exprs, t0, t1)
     for b in breakpoints(ExpressionTorque(list(exprs[: 2 * n])), t0, t1):
+        _check_finite(motion, exprs, np.array([b]))
         eps = 1e-9 * max(1.0, abs(b))
         for name, f, rate, unit in (("angle", motion.theta, motion.omega, "rad"),
                                     ("rate", motion.omega, motion.alpha, "rad/s")):
@@ -133,6 +135,59 @@ def _check_continuous(motion, t0: float, t1: float) -> None:
                     f"input.prescribed: joint {j + 1}'s {name} jumps by {hi[j] - lo[j]:.6g} {unit} at t = {b:.6g} s "
                     f"({exprs[j].text!r}); no finite torque makes θ or ω jump: make the motion continuous in its "
                     "angle and rate (its acceleration may jump)")
+
+
+def _check_finite(motion, exprs, ts: NDArray) -> list[NDArray]:
+    """θ, ω and α of a motion of expressions at the times ``ts``, each (n, ts.size); refused where one is not
+    finite."""
+    n = motion.n
+    values = [np.asarray(f(ts), dtype=float).reshape(n, ts.size) for f in (motion.theta, motion.omega, motion.alpha)]
+    for (name, unit), v in zip((("angle", "rad"), ("rate", "rad/s"), ("acceleration", "rad/s²")), values):
+        bad = ~np.isfinite(v)
+        if bad.any():
+            j, k = np.unravel_index(int(np.argmax(bad)), bad.shape)
+            raise SimulationError(
+                f"input.prescribed: joint {j + 1}'s {name} is {v[j, k]} {unit} at t = {ts[k]:.6g} s "
+                f"({exprs[j].text!r}); the motion needs a finite angle, rate and acceleration over the run")
+    return values
+
+
+def _check_sampled(motion, exprs, t0: float, t1: float) -> None:
+    """Refuse a motion of expressions whose θ, ω or α is not finite on [t0, t1], or whose θ or ω jumps where no
+    step, sign, abs, ramp, min or max switches (such as sqrt((t - 0.5)^2)): on a grid of 1000 points per second
+    (at least 10,001), a change between neighbours beyond 4× what the derivative there allows is bisected to
+    round-off, where a jump keeps its size and a smooth change vanishes."""
+    ts = np.linspace(t0, t1, int(min(2_000_001, max(10_001, np.ceil((t1 - t0) * 1000) + 1))))
+    values = _check_finite(motion, exprs, ts)
+    dt = ts[1] - ts[0]
+    for (name, unit, f, df, tol), v, d in zip((("angle", "rad", motion.theta, motion.omega, 1e-6),
+                                               ("rate", "rad/s", motion.omega, motion.alpha, 1e-6)), values[:2], values[1:]):
+        allowed = 4.0 * np.maximum(np.abs(d[:, :-1]), np.abs(d[:, 1:])) * dt + 1e-9
+        for j, k in zip(*np.nonzero(np.abs(np.diff(v, axis=1)) > allowed)):
+            a, b = ts[k], ts[k + 1]
+            fa, fb = float(f(a)[j]), float(f(b)[j])
+            for _ in range(80):  # keep the half that changes more (a point where it is not finite ends the search)
+                m = 0.5 * (a + b)
+                if not a < m < b:
+                    break
+                fm = float(f(m)[j])
+                if not np.isfinite(fm):
+                    a = b = m
+                    break
+                if abs(fm - fa) >= abs(fb - fm):
+                    b, fb = m, fm
+                else:
+                    a, fa = m, fm
+            tj = 0.5 * (a + b)
+            eps = 1e-9 * max(1.0, abs(tj))  # the values either side, as at a switch (its value there may split it)
+            lo, hi = float(f(tj - eps)[j]), float(f(tj + eps)[j])
+            slope = max(abs(float(df(tj - eps)[j])), abs(float(df(tj + eps)[j])))  # (what it moves across 2 eps)
+            if np.isfinite(lo) and np.isfinite(hi) and abs(hi - lo) > tol + 4 * eps * slope:
+                raise SimulationError(
+                    f"input.prescribed: joint {j + 1}'s {name} jumps by {hi - lo:.6g} {unit} at t = {tj:.6g} s "
+                    f"({exprs[j].text!r}); no finite torque makes θ or ω jump: make the motion continuous in its "
+                    "angle and rate (its acceleration may jump)")
+            _check_finite(motion, exprs, np.array([tj]))
 
 
 def _trajectory(motion, nj: int) -> Callable[[float], tuple[NDArray, NDArray, NDArray]]:
