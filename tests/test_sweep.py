@@ -69,6 +69,7 @@ def test_cases_equal_single_runs_and_failures_are_recorded(tmp_path, cluster):
         peak = float(np.max(np.abs(res.tip_deflection(2))))
         assert ds["peak_tip"].sel({"link2.tip_mass": mass, "link2.EI": ei}).item() == peak
     assert ds.attrs["scenario_toml"] == scenario.read_text() and ds["peak_tip"].attrs["units"] == "m"
+    assert (ds["link2.tip_mass"].attrs["units"], ds["link2.EI"].attrs["units"]) == ("kg", "N m^2")
 
 
 def test_a_changed_scenario_does_not_resume_into_the_old_store(tmp_path, cluster):
@@ -168,6 +169,25 @@ def test_sweep_refuses_a_misspelled_field_and_values_out_of_range_before_it_star
     res = CliRunner().invoke(app, ["sweep", str(REALTIME), "--vary", "link2.EI=20:30:10000", "--vary",
                                    "link2.tip_mass=0.1:1:10000", "--out", str(out)])
     assert res.exit_code == 2 and "the grid has 100,000,000 cases; at most 10,000,000" in " ".join(res.output.split())
+    # the help lists every metric the sweep takes (it had left the closed loop's out)
+    from flexarm.sweep.run import METRICS
+
+    text = " ".join(CliRunner().invoke(app, ["sweep", "--help"], terminal_width=200).output.split())
+    assert all(m in text for m in METRICS)
+    # ranges whose values repeat, or of one value between two; a parameter given twice
+    for vary, message in (("link2.EI=22:22:3", "the values repeat (22, 22, 22)"),
+                          ("link2.EI=22:30:1", "a range of count 1 between two values is ambiguous"),
+                          ("link2.EI=22,24,22", "the values repeat")):
+        res = CliRunner().invoke(app, ["sweep", str(REALTIME), "--vary", vary, "--out", str(out)])
+        assert res.exit_code == 2 and message in " ".join(res.output.split()), vary
+    res = CliRunner().invoke(app, ["sweep", str(REALTIME), "--vary", "initial.theta_2=0,1", "--vary",
+                                   "initial.theta_2=0.5,1.5", "--metrics", "f1", "--out", str(out)])
+    assert res.exit_code == 2 and "a parameter is named twice (initial.theta_2)" in " ".join(res.output.split())
+    # a controller a sweep does not run (it had given the arm without torques: every metric 0)
+    res = CliRunner().invoke(app, ["sweep", str(EXAMPLES / "seed000_shaped_move.toml"), "--vary",
+                                   "link2.tip_mass=0.4,0.6", "--metrics", "peak_tip", "--out", str(out)])
+    assert res.exit_code == 2 and "[controller] type = 'pd': a sweep runs an lqr or lqg design" in \
+        " ".join(res.output.split())
     # a Latin hypercube samples ranges, not lists; a seed without a sample seeds nothing
     res = CliRunner().invoke(app, ["sweep", str(REALTIME), "--vary", "link2.EI=20,30", "--sample", "lhs:4", "--out",
                                    str(out)])
@@ -339,6 +359,12 @@ def test_a_library_sweep_is_checked_before_any_case_runs(tmp_path):
         (SweepSpec(("link2.EJ",), np.array([[26.0]]), ("peak_tip",)), r"link2.EJ"),
         (SweepSpec(("link2.EI",), np.array([[26.0]]), ("stable",)), r"closed-loop metrics need"),
     ]
+    # a grid whose values are not its C-order points (here in F order): the store would label the cases wrongly
+    m, e = np.array([0.3, 0.7]), np.array([22.0, 30.0])
+    f_order = np.column_stack([v.ravel(order="F") for v in np.meshgrid(m, e, indexing="ij")])
+    for values in (f_order, case_values([m, e])[0][:3]):
+        cases.append((SweepSpec(("link2.tip_mass", "link2.EI"), values, ("f1",), grid=(m, e)),
+                      r"grid: the values are not the C-order points of the grid's axes"))
     for spec, message in cases:
         with pytest.raises(ValueError, match=message):
             run_sweep(scenario, spec, tmp_path / "s.zarr", workers=1)
@@ -365,3 +391,43 @@ def test_open_loop_settling_time_counts_from_the_start_and_is_nan_until_the_tip_
     unsettled, res = settling(0.0, 1.2)  # 0.2 s after the move, still ringing
     w = np.abs(res.tip_deflection(2))
     assert w[-1] > 0.02 * w.max() and np.isnan(unsettled)
+
+
+def test_ctrl_c_while_the_local_cluster_starts_stops_the_sweep(tmp_path, monkeypatch):
+    """A Ctrl-C in the cluster's start (3–10 s, its workers started with SIGINT blocked) waits for the start and
+    then stops the sweep; it had been ignored, and the sweep ran to its end."""
+    import threading
+
+    import distributed
+
+    from flexarm.sweep.run import SweepInterrupted
+
+    real = distributed.LocalCluster
+
+    def starting(*args, **kwargs):
+        # a Ctrl-C as the cluster starts, to this (main) thread: the command line's only one then (here other tests'
+        # clusters leave threads that a signal to the process could reach)
+        signal.pthread_kill(threading.main_thread().ident, signal.SIGINT)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(distributed, "LocalCluster", starting)
+    scenario = _short(tmp_path, t_end=2.0)
+    out = tmp_path / "s.zarr"
+    with pytest.raises(SweepInterrupted):
+        run_sweep(scenario, _spec([np.linspace(20.0, 30.0, 6)], ["link2.EI"], ("peak_tip",), batch=1), out, workers=1)
+    assert not out.exists() and len(list((tmp_path / "s.zarr.partial" / "batches").glob("batch_*.npz"))) < 6
+
+
+def test_a_sweep_reports_progress_while_a_batch_runs(tmp_path, cluster, monkeypatch):
+    """Without a terminal a line comes every LINE_EVERY seconds, also before any batch has landed (it had come only
+    when one landed: nothing for a long batch or a stuck case)."""
+    import flexarm.sweep.run as sweep_run
+
+    lines: list[str] = []
+    monkeypatch.setattr(sweep_run, "LINE_EVERY", 0.05)
+    monkeypatch.setattr(sweep_run, "progress_line", lines.append)
+    scenario = _short(tmp_path, t_end=2.0)
+    run_sweep(scenario, _spec([np.linspace(20.0, 30.0, 12)], ["link2.EI"], ("peak_tip",), batch=12),
+              tmp_path / "s.zarr", scheduler=cluster.scheduler_address, progress=True)
+    assert any(line.startswith("sweep: 0/12 cases, 0.0 cases/s, no case landed yet") for line in lines), lines
+    assert lines[-1].startswith("sweep: 12/12 cases")

@@ -977,7 +977,8 @@ def sweep(
     sample: Annotated[str | None, typer.Option("--sample", help="lhs:N, a Latin hypercube over the --vary ranges.")] = None,
     seed: Annotated[int | None, typer.Option("--seed", help="Seed of --sample (default 0).")] = None,
     metrics: Annotated[str, typer.Option("--metrics", help="Comma-separated: " + ", ".join(
-        ("peak_tip", "final_tip", "rms_tip", "settling_time", "final_theta", "f1", "modes")) + ".")] = "peak_tip,f1",
+        ("peak_tip", "final_tip", "rms_tip", "settling_time", "final_theta", "f1", "modes"))
+        + "; with an lqr or lqg [controller] also stable, overshoot, vibration_settling.")] = "peak_tip,f1",
     workers: Annotated[int | None, typer.Option("--workers", help="Workers of the local cluster (default: the cores).")] = None,
     scheduler: Annotated[str | None, typer.Option("--scheduler", help="Address of a running Dask scheduler.")] = None,
     batch: Annotated[int, typer.Option("--batch", help="Cases per task.")] = 64,

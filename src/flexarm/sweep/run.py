@@ -120,6 +120,12 @@ def parse_vary(text: str) -> tuple[str, np.ndarray]:
                          f"{MAX_CASES:,}) or name=v1,v2,...") from None
     if not np.all(np.isfinite(vals)):
         raise SweepError(f"--vary {text!r}: the values must be finite")
+    if ":" in rng and vals.size == 1 and float(a) != float(b):
+        raise SweepError(f"--vary {text!r}: a range of count 1 between two values is ambiguous; give start:start:1 "
+                         "or a list")
+    if np.unique(vals).size != vals.size:
+        raise SweepError(f"--vary {text!r}: the values repeat ({', '.join(f'{v:g}' for v in vals)}); a grid's axis "
+                         "takes each value once")
     return name, vals
 
 
@@ -324,8 +330,9 @@ class _Progress:
             if now - self.last >= LINE_EVERY or self.done == self.total:
                 self.last = now
                 rate = (self.done - self.start_done) / max(now - self.start, 1e-9)
-                eta = (self.total - self.done) / rate if rate > 0 else float("inf")
-                progress_line(f"sweep: {self.done}/{self.total} cases, {rate:.1f} cases/s, ETA {eta:.0f} s")
+                eta = f"ETA {(self.total - self.done) / rate:.0f} s" if rate > 0 else "no case landed yet"
+                progress_line(f"sweep: {self.done}/{self.total} cases, {rate:.1f} cases/s, {eta} "
+                              f"({now - self.start:.0f} s)")
 
     def close(self) -> None:
         if self.bar is not None:
@@ -371,10 +378,23 @@ def check_spec(scenario, spec: SweepSpec, option: str = "names", metrics_option:
     if not closed_loop(scenario) and any(m in CONTROL_METRICS for m in spec.metrics):
         raise SweepError(f"{metrics_option} {', '.join(m for m in spec.metrics if m in CONTROL_METRICS)}: closed-loop "
                          "metrics need a scenario with an lqr or lqg [controller] (a robustness sweep)")
+    if scenario.controller is not None and not closed_loop(scenario):
+        raise SweepError(f"[controller] type = {scenario.controller.type!r}: a sweep runs an lqr or lqg design in "
+                         "closed loop (a robustness sweep); a pd (shaped or not) or mpc controller it does not run (its cases "
+                         "would be the arm without torques): sweep its plant with an [input], or use flexarm control")
+    twice = sorted({m for m in spec.names if list(spec.names).count(m) > 1})
+    if twice:
+        raise SweepError(f"{option}: a parameter is named twice ({', '.join(twice)}); give each once")
     values = np.asarray(spec.values)
     if values.ndim != 2 or values.shape[1] != len(spec.names) or not values.shape[0]:
         raise SweepError(f"values of shape {values.shape} are not allowed; expected (cases, {len(spec.names)}): one "
                          f"column per parameter {list(spec.names)}")
+    if spec.grid is not None:  # the store labels the cases by the grid's axes: the values must be its C-order points
+        axes = [np.asarray(a, dtype=float) for a in spec.grid]
+        if len(axes) != len(spec.names) or math.prod(a.size for a in axes) != values.shape[0] or not np.array_equal(
+                np.column_stack([m.ravel() for m in np.meshgrid(*axes, indexing="ij")]), values):
+            raise SweepError(f"grid: the values are not the C-order points of the grid's axes (sizes "
+                             f"{[a.size for a in axes]}) over {list(spec.names)}; make them with case_values(grid)")
     n = scenario.arm.n_links
     for name in spec.names:
         if name.startswith("initial.theta_") and not (name[14:].isdigit() and 1 <= int(name[14:]) <= n):
@@ -497,16 +517,22 @@ def _run_batches(text: str, scenario_path: Path, spec: SweepSpec, part: Path, to
     if scheduler is None:
         # the workers are started with SIGINT ignored, which a process keeps across its start: a Ctrl-C at the
         # terminal, sent to the whole process group, then stops the sweep here (which closes them) and does not
-        # interrupt each worker in the middle of a case with a traceback
-        ignore = threading.current_thread() is threading.main_thread()
-        held = signal.signal(signal.SIGINT, signal.SIG_IGN) if ignore else None
+        # interrupt each worker in the middle of a case with a traceback. Here it is also blocked meanwhile, so that
+        # a Ctrl-C during the cluster's start (3–10 s) stays pending (Linux keeps a blocked signal even while it is
+        # ignored) and stops the sweep once the handler is back and the mask lifted
+        if progress:
+            progress_line(f"sweep: starting {workers or os.cpu_count() or 1} local workers")
+        main = threading.current_thread() is threading.main_thread()
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT}) if main else None
+        held = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
         try:
             with dask.config.set({"distributed.nanny.pre-spawn-environ": _worker_environ()}):
                 cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
                                        dashboard_address=":0", silence_logs=logging.ERROR)
         finally:
-            if ignore:
+            if main:
                 signal.signal(signal.SIGINT, held)
+                signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         client = Client(cluster, set_as_default=False)
     else:
         from distributed.comm.addressing import parse_address, parse_host_port
@@ -532,6 +558,7 @@ def _run_batches(text: str, scenario_path: Path, spec: SweepSpec, part: Path, to
                 break
             if not landed.has_ready():
                 time.sleep(STOP_POLL)
+                bar.update(0)  # a line every LINE_EVERY seconds while a batch runs, too
                 continue
             r = next(landed).result()
             with atomic_path(part / "batches" / f"batch_{r['first']:08d}.npz") as tmp:
@@ -584,20 +611,25 @@ def _assemble(spec: SweepSpec, part: Path, text: str, digest: str):
             status[a : a + z["status"].size] = z["status"]
             failures.update(json.loads(str(z["messages"])))
     assert data is not None and cols is not None
+    from ..schema import parameter_unit
+
     units = {c: (METRICS["modes"][0] if c.startswith("f_") else METRICS[c][0]) for c in cols}
+    meta = {c: {"units": units[c], "long_name": (f"frequency of link {c.split('_')[1]}'s mode {c.split('_')[2]}"
+                                                 if c.startswith("f_") else METRICS[c][1])} for c in cols}
+    pmeta = {n: {"units": parameter_unit(n)} for n in spec.names}
     attrs = {"scenario_toml": text, "flexarm_version": __version__, "sweep_digest": digest,
              "parameters": json.dumps(list(spec.names)), "sampling": spec.sampling,
              "failures": json.dumps(failures), "metrics": json.dumps(list(spec.metrics))}
     if spec.grid is not None:
         shape = tuple(a.size for a in spec.grid)
         dims = list(spec.names)
-        coords = {n: (n, a) for n, a in zip(spec.names, spec.grid)}
-        variables = {c: (dims, data[:, k].reshape(shape), {"units": units[c]}) for k, c in enumerate(cols)}
+        coords = {n: (n, a, pmeta[n]) for n, a in zip(spec.names, spec.grid)}
+        variables = {c: (dims, data[:, k].reshape(shape), meta[c]) for k, c in enumerate(cols)}
         variables["status"] = (dims, status.reshape(shape), {"long_name": "0 done, 1 failed (attrs['failures'])"})
         return xr.Dataset(variables, coords=coords, attrs=attrs)
     coords = {"case": ("case", np.arange(spec.n_cases))}
-    variables = {n: ("case", spec.values[:, k]) for k, n in enumerate(spec.names)}
-    variables.update({c: ("case", data[:, k], {"units": units[c]}) for k, c in enumerate(cols)})
+    variables = {n: ("case", spec.values[:, k], pmeta[n]) for k, n in enumerate(spec.names)}
+    variables.update({c: ("case", data[:, k], meta[c]) for k, c in enumerate(cols)})
     variables["status"] = ("case", status, {"long_name": "0 done, 1 failed (attrs['failures'])"})
     return xr.Dataset(variables, coords=coords, attrs=attrs)
 
