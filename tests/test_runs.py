@@ -414,3 +414,22 @@ def test_a_table_that_ends_moving_inside_the_run_is_refused_and_one_that_ends_at
     # (measured 2.0e-6: the spline of the table's 51 points ends at 4e-5 rad/s, not exactly at rest)
     assert np.max(np.abs(balance)) < 1e-5 * np.max(res.outputs["energy_kinetic"])
     assert inverse_dynamics(model, (0.0, 0.5), ramp, t_eval=[0.0, 0.25, 0.5]).success  # the table over the whole run
+
+
+def test_the_deflection_limit_is_tested_between_sparse_output_rows(tmp_path):
+    """A peak of |w|/L between output rows counts: the compiled loop tests the tips at every accepted step (with
+    rows every 0.25 s a 6 % peak of a spun beam had read 6e-6, without a warning)."""
+    text = (EXAMPLES / "spinning_beam.toml").read_text()
+    text = text.replace("[[arm.links]]", "[[arm.links]]\ndamping_ratio = 0.3", 1)
+    text = re.sub(r'torque = \[.*\]', 'torque = ["4.0*sin(pi*t/0.05)*step(0.05 - t)"]', text)
+    ratios = {}
+    for dt in (0.0005, 0.25):
+        path = tmp_path / f"spin_{dt}.toml"
+        path.write_text(re.sub(r"dt_output = .*", f"dt_output = {dt}", re.sub(r"t_end = .*", "t_end = 1.0", text)))
+        with pytest.warns(RuntimeWarning, match="small-deflection limit") as caught:
+            res = Scenario.from_toml(path).run(energies=False)
+        ratios[dt] = (res.max_deflection_ratio, float(np.max(np.abs(res.tip_deflection(1)))) / 0.5, str(caught[0].message))
+    dense, sparse = ratios[0.0005], ratios[0.25]
+    assert dense[1] > 0.05 and sparse[1] < 1e-4  # the rows: 5.9 % densely, nothing at 0.25 s
+    assert sparse[0] == pytest.approx(dense[1], rel=2e-3)  # the steps' peak is the dense rows' (0.5 ms apart)
+    assert "reached between output rows" in sparse[2] and "between output rows" not in dense[2]

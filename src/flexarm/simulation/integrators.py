@@ -77,9 +77,10 @@ def status_text(status: int) -> str:
 
 #: the fields of :attr:`Carry.s`, in order (read them by name with :meth:`CompiledRun.stats`).
 STATS = ("t", "h", "nfev", "njev", "nlu", "steps", "k_out", "mode", "stiff_count", "nonstiff_count",
-         "rodas_steps", "failed_trials", "switches", "rodas_steps_total", "margin", "restart", "samples", "jacobian_age")
+         "rodas_steps", "failed_trials", "switches", "rodas_steps_total", "margin", "restart", "samples", "jacobian_age",
+         "margin_min")
 (S_T, S_H, S_NFEV, S_NJEV, S_NLU, S_STEPS, S_KOUT, S_MODE, S_STIFF, S_NONSTIFF, S_RSTEPS, S_FAILED, S_SWITCHES,
- S_RTOTAL, S_MARGIN, S_RESTART, S_SAMPLES, S_JAGE) = range(len(STATS))
+ S_RTOTAL, S_MARGIN, S_RESTART, S_SAMPLES, S_JAGE, S_MARGIN_MIN) = range(len(STATS))
 
 EXPLICIT, ROSENBROCK = 0, 1
 #: the compiled Rosenbrock methods.
@@ -1077,6 +1078,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
         if margin <= 0.0:  # the run ends where the margin crossed zero, as scipy's terminal event does
             t_out = t + _locate_divergence(t, h, z, f, zn, slope, s[S_MARGIN], margin, form, law, buf, ws, s) * h
         s[S_MARGIN] = margin
+        s[S_MARGIN_MIN] = min(s[S_MARGIN_MIN], margin)  # (the least over the accepted steps, between output rows too)
         # outputs inside (t, t_out]
         if not tol.store_steps:
             if rodas:
@@ -1300,7 +1302,7 @@ class CompiledRun:
         s = np.zeros(len(STATS))
         s[S_T] = t0
         s[S_JAGE] = -1.0  # no Jacobian yet
-        s[S_MARGIN] = 1.0  # (the margin at the start: inside, checked by simulate)
+        s[S_MARGIN] = s[S_MARGIN_MIN] = 1.0  # (the margin at the start: inside, checked by simulate)
         self.carry = Carry(z=np.array(z0, dtype=float), f=np.zeros(n), s=s)
         self._entry = None
 

@@ -54,7 +54,8 @@ class SimulationResult:
     nfev, njev, nlu : right-hand-side / Jacobian evaluations and LU decompositions.
     wall_time : seconds of integration; method : the integrator that ran.
     peak_deflection : {flexible link (1-based): largest |w(x)| (m) over the link (21 points) and the output times}.
-    max_deflection_ratio : largest peak_deflection/L of any flexible link.
+    max_deflection_ratio : largest peak_deflection/L of any flexible link; for a run of the compiled loops also the
+        largest tip |w|/L at any accepted step (a peak between output rows).
     warnings : validity messages (small-deflection limit) raised during the run.
     attrs : settings (tolerances, time span, method requested, scenario name, …).
     """
@@ -312,12 +313,17 @@ def build_result(model: "DynamicsModel", outputs: OutputMap | None, t: NDArray, 
         _check_energy_balance(res)  # (an AIM's slaved modes do not conserve it: there it tests the model)
     if t.size and full.flexible:
         res.peak_deflection = _peak_deflection(full, q)
-        res.max_deflection_ratio = max(res.peak_deflection[ld.index + 1] / ld.link.length for ld in full.flexible)
+        rows = max(res.peak_deflection[ld.index + 1] / ld.link.length for ld in full.flexible)
+        # the compiled loops also test the tips at every accepted step: a peak between sparse output rows counts
+        steps = float(attrs.get("tip_deflection_ratio_steps", 0.0))
+        res.max_deflection_ratio = max(rows, steps)
         if res.max_deflection_ratio > deflection_limit and full.arm.centreline != "exact":
             msg = (
                 f"largest deflection |w|/L = {res.max_deflection_ratio:.3g} exceeds the small-deflection "
                 f"limit {deflection_limit:g}; the linear-curvature beam model is outside its validity "
                 "(beam_kinematics = \"exact\" holds for large deflections)"
+                + (f"; reached between output rows (the rows' largest is {rows:.3g})" if rows <= deflection_limit
+                   else "")
             )
             res.warnings.append(msg)
             warnings.warn(msg, RuntimeWarning, stacklevel=3)

@@ -488,6 +488,8 @@ def _simulate_compiled(model, t_span, inputs, law, y0, method, rtol, atol, t_eva
     attrs = {**attrs, "steps": int(st["steps"]), "load_s": load, "newton_iterations": int(ws.stats[dy.STAT_STEPS]),
              "newton_jacobians": int(ws.stats[dy.STAT_JACOBIANS]), "method_switches": int(st["switches"]),
              "rodas_steps": int(st["rodas_steps_total"])}
+    if not form.kd.exact:  # the largest tip |w|/L at the accepted steps, which output rows may miss
+        attrs["tip_deflection_ratio_steps"] = max(0.0, 1.0 - float(st["margin_min"]))
     if code == INTERRUPTED:
         attrs["stop_signal"] = monitor.stop_signal
     if fb.active:
