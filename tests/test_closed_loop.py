@@ -215,6 +215,12 @@ def test_design_save_load_round_trip_and_another_arm(tmp_path, setup):
     rep3 = run_controller(dataclasses.replace(rig, arm=rig.arm.replace(links=tuple(rig_links))), design=back)
     assert rep3.info["design_file"]["arm_differs"] == ["link2.EI: 26.055 → 26.8"]
     assert rep3.result.success and max(abs(rep3.metrics[f"final_theta_{j}"] - 0.3) for j in (1, 2)) < 1e-2
+    # the loop's end: the design's controller.t_end (the rig has no [controller]), or flexarm control --t-end
+    assert rep3.result.t[-1] == 2.5
+    rep4 = run_controller(dataclasses.replace(rig, arm=rig.arm.replace(links=tuple(rig_links))), design=back, t_end=3.0)
+    assert rep4.result.t[-1] == 3.0 and 0.0 < rep4.metrics["joint_1"]["settling_time"] < 3.0
+    assert np.array_equal(rep4.result.t[: rep3.result.t.size], rep3.result.t)  # the same output rows, and more
+    assert max(abs(rep4.metrics[f"final_theta_{j}"] - 0.3) for j in (1, 2)) < 1e-3
     # on a scenario without the observer's sensors: refused, saying the design reads them
     with pytest.raises(ControlError, match="--design: the saved design's observer reads the measurements enc1, "
                                            "enc2, sg_0, and: 'enc1' is not a signal of this scenario"):

@@ -359,3 +359,14 @@ def test_an_encoder_is_compared_with_the_unquantized_angle(tmp_path):
         if s.type == "encoder":
             h = 2 * np.pi / s.counts_per_rev
             assert sensors[s.name]["max"] <= h * (1 + 1e-9) and sensors[s.name]["rms"] <= h / np.sqrt(3)
+
+
+def test_the_fit_of_a_signal_that_does_not_vary_is_not_a_number():
+    """‖y − ȳ‖ of a constant torque is round-off: its fit had read −6e17 %."""
+    from flexarm.measurements.compare import fit_percent
+
+    y = np.full(1000, 0.412) + np.ldexp(1.0, -54) * np.sin(np.arange(1000))  # 0.412 N m, rounding in the last bit
+    assert np.isnan(fit_percent(y, y + 1e-9))
+    t = np.linspace(0.0, 1.0, 1000)
+    assert fit_percent(np.sin(7 * t), np.sin(7 * t) + 0.01) == pytest.approx(
+        100 * (1 - 0.01 * np.sqrt(1000) / np.linalg.norm(np.sin(7 * t) - np.sin(7 * t).mean())), rel=1e-12)

@@ -218,3 +218,12 @@ def test_brackets_refined_together_reach_round_off():
     near = _refine(np.array([exact[0] - 1e-16]), np.array([exact[0] + 0.1]), np.cos([exact[0] - 1e-16]),
                    np.cos([exact[0] + 0.1]), np.cos)
     assert abs(near[0] - exact[0]) <= 2e-15
+
+
+def test_a_link_whose_modes_cannot_be_found_is_named():
+    """A beam of next to no mass under its tip load: the frequency equation's error names the link and its fields."""
+    arm = Arm(links=(RigidLink(length=0.33, inertia=0.08, tip_mass=0.7),
+                     FlexibleLink(length=0.3, mass_per_length=1e-30, EI=26.0, modes=3, tip_mass=0.5)))
+    with pytest.raises(ValueError, match=r"link 2: its modes cannot be computed for mass_per_length = 1e-30 kg/m over "
+                                         r"length = 0.3 m with the 0.5 kg outboard of it: frequency equation: found"):
+        link_modes(arm)

@@ -583,6 +583,11 @@ def control(
         Path | None, typer.Option("--save-design", metavar="DESIGN.json", help="Write the lqr/lqg design to this file "
                                   "(.json, or .nc: NetCDF with named states, inputs and measurements).")
     ] = None,
+    t_end: Annotated[
+        float | None, typer.Option("--t-end", help="End of the closed loop (s; default: [controller] t_end, else "
+                                   "[simulation] t_end): long enough for a design checked on another scenario to "
+                                   "settle.")
+    ] = None,
 ) -> None:
     """Design the scenario's [controller] on its model and check it on the full nonlinear arm."""
     from .io import check_output_directory, check_output_path
@@ -596,6 +601,9 @@ def control(
             check_output_path(save_design, "netcdf" if save_design.suffix.lower() == ".nc" else "json",
                               "--save-design")
         sc = _scenario(scenario_file)
+        if t_end is not None and not (math.isfinite(t_end) and t_end > sc.simulation.t_start):
+            raise ValueError(f"--t-end {t_end!r} is not allowed; expected a time > t_start = "
+                             f"{sc.simulation.t_start:g} (s)")
         if save_design is not None and design_file is None and sc.controller is not None \
                 and sc.controller.type not in ("lqr", "lqg"):
             raise ValueError(f"--save-design: a {sc.controller.type} controller is not a saved design (lqr or lqg)")
@@ -609,7 +617,7 @@ def control(
         _progress_logging(quiet)
         from .control.experiment import run_controller
         # the command reports metrics and plots angles, torques and deflections: no energy outputs
-        report = run_controller(sc, progress=False if quiet else True, design=design, energies=False)
+        report = run_controller(sc, progress=False if quiet else True, design=design, energies=False, t_end=t_end)
         report.result.attrs["scenario"] = sc.name
         written = []
         if save_design is not None:

@@ -172,7 +172,10 @@ def run(out_dir: str | Path = "out", console: Console | None = None) -> tuple[li
     console.rule(f"reduction study: TGM vs AIM, N = 5 and 10, first {STUDY_T_END:g} s")
     study = reduction_study(
         sc, modes=(5, 10), keep=(1, 2, 3), methods=("auto",), reference_modes=STUDY_REFERENCE_MODES,
-        reference_rtol=1e-9, repeats=1, t_end=STUDY_T_END, log=lambda m: console.print(f"  {m}", style="dim"),
+        # the cases at rtol 1e-9 (as `flexarm reduce`), the reference at 1e-11: the integration's error below the
+        # models' own (at the library's 1e-6 TGM(10) had looked 66× worse than TGM(3))
+        reference_rtol=1e-11, rtol=1e-9, atol=1e-12, repeats=1, t_end=STUDY_T_END,
+        log=lambda m: console.print(f"  {m}", style="dim"),
     )
     console.print(study.to_markdown(), soft_wrap=True)
     written += write_study(study, out)

@@ -253,13 +253,15 @@ def _reference_text(theta0: float, target: float, move_time: float) -> str:
     return f"{theta0!r} + {target - theta0!r}*(10*{s}^3 - 15*{s}^4 + 6*{s}^5)"
 
 
-def run_controller(scenario, progress=False, design=None, energies: bool = True) -> ControlReport:
+def run_controller(scenario, progress=False, design=None, energies: bool = True,
+                   t_end: float | None = None) -> ControlReport:
     """Design the scenario's controller and run it, and its PD baseline, on the full plant.
 
     With ``design`` (a :class:`~flexarm.control.design.Design`, e.g. loaded from a file) that design runs instead of
     a new one: on this scenario's arm, which may differ from the design's in its parameters (a fitted arm) but
     not in its links. The scenario's ``[controller]`` table, or the design's when it has none, sets the target,
-    the plant and the run. ``energies=False`` leaves the energy outputs out (a sweep's cases).
+    the plant and the run. ``energies=False`` leaves the energy outputs out (a sweep's cases). ``t_end`` (s) ends
+    the closed loop there instead of at ``controller.t_end`` or the scenario's ``[simulation] t_end``.
     """
     from ..analysis import linearize
     from ..equations.model import Model
@@ -297,7 +299,13 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True)
     y0 = scenario.initial_state(plant)
     theta0 = y0[:nj]
     sim = scenario.simulation
+    if t_end is not None:
+        if not (np.isfinite(t_end) and t_end > sim.t_start):
+            raise ControlError(f"t_end = {t_end!r} is not allowed; expected a time > t_start = {sim.t_start:g} (s)")
+        cs = dataclasses.replace(cs, t_end=float(t_end))
     t1 = cs.t_end or sim.t_end
+    if t1 > sim.t_end:  # the output rows go on to the loop's end
+        sim = dataclasses.replace(sim, t_end=t1)
     t = sim.t_eval()
     t = t[t <= t1] if t is not None else None
     lm = design.feedback.design if design is not None else linearize(design_model, cs.target,

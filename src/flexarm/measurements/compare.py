@@ -25,9 +25,11 @@ __all__ = ["Comparison", "compare", "dominant_mode", "fit_percent", "unquantized
 
 
 def fit_percent(y: NDArray, yhat: NDArray) -> float:
-    """100 (1 − ‖y − ŷ‖/‖y − ȳ‖)."""
+    """100 (1 − ‖y − ŷ‖/‖y − ȳ‖); NaN for a signal that does not vary beyond round-off (‖y − ȳ‖ ≤ 1e-12 ‖y‖: a
+    constant torque, whose fit would be the ratio of two round-off errors)."""
     den = float(np.linalg.norm(y - np.mean(y)))
-    return float(100.0 * (1.0 - np.linalg.norm(y - yhat) / den)) if den > 0 else float("nan")
+    scale = float(np.linalg.norm(y))
+    return float(100.0 * (1.0 - np.linalg.norm(y - yhat) / den)) if den > 1e-12 * scale and den > 0 else float("nan")
 
 
 def dominant_mode(t: NDArray, y: NDArray, f_min: float = 0.5) -> tuple[float, float]:

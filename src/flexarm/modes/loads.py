@@ -105,9 +105,13 @@ def link_modes(arm: Arm, theta: ArrayLike | None = None, n_modes: int | None = N
     out: dict[int, BeamModes] = {}
     for i in arm.flexible_indices:
         link = arm.links[i]
-        out[i] = beam_modes(
-            link.length, link.mass_per_length, link.EI, n_modes or link.modes, tip_load(arm, i, theta)
-        )
+        load = tip_load(arm, i, theta)
+        try:
+            out[i] = beam_modes(link.length, link.mass_per_length, link.EI, n_modes or link.modes, load)
+        except ValueError as exc:  # (a beam of next to no mass under its tip load)
+            raise ValueError(f"link {i + 1}: its modes cannot be computed for mass_per_length = "
+                             f"{link.mass_per_length!r} kg/m over length = {link.length!r} m with the "
+                             f"{load.mass:.6g} kg outboard of it: {exc}") from None
     return out
 
 

@@ -90,7 +90,8 @@ class ReductionStudy:
         head = ("| case | N | k | method | states | tip RMS % | tip max % | strain RMS % | strain max % | "
                 "root moment RMS % | energy balance | RHS evals | wall s |")
         lines = [
-            f"Scenario `{self.scenario}`, link {self.link}; reference {self.reference_label} "
+            f"Scenario `{self.scenario}`, link {self.link}; cases at rtol {self.settings.get('rtol', float('nan')):g}, "
+            f"atol {self.settings.get('atol', float('nan')):g}; reference {self.reference_label} "
             f"({self.reference_wall:.1f} s). Errors relative to the reference's range; energy balance = "
             "max|E − E0 − (W_in − W_damping)| / max|W_in| (exact for TGM, the AIM drift otherwise).",
             "",
