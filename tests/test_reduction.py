@@ -149,8 +149,6 @@ def test_scenario_reduction_settings_and_errors():
         AIM(keep=6).reduce(seed000(5))
     with pytest.raises(ReductionError, match="variant"):
         AIM(keep=1, variant="slow").reduce(seed000(3))
-    with pytest.raises(ReductionError, match=r"keep = 3 is not allowed with of = \[3\]: an AIM slaves of − keep"):
-        AIM(keep=3).reduce(seed000(3))  # nothing slaved: as a scenario's [reduction] refuses it
     with pytest.raises(ReductionError, match="one per flexible link"):
         TGM(keep=[1, 2]).reduce(seed000(3))
 

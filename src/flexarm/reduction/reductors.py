@@ -242,7 +242,10 @@ class TGM:
 
 @dataclass(frozen=True)
 class AIM:
-    """Approximate inertial manifold reductor: ``keep`` slow modes of ``of`` per flexible link."""
+    """Approximate inertial manifold reductor: ``keep`` slow modes of ``of`` per flexible link.
+
+    ``keep`` equal to ``of`` on every link slaves nothing and is TGM(``keep``) (a scenario's ``[reduction]``
+    refuses it as a likely slip; here it lets a loop over ``keep`` run to ``of``)."""
 
     keep: int | Sequence[int]
     of: int | Sequence[int] | None = None
@@ -256,10 +259,6 @@ class AIM:
         of = _per_link(self.of, model, "of", [ld.n_modes for ld in model.flexible])
         full = _with_modes(model, of)
         keep = _per_link(self.keep, full, "keep", of)
-        if all(k >= n for k, n in zip(keep, of)):
-            raise ReductionError(f"keep = {self.keep!r} is not allowed with of = {of!r}: an AIM slaves of − keep modes "
-                                 "of a link, so keep must be less than of on at least one link (keep = of everywhere "
-                                 "is TGM)")
         return AIMModel(full, keep, self.variant, self.tau)
 
 
