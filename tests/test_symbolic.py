@@ -150,6 +150,9 @@ def test_the_sympy_equations_are_the_kernels(path, modes):
     theta1 = eq.q[0]
     assert all(sympy.expand(v.diff(theta1)) == 0 for v in eq.M) and all(v.diff(theta1) == 0 for v in eq.h)
     assert eq.K == eq.K.T and all(eq.K[i, j] == 0 for i in range(m.n_joints) for j in range(m.n_q))
+    # in normal form modulo sin² + cos² = 1, for the angles and the inner link's tip slope alike: no sine of any
+    # argument squared (the slope's had been left expanded, sin²(a) sin²(b) + sin²(a) cos²(b) + …: 31 MB for seed002)
+    assert not any(p.base.func is sympy.sin and p.exp >= 2 for v in (*eq.M, *eq.h) for p in v.atoms(sympy.Pow))
 
 
 def test_cli_equations(tmp_path):

@@ -293,26 +293,102 @@ SYMBOLIC_MAX_COORDINATES = 6
 
 
 def _tidy(theta):
-    """A simplifier for the kernel's expressions: the products of the absolute angles' sines and cosines
-    reduced by cos² + sin² = 1 (a polynomial remainder, fast), and decimal coefficients made rational."""
+    """A simplifier for the kernel's expressions: the products of sines and cosines (of the absolute angles, and of
+    the tip slopes φ'(L)·e a link's frame turns by) reduced by cos² + sin² = 1, and decimal coefficients made
+    rational. The expression is expanded as a polynomial in the sines, cosines and every other symbol (numbers as
+    coefficients, in SymPy's sparse polynomial ring), and each sⁿ becomes s^(n mod 2) (1 − c²)^⌊n/2⌋: its normal
+    form modulo {c² + s² − 1}, a Gröbner basis in any order that puts each s before its c."""
+    from math import comb
+
     import sympy
 
-    C = [sympy.Dummy(f"c{i}") for i in range(len(theta))]
-    S = [sympy.Dummy(f"s{i}") for i in range(len(theta))]
-    ideal = [c**2 + s**2 - 1 for c, s in zip(C, S)]
-    to_cs = {**{sympy.cos(t): c for t, c in zip(theta, C)}, **{sympy.sin(t): s for t, s in zip(theta, S)}}
-    back = {**{c: sympy.cos(t) for t, c in zip(theta, C)}, **{s: sympy.sin(t) for t, s in zip(theta, S)}}
+    pairs: dict = {}  # argument → (its cosine's dummy, its sine's)
+    for i, t in enumerate(theta):
+        pairs[t] = (sympy.Dummy(f"c{i}"), sympy.Dummy(f"s{i}"))
+
+    def polynomial(e, gens):
+        """e as an element of the sparse polynomial ring over the floats in ``gens`` (products expanded there, not by
+        SymPy's expand), or None when it is not a polynomial in them."""
+        from sympy.polys.domains import RR
+        from sympy.polys.rings import ring
+
+        R, *g = ring(gens, RR)
+        index = {x: g[i] for i, x in enumerate(gens)}
+        memo: dict = {}
+
+        def walk(x):
+            got = memo.get(x)
+            if got is not None:
+                return got
+            if x in index:
+                v = index[x]
+            elif x.is_Number:
+                v = R(RR.convert(x))
+            elif x.is_Add:
+                v = R.zero
+                for a in x.args:
+                    v += walk(a)
+            elif x.is_Mul:
+                v = R.one
+                for a in x.args:
+                    v *= walk(a)
+            elif x.is_Pow and x.exp.is_Integer and x.exp >= 0:
+                v = walk(x.base) ** int(x.exp)
+            else:
+                raise ValueError(x)
+            memo[x] = v
+            return v
+
+        try:
+            return R, walk(e)
+        except ValueError:
+            return None
+
+    def reduce_squares(d, n):
+        """The monomials d (generators s_1..s_n, c_1..c_n, others) with every s_i² replaced by 1 − c_i²."""
+        out: dict = {}
+        for mono, coeff in d.items():
+            terms = [(list(mono), coeff)]
+            for i in range(n):
+                nxt = []
+                for m, cf in terms:
+                    k, r = divmod(m[i], 2)
+                    if k == 0:
+                        nxt.append((m, cf))
+                        continue
+                    for j in range(k + 1):  # (1 − c²)^k = Σ_j C(k, j) (−1)^j c^{2j}
+                        mm = list(m)
+                        mm[i] = r
+                        mm[n + i] += 2 * j
+                        nxt.append((mm, cf * comb(k, j) * (-1) ** j))
+                terms = nxt
+            for m, cf in terms:
+                key = tuple(m)
+                out[key] = out.get(key, 0) + cf
+        return {m: c for m, c in out.items() if c != 0}
 
     def tidy(e):
-        e = sympy.expand(sympy.expand_trig(sympy.sympify(e))).xreplace(to_cs)
-        if e.free_symbols & set(C + S):
-            # every other symbol and function (a tip slope's cos(φ'(L) e)) a generator too: the coefficients are
-            # then numbers, and the division runs in a polynomial ring over them rather than over expressions
-            # (several times faster; the remainder is the same, {c² + s² − 1} being a Gröbner basis in any order
-            # that puts each s before its c)
-            others = sorted((e.free_symbols | e.atoms(sympy.Function)) - set(C + S), key=str)
-            e = sympy.reduced(e, ideal, *S, *C, *others)[1]
-        e = sympy.expand(e.xreplace(back))
+        e = sympy.expand_trig(sympy.sympify(e))
+        for f in e.atoms(sympy.sin, sympy.cos):
+            if f.args[0] not in pairs:
+                k = len(pairs)
+                pairs[f.args[0]] = (sympy.Dummy(f"c{k}"), sympy.Dummy(f"s{k}"))
+        to_cs = {**{sympy.cos(a): c for a, (c, _s) in pairs.items()}, **{sympy.sin(a): s for a, (_c, s) in pairs.items()}}
+        e = e.xreplace(to_cs)
+        used = [(c, s) for c, s in pairs.values() if c in e.free_symbols or s in e.free_symbols]
+        S, C = [s for _, s in used], [c for c, _ in used]
+        others = sorted(e.free_symbols - set(C + S), key=str)
+        gens = [*S, *C, *others]
+        got = polynomial(e, gens) if gens else None
+        if got is not None:
+            R, P = got
+            e = R.from_dict(reduce_squares(dict(P), len(S))).as_expr()
+        elif gens:  # (not a polynomial in them: SymPy's own expansion and division)
+            e = sympy.expand(e)
+            if S:
+                e = sympy.reduced(e, [c**2 + s**2 - 1 for c, s in used], *gens)[1]
+        back = {**{c: sympy.cos(a) for a, (c, _s) in pairs.items()}, **{s: sympy.sin(a) for a, (_c, s) in pairs.items()}}
+        e = e.xreplace(back)  # (a sum of monomials already)
         return e.xreplace({f: sympy.nsimplify(f, rational=True) for f in e.atoms(sympy.Float)
                            if abs(float(f) * 64 - round(float(f) * 64)) < 1e-12})
 
