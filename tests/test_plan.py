@@ -109,6 +109,10 @@ def test_the_table_replays_the_plan_exactly(flexible_plan, tmp_path):
         for tk in (0.5 * (rep.t[k] + rep.t[k + 1]), rep.t[k + 1] - 1e-9):
             assert law.torque(tk, z, z)[0] == pytest.approx(rep.torque[k, 0], abs=1e-15)
     assert law.torque(rep.t[-1], z, z)[0] == 0.0
+    import pandas as pd
+
+    frame = pd.read_csv(path, comment="#")  # the same table, as pandas reads it
+    assert list(frame.columns) == ["t", "tau_1"] and np.array_equal(frame.to_numpy(), np.column_stack(rep.table()))
 
 
 def test_an_infeasible_plan_is_marked_not_accepted(tmp_path):

@@ -315,7 +315,8 @@ class PlanReport:
         return np.array(t), np.array(v)
 
     def write_csv(self, path) -> Any:
-        """The torque table (header ``t, tau_1, …``), written atomically."""
+        """The torque table (header ``t,tau_1,…`` after comment lines: ``pandas.read_csv(path, comment="#")``),
+        written atomically."""
         from ..io import atomic_path
 
         t, v = self.table()
@@ -324,8 +325,8 @@ class PlanReport:
             lines.append(f"# NOT CHECKED ON THE PLANT: {' '.join(str(self.message).split())}")
         elif not self.success:  # (still a table an [input] can read: the mark is a comment)
             lines.append(f"# NOT A SOLVED PLAN: {' '.join(str(self.message).split())}")
-        lines.append(", ".join(["t"] + [f"tau_{j + 1}" for j in range(v.shape[1])]))
-        lines += [", ".join(repr(float(x)) for x in (tk, *row)) for tk, row in zip(t, v)]
+        lines.append(",".join(["t"] + [f"tau_{j + 1}" for j in range(v.shape[1])]))  # (pandas: comment="#")
+        lines += [",".join(repr(float(x)) for x in (tk, *row)) for tk, row in zip(t, v)]
         with atomic_path(path) as tmp:
             tmp.write_text("\n".join(lines) + "\n")
         return path
