@@ -156,6 +156,9 @@ def test_output_map_of_another_model_is_refused():
     ({"name": "a", "type": "strain", "link": 1, "y": 0.001}, r"link = 1 is not allowed; a strain sensor sits on a "
                                                              r"flexible link: \[2\]"),
     ({"name": "a", "type": "strain", "link": 2, "y": 0.001, "x": 0.31}, r"x = 0.31 is not allowed; expected 0.0 <= x"),
+    # a gauge on the neutral axis reads nothing; 7.5 (mm typed as m) is no Euler–Bernoulli link's half-thickness
+    ({"name": "a", "type": "strain", "link": 2, "y": 0.0}, r"y = 0.0 is not allowed; expected 0 < \|y\| <= 0.03 \(m\)"),
+    ({"name": "a", "type": "strain", "link": 2, "y": 7.5}, r"y = 7.5 is not allowed; expected 0 < \|y\| <= 0.03 \(m\)"),
     ({"name": "a", "type": "encoder", "joint": 3}, r"joint = 3 is not allowed; expected an integer 1..2"),
     ({"name": "a", "type": "encoder", "joint": 1, "y": 0.1}, r"'y' does not apply to an encoder sensor"),
     ({"name": "w_tip_2", "type": "tip_deflection", "link": 2}, r"'w_tip_2' is already an output"),

@@ -634,8 +634,9 @@ _SENSORS = Section(
             allowed="1 <= joint <= number of joints", description="The joint an encoder reads."),
         Key("x", "float", "m", 0.0, range=Range(lo=0.0, hi_ref="L"), applies_to=("strain", "moment"),
             allowed="L = the link's length", example=0.05, description="Position along the link, from its base."),
-        Key("y", "float", "m", required=True, applies_to=("strain",), allowed="any finite number",
-            example=0.0075, description="Distance from the neutral axis: strain = −y·w''(x)."),
+        Key("y", "float", "m", required=True, applies_to=("strain",), allowed="0 < |y| <= L/10 of its link",
+            example=0.0075, description="Distance from the neutral axis (half the link's thickness): strain = "
+            "−y·w''(x)."),
         Key("counts_per_rev", "integer", range=Range(lo=1), applies_to=("encoder",), default_text="no quantization",
             example=4096, description="Encoder resolution: the angle is rounded to a multiple of 2π/counts_per_rev."),
         Key("bridge", "table {type, gauge_factor, excitation, gain, offset}", default_text="none (the log is in strain)",

@@ -177,7 +177,14 @@ def sensor_from_dict(d: Mapping[str, Any], arm: "Arm", k: int = 0, reserved: fro
         if "x" in d:
             kw["x"] = _float(d["x"], f"{where}.x", 0.0, L)
     if "y" in d:
-        kw["y"] = _float(d["y"], f"{where}.y")
+        kw["y"] = y = _float(d["y"], f"{where}.y")
+        if "link" in kw:  # (a strain gauge: its link is required)
+            L = arm.links[kw["link"] - 1].length
+            if y == 0.0 or abs(y) > 0.1 * L:
+                raise SensorError(
+                    f"{where}.y = {y!r} is not allowed; expected 0 < |y| <= {0.1 * L:g} (m): the gauge's distance "
+                    f"from the neutral axis, half the link's thickness, which an Euler–Bernoulli link keeps small "
+                    f"against its length L = {L:g} m (at y = 0 it reads no strain)")
     if "bridge" in d:
         kw.update(_bridge(d["bridge"], f"{where}.bridge"))
     for col in Sensor(name=name, type=kind, **kw).columns:
