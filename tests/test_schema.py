@@ -480,7 +480,8 @@ def test_booleans_are_not_numbers(sec, key, base_dir):
 
 
 @pytest.mark.parametrize(("sec", "key"), keys(lambda s, k: k.type == "float"
-                                             and any(contains(k.range, v) for v in (0, 1))))
+                                             and any(contains(k.range, v) for v in (0, 1))
+                                             and k.name != "y"))  # (a gauge's 0 < |y| <= L/10: no integer in reach)
 def test_float_keys_take_integers(sec, key, base_dir):
     value = next(v for v in (1, 0) if contains(key.range, v))
     data = copy.deepcopy(BASE)
