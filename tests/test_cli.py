@@ -291,6 +291,9 @@ def test_dominant_frequency():
     y = 0.3 * t + 0.01 * np.sin(2 * np.pi * 11.7 * t) + 0.002 * np.sin(2 * np.pi * 40 * t)
     assert dominant_frequency(t, y) == pytest.approx(11.7, abs=0.01)
     assert math.isnan(dominant_frequency(t[:4], y[:4]))
+    swing = 5e-3 * np.sin(2 * np.pi * 0.26 * t) + 1e-4 * np.sin(2 * np.pi * 11.7 * t)  # a slow swing, a small ring
+    assert dominant_frequency(t, swing) == pytest.approx(0.26, abs=0.01)
+    assert dominant_frequency(t, swing, f_min=1.0) == pytest.approx(11.7, abs=0.01)
 
 
 def test_python_dash_m_cli():

@@ -54,8 +54,8 @@ def examples_dir() -> Path:
     return Path.cwd() / "examples"
 
 
-def dominant_frequency(t: ArrayLike, y: ArrayLike, oversample: int = 8) -> float:
-    """Frequency (Hz) of the largest FFT peak of the linearly detrended, Hann-windowed signal.
+def dominant_frequency(t: ArrayLike, y: ArrayLike, oversample: int = 8, f_min: float = 0.0) -> float:
+    """Frequency (Hz) of the largest FFT peak above ``f_min`` of the linearly detrended, Hann-windowed signal.
 
     The spectrum is zero-padded ``oversample`` times and the peak refined by a parabola through
     the three largest bins (log amplitude). Returns ``nan`` for fewer than 8 samples or a flat signal.
@@ -73,7 +73,9 @@ def dominant_frequency(t: ArrayLike, y: ArrayLike, oversample: int = 8) -> float
     n = int(2 ** np.ceil(np.log2(y.size * oversample)))
     amp = np.abs(np.fft.rfft(z, n))
     freq = np.fft.rfftfreq(n, dt)
-    lo = max(1, int(np.ceil(oversample)))  # skip the DC lobe
+    lo = max(1, int(np.ceil(oversample)), int(np.ceil(f_min / freq[1])))  # skip the DC lobe (and below f_min)
+    if lo >= amp.size - 1:
+        return float("nan")
     k = lo + int(np.argmax(amp[lo:]))
     if 0 < k < amp.size - 1:
         a, b, c = np.log(amp[k - 1 : k + 2] + 1e-300)
@@ -149,11 +151,13 @@ def run(out_dir: str | Path = "out", console: Console | None = None) -> tuple[li
         summary.add_column(f"link {j}", justify="right")
     rows: dict[str, list[str]] = {
         "peak |w_tip| (mm)": [], f"w_tip at t = {result.t[-1]:g} s (mm)": [],
-        "dominant frequency of w_tip (Hz)": [], "f1 of the assumed modes (Hz)": [], "max |w|/L": [],
+        # (above 1 Hz: below it the tip's spectrum is the slow, quasi-static bending of the arm's swing)
+        "dominant frequency of w_tip above 1 Hz (Hz)": [], "f1 of the assumed (clamped) modes (Hz)": [],
+        "max |w|/L": [],
     }
     for j, s in stats.items():
         vals = [f"{1e3 * s['peak']:.4g}", f"{1e3 * s['final']:.4g}",
-                f"{dominant_frequency(result.t, result.tip_deflection(j)):.4g}",
+                f"{dominant_frequency(result.t, result.tip_deflection(j), f_min=1.0):.4g}",
                 f"{f_modes[j - 1].frequency_hz[0]:.4g}", f"{s['ratio']:.3g}"]
         for key, v in zip(rows, vals):
             rows[key].append(v)
