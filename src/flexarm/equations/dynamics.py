@@ -15,8 +15,7 @@ The implicit-Euler manifold adds (M_ff/τ² + D_ff/τ) r to F (r̈ ≈ r/τ², �
 Inside an integration step every stage takes one (or two) Newton steps from the same base r
 (:func:`_manifold`), so that ẏ is a smooth function of the stage state; after each accepted step
 :func:`end_step` measures the error one Newton step leaves against the integrator's share, chooses the
-iterations of the next step, refreshes the Jacobian when needed and sets the next base (while the checks keep well
-within the share, those of the next 1, 3, 7, … up to 15 steps are left out).
+iterations of the next step, refreshes the Jacobian when needed and sets the next base.
 Elsewhere (a single evaluation from Python, a restart) the solve converges to round-off.
 
 :class:`Form` is immutable model data, :class:`Scratch` the per-run workspace (warm start, the
@@ -73,7 +72,7 @@ class Scratch(NamedTuple):
     J: NDArray  # (nf, nf) LU factors of dF/dr
     piv: NDArray  # (nf,) int64
     Sd: NDArray  # (ns, nf) ds̈/dr
-    stats: NDArray  # (21,) counters and the state of the stages' solves, by the STAT_* indices below
+    stats: NDArray  # (19,) counters and the state of the stages' solves, by the STAT_* indices below
     kept: NDArray  # (5, nq): the manifold's check at a step's end (:func:`end_step`), kept for a new input there:
     #                the kernel's q, q̇ and f, then F (first nf entries) and s̈ (first ns)
     keptM: NDArray  # (ns + nf, ns): there, the Cholesky factor of M_ss (lower triangle), then M_fs
@@ -85,19 +84,14 @@ class Scratch(NamedTuple):
 #: Jacobians' included)
 (STAT_JVALID, STAT_STEPS, STAT_JACOBIANS, STAT_EVALS, STAT_ONE, STAT_ITERS, STAT_DEV, STAT_DEVMAX, STAT_T,
  STAT_TBASE, STAT_DTOLD, STAT_WAIT, STAT_FRESH, STAT_BACKOFF, STAT_STALE, STAT_PREDICT, STAT_ALLOWED,
- STAT_KEPT, STAT_KERNEL, STAT_SKIP, STAT_SKIPRUN) = range(21)
-
-#: after a check of the manifold (:func:`end_step`) whose error is within CHECK_MARGIN of the integrator's share,
-#: the checks of the next steps are left out, 1, 3, 7, … up to CHECK_SKIP_MAX steps while they keep within it.
-CHECK_MARGIN = 0.25
-CHECK_SKIP_MAX = 15.0
+ STAT_KEPT, STAT_KERNEL) = range(19)
 
 
 def scratch(form: Form) -> Scratch:
     """A fresh workspace for ``form`` (a new run starts from r = 0 and no Jacobian)."""
     nq, ns, nf = form.kd.nq, form.slow.size, form.fast.size
     z, zc = (lambda *s: np.zeros(s)), (lambda *s: np.zeros(s, np.complex128))
-    stats = np.zeros(21)
+    stats = np.zeros(19)
     stats[STAT_BACKOFF] = stats[STAT_ITERS] = 1.0
     return Scratch(kw=kn.work(form.kd), ckw=kn.work(form.kd, np.complex128), y3=z(3, nq), cy3=zc(3, nq),
                    Mss=z(ns, ns), cMss=zc(ns, ns), sv=z(4, ns), csdd=zc(ns), rv=z(8, nf), J=z(nf, nf),
@@ -329,7 +323,6 @@ def _manifold(form, ws, model):
                 ws.rv[7, i] = 0.0
             stats[STAT_TBASE] = stats[STAT_T]
             stats[STAT_DTOLD] = 0.0
-            stats[STAT_SKIP] = stats[STAT_SKIPRUN] = 0.0  # a new base without history: check the next steps
             if stats[STAT_STALE] != 0.0:
                 stats[STAT_JVALID] = 0.0
                 stats[STAT_STALE] = 0.0
@@ -367,9 +360,7 @@ def end_step(model, allowed, keep):
     the input may jump: a breakpoint, the end of the call) the check's evaluation is kept for that new input.
 
     One iteration when its error (the prediction error, below) stays under ``allowed`` (|δs̈|, the integrator's
-    share), else two. After a check within :data:`CHECK_MARGIN` of the share the next checks are left out, 1, 3,
-    7, … up to :data:`CHECK_SKIP_MAX` steps (not at a step that ends where the input may jump, nor after a restart
-    or a slowly contracting stage); the next base is then the last stage's r. With one iteration the error is measured here, by one kernel evaluation at the updated
+    share), else two. With one iteration the error is measured here, by one kernel evaluation at the updated
     r, which also gives r and s̈ to second order (returns 1: ws.sv[0] holds the refined s̈); with two it was
     measured at every stage. An error over the tolerance asks for a fresh Jacobian, held back (doubling)
     while fresh ones do not bring it under. Returns the status (< 0), 0, or 1 when s̈ was refined. ``model`` is
@@ -380,16 +371,7 @@ def end_step(model, allowed, keep):
     nf = fast.size
     stats = ws.stats
     refined = 0
-    one = stats[STAT_ITERS] == 1.0
-    if one and not keep and stats[STAT_SKIP] > 0.0:  # within the share at the last checks: this one left out
-        stats[STAT_SKIP] -= 1.0
-        if stats[STAT_STALE] != 0.0:  # a stage's Newton step contracted slowly: a fresh Jacobian, and checks again
-            stats[STAT_JVALID] = stats[STAT_STALE] = stats[STAT_SKIP] = stats[STAT_SKIPRUN] = 0.0
-        _new_base(form, ws)
-        for i in range(nf):
-            ws.y3[0, fast[i]] = ws.rv[0, i]
-        return 0
-    if one:
+    if stats[STAT_ITERS] == 1.0:
         stats[STAT_EVALS] += 1.0
         stats[STAT_KERNEL] += 1.0
         if not _slow_and_fast(model, ws.sv[0], ws.rv[1]):
@@ -414,8 +396,6 @@ def end_step(model, allowed, keep):
         if stats[STAT_WAIT] <= 0.0:
             stats[STAT_STALE] = 1.0
     stats[STAT_ITERS] = 2.0 if over else 1.0
-    run = min(CHECK_SKIP_MAX, 2.0 * stats[STAT_SKIPRUN] + 1.0) if one and dev <= CHECK_MARGIN * allowed else 0.0
-    stats[STAT_SKIPRUN] = stats[STAT_SKIP] = run
     if stats[STAT_STALE] != 0.0:
         stats[STAT_JVALID] = 0.0  # computed at the next stage, the start of the next step
         stats[STAT_STALE] = 0.0
