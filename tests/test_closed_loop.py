@@ -221,6 +221,10 @@ def test_design_save_load_round_trip_and_another_arm(tmp_path, setup):
     assert rep4.result.t[-1] == 3.0 and 0.0 < rep4.metrics["joint_1"]["settling_time"] < 3.0
     assert np.array_equal(rep4.result.t[: rep3.result.t.size], rep3.result.t)  # the same output rows, and more
     assert max(abs(rep4.metrics[f"final_theta_{j}"] - 0.3) for j in (1, 2)) < 1e-3
+    short = run_controller(dataclasses.replace(rig, arm=rig.arm.replace(links=tuple(rig_links))), design=back,
+                           t_end=1.2345)
+    t = short.result.t  # the loop's end is a row, after the scenario's last one before it
+    assert t[-1] == 1.2345 and t[-2] < 1.2345 < t[-2] + rig.simulation.dt_output
     # on a scenario without the observer's sensors: refused, saying the design reads them
     with pytest.raises(ControlError, match="--design: the saved design's observer reads the measurements enc1, "
                                            "enc2, sg_0, and: 'enc1' is not a signal of this scenario"):

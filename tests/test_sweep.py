@@ -176,6 +176,7 @@ def test_sweep_refuses_a_misspelled_field_and_values_out_of_range_before_it_star
     assert all(m in text for m in METRICS)
     # ranges whose values repeat, or of one value between two; a parameter given twice
     for vary, message in (("link2.EI=22:22:3", "the values repeat (22, 22, 22)"),
+                          ("link2.EI=22:22:100000", "the values repeat (22, 22, 22, 22, 22, 22, …)"),
                           ("link2.EI=22:30:1", "a range of count 1 between two values is ambiguous"),
                           ("link2.EI=22,24,22", "the values repeat")):
         res = CliRunner().invoke(app, ["sweep", str(REALTIME), "--vary", vary, "--out", str(out)])
@@ -188,6 +189,10 @@ def test_sweep_refuses_a_misspelled_field_and_values_out_of_range_before_it_star
                                    "link2.tip_mass=0.4,0.6", "--metrics", "peak_tip", "--out", str(out)])
     assert res.exit_code == 2 and "[controller] type = 'pd': a sweep runs an lqr or lqg design" in \
         " ".join(res.output.split())
+    from flexarm.sweep.run import check_spec  # (its frequencies need no run: those it gives)
+
+    check_spec(Scenario.from_toml(EXAMPLES / "seed000_shaped_move.toml"),
+               _spec([np.array([0.4, 0.6])], ["link2.tip_mass"], ("f1", "modes")))
     # a Latin hypercube samples ranges, not lists; a seed without a sample seeds nothing
     res = CliRunner().invoke(app, ["sweep", str(REALTIME), "--vary", "link2.EI=20,30", "--sample", "lhs:4", "--out",
                                    str(out)])

@@ -307,7 +307,10 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True,
     if t1 > sim.t_end:  # the output rows go on to the loop's end
         sim = dataclasses.replace(sim, t_end=t1)
     t = sim.t_eval()
-    t = t[t <= t1] if t is not None else None
+    if t is not None:  # the rows to the loop's end, its end a row (as t_end is of the scenario's)
+        t = t[t <= t1]
+        if t.size and t[-1] < t1:
+            t = np.append(t, t1)
     lm = design.feedback.design if design is not None else linearize(design_model, cs.target,
                                                                      outputs=scenario.output_map(design_model))
     flex = lm.frequencies_hz

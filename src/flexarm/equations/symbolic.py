@@ -307,12 +307,13 @@ def _tidy(theta):
         pairs[t] = (sympy.Dummy(f"c{i}"), sympy.Dummy(f"s{i}"))
 
     def polynomial(e, gens):
-        """e as an element of the sparse polynomial ring over the floats in ``gens`` (products expanded there, not by
-        SymPy's expand), or None when it is not a polynomial in them."""
-        from sympy.polys.domains import RR
+        """e as an element of the sparse polynomial ring in ``gens`` over the rationals, or the floats where e has
+        any (products expanded there, not by SymPy's expand), or None when it is not a polynomial in them."""
+        from sympy.polys.domains import QQ, RR
         from sympy.polys.rings import ring
 
-        R, *g = ring(gens, RR)
+        domain = RR if e.atoms(sympy.Float) else QQ  # (exact rationals stay exact)
+        R, *g = ring(gens, domain)
         index = {x: g[i] for i, x in enumerate(gens)}
         memo: dict = {}
 
@@ -323,7 +324,7 @@ def _tidy(theta):
             if x in index:
                 v = index[x]
             elif x.is_Number:
-                v = R(RR.convert(x))
+                v = R(domain.convert(x))
             elif x.is_Add:
                 v = R.zero
                 for a in x.args:

@@ -157,37 +157,47 @@ def _check_sampled(motion, exprs, t0: float, t1: float) -> None:
     step, sign, abs, ramp, min or max switches (such as sqrt((t - 0.5)^2)): on a grid of 1000 points per second
     (at least 10,001), a change between neighbours beyond 4× what the derivative there allows is bisected to
     round-off, where a jump keeps its size and a smooth change vanishes."""
+    n = motion.n
     ts = np.linspace(t0, t1, int(min(2_000_001, max(10_001, np.ceil((t1 - t0) * 1000) + 1))))
     values = _check_finite(motion, exprs, ts)
     dt = ts[1] - ts[0]
     for (name, unit, f, df, tol), v, d in zip((("angle", "rad", motion.theta, motion.omega, 1e-6),
                                                ("rate", "rad/s", motion.omega, motion.alpha, 1e-6)), values[:2], values[1:]):
         allowed = 4.0 * np.maximum(np.abs(d[:, :-1]), np.abs(d[:, 1:])) * dt + 1e-9
-        for j, k in zip(*np.nonzero(np.abs(np.diff(v, axis=1)) > allowed)):
-            a, b = ts[k], ts[k + 1]
-            fa, fb = float(f(a)[j]), float(f(b)[j])
-            for _ in range(80):  # keep the half that changes more (a point where it is not finite ends the search)
-                m = 0.5 * (a + b)
-                if not a < m < b:
-                    break
-                fm = float(f(m)[j])
-                if not np.isfinite(fm):
-                    a = b = m
-                    break
-                if abs(fm - fa) >= abs(fb - fm):
-                    b, fb = m, fm
-                else:
-                    a, fa = m, fm
-            tj = 0.5 * (a + b)
-            eps = 1e-9 * max(1.0, abs(tj))  # the values either side, as at a switch (its value there may split it)
-            lo, hi = float(f(tj - eps)[j]), float(f(tj + eps)[j])
-            slope = max(abs(float(df(tj - eps)[j])), abs(float(df(tj + eps)[j])))  # (what it moves across 2 eps)
-            if np.isfinite(lo) and np.isfinite(hi) and abs(hi - lo) > tol + 4 * eps * slope:
-                raise SimulationError(
-                    f"input.prescribed: joint {j + 1}'s {name} jumps by {hi - lo:.6g} {unit} at t = {tj:.6g} s "
-                    f"({exprs[j].text!r}); no finite torque makes θ or ω jump: make the motion continuous in its "
-                    "angle and rate (its acceleration may jump)")
-            _check_finite(motion, exprs, np.array([tj]))
+        jj, kk = np.nonzero(np.abs(np.diff(v, axis=1)) > allowed)
+        if not jj.size:
+            continue
+        cells = np.arange(jj.size)
+
+        def at(g, t):  # g of each flagged cell's own joint at the cells' times t
+            return np.asarray(g(t), dtype=float).reshape(n, t.size)[jj, cells]
+
+        a, b = ts[kk].copy(), ts[kk + 1].copy()
+        fa, fb = v[jj, kk].copy(), v[jj, kk + 1].copy()
+        for _ in range(80):  # every flagged cell at once: keep the half that changes more
+            m = 0.5 * (a + b)
+            live = (a < m) & (m < b)
+            if not live.any():
+                break
+            fm = at(f, m)
+            stop = live & ~np.isfinite(fm)  # a point where it is not finite ends that cell's search
+            a, b = np.where(stop, m, a), np.where(stop, m, b)
+            left = live & ~stop & (np.abs(fm - fa) >= np.abs(fb - fm))
+            right = live & ~stop & ~left
+            b, fb = np.where(left, m, b), np.where(left, fm, fb)
+            a, fa = np.where(right, m, a), np.where(right, fm, fa)
+        tj = 0.5 * (a + b)
+        eps = 1e-9 * np.maximum(1.0, np.abs(tj))  # the values either side, as at a switch (its value may split it)
+        lo, hi = at(f, tj - eps), at(f, tj + eps)
+        slope = np.maximum(np.abs(at(df, tj - eps)), np.abs(at(df, tj + eps)))  # (what it moves across 2 eps)
+        jump = np.isfinite(lo) & np.isfinite(hi) & (np.abs(hi - lo) > tol + 4 * eps * slope)
+        if jump.any():
+            c = int(np.argmax(jump))
+            raise SimulationError(
+                f"input.prescribed: joint {jj[c] + 1}'s {name} jumps by {hi[c] - lo[c]:.6g} {unit} at t = "
+                f"{tj[c]:.6g} s ({exprs[jj[c]].text!r}); no finite torque makes θ or ω jump: make the motion "
+                "continuous in its angle and rate (its acceleration may jump)")
+        _check_finite(motion, exprs, tj)
 
 
 def _trajectory(motion, nj: int) -> Callable[[float], tuple[NDArray, NDArray, NDArray]]:

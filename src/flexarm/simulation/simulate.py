@@ -489,7 +489,8 @@ def _simulate_compiled(model, t_span, inputs, law, y0, method, rtol, atol, t_eva
              "newton_jacobians": int(ws.stats[dy.STAT_JACOBIANS]), "method_switches": int(st["switches"]),
              "rodas_steps": int(st["rodas_steps_total"])}
     if not form.kd.exact:  # the largest tip |w|/L at the accepted steps, which output rows may miss
-        attrs["tip_deflection_ratio_steps"] = max(0.0, 1.0 - float(st["margin_min"]))
+        # (clamped at 1: a diverging run's last trial step lies past the stop located where the margin crossed 0)
+        attrs["tip_deflection_ratio_steps"] = min(1.0, max(0.0, 1.0 - float(st["margin_min"])))
     if code == INTERRUPTED:
         attrs["stop_signal"] = monitor.stop_signal
     if fb.active:

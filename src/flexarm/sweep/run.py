@@ -121,11 +121,11 @@ def parse_vary(text: str) -> tuple[str, np.ndarray]:
     if not np.all(np.isfinite(vals)):
         raise SweepError(f"--vary {text!r}: the values must be finite")
     if ":" in rng and vals.size == 1 and float(a) != float(b):
-        raise SweepError(f"--vary {text!r}: a range of count 1 between two values is ambiguous; give start:start:1 "
-                         "or a list")
+        raise SweepError(f"--vary {text!r}: a range of count 1 between two values is ambiguous (it would keep the "
+                         "start alone); give a count >= 2, or start:start:1 for one value")
     if np.unique(vals).size != vals.size:
-        raise SweepError(f"--vary {text!r}: the values repeat ({', '.join(f'{v:g}' for v in vals)}); a grid's axis "
-                         "takes each value once")
+        shown = ", ".join(f"{v:g}" for v in vals[:6]) + (", …" if vals.size > 6 else "")
+        raise SweepError(f"--vary {text!r}: the values repeat ({shown}); a grid's axis takes each value once")
     return name, vals
 
 
@@ -378,10 +378,11 @@ def check_spec(scenario, spec: SweepSpec, option: str = "names", metrics_option:
     if not closed_loop(scenario) and any(m in CONTROL_METRICS for m in spec.metrics):
         raise SweepError(f"{metrics_option} {', '.join(m for m in spec.metrics if m in CONTROL_METRICS)}: closed-loop "
                          "metrics need a scenario with an lqr or lqg [controller] (a robustness sweep)")
-    if scenario.controller is not None and not closed_loop(scenario):
+    if scenario.controller is not None and not closed_loop(scenario) and any(m in _SIMULATED for m in spec.metrics):
         raise SweepError(f"[controller] type = {scenario.controller.type!r}: a sweep runs an lqr or lqg design in "
                          "closed loop (a robustness sweep); a pd (shaped or not) or mpc controller it does not run (its cases "
-                         "would be the arm without torques): sweep its plant with an [input], or use flexarm control")
+                         "would be the arm without torques): sweep its plant with an [input], or use flexarm control "
+                         "(f1 and modes, which need no run, it gives)")
     twice = sorted({m for m in spec.names if list(spec.names).count(m) > 1})
     if twice:
         raise SweepError(f"{option}: a parameter is named twice ({', '.join(twice)}); give each once")
@@ -523,7 +524,8 @@ def _run_batches(text: str, scenario_path: Path, spec: SweepSpec, part: Path, to
         if progress:
             progress_line(f"sweep: starting {workers or os.cpu_count() or 1} local workers")
         main = threading.current_thread() is threading.main_thread()
-        mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT}) if main else None
+        blocks = main and hasattr(signal, "pthread_sigmask")  # (POSIX; elsewhere a Ctrl-C in the start is lost)
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT}) if blocks else None
         held = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
         try:
             with dask.config.set({"distributed.nanny.pre-spawn-environ": _worker_environ()}):
@@ -532,6 +534,7 @@ def _run_batches(text: str, scenario_path: Path, spec: SweepSpec, part: Path, to
         finally:
             if main:
                 signal.signal(signal.SIGINT, held)
+            if blocks:
                 signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         client = Client(cluster, set_as_default=False)
     else:
