@@ -433,3 +433,20 @@ def test_the_deflection_limit_is_tested_between_sparse_output_rows(tmp_path):
     assert dense[1] > 0.05 and sparse[1] < 1e-4  # the rows: 5.9 % densely, nothing at 0.25 s
     assert sparse[0] == pytest.approx(dense[1], rel=2e-3)  # the steps' peak is the dense rows' (0.5 ms apart)
     assert "reached between output rows" in sparse[2] and "between output rows" not in dense[2]
+
+
+@pytest.mark.parametrize("method, limit", [("auto", 1e-3), ("RK45", 0.05)])  # (the full runs: 0.15 s, 2–5 s)
+def test_a_time_limit_stops_a_run_with_what_it_computed(method, limit):
+    """time_limit (s of wall time): past it the run stops at the step in progress, failed, keeping its rows."""
+    from flexarm.simulation.simulate import SimulationError, simulate
+
+    sc = Scenario.from_toml(EXAMPLES / "seed000_pulse.toml")
+    model = sc.model()
+    t = np.linspace(0.0, 10.0, 1001)
+    res = simulate(model, (0.0, 10.0), [0.412, 0.412], method=method, t_eval=t, time_limit=limit)
+    assert not res.success and f"its time limit of {limit:g} s of wall time ran out" in res.message
+    assert 0.0 < res.t[-1] < 10.0 and np.array_equal(res.t, t[: res.t.size])
+    full = simulate(model, (0.0, 10.0), [0.412, 0.412], method=method, t_eval=t)
+    assert full.success and np.allclose(res.y, full.y[:, : res.t.size], rtol=0, atol=1e-6)
+    with pytest.raises(SimulationError, match=r"time_limit = 0 is not allowed; expected seconds of wall time > 0"):
+        simulate(model, (0.0, 1.0), [0.0, 0.0], time_limit=0)

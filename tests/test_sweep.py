@@ -436,3 +436,21 @@ def test_a_sweep_reports_progress_while_a_batch_runs(tmp_path, cluster, monkeypa
               tmp_path / "s.zarr", scheduler=cluster.scheduler_address, progress=True)
     assert any(line.startswith("sweep: 0/12 cases, 0.0 cases/s, no case landed yet") for line in lines), lines
     assert lines[-1].startswith("sweep: 12/12 cases")
+
+
+def test_a_case_past_its_time_limit_is_a_failed_case(tmp_path, cluster):
+    """--case-time-limit: a case whose run takes longer is recorded as failed, with the reason, and the sweep goes on
+    (a stiff or stuck case had held its batch, and the sweep, without end)."""
+    from typer.testing import CliRunner
+
+    from flexarm.cli import app
+
+    scenario = REALTIME  # 20 s: 730 steps, past the first 500-step chunk, after which the limit is looked at
+    spec = dataclasses.replace(_spec([np.array([20.0, 26.0])], ["link2.EI"], ("peak_tip", "f1")), case_time_limit=1e-4)
+    summary = run_sweep(scenario, spec, tmp_path / "s.zarr", scheduler=cluster.scheduler_address)
+    ds = open_sweep(tmp_path / "s.zarr")
+    assert summary["failed"] == 2 and np.all(ds["status"].values == 1)
+    assert all("its time limit of 0.0001 s of wall time ran out" in m for m in json.loads(ds.attrs["failures"]).values())
+    res = CliRunner().invoke(app, ["sweep", str(scenario), "--vary", "link2.EI=20,26", "--case-time-limit", "-1",
+                                   "--out", str(tmp_path / "t.zarr")])
+    assert res.exit_code == 2 and "--case-time-limit -1.0 is not allowed; expected seconds > 0" in res.output

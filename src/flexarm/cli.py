@@ -990,6 +990,9 @@ def sweep(
     workers: Annotated[int | None, typer.Option("--workers", help="Workers of the local cluster (default: the cores).")] = None,
     scheduler: Annotated[str | None, typer.Option("--scheduler", help="Address of a running Dask scheduler.")] = None,
     batch: Annotated[int, typer.Option("--batch", help="Cases per task.")] = 64,
+    case_time_limit: Annotated[float | None, typer.Option(
+        "--case-time-limit", help="Seconds of wall time for each case's run; a case past them is recorded as "
+                                  "failed (default: no limit).")] = None,
     plot: Annotated[Path | None, typer.Option("--plot", help="Directory for a figure per metric.")] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress display.")] = False,
 ) -> None:
@@ -1030,7 +1033,9 @@ def sweep(
         axes = [a for _, a in parsed]
         values, sampling = case_values(axes, sample, seed)
         spec = SweepSpec(names=names, values=values, metrics=ms, grid=None if sample else tuple(axes),
-                         sampling=sampling, batch=batch)
+                         sampling=sampling, batch=batch, case_time_limit=case_time_limit)
+        if case_time_limit is not None and not (math.isfinite(case_time_limit) and case_time_limit > 0):
+            raise ValueError(f"--case-time-limit {case_time_limit!r} is not allowed; expected seconds > 0")
         check_spec(sc, spec, option="--vary", metrics_option="--metrics")  # before a worker starts
         _progress_logging(quiet)
         start = time.perf_counter()

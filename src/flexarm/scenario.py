@@ -408,12 +408,13 @@ class Scenario:
         setpoint = law.setpoint if isinstance(law, PDController) else None
         return OutputMap(model.full, self.sensors, setpoint=setpoint, energies=energies)
 
-    def run(self, progress=False, energies: bool = True, on_signal: str = "raise", model=None):
+    def run(self, progress=False, energies: bool = True, on_signal: str = "raise", model=None,
+            time_limit: float | None = None):
         """Simulate (forward or inverse dynamics) and return the :class:`SimulationResult`.
 
         ``progress``: as :func:`~flexarm.simulation.simulate.simulate` (False, True, "bar", "lines");
-        ``energies=False`` leaves the energy outputs out; ``on_signal``: as for ``simulate``; ``model``: this
-        scenario's :meth:`model`, when the caller has built it already.
+        ``energies=False`` leaves the energy outputs out; ``on_signal``, ``time_limit``: as for ``simulate``;
+        ``model``: this scenario's :meth:`model`, when the caller has built it already.
         """
         from .simulation.inverse import inverse_dynamics
         from .simulation.simulate import simulate
@@ -423,7 +424,8 @@ class Scenario:
         s = self.simulation
         law = self.torque_law()
         kw = dict(method=s.method, rtol=s.rtol, atol=s.atol, t_eval=s.t_eval(), max_step=s.max_step,
-                  progress=progress, outputs=self.output_map(model, energies), on_signal=on_signal)
+                  progress=progress, outputs=self.output_map(model, energies), on_signal=on_signal,
+                  time_limit=time_limit)
         if isinstance(law, PrescribedMotion):
             res = inverse_dynamics(model, (s.t_start, s.t_end), law, y0=y0, **kw)
         else:

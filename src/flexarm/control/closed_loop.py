@@ -192,8 +192,10 @@ def simulate_closed_loop(
     torque_limit: ArrayLike | None = None,
     discretization: str = "zoh",
     on_signal: str = "raise",
+    time_limit: float | None = None,
 ) -> SimulationResult:
-    """u = τ* + u_ff(t) − K (x − x_ref(t)) on ``plant``, on the compiled integrators of :func:`simulate`.
+    """u = τ* + u_ff(t) − K (x − x_ref(t)) on ``plant``, on the compiled integrators of :func:`simulate`
+    (``on_signal`` and ``time_limit`` as there).
 
     x is read from the plant (an LQR: the design's coordinates by name), or estimated by ``observer`` from the
     plant's measurements through its output map (an LQG). The controller is continuous, or sampled every
@@ -232,7 +234,8 @@ def simulate_closed_loop(
             raise ControlError(f"feedforward: expected {nj} torque expressions, got {len(feedforward)}")
         inputs = ExpressionTorque([f"{float(tau0[i])!r} + ({f})" for i, f in enumerate(feedforward)])
     res = simulate(plant, t_span, inputs, y0=y_start, method=method, rtol=rtol, atol=atol, t_eval=t_eval,
-                   progress=progress, outputs=omap, deflection_limit=np.inf, feedback=lf, on_signal=on_signal)
+                   progress=progress, outputs=omap, deflection_limit=np.inf, feedback=lf, on_signal=on_signal,
+                   time_limit=time_limit)
     res.attrs.update({"controller": "lqg" if observer is not None else "lqr", "design": controller.design.model,
                       "sample_time": float(sample_time)})
     if observer is not None and "controller_state" in res.attrs:

@@ -254,14 +254,15 @@ def _reference_text(theta0: float, target: float, move_time: float) -> str:
 
 
 def run_controller(scenario, progress=False, design=None, energies: bool = True,
-                   t_end: float | None = None) -> ControlReport:
+                   t_end: float | None = None, time_limit: float | None = None) -> ControlReport:
     """Design the scenario's controller and run it, and its PD baseline, on the full plant.
 
     With ``design`` (a :class:`~flexarm.control.design.Design`, e.g. loaded from a file) that design runs instead of
     a new one: on this scenario's arm, which may differ from the design's in its parameters (a fitted arm) but
     not in its links. The scenario's ``[controller]`` table, or the design's when it has none, sets the target,
     the plant and the run. ``energies=False`` leaves the energy outputs out (a sweep's cases). ``t_end`` (s) ends
-    the closed loop there instead of at ``controller.t_end`` or the scenario's ``[simulation] t_end``.
+    the closed loop there instead of at ``controller.t_end`` or the scenario's ``[simulation] t_end``;
+    ``time_limit`` (s of wall time) limits each run, as for :func:`~flexarm.simulation.simulate.simulate`.
     """
     from ..analysis import linearize
     from ..equations.model import Model
@@ -380,7 +381,7 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True,
     def run_pd(kp, kd):
         law = PDController(texts, kp, kd)
         return simulate(plant, (sim.t_start, t1), law, y0=y0, t_eval=t, rtol=sim.rtol, atol=sim.atol,
-                        progress=progress, outputs=plant_map)
+                        progress=progress, outputs=plant_map, time_limit=time_limit)
 
     if cs.type == "mpc":
         return _run_mpc(cs, design_model, lm, plant, y0, (sim.t_start, t1), t, plant_map, sim, info, metrics)
@@ -396,7 +397,7 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True,
                                outputs=plant_map, rtol=min(sim.rtol, 1e-7), atol=sim.atol, progress=progress,
                                reference_rates=cs.move_time > 0, sample_time=cs.sample_time,
                                quantize=cs.sample_time > 0 and observer is not None, torque_limit=cs.torque_limit,
-                               discretization=design.method)
+                               discretization=design.method, time_limit=time_limit)
     report = ControlReport(cs, lm, res, metrics(res), info=info, saved=design, **references(res))
     if cs.compare_pd:
         from ..simulation.monitor import Interrupted, Terminated

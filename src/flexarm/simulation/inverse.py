@@ -32,6 +32,7 @@ from .simulate import (
     _check_settings,
     _compiled_torque,
     _integrate,
+    check_time_limit,
 )
 
 __all__ = ["inverse_dynamics", "joint_torques", "InverseSolver", "INVERSE_METHODS"]
@@ -232,6 +233,7 @@ def inverse_dynamics(
     deflection_limit: float = SMALL_DEFLECTION_LIMIT,
     outputs: OutputMap | None = None,
     on_signal: str = "raise",
+    time_limit: float | None = None,
 ) -> SimulationResult:
     """Deflections and joint torques along prescribed joint motion.
 
@@ -304,7 +306,7 @@ def inverse_dynamics(
         return m if np.isfinite(m) else 1.0
 
     z0 = np.concatenate([y0[nj:nq], y0[nq + nj :], [0.0, 0.0]])
-    monitor = RunMonitor(progress, f"inverse dynamics, {model.describe()}", t0, t1)
+    monitor = RunMonitor(progress, f"inverse dynamics, {model.describe()}", t0, t1, check_time_limit(time_limit))
     sol, status, message, wall = _integrate(model, fun, z0, (t0, t1), method, t_eval, rtol, atol, max_step,
                                             monitor, margin)
     if trouble and status == FAILED:

@@ -106,10 +106,13 @@ class StopSignals:
 class RunMonitor(StopSignals):
     """Progress display and stop requests (:class:`StopSignals`) for one run over [t0, t1] (a context manager)."""
 
-    def __init__(self, progress: Progress, label: str, t0: float, t1: float) -> None:
+    def __init__(self, progress: Progress, label: str, t0: float, t1: float, time_limit: float | None = None) -> None:
         if progress not in (None, False, True, "bar", "lines"):
             raise ValueError(f"progress = {progress!r} is not allowed; expected False, True, 'bar' or 'lines'")
         super().__init__()
+        self.time_limit = time_limit  # s of wall time from entering, or None
+        self.timed_out = False
+        self._deadline: float | None = None
         mode = "off" if not progress else progress
         if mode is True:
             mode = "bar" if sys.stderr.isatty() else "lines"
@@ -118,9 +121,18 @@ class RunMonitor(StopSignals):
         self._bar = None
         self._start = self._last = 0.0
 
+    @property
+    def stopped(self) -> bool:
+        """True once a signal asked the run to stop, or its time limit ran out (:attr:`timed_out`)."""
+        if self.stop_signal is None and not self.timed_out and self._deadline is not None \
+                and time.monotonic() > self._deadline:
+            self.timed_out = True
+        return self.stop_signal is not None or self.timed_out
+
     def __enter__(self) -> "RunMonitor":
         super().__enter__()
         self._start = self._last = time.monotonic()
+        self._deadline = None if self.time_limit is None else self._start + self.time_limit
         if self.mode == "bar":
             from rich.progress import Progress as Bar
 

@@ -259,6 +259,7 @@ def simulate(
     outputs: OutputMap | None = None,
     on_signal: str = "raise",
     feedback: LinearFeedback | None = None,
+    time_limit: float | None = None,
 ) -> SimulationResult:
     """Integrate the equations of motion of ``model``.
 
@@ -288,6 +289,8 @@ def simulate(
         :class:`~.monitor.Terminated` with the partial result as ``exc.result``, or "return" it.
     feedback : a :class:`~flexarm.inputs.feedback.LinearFeedback` on the model's state added to ``inputs`` (a
         closed loop, compiled methods only; :func:`flexarm.control.simulate_closed_loop` builds it from a design).
+    time_limit : seconds of wall time the integration may take; past them it stops at the step in progress and
+        returns what it computed, failed, with the time reached (a sweep's cases; default no limit).
 
     Returns
     -------
@@ -327,7 +330,7 @@ def simulate(
         raise SimulationError(f"method = {method!r} is not allowed for {model.describe()}: its Jacobian is "
                               "available for full and TGM models; a slaved model is not stiff (use 'auto')")
     attrs = {"rtol": rtol, "atol": atol, "t_span": (t0, t1), "method_requested": _method_name(requested)}
-    monitor = RunMonitor(progress, model.describe(), t0, t1)
+    monitor = RunMonitor(progress, model.describe(), t0, t1, check_time_limit(time_limit))
     if isinstance(deflection_limit, bool) or not (isinstance(deflection_limit, (int, float, np.floating))
                                                   and deflection_limit > 0):
         raise SimulationError(f"deflection_limit = {deflection_limit!r} is not allowed; expected |w|/L > 0")
@@ -472,6 +475,8 @@ def _simulate_compiled(model, t_span, inputs, law, y0, method, rtol, atol, t_eva
         ran = f"{ran} + {stiff}"
     if status == 0:
         code, message = SUCCESS, "The solver successfully reached the end of the integration interval."
+    elif monitor.timed_out and status == 1:
+        code, message = FAILED, _timed_out(monitor, t_reached)
     elif monitor.stopped and status == 1:
         code, message = INTERRUPTED, f"interrupted at t = {t_reached:.6g} s ({monitor.stop_signal})"
     elif status == 2:
@@ -608,6 +613,19 @@ def _margin_function(model: DynamicsModel, law) -> Callable[[float, NDArray], fl
     return margin
 
 
+def check_time_limit(time_limit: Any) -> float | None:
+    """``time_limit`` (s of wall time, or None) checked."""
+    if time_limit is not None and (isinstance(time_limit, bool) or not isinstance(time_limit, (int, float, np.floating))
+                                   or not (np.isfinite(time_limit) and time_limit > 0)):
+        raise SimulationError(f"time_limit = {time_limit!r} is not allowed; expected seconds of wall time > 0")
+    return None if time_limit is None else float(time_limit)
+
+
+def _timed_out(monitor: RunMonitor, t: float) -> str:
+    return (f"stopped at t = {t:.6g} s: its time limit of {monitor.time_limit:g} s of wall time ran out (a stiff or "
+            "nearly singular arm takes steps too small to finish)")
+
+
 def _integrate(model, fun, z0, t_span, method, t_eval, rtol, atol, max_step, monitor, margin, jac=None):
     """solve_ivp with a divergence event and a stop event (Ctrl-C, SIGTERM); returns (sol, status, message, wall).
 
@@ -654,7 +672,9 @@ def _integrate(model, fun, z0, t_span, method, t_eval, rtol, atol, max_step, mon
     sol.t = np.asarray(sol.t, dtype=float)
     sol.y = np.asarray(sol.y, dtype=float).reshape(z0.size, sol.t.size)
     status, message = (SUCCESS if sol.success else FAILED), str(sol.message)
-    if sol.status == 1 and len(sol.t_events[0]):
+    if sol.status == 1 and len(sol.t_events[0]) and monitor.timed_out:
+        status, message = FAILED, _timed_out(monitor, float(sol.t_events[0][0]))
+    elif sol.status == 1 and len(sol.t_events[0]):
         status, message = INTERRUPTED, f"interrupted at t = {float(sol.t_events[0][0]):.6g} s ({monitor.stop_signal})"
     elif sol.status == 1:
         tev = float(sol.t_events[1][0])

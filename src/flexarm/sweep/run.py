@@ -70,6 +70,8 @@ class SweepSpec:
     """What to sweep: parameter names, the case values (n_cases × n_params), the metrics, and the layout.
 
     ``grid``: the axes of a full grid (then the cases are its points in C order), or None for a sample.
+    ``case_time_limit``: seconds of wall time for each case's run, past which the case is recorded as failed
+    (None: no limit; not part of the digest, as it does not change a case that finishes).
     """
 
     names: tuple[str, ...]
@@ -79,6 +81,7 @@ class SweepSpec:
     sampling: str = "grid"
     batch: int = 64
     info: dict[str, Any] = field(default_factory=dict)
+    case_time_limit: float | None = None
 
     @property
     def n_cases(self) -> int:
@@ -208,7 +211,8 @@ def closed_loop(scenario) -> bool:
     return scenario.controller is not None and scenario.controller.type in ("lqr", "lqg")
 
 
-def _evaluate_closed_loop(scenario, metrics: Sequence[str], design) -> dict[str, float]:
+def _evaluate_closed_loop(scenario, metrics: Sequence[str], design, time_limit: float | None = None
+                          ) -> dict[str, float]:
     """The metrics of one case of a robustness sweep: the nominal ``design`` on the case's plant."""
     from ..control.experiment import linear_stability_margin, run_controller
     from ..equations.model import Model
@@ -218,7 +222,7 @@ def _evaluate_closed_loop(scenario, metrics: Sequence[str], design) -> dict[str,
     sc = dataclasses.replace(scenario, controller=cs)
     plant = None
     if any(m in _SIMULATED for m in metrics):
-        rep = run_controller(sc, design=design, energies=False)
+        rep = run_controller(sc, design=design, energies=False, time_limit=time_limit)
         res = rep.result
         plant = res.model
         if not res.success:
@@ -246,18 +250,19 @@ def _evaluate_closed_loop(scenario, metrics: Sequence[str], design) -> dict[str,
     return out
 
 
-def evaluate(scenario, metrics: Sequence[str], design=None) -> dict[str, float]:
-    """The metrics of one case (with ``design``: the closed loop of a robustness sweep, its frequencies open-loop)."""
+def evaluate(scenario, metrics: Sequence[str], design=None, time_limit: float | None = None) -> dict[str, float]:
+    """The metrics of one case (with ``design``: the closed loop of a robustness sweep, its frequencies open-loop;
+    ``time_limit``: seconds of wall time for its run, past which it fails)."""
     out: dict[str, float] = {}
     theta = np.asarray(scenario.initial.get("theta") or [0.0] * scenario.arm.n_links, dtype=float)
     if design is not None:
-        out.update(_evaluate_closed_loop(scenario, metrics, design))
+        out.update(_evaluate_closed_loop(scenario, metrics, design, time_limit))
         metrics = [m for m in metrics if m not in _SIMULATED and m != "stable"]
     if not metrics:  # (a robustness sweep's metrics are the closed loop's)
         return out
     model = scenario.model()
     if any(m in _SIMULATED for m in metrics):
-        res = scenario.run(energies=False, model=model)
+        res = scenario.run(energies=False, model=model, time_limit=time_limit)
         if not res.success:
             raise RuntimeError(res.message)
         j = res.flexible_links[-1]
@@ -285,8 +290,9 @@ def evaluate(scenario, metrics: Sequence[str], design=None) -> dict[str, float]:
 
 
 def run_batch(text: str, base_dir: str, name: str, names: Sequence[str], metrics: Sequence[str],
-              first: int, values: np.ndarray) -> dict[str, Any]:
-    """Run cases ``first … first + len(values) − 1`` on a worker: metric values, status, failure messages."""
+              first: int, values: np.ndarray, time_limit: float | None = None) -> dict[str, Any]:
+    """Run cases ``first … first + len(values) − 1`` on a worker: metric values, status, failure messages
+    (``time_limit``: seconds of wall time for each case's run; one that runs past them is a failed case)."""
     base = _scenario(text, base_dir, name)
     design = _nominal_design(text, base_dir, name) if closed_loop(base) else None
     cols = metric_names(base, metrics)
@@ -295,7 +301,7 @@ def run_batch(text: str, base_dir: str, name: str, names: Sequence[str], metrics
     messages: dict[int, str] = {}
     for k, row in enumerate(values):
         try:
-            got = evaluate(apply(base, names, row), metrics, design)
+            got = evaluate(apply(base, names, row), metrics, design, time_limit)
             data[k] = [got.get(c, np.nan) for c in cols]
         except Exception as exc:  # noqa: BLE001 - a failing case is recorded, the sweep goes on
             status[k] = 1
@@ -383,6 +389,10 @@ def check_spec(scenario, spec: SweepSpec, option: str = "names", metrics_option:
                          "closed loop (a robustness sweep); a pd (shaped or not) or mpc controller it does not run (its cases "
                          "would be the arm without torques): sweep its plant with an [input], or use flexarm control "
                          "(f1 and modes, which need no run, it gives)")
+    limit = spec.case_time_limit
+    if limit is not None and (isinstance(limit, bool) or not isinstance(limit, (int, float))
+                              or not (math.isfinite(limit) and limit > 0)):
+        raise SweepError(f"case time limit {limit!r} is not allowed; expected seconds of wall time > 0")
     twice = sorted({m for m in spec.names if list(spec.names).count(m) > 1})
     if twice:
         raise SweepError(f"{option}: a parameter is named twice ({', '.join(twice)}); give each once")
@@ -553,7 +563,8 @@ def _run_batches(text: str, scenario_path: Path, spec: SweepSpec, part: Path, to
     interrupted = False
     try:
         futures = [client.submit(run_batch, text, str(scenario_path.parent), scenario_path.stem, spec.names,
-                                 spec.metrics, a, spec.values[a:b], pure=False) for a, b in todo]
+                                 spec.metrics, a, spec.values[a:b], spec.case_time_limit, pure=False)
+                   for a, b in todo]
         landed = as_completed(futures, loop=client.loop)  # (the sweep's client is not the default one)
         while not landed.is_empty():
             if stop.stopped:
