@@ -360,37 +360,31 @@ def test_an_output_that_cannot_be_written_leaves_the_others_written(tmp_path, mo
     assert (tmp_path / "r.csv").exists() and f"wrote {tmp_path / 'r.csv'}" in " ".join(res.stdout.split())
 
 
-@pytest.mark.parametrize("theta, message", [
-    (["0", "step(t - 0.2)"], "joint 2's angle jumps by 1 rad at t = 0.2 s ('step(t - 0.2)')"),
-    (["abs(t - 0.3)", "0"], "joint 1's rate jumps by 2 rad/s at t = 0.3 s"),
+JUMPS = "no finite torque makes θ or ω jump"
+UNBOUNDED = "needs a finite angle, rate and acceleration"
+
+
+@pytest.mark.parametrize("theta, message, reason", [
+    (["0", "step(t - 0.2)"], "joint 2's angle jumps by 1 rad at t = 0.2 s ('step(t - 0.2)')", JUMPS),
+    (["abs(t - 0.3)", "0"], "joint 1's rate jumps by 2 rad/s at t = 0.3 s", JUMPS),
     # a kink no switch function shows, off the check's grid (the zero of sqrt's argument at 0.30001): had run,
     # its energy balance off by 9 %
-    (["0", "0.2*sqrt((t - 0.30001)^2)"], "joint 2's rate jumps by 0.4 rad/s at t = 0.30001 s"),
+    (["0", "0.2*sqrt((t - 0.30001)^2)"], "joint 2's rate jumps by 0.4 rad/s at t = 0.30001 s", JUMPS),
+    # no finite acceleration (an infinite torque at one output row had cut the result there, with "the state
+    # became non-finite")
+    (["abs(t - 0.3)^1.5", "0"], "joint 1's acceleration is nan rad/s² at t = 0.3 s", UNBOUNDED),
+    (["0", "sqrt(t)"], "joint 2's rate is inf rad/s at t = 0 s", UNBOUNDED),
 ])
-def test_a_prescribed_motion_that_jumps_is_refused_before_the_run(theta, message):
+def test_a_prescribed_motion_that_jumps_or_is_unbounded_is_refused_before_the_run(theta, message, reason):
     from flexarm.simulation.inverse import _check_continuous
     from flexarm.simulation.simulate import SimulationError
 
     model = Scenario.from_toml(EXAMPLES / "seed002_inverse.toml").model()
     with pytest.raises(SimulationError) as info:
         inverse_dynamics(model, (0.0, 0.5), PrescribedMotion(theta))
-    assert message in str(info.value) and "no finite torque makes θ or ω jump" in str(info.value)
+    assert message in str(info.value) and reason in str(info.value)
     # continuous in angle and rate, its acceleration jumping at 0.2 s: accepted
     _check_continuous(PrescribedMotion(["0", "step(t - 0.2)*(t - 0.2)^2"]), 0.0, 0.5)
-
-
-@pytest.mark.parametrize("theta, message", [
-    (["abs(t - 0.3)^1.5", "0"], "joint 1's acceleration is nan rad/s² at t = 0.3 s"),  # α unbounded at 0.3 s
-    (["0", "sqrt(t)"], "joint 2's rate is inf rad/s at t = 0 s"),
-])
-def test_a_prescribed_motion_without_a_finite_acceleration_is_refused_before_the_run(theta, message):
-    """(An infinite torque at one output row had cut the result there, with "the state became non-finite".)"""
-    from flexarm.simulation.simulate import SimulationError
-
-    model = Scenario.from_toml(EXAMPLES / "seed002_inverse.toml").model()
-    with pytest.raises(SimulationError) as info:
-        inverse_dynamics(model, (0.0, 0.5), PrescribedMotion(theta))
-    assert message in str(info.value) and "needs a finite angle, rate and acceleration" in str(info.value)
 
 
 def test_a_table_that_ends_moving_inside_the_run_is_refused_and_one_that_ends_at_rest_runs():
