@@ -167,7 +167,29 @@ def test_cli_equations(tmp_path):
     text = out.read_text()
     assert r"\theta_{2}" in text and "M_{13} = " in text and "e_{2,3}" in text and "% constants" in text
     plain = CliRunner().invoke(app, ["equations", str(ROOT / "examples" / "seed000_pulse_free.toml")])
-    assert plain.exit_code == 0 and "M_{11} = " in plain.stdout and "cos(" in plain.stdout and "\\cos" not in plain.stdout
+    assert plain.exit_code == 0 and "M_1_1 = " in plain.stdout and "cos(" in plain.stdout and "\\" not in plain.stdout
+    # plain text is SymPy's own: read back, each entry is the equations' (the names as Python identifiers)
+    import sympy
+
+    from flexarm.equations.symbolic import _plain_name, symbolic_equations
+    from flexarm.scenario import Scenario
+
+    eq = symbolic_equations(Scenario.from_toml(ROOT / "examples" / "seed000_pulse_free.toml").model().full)
+    import re
+
+    rows = dict(line.split(" = ", 1) for line in plain.stdout.splitlines()
+                if re.match(r"(M_\d+_\d+|h_\d+) = ", line))
+    assert len(rows) == 15 + 5  # M's upper triangle over (θ₁, θ₂, e₂₁, e₂₂, e₂₃), and h
+    syms = sorted(set(eq.constants) | set(eq.q) | set(eq.qd), key=str)
+    rng = np.random.default_rng(0)
+    point = dict(zip(syms, rng.uniform(0.1, 1.0, len(syms))))
+    by_plain = {_plain_name(x.name): v for x, v in point.items()}
+    for key, text in rows.items():
+        i, *j = (int(k) - 1 for k in key.split("_")[1:])
+        mine = (eq.M[i, j[0]] if key[0] == "M" else eq.h[i]).xreplace(point)
+        back = sympy.sympify(text, locals={n: sympy.Symbol(n) for n in by_plain})
+        assert float(back.xreplace({sympy.Symbol(n): v for n, v in by_plain.items()})) == pytest.approx(float(mine),
+                                                                                                     rel=1e-12)
     for args, message in (([str(ROOT / "examples" / "deluca_bang_bang.toml")], "exact beam"),
                           ([str(ROOT / "examples" / "seed000_pd_move.toml"), "--out", str(tmp_path / "e.pdf")],
                            "the extension must be")):

@@ -237,6 +237,18 @@ _NAMES = {("link", kn.LEN): "L", ("link", kn.M0): "m", ("link", kn.M1): "s", ("l
           ("mat", kn.XGAMX): r"\Gamma^{x}", ("mat", kn.XGL): "G^{L}"}
 
 
+def _plain_name(name: str) -> str:
+    """A symbol's LaTeX name as a Python identifier: ``\\theta_{1}`` → ``theta_1``, ``e_{2,1}`` → ``e_2_1``,
+    ``\\dot{\\theta_{1}}`` → ``dtheta_1``, ``M^{\\phi}_{2,1,1}`` → ``M_phi_2_1_1``, ``\\phi^{L'}_{2,1}`` →
+    ``phi_Lp_2_1``."""
+    import re
+
+    out = re.sub(r"\\dot\{(.*)\}$", r"d\1", name)
+    out = out.replace("'", "p").replace("\\", "").replace("^", "_")
+    out = re.sub(r"[{},]", "_", out)
+    return re.sub(r"_+", "_", out).strip("_")
+
+
 @dataclass(frozen=True)
 class SymbolicEquations:
     """M(q) q̈ + h(q, q̇) = B τ of a model in SymPy, with h = c + D q̇ + K q + g: the coordinates, the matrices,
@@ -255,18 +267,29 @@ class SymbolicEquations:
         LaTeX, or as plain SymPy expressions."""
         import sympy
 
-        show = sympy.latex if latex else sympy.sstr
+        if latex:
+            show = sympy.latex
+        else:  # Python names (theta_1, e_2_1, dtheta_1, M_phi_2_1_1, …): the text can be read back by SymPy
+            syms = set(self.constants) | set(self.q) | set(self.qd)
+            plain = {x: sympy.Symbol(_plain_name(x.name)) for x in syms}
+            if len(set(plain.values())) < len(plain):  # (two LaTeX names on one Python name: keep LaTeX's)
+                plain = {}
+
+            def show(e):
+                return sympy.sstr(sympy.sympify(e).xreplace(plain))
         c = "%" if latex else "#"
         lines = [f"{c} flexarm: M(q) q'' + h(q, q') = B tau, with h = c(q, q') + D q' + K q + g(q)",
                  f"{c} q = (" + ", ".join(show(v) for v in self.q) + ")"]
+        entry = (lambda n, *ij: f"{n}_{{{''.join(str(k) for k in ij)}}}") if latex else \
+            (lambda n, *ij: f"{n}_{'_'.join(str(k) for k in ij)}")
         for name, mat in (("M", self.M), ("K", self.K), ("D", self.D)):
             for i in range(mat.rows):
                 for j in range(i, mat.cols):
                     if mat[i, j] != 0:
-                        lines.append(f"{name}_{{{i + 1}{j + 1}}} = {show(mat[i, j])}")
+                        lines.append(f"{entry(name, i + 1, j + 1)} = {show(mat[i, j])}")
         for i in range(self.h.rows):
             if self.h[i] != 0:
-                lines.append(f"h_{{{i + 1}}} = {show(self.h[i])}")
+                lines.append(f"{entry('h', i + 1)} = {show(self.h[i])}")
         lines.append(f"{c} constants (SI units)")
         lines += [f"{show(s)} = {v:.10g}" for s, v in self.constants.items()]
         return "\n".join(lines) + "\n"
