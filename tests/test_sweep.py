@@ -454,3 +454,11 @@ def test_a_case_past_its_time_limit_is_a_failed_case(tmp_path, cluster):
     res = CliRunner().invoke(app, ["sweep", str(scenario), "--vary", "link2.EI=20,26", "--case-time-limit", "-1",
                                    "--out", str(tmp_path / "t.zarr")])
     assert res.exit_code == 2 and "--case-time-limit -1.0 is not allowed; expected seconds > 0" in res.output
+
+
+def test_a_sweep_store_opens_with_its_metrics_in_the_order_asked(tmp_path, cluster):
+    scenario = _short(tmp_path, t_end=0.5)
+    spec = _spec([np.array([22.0, 26.0])], ["link2.EI"], ("modes", "peak_tip", "f1"))
+    run_sweep(scenario, spec, tmp_path / "s.zarr", scheduler=cluster.scheduler_address)
+    ds = open_sweep(tmp_path / "s.zarr")
+    assert list(ds.data_vars) == ["f_2_1", "f_2_2", "f_2_3", "peak_tip", "f1", "status"]

@@ -653,4 +653,13 @@ def open(path: str | Path):  # noqa: A001 - the module's reader, like xarray.ope
     import xarray as xr
 
     # read here, in this thread: a Dask client the caller left as the default (or a dead one) is not asked
-    return xr.open_zarr(path, consolidated=False).load(scheduler="synchronous")
+    ds = xr.open_zarr(path, consolidated=False).load(scheduler="synchronous")
+    # the metrics in the order they were asked for (a store lists its arrays by name), modes' f_<link>_<mode> by number
+    asked = json.loads(ds.attrs.get("metrics", "[]"))
+
+    def numbers(v: str) -> tuple[int, ...]:
+        return tuple(int(k) for k in v.split("_")[1:])
+
+    modes = sorted((v for v in ds.data_vars if v.startswith("f_") and v not in asked), key=numbers)
+    order = [v for m in asked for v in (modes if m == "modes" else [m]) if v in ds.data_vars]
+    return ds[order + [v for v in ds.data_vars if v not in order]]
