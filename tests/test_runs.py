@@ -370,6 +370,7 @@ UNBOUNDED = "needs a finite angle, rate and acceleration"
     # a kink no switch function shows, off the check's grid (the zero of sqrt's argument at 0.30001): had run,
     # its energy balance off by 9 %
     (["0", "0.2*sqrt((t - 0.30001)^2)"], "joint 2's rate jumps by 0.4 rad/s at t = 0.30001 s", JUMPS),
+    (["1e-3/(t - 0.30001)", "0"], "joint 1's angle is unbounded at t = 0.30001 s", JUMPS),  # a pole (had passed)
     # no finite acceleration (an infinite torque at one output row had cut the result there, with "the state
     # became non-finite")
     (["abs(t - 0.3)^1.5", "0"], "joint 1's acceleration is nan rad/s² at t = 0.3 s", UNBOUNDED),

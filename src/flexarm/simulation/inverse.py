@@ -156,16 +156,20 @@ def _check_finite(motion, exprs, ts: NDArray) -> list[NDArray]:
 def _check_sampled(motion, exprs, t0: float, t1: float) -> None:
     """Refuse a motion of expressions whose θ, ω or α is not finite on [t0, t1], or whose θ or ω jumps where no
     step, sign, abs, ramp, min or max switches (such as sqrt((t - 0.5)^2)): on a grid of 1000 points per second
-    (at least 10,001), a change between neighbours beyond 4× what the derivative there allows is bisected to
-    round-off, where a jump keeps its size and a smooth change vanishes."""
+    (at least 10,001), a change between neighbours beyond 4× what the derivative there allows, or half off what
+    its trapezoid gives, is bisected to round-off, where a jump keeps its size, a pole grows and a smooth change
+    vanishes."""
     n = motion.n
     ts = np.linspace(t0, t1, int(min(2_000_001, max(10_001, np.ceil((t1 - t0) * 1000) + 1))))
     values = _check_finite(motion, exprs, ts)
     dt = ts[1] - ts[0]
-    for (name, unit, f, df, tol), v, d in zip((("angle", "rad", motion.theta, motion.omega, 1e-6),
-                                               ("rate", "rad/s", motion.omega, motion.alpha, 1e-6)), values[:2], values[1:]):
+    for (name, unit, f, tol), v, d in zip((("angle", "rad", motion.theta, 1e-6), ("rate", "rad/s", motion.omega, 1e-6)),
+                                          values[:2], values[1:]):
         allowed = 4.0 * np.maximum(np.abs(d[:, :-1]), np.abs(d[:, 1:])) * dt + 1e-9
-        jj, kk = np.nonzero(np.abs(np.diff(v, axis=1)) > allowed)
+        change = np.diff(v, axis=1)
+        trapezoid = 0.5 * (d[:, :-1] + d[:, 1:]) * dt  # what the derivative gives: far off across a pole too
+        off = np.abs(change - trapezoid) > 0.5 * np.maximum(np.abs(change), np.abs(trapezoid)) + 1e-9
+        jj, kk = np.nonzero((np.abs(change) > allowed) | off)
         if not jj.size:
             continue
         cells = np.arange(jj.size)
@@ -188,16 +192,20 @@ def _check_sampled(motion, exprs, t0: float, t1: float) -> None:
             b, fb = np.where(left, m, b), np.where(left, fm, fb)
             a, fa = np.where(right, m, a), np.where(right, fm, fa)
         tj = 0.5 * (a + b)
-        eps = 1e-9 * np.maximum(1.0, np.abs(tj))  # the values either side, as at a switch (its value may split it)
+        # the change across ±eps and ±eps/10 about the point (either side, as at a switch, whose own value may split
+        # it): a smooth change shrinks tenfold, a jump keeps its size, a pole grows
+        eps = 1e-9 * np.maximum(1.0, np.abs(tj))
         lo, hi = at(f, tj - eps), at(f, tj + eps)
-        slope = np.maximum(np.abs(at(df, tj - eps)), np.abs(at(df, tj + eps)))  # (what it moves across 2 eps)
-        jump = np.isfinite(lo) & np.isfinite(hi) & (np.abs(hi - lo) > tol + 4 * eps * slope)
-        if jump.any():
-            c = int(np.argmax(jump))
+        near = np.abs(at(f, tj + 0.1 * eps) - at(f, tj - 0.1 * eps))
+        wide = np.abs(hi - lo)
+        bad = np.isfinite(lo) & np.isfinite(hi) & np.isfinite(near) & (wide > tol) & (near > 0.5 * wide)
+        if bad.any():
+            c = int(np.argmax(bad))
+            what = (f"is unbounded at t = {tj[c]:.6g} s" if near[c] > 2.0 * wide[c] else
+                    f"jumps by {hi[c] - lo[c]:.6g} {unit} at t = {tj[c]:.6g} s")
             raise SimulationError(
-                f"input.prescribed: joint {jj[c] + 1}'s {name} jumps by {hi[c] - lo[c]:.6g} {unit} at t = "
-                f"{tj[c]:.6g} s ({exprs[jj[c]].text!r}); no finite torque makes θ or ω jump: make the motion "
-                "continuous in its angle and rate (its acceleration may jump)")
+                f"input.prescribed: joint {jj[c] + 1}'s {name} {what} ({exprs[jj[c]].text!r}); no finite torque "
+                "makes θ or ω jump: make the motion continuous in its angle and rate (its acceleration may jump)")
         _check_finite(motion, exprs, tj)
 
 
