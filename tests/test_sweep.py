@@ -349,8 +349,14 @@ def test_ctrl_c_stops_a_library_sweep_at_a_landing_and_gives_its_handler_back(tm
     assert signal.getsignal(signal.SIGINT) is before
     kept = len(list(batches.glob("batch_*.npz")))
     assert 1 <= stopped.value.kept == kept < 60 and not out.exists()
+    part = open_sweep(out, partial=True)  # a look at what it kept: the rest NaN, status −1
+    ran = part["status"].values == 0
+    assert ran.sum() == kept and np.all(part["status"].values[~ran] == -1)
+    assert np.all(np.isnan(part["peak_tip"].values[~ran])) and np.all(part["peak_tip"].values[ran] > 0)
     summary = run_sweep(scenario, spec, out, scheduler=cluster.scheduler_address)
     assert summary["resumed"] and summary["computed"] == 60 - kept and summary["failed"] == 0
+    whole = open_sweep(out)
+    assert np.array_equal(whole["peak_tip"].values[ran], part["peak_tip"].values[ran]) and np.all(whole["status"] == 0)
 
 
 def test_a_library_sweep_is_checked_before_any_case_runs(tmp_path):

@@ -366,6 +366,10 @@ def _silence_dask_logs() -> None:
 STOP_POLL = 0.05
 
 
+#: the ``status`` variable of a sweep's dataset
+STATUS_TEXT = "0 done, 1 failed (attrs['failures']), -1 not run yet (a partial store)"
+
+
 def _partial(out: Path) -> Path:
     return out.with_name(out.name + ".partial")
 
@@ -452,7 +456,12 @@ def run_sweep(scenario_path: str | Path, spec: SweepSpec, out: str | Path, worke
     new_part = not part.exists()
     (part / "batches").mkdir(parents=True, exist_ok=True)
     with atomic_path(meta) as tmp:
-        tmp.write_text(json.dumps({"digest": digest, "names": list(spec.names), "metrics": list(spec.metrics)}))
+        tmp.write_text(json.dumps({"digest": digest, "names": list(spec.names), "metrics": list(spec.metrics),
+                                   "sampling": spec.sampling, "scenario_toml": text}))
+    with atomic_path(part / "values.npz") as tmp:  # (for open(out, partial=True): the cases and the grid's axes)
+        with tmp.open("wb") as fh:
+            np.savez(fh, values=np.asarray(spec.values, dtype=float),
+                     **{f"axis_{k}": np.asarray(a, dtype=float) for k, a in enumerate(spec.grid or ())})
     done = _kept(part, spec.n_cases)
     todo = [(i, min(i + spec.batch, spec.n_cases)) for i in range(0, spec.n_cases, spec.batch)
             if not np.all(done[i : min(i + spec.batch, spec.n_cases)])]
@@ -612,7 +621,7 @@ def _assemble(spec: SweepSpec, part: Path, text: str, digest: str):
 
     cols = None
     data = None
-    status = np.zeros(spec.n_cases, dtype=np.int8)
+    status = np.full(spec.n_cases, -1, dtype=np.int8)  # (−1: not run yet, in a partial store)
     failures: dict[str, str] = {}
     for f in sorted((part / "batches").glob("batch_*.npz")):
         with np.load(f, allow_pickle=False) as z:
@@ -624,7 +633,8 @@ def _assemble(spec: SweepSpec, part: Path, text: str, digest: str):
             data[a : a + z["status"].size] = z["data"]
             status[a : a + z["status"].size] = z["status"]
             failures.update(json.loads(str(z["messages"])))
-    assert data is not None and cols is not None
+    if data is None or cols is None:
+        raise SweepError(f"{part}: no batch has landed yet")
     from ..schema import parameter_unit
 
     units = {c: (METRICS["modes"][0] if c.startswith("f_") else METRICS[c][0]) for c in cols}
@@ -639,21 +649,33 @@ def _assemble(spec: SweepSpec, part: Path, text: str, digest: str):
         dims = list(spec.names)
         coords = {n: (n, a, pmeta[n]) for n, a in zip(spec.names, spec.grid)}
         variables = {c: (dims, data[:, k].reshape(shape), meta[c]) for k, c in enumerate(cols)}
-        variables["status"] = (dims, status.reshape(shape), {"long_name": "0 done, 1 failed (attrs['failures'])"})
+        variables["status"] = (dims, status.reshape(shape), {"long_name": STATUS_TEXT})
         return xr.Dataset(variables, coords=coords, attrs=attrs)
     coords = {"case": ("case", np.arange(spec.n_cases))}
     variables = {n: ("case", spec.values[:, k], pmeta[n]) for k, n in enumerate(spec.names)}
     variables.update({c: ("case", data[:, k], meta[c]) for k, c in enumerate(cols)})
-    variables["status"] = ("case", status, {"long_name": "0 done, 1 failed (attrs['failures'])"})
+    variables["status"] = ("case", status, {"long_name": STATUS_TEXT})
     return xr.Dataset(variables, coords=coords, attrs=attrs)
 
 
-def open(path: str | Path):  # noqa: A001 - the module's reader, like xarray.open_dataset
-    """The sweep's dataset from its Zarr store."""
+def open(path: str | Path, partial: bool = False):  # noqa: A001 - the module's reader, like xarray.open_dataset
+    """The sweep's dataset from its Zarr store; with ``partial``, of a sweep that has not finished (stopped, or still
+    running) from the batches in ``path.partial``: the cases not run yet have NaN metrics and ``status`` −1."""
     import xarray as xr
 
-    # read here, in this thread: a Dask client the caller left as the default (or a dead one) is not asked
-    ds = xr.open_zarr(path, consolidated=False).load(scheduler="synchronous")
+    if partial:
+        part = _partial(Path(path))
+        if not (part / "values.npz").exists():
+            raise SweepError(f"{part}: no partial sweep here (or one begun before flexarm kept its cases there)")
+        meta = json.loads((part / "sweep.json").read_text())
+        with np.load(part / "values.npz", allow_pickle=False) as z:
+            axes = tuple(z[f"axis_{k}"] for k in range(len(meta["names"]))) if "axis_0" in z.files else None
+            spec = SweepSpec(names=tuple(meta["names"]), values=z["values"], metrics=tuple(meta["metrics"]), grid=axes,
+                             sampling=meta["sampling"])
+        ds = _assemble(spec, part, meta["scenario_toml"], meta["digest"])
+    else:
+        # read here, in this thread: a Dask client the caller left as the default (or a dead one) is not asked
+        ds = xr.open_zarr(path, consolidated=False).load(scheduler="synchronous")
     # the metrics in the order they were asked for (a store lists its arrays by name), modes' f_<link>_<mode> by number
     asked = json.loads(ds.attrs.get("metrics", "[]"))
 
