@@ -445,3 +445,7 @@ def test_a_time_limit_stops_a_run_with_what_it_computed(method, limit):
     assert full.success and np.allclose(res.y, full.y[:, : res.t.size], rtol=0, atol=1e-6)
     with pytest.raises(SimulationError, match=r"time_limit = 0 is not allowed; expected seconds of wall time > 0"):
         simulate(model, (0.0, 1.0), [0.0, 0.0], time_limit=0)
+    # inverse dynamics alike: failed, with no signal recorded
+    inv = Scenario.from_toml(EXAMPLES / "seed002_inverse.toml")
+    got = inverse_dynamics(inv.model(), (0.0, 2.0), inv.torque_law(), time_limit=0.02)
+    assert not got.success and "its time limit of 0.02 s" in got.message and "stop_signal" not in got.attrs

@@ -457,6 +457,10 @@ def test_a_case_past_its_time_limit_is_a_failed_case(tmp_path, cluster):
     ds = open_sweep(tmp_path / "s.zarr")
     assert summary["failed"] == 2 and np.all(ds["status"].values == 1)
     assert all("its time limit of 0.0001 s of wall time ran out" in m for m in json.loads(ds.attrs["failures"]).values())
+    assert ds.attrs["case_time_limit_s"] == 1e-4
+    with pytest.raises(SweepError, match="holds another sweep"):  # another limit is another sweep (it decides failures)
+        run_sweep(scenario, dataclasses.replace(spec, case_time_limit=None), tmp_path / "s.zarr",
+                  scheduler=cluster.scheduler_address)
     res = CliRunner().invoke(app, ["sweep", str(scenario), "--vary", "link2.EI=20,26", "--case-time-limit", "-1",
                                    "--out", str(tmp_path / "t.zarr")])
     assert res.exit_code == 2 and "--case-time-limit -1.0 is not allowed; expected seconds > 0" in res.output

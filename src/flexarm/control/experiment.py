@@ -384,6 +384,8 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True,
                         progress=progress, outputs=plant_map, time_limit=time_limit)
 
     if cs.type == "mpc":
+        if time_limit is not None:
+            raise ControlError("time_limit does not apply to an mpc controller (its loop runs one solve a sample)")
         return _run_mpc(cs, design_model, lm, plant, y0, (sim.t_start, t1), t, plant_map, sim, info, metrics)
     if cs.type == "pd":
         res = run_pd(cs.kp, cs.kd)

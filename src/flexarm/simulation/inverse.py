@@ -156,8 +156,8 @@ def _check_finite(motion, exprs, ts: NDArray) -> list[NDArray]:
 def _check_sampled(motion, exprs, t0: float, t1: float) -> None:
     """Refuse a motion of expressions whose θ, ω or α is not finite on [t0, t1], or whose θ or ω jumps where no
     step, sign, abs, ramp, min or max switches (such as sqrt((t - 0.5)^2)): on a grid of 1000 points per second
-    (at least 10,001), a change between neighbours beyond 4× what the derivative there allows, or half off what
-    its trapezoid gives, is bisected to round-off, where a jump keeps its size, a pole grows and a smooth change
+    (at least 10,001), a change between neighbours beyond 4× what the derivative there allows, or against the
+    derivative at both ends, is bisected to round-off, where a jump keeps its size, a pole grows and a smooth change
     vanishes."""
     n = motion.n
     ts = np.linspace(t0, t1, int(min(2_000_001, max(10_001, np.ceil((t1 - t0) * 1000) + 1))))
@@ -167,8 +167,8 @@ def _check_sampled(motion, exprs, t0: float, t1: float) -> None:
                                           values[:2], values[1:]):
         allowed = 4.0 * np.maximum(np.abs(d[:, :-1]), np.abs(d[:, 1:])) * dt + 1e-9
         change = np.diff(v, axis=1)
-        trapezoid = 0.5 * (d[:, :-1] + d[:, 1:]) * dt  # what the derivative gives: far off across a pole too
-        off = np.abs(change - trapezoid) > 0.5 * np.maximum(np.abs(change), np.abs(trapezoid)) + 1e-9
+        # a change against the derivative at both ends: across a pole (1/(t − c): up while ω < 0 either side)
+        off = (change * d[:, :-1] < 0) & (change * d[:, 1:] < 0) & (np.abs(change) > 1e-6)
         jj, kk = np.nonzero((np.abs(change) > allowed) | off)
         if not jj.size:
             continue
@@ -194,7 +194,7 @@ def _check_sampled(motion, exprs, t0: float, t1: float) -> None:
         tj = 0.5 * (a + b)
         # the change across ±eps and ±eps/10 about the point (either side, as at a switch, whose own value may split
         # it): a smooth change shrinks tenfold, a jump keeps its size, a pole grows
-        eps = 1e-9 * np.maximum(1.0, np.abs(tj))
+        eps = np.maximum(1e-9, 1e3 * np.spacing(np.abs(tj)))  # (1e3 ulps far from t = 0: a smooth change still shrinks)
         lo, hi = at(f, tj - eps), at(f, tj + eps)
         near = np.abs(at(f, tj + 0.1 * eps) - at(f, tj - 0.1 * eps))
         wide = np.abs(hi - lo)
@@ -328,7 +328,7 @@ def inverse_dynamics(
         if got is not None:
             tau[:, k] = got[0]
     attrs = {"rtol": rtol, "atol": atol, "t_span": (t0, t1), "inverse": True, "newton_steps": solver.steps}
-    if monitor.stopped:
+    if monitor.stop_signal is not None:  # (a signal; a run past its time limit failed, with no signal)
         attrs["stop_signal"] = monitor.stop_signal
     res = build_result(model, outputs, sol.t, Y, tau, sol.y[2 * ne], sol.y[2 * ne + 1], status=status,
                        message=message, nfev=sol.nfev, njev=sol.njev, nlu=sol.nlu, wall=wall, method=method,

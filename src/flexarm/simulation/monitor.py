@@ -129,10 +129,14 @@ class RunMonitor(StopSignals):
             self.timed_out = True
         return self.stop_signal is not None or self.timed_out
 
+    def start_clock(self) -> None:
+        """The time limit counts from now (the compiled loops: once the kernels are loaded)."""
+        self._deadline = None if self.time_limit is None else time.monotonic() + self.time_limit
+
     def __enter__(self) -> "RunMonitor":
         super().__enter__()
         self._start = self._last = time.monotonic()
-        self._deadline = None if self.time_limit is None else self._start + self.time_limit
+        self.start_clock()
         if self.mode == "bar":
             from rich.progress import Progress as Bar
 

@@ -453,6 +453,7 @@ def _simulate_compiled(model, t_span, inputs, law, y0, method, rtol, atol, t_eva
         tau0 = run.torque(t0, z0)  # (after the first call: a sampled controller has taken its first sample)
         for i in range(k):
             buf.TT[i], buf.Y[i], buf.Tau[:, i] = (t0 if store_steps else te[i]), z0, tau0
+        monitor.start_clock()  # (a time limit is the integration's, not the loading's)
         while (status == 0 or status == 1) and not monitor.stopped:
             status = run.advance(t1, CHUNK_STEPS)
             monitor.update(run.carry.s[ig.S_T])

@@ -71,7 +71,7 @@ class SweepSpec:
 
     ``grid``: the axes of a full grid (then the cases are its points in C order), or None for a sample.
     ``case_time_limit``: seconds of wall time for each case's run, past which the case is recorded as failed
-    (None: no limit; not part of the digest, as it does not change a case that finishes).
+    (None: no limit; a limit is part of the digest, since it decides which cases fail).
     """
 
     names: tuple[str, ...]
@@ -93,6 +93,8 @@ class SweepSpec:
         h.update(scenario_text.encode())
         h.update(json.dumps([list(self.names), list(self.metrics), self.sampling]).encode())
         h.update(np.ascontiguousarray(self.values, dtype=float).tobytes())
+        if self.case_time_limit is not None:  # (a case past it fails: another limit is another sweep)
+            h.update(f"case_time_limit={float(self.case_time_limit)!r}".encode())
         return h.hexdigest()
 
 
@@ -457,7 +459,8 @@ def run_sweep(scenario_path: str | Path, spec: SweepSpec, out: str | Path, worke
     (part / "batches").mkdir(parents=True, exist_ok=True)
     with atomic_path(meta) as tmp:
         tmp.write_text(json.dumps({"digest": digest, "names": list(spec.names), "metrics": list(spec.metrics),
-                                   "sampling": spec.sampling, "scenario_toml": text}))
+                                   "sampling": spec.sampling, "scenario_toml": text,
+                                   "case_time_limit": spec.case_time_limit}))
     with atomic_path(part / "values.npz") as tmp:  # (for open(out, partial=True): the cases and the grid's axes)
         with tmp.open("wb") as fh:
             np.savez(fh, values=np.asarray(spec.values, dtype=float),
@@ -643,6 +646,7 @@ def _assemble(spec: SweepSpec, part: Path, text: str, digest: str):
     pmeta = {n: {"units": parameter_unit(n)} for n in spec.names}
     attrs = {"scenario_toml": text, "flexarm_version": __version__, "sweep_digest": digest,
              "parameters": json.dumps(list(spec.names)), "sampling": spec.sampling,
+             "case_time_limit_s": "none" if spec.case_time_limit is None else float(spec.case_time_limit),
              "failures": json.dumps(failures), "metrics": json.dumps(list(spec.metrics))}
     if spec.grid is not None:
         shape = tuple(a.size for a in spec.grid)
@@ -671,7 +675,7 @@ def open(path: str | Path, partial: bool = False):  # noqa: A001 - the module's 
         with np.load(part / "values.npz", allow_pickle=False) as z:
             axes = tuple(z[f"axis_{k}"] for k in range(len(meta["names"]))) if "axis_0" in z.files else None
             spec = SweepSpec(names=tuple(meta["names"]), values=z["values"], metrics=tuple(meta["metrics"]), grid=axes,
-                             sampling=meta["sampling"])
+                             sampling=meta["sampling"], case_time_limit=meta.get("case_time_limit"))
         ds = _assemble(spec, part, meta["scenario_toml"], meta["digest"])
     else:
         # read here, in this thread: a Dask client the caller left as the default (or a dead one) is not asked
