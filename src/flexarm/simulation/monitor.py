@@ -110,7 +110,7 @@ class RunMonitor(StopSignals):
         if progress not in (None, False, True, "bar", "lines"):
             raise ValueError(f"progress = {progress!r} is not allowed; expected False, True, 'bar' or 'lines'")
         super().__init__()
-        self.time_limit = time_limit  # s of wall time from entering, or None
+        self.time_limit = time_limit  # s of wall time from start_clock (entering, or after loading), or None
         self.timed_out = False
         self._deadline: float | None = None
         mode = "off" if not progress else progress
@@ -148,6 +148,7 @@ class RunMonitor(StopSignals):
         return self
 
     def __exit__(self, *exc) -> None:
+        self._deadline = None  # (what the run built afterwards does not time it out)
         if self._bar is not None:
             self._bar.stop()
         super().__exit__(*exc)
