@@ -1034,9 +1034,8 @@ def sweep(
         values, sampling = case_values(axes, sample, seed)
         spec = SweepSpec(names=names, values=values, metrics=ms, grid=None if sample else tuple(axes),
                          sampling=sampling, batch=batch, case_time_limit=case_time_limit)
-        if case_time_limit is not None and not (math.isfinite(case_time_limit) and case_time_limit > 0):
-            raise ValueError(f"--case-time-limit {case_time_limit!r} is not allowed; expected seconds > 0")
-        check_spec(sc, spec, option="--vary", metrics_option="--metrics")  # before a worker starts
+        check_spec(sc, spec, option="--vary", metrics_option="--metrics",  # before a worker starts
+                   limit_option="--case-time-limit")
         _progress_logging(quiet)
         start = time.perf_counter()
         from .simulation.monitor import StopSignals

@@ -122,8 +122,9 @@ def _check_continuous(motion, t0: float, t1: float) -> None:
 
     n = motion.n
     _check_sampled(motion, exprs, t0, t1)
-    for b in breakpoints(ExpressionTorque(list(exprs[: 2 * n])), t0, t1):
-        _check_finite(motion, exprs, np.array([b]))
+    switches = breakpoints(ExpressionTorque(list(exprs[: 2 * n])), t0, t1)
+    _check_finite(motion, exprs, switches)
+    for b in switches:
         eps = 1e-9 * max(1.0, abs(b))
         for name, f, rate, unit in (("angle", motion.theta, motion.omega, "rad"),
                                     ("rate", motion.omega, motion.alpha, "rad/s")):

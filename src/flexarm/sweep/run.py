@@ -376,11 +376,13 @@ def _partial(out: Path) -> Path:
     return out.with_name(out.name + ".partial")
 
 
-def check_spec(scenario, spec: SweepSpec, option: str = "names", metrics_option: str = "metrics") -> None:
+def check_spec(scenario, spec: SweepSpec, option: str = "names", metrics_option: str = "metrics",
+               limit_option: str = "case_time_limit") -> None:
     """Refuse, before any case runs, a sweep that cannot give its metrics: unknown metrics (or closed-loop ones
     without an lqr/lqg ``[controller]``), values of another shape than the names, an unknown parameter, or a value
-    outside its field's allowed range; ``option`` and ``metrics_option`` name the parameters and the metrics in the
-    messages (the CLI's ``--vary`` and ``--metrics``)."""
+    outside its field's allowed range, a case time limit that is not a positive time; ``option``, ``metrics_option``
+    and ``limit_option`` name the parameters, the metrics and the limit in the messages (the CLI's ``--vary``,
+    ``--metrics`` and ``--case-time-limit``)."""
     from ..measurements.identify import parse_parameters
 
     bad = [m for m in spec.metrics if m not in METRICS]
@@ -398,7 +400,7 @@ def check_spec(scenario, spec: SweepSpec, option: str = "names", metrics_option:
     limit = spec.case_time_limit
     if limit is not None and (isinstance(limit, bool) or not isinstance(limit, (int, float))
                               or not (math.isfinite(limit) and limit > 0)):
-        raise SweepError(f"case time limit {limit!r} is not allowed; expected seconds of wall time > 0")
+        raise SweepError(f"{limit_option} {limit!r} is not allowed; expected seconds > 0 (of wall time)")
     twice = sorted({m for m in spec.names if list(spec.names).count(m) > 1})
     if twice:
         raise SweepError(f"{option}: a parameter is named twice ({', '.join(twice)}); give each once")
@@ -409,7 +411,7 @@ def check_spec(scenario, spec: SweepSpec, option: str = "names", metrics_option:
     if spec.grid is not None:  # the store labels the cases by the grid's axes: the values must be its C-order points
         axes = [np.asarray(a, dtype=float) for a in spec.grid]
         if len(axes) != len(spec.names) or math.prod(a.size for a in axes) != values.shape[0] or not np.array_equal(
-                np.column_stack([m.ravel() for m in np.meshgrid(*axes, indexing="ij")]), values):
+                case_values(axes)[0], values):
             raise SweepError(f"grid: the values are not the C-order points of the grid's axes (sizes "
                              f"{[a.size for a in axes]}) over {list(spec.names)}; make them with case_values(grid)")
     n = scenario.arm.n_links
