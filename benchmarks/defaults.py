@@ -5,7 +5,7 @@
 1. the seed arm as published (examples/seed000_pulse_free.toml: Table 1, no joint friction, the 5 s pulse
    then free joints, Kelvin–Voigt 1e-3 s, AIM(1 of 3), rtol 1e-8, 20 s): evaluations of AIM(1 of 3) and
    TGM(1); ``flexarm simulate`` process time minus that of the same scenario over 0.01 s with the same
-   output rows (the real-time factor); the tip's error against a converged TGM(10) (rtol 1e-10);
+   output rows (the real-time factor; the two processes alternate, and the difference is taken pair by pair); the tip's error against a converged TGM(10) (rtol 1e-10);
 2. ``auto`` against the compiled DOP853, Rodas4 and ROS34PW2 (the fastest of 5 interleaved runs each) on:
    AIM(2 of 10) and the full 10-mode model of that arm (2 s, rtol 1e-6), De Luca and Siciliano's undamped
    arm with the bang-bang torque (0.3 s; second-order and exact beam), the flexible pendulum (0.3 s); and
@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import statistics
 import subprocess
@@ -96,6 +97,27 @@ def process(args: list[str], repeats: int) -> float:
     return statistics.median(once() for _ in range(repeats))
 
 
+def process_pair(a: list[str], b: list[str], pairs: int) -> dict:
+    """Two ``flexarm`` commands run alternately ``pairs`` times: the medians of each one's wall time and of the
+    differences a − b, in wall time and in process (CPU) time. A process's start varies by ±0.2 s on this machine,
+    more than the difference measured, so the difference is taken pair by pair."""
+    def once(args: list[str]) -> tuple[float, float]:
+        r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t = time.perf_counter()
+        subprocess.run([FLEXARM, *args], capture_output=True)
+        wall = time.perf_counter() - t
+        r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        return wall, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    once(a), once(b)
+    runs = [(once(a), once(b)) for _ in range(pairs)]
+    med = statistics.median
+    return {"a_s": med(x[0] for x, _ in runs), "b_s": med(y[0] for _, y in runs),
+            "wall_difference_s": med(x[0] - y[0] for x, y in runs),
+            "cpu_difference_s": med(x[1] - y[1] for x, y in runs),
+            "wall_difference_quartiles_s": [float(q) for q in np.quantile([x[0] - y[0] for x, y in runs], [0.25, 0.75])],
+            "pairs": pairs}
+
+
 def tip_error(res, ref) -> float:
     """max |w_tip − w_ref| over the range of w_ref, on the common output times."""
     j = res.flexible_links[-1]
@@ -114,14 +136,15 @@ def free_arm(repeats: int) -> dict:
     ref = Scenario.from_toml(ref_file).run(energies=False)
     # the same output rows over 0.01 s: the process's start-up, model building and output, without the 20 s
     short = edited(FREE, "free_short", ("t_end = 20.0\ndt_output = 0.01", "t_end = 0.01\ndt_output = 0.000005"))
-    full_s = process(["simulate", str(FREE), "--quiet"], repeats)
-    short_s = process(["simulate", str(short), "--quiet"], repeats)
+    cli = process_pair(["simulate", str(FREE), "--quiet"], ["simulate", str(short), "--quiet"], max(9, 3 * repeats))
+    full_s, short_s, diff = cli["a_s"], cli["b_s"], cli["cpu_difference_s"]
     return {"aim_nfev": aim.nfev, "tgm1_nfev": tgm.nfev, "aim_method": aim.method, "aim_wall_s": aim_wall,
             "tgm1_wall_s": tgm_wall, "aim_us_per_eval": 1e6 * aim_wall / aim.nfev,
             "tgm1_us_per_eval": 1e6 * tgm_wall / tgm.nfev, "aim_tip_error": tip_error(aim, ref),
             "tgm1_tip_error": tip_error(tgm, ref), "ref_nfev": ref.nfev,
             "cli_s": full_s, "cli_short_s": short_s,
-            "real_time_factor": 20.0 / (full_s - short_s) if full_s - short_s > 0.01 else None,
+            "cli_pairs": cli,
+            "real_time_factor": 20.0 / diff if diff > 0.005 else None,
             "integration_real_time_factor": 20.0 / aim_wall,
             "omega_final": [float(v) for v in aim.omega[:, -1]]}
 
@@ -256,9 +279,12 @@ def tables(r: dict) -> str:
                 f"| TGM(1) | {f['tgm1_nfev']:,} | {1e3 * f['tgm1_wall_s']:.1f} | {f['tgm1_us_per_eval']:.2f} | "
                 f"{f['tgm1_tip_error']:.2e} |", "",
                 f"`flexarm simulate examples/seed000_pulse_free.toml --quiet`: {f['cli_s']:.3f} s; over 0.01 s with the "
-                f"same 2001 output rows: {f['cli_short_s']:.3f} s; real-time factor "
+                f"same 2001 output rows: {f['cli_short_s']:.3f} s (medians of {f['cli_pairs']['pairs']} alternating "
+                f"pairs); the difference, pair by pair: {f['cli_pairs']['cpu_difference_s']:.3f} s of process time, "
+                f"{f['cli_pairs']['wall_difference_s']:.3f} s of wall time (quartiles "
+                + ", ".join(f"{v:.3f}" for v in f["cli_pairs"]["wall_difference_quartiles_s"]) + "); real-time factor "
                 + (f"{f['real_time_factor']:.0f}×" if f["real_time_factor"] else "not measurable (the difference is "
-                   "below the processes' spread)")
+                   "below 5 ms)")
                 + f"; of the integration alone {f['integration_real_time_factor']:.0f}×. "
                 f"Joint rates at 20 s: {', '.join(f'{v:.3f}' for v in f['omega_final'])} rad/s.", ""]
     if "auto" in r:
