@@ -124,19 +124,79 @@ def test_intervals_hold_the_truth_on_logs_made_at_known_parameters():
     for name in ("sg_0", "sg_100", "sg_200"):  # a model that explains the log leaves the gauges' white noise
         assert 0.8 < gof["sensors"][name]["chi2_per_dof"] < 1.2
         assert gof["sensors"][name]["ljung_box_p"] is not None
-    assert gof["sensors"]["enc1"]["noise"] == "quantized" and gof["sensors"]["enc1"]["beyond_count_limit"] == 0.0
+    for name in ("enc1", "enc2"):  # fitted at their crossings, which leave the rounding's own uniform error
+        enc = gof["sensors"][name]
+        assert enc["noise"] == "crossings" and enc["beyond_count_limit"] == 0.0 and enc["crossings"] >= 20
+        assert 0.6 < enc["chi2_per_dof"] < 1.4, enc
     assert not any("does not explain" in w for f in fits for w in f.warnings)
 
 
 def test_white_encoder_noise_gives_intervals_too_narrow():
-    """The same fit with the rounding error taken as white noise: the intervals of EI and the payload shrink
-    several times below the estimates' spread (the textbook assumption the quantized model replaces)."""
+    """Encoders fitted sample by sample, with the rounding error taken as white noise: the intervals of EI and the
+    payload shrink several times below those of the rounding's own covariance (the textbook assumption that this
+    covariance replaces)."""
     sc = _rig(0.8)
     log = synthetic_log(_truth(sc), noise={"strain": 0.2e-6}, rng=100)
-    q = identify(sc, log, list(TRUTH))
-    w = identify(sc, log, list(TRUTH), encoder_noise="white")
+    q = identify(sc, log, list(TRUTH), encoders="samples")
+    w = identify(sc, log, list(TRUTH), encoders="samples", encoder_noise="white")
     np.testing.assert_allclose(w.values, q.values, rtol=1e-12)
     assert w.stderr[0] < q.stderr[0] / 3 and w.stderr[1] < q.stderr[1] / 3
+
+
+def test_encoders_at_their_crossings_pin_ei_and_the_payload():
+    """The same log fitted with the encoders at their crossings and sample by sample: the crossings' standard errors
+    of EI and the payload are over 10× smaller, and that fit is within 3 of them of the truth."""
+    sc = _rig(0.8)
+    log = synthetic_log(_truth(sc), noise={"strain": 0.2e-6}, rng=101)
+    c = identify(sc, log, list(TRUTH))
+    s = identify(sc, log, list(TRUTH), encoders="samples")
+    truth = np.array(list(TRUTH.values()))
+    assert c.success and s.success
+    assert c.stderr[0] < s.stderr[0] / 10 and c.stderr[1] < s.stderr[1] / 10, (c.stderr, s.stderr)
+    assert np.all(np.abs(c.values - truth) < 3 * c.stderr), (c.values, c.stderr)
+
+
+def test_a_log_off_the_models_times_fits_its_encoders_sample_by_sample():
+    """Samples between the model's output times (interpolated onto them) do not say when a count changed: the
+    encoders are fitted sample by sample there, and a warning says why; on the model's times, at their crossings."""
+    sc = _rig(0.4)
+    log = synthetic_log(_truth(sc, {"link2.EI": TRUTH["link2.EI"]}), noise={"strain": 0.2e-6}, rng=12)
+    on = identify(sc, log, ["link2.EI"])
+    off = identify(sc, dataclasses.replace(log, t=log.t + 2e-4), ["link2.EI"])
+    assert on.encoders == "crossings" and not any("sample by sample" in w for w in on.warnings)
+    assert off.encoders == "samples" and any("enc1, enc2 are fitted sample by sample" in w for w in off.warnings)
+    assert off.goodness_of_fit["sensors"]["enc1"]["noise"] == "quantized"
+    assert abs(on.values[0] / TRUTH["link2.EI"] - 1) < 1e-3 and abs(off.values[0] / TRUTH["link2.EI"] - 1) < 1e-2
+
+
+def test_a_crossing_holds_the_angle_within_its_window():
+    """The error model of an encoder's crossings, on a known motion: rounded at a known grid phase,
+    the mean of the angle's two ends at every interval in which the count changes lies within the window the
+    crossing gives it (centre ± width/2: exactly, for any motion), so each residual at the true phase is within ±√3
+    of its σ = width/√12; over 200 phases their variance is 1 (a uniform error); and the profiled phase is the true
+    one to a small part of a count."""
+    from flexarm.measurements.identify import crossing_residuals, crossing_widths, encoder_crossings
+
+    t = np.linspace(0.0, 2.0, 2001)
+    w0 = 2 * np.pi
+    theta = 1.0 - np.cos(w0 * t) + 0.05 * t  # up to 6.3 rad/s: up to 4 counts in a sample
+    h = 2 * np.pi / 4096
+    rng = np.random.default_rng(3)
+    sq, n, passed = 0.0, 0, 0
+    for v in rng.uniform(-0.5, 0.5, 200):
+        y = theta[0] + h * (np.round((theta - theta[0]) / h + v) - np.round(v))
+        cr = encoder_crossings(y, np.ones(t.size, bool), h)
+        wd = crossing_widths(theta, cr, h)
+        r = crossing_residuals(theta, cr, h, wd, phase=v - np.round(v))
+        assert np.all(np.abs(r) <= np.sqrt(3.0) * (1.0 + 1e-12)), np.abs(r).max()
+        sq += float(r @ r)
+        n += r.size
+        passed = max(passed, int(cr.passed.max()))
+        prof = crossing_residuals(theta, cr, h, wd)
+        phi = float(np.mean((prof - r) * wd / np.sqrt(12.0)))  # the profiled phase less the true one (counts)
+        assert abs(phi) < 0.01, phi
+    assert passed >= 3 and n > 100_000
+    assert 0.95 < sq / n < 1.02, sq / n
 
 
 def test_a_wrong_payload_is_named_by_the_goodness_of_fit():
@@ -323,3 +383,15 @@ def test_an_interval_ends_at_the_fields_bound():
     res = identify(sc, log, ["link2.damping_ratio", "link2.kelvin_voigt"])
     assert np.all(res.ci95[:, 0] >= 0.0) and np.all(res.ci95[:, 0] <= res.values)
     assert any("reached past the field's allowed range and ends at its bound" in w for w in res.warnings)
+
+
+def test_an_encoder_whose_count_never_changes_is_nothing_to_fit_to():
+    """A log of a resting arm read by encoders alone: no crossing, so no residual; refused before the search."""
+    from flexarm.measurements import Log
+    from flexarm.measurements.identify import IdentificationError
+
+    sc = _rig(0.2)
+    log = synthetic_log(_truth(sc), noise={"strain": 0.2e-6}, rng=1)
+    still = Log(path="still.csv", t=log.t, columns={"enc2": np.zeros(log.t.size)}, dropped={"enc2": 0})
+    with pytest.raises(IdentificationError, match="the counts of enc2 never change"):
+        identify(sc, still, ["link2.EI"], sensors=["enc2"])

@@ -268,6 +268,8 @@ def test_cli_compare_and_identify(tmp_path):
     nodir = str(tmp_path / "nodir" / "fitted.toml")  # the message names the path the user gave
     bad = CliRunner().invoke(app, ["identify", str(path), str(log), "--fit", "link2.EI", "--out", nodir])
     assert bad.exit_code == 2 and f"--out {nodir!r}" in " ".join(bad.output.split()) and "fitted.csv" not in bad.output
+    bad = CliRunner().invoke(app, ["identify", str(path), str(log), "--fit", "link2.EI", "--encoders", "steps"])
+    assert bad.exit_code == 2 and "--encoders 'steps' is not allowed; expected one of crossings, samples" in bad.output
 
 
 def test_compare_defaults_to_the_scenarios_sensors_and_takes_signals(tmp_path):

@@ -862,6 +862,10 @@ def identify(
     input_from_log: Annotated[
         str | None, typer.Option("--input-from-log", metavar="TAU_1,TAU_2", help=_INPUT_FROM_LOG_HELP)
     ] = None,
+    encoders: Annotated[
+        str, typer.Option("--encoders", help="How quantized encoders are fitted: crossings (at the instants their "
+                          "counts change, the default) or samples (each sample against the unquantized angle).")
+    ] = "crossings",
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress lines.")] = False,
 ) -> None:
     """Fit a scenario's parameters to a log: values, standard errors, 95 % intervals, correlations, goodness of fit.
@@ -875,6 +879,10 @@ def identify(
     from .io import check_output_directory, check_output_path
 
     with _user_errors():
+        from .schema import ENCODER_FITS
+
+        if encoders not in ENCODER_FITS:
+            raise ValueError(f"--encoders {encoders!r} is not allowed; expected one of {', '.join(ENCODER_FITS)}")
         if plot is not None:
             check_output_directory(plot, "--plot")
         if out is not None:
@@ -911,7 +919,7 @@ def identify(
         with warnings.catch_warnings(record=True) as caught:  # (a run's warnings, once each, as warning lines)
             warnings.simplefilter("always")
             res = fit_fn(sc, log, [p for p in fit.split(",") if p.strip()], offset=offset, noise=sig or None,
-                         progress=not quiet)
+                         progress=not quiet, encoders=encoders)
         for w in dict.fromkeys(str(c.message) for c in caught):
             res.warnings.append(f"a run of the fit: {w}")
         res.warnings[:0] = column_warnings(log, [c for s in sc.sensors for c in s.columns], outputs, used)

@@ -292,6 +292,10 @@ CONTROLLER_TYPES: tuple[str, ...] = ("pd", "lqr", "lqg", "mpc")
 #: [plan] objective
 PLAN_OBJECTIVES: tuple[str, ...] = ("time", "energy")
 SENSOR_KINDS: tuple[str, ...] = ("strain", "encoder", "tip_position", "tip_deflection", "moment")
+#: how identification fits a quantized encoder (flexarm.measurements.identify): at the instants its count
+#: changes, or sample by sample; and, sample by sample, the rounding error's model in the covariance
+ENCODER_FITS: tuple[str, ...] = ("crossings", "samples")
+ENCODER_NOISE: tuple[str, ...] = ("quantized", "white")
 
 
 def _body_keys() -> tuple[Key, ...]:

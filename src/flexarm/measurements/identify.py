@@ -6,13 +6,27 @@ start from 0 —, …) or ``arm.gravity``; their bounds are the ranges the scena
 (:mod:`flexarm.schema`).
 
 The fit is weighted least squares over every sensor of the log, residual (ŷ − y)/σ with σ the sensor's
-noise level (given, or estimated from the log: the robust spread of its second differences, or
-h/√12 for an encoder quantized to steps h), solved by ``scipy.optimize.least_squares`` in scaled
+noise level (given, or estimated from the log: the robust spread of its second differences), a quantized
+encoder at its crossings (below), solved by ``scipy.optimize.least_squares`` in scaled
 parameters p/p₀ (p₀ the start; a start at 0 is fitted as 1 + p/s, s its :data:`ZERO_START_SCALE`).
 The start is the scenario's values, with a fitted EI first scaled to match the dominant frequency of one flexible
 sensor — the log's and the model's on the same signal and the same window, and only when they agree
 within :data:`START_FACTOR` in EI —; the fit then runs on the first quarter of the log and then on all
 of it.
+
+**A quantized encoder at its crossings** (``encoders="crossings"``, the default). An encoder of step h, zeroed at
+its first sample with its count grid at an unknown phase φ, reads c_k = round(u_k + φ) with u_k = (θ_k − θ₀)/h:
+each sample holds u_k + φ within half a count of c_k. Where the count changes, between samples k − 1 and k, the
+two together say more: with Δu = u_k − u_{k−1} and m = |c_k − c_{k−1}| counts passed, the mean of the ends,
+ū = (u_{k−1} + u_k)/2, satisfies ū + φ ∈ (c_{k−1} + c_k)/2 ± w/2 with w = 1 − ||Δu| − m|, exactly. A slow
+crossing (the joint moving a tenth of a count in a sample) so places the angle to a tenth of a count. Over the
+grid's phase the position in that window is uniform, so the residual is (ū − centre + φ)/σ, σ = w/√12, with φ
+fitted with the parameters (profiled out: the weighted mean) and w taken from the model's Δu at the start of each
+stage and at the solution. A sample at which the count does not change adds no residual: its bound is implied by
+its neighbours' crossings, and weighting it as an independent error (``encoders="samples"``: every sample
+against the unquantized angle, σ = h/√12) lets the rounding error, a function of the trajectory, pull the fit:
+on the rig that left EI and the payload 50–60 times less precise than the crossings do (docs/measurements.md).
+A log not sampled at the model's output times (interpolated onto them) falls back to samples, with a warning.
 
 **Sensitivities** at the solution are central differences of whole simulations run at
 :data:`SENSITIVITY_RTOL` × rtol, with the step (that rtol)^(1/3) of each scaled parameter (2e-4 at the
@@ -24,7 +38,10 @@ data, had made its interval too narrow.
 **Uncertainty**, the sandwich H M H with H = (JᵀJ)⁻¹ of the weighted residuals, and M the covariance of
 Jᵀr that each sensor's error gives:
 
-- a **quantized encoder** (counts zeroed at t = 0, the count grid at an unknown phase V ~ U(−½, ½)): the
+- a **quantized encoder at its crossings**: residuals of known unit variance (uniform within their windows), so
+  its part of M is JᵀJ, times its χ²/dof where that is over 1 (a model error);
+- a **quantized encoder fitted sample by sample** (counts zeroed at t = 0, the count grid at an unknown phase
+  V ~ U(−½, ½)): the
   rounding error is e_k = h (s(V) − s(u_k + V)), s(x) = x − round(x), u_k = (θ_k − θ₀)/h, a deterministic
   function of the angle and not white noise: Cov(e_k, e_j) = h² (c(0) − c(u_k) − c(u_j) + c(u_k − u_j)),
   c(x) = E s(V) s(V + x) = Σ_m cos(2πmx)/(2π²m²) = 1/12 − {x}(1 − {x})/2. JᵀCJ is summed over
@@ -34,23 +51,27 @@ Jᵀr that each sensor's error gives:
   f_k by batch means (:data:`BATCHES` batches): a smooth model error — the usual case against a real
   arm or another code — has f ≫ 1 and widens the intervals as it should.
 
-Then standard errors and the correlation matrix. The 95 % intervals: with quantized encoders, the 2.5 and
+Then standard errors and the correlation matrix. The 95 % intervals: with quantized encoders fitted sample by
+sample, the 2.5 and
 97.5 % quantiles of the linearized estimator's error H Jᵀε over :data:`ERROR_DRAWS` draws of the encoders'
 phases (their rounding errors themselves, through the fitted angle) and of the other sensors' Gaussian noise
 (covariance H M_white H), subtracted from the value; otherwise value ± t₀.₉₇₅ σ. The rounding error is
 bounded, so the estimator's error is lighter-tailed than a Gaussian of the same σ: ±1.96 σ held the truth
 in 98.5 % of the benchmark's logs, the quantiles in 95 %. A pair with
 |correlation| > 0.95, or a parameter whose interval is wider than its value, is reported as not
-identifiable from these data. These intervals hold the truth in 90–98 % of logs made by flexarm at known
-parameters (``benchmarks/ident_coverage.py``, docs/measurements.md).
+identifiable from these data. With the encoders at their crossings the intervals held the truth in 98, 98 and
+93 % of 200 logs made by flexarm at known parameters (EI, payload, Kelvin–Voigt: ``benchmarks/ident_coverage.py``,
+docs/measurements.md), and were 55–59 times narrower for EI and the payload than sample by sample.
 
 **Goodness of fit** per sensor: χ²/dof of the weighted residuals, and for a white-noise sensor the
 Ljung–Box test of whiteness (:data:`LJUNG_BOX_LAGS` lags; not for an encoder, whose rounding error is
 not white, nor for a log resampled between its samples). A sensor whose residual the model does not
-explain — χ²/dof > :data:`CHI2_LIMIT`, whiteness rejected at :data:`WHITENESS_LEVEL`, or an encoder
-missing its reading by more than :data:`ENCODER_COUNTS_LIMIT` counts at more than 1 % of the samples — is
-named in a warning: the intervals are then not to be trusted. (An encoder's χ²/dof against h²/12 is
-reported but not judged: an arm at rest holds one rounding error, anywhere up to half a count.)
+explain — χ²/dof > :data:`CHI2_LIMIT` (for an encoder, at its crossings), whiteness rejected at
+:data:`WHITENESS_LEVEL`, or an encoder missing its reading by more than :data:`ENCODER_COUNTS_LIMIT` counts at
+more than 1 % of the samples — is named in a warning: the intervals are then not to be trusted. (An encoder
+fitted sample by sample has its χ²/dof against h²/12 reported but not judged: an arm at rest holds one rounding
+error, anywhere up to half a count.) The residual RMS reported per sensor is at its samples, an encoder's
+against the unquantized angle, whichever way it was fitted.
 """
 
 from __future__ import annotations
@@ -60,17 +81,19 @@ import math
 import re
 import time
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping, NamedTuple, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
 
+from ..schema import ENCODER_FITS, ENCODER_NOISE  # identify's encoders and encoder_noise: the registry's lists
 from .logs import Log
 
 __all__ = ["Parameter", "Identification", "identify", "parse_parameters", "scenario_with", "noise_level", "fit_columns",
            "IdentificationError", "CORRELATION_LIMIT", "quantization_product", "ljung_box", "START_FACTOR",
-           "ZERO_START_SCALE", "ENCODER_NOISE", "SENSITIVITY_RTOL", "ERROR_DRAWS", "QUANTIZATION_TERMS", "LJUNG_BOX_LAGS", "WHITENESS_LEVEL", "CHI2_LIMIT",
-           "ENCODER_COUNTS_LIMIT"]
+           "ZERO_START_SCALE", "ENCODER_FITS", "ENCODER_NOISE", "CROSSING_FLOOR", "Crossings", "encoder_crossings",
+           "crossing_widths", "crossing_residuals", "SENSITIVITY_RTOL", "ERROR_DRAWS", "QUANTIZATION_TERMS",
+           "LJUNG_BOX_LAGS", "WHITENESS_LEVEL", "CHI2_LIMIT", "ENCODER_COUNTS_LIMIT"]
 
 #: |correlation| above which two parameters are reported as not separable.
 CORRELATION_LIMIT = 0.95
@@ -80,8 +103,9 @@ START_FACTOR = 4.0
 #: the scale of a parameter that starts from 0 (its value is fitted as value/scale), by field.
 ZERO_START_SCALE = {"damping_ratio": 0.01, "kelvin_voigt": 1e-4, "joint_damping": 0.1, "tip_mass": 0.1,
                     "tip_inertia": 1e-4, "hub_inertia": 1e-3, "gravity": 9.81}
-#: error models of a quantized encoder in the covariance (:func:`identify`'s ``encoder_noise``).
-ENCODER_NOISE = ("quantized", "white")
+#: the narrowest window (in counts) in which a crossing's angle is taken to be known: a count passed while the joint
+#: moves by less than this in one sample is placed no more precisely than a uniform error over this width.
+CROSSING_FLOOR = 0.02
 #: the integration tolerance of the sensitivities, relative to the fit's.
 SENSITIVITY_RTOL = 1e-2
 #: the search stops when a step changes the relative parameters (1 at the start) by less than this: about 1e-3
@@ -340,6 +364,7 @@ class Identification:
     start: NDArray | None = None  # the values the fit started from (after the frequency start)
     goodness_of_fit: dict[str, Any] = field(default_factory=dict)
     interrupted: bool = False
+    encoders: str | None = None  # how the quantized encoders were fitted ("crossings", "samples"; None: no encoder)
 
     def __repr__(self) -> str:
         vals = ", ".join(f"{p.name} = {v:.6g} [{a:.6g}, {b:.6g}]"
@@ -374,18 +399,77 @@ class Identification:
             "noise": self.noise, "goodness_of_fit": self.goodness_of_fit,
             "success": self.success, "interrupted": self.interrupted, "message": self.message,
             "warnings": self.warnings, "evaluations": self.evaluations, "wall_time_s": self.wall_time,
+            "encoders": self.encoders,
         }
+
+
+class Crossings(NamedTuple):
+    """Where a quantized encoder's reading changes: the samples k at which it reads another count than at k − 1 (both
+    read), the count midway, (c_{k−1} + c_k)/2, and the counts passed, |c_k − c_{k−1}| (counts from its first read
+    sample ``first``)."""
+
+    k: NDArray
+    centre: NDArray
+    passed: NDArray
+    first: int
+
+
+def encoder_crossings(y: NDArray, mask: NDArray, step: float) -> Crossings:
+    """The :class:`Crossings` of an encoder's reading ``y`` (rad, on a grid of ``step``), read where ``mask``."""
+    read = np.flatnonzero(mask)
+    if read.size == 0:
+        return Crossings(np.zeros(0, np.int64), np.zeros(0), np.zeros(0), 0)
+    first = int(read[0])
+    c = np.zeros(y.size)
+    c[mask] = np.round((y[mask] - y[first]) / step)
+    k = np.flatnonzero(mask[1:] & mask[:-1] & (c[1:] != c[:-1])) + 1
+    return Crossings(k, 0.5 * (c[k - 1] + c[k]), np.abs(c[k] - c[k - 1]), first)
+
+
+def _interval_counts(theta: NDArray, cr: Crossings, step: float) -> tuple[NDArray, NDArray]:
+    """The model's angle over each crossing's sample interval, in counts from the first read sample: the mean of its
+    two ends, (u_{k−1} + u_k)/2, and its change, u_k − u_{k−1}."""
+    u0, u1 = (theta[cr.k - 1] - theta[cr.first]) / step, (theta[cr.k] - theta[cr.first]) / step
+    return 0.5 * (u0 + u1), u1 - u0
+
+
+def crossing_widths(theta: NDArray, cr: Crossings, step: float) -> NDArray:
+    """The width (counts) of the window that holds the mean of the angle's two ends at each crossing, given its
+    change Δu there: each end reads its own count, so that mean is within ±(1 − ||Δu| − |Δc||)/2 of the count
+    midway; at least :data:`CROSSING_FLOOR`."""
+    _, du = _interval_counts(theta, cr, step)
+    return np.maximum(1.0 - np.abs(np.abs(du) - cr.passed), CROSSING_FLOOR)
+
+
+def crossing_residuals(theta: NDArray, cr: Crossings, step: float, widths: NDArray,
+                       phase: float | None = None) -> NDArray:
+    """The weighted residuals of an encoder at its crossings (module notes): (ū − centre + φ)/σ, with ū the mean of
+    the angle's two ends in counts, σ = width/√12, and the grid's phase φ (counts, in [−½, ½)) given, or else the
+    weighted mean that fits them best (profiled out)."""
+    if cr.k.size == 0:
+        return np.zeros(0)
+    u, _ = _interval_counts(theta, cr, step)
+    d = u - cr.centre
+    sd = widths / np.sqrt(12.0)
+    w = 1.0 / sd**2
+    phi = float(np.sum(-d * w) / np.sum(w)) if phase is None else float(phase)
+    return (d + phi) / sd
 
 
 def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | None = None,
              noise: Mapping[str, float] | None = None, offset: float = 0.0, rtol: float = 1e-9,
-             max_evaluations: int = 200, progress: bool = False, encoder_noise: str = "quantized") -> Identification:
+             max_evaluations: int = 200, progress: bool = False, encoders: str = "crossings",
+             encoder_noise: str = "quantized") -> Identification:
     """Fit the parameters ``fit`` of ``scenario`` to ``log`` (weighted least squares, uncertainties from J).
 
-    ``encoder_noise``: the error model of quantized encoders in the covariance, "quantized" (the rounding
-    error's own covariance, module notes) or "white" (white noise of variance h²/12 with its batch-means
-    inflation, as for the other sensors: the textbook assumption, kept to compare; its intervals are too
-    narrow, docs/measurements.md). The fitted values do not depend on it.
+    ``encoders``: how quantized encoders enter the fit, "crossings" (at the instants their counts change, module
+    notes; a log not sampled at the model's output times falls back to samples, with a warning) or "samples"
+    (every sample against the model's unquantized angle, σ = h/√12).
+
+    ``encoder_noise``: with ``encoders="samples"``, the error model of quantized encoders in the covariance,
+    "quantized" (the rounding error's own covariance, module notes) or "white" (white noise of variance h²/12
+    with its batch-means inflation, as for the other sensors: the textbook assumption, kept to compare; its
+    intervals are too narrow, docs/measurements.md). The fitted values do not depend on it.
 
     ``progress``: a line with the simulations so far and the cost every few seconds (on the ``flexarm``
     logger, or stderr). Ctrl-C stops the fit and returns the best point so far, marked ``interrupted`` (no
@@ -398,6 +482,8 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
     if encoder_noise not in ENCODER_NOISE:
         raise IdentificationError(f"encoder_noise = {encoder_noise!r} is not allowed; expected one of "
                                   f"{', '.join(ENCODER_NOISE)}")
+    if encoders not in ENCODER_FITS:
+        raise IdentificationError(f"encoders = {encoders!r} is not allowed; expected one of {', '.join(ENCODER_FITS)}")
     params = parse_parameters(fit, scenario.arm)
     if not params:
         raise IdentificationError("--fit: name at least one parameter, e.g. link2.EI")
@@ -424,6 +510,28 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
     # an encoder is fitted against the model's unquantized angle: a quantized model output is piecewise
     # constant in the parameters, and has no useful derivative
     model_name = {n: f"theta_{kinds[n].joint}" if n in kinds and kinds[n].type == "encoder" else n for n in names}
+    # quantized encoders at their crossings: where each reading changes, on the log's own samples
+    on_samples = _on_model_times(log, t, offset, masks, names)
+    fallback = encoders == "crossings" and bool(steps) and not on_samples
+    cross = ({n: encoder_crossings(meas[n], masks[n], steps[n]) for n in steps}
+             if encoders == "crossings" and on_samples else {})
+    widths: dict[str, NDArray] = {}
+
+    def joint_angle(res, n):
+        return np.asarray(res.theta[kinds[n].joint - 1])
+
+    def set_widths(res):
+        """Each crossing's window from the run ``res``, held while a stage searches (so that the weights do not
+        move with the parameters)."""
+        for n, cr in cross.items():
+            widths[n] = crossing_widths(joint_angle(res, n), cr, steps[n])
+
+    def sizes(k):
+        return sum(int(np.count_nonzero(cross[n].k < k)) if n in cross else int(masks[n][:k].sum()) for n in names)
+
+    if sizes(t.size) == 0:
+        raise IdentificationError(f"{log.path}: nothing to fit to: the counts of {', '.join(cross)} never change in "
+                                  "the log, and no other sensor is fitted (--encoders samples fits their samples)")
     # the fit's variables: p = b + x p0, x = 1 at the start (p0 = the start, b = 0; for a start at 0, p0 its scale,
     # b = −p0), so that the search's relative difference steps never vanish
     p0 = np.array([p.scale for p in params])
@@ -456,20 +564,33 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
             raise IdentificationError(f"the simulation at {_point(params, b + x * p0)} failed: {exc}") from None
         if not res.success or res.t.size != k:
             raise IdentificationError(f"the simulation at {_point(params, b + x * p0)} failed: {res.message}")
-        return {n: (res.outputs[model_name[n]][masks[n][:k]] - meas[n][:k][masks[n][:k]]) / sigma[n]
-                for n in names}, res
+        parts = {}
+        for n in names:
+            if n in cross:
+                cr = cross[n]
+                sel = cr.k < k
+                cut = Crossings(cr.k[sel], cr.centre[sel], cr.passed[sel], cr.first)
+                parts[n] = crossing_residuals(joint_angle(res, n), cut, steps[n], widths[n][sel])
+            else:
+                parts[n] = sample_residuals(res, n, k)
+        return parts, res
+
+    def sample_residuals(res, n, k=t.size):
+        """The weighted residual of sensor n at each of its samples (an encoder against the unquantized angle)."""
+        return (res.outputs[model_name[n]][masks[n][:k]] - meas[n][:k][masks[n][:k]]) / sigma[n]
 
     def residuals(x):
         """The search's residuals: those of the samples in the window, or 1e6 each where the run fails."""
         k = window[0]
         try:
-            parts, _ = sensor_residuals(x, k=k)
+            parts, run = sensor_residuals(x, k=k)
         except IdentificationError:
-            return np.full(sum(int(masks[n][:k].sum()) for n in names), 1e6)
+            return np.full(sizes(k), 1e6)
         r = np.concatenate([parts[n] for n in names])
         cost = 0.5 * float(r @ r)
         if cost < best["cost"]:
-            best.update(cost=cost, x=np.array(x, dtype=float), parts=parts if k == t.size else None)
+            best.update(cost=cost, x=np.array(x, dtype=float), parts=parts if k == t.size else None,
+                        samples={n: sample_residuals(run, n) for n in names} if k == t.size else None)
         now = time.perf_counter()
         if progress and now - clock["line"] >= LINE_EVERY:
             clock["line"] = now
@@ -481,10 +602,15 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
         return {n: float(np.sqrt(np.mean((parts[n] * sigma[n]) ** 2))) for n in names}
 
     start = time.perf_counter()
-    before = rms(sensor_residuals(np.ones(len(params)))[0])
+    set_widths(base)
+    before = rms({n: sample_residuals(sensor_residuals(np.ones(len(params)))[1], n) for n in names})
     x, start_note = _frequency_start(params, base, meas, masks, names, t, set(steps))
     x0 = np.clip(x, lo, hi)
     warnings = [start_note] if start_note else []
+    if fallback:
+        warnings.append(f"the encoders {', '.join(steps)} are fitted sample by sample: the log's samples are not the "
+                        "model's output times, so the instants their counts change are not known (set the "
+                        "scenario's dt_output to the log's sampling)")
     if silent:
         warnings.append(f"left out of the fit, having no noise to estimate (constant, or exact to round-off): "
                         f"{', '.join(silent)}; give --noise name=σ to fit them")
@@ -506,16 +632,20 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
     n = len(params)
     searched = not interrupted  # the search ended by itself: a Ctrl-C from here on keeps its point
     try:
+        if cross:  # the crossings' windows at the fitted point, for its residuals and intervals
+            set_widths(simulate_at(x))
         parts, run = sensor_residuals(x)
+        samples = {k: sample_residuals(run, k) for k in names}
     except KeyboardInterrupt:  # the search's best point over the whole log, with its residuals
         if best.get("parts") is None:
             raise
-        x, parts, run, interrupted = best["x"], best["parts"], None, True
-    after = rms(parts)
-    largest = {n: float(np.max(np.abs(r * sigma[n]))) if r.size else float("nan") for n, r in parts.items()}
+        x, parts, samples, run, interrupted = best["x"], best["parts"], best["samples"], None, True
+    after = rms(samples)
+    largest = {n: float(np.max(np.abs(r * sigma[n]))) if r.size else float("nan") for n, r in samples.items()}
     values = b + x * p0
     m = sum(parts[k].size for k in names)
-    q = float(student.ppf(0.975, max(m - n, 1)))
+    phases = sum(1 for k in cross if parts[k].size)  # each encoder's grid phase, fitted with the parameters
+    q = float(student.ppf(0.975, max(m - n - phases, 1)))
     draws = None
     if not interrupted:
         def tight(y):
@@ -525,9 +655,9 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
             J = _central_jacobian(tight, x, lo, hi, rtol * SENSITIVITY_RTOL)
             angles = {k: (run.outputs[model_name[k]][masks[k]] - run.outputs[model_name[k]][0]) / steps[k]
                       for k in steps}
-            quantized = steps if encoder_noise == "quantized" else {}
+            quantized = {k: v for k, v in steps.items() if k not in cross} if encoder_noise == "quantized" else {}
             cov_rel, draws, more = _covariance(J, parts, names, quantized, sigma, angles, m, n,
-                                               labels=[p.name for p in params])
+                                               labels=[p.name for p in params], known=set(cross))
         except KeyboardInterrupt:
             interrupted, draws = True, None
     if interrupted:
@@ -563,14 +693,15 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
                                 f"data: correlation {corr[i, j]:+.3f}")
         if 0.5 * (ci[i, 1] - ci[i, 0]) > abs(values[i]):
             warnings.append(f"{params[i].name} is poorly determined: its 95 % interval is wider than its value")
-    gof, more = _goodness_of_fit(parts, names, steps, sigma, n, _on_model_times(log, t, offset, masks, names))
+    gof, more = _goodness_of_fit(parts, names, steps, sigma, n, on_samples, samples, set(cross))
     warnings += more
     wall = time.perf_counter() - start
     return Identification(parameters=params, values=values, stderr=stderr, ci95=ci, correlation=corr,
                           residual_rms_before=before, residual_rms_after=after, residual_max_after=largest,
                           noise=sigma, success=success, message=message, warnings=warnings, evaluations=count[0],
                           wall_time=wall, fitted=scenario_with(scenario, params, values), start=b + x0 * p0,
-                          goodness_of_fit=gof, interrupted=interrupted)
+                          goodness_of_fit=gof, interrupted=interrupted,
+                          encoders=("crossings" if cross else "samples") if steps else None)
 
 
 def _point(params, values) -> str:
@@ -595,16 +726,19 @@ def _central_jacobian(r, x, lo, hi, rtol):
     return np.column_stack(cols)
 
 
-def _covariance(J, parts, names, steps, sigma, angles, m, n, labels=None):
-    """The sandwich H M H of the scaled parameters (module notes); with quantized encoders, also
-    :data:`ERROR_DRAWS` draws of the linearized estimator's error H Jᵀε over the encoders' phases and the
-    other sensors' Gaussian noise (None without encoders); and warnings."""
+def _covariance(J, parts, names, steps, sigma, angles, m, n, labels=None, known=frozenset()):
+    """The sandwich H M H of the scaled parameters (module notes); with quantized encoders fitted sample by sample
+    (``steps``), also :data:`ERROR_DRAWS` draws of the linearized estimator's error H Jᵀε over the encoders' phases
+    and the other sensors' Gaussian noise (None without them); and warnings. The sensors in ``known`` (encoders at
+    their crossings) have residuals of known unit variance: their part of M is JᵀJ, times χ²/dof where it is over 1
+    (a model error)."""
     rows = np.cumsum([0] + [parts[k].size for k in names])
     # a parameter the data do not see (its column of J zero) gets no interval; the others theirs, it held fixed
     norms = np.linalg.norm(J, axis=0)
     seen = norms > 1e-12 * max(float(np.max(norms)), 1e-300)
     if not np.all(seen) and np.any(seen):
-        cov, draws, more = _covariance(J[:, seen], parts, names, steps, sigma, angles, m, int(seen.sum()))
+        cov, draws, more = _covariance(J[:, seen], parts, names, steps, sigma, angles, m, int(seen.sum()),
+                                       known=known)
         full = np.full((n, n), np.inf)
         full[np.ix_(seen, seen)] = cov
         if draws is not None:
@@ -633,6 +767,11 @@ def _covariance(J, parts, names, steps, sigma, angles, m, n, labels=None):
                 s0 = V - np.round(V)
                 e = steps[name] * (s0 - ((u + V) - np.round(u + V)))
                 draws[lo : lo + V.shape[0]] += (e / sigma[name]) @ Jk @ H
+        elif name in known:
+            r = parts[name]
+            if r.size:
+                white_meat += max(1.0, float(np.mean(r**2))) * (Jk.T @ Jk)
+                white += r.size
         else:
             r = parts[name]
             white_meat += _inflation(r) * float(np.mean(r**2)) * (Jk.T @ Jk)
@@ -658,27 +797,38 @@ def _on_model_times(log, t, offset, masks, names) -> bool:
     return True
 
 
-def _goodness_of_fit(parts, names, steps, sigma, n, on_samples) -> tuple[dict, list[str]]:
+def _goodness_of_fit(parts, names, steps, sigma, n, on_samples, samples=None,
+                     crossings=frozenset()) -> tuple[dict, list[str]]:
     """χ²/dof per sensor and in all, the Ljung–Box p-value of each white-noise sensor, and the warning naming
-    the sensors whose residuals the model does not explain (module notes)."""
+    the sensors whose residuals the model does not explain (module notes). ``parts`` are the fit's weighted
+    residuals, ``samples`` each sensor's at its samples (the same but for the encoders in ``crossings``)."""
+    samples = parts if samples is None else samples
     m = sum(parts[k].size for k in names)
     out: dict[str, Any] = {"sensors": {}}
     bad = []
     total = 0.0
     for name in names:
         r = parts[name]
-        dof = max(r.size - n * r.size / m, 1.0)
+        dof = max(r.size - n * r.size / m - (name in crossings), 1.0)
         chi2 = float(r @ r) / dof
         total += float(r @ r)
-        entry: dict[str, Any] = {"chi2_per_dof": chi2, "samples": int(r.size)}
+        entry: dict[str, Any] = {"chi2_per_dof": chi2, "samples": int(samples[name].size)}
         if name in steps:
-            counts = np.abs(r * sigma[name]) / steps[name]
+            counts = np.abs(samples[name] * sigma[name]) / steps[name]
             beyond = float(np.mean(counts > ENCODER_COUNTS_LIMIT))
-            entry.update(noise="quantized", largest_counts=float(counts.max()) if counts.size else 0.0,
+            entry.update(noise="crossings" if name in crossings else "quantized",
+                         largest_counts=float(counts.max()) if counts.size else 0.0,
                          beyond_count_limit=beyond, ljung_box_p=None)
+            why = []
             if beyond > 0.01:
-                bad.append(f"{name} (misses its reading by more than {ENCODER_COUNTS_LIMIT:g} counts at "
-                           f"{100 * beyond:.1f} % of the samples)")
+                why.append(f"misses its reading by more than {ENCODER_COUNTS_LIMIT:g} counts at "
+                           f"{100 * beyond:.1f} % of the samples")
+            if name in crossings:
+                entry["crossings"] = int(r.size)
+                if r.size > 1 and chi2 > CHI2_LIMIT:
+                    why.append(f"χ²/dof {chi2:.3g} at its {r.size} crossings")
+            if why:
+                bad.append(f"{name} ({'; '.join(why)})")
         else:
             p = ljung_box(r) if on_samples else float("nan")
             entry.update(noise="white", ljung_box_p=p if np.isfinite(p) else None)
