@@ -967,7 +967,11 @@ def identify(
             r.add_row(name, units.get(name, ""), f"{res.noise[name]:.3g}", f"{res.residual_rms_before[name]:.4g}",
                       f"{res.residual_rms_after[name]:.4g}", f"{res.residual_max_after.get(name, float('nan')):.4g}",
                       f"{g['chi2_per_dof']:.3g}" if "chi2_per_dof" in g else "-",
-                      f"{p_lb:.2g}" if p_lb is not None else ("quantized" if g.get("noise") == "quantized" else "-"))
+                      f"{p_lb:.2g}" if p_lb is not None else ("quantized" if g.get("noise") == "quantized" else
+                                                              f"{g['crossings']} crossings" if "crossings" in g else "-"))
+        if any("crossings" in g for g in gof.values()):
+            r.caption = ("an encoder's χ²/dof is at its crossings, the instants its count changes (noise σ: its "
+                         "samples', h/√12)")
         console.print(r)
         for w in res.warnings:
             console.print(Text("warning: ", style="yellow") + Text(w))
