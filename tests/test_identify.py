@@ -102,10 +102,10 @@ def test_central_sensitivities_equal_a_converged_difference_of_the_whole_run():
     assert np.linalg.norm(fwd[:, 2] - ref[:, 2]) / np.linalg.norm(ref[:, 2]) > 0.02  # measured 0.10
 
 
-def _fit(seed, t_end=0.8):
+def _fit(seed, t_end=0.8, encoders="samples"):
     sc = _rig(t_end)
     log = synthetic_log(_truth(sc), noise={"strain": 0.2e-6}, rng=seed)
-    return identify(sc, log, list(TRUTH))
+    return identify(sc, log, list(TRUTH), encoders=encoders)
 
 
 def test_intervals_hold_the_truth_on_logs_made_at_known_parameters():
@@ -124,10 +124,28 @@ def test_intervals_hold_the_truth_on_logs_made_at_known_parameters():
     for name in ("sg_0", "sg_100", "sg_200"):  # a model that explains the log leaves the gauges' white noise
         assert 0.8 < gof["sensors"][name]["chi2_per_dof"] < 1.2
         assert gof["sensors"][name]["ljung_box_p"] is not None
+    assert gof["sensors"]["enc1"]["noise"] == "quantized" and gof["sensors"]["enc1"]["beyond_count_limit"] == 0.0
+    assert not any("does not explain" in w for f in fits for w in f.warnings)
+
+
+def test_crossings_intervals_hold_the_truth_on_the_rigs_pulse():
+    """The same 12 logs with the encoders at their crossings: each 95 % interval holds the truth in at least 9, the
+    spread is within 0.5–1.6 of the reported error, each encoder's χ²/dof at its crossings is near 1, and EI and the
+    payload come out over 10 times more precisely than sample by sample (test above: spread about 0.06 N m²)."""
+    fits = [_fit(seed, encoders="crossings") for seed in range(100, 112)]
+    assert all(f.success and f.encoders == "crossings" for f in fits)
+    for k, (name, truth) in enumerate(TRUTH.items()):
+        holds = sum(f.ci95[k, 0] <= truth <= f.ci95[k, 1] for f in fits)
+        assert holds >= 9, (name, holds)
+        spread = np.std([f.values[k] for f in fits], ddof=1)
+        se = np.mean([f.stderr[k] for f in fits])
+        assert 0.5 < spread / se < 1.6, (name, spread, se)
+    assert np.std([f.values[0] for f in fits], ddof=1) < 0.006  # EI, N m²
+    gof = fits[0].goodness_of_fit
     for name in ("enc1", "enc2"):  # fitted at their crossings, which leave the rounding's own uniform error
         enc = gof["sensors"][name]
         assert enc["noise"] == "crossings" and enc["beyond_count_limit"] == 0.0 and enc["crossings"] >= 20
-        assert 0.6 < enc["chi2_per_dof"] < 1.4, enc
+        assert 0.6 < enc["chi2_per_dof"] < 1.4 and enc["chi2_p"] > 1e-3, enc
     assert not any("does not explain" in w for f in fits for w in f.warnings)
 
 
@@ -148,8 +166,8 @@ def test_encoders_at_their_crossings_pin_ei_and_the_payload():
     of EI and the payload are over 10× smaller, and that fit is within 3 of them of the truth."""
     sc = _rig(0.8)
     log = synthetic_log(_truth(sc), noise={"strain": 0.2e-6}, rng=101)
-    c = identify(sc, log, list(TRUTH))
-    s = identify(sc, log, list(TRUTH), encoders="samples")
+    c = identify(sc, log, list(TRUTH), encoders="crossings")
+    s = identify(sc, log, list(TRUTH))
     truth = np.array(list(TRUTH.values()))
     assert c.success and s.success
     assert c.stderr[0] < s.stderr[0] / 10 and c.stderr[1] < s.stderr[1] / 10, (c.stderr, s.stderr)
@@ -161,8 +179,8 @@ def test_a_log_off_the_models_times_fits_its_encoders_sample_by_sample():
     encoders are fitted sample by sample there, and a warning says why; on the model's times, at their crossings."""
     sc = _rig(0.4)
     log = synthetic_log(_truth(sc, {"link2.EI": TRUTH["link2.EI"]}), noise={"strain": 0.2e-6}, rng=12)
-    on = identify(sc, log, ["link2.EI"])
-    off = identify(sc, dataclasses.replace(log, t=log.t + 2e-4), ["link2.EI"])
+    on = identify(sc, log, ["link2.EI"], encoders="crossings")
+    off = identify(sc, dataclasses.replace(log, t=log.t + 2e-4), ["link2.EI"], encoders="crossings")
     assert on.encoders == "crossings" and not any("sample by sample" in w for w in on.warnings)
     assert off.encoders == "samples" and any("enc1, enc2 are fitted sample by sample" in w for w in off.warnings)
     assert off.goodness_of_fit["sensors"]["enc1"]["noise"] == "quantized"
@@ -394,4 +412,22 @@ def test_an_encoder_whose_count_never_changes_is_nothing_to_fit_to():
     log = synthetic_log(_truth(sc), noise={"strain": 0.2e-6}, rng=1)
     still = Log(path="still.csv", t=log.t, columns={"enc2": np.zeros(log.t.size)}, dropped={"enc2": 0})
     with pytest.raises(IdentificationError, match="the counts of enc2 never change"):
-        identify(sc, still, ["link2.EI"], sensors=["enc2"])
+        identify(sc, still, ["link2.EI"], sensors=["enc2"], encoders="crossings")
+
+
+def test_a_missing_encoder_sample_is_no_reading_for_a_crossing():
+    """The resampled column fills a missing sample between its neighbours (the mask keeps it); a crossing must not
+    use it: only the log's own finite samples count as read."""
+    from flexarm.measurements.identify import _read_at
+
+    sc = _rig(0.2)
+    log = synthetic_log(_truth(sc), noise={"strain": 0.2e-6}, rng=2)
+    y = log.columns["enc2"].copy()
+    y[[50, 51, 120]] = np.nan
+    gappy = dataclasses.replace(log, columns={**log.columns, "enc2": y})
+    t = sc.simulation.t_eval()
+    meas, masks = gappy.resample(t, ["enc2"])
+    assert masks["enc2"][[50, 51, 120]].all()  # resample interpolates across the gap
+    raw, read = _read_at(gappy, t, 0.0, masks, "enc2")
+    assert not read[[50, 51, 120]].any() and read.sum() == t.size - 3
+    np.testing.assert_array_equal(raw[read], log.columns["enc2"][read])

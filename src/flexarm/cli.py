@@ -863,9 +863,10 @@ def identify(
         str | None, typer.Option("--input-from-log", metavar="TAU_1,TAU_2", help=_INPUT_FROM_LOG_HELP)
     ] = None,
     encoders: Annotated[
-        str, typer.Option("--encoders", help="How quantized encoders are fitted: crossings (at the instants their "
-                          "counts change, the default) or samples (each sample against the unquantized angle).")
-    ] = "crossings",
+        str, typer.Option("--encoders", help="How quantized encoders are fitted: samples (each sample against the "
+                          "unquantized angle, the default) or crossings (at the instants their counts change: far "
+                          "more precise on a moving arm; see docs/measurements.md for when its intervals hold).")
+    ] = "samples",
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress lines.")] = False,
 ) -> None:
     """Fit a scenario's parameters to a log: values, standard errors, 95 % intervals, correlations, goodness of fit.

@@ -6,15 +6,17 @@ start from 0 —, …) or ``arm.gravity``; their bounds are the ranges the scena
 (:mod:`flexarm.schema`).
 
 The fit is weighted least squares over every sensor of the log, residual (ŷ − y)/σ with σ the sensor's
-noise level (given, or estimated from the log: the robust spread of its second differences), a quantized
-encoder at its crossings (below), solved by ``scipy.optimize.least_squares`` in scaled
+noise level (given, or estimated from the log: the robust spread of its second differences, or
+h/√12 for an encoder quantized to steps h, fitted sample by sample; or at its crossings, below), solved by
+``scipy.optimize.least_squares`` in scaled
 parameters p/p₀ (p₀ the start; a start at 0 is fitted as 1 + p/s, s its :data:`ZERO_START_SCALE`).
 The start is the scenario's values, with a fitted EI first scaled to match the dominant frequency of one flexible
 sensor — the log's and the model's on the same signal and the same window, and only when they agree
 within :data:`START_FACTOR` in EI —; the fit then runs on the first quarter of the log and then on all
 of it.
 
-**A quantized encoder at its crossings** (``encoders="crossings"``, the default). An encoder of step h, zeroed at
+**A quantized encoder at its crossings** (``encoders="crossings"``; the default is ``"samples"``). An encoder of
+step h, zeroed at
 its first sample with its count grid at an unknown phase φ, reads c_k = round(u_k + φ) with u_k = (θ_k − θ₀)/h:
 each sample holds u_k + φ within half a count of c_k. Where the count changes, between samples k − 1 and k, the
 two together say more: with Δu = u_k − u_{k−1} and m = |c_k − c_{k−1}| counts passed, the mean of the ends,
@@ -22,11 +24,15 @@ two together say more: with Δu = u_k − u_{k−1} and m = |c_k − c_{k−1}| 
 crossing (the joint moving a tenth of a count in a sample) so places the angle to a tenth of a count. Over the
 grid's phase the position in that window is uniform, so the residual is (ū − centre + φ)/σ, σ = w/√12, with φ
 fitted with the parameters (profiled out: the weighted mean) and w taken from the model's Δu at the start of each
-stage and at the solution. A sample at which the count does not change adds no residual: its bound is implied by
-its neighbours' crossings, and weighting it as an independent error (``encoders="samples"``: every sample
-against the unquantized angle, σ = h/√12) lets the rounding error, a function of the trajectory, pull the fit:
-on the rig that left EI and the payload 50–60 times less precise than the crossings do (docs/measurements.md).
-A log not sampled at the model's output times (interpolated onto them) falls back to samples, with a warning.
+stage and at the solution (an empty window, where the model contradicts the counts, weighs as a whole count),
+from which the search runs once more. A sample at which the count does not change adds no residual. Sample by
+sample (every sample against the unquantized angle, σ = h/√12), the rounding error, a function of the
+trajectory, pulls the fit: on the rig's pulse the crossings tell EI and the payload about 60 times more precisely.
+But the crossings' errors are all functions of one phase and the trajectory, so their intervals are honest only
+where the joints keep moving through many counts at varying speed; on an arm mostly at rest, or a log at a low
+rate, they held the truth in 52–90 % of logs (docs/measurements.md), and a model error of 0.1 % in a fixed
+parameter is enough to bias them by several standard errors. Hence not the default. A log not sampled at the
+model's output times (interpolated onto them) falls back to samples, with a warning.
 
 **Sensitivities** at the solution are central differences of whole simulations run at
 :data:`SENSITIVITY_RTOL` × rtol, with the step (that rtol)^(1/3) of each scaled parameter (2e-4 at the
@@ -38,8 +44,10 @@ data, had made its interval too narrow.
 **Uncertainty**, the sandwich H M H with H = (JᵀJ)⁻¹ of the weighted residuals, and M the covariance of
 Jᵀr that each sensor's error gives:
 
-- a **quantized encoder at its crossings**: residuals of known unit variance (uniform within their windows), so
-  its part of M is JᵀJ, times its χ²/dof where that is over 1 (a model error);
+- a **quantized encoder at its crossings**: the covariance of the linearized estimator's error over
+  :data:`ERROR_DRAWS` phases of its grid, the fitted angle rounded at each and its crossings, windows and profiled
+  residuals found as the fit finds them (so that crossings correlated through the phase count as such), times its
+  χ²/dof where that is over 1 (a model error);
 - a **quantized encoder fitted sample by sample** (counts zeroed at t = 0, the count grid at an unknown phase
   V ~ U(−½, ½)): the
   rounding error is e_k = h (s(V) − s(u_k + V)), s(x) = x − round(x), u_k = (θ_k − θ₀)/h, a deterministic
@@ -51,22 +59,21 @@ Jᵀr that each sensor's error gives:
   f_k by batch means (:data:`BATCHES` batches): a smooth model error — the usual case against a real
   arm or another code — has f ≫ 1 and widens the intervals as it should.
 
-Then standard errors and the correlation matrix. The 95 % intervals: with quantized encoders fitted sample by
-sample, the 2.5 and
+Then standard errors and the correlation matrix. The 95 % intervals: with quantized encoders, the 2.5 and
 97.5 % quantiles of the linearized estimator's error H Jᵀε over :data:`ERROR_DRAWS` draws of the encoders'
 phases (their rounding errors themselves, through the fitted angle) and of the other sensors' Gaussian noise
 (covariance H M_white H), subtracted from the value; otherwise value ± t₀.₉₇₅ σ. The rounding error is
 bounded, so the estimator's error is lighter-tailed than a Gaussian of the same σ: ±1.96 σ held the truth
 in 98.5 % of the benchmark's logs, the quantiles in 95 %. A pair with
 |correlation| > 0.95, or a parameter whose interval is wider than its value, is reported as not
-identifiable from these data. With the encoders at their crossings the intervals held the truth in 98, 98 and
-93 % of 200 logs made by flexarm at known parameters (EI, payload, Kelvin–Voigt: ``benchmarks/ident_coverage.py``,
-docs/measurements.md), and were 55–59 times narrower for EI and the payload than sample by sample.
+identifiable from these data. Sample by sample these intervals hold the truth in 90–98 % of logs made by flexarm at
+known parameters (``benchmarks/ident_coverage.py``, docs/measurements.md).
 
 **Goodness of fit** per sensor: χ²/dof of the weighted residuals, and for a white-noise sensor the
 Ljung–Box test of whiteness (:data:`LJUNG_BOX_LAGS` lags; not for an encoder, whose rounding error is
 not white, nor for a log resampled between its samples). A sensor whose residual the model does not
-explain — χ²/dof > :data:`CHI2_LIMIT` (for an encoder, at its crossings), whiteness rejected at
+explain — χ²/dof > :data:`CHI2_LIMIT` (for an encoder at its crossings, χ² beyond its degrees of freedom at
+p < :data:`CROSSING_LEVEL`), whiteness rejected at
 :data:`WHITENESS_LEVEL`, or an encoder missing its reading by more than :data:`ENCODER_COUNTS_LIMIT` counts at
 more than 1 % of the samples — is named in a warning: the intervals are then not to be trusted. (An encoder
 fitted sample by sample has its χ²/dof against h²/12 reported but not judged: an arm at rest holds one rounding
@@ -93,7 +100,7 @@ __all__ = ["Parameter", "Identification", "identify", "parse_parameters", "scena
            "IdentificationError", "CORRELATION_LIMIT", "quantization_product", "ljung_box", "START_FACTOR",
            "ZERO_START_SCALE", "ENCODER_FITS", "ENCODER_NOISE", "CROSSING_FLOOR", "Crossings", "encoder_crossings",
            "crossing_widths", "crossing_residuals", "SENSITIVITY_RTOL", "ERROR_DRAWS", "QUANTIZATION_TERMS",
-           "LJUNG_BOX_LAGS", "WHITENESS_LEVEL", "CHI2_LIMIT", "ENCODER_COUNTS_LIMIT"]
+           "LJUNG_BOX_LAGS", "WHITENESS_LEVEL", "CHI2_LIMIT", "CROSSING_LEVEL", "ENCODER_COUNTS_LIMIT"]
 
 #: |correlation| above which two parameters are reported as not separable.
 CORRELATION_LIMIT = 0.95
@@ -122,6 +129,9 @@ LJUNG_BOX_LAGS = 20
 WHITENESS_LEVEL = 1e-3
 #: χ²/dof above which a sensor's residual is not explained by its noise.
 CHI2_LIMIT = 2.0
+#: the level below which an encoder's χ² at its crossings (of known variance, hundreds of them) says that the model
+#: does not explain them: p of χ² with its degrees of freedom, so that a small excess over many crossings counts.
+CROSSING_LEVEL = 1e-3
 #: counts by which a quantized encoder's residual may exceed its reading at more than 1 % of the samples before
 #: the model is said not to explain it: the rounding error is at most half a count, and the fitted angle's own
 #: uncertainty adds up to about a count on the rig.
@@ -406,24 +416,26 @@ class Identification:
 class Crossings(NamedTuple):
     """Where a quantized encoder's reading changes: the samples k at which it reads another count than at k − 1 (both
     read), the count midway, (c_{k−1} + c_k)/2, and the counts passed, |c_k − c_{k−1}| (counts from its first read
-    sample ``first``)."""
+    sample ``first``); ``read``, the samples it read."""
 
     k: NDArray
     centre: NDArray
     passed: NDArray
     first: int
+    read: NDArray
 
 
 def encoder_crossings(y: NDArray, mask: NDArray, step: float) -> Crossings:
     """The :class:`Crossings` of an encoder's reading ``y`` (rad, on a grid of ``step``), read where ``mask``."""
+    mask = np.asarray(mask, dtype=bool)
     read = np.flatnonzero(mask)
     if read.size == 0:
-        return Crossings(np.zeros(0, np.int64), np.zeros(0), np.zeros(0), 0)
+        return Crossings(np.zeros(0, np.int64), np.zeros(0), np.zeros(0), 0, mask)
     first = int(read[0])
     c = np.zeros(y.size)
     c[mask] = np.round((y[mask] - y[first]) / step)
     k = np.flatnonzero(mask[1:] & mask[:-1] & (c[1:] != c[:-1])) + 1
-    return Crossings(k, 0.5 * (c[k - 1] + c[k]), np.abs(c[k] - c[k - 1]), first)
+    return Crossings(k, 0.5 * (c[k - 1] + c[k]), np.abs(c[k] - c[k - 1]), first, mask)
 
 
 def _interval_counts(theta: NDArray, cr: Crossings, step: float) -> tuple[NDArray, NDArray]:
@@ -433,12 +445,20 @@ def _interval_counts(theta: NDArray, cr: Crossings, step: float) -> tuple[NDArra
     return 0.5 * (u0 + u1), u1 - u0
 
 
+def window_widths(du: NDArray, passed: NDArray) -> NDArray:
+    """The windows 1 − ||Δu| − m| of :func:`crossing_widths` from the changes Δu and the counts passed m: at least
+    :data:`CROSSING_FLOOR`, and a whole count where the change contradicts the counts passed (an empty window: the
+    model there is no guide to how precisely the crossing places the angle)."""
+    w = 1.0 - np.abs(np.abs(du) - passed)
+    return np.where(w > 0.0, np.maximum(w, CROSSING_FLOOR), 1.0)
+
+
 def crossing_widths(theta: NDArray, cr: Crossings, step: float) -> NDArray:
     """The width (counts) of the window that holds the mean of the angle's two ends at each crossing, given its
     change Δu there: each end reads its own count, so that mean is within ±(1 − ||Δu| − |Δc||)/2 of the count
-    midway; at least :data:`CROSSING_FLOOR`."""
+    midway (:func:`window_widths`)."""
     _, du = _interval_counts(theta, cr, step)
-    return np.maximum(1.0 - np.abs(np.abs(du) - cr.passed), CROSSING_FLOOR)
+    return window_widths(du, cr.passed)
 
 
 def crossing_residuals(theta: NDArray, cr: Crossings, step: float, widths: NDArray,
@@ -458,13 +478,14 @@ def crossing_residuals(theta: NDArray, cr: Crossings, step: float, widths: NDArr
 
 def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | None = None,
              noise: Mapping[str, float] | None = None, offset: float = 0.0, rtol: float = 1e-9,
-             max_evaluations: int = 200, progress: bool = False, encoders: str = "crossings",
+             max_evaluations: int = 200, progress: bool = False, encoders: str = "samples",
              encoder_noise: str = "quantized") -> Identification:
     """Fit the parameters ``fit`` of ``scenario`` to ``log`` (weighted least squares, uncertainties from J).
 
-    ``encoders``: how quantized encoders enter the fit, "crossings" (at the instants their counts change, module
-    notes; a log not sampled at the model's output times falls back to samples, with a warning) or "samples"
-    (every sample against the model's unquantized angle, σ = h/√12).
+    ``encoders``: how quantized encoders enter the fit, "samples" (every sample against the model's unquantized
+    angle, σ = h/√12) or "crossings" (at the instants their counts change, module notes: far more precise where the
+    joints keep moving, but its intervals are not honest on every motion; a log not sampled at the model's output
+    times falls back to samples, with a warning).
 
     ``encoder_noise``: with ``encoders="samples"``, the error model of quantized encoders in the covariance,
     "quantized" (the rounding error's own covariance, module notes) or "white" (white noise of variance h²/12
@@ -513,7 +534,7 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
     # quantized encoders at their crossings: where each reading changes, on the log's own samples
     on_samples = _on_model_times(log, t, offset, masks, names)
     fallback = encoders == "crossings" and bool(steps) and not on_samples
-    cross = ({n: encoder_crossings(meas[n], masks[n], steps[n]) for n in steps}
+    cross = ({n: encoder_crossings(*_read_at(log, t, offset, masks, n), steps[n]) for n in steps}
              if encoders == "crossings" and on_samples else {})
     widths: dict[str, NDArray] = {}
 
@@ -524,7 +545,8 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
         """Each crossing's window from the run ``res``, held while a stage searches (so that the weights do not
         move with the parameters)."""
         for n, cr in cross.items():
-            widths[n] = crossing_widths(joint_angle(res, n), cr, steps[n])
+            sel = cr.k < res.t.size
+            widths[n] = crossing_widths(joint_angle(res, n), cr._replace(k=cr.k[sel], passed=cr.passed[sel]), steps[n])
 
     def sizes(k):
         return sum(int(np.count_nonzero(cross[n].k < k)) if n in cross else int(masks[n][:k].sum()) for n in names)
@@ -555,22 +577,27 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
 
     window = [t.size]  # the search fits the samples at the first window[0] output times (runs end there)
 
-    def sensor_residuals(x, tight=False, k=t.size):
-        """The weighted residuals per sensor over the first ``k`` output times, and the run; raises when the run
-        fails."""
+    def run_at(x, tight=False, k=t.size):
+        """The run at x over the first ``k`` output times; raises when it fails."""
         try:
             res = simulate_at(x, tight, k)
         except ValueError as exc:
             raise IdentificationError(f"the simulation at {_point(params, b + x * p0)} failed: {exc}") from None
         if not res.success or res.t.size != k:
             raise IdentificationError(f"the simulation at {_point(params, b + x * p0)} failed: {res.message}")
+        return res
+
+    def sensor_residuals(x, tight=False, k=t.size):
+        """The weighted residuals per sensor over the first ``k`` output times, and the run; raises when the run
+        fails."""
+        res = run_at(x, tight, k)
         parts = {}
         for n in names:
             if n in cross:
                 cr = cross[n]
                 sel = cr.k < k
-                cut = Crossings(cr.k[sel], cr.centre[sel], cr.passed[sel], cr.first)
-                parts[n] = crossing_residuals(joint_angle(res, n), cut, steps[n], widths[n][sel])
+                cut = Crossings(cr.k[sel], cr.centre[sel], cr.passed[sel], cr.first, cr.read)
+                parts[n] = crossing_residuals(joint_angle(res, n), cut, steps[n], widths[n][: cut.k.size])
             else:
                 parts[n] = sample_residuals(res, n, k)
         return parts, res
@@ -603,7 +630,8 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
 
     start = time.perf_counter()
     set_widths(base)
-    before = rms({n: sample_residuals(sensor_residuals(np.ones(len(params)))[1], n) for n in names})
+    first = sensor_residuals(np.ones(len(params)))[1]
+    before = rms({n: sample_residuals(first, n) for n in names})
     x, start_note = _frequency_start(params, base, meas, masks, names, t, set(steps))
     x0 = np.clip(x, lo, hi)
     warnings = [start_note] if start_note else []
@@ -620,10 +648,15 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
     interrupted = False
     sol = None
     try:
-        for fraction in (0.25, 1.0):
+        # with crossings, the windows are taken at each stage's start, and once more at the solution, from which the
+        # search runs again (the windows move the optimum a little)
+        for fraction in (0.25, 1.0) + ((1.0,) if cross else ()):
             window[0] = max(2, int(np.count_nonzero(t - t[0] <= fraction * duration))) if fraction < 1.0 else t.size
+            x = np.clip(x, lo, hi)
+            if cross:
+                set_widths(run_at(x, k=window[0]))
             best.update(cost=np.inf, x=None)
-            sol = least_squares(residuals, np.clip(x, lo, hi), bounds=(lo, hi), x_scale="jac", diff_step=1e-5,
+            sol = least_squares(residuals, x, bounds=(lo, hi), x_scale="jac", diff_step=1e-5,
                                 max_nfev=max_evaluations, method="trf", ftol=1e-12, xtol=SEARCH_XTOL, gtol=1e-12)
             x = sol.x
     except KeyboardInterrupt:
@@ -633,7 +666,7 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
     searched = not interrupted  # the search ended by itself: a Ctrl-C from here on keeps its point
     try:
         if cross:  # the crossings' windows at the fitted point, for its residuals and intervals
-            set_widths(simulate_at(x))
+            set_widths(run_at(x))
         parts, run = sensor_residuals(x)
         samples = {k: sample_residuals(run, k) for k in names}
     except KeyboardInterrupt:  # the search's best point over the whole log, with its residuals
@@ -649,15 +682,24 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
     draws = None
     if not interrupted:
         def tight(y):
-            return np.concatenate(list(sensor_residuals(y, tight=True)[0].values()))
+            """The weighted residuals at y, then each crossing encoder's angle (counts) at its read samples."""
+            fit_parts, res_y = sensor_residuals(y, tight=True)
+            return np.concatenate(list(fit_parts.values())
+                                  + [joint_angle(res_y, k)[cross[k].read] / steps[k] for k in cross])
 
         try:
-            J = _central_jacobian(tight, x, lo, hi, rtol * SENSITIVITY_RTOL)
+            Jall = _central_jacobian(tight, x, lo, hi, rtol * SENSITIVITY_RTOL)
+            J = Jall[:m]
+            known, at = {}, m
+            for k, cr in cross.items():  # the fitted angle, its sensitivities, the pairs of neighbouring samples
+                u = (joint_angle(run, k)[cr.read] - joint_angle(run, k)[cr.first]) / steps[k]
+                known[k] = (u, np.diff(np.flatnonzero(cr.read)) == 1, Jall[at : at + u.size])
+                at += u.size
             angles = {k: (run.outputs[model_name[k]][masks[k]] - run.outputs[model_name[k]][0]) / steps[k]
                       for k in steps}
             quantized = {k: v for k, v in steps.items() if k not in cross} if encoder_noise == "quantized" else {}
             cov_rel, draws, more = _covariance(J, parts, names, quantized, sigma, angles, m, n,
-                                               labels=[p.name for p in params], known=set(cross))
+                                               labels=[p.name for p in params], known=known)
         except KeyboardInterrupt:
             interrupted, draws = True, None
     if interrupted:
@@ -726,19 +768,45 @@ def _central_jacobian(r, x, lo, hi, rtol):
     return np.column_stack(cols)
 
 
-def _covariance(J, parts, names, steps, sigma, angles, m, n, labels=None, known=frozenset()):
+def _crossing_draws(u: NDArray, pairs: NDArray, Ju: NDArray, H: NDArray, draws: int, rng) -> NDArray:
+    """The linearized estimator's error −H J_Vᵀ r_V that an encoder fitted at its crossings gives, for ``draws`` phases
+    V of its grid: the fitted angle ``u`` (counts from its first read sample, at its read samples; ``pairs`` marks the
+    neighbours one sample apart) rounded at V, its crossings, windows and profiled residuals found as the fit finds
+    them, and J_V their rows from the angle's sensitivities ``Ju`` (samples × parameters)."""
+    ubar, du = 0.5 * (u[:-1] + u[1:]), np.diff(u)
+    Jb = 0.5 * (Ju[:-1] + Ju[1:])
+    out = np.zeros((draws, H.shape[0]))
+    batch = int(max(10, min(500, 4_000_000 // max(u.size, 1))))
+    for lo in range(0, draws, batch):
+        V = rng.uniform(-0.5, 0.5, (min(batch, draws - lo), 1))
+        c = np.round(u + V) - np.round(u[0] + V)
+        dc = np.diff(c, axis=1)
+        T = (dc != 0.0) & pairs
+        sd = window_widths(du, np.abs(dc)) / np.sqrt(12.0)
+        W = np.where(T, 1.0 / sd**2, 0.0)
+        d = ubar - 0.5 * (c[:, :-1] + c[:, 1:])
+        tot = W.sum(axis=1, keepdims=True)
+        phi = -np.divide((W * d).sum(axis=1, keepdims=True), tot, out=np.zeros_like(tot), where=tot > 0)
+        a = W * (d + phi)  # r/σ at the crossings; Σ a = 0, so the phase's own sensitivity drops out of J_Vᵀ r_V
+        out[lo : lo + V.shape[0]] = -(a @ Jb) @ H
+    return out
+
+
+def _covariance(J, parts, names, steps, sigma, angles, m, n, labels=None, known=None):
     """The sandwich H M H of the scaled parameters (module notes); with quantized encoders fitted sample by sample
-    (``steps``), also :data:`ERROR_DRAWS` draws of the linearized estimator's error H Jᵀε over the encoders' phases
-    and the other sensors' Gaussian noise (None without them); and warnings. The sensors in ``known`` (encoders at
-    their crossings) have residuals of known unit variance: their part of M is JᵀJ, times χ²/dof where it is over 1
+    (``steps``) or at their crossings (``known``: name → the fitted angle in counts at its read samples, the pairs of
+    neighbouring samples, the angle's sensitivities), also :data:`ERROR_DRAWS` draws of the linearized estimator's
+    error H Jᵀε over the encoders' phases and the other sensors' Gaussian noise (None without encoders); and
+    warnings. An encoder at its crossings adds the covariance of its draws, times its χ²/dof where that is over 1
     (a model error)."""
+    known = known or {}
     rows = np.cumsum([0] + [parts[k].size for k in names])
     # a parameter the data do not see (its column of J zero) gets no interval; the others theirs, it held fixed
     norms = np.linalg.norm(J, axis=0)
     seen = norms > 1e-12 * max(float(np.max(norms)), 1e-300)
     if not np.all(seen) and np.any(seen):
         cov, draws, more = _covariance(J[:, seen], parts, names, steps, sigma, angles, m, int(seen.sum()),
-                                       known=known)
+                                       known={k: (u, ok, Ju[:, seen]) for k, (u, ok, Ju) in known.items()})
         full = np.full((n, n), np.inf)
         full[np.ix_(seen, seen)] = cov
         if draws is not None:
@@ -756,7 +824,8 @@ def _covariance(J, parts, names, steps, sigma, angles, m, n, labels=None, known=
     quantized, white_meat = np.zeros((n, n)), np.zeros((n, n))
     white = 0
     rng = np.random.default_rng(0)  # the same intervals for the same fit
-    draws = np.zeros((ERROR_DRAWS, n)) if steps else None
+    draws = np.zeros((ERROR_DRAWS, n)) if (steps or known) else None
+    crossing_cov = np.zeros((n, n))
     for k, name in enumerate(names):
         Jk = J[rows[k] : rows[k + 1]]
         if name in steps:  # the rounding error's own covariance: e = h(...), r = e/σ
@@ -770,8 +839,10 @@ def _covariance(J, parts, names, steps, sigma, angles, m, n, labels=None, known=
         elif name in known:
             r = parts[name]
             if r.size:
-                white_meat += max(1.0, float(np.mean(r**2))) * (Jk.T @ Jk)
-                white += r.size
+                u, pairs, Ju = known[name]
+                d = _crossing_draws(u, pairs, Ju, H, ERROR_DRAWS, rng) * np.sqrt(max(1.0, float(np.mean(r**2))))
+                draws += d
+                crossing_cov += d.T @ d / ERROR_DRAWS
         else:
             r = parts[name]
             white_meat += _inflation(r) * float(np.mean(r**2)) * (Jk.T @ Jk)
@@ -781,7 +852,17 @@ def _covariance(J, parts, names, steps, sigma, angles, m, n, labels=None, known=
     if draws is not None and white:
         w, v = np.linalg.eigh(0.5 * (white_cov + white_cov.T))
         draws += (rng.standard_normal((ERROR_DRAWS, n)) * np.sqrt(np.clip(w, 0.0, None))) @ v.T
-    return H @ quantized @ H + white_cov, draws, []
+    return H @ quantized @ H + crossing_cov + white_cov, draws, []
+
+
+def _read_at(log, t, offset, masks, name) -> tuple[NDArray, NDArray]:
+    """A column's own samples at the model's times t (a log on those times) and where it was read there: not a
+    missing sample, which the resampled column fills in between its neighbours (an encoder count never read)."""
+    tl = log.t - offset
+    k = np.clip(np.searchsorted(tl, t), 0, tl.size - 1)
+    k = np.where((k > 0) & (np.abs(tl[np.maximum(k - 1, 0)] - t) < np.abs(tl[k] - t)), k - 1, k)
+    y = np.asarray(log.columns[name], dtype=float)[k]
+    return y, masks[name] & np.isfinite(y)
 
 
 def _on_model_times(log, t, offset, masks, names) -> bool:
@@ -824,9 +905,13 @@ def _goodness_of_fit(parts, names, steps, sigma, n, on_samples, samples=None,
                 why.append(f"misses its reading by more than {ENCODER_COUNTS_LIMIT:g} counts at "
                            f"{100 * beyond:.1f} % of the samples")
             if name in crossings:
+                from scipy.stats import chi2 as chi2_dist
+
                 entry["crossings"] = int(r.size)
-                if r.size > 1 and chi2 > CHI2_LIMIT:
-                    why.append(f"χ²/dof {chi2:.3g} at its {r.size} crossings")
+                p_chi2 = float(chi2_dist.sf(float(r @ r), dof)) if r.size > 1 else 1.0
+                entry["chi2_p"] = p_chi2
+                if p_chi2 < CROSSING_LEVEL:
+                    why.append(f"χ²/dof {chi2:.3g} at its {r.size} crossings, p = {p_chi2:.2g}")
             if why:
                 bad.append(f"{name} ({'; '.join(why)})")
         else:
@@ -840,7 +925,7 @@ def _goodness_of_fit(parts, names, steps, sigma, n, on_samples, samples=None,
             if why:
                 bad.append(f"{name} ({'; '.join(why)})")
         out["sensors"][name] = entry
-    out["chi2_per_dof"] = total / max(m - n, 1)
+    out["chi2_per_dof"] = total / max(m - n - sum(1 for k in crossings if parts[k].size), 1)
     if not on_samples:
         out["whiteness"] = "not tested: the log was interpolated onto the model's output times"
     warnings = []
