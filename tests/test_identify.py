@@ -108,18 +108,23 @@ def _fit(seed, t_end=0.8, encoders="samples"):
     return identify(sc, log, list(TRUTH), encoders=encoders)
 
 
+def _assert_honest(fits):
+    """Each 95 % interval holds the truth in at least 9 of the 12 fits, and the intervals are honest, not merely wide:
+    the reported error is the estimates' own spread within 0.5–1.6."""
+    for k, (name, truth) in enumerate(TRUTH.items()):
+        holds = sum(f.ci95[k, 0] <= truth <= f.ci95[k, 1] for f in fits)
+        assert holds >= 9, (name, holds)
+        spread = np.std([f.values[k] for f in fits], ddof=1)
+        se = np.mean([f.stderr[k] for f in fits])
+        assert 0.5 < spread / se < 1.6, (name, spread, se)
+
+
 def test_intervals_hold_the_truth_on_logs_made_at_known_parameters():
     """12 short logs of the rig (0.8 s at 1 kHz, 4096-count encoders at random phases, 0.2 µε gauges): each 95 %
     interval must hold the truth in at least 9 of them (benchmarks/ident_coverage.py runs 100)."""
     fits = [_fit(seed) for seed in range(100, 112)]
     assert all(f.success for f in fits)
-    for k, (name, truth) in enumerate(TRUTH.items()):
-        holds = sum(f.ci95[k, 0] <= truth <= f.ci95[k, 1] for f in fits)
-        assert holds >= 9, (name, holds)
-        # the intervals are honest, not merely wide: the reported error is the estimates' own spread
-        spread = np.std([f.values[k] for f in fits], ddof=1)
-        se = np.mean([f.stderr[k] for f in fits])
-        assert 0.5 < spread / se < 1.6, (name, spread, se)
+    _assert_honest(fits)
     gof = fits[0].goodness_of_fit
     for name in ("sg_0", "sg_100", "sg_200"):  # a model that explains the log leaves the gauges' white noise
         assert 0.8 < gof["sensors"][name]["chi2_per_dof"] < 1.2
@@ -134,12 +139,7 @@ def test_crossings_intervals_hold_the_truth_on_the_rigs_pulse():
     payload come out over 10 times more precisely than sample by sample (test above: spread about 0.06 N m²)."""
     fits = [_fit(seed, encoders="crossings") for seed in range(100, 112)]
     assert all(f.success and f.encoders == "crossings" for f in fits)
-    for k, (name, truth) in enumerate(TRUTH.items()):
-        holds = sum(f.ci95[k, 0] <= truth <= f.ci95[k, 1] for f in fits)
-        assert holds >= 9, (name, holds)
-        spread = np.std([f.values[k] for f in fits], ddof=1)
-        se = np.mean([f.stderr[k] for f in fits])
-        assert 0.5 < spread / se < 1.6, (name, spread, se)
+    _assert_honest(fits)
     assert np.std([f.values[0] for f in fits], ddof=1) < 0.006  # EI, N m²
     gof = fits[0].goodness_of_fit
     for name in ("enc1", "enc2"):  # fitted at their crossings, which leave the rounding's own uniform error
