@@ -4,7 +4,8 @@
 
 1. ``flexarm control examples/seed000_lqg.toml`` (LQG on AIM(1 of 3), two 4096-count encoders and the root
    strain gauge, the 10-mode plant) over 10 s against the same over 1 s: the real-time factor of the closed
-   loop, 9 s / (T₁₀ − T₁), with and without the PD baseline the command also runs; the final angles; and the
+   loop, 9 s / (T₁₀ − T₁), the two run alternately and the difference taken pair by pair in process time, with
+   and without the PD baseline the command also runs; the final angles; and the
    same command's work in one process (``run_controller``, the fastest of 5), free of a process's start;
 2. the same closed loop (10 s) in one process: the compiled loop (``simulate_closed_loop``) against the loop
    written in Python on scipy's LSODA (``tests/oracle.py``), and sampled every 1 ms (zero-order hold,
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import resource
 import statistics
 import subprocess
 import sys
@@ -54,21 +56,42 @@ def timed(cmd: list[str], repeats: int) -> tuple[float, str]:
     return statistics.median(times), out
 
 
+def _once(cmd: list[str]) -> tuple[float, float, str]:
+    """(wall time, process time, stdout) of one run of a command."""
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime), out
+
+
 def control_cli(repeats: int) -> list[dict]:
+    """``flexarm control`` over 1 s and over 10 s, run alternately (a process's start varies by ±0.3 s here, more
+    than the 9 s of motion cost): the medians of each, and of the differences pair by pair, in wall and process
+    time."""
     rows = []
+    pairs = max(9, 3 * repeats)
     for pd in (False, True):
-        t = {}
-        finals = None
+        cmds = {}
         for T in (1, 10):
             path = edited(EXAMPLES / "seed000_lqg.toml", f"lqg_{T}_{pd}",
                           ("plant_modes = 10", f"plant_modes = 10\nt_end = {T}.0\ncompare_pd = {str(pd).lower()}"),
                           ("t_end = 3.0", "t_end = 10.0"))
-            t[T], out = timed([FLEXARM, "control", str(path), "--json", "-q"], repeats)
-            if T == 10:
-                m = json.loads(out)["metrics"]
-                finals = [m["final_theta_1"], m["final_theta_2"]]
-        rows.append({"pd_baseline": pd, "t_1s": t[1], "t_10s": t[10], "real_time": 9.0 / (t[10] - t[1]),
-                     "final_theta": finals})
+            cmds[T] = [FLEXARM, "control", str(path), "--json", "-q"]
+            _once(cmds[T])  # (loads numba's cache into the OS's)
+        runs = [(_once(cmds[1]), _once(cmds[10])) for _ in range(pairs)]
+        m = json.loads(runs[-1][1][2])["metrics"]
+        diffs = [b[1] - a[1] for a, b in runs]
+        cpu = statistics.median(diffs)
+        q1, q3 = (float(v) for v in np.quantile(diffs, [0.25, 0.75]))
+        rows.append({"pd_baseline": pd, "t_1s": statistics.median(a[0] for a, _ in runs),
+                     "t_10s": statistics.median(b[0] for _, b in runs),
+                     "wall_difference_s": statistics.median(b[0] - a[0] for a, b in runs), "cpu_difference_s": cpu,
+                     "cpu_difference_quartiles_s": [q1, q3],
+                     # resolved only where the middle half of the differences lies above zero
+                     "real_time": 9.0 / cpu if q1 > 0.005 else None, "pairs": pairs,
+                     "final_theta": [m["final_theta_1"], m["final_theta_2"]]})
     return rows
 
 
@@ -166,11 +189,16 @@ def main() -> None:
     results = {"control_cli": control_cli(args.repeats), "control_work": control_work(args.repeats),
                "in_process": in_process(args.repeats),
                "robustness": robustness(args.quick)}
-    print("| flexarm control seed000_lqg.toml | 1 s | 10 s | real time (9 s / difference) | final θ |")
-    print("|---|---:|---:|---:|---|")
+    print("| flexarm control seed000_lqg.toml | 1 s | 10 s | difference, pair by pair (process; wall) | real time "
+          "(9 s / process difference) | final θ |")
+    print("|---|---:|---:|---:|---:|---|")
     for r in results["control_cli"]:
-        print(f"| {'with' if r['pd_baseline'] else 'without'} the PD baseline | {r['t_1s']:.2f} s | {r['t_10s']:.2f} s "
-              f"| {r['real_time']:.0f}× | {', '.join(f'{v:.6f}' for v in r['final_theta'])} |")
+        q1, q3 = r["cpu_difference_quartiles_s"]
+        rt = (f"{r['real_time']:.0f}×" if r["real_time"] else
+              "not resolved: the processes' spread is larger (the in-process row below measures it)")
+        print(f"| {'with' if r['pd_baseline'] else 'without'} the PD baseline ({r['pairs']} alternating pairs) | "
+              f"{r['t_1s']:.2f} s | {r['t_10s']:.2f} s | {r['cpu_difference_s']:.3f} s (quartiles {q1:.3f}, {q3:.3f}); "
+              f"{r['wall_difference_s']:.3f} s | {rt} | {', '.join(f'{v:.6f}' for v in r['final_theta'])} |")
     w = results["control_work"]
     print(f"| the same without the PD baseline, in one process (fastest of {max(args.repeats, 5)}) | {w['t_1s']:.3f} s "
           f"| {w['t_10s']:.3f} s | {w['real_time']:.0f}× (loop {w['loop_1s']:.3f} s, {w['loop_10s']:.3f} s) | |")
