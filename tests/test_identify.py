@@ -209,7 +209,7 @@ def test_a_crossing_holds_the_angle_within_its_window():
         assert np.all(np.abs(r) <= np.sqrt(3.0) * (1.0 + 1e-12)), np.abs(r).max()
         sq += float(r @ r)
         n += r.size
-        passed = max(passed, int(cr.passed.max()))
+        passed = max(passed, int(np.abs(cr.change).max()))
         prof = crossing_residuals(theta, cr, h, wd)
         phi = float(np.mean((prof - r) * wd / np.sqrt(12.0)))  # the profiled phase less the true one (counts)
         assert abs(phi) < 0.01, phi
@@ -431,3 +431,25 @@ def test_a_missing_encoder_sample_is_no_reading_for_a_crossing():
     raw, read = _read_at(gappy, t, 0.0, masks, "enc2")
     assert not read[[50, 51, 120]].any() and read.sum() == t.size - 3
     np.testing.assert_array_equal(raw[read], log.columns["enc2"][read])
+
+
+def test_an_encoder_read_only_late_and_a_small_model_error_at_the_crossings():
+    """An encoder first read after the first stage's window (the search's first quarter) fits at its crossings as
+    sample by sample does; and a model whose fixed joint friction is 1 % off, which the crossings see, is named by
+    their χ² (p < CROSSING_LEVEL)."""
+    from flexarm.measurements.identify import CROSSING_LEVEL
+
+    sc = _rig(0.8)
+    log = synthetic_log(_truth(sc, {"link2.EI": TRUTH["link2.EI"]}), noise={"strain": 0.2e-6}, rng=21)
+    y = log.columns["enc2"].copy()
+    y[log.t < 0.5] = np.nan
+    late = dataclasses.replace(log, columns={**log.columns, "enc2": y})
+    c = identify(sc, late, ["link2.EI"], encoders="crossings")
+    s = identify(sc, late, ["link2.EI"])
+    assert c.success and c.goodness_of_fit["sensors"]["enc2"]["crossings"] > 20
+    assert abs(c.values[0] - s.values[0]) < 3 * s.stderr[0]
+    off = _truth(sc, {"link2.EI": TRUTH["link2.EI"], "link2.joint_damping": 0.202})
+    log = synthetic_log(off, noise={"strain": 0.2e-6}, rng=22)
+    c = identify(sc, log, ["link2.EI"], encoders="crossings")
+    p = min(e["chi2_p"] for e in c.goodness_of_fit["sensors"].values() if "chi2_p" in e)
+    assert p < CROSSING_LEVEL and any("crossings, p =" in w for w in c.warnings), c.goodness_of_fit

@@ -971,8 +971,8 @@ def identify(
                       f"{p_lb:.2g}" if p_lb is not None else ("quantized" if g.get("noise") == "quantized" else
                                                               f"{g['crossings']} crossings" if "crossings" in g else "-"))
         if any("crossings" in g for g in gof.values()):
-            r.caption = ("an encoder's χ²/dof is at its crossings, the instants its count changes (noise σ: its "
-                         "samples', h/√12)")
+            r.caption = ("an encoder fitted at its crossings, the instants its count changes: its χ²/dof is theirs, "
+                         "their number in the last column (noise σ and RMS: at its samples, h/√12)")
         console.print(r)
         for w in res.warnings:
             console.print(Text("warning: ", style="yellow") + Text(w))

@@ -16,11 +16,10 @@ within :data:`START_FACTOR` in EI —; the fit then runs on the first quarter of
 of it.
 
 **A quantized encoder at its crossings** (``encoders="crossings"``; the default is ``"samples"``). An encoder of
-step h, zeroed at
-its first sample with its count grid at an unknown phase φ, reads c_k = round(u_k + φ) with u_k = (θ_k − θ₀)/h:
-each sample holds u_k + φ within half a count of c_k. Where the count changes, between samples k − 1 and k, the
-two together say more: with Δu = u_k − u_{k−1} and m = |c_k − c_{k−1}| counts passed, the mean of the ends,
-ū = (u_{k−1} + u_k)/2, satisfies ū + φ ∈ (c_{k−1} + c_k)/2 ± w/2 with w = 1 − ||Δu| − m|, exactly. A slow
+step h, zeroed at its first sample with its count grid at an unknown phase φ, reads c_k = round(u_k + φ) with
+u_k = (θ_k − θ₀)/h: each sample holds u_k + φ within half a count of c_k. Where the count changes, between samples
+k − 1 and k, the two together say more: with Δu = u_k − u_{k−1} and Δc = c_k − c_{k−1}, the mean of the ends,
+ū = (u_{k−1} + u_k)/2, satisfies ū + φ ∈ (c_{k−1} + c_k)/2 ± w/2 with w = 1 − |Δu − Δc|, exactly. A slow
 crossing (the joint moving a tenth of a count in a sample) so places the angle to a tenth of a count. Over the
 grid's phase the position in that window is uniform, so the residual is (ū − centre + φ)/σ, σ = w/√12, with φ
 fitted with the parameters (profiled out: the weighted mean) and w taken from the model's Δu at the start of each
@@ -46,8 +45,8 @@ Jᵀr that each sensor's error gives:
 
 - a **quantized encoder at its crossings**: the covariance of the linearized estimator's error over
   :data:`ERROR_DRAWS` phases of its grid, the fitted angle rounded at each and its crossings, windows and profiled
-  residuals found as the fit finds them (so that crossings correlated through the phase count as such), times its
-  χ²/dof where that is over 1 (a model error);
+  residuals found as the fit finds them (so that crossings correlated through the phase count as such), times the
+  mean square of its residuals where that is over 1 (a model error);
 - a **quantized encoder fitted sample by sample** (counts zeroed at t = 0, the count grid at an unknown phase
   V ~ U(−½, ½)): the
   rounding error is e_k = h (s(V) − s(u_k + V)), s(x) = x − round(x), u_k = (θ_k − θ₀)/h, a deterministic
@@ -415,14 +414,20 @@ class Identification:
 
 class Crossings(NamedTuple):
     """Where a quantized encoder's reading changes: the samples k at which it reads another count than at k − 1 (both
-    read), the count midway, (c_{k−1} + c_k)/2, and the counts passed, |c_k − c_{k−1}| (counts from its first read
+    read), the count midway, (c_{k−1} + c_k)/2, and the change of count, c_k − c_{k−1} (counts from its first read
     sample ``first``); ``read``, the samples it read."""
 
     k: NDArray
     centre: NDArray
-    passed: NDArray
+    change: NDArray
     first: int
     read: NDArray
+
+
+def cut_crossings(cr: Crossings, k: int) -> Crossings:
+    """The crossings before the output time k (a stage's window)."""
+    sel = cr.k < k
+    return cr._replace(k=cr.k[sel], centre=cr.centre[sel], change=cr.change[sel])
 
 
 def encoder_crossings(y: NDArray, mask: NDArray, step: float) -> Crossings:
@@ -435,30 +440,33 @@ def encoder_crossings(y: NDArray, mask: NDArray, step: float) -> Crossings:
     c = np.zeros(y.size)
     c[mask] = np.round((y[mask] - y[first]) / step)
     k = np.flatnonzero(mask[1:] & mask[:-1] & (c[1:] != c[:-1])) + 1
-    return Crossings(k, 0.5 * (c[k - 1] + c[k]), np.abs(c[k] - c[k - 1]), first, mask)
+    return Crossings(k, 0.5 * (c[k - 1] + c[k]), c[k] - c[k - 1], first, mask)
 
 
 def _interval_counts(theta: NDArray, cr: Crossings, step: float) -> tuple[NDArray, NDArray]:
     """The model's angle over each crossing's sample interval, in counts from the first read sample: the mean of its
     two ends, (u_{k−1} + u_k)/2, and its change, u_k − u_{k−1}."""
+    if cr.k.size == 0:  # (also an encoder first read after the end of a stage's window)
+        return np.zeros(0), np.zeros(0)
     u0, u1 = (theta[cr.k - 1] - theta[cr.first]) / step, (theta[cr.k] - theta[cr.first]) / step
     return 0.5 * (u0 + u1), u1 - u0
 
 
-def window_widths(du: NDArray, passed: NDArray) -> NDArray:
-    """The windows 1 − ||Δu| − m| of :func:`crossing_widths` from the changes Δu and the counts passed m: at least
-    :data:`CROSSING_FLOOR`, and a whole count where the change contradicts the counts passed (an empty window: the
-    model there is no guide to how precisely the crossing places the angle)."""
-    w = 1.0 - np.abs(np.abs(du) - passed)
+def window_widths(du: NDArray, change: NDArray) -> NDArray:
+    """The windows 1 − |Δu − Δc| of :func:`crossing_widths` from the model's changes Δu and the changes of count Δc:
+    at least :data:`CROSSING_FLOOR`, and a whole count where the model's change contradicts the count's (an empty
+    window, moving the other way or too far: the model there is no guide to how precisely the crossing places the
+    angle)."""
+    w = 1.0 - np.abs(du - change)
     return np.where(w > 0.0, np.maximum(w, CROSSING_FLOOR), 1.0)
 
 
 def crossing_widths(theta: NDArray, cr: Crossings, step: float) -> NDArray:
     """The width (counts) of the window that holds the mean of the angle's two ends at each crossing, given its
-    change Δu there: each end reads its own count, so that mean is within ±(1 − ||Δu| − |Δc||)/2 of the count
-    midway (:func:`window_widths`)."""
+    change Δu there: each end reads its own count, so that mean is within ±(1 − |Δu − Δc|)/2 of the count midway
+    (:func:`window_widths`)."""
     _, du = _interval_counts(theta, cr, step)
-    return window_widths(du, cr.passed)
+    return window_widths(du, cr.change)
 
 
 def crossing_residuals(theta: NDArray, cr: Crossings, step: float, widths: NDArray,
@@ -546,7 +554,7 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
         move with the parameters)."""
         for n, cr in cross.items():
             sel = cr.k < res.t.size
-            widths[n] = crossing_widths(joint_angle(res, n), cr._replace(k=cr.k[sel], passed=cr.passed[sel]), steps[n])
+            widths[n] = crossing_widths(joint_angle(res, n), cut_crossings(cr, res.t.size), steps[n])
 
     def sizes(k):
         return sum(int(np.count_nonzero(cross[n].k < k)) if n in cross else int(masks[n][:k].sum()) for n in names)
@@ -594,9 +602,7 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
         parts = {}
         for n in names:
             if n in cross:
-                cr = cross[n]
-                sel = cr.k < k
-                cut = Crossings(cr.k[sel], cr.centre[sel], cr.passed[sel], cr.first, cr.read)
+                cut = cut_crossings(cross[n], k)
                 parts[n] = crossing_residuals(joint_angle(res, n), cut, steps[n], widths[n][: cut.k.size])
             else:
                 parts[n] = sample_residuals(res, n, k)
@@ -655,7 +661,7 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
             x = np.clip(x, lo, hi)
             if cross:
                 set_widths(run_at(x, k=window[0]))
-            best.update(cost=np.inf, x=None)
+            best.update(cost=np.inf, x=None, parts=None, samples=None)
             sol = least_squares(residuals, x, bounds=(lo, hi), x_scale="jac", diff_step=1e-5,
                                 max_nfev=max_evaluations, method="trf", ftol=1e-12, xtol=SEARCH_XTOL, gtol=1e-12)
             x = sol.x
@@ -677,8 +683,7 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
     largest = {n: float(np.max(np.abs(r * sigma[n]))) if r.size else float("nan") for n, r in samples.items()}
     values = b + x * p0
     m = sum(parts[k].size for k in names)
-    phases = sum(1 for k in cross if parts[k].size)  # each encoder's grid phase, fitted with the parameters
-    q = float(student.ppf(0.975, max(m - n - phases, 1)))
+    q = float(student.ppf(0.975, max(m - n, 1)))  # (with quantized encoders the intervals are the draws' quantiles)
     draws = None
     if not interrupted:
         def tight(y):
@@ -782,7 +787,7 @@ def _crossing_draws(u: NDArray, pairs: NDArray, Ju: NDArray, H: NDArray, draws: 
         c = np.round(u + V) - np.round(u[0] + V)
         dc = np.diff(c, axis=1)
         T = (dc != 0.0) & pairs
-        sd = window_widths(du, np.abs(dc)) / np.sqrt(12.0)
+        sd = window_widths(du, dc) / np.sqrt(12.0)
         W = np.where(T, 1.0 / sd**2, 0.0)
         d = ubar - 0.5 * (c[:, :-1] + c[:, 1:])
         tot = W.sum(axis=1, keepdims=True)
@@ -797,8 +802,8 @@ def _covariance(J, parts, names, steps, sigma, angles, m, n, labels=None, known=
     (``steps``) or at their crossings (``known``: name → the fitted angle in counts at its read samples, the pairs of
     neighbouring samples, the angle's sensitivities), also :data:`ERROR_DRAWS` draws of the linearized estimator's
     error H Jᵀε over the encoders' phases and the other sensors' Gaussian noise (None without encoders); and
-    warnings. An encoder at its crossings adds the covariance of its draws, times its χ²/dof where that is over 1
-    (a model error)."""
+    warnings. An encoder at its crossings adds the covariance of its draws, times the mean square of its residuals
+    where that is over 1 (a model error)."""
     known = known or {}
     rows = np.cumsum([0] + [parts[k].size for k in names])
     # a parameter the data do not see (its column of J zero) gets no interval; the others theirs, it held fixed
