@@ -623,7 +623,7 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
         cost = 0.5 * float(r @ r)
         if cost < best["cost"]:
             best.update(cost=cost, x=np.array(x, dtype=float), parts=parts if k == t.size else None,
-                        samples={n: sample_residuals(run, n) for n in names} if k == t.size else None)
+                        run=run if k == t.size else None)
         now = time.perf_counter()
         if progress and now - clock["line"] >= LINE_EVERY:
             clock["line"] = now
@@ -661,7 +661,7 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
             x = np.clip(x, lo, hi)
             if cross:
                 set_widths(run_at(x, k=window[0]))
-            best.update(cost=np.inf, x=None, parts=None, samples=None)
+            best.update(cost=np.inf, x=None, parts=None, run=None)
             sol = least_squares(residuals, x, bounds=(lo, hi), x_scale="jac", diff_step=1e-5,
                                 max_nfev=max_evaluations, method="trf", ftol=1e-12, xtol=SEARCH_XTOL, gtol=1e-12)
             x = sol.x
@@ -674,11 +674,11 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
         if cross:  # the crossings' windows at the fitted point, for its residuals and intervals
             set_widths(run_at(x))
         parts, run = sensor_residuals(x)
-        samples = {k: sample_residuals(run, k) for k in names}
     except KeyboardInterrupt:  # the search's best point over the whole log, with its residuals
         if best.get("parts") is None:
             raise
-        x, parts, samples, run, interrupted = best["x"], best["parts"], best["samples"], None, True
+        x, parts, run, interrupted = best["x"], best["parts"], best["run"], True
+    samples = {k: sample_residuals(run, k) for k in names}
     after = rms(samples)
     largest = {n: float(np.max(np.abs(r * sigma[n]))) if r.size else float("nan") for n, r in samples.items()}
     values = b + x * p0
@@ -697,7 +697,8 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
             J = Jall[:m]
             known, at = {}, m
             for k, cr in cross.items():  # the fitted angle, its sensitivities, the pairs of neighbouring samples
-                u = (joint_angle(run, k)[cr.read] - joint_angle(run, k)[cr.first]) / steps[k]
+                angle = joint_angle(run, k)
+                u = (angle[cr.read] - angle[cr.first]) / steps[k]
                 known[k] = (u, np.diff(np.flatnonzero(cr.read)) == 1, Jall[at : at + u.size])
                 at += u.size
             angles = {k: (run.outputs[model_name[k]][masks[k]] - run.outputs[model_name[k]][0]) / steps[k]
@@ -860,35 +861,34 @@ def _covariance(J, parts, names, steps, sigma, angles, m, n, labels=None, known=
     return H @ quantized @ H + crossing_cov + white_cov, draws, []
 
 
-def _read_at(log, t, offset, masks, name) -> tuple[NDArray, NDArray]:
-    """A column's own samples at the model's times t (a log on those times) and where it was read there: not a
-    missing sample, which the resampled column fills in between its neighbours (an encoder count never read)."""
+def _nearest_sample(log, t, offset) -> tuple[NDArray, NDArray]:
+    """The index of the log's sample nearest each model time t (log time = model time + offset), and its distance."""
     tl = log.t - offset
     k = np.clip(np.searchsorted(tl, t), 0, tl.size - 1)
     k = np.where((k > 0) & (np.abs(tl[np.maximum(k - 1, 0)] - t) < np.abs(tl[k] - t)), k - 1, k)
-    y = np.asarray(log.columns[name], dtype=float)[k]
+    return k, np.abs(tl[k] - t)
+
+
+def _read_at(log, t, offset, masks, name) -> tuple[NDArray, NDArray]:
+    """A column's own samples at the model's times t (a log on those times) and where it was read there: not a
+    missing sample, which the resampled column fills in between its neighbours (an encoder count never read)."""
+    y = np.asarray(log.columns[name], dtype=float)[_nearest_sample(log, t, offset)[0]]
     return y, masks[name] & np.isfinite(y)
 
 
 def _on_model_times(log, t, offset, masks, names) -> bool:
     """Whether the log's samples are the model's output times (no interpolation between samples)."""
-    tl = log.t - offset
     dt = float(np.median(np.diff(t))) if t.size > 1 else 1.0
-    for n in names:
-        tm = t[masks[n]]
-        k = np.clip(np.searchsorted(tl, tm), 0, tl.size - 1)
-        near = np.minimum(np.abs(tl[k] - tm), np.abs(tl[np.maximum(k - 1, 0)] - tm))
-        if np.any(near > 1e-6 * dt):
-            return False
-    return True
+    return all(not np.any(_nearest_sample(log, t[masks[n]], offset)[1] > 1e-6 * dt) for n in names)
 
 
-def _goodness_of_fit(parts, names, steps, sigma, n, on_samples, samples=None,
+def _goodness_of_fit(parts, names, steps, sigma, n, on_samples, samples,
                      crossings=frozenset()) -> tuple[dict, list[str]]:
     """χ²/dof per sensor and in all, the Ljung–Box p-value of each white-noise sensor, and the warning naming
     the sensors whose residuals the model does not explain (module notes). ``parts`` are the fit's weighted
     residuals, ``samples`` each sensor's at its samples (the same but for the encoders in ``crossings``)."""
-    samples = parts if samples is None else samples
+    from scipy.stats import chi2 as chi2_dist
+
     m = sum(parts[k].size for k in names)
     out: dict[str, Any] = {"sensors": {}}
     bad = []
@@ -910,8 +910,6 @@ def _goodness_of_fit(parts, names, steps, sigma, n, on_samples, samples=None,
                 why.append(f"misses its reading by more than {ENCODER_COUNTS_LIMIT:g} counts at "
                            f"{100 * beyond:.1f} % of the samples")
             if name in crossings:
-                from scipy.stats import chi2 as chi2_dist
-
                 entry["crossings"] = int(r.size)
                 p_chi2 = float(chi2_dist.sf(float(r @ r), dof)) if r.size > 1 else 1.0
                 entry["chi2_p"] = p_chi2

@@ -397,10 +397,13 @@ def check_spec(scenario, spec: SweepSpec, option: str = "names", metrics_option:
                          "closed loop (a robustness sweep); a pd (shaped or not) or mpc controller it does not run (its cases "
                          "would be the arm without torques): sweep its plant with an [input], or use flexarm control "
                          "(f1 and modes, which need no run, it gives)")
-    limit = spec.case_time_limit
-    if limit is not None and (isinstance(limit, bool) or not isinstance(limit, (int, float))
-                              or not (math.isfinite(limit) and limit > 0)):
-        raise SweepError(f"{limit_option} {limit!r} is not allowed; expected seconds > 0 (of wall time)")
+    from ..simulation.simulate import SimulationError, check_time_limit
+
+    try:  # (the runs' own check of a time limit, in the sweep's words)
+        check_time_limit(spec.case_time_limit)
+    except SimulationError:
+        raise SweepError(f"{limit_option} {spec.case_time_limit!r} is not allowed; expected seconds > 0 (of wall "
+                         "time)") from None
     twice = sorted({m for m in spec.names if list(spec.names).count(m) > 1})
     if twice:
         raise SweepError(f"{option}: a parameter is named twice ({', '.join(twice)}); give each once")
