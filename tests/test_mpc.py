@@ -226,3 +226,55 @@ def test_ctrl_c_while_the_linearization_compiles_stops_the_command(tmp_path, mon
     monkeypatch.setattr(subprocess, "run", interrupted)
     r = CliRunner().invoke(app, ["control", str(_scenario(tmp_path)), "--json", "--quiet"])
     assert r.exit_code == 130 and "stopped: interrupted (SIGINT); nothing written" in r.output
+
+
+def _condense_numpy(Js, rhs, w, Wsu, gap, Qs, dev, Rd, du0, blk, r0, nb):
+    """The condensing written with NumPy's solve and products, as an independent oracle."""
+    N, ns, m = rhs.shape
+    nx, nu, nt = gap.shape[1], Rd.size, w.shape[1]
+    sol = np.stack([-np.linalg.solve(Js[k], rhs[k]) for k in range(N)])
+    G, e = np.zeros((N + 1, nx, nb)), np.zeros((N + 1, nx))
+    H, g = np.zeros((nb, nb)), np.zeros(nb)
+    Aw, w0 = np.zeros((N * nt, nb)), np.zeros(N * nt)
+    for k in range(N):
+        A = sol[k, r0:r0 + nx, :nx]
+        c0 = blk[k] * nu
+        G[k + 1] = A @ G[k]
+        G[k + 1, :, c0:c0 + nu] += sol[k, r0:r0 + nx, nx:nx + nu]
+        e[k + 1] = sol[k, r0:r0 + nx, m - 1] + gap[k] + A @ e[k]
+        W = Wsu[k, :, :ns] @ sol[k]
+        for t in range(nt):
+            Aw[k * nt + t] = W[t, :nx] @ G[k]
+            Aw[k * nt + t, c0:c0 + nu] += Wsu[k, t, ns:] + W[t, nx:nx + nu]
+            w0[k * nt + t] = w[k, t] + W[t, m - 1] + W[t, :nx] @ e[k]
+        H[c0:c0 + nu, c0:c0 + nu] += np.diag(Rd)
+        g[c0:c0 + nu] += Rd * du0[k]
+    for k in range(N + 1):
+        H += G[k].T @ Qs[k] @ G[k]
+        g += (Qs[k] @ G[k]).T @ (dev[k] + e[k])
+    return sol, G, e, H, g, Aw, w0
+
+
+def test_the_condensing_agrees_with_numpys_solve_and_products():
+    """The compiled condensing (loops and the kernel's LU) against NumPy's solve and matrix products on random
+    problems of an MPC's shapes: the same QP to round-off, and a singular interval named."""
+    from flexarm.control.mpc import condense
+
+    rng = np.random.default_rng(3)
+    N, nx, nu, nt, d = 6, 4, 2, 1, 3
+    ns, m, nblk = nx * d, nx + nu + 1, 4
+    nb = nblk * nu
+    blk = np.minimum(np.arange(N), nblk - 1).astype(np.int64)
+    Js = rng.normal(size=(N, ns, ns)) + 4 * np.eye(ns)
+    rhs, w, Wsu = rng.normal(size=(N, ns, m)), rng.normal(size=(N, nt)), rng.normal(size=(N, nt, ns + nu))
+    gap, dev, du0 = rng.normal(size=(N, nx)), rng.normal(size=(N + 1, nx)), rng.normal(size=(N, nu))
+    Q = rng.normal(size=(N + 1, nx, nx))
+    Qs = np.einsum("kij,klj->kil", Q, Q)
+    Rd, r0 = rng.uniform(0.1, 1.0, nu), nx * (d - 1)
+    out = (np.zeros((N, ns, m)), np.zeros((N + 1, nx, nb)), np.zeros((N + 1, nx)), np.zeros((nb, nb)), np.zeros(nb),
+           np.zeros((N * nt, nb)), np.zeros(N * nt))
+    assert condense(Js, rhs, w, Wsu, gap, Qs, dev, Rd, du0, blk, r0, *out) == 0
+    for got, want in zip(out, _condense_numpy(Js, rhs, w, Wsu, gap, Qs, dev, Rd, du0, blk, r0, nb)):
+        assert np.allclose(got, want, rtol=1e-11, atol=1e-11 * np.max(np.abs(want)))
+    Js[2] = 0.0
+    assert condense(Js, rhs, w, Wsu, gap, Qs, dev, Rd, du0, blk, r0, *out) == 3

@@ -42,6 +42,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from ..equations import kernel as kn
 from .design import ControlError
 
 __all__ = ["RealTimeMPC", "MPCStep", "MPCRun", "ExtendedKalman", "Sensors", "run_mpc", "TIP_PENALTY", "PREPARATION_ITERATIONS", "BLOCKS",
@@ -185,9 +186,12 @@ class RealTimeMPC:
         """The linearized, condensed problem at the current guess (:func:`condense`) into the work arrays."""
         self._evaluate()
         r0 = self.nx * (self.d - 1)
-        condense(*self._out, self.S[:, r0:r0 + self.nx] - self.X[1:], self._Qs, self.X - self.x_ref, self._Rd,
-                 self.U - self.u_ref, self._blk, r0, self._sol, self._G, self._e, self._H, self._g, self._Aw,
-                 self._w0)
+        bad = condense(*self._out, self.S[:, r0:r0 + self.nx] - self.X[1:], self._Qs, self.X - self.x_ref, self._Rd,
+                       self.U - self.u_ref, self._blk, r0, self._sol, self._G, self._e, self._H, self._g, self._Aw,
+                       self._w0)
+        if bad:
+            raise ControlError(f"MPC: the collocation equations of interval {bad - 1} are singular at the current "
+                               "guess (its stage unknowns cannot be eliminated)")
 
     def iterate(self, x0: np.ndarray) -> bool:
         """One SQP (Gauss–Newton) step of the problem from ``x0``; the guess moves to its solution."""
@@ -294,29 +298,63 @@ def condense(Js, rhs, w, Wsu, gap, Qs, dev, Rd, du0, blk, r0, sol, G, e, H, gvec
     the interval's end, rows ``r0:r0+nx`` of s, is x_{k+1} = A dx_k + B du_k + c (``gap``: the guess's own
     mismatch); the tip w = w0 + Wx dx_k + Wu du_k. Then dX_k = G_k v + e_k over the blocked torques v (``blk[k]``:
     interval k's block), and the QP's H = Σ G_kᵀ Q_k G_k + blocked R, g = Σ G_kᵀ Q_k (X̄_k − x_ref + e_k) +
-    blocked R (Ū − u_ref), the tip rows Aw v + w0. Every output array is filled in place.
+    blocked R (Ū − u_ref), the tip rows Aw v + w0. Every output array is filled in place. Returns 0, or k + 1 when
+    interval k's J_s is singular.
+
+    The products are written as loops and J_s is factored by the kernel's LU (:func:`~flexarm.equations.kernel.lu_factor`):
+    the matrices are small, and numba's typing of ``np.linalg.solve`` and ``@`` for these operands took most of
+    the function's compile time.
     """
     N, ns, m = rhs.shape
     nx, nb = G.shape[1], G.shape[2]
     nu = Rd.size
     nt = w.shape[1]
+    LU = np.empty((ns, ns))
+    piv = np.empty(ns, dtype=np.int64)
+    col = np.empty(ns)
+    A = np.empty((nx, nx))
+    WsSol = np.empty((nt, m))
+    QG = np.empty((nx, nb))
+    xk = np.empty(nx)
     G[0] = 0.0
     e[0] = 0.0
     H[:, :] = 0.0
     gvec[:] = 0.0
     for k in range(N):
-        sol[k] = -np.linalg.solve(Js[k], rhs[k])
-        A = np.ascontiguousarray(sol[k, r0:r0 + nx, :nx])
-        c0 = blk[k] * nu
-        G[k + 1] = A @ G[k]
+        for i in range(ns):
+            for j in range(ns):
+                LU[i, j] = Js[k, i, j]
+        if not kn.lu_factor(LU, piv):
+            return k + 1
+        for c in range(m):
+            for i in range(ns):
+                col[i] = rhs[k, i, c]
+            kn.lu_solve(LU, piv, col)
+            for i in range(ns):
+                sol[k, i, c] = -col[i]
         for i in range(nx):
+            for j in range(nx):
+                A[i, j] = sol[k, r0 + i, j]
+        c0 = blk[k] * nu
+        for i in range(nx):
+            for c in range(nb):
+                acc = 0.0
+                for j in range(nx):
+                    acc += A[i, j] * G[k, j, c]
+                G[k + 1, i, c] = acc
             for j in range(nu):
                 G[k + 1, i, c0 + j] += sol[k, r0 + i, nx + j]
-            e[k + 1, i] = sol[k, r0 + i, m - 1] + gap[k, i]
+            acc = sol[k, r0 + i, m - 1] + gap[k, i]
             for j in range(nx):
-                e[k + 1, i] += A[i, j] * e[k, j]
+                acc += A[i, j] * e[k, j]
+            e[k + 1, i] = acc
         if nt > 0:
-            WsSol = np.ascontiguousarray(Wsu[k, :, :ns]) @ sol[k]
+            for t in range(nt):
+                for c in range(m):
+                    acc = 0.0
+                    for i in range(ns):
+                        acc += Wsu[k, t, i] * sol[k, i, c]
+                    WsSol[t, c] = acc
             for t in range(nt):
                 row = k * nt + t
                 for c in range(nb):
@@ -333,10 +371,24 @@ def condense(Js, rhs, w, Wsu, gap, Qs, dev, Rd, du0, blk, r0, sol, G, e, H, gvec
         for j in range(nu):
             H[c0 + j, c0 + j] += Rd[j]
             gvec[c0 + j] += Rd[j] * du0[k, j]
-    for k in range(N + 1):
-        QG = Qs[k] @ G[k]
-        H += G[k].T @ QG
-        gvec += QG.T @ (dev[k] + e[k])
+    for k in range(N + 1):  # H += G_kᵀ Q_k G_k, g += (Q_k G_k)ᵀ (dev_k + e_k)
+        for i in range(nx):
+            xk[i] = dev[k, i] + e[k, i]
+            for c in range(nb):
+                acc = 0.0
+                for j in range(nx):
+                    acc += Qs[k, i, j] * G[k, j, c]
+                QG[i, c] = acc
+        for a in range(nb):
+            for b in range(nb):
+                acc = 0.0
+                for i in range(nx):
+                    acc += G[k, i, a] * QG[i, b]
+                H[a, b] += acc
+            acc = 0.0
+            for i in range(nx):
+                acc += QG[i, a] * xk[i]
+            gvec[a] += acc
     return 0
 
 
