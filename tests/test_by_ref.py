@@ -16,6 +16,7 @@ from flexarm import AIM, Arm, Model
 from flexarm.compiled import by_ref, deref, field_ref
 from flexarm.equations import dynamics as dy
 from flexarm.equations import kernel as kn
+from flexarm.equations.symbolic import pure
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
@@ -73,14 +74,10 @@ def test_a_field_reference_refuses_a_name_the_tuple_does_not_have():
         bad(Outer(x=np.zeros(2), inner=Inner(a=np.zeros((3, 2)), n=0), flag=False))
 
 
-@njit(_nrt=False)
-def _forces_by_value(q, qd, kd, w):
-    return kn.forces_inline(q, qd, kd, w)
-
-
 def test_the_equations_through_references_are_those_by_value():
-    """The kernel called with its data by reference (``kernel.forces``) gives, bit for bit, the M and h of the
-    kernel inlined with its data by value; ẏ of the model (``dynamics``: the form and workspace by reference, the
+    """The kernel called with its data by reference (``kernel.forces``) gives the M and h of the same code run as
+    Python on the named tuples themselves (``symbolic.pure``: a reference is its value), to round-off; ẏ of the
+    model (``dynamics``: the form and workspace by reference, the
     kernel's parts by field reference) has the rates as its first half and M⁻¹(τ − h) as its second, on random
     deflected, moving states; AIM(1 of 3) through the same path leaves its fast rows' residual at round-off."""
     model = Model(seed_arm(3))
@@ -93,8 +90,9 @@ def test_the_equations_through_references_are_those_by_value():
         qd = rng.normal(size=n) * 3.0
         w1, w2 = kn.work(kd), kn.work(kd)
         kn.forces(q, qd, kd, w1)
-        _forces_by_value(q, qd, kd, w2)
-        assert np.array_equal(w1.M, w2.M) and np.array_equal(w1.vq, w2.vq)
+        pure(kn.forces)(q, qd, kd, w2)
+        for a, b in ((w1.M, w2.M), (w1.vq, w2.vq), (w1.frame, w2.frame)):
+            assert np.allclose(a, b, rtol=1e-13, atol=1e-13 * np.abs(b).max())
         tau = rng.normal(size=model.n_joints)
         out = np.zeros(2 * n)
         assert dy.dynamics(np.r_[q, qd], tau, out, model.form, dy.scratch(model.form)) == 0

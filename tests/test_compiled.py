@@ -325,8 +325,9 @@ def test_the_precompiled_loop_callees_have_the_loops_types():
     from flexarm.inputs import laws
     from flexarm.simulation import integrators as ig
 
-    for fn in (ig._system_jacobian, ig._locate_divergence, dy.end_step, ig._measure, dy._slow_and_fast,
-               dy.dynamics_ref, kn.forces_ref, laws.torque_ref, ig.advance, ig.advance_batch):
+    for fn in (ig._system_jacobian, ig._time_derivative, ig._locate_divergence, dy.end_step, ig._measure,
+               ig._explicit_trial, ig._dense_explicit, ig._rodas_trial, dy._slow_and_fast, dy.dynamics_ref,
+               kn.forces_ref, kn.forces_c_ref, laws.torque_ref, ig.advance, ig.advance_batch):
         index = fn._cache._cache_file._load_index()  # numba's on-disk index: {(signature, target, flags): file}
         if not index:
             pytest.skip("numba's cache is not on disk here (no precompile)")
@@ -377,3 +378,70 @@ def test_the_batched_loop_calls_the_loop_through_its_address():
         ig.advance_batch(0, 4, loop, np.ones(4, dtype=bool), np.full(4, 0.2), np.zeros((4, 2)), runs, r0.method,
                          r0.tol, r0.law, np.zeros(4, dtype=np.int64), np.zeros((4, z.shape[1])), np.zeros((4, 3, 5)))
     assert abs(z[0, 0]) > 1e-4 and z[0, 0] * z[2, 0] < 0  # the torques moved the two arms, each its own way
+
+
+NATIVE_MODULE = """
+import numpy as np
+from numba import njit
+from flexarm.compiled import native
+
+@njit(cache=True)
+def callee(x, a):
+    if a < 0.0:
+        raise ValueError("a must be at least 0")
+    s = 0.0
+    for i in range(x.size):
+        s += x[i] * a
+    return s
+
+@njit(cache=True)
+def caller(x, a):
+    return native(callee, x, a) + 1.0
+"""
+
+NATIVE_PROBE = """
+import sys, numpy as np
+sys.path.insert(0, sys.argv[1])
+import native_probe as m
+value = m.caller(np.arange(4.0), 2.0)
+(sig, cres), = m.caller.overloads.items()
+try:
+    m.caller(np.arange(4.0), -1.0)
+    raised = ""
+except ValueError as exc:
+    raised = str(exc)
+print(repr((value, m.caller.stats.cache_hits[sig], [lib.name for lib in cres.library._linking_libraries], raised)))
+"""
+
+
+def test_a_native_call_links_nothing_and_loads_from_the_cache(tmp_path):
+    """A compiled function calling another through :func:`flexarm.compiled.native`: the caller's library links no
+    code of the callee, a second process loads the caller from numba's cache (registering the callee's symbol
+    before it loads) and gets the same value, and the callee's exception reaches Python from either."""
+    import ast
+    import os
+    import subprocess
+    import sys
+
+    (tmp_path / "native_probe.py").write_text(NATIVE_MODULE)
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    runs = [ast.literal_eval(subprocess.run([sys.executable, "-c", NATIVE_PROBE, str(tmp_path)], env=env, check=True,
+                                            capture_output=True, text=True, timeout=300).stdout.strip())
+            for _ in range(2)]
+    (v1, hits1, links1, err1), (v2, hits2, links2, err2) = runs
+    assert v1 == v2 == 2.0 * (0 + 1 + 2 + 3) + 1.0
+    assert (hits1, hits2) == (0, 1)  # compiled, then loaded
+    assert "callee" not in links1  # (numba's runtime library only)
+    assert err1 == err2 == "a must be at least 0"
+
+
+def test_a_stale_native_callee_is_refused_by_name():
+    """The registration that runs before a cached caller loads refuses a callee that now returns another type
+    than the one the caller was compiled against, and says how to rebuild the cache."""
+    from numba import types
+
+    from flexarm.compiled import _register
+
+    args = (types.Array(types.float64, 2, "C"), types.Array(types.int64, 1, "C"), types.Array(types.float64, 1, "C"))
+    with pytest.raises(RuntimeError, match="stale.*lu_solve now returns none.*expects float64.*make clean"):
+        _register("flexarm.equations.kernel", "lu_solve", args, "a_symbol", types.float64)

@@ -1,4 +1,5 @@
-"""Passing large named tuples to compiled functions by reference.
+"""Passing large named tuples to compiled functions by reference, and calling compiled functions without
+linking them.
 
 numba passes every argument by value, flattened: an array is its meminfo, parent, size, item size, data
 pointer, shape and strides, so a model's :class:`~flexarm.equations.dynamics.Form` and its
@@ -10,16 +11,30 @@ it; :func:`deref` in the callee reads back the value, and the compiler loads onl
 uses. The pointer is valid while the function that made it runs, so it is only passed down into calls,
 never stored or returned. Both are for functions compiled without the reference-counting runtime
 (``_nrt=False``), which is how every compiled function of flexarm's loops is built.
+
+:func:`native` calls a compiled function through its native symbol instead of linking its code into the
+caller. numba links the code of every compiled function a function calls into the caller's module and
+optimizes and translates that module whole, so a function that calls the kernel compiles the kernel a second
+time, and the integration loop, which calls most of flexarm, compiled all of it again (module passes and
+machine code: about half of its compile time). With :func:`native` each function is optimized once, in its
+own library; the caller declares the callee's symbol, and the address is registered with LLVM's symbol table
+when the caller is compiled and again, before its cached code is loaded, in every later process (numba's
+``reload_init``). The call costs what a linked call costs; only the cross-function inlining LLVM could have
+done is lost, which flexarm's large callees never got.
 """
 
 from __future__ import annotations
 
+import functools
+import importlib
+
+import llvmlite.binding as llvm
 from llvmlite import ir
 from numba import types
 from numba.core import cgutils, errors
 from numba.extending import intrinsic
 
-__all__ = ["by_ref", "deref", "field_ref", "item_ref", "PURE"]
+__all__ = ["by_ref", "deref", "field_ref", "item_ref", "native", "PURE"]
 
 
 @intrinsic
@@ -120,7 +135,65 @@ def item_ref(typingctx, lst, index):
     return types.CPointer(lst.item_type)(lst, index), codegen
 
 
+def _overload(dispatcher, argtys: tuple):
+    """The compile result of ``dispatcher`` for ``argtys`` (compiled, or loaded from the cache, first) and the
+    address of its native function."""
+    dispatcher.compile(argtys)
+    cres = dispatcher.overloads[argtys]
+    address = int(cres.library.get_pointer_to_function(cres.fndesc.llvm_func_name))
+    if address == 0:
+        raise RuntimeError(f"{dispatcher.py_func.__qualname__}: its native function was not found in its library")
+    return cres, address
+
+
+def _register(module: str, qualname: str, argtys: tuple, symbol: str, restype) -> None:
+    """Before a function's cached code that calls ``module.qualname`` through :func:`native` is loaded: that
+    function's native code for ``argtys`` (compiled or loaded now) under the symbol the caller was compiled
+    against."""
+    obj = importlib.import_module(module)
+    for part in qualname.split("."):
+        obj = getattr(obj, part)
+    cres, address = _overload(obj, argtys)
+    if cres.signature.return_type != restype:
+        raise RuntimeError(f"flexarm's compiled cache is stale: {qualname} now returns {cres.signature.return_type}, "
+                           f"where its cached caller expects {restype}; run `make clean` (or delete the .nbi and "
+                           ".nbc files under src/) and compile again")
+    llvm.add_symbol(symbol, address)
+
+
+@intrinsic
+def native(typingctx, fn, *args):
+    """``fn(*args)`` for a compiled function ``fn``, called through its native symbol rather than linked into the
+    caller (see the module's notes). ``fn`` is compiled (or loaded) for the arguments' types when the caller is
+    typed; an exception it raises propagates as from a direct call."""
+    if not isinstance(fn, types.Dispatcher):
+        return None
+    if len(args) == 1 and isinstance(args[0], types.StarArgTuple):
+        args = tuple(args[0].types)
+    argtys = tuple(types.unliteral(a) for a in args)
+    dispatcher = fn.dispatcher
+    cres, address = _overload(dispatcher, argtys)
+    restype = cres.signature.return_type
+    symbol = cres.fndesc.llvm_func_name
+    llvm.add_symbol(symbol, address)
+    py = dispatcher.py_func
+    reload = functools.partial(_register, py.__module__, py.__qualname__, argtys, symbol, restype)
+
+    def codegen(context, builder, signature, cargs):
+        context.active_code_library._reload_init.add(reload)
+        fnty = context.call_conv.get_function_type(restype, argtys)
+        callee = cgutils.get_or_insert_function(builder.module, fnty, symbol)
+        values = [context.cast(builder, builder.extract_value(cargs[1], i), a, t)
+                  for i, (a, t) in enumerate(zip(args, argtys))]
+        status, out = context.call_conv.call_function(builder, callee, restype, argtys, values)
+        with cgutils.if_unlikely(builder, status.is_error):
+            context.call_conv.return_status_propagate(builder, status)
+        return out
+
+    return restype(fn, types.StarArgTuple(tuple(args))), codegen
+
+
 #: their pure-Python twins (a reference is the value itself), for compiled code run as Python on symbolic arrays
 #: (:func:`flexarm.equations.symbolic.pure`)
-PURE = {by_ref: lambda value: value, deref: lambda ref: ref,
+PURE = {by_ref: lambda value: value, deref: lambda ref: ref, native: lambda fn, *args: fn(*args),
         field_ref: lambda ref, key: getattr(ref, key) if isinstance(key, str) else ref[key]}

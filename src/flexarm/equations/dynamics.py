@@ -30,7 +30,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from ..compiled import by_ref, deref, field_ref
+from ..compiled import by_ref, deref, field_ref, native
 from . import kernel as kn
 from .kernel import KernelData, Work
 
@@ -106,7 +106,7 @@ def _slow_and_fast(model, sdd, F):
     q, qd, f, w, Mss = ws.y3[0], ws.y3[1], ws.y3[2], ws.kw, ws.Mss
     slow, fast = form.slow, form.fast
     ns, nf = slow.size, fast.size
-    kn.forces_inline(q, qd, form.kd, w)
+    native(kn.forces_ref, q, qd, field_ref(field_ref(model, 0), "kd"), field_ref(field_ref(model, 1), "kw"))
     M = w.M
     h = w.vq[kn.VH]
     for i in range(ns):
@@ -142,9 +142,9 @@ def _newton_matrix(form, ws, model):
         rj = q[fast[j]]
         h = 1e-6 * (1.0 + abs(rj))
         q[fast[j]] = rj + h
-        _slow_and_fast(model, sp, Fp)
+        native(_slow_and_fast, model, sp, Fp)
         q[fast[j]] = rj - h
-        _slow_and_fast(model, sm, Fm)
+        native(_slow_and_fast, model, sm, Fm)
         q[fast[j]] = rj
         for i in range(nf):
             ws.J[i, j] = (Fp[i] - Fm[i]) / (2.0 * h)
@@ -292,7 +292,7 @@ def _manifold(form, ws, model):
             for i in range(nf):
                 q[fast[i]] = r[i]
             stats[STAT_KERNEL] += 1.0
-            if not _slow_and_fast(model, sdd, ws.rv[1]):
+            if not native(_slow_and_fast, model, sdd, ws.rv[1]):
                 return -2
         within = False
         if it == 1 and stage:  # what one Newton step would have left: the next step's choice of iterations
@@ -374,7 +374,7 @@ def end_step(model, allowed, keep):
     if stats[STAT_ITERS] == 1.0:
         stats[STAT_EVALS] += 1.0
         stats[STAT_KERNEL] += 1.0
-        if not _slow_and_fast(model, ws.sv[0], ws.rv[1]):
+        if not native(_slow_and_fast, model, ws.sv[0], ws.rv[1]):
             return -2
         if keep:
             _keep(form, ws)
@@ -408,7 +408,7 @@ def end_step(model, allowed, keep):
 @njit(cache=True, _nrt=False)
 def dynamics(y, tau, out, form, ws):
     """ẏ into ``out`` for the state y = (q_s, q̇_s) under joint torques τ; returns the status (0 ok)."""
-    return dynamics_ref(y, tau, out, by_ref((form, ws)))
+    return native(dynamics_ref, y, tau, out, by_ref((form, ws)))
 
 
 @njit(cache=True, _nrt=False)
@@ -576,7 +576,7 @@ def reconstruct(Y, T, form, ws, Q, QD):
             for i in range(fast.size):
                 j = fast[i]
                 ws.rv[0, i] = 3.0 * (Q[k - 1, j] - Q[k - 2, j]) + Q[k - 3, j]
-        st = dynamics_ref(Y[k], T[k], out, model)
+        st = native(dynamics_ref, Y[k], T[k], out, model)
         if st < 0:
             ws.stats[STAT_PREDICT] = 0.0
             return st

@@ -46,9 +46,9 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from ..compiled import by_ref, deref
+from ..compiled import by_ref, deref, native
 
-__all__ = ["KernelData", "Work", "PointSet", "kernel_data", "work", "point_set", "forces", "forces_ref", "forces_c",
+__all__ = ["KernelData", "Work", "PointSet", "kernel_data", "work", "point_set", "forces", "forces_ref", "forces_c", "forces_c_ref",
            "accel", "accel_ref", "accel_c", "chol_solve", "chol_subst", "lu_factor", "lu_solve", "energy_series", "frames",
            "frames_series", "frames_series_c", "points_series", "deflection_series", "divergence_margin", "link_point", "FRAME_COLUMNS",
            "PANEL_TURN_LIMIT", "pack_t", "t_index"]
@@ -759,9 +759,11 @@ def _exact_link_sums(li, q, qd, kd, w, z):
             lin[XS, 7], lin[XS, 8], rLx, rLy, rLdx, rLdy, b0x, b0y)
 
 
-def _forces(q, qd, kd, w):
+def _forces(q, qd, kd_ref, w_ref):
     """M into w.M, c, gy (Σ m ∂p_y/∂q) and h = c + D q̇ + K q + g into w.vq, the link frames into w.frame;
-    returns the gravity potential. Compiled as :func:`forces` and, from the same code, :func:`forces_c`."""
+    returns the gravity potential. The kernel data and the workspace come by reference (:mod:`flexarm.compiled`).
+    Compiled as :func:`forces_ref` and, from the same code, :func:`forces_c_ref` (complex states)."""
+    kd, w = deref(kd_ref), deref(w_ref)
     nq = kd.nq
     nj = kd.nj
     M, A, act, F = w.M, w.A, w.act, w.frame
@@ -811,8 +813,8 @@ def _forces(q, qd, kd, w):
         m0 = kd.link[li, M0]
         # ---- link sums as functions of the link's own modal coordinates (link frame)
         if kd.exact and n > 0:
-            s1x, s1y, s1dx, s1dy, subx, suby, Iaa, rrd, wub, rLx, rLy, rLdx, rLdy, bLx, bLy = _exact_link(
-                li, q, qd, kd, w, z)
+            s1x, s1y, s1dx, s1dy, subx, suby, Iaa, rrd, wub, rLx, rLy, rLdx, rLdy, bLx, bLy = native(
+                _exact_link, li, q, qd, kd, w, z)
         else:
             s1x, s1y, s1dx, s1dy, subx, suby, Iaa, rrd, wub, rLx, rLy, rLdx, rLdy, bLx, bLy = _second_order_link(
                 li, q, qd, kd, w, z)
@@ -899,7 +901,7 @@ def energy_series(Q, QD, kd, w, T, Vg):
     nq = kd.nq
     kd_ref, w_ref = by_ref(kd), by_ref(w)
     for k in range(Q.shape[0]):
-        Vg[k] = forces_ref(Q[k], QD[k], kd_ref, w_ref)
+        Vg[k] = native(forces_ref, Q[k], QD[k], kd_ref, w_ref)
         s = 0.0
         for i in range(nq):
             for j in range(nq):
@@ -1028,27 +1030,24 @@ def _variant(fn, name: str, **names):
 #: the exact beam's link sums (the node loops are long: compiled apart, a call per link is cheap).
 _exact_link = njit(cache=True, _nrt=False, no_cpython_wrapper=True)(_variant(_exact_link_sums, "_exact_link"))
 _exact_link_c = njit(cache=True, _nrt=False, no_cpython_wrapper=True)(_variant(_exact_link_sums, "_exact_link_c"))
-#: M, c, g, h and the frames of a complex state (:func:`_forces`: complex steps:
-#: Rodas4's Jacobian, the linearization).
-forces_c = njit(cache=True, _nrt=False)(_variant(_forces, "forces_c", _exact_link=_exact_link_c))
-#: the same kernel inlined where it is called: in :func:`forces_ref` and in the stage solve of a slaved model
-#: (flexarm.equations.dynamics._slow_and_fast, itself one compiled function), where LLVM then drops the parts of M
-#: and h that the solve does not read — an AIM(1 of 3) evaluation costs 1.5 µs instead of 2.9 µs
-forces_inline = njit(cache=True, _nrt=False, inline="always")(_variant(_forces, "forces_inline"))
-
-
-@njit(cache=True, _nrt=False)
-def forces_ref(q, qd, kd_ref, w_ref):
-    """:func:`forces` with the kernel data and the workspace by reference (:mod:`flexarm.compiled`; by value they
-    are about 200 words, copied at each call): the real kernel, compiled once, as the model's evaluation calls it."""
-    return forces_inline(q, qd, deref(kd_ref), deref(w_ref))
+#: the kernel (:func:`_forces`) with its data by reference: the real kernel, compiled once, which every evaluation
+#: calls (the model's, the AIM's stage solve, the energy series), and the complex one (complex steps: Rodas4's
+#: Jacobian, the linearization)
+forces_ref = njit(cache=True, _nrt=False)(_variant(_forces, "forces_ref"))
+forces_c_ref = njit(cache=True, _nrt=False)(_variant(_forces, "forces_c_ref", _exact_link=_exact_link_c))
 
 
 @njit(cache=True, _nrt=False)
 def forces(q, qd, kd, w):
     """M into w.M, c, gy and h into w.vq, the link frames into w.frame of a real state; returns the gravity
     potential (:func:`_forces`)."""
-    return forces_ref(q, qd, by_ref(kd), by_ref(w))
+    return native(forces_ref, q, qd, by_ref(kd), by_ref(w))
+
+
+@njit(cache=True, _nrt=False)
+def forces_c(q, qd, kd, w):
+    """:func:`forces` of a complex state (complex steps)."""
+    return native(forces_c_ref, q, qd, by_ref(kd), by_ref(w))
 
 
 @njit(cache=True, _nrt=False, inline="always")
@@ -1063,17 +1062,17 @@ def _solve_accel(f, w, out):
 
 def _accel(q, qd, f, kd, w, out):
     """q̈ = M⁻¹ (f − h) into ``out``; False when M is not positive definite. Leaves M's factor in w.M."""
-    forces(q, qd, kd, w)
+    native(forces_ref, q, qd, by_ref(kd), by_ref(w))
     return _solve_accel(f, w, out)
 
 
 @njit(cache=True, _nrt=False, inline="always")
 def accel_ref(q, qd, f, kd_ref, w_ref, out):
     """:func:`accel` with the kernel data and the workspace by reference (:func:`forces_ref`)."""
-    forces_ref(q, qd, kd_ref, w_ref)
+    native(forces_ref, q, qd, kd_ref, w_ref)
     return _solve_accel(f, deref(w_ref), out)
 
 
-#: :func:`_accel` for real states (through :func:`forces`) and for complex ones (through :func:`forces_c`)
+#: :func:`_accel` for real states (through :func:`forces_ref`) and for complex ones (through :func:`forces_c_ref`)
 accel = njit(cache=True, _nrt=False, inline="always")(_variant(_accel, "accel"))
-accel_c = njit(cache=True, _nrt=False, inline="always")(_variant(_accel, "accel_c", forces=forces_c))
+accel_c = njit(cache=True, _nrt=False, inline="always")(_variant(_accel, "accel_c", forces_ref=forces_c_ref))

@@ -43,7 +43,7 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from ..compiled import by_ref, deref
+from ..compiled import by_ref, deref, native
 from .expr import Bin, Call, Expression, Neg, Node, Var, evaluate, has_t
 from .feedback import FeedbackData, LinearFeedback, readonly
 from .torques import ExpressionTorque, HeldTorque, PDController, TabulatedTorque, ZeroTorque
@@ -535,7 +535,7 @@ def torque(t, theta, omega, law, stack, out):
         Receives the torques (N m); all nan if an array has the wrong size (``stack`` shorter than
         ``stack_size(law)``, or ``theta``, ``omega``, ``out`` not of size n). Nothing is allocated.
     """
-    torque_ref(t, theta, omega, by_ref((law,)), stack, out)
+    native(torque_ref, t, theta, omega, by_ref((law,)), stack, out)
 
 
 @njit(cache=True, _nrt=False, error_model="numpy", no_cpython_wrapper=True)

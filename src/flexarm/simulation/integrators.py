@@ -52,7 +52,7 @@ from numba.extending import intrinsic
 from numba.typed import List
 from numpy.typing import NDArray
 
-from ..compiled import by_ref, deref, item_ref
+from ..compiled import by_ref, deref, item_ref, native
 from ..equations import dynamics as dy
 from ..equations import kernel as kn
 from ..equations.model import entry_point
@@ -262,7 +262,7 @@ def _torque(t, z, law, buf, nj, law_ref):
     fb = buf.fb
     ny = z.size - 2 - fb.nz
     ns = ny // 2
-    lw.torque_ref(t, z[:nj], z[ns:ns + nj], law_ref, buf.stack, buf.tau)
+    native(lw.torque_ref, t, z[:nj], z[ns:ns + nj], law_ref, buf.stack, buf.tau)
     if law.held:
         for i in range(nj):
             buf.tau[i] += buf.hold[i]
@@ -379,7 +379,7 @@ def system_rhs(t, z, out, form, law, buf, ws, refs):
         if not np.isfinite(tau[i]):
             return -6
         p += tau[i] * z[ns + i]
-    st = dy.dynamics_ref(z[:ny], tau, out[:ny], refs[0])
+    st = native(dy.dynamics_ref, z[:ny], tau, out[:ny], refs[0])
     if st < 0:
         return st
     if fb.nz > 0:  # a continuous controller's states
@@ -503,9 +503,11 @@ def _explicit_stage(st, t, h, t_cut, z, mth, form, law, buf, ws, refs, s):
     return code
 
 
-@njit(cache=True, _nrt=False, inline="always")
-def _explicit_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, refs, s):
-    """One step of the explicit pair: the new state into tmp[0], stages into K; returns (error norm, status)."""
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True)
+def _explicit_trial(t, h, t_cut, z, f, parts, refs, s):
+    """One step of the explicit pair: the new state into tmp[0], stages into K; returns (error norm, status).
+    ``parts`` = by_ref((mth, tol, form, law, buf, ws))."""
+    mth, tol, form, law, buf, ws = deref(parts)
     B, E, E3 = mth.B, mth.E, mth.E3
     S = mth.stages
     K = buf.K
@@ -582,9 +584,9 @@ def _system_jacobian(t, z, form, law, buf, ws, exact):
                 for j in range(n2):
                     Tz[k, j] = 0.0
     if exact:
-        code = dy.state_jacobian(z[:ny], tau, Jy, Jtau, form, ws)
+        code = native(dy.state_jacobian, z[:ny], tau, Jy, Jtau, form, ws)
     else:
-        code = dy.state_jacobian_fd(z[:ny], tau, Jy, Jtau, form, ws)
+        code = native(dy.state_jacobian_fd, z[:ny], tau, Jy, Jtau, form, ws)
     if code < 0:
         return code
     Jz[:, :] = 0.0
@@ -705,10 +707,11 @@ def _stage_solve(J, G, piv, x, red, hg):
         x[k] = hg * acc
 
 
-@njit(cache=True, _nrt=False, inline="always")
-def _rodas_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, refs, s):
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True)
+def _rodas_trial(t, h, t_cut, z, f, parts, refs, s):
     """One Rosenbrock step (RODAS4 or ROS34PW2) with the Jacobian in Jz: the new state into tmp[0]; returns
-    (error norm, status)."""
+    (error norm, status). ``parts`` = by_ref((mth, tol, form, law, buf, ws))."""
+    mth, tol, form, law, buf, ws = deref(parts)
     Ar, Cr, Mr, alpha, gamma = mth.RA, mth.RC, mth.RM, mth.Ralpha, mth.Rgamma
     g = gamma[0]
     K, G, piv, J = buf.K, buf.G, buf.piv, buf.Jz
@@ -756,9 +759,11 @@ def _rodas_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, refs, s):
 # ====================================================================== dense output
 
 
-@njit(cache=True, _nrt=False, inline="always")
-def _dense_explicit(t, h, t_new, t_cut, k_out, z, f, mth, form, law, buf, ws, refs, s):
-    """Outputs at t_eval inside (t, t_new] from the explicit pair's interpolant; returns (k_out, status)."""
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True)
+def _dense_explicit(t, h, t_new, t_cut, k_out, z, f, parts, refs, s):
+    """Outputs at t_eval inside (t, t_new] from the explicit pair's interpolant; returns (k_out, status).
+    ``parts`` = by_ref((mth, tol, form, law, buf, ws))."""
+    mth, tol, form, law, buf, ws = deref(parts)
     P, D = mth.P, mth.D
     S = mth.stages
     K, Y, TT, te = buf.K, buf.Y, buf.TT, buf.t_eval
@@ -950,6 +955,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
     """
     z, f, s = carry.z, carry.f, carry.s
     refs = _refs(form, ws, law)  # the equations' and the law's data, by reference to each evaluation
+    parts = by_ref((mth, tol, form, law, buf, ws))  # the loop's data, by reference to each trial step
     n = z.size
     t = s[S_T]
     k_out = int(s[S_KOUT])
@@ -959,18 +965,18 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
     if s[S_H] <= 0.0:  # the first call: the slope and the first step
         s[S_MODE] = mth.start
         _samples_due(t, z, law, buf, s)
-        code = _converged_rhs(t, z, f, form, law, buf, ws, 0.0)
+        code = native(_converged_rhs, t, z, f, form, law, buf, ws, 0.0)
         s[S_NFEV] += 1
         if code < 0:
             return code
         order = mth.order if s[S_MODE] == EXPLICIT else 3
-        h0, code = _initial_step(t, z, f, t1, order, tol, form, law, buf, ws, refs)
+        h0, code = native(_initial_step, t, z, f, t1, order, tol, form, law, buf, ws, refs)
         s[S_NFEV] += 1
         s[S_H] = h0
         if code < 0:
             return code
     elif s[S_RESTART] != 0.0:  # the input changed at t (a new action): the slope again, as after a breakpoint
-        code = _converged_rhs(t, z, f, form, law, buf, ws, _newton_allowed(z, s[S_H], tol, buf))
+        code = native(_converged_rhs, t, z, f, form, law, buf, ws, _newton_allowed(z, s[S_H], tol, buf))
         s[S_NFEV] += 1
         if code < 0:
             return code
@@ -997,11 +1003,11 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
             t_end = breaks[ib]
         if rodas:
             if s[S_JAGE] < 0 or s[S_JAGE] >= mth.reuse:
-                code = _system_jacobian(t, z, form, law, buf, ws, mth.reuse == 0)
+                code = native(_system_jacobian, t, z, form, law, buf, ws, mth.reuse == 0)
                 s[S_NJEV] += 1
                 s[S_JAGE] = 0
             else:  # a W-method keeps its Jacobian; ∂f/∂t is taken new (the kept ∂f/∂τ times the law's rate now)
-                code = _time_derivative(t, z, form, law, buf, ws)
+                code = native(_time_derivative, t, z, form, law, buf, ws)
             if code < 0:
                 s[S_T] = t
                 s[S_KOUT] = k_out
@@ -1022,9 +1028,9 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
             # a step that lands on a breakpoint sees the input's left limit there (the restart after it the right one)
             t_cut = np.nextafter(t_end, -np.inf) if (t_new == t_end and t_end < t1) else np.inf
             if rodas:
-                en, code = _rodas_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, refs, s)
+                en, code = native(_rodas_trial, t, h, t_cut, z, f, parts, refs, s)
             else:
-                en, code = _explicit_trial(t, h, t_cut, z, f, mth, tol, form, law, buf, ws, refs, s)
+                en, code = native(_explicit_trial, t, h, t_cut, z, f, parts, refs, s)
             if code == 0 and not np.isfinite(en):
                 code = -3
             if code < 0:  # a stage the equations cannot take (a step far too long): reject, shorten
@@ -1038,7 +1044,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
             h_abs *= fac
             rejected = True
             if rodas and s[S_JAGE] > 0:  # rejected with a kept Jacobian: a new one before the next trial
-                code = _system_jacobian(t, z, form, law, buf, ws, mth.reuse == 0)
+                code = native(_system_jacobian, t, z, form, law, buf, ws, mth.reuse == 0)
                 s[S_NJEV] += 1
                 s[S_JAGE] = 0
                 if code < 0:
@@ -1055,7 +1061,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
         slaved = form.manifold != 0
         refined = False
         if slaved:  # the manifold at the new state: the base of the next step and its Newton iterations per stage
-            code = dy.end_step(refs[0], _newton_allowed(zn, h_abs, tol, buf), t_new == t_end)
+            code = native(dy.end_step, refs[0], _newton_allowed(zn, h_abs, tol, buf), t_new == t_end)
             if code < 0:
                 s[S_T] = t
                 s[S_KOUT] = k_out
@@ -1076,7 +1082,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
             switch = _stiffness_test(h, zn, mth, buf, s)
         t_out = t_new
         if margin <= 0.0:  # the run ends where the margin crossed zero, as scipy's terminal event does
-            t_out = t + _locate_divergence(t, h, z, f, zn, slope, s[S_MARGIN], margin, form, law, buf, ws, s) * h
+            t_out = t + native(_locate_divergence, t, h, z, f, zn, slope, s[S_MARGIN], margin, form, law, buf, ws, s) * h
         s[S_MARGIN] = margin
         s[S_MARGIN_MIN] = min(s[S_MARGIN_MIN], margin)  # (the least over the accepted steps, between output rows too)
         # outputs inside (t, t_out]
@@ -1084,7 +1090,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
             if rodas:
                 k_out = _dense_hermite(t, h, t_out, k_out, z, f, zn, fn, law, form, buf, refs)
             elif k_out < buf.t_eval.size and buf.t_eval[k_out] <= t_out:
-                k_out, code = _dense_explicit(t, h, t_out, t_cut, k_out, z, f, mth, form, law, buf, ws, refs, s)
+                k_out, code = native(_dense_explicit, t, h, t_out, t_cut, k_out, z, f, parts, refs, s)
                 if code < 0:
                     s[S_T] = t
                     s[S_KOUT] = k_out
@@ -1113,8 +1119,8 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
         if ib < breaks.size and t >= breaks[ib]:
             ib += 1
             _samples_due(t, z, law, buf, s)
-            code = _converged_rhs(np.nextafter(t, np.inf), z, f, form, law, buf, ws,
-                                  _newton_allowed(z, h_abs, tol, buf))
+            code = native(_converged_rhs, np.nextafter(t, np.inf), z, f, form, law, buf, ws,
+                          _newton_allowed(z, h_abs, tol, buf))
             s[S_NFEV] += 1
             if code < 0:
                 s[S_T] = t
