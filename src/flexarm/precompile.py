@@ -3,17 +3,22 @@
 Run once after installing (``make install`` does): it runs a tiny arm through every compiled function —
 the kernel for real and complex states, the model's evaluation (AIM manifold included), the geometry
 and energy series, the torque laws, and the one integration loop (explicit pairs, Rodas4, the switch of
-``auto``) and the loop over many runs of the batched environment — so that no later run compiles. Two
-processes share the work in two stages. First the model's evaluation (beginning with the AIM's kernel solve)
-and the torque laws in one, and in the other the real kernel, which that evaluation calls too, then the
-complex-step kernel. Then the loop, which calls them all, in one; and in the other, beside it, the loop's callees
-that it meets last (:func:`_loop_helpers`), then what calls no loop: the slaved coordinates of output rows, the
-energy, point and deflection series, the MPC's condensing, the batched loop's typed list of runs, the torque of
-a run, the real frames, and the batched loop itself, which calls the loop through its address rather than
-linking it. A part that needs a function the other process is still compiling compiles it too (numba finds
-no cache entry yet): the order keeps that to the beam's small link sums, which both processes compile at the
-start; the series are in the cache long before the loop, after its own compile, builds its first result.
-Loading the cache afterwards takes well under a second.
+``auto``) and the loop over many runs of the batched environment — so that no later run compiles.
+
+The large compiled functions call one another through their native symbols (:func:`flexarm.compiled.native`),
+so each is optimized once; but a caller is typed against its callee's compiled code, so a callee compiles
+before its callers. Two processes share the work in two stages, each process's list in that order:
+
+1. the real kernel, the AIM's kernel solve, the model's evaluation that calls them and the torque laws; beside
+   them the MPC's condensing (which calls no kernel), then the complex-step kernel and its Jacobian and frames;
+2. the loop's trial steps (explicit, dense output, Rosenbrock), then the loop; beside them the loop's other
+   callees (the system Jacobian, the divergence location, the end of an accepted step, ∂ż/∂t), then what calls
+   no loop: the slaved coordinates of output rows, the energy, point and deflection series, the batched loop's
+   typed list of runs, the torque of a run, the real frames, and the batched loop itself, which calls the loop
+   through its address.
+
+A part that needs a function the other process has not cached yet compiles it too (numba finds no cache entry):
+the order keeps that to the beam's small link sums. Loading the cache afterwards takes well under a second.
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-PARTS = ("complex", "real", "loop", "helpers", "series", "lists", "batch")
+PARTS = ("kernel", "complex", "loop", "helpers", "series", "lists", "batch")
 #: the torque of the runs that compile the loop: the loop's part and :func:`_loop_helpers` must pass the loop's
 #: callees the same law type
 LAW = ("0.1*step(0.005 - t)", "0.05")
@@ -66,10 +71,18 @@ def _condensing() -> None:
 
 def _compile_like(fn, *args) -> None:
     """Compile ``fn`` for the numba types of the example ``args`` (as its callers pass them), without running it;
-    a :class:`Ref` stands for :func:`~flexarm.compiled.by_ref` of its value."""
+    a :class:`Ref` stands for :func:`~flexarm.compiled.by_ref` of its value, a numba type for itself."""
+    from numba import types
+
+    fn.compile(tuple(_numba_type(a) for a in args))
+
+
+def _numba_type(a):
     from numba import typeof, types
 
-    fn.compile(tuple(types.CPointer(typeof(a.value)) if isinstance(a, Ref) else typeof(a) for a in args))
+    if isinstance(a, types.Type):
+        return a
+    return types.CPointer(typeof(a.value)) if isinstance(a, Ref) else typeof(a)
 
 
 class Ref(NamedTuple):
@@ -78,10 +91,12 @@ class Ref(NamedTuple):
     value: tuple
 
 
-def _loop_helpers(model) -> None:
-    """The loop's larger callees that it meets last (the system Jacobian with its finite differences and ∂ż/∂t,
-    the divergence location, the end of an accepted step), compiled for the types the loop passes them, so that
-    the loop, compiled meanwhile in another process, finds them in the cache instead of compiling them itself."""
+def _loop_run(model):
+    """A run of the compiled loop as the loop's part compiles it (``auto``: both methods' data), its parts and
+    the types of the references the loop makes: (form, ws), (law,) for the evaluations and (mth, tol, form, law,
+    buf, ws) for the trial steps."""
+    from numba import typeof, types
+
     from .equations import dynamics as dy
     from .inputs import laws
     from .inputs.torques import ExpressionTorque
@@ -90,18 +105,44 @@ def _loop_helpers(model) -> None:
     law = laws.compile_law(ExpressionTorque(list(LAW)), 2)
     run = ig.CompiledRun(model.form, dy.scratch(model.form), law, "auto", np.zeros(model.n_state + 2), 0.0,
                          rtol=1e-6, atol=1e-9, t_eval=np.zeros(3), ratio=1.0)
+    refs = types.Tuple((types.CPointer(typeof((run.form, run.ws))), types.CPointer(typeof((run.law,)))))
+    parts = Ref((run.method, run.tol, run.form, run.law, run.buf, run.ws))
+    return run, refs, parts
+
+
+def _loop_helpers(model) -> None:
+    """The loop's callees that its own part does not compile first (the system Jacobian with its finite
+    differences, ∂ż/∂t, the divergence location, the end of an accepted step), compiled for the types the loop
+    passes them, so that the loop, compiled meanwhile in another process, finds them in the cache."""
+    from .simulation import integrators as ig
+    from .equations import dynamics as dy
+
+    run, _, _ = _loop_run(model)
     z, s, row, parts = run.carry.z, run.carry.s, run.buf.tmp[0], (run.form, run.law, run.buf, run.ws)
     _compile_like(ig._system_jacobian, 0.0, z, *parts, True)
+    _compile_like(ig._time_derivative, 0.0, z, *parts)
     _compile_like(ig._locate_divergence, 0.0, 0.0, z, z, row, row, 0.0, 0.0, *parts, s)
     _compile_like(dy.end_step, Ref((run.form, run.ws)), 0.0, True)
 
 
+def _loop_trials(model) -> None:
+    """The loop's trial steps (the explicit pair's, its dense output, the Rosenbrock step), compiled for the types
+    the loop passes them, before the loop itself."""
+    from .simulation import integrators as ig
+
+    run, refs, parts = _loop_run(model)
+    z, f, s = run.carry.z, run.carry.f, run.carry.s
+    _compile_like(ig._explicit_trial, 0.0, 0.0, 0.0, z, f, parts, refs, s)
+    _compile_like(ig._dense_explicit, 0.0, 0.0, 0.0, 0.0, 0, z, f, parts, refs, s)
+    _compile_like(ig._rodas_trial, 0.0, 0.0, 0.0, z, f, parts, refs, s)
+
+
 def compile_part(part: str) -> None:
-    """Compile one part: "complex" (the real kernel, then the complex-step kernel, Jacobian and geometry), "real"
-    (the AIM's kernel solve, then the model's evaluation, the torque laws), "loop" (the integration loop and what
-    calls it), "helpers" (:func:`_loop_helpers`), "series" (the slaved coordinates of output rows, the real
-    kernel's energy, point and deflection series, the MPC's condensing), "lists" (the typed list of runs of the
-    batched loop, a run's torque, the real frames) or "batch" (the loop over many runs,
+    """Compile one part: "kernel" (the real kernel, the AIM's kernel solve, the model's evaluation, the torque
+    laws), "complex" (the MPC's condensing, then the complex-step kernel, Jacobian and geometry), "loop" (the
+    loop's trial steps, then the integration loop and what calls it), "helpers" (:func:`_loop_helpers`), "series"
+    (the slaved coordinates of output rows, the real kernel's energy, point and deflection series), "lists" (the
+    typed list of runs of the batched loop, a run's torque, the real frames) or "batch" (the loop over many runs,
     :func:`~flexarm.simulation.integrators.advance_batch`, and the lists)."""
     model = _model()
     nq = model.n_q
@@ -109,20 +150,18 @@ def compile_part(part: str) -> None:
     if part == "complex":
         from .equations import kernel as kn
 
-        model.mass_matrix(q)  # the real kernel, which the real part's evaluation calls (it compiles the AIM's solve)
+        _condensing()
         kn.forces_c(q.astype(complex), q.astype(complex), model.form.kd, kn.work(model.form.kd, np.complex128))
         model.state_jacobian(np.zeros(2 * nq), np.zeros(model.n_joints))
         model.frames(q.astype(complex))
-    elif part == "real":
+    elif part == "kernel":
+        from .equations import dynamics as dy
         from .reduction import AIM
 
-        from .equations import dynamics as dy
-
+        model.mass_matrix(q)  # the real kernel (and the beam's link sums, which the AIM's solve calls too)
         aim = AIM(1).reduce(model)
-        # first the AIM's kernel solve, for the types the evaluation passes it (meanwhile the complex part compiles
-        # the real kernel, which the evaluation calls too)
         ws = dy.scratch(aim.form)
-        _compile_like(dy._slow_and_fast, Ref((aim.form, ws)), ws.sv[0], ws.rv[1])
+        _compile_like(dy._slow_and_fast, Ref((aim.form, ws)), ws.sv[0], ws.rv[1])  # as the evaluation passes it
         for m in (model, aim):
             m.rhs(0.0, np.zeros(m.n_state), np.zeros(m.n_joints))
             m.divergence_margin(np.zeros(m.n_state))
@@ -135,7 +174,6 @@ def compile_part(part: str) -> None:
         model.energies(np.zeros((1, nq)), np.zeros((1, nq)))
         model.points(q, [(2, 0.1)])
         model.deflection(q, 2, [0.1])
-        _condensing()
     elif part == "helpers":
         _loop_helpers(model)
     elif part in ("lists", "batch"):  # the batched environment's runs (FlexibleArmVectorEnv), then its loop
@@ -165,6 +203,7 @@ def compile_part(part: str) -> None:
         from .reduction import AIM
         from .simulation.simulate import simulate
 
+        _loop_trials(model)
         law = ExpressionTorque(list(LAW))
         t = np.linspace(0.0, 0.01, 3)
         for m in (model, AIM(1).reduce(model)):
@@ -184,10 +223,10 @@ def precompile() -> float:
     """Compile everything (in two processes where the parts are independent); returns the seconds it took."""
     start = time.perf_counter()
     other = _spawn("complex")
-    compile_part("real")
+    compile_part("kernel")
     if other.wait() != 0:
-        raise RuntimeError("flexarm.precompile: compiling the complex kernel failed")
-    # beside the loop: the callees it meets last, then the batched loop and its list of runs (which link no loop)
+        raise RuntimeError("flexarm.precompile: compiling the MPC's condensing or the complex kernel failed")
+    # beside the loop: its other callees, then the batched loop and its list of runs (which link no loop)
     lists = _spawn("helpers", "series", "lists", "batch")
     compile_part("loop")
     if lists.wait() != 0:
