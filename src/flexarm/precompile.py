@@ -92,9 +92,9 @@ class Ref(NamedTuple):
 
 
 def _loop_run(model):
-    """A run of the compiled loop as the loop's part compiles it (``auto``: both methods' data), its parts and
-    the types of the references the loop makes: (form, ws), (law,) for the evaluations and (mth, tol, form, law,
-    buf, ws) for the trial steps."""
+    """A run of the compiled loop as the loop's part compiles it (``auto``: both methods' data), the type of the
+    references the loop makes for the evaluations, (form, ws) and (law,), and the loop's own references, (mth, tol,
+    law) and the run's (buf, carry, form, ws), which the trial steps take."""
     from numba import typeof, types
 
     from .equations import dynamics as dy
@@ -106,8 +106,7 @@ def _loop_run(model):
     run = ig.CompiledRun(model.form, dy.scratch(model.form), law, "auto", np.zeros(model.n_state + 2), 0.0,
                          rtol=1e-6, atol=1e-9, t_eval=np.zeros(3), ratio=1.0)
     refs = types.Tuple((types.CPointer(typeof((run.form, run.ws))), types.CPointer(typeof((run.law,)))))
-    parts = Ref((run.method, run.tol, run.form, run.law, run.buf, run.ws))
-    return run, refs, parts
+    return run, refs, (Ref((run.method, run.tol, run.law)), Ref(run.parts))
 
 
 def _loop_helpers(model) -> None:
@@ -130,11 +129,11 @@ def _loop_trials(model) -> None:
     the loop passes them, before the loop itself."""
     from .simulation import integrators as ig
 
-    run, refs, parts = _loop_run(model)
+    run, refs, (shared, own) = _loop_run(model)
     z, f, s = run.carry.z, run.carry.f, run.carry.s
-    _compile_like(ig._explicit_trial, 0.0, 0.0, 0.0, z, f, parts, refs, s)
-    _compile_like(ig._dense_explicit, 0.0, 0.0, 0.0, 0.0, 0, z, f, parts, refs, s)
-    _compile_like(ig._rodas_trial, 0.0, 0.0, 0.0, z, f, parts, refs, s)
+    _compile_like(ig._explicit_trial, 0.0, 0.0, 0.0, z, f, shared, own, refs, s)
+    _compile_like(ig._dense_explicit, 0.0, 0.0, 0.0, 0.0, 0, z, f, shared, own, refs, s)
+    _compile_like(ig._rodas_trial, 0.0, 0.0, 0.0, z, f, shared, own, refs, s)
 
 
 def compile_part(part: str) -> None:

@@ -504,10 +504,11 @@ def _explicit_stage(st, t, h, t_cut, z, mth, form, law, buf, ws, refs, s):
 
 
 @njit(cache=True, _nrt=False, no_cpython_wrapper=True)
-def _explicit_trial(t, h, t_cut, z, f, parts, refs, s):
+def _explicit_trial(t, h, t_cut, z, f, shared, run, refs, s):
     """One step of the explicit pair: the new state into tmp[0], stages into K; returns (error norm, status).
-    ``parts`` = by_ref((mth, tol, form, law, buf, ws))."""
-    mth, tol, form, law, buf, ws = deref(parts)
+    ``shared``, ``run``: the loop's references (:func:`_advance`)."""
+    mth, tol, law = deref(shared)
+    buf, _, form, ws = deref(run)
     B, E, E3 = mth.B, mth.E, mth.E3
     S = mth.stages
     K = buf.K
@@ -708,10 +709,11 @@ def _stage_solve(J, G, piv, x, red, hg):
 
 
 @njit(cache=True, _nrt=False, no_cpython_wrapper=True)
-def _rodas_trial(t, h, t_cut, z, f, parts, refs, s):
+def _rodas_trial(t, h, t_cut, z, f, shared, run, refs, s):
     """One Rosenbrock step (RODAS4 or ROS34PW2) with the Jacobian in Jz: the new state into tmp[0]; returns
-    (error norm, status). ``parts`` = by_ref((mth, tol, form, law, buf, ws))."""
-    mth, tol, form, law, buf, ws = deref(parts)
+    (error norm, status). ``shared``, ``run``: the loop's references (:func:`_advance`)."""
+    mth, tol, law = deref(shared)
+    buf, _, form, ws = deref(run)
     Ar, Cr, Mr, alpha, gamma = mth.RA, mth.RC, mth.RM, mth.Ralpha, mth.Rgamma
     g = gamma[0]
     K, G, piv, J = buf.K, buf.G, buf.piv, buf.Jz
@@ -760,10 +762,11 @@ def _rodas_trial(t, h, t_cut, z, f, parts, refs, s):
 
 
 @njit(cache=True, _nrt=False, no_cpython_wrapper=True)
-def _dense_explicit(t, h, t_new, t_cut, k_out, z, f, parts, refs, s):
+def _dense_explicit(t, h, t_new, t_cut, k_out, z, f, shared, run, refs, s):
     """Outputs at t_eval inside (t, t_new] from the explicit pair's interpolant; returns (k_out, status).
-    ``parts`` = by_ref((mth, tol, form, law, buf, ws))."""
-    mth, tol, form, law, buf, ws = deref(parts)
+    ``shared``, ``run``: the loop's references (:func:`_advance`)."""
+    mth, tol, law = deref(shared)
+    buf, _, form, ws = deref(run)
     P, D = mth.P, mth.D
     S = mth.stages
     K, Y, TT, te = buf.K, buf.Y, buf.TT, buf.t_eval
@@ -951,11 +954,20 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
     """Advance from carry.s[t] towards t1; returns the status (see :data:`STATUS`).
 
     Outputs go to Y[k] / TT[k] / Tau[:, k] (state, time, torques) at the times t_eval[k] (dense output) or,
-    with ``tol.store_steps``, at every accepted step; carry.s[k_out] counts them.
+    with ``tol.store_steps``, at every accepted step; carry.s[k_out] counts them. The loop itself is
+    :func:`_advance`, which takes the run's data by reference.
     """
+    return native(_advance, t1, max_steps, by_ref((mth, tol, law)), by_ref((buf, carry, form, ws)))
+
+
+@njit(cache=True, _nrt=False, no_cpython_wrapper=True)
+def _advance(t1, max_steps, shared, run):
+    """:func:`advance` with ``shared`` = by_ref((mth, tol, law)) and ``run`` = by_ref((buf, carry, form, ws)): the
+    batched loop hands each run over where its typed list holds it, and the trial steps read both references."""
+    mth, tol, law = deref(shared)
+    buf, carry, form, ws = deref(run)
     z, f, s = carry.z, carry.f, carry.s
     refs = _refs(form, ws, law)  # the equations' and the law's data, by reference to each evaluation
-    parts = by_ref((mth, tol, form, law, buf, ws))  # the loop's data, by reference to each trial step
     n = z.size
     t = s[S_T]
     k_out = int(s[S_KOUT])
@@ -1028,9 +1040,9 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
             # a step that lands on a breakpoint sees the input's left limit there (the restart after it the right one)
             t_cut = np.nextafter(t_end, -np.inf) if (t_new == t_end and t_end < t1) else np.inf
             if rodas:
-                en, code = native(_rodas_trial, t, h, t_cut, z, f, parts, refs, s)
+                en, code = native(_rodas_trial, t, h, t_cut, z, f, shared, run, refs, s)
             else:
-                en, code = native(_explicit_trial, t, h, t_cut, z, f, parts, refs, s)
+                en, code = native(_explicit_trial, t, h, t_cut, z, f, shared, run, refs, s)
             if code == 0 and not np.isfinite(en):
                 code = -3
             if code < 0:  # a stage the equations cannot take (a step far too long): reject, shorten
@@ -1090,7 +1102,7 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
             if rodas:
                 k_out = _dense_hermite(t, h, t_out, k_out, z, f, zn, fn, law, form, buf, refs)
             elif k_out < buf.t_eval.size and buf.t_eval[k_out] <= t_out:
-                k_out, code = native(_dense_explicit, t, h, t_out, t_cut, k_out, z, f, parts, refs, s)
+                k_out, code = native(_dense_explicit, t, h, t_out, t_cut, k_out, z, f, shared, run, refs, s)
                 if code < 0:
                     s[S_T] = t
                     s[S_KOUT] = k_out
@@ -1156,12 +1168,11 @@ def advance(t1, max_steps, mth, tol, buf, carry, law, form, ws):
 
 
 @intrinsic
-def _call_loop(typingctx, loop, t1, max_steps, mth, tol, buf, carry, law, form, ws):
-    """advance(t1, max_steps, mth, tol, buf, carry, law, form, ws) through the address ``loop`` of its compiled
-    native function (:func:`loop_address`): a call, not a link, so the batched loop compiles without the loop's
-    code (linking it would optimize and translate the whole loop a second time: about 22 s at install). An
-    exception the loop raises propagates as from a direct call."""
-    argtys = (t1, max_steps, mth, tol, buf, carry, law, form, ws)
+def _call_loop(typingctx, loop, t1, max_steps, shared, run):
+    """_advance(t1, max_steps, shared, run) through the address ``loop`` of its compiled native function
+    (:func:`loop_address`): a call the batched loop compiles without the loop compiled first (so the two compile
+    in parallel at install). An exception the loop raises propagates as from a direct call."""
+    argtys = (t1, max_steps, shared, run)
     if not (isinstance(loop, types.Integer) and t1 == types.float64 and max_steps == types.int64):
         return None  # (the loop's one specialization takes a float64 time and an int64 step limit)
 
@@ -1177,14 +1188,13 @@ def _call_loop(typingctx, loop, t1, max_steps, mth, tol, buf, carry, law, form, 
 
 
 def loop_address(runs, mth, tol, law) -> int:
-    """The address of :func:`advance`'s compiled native function for the runs of the typed list ``runs`` (the
-    types of its items) under ``mth``, ``tol`` and ``law``: the loop :func:`advance_batch` calls for them. Compiles
-    or loads that specialization first."""
-    buf, carry, form, ws = typeof(runs).item_type  # (Buffers, Carry, form, scratch): the types the list holds
-    sig = (types.float64, types.int64, advance.typeof_pyval(mth), advance.typeof_pyval(tol), buf, carry,
-           advance.typeof_pyval(law), form, ws)
-    advance.compile(sig)  # (loads or compiles it; nothing when it is there already)
-    cres = advance.overloads[sig]
+    """The address of the loop's compiled native function (:func:`_advance`) for the runs of the typed list ``runs``
+    (the types of its items) under ``mth``, ``tol`` and ``law``: the loop :func:`advance_batch` calls for them.
+    Compiles or loads that specialization first."""
+    shared = types.CPointer(types.Tuple((typeof(mth), typeof(tol), typeof(law))))
+    sig = (types.float64, types.int64, shared, types.CPointer(typeof(runs).item_type))
+    _advance.compile(sig)  # (loads or compiles it; nothing when it is there already)
+    cres = _advance.overloads[sig]
     if cres.signature.return_type != types.int64:  # (the declared type of _call_loop's call)
         raise TypeError(f"the compiled loop returns {cres.signature.return_type}, not int64")
     address = int(cres.library.get_pointer_to_function(cres.fndesc.llvm_func_name))
@@ -1221,8 +1231,7 @@ def advance_batch(lo, hi, loop, active, t1, hold, runs, mth, tol, law, status, z
 def _advance_run(loop, t1, hold, i, shared, run, status, z_out, frame_out):
     """Run ``i`` of :func:`advance_batch` (``run`` its item of the list, ``shared`` by_ref((mth, tol, law))): its new
     held input, the loop to ``t1``, then its status, state and frame into row i of ``status``, ``z_out``,
-    ``frame_out``."""
-    mth, tol, law = deref(shared)
+    ``frame_out``. The loop takes both references as they are: no copy of the run's data."""
     buf, carry, form, ws = deref(run)
     for j in range(hold.shape[1]):
         buf.hold[j] = hold[i, j]
@@ -1231,7 +1240,7 @@ def _advance_run(loop, t1, hold, i, shared, run, status, z_out, frame_out):
     if buf.t_eval.size:
         buf.t_eval[0] = t1
     # max_steps as an int64, as CompiledRun.advance passes it: the loop's one specialization
-    status[i] = _call_loop(loop, t1, np.int64(1_000_000), mth, tol, buf, carry, law, form, ws)
+    status[i] = _call_loop(loop, t1, np.int64(1_000_000), shared, run)
     for j in range(z_out.shape[1]):
         z_out[i, j] = carry.z[j]
     fr = ws.kw.frame
