@@ -290,6 +290,17 @@ def _blocks(N: int) -> list[int]:
     return [b for b in sizes if b > 0]
 
 
+@njit(cache=True, _nrt=False)
+def _matmul(A, B, out):  # pragma: no cover
+    """out = A B (2-D arrays), written as loops."""
+    for i in range(A.shape[0]):
+        for c in range(B.shape[1]):
+            acc = 0.0
+            for j in range(A.shape[1]):
+                acc += A[i, j] * B[j, c]
+            out[i, c] = acc
+
+
 @njit(cache=True)
 def condense(Js, rhs, w, Wsu, gap, Qs, dev, Rd, du0, blk, r0, sol, G, e, H, gvec, Aw, w0):  # pragma: no cover
     """The linearized problem of one real-time iteration, condensed onto the blocked torques (compiled).
@@ -336,12 +347,8 @@ def condense(Js, rhs, w, Wsu, gap, Qs, dev, Rd, du0, blk, r0, sol, G, e, H, gvec
             for j in range(nx):
                 A[i, j] = sol[k, r0 + i, j]
         c0 = blk[k] * nu
+        _matmul(A, G[k], G[k + 1])
         for i in range(nx):
-            for c in range(nb):
-                acc = 0.0
-                for j in range(nx):
-                    acc += A[i, j] * G[k, j, c]
-                G[k + 1, i, c] = acc
             for j in range(nu):
                 G[k + 1, i, c0 + j] += sol[k, r0 + i, nx + j]
             acc = sol[k, r0 + i, m - 1] + gap[k, i]
@@ -349,12 +356,7 @@ def condense(Js, rhs, w, Wsu, gap, Qs, dev, Rd, du0, blk, r0, sol, G, e, H, gvec
                 acc += A[i, j] * e[k, j]
             e[k + 1, i] = acc
         if nt > 0:
-            for t in range(nt):
-                for c in range(m):
-                    acc = 0.0
-                    for i in range(ns):
-                        acc += Wsu[k, t, i] * sol[k, i, c]
-                    WsSol[t, c] = acc
+            _matmul(Wsu[k, :, :ns], sol[k], WsSol)
             for t in range(nt):
                 row = k * nt + t
                 for c in range(nb):
@@ -372,13 +374,9 @@ def condense(Js, rhs, w, Wsu, gap, Qs, dev, Rd, du0, blk, r0, sol, G, e, H, gvec
             H[c0 + j, c0 + j] += Rd[j]
             gvec[c0 + j] += Rd[j] * du0[k, j]
     for k in range(N + 1):  # H += G_kᵀ Q_k G_k, g += (Q_k G_k)ᵀ (dev_k + e_k)
+        _matmul(Qs[k], G[k], QG)
         for i in range(nx):
             xk[i] = dev[k, i] + e[k, i]
-            for c in range(nb):
-                acc = 0.0
-                for j in range(nx):
-                    acc += Qs[k, i, j] * G[k, j, c]
-                QG[i, c] = acc
         for a in range(nb):
             for b in range(nb):
                 acc = 0.0
