@@ -445,3 +445,70 @@ def test_a_stale_native_callee_is_refused_by_name():
     args = (types.Array(types.float64, 2, "C"), types.Array(types.int64, 1, "C"), types.Array(types.float64, 1, "C"))
     with pytest.raises(RuntimeError, match="stale.*lu_solve now returns none.*expects float64.*make clean"):
         _register("flexarm.equations.kernel", "lu_solve", args, "a_symbol", types.float64)
+
+
+def test_a_native_callee_must_be_a_module_level_function():
+    """A compiled function made inside another cannot be found again by a later process before its cached callers
+    load, so calling it natively is refused when the caller is typed, by name."""
+    from numba import njit
+    from numba.core.errors import TypingError
+
+    from flexarm.compiled import native
+
+    def make():
+        @njit
+        def inner(x):
+            return 2.0 * x
+
+        return inner
+
+    inner = make()
+
+    @njit
+    def caller(x):
+        return native(inner, x)
+
+    with pytest.raises(TypingError, match="does not name this compiled function"):
+        caller(1.0)
+
+
+def test_a_native_callee_with_other_parameters_is_refused_as_a_stale_cache():
+    """The registration before a cached caller loads names a callee that no longer takes the caller's arguments as a
+    stale cache, with how to rebuild it (not numba's bare signature error)."""
+    from numba import types
+
+    from flexarm.compiled import _register
+
+    with pytest.raises(RuntimeError, match="stale.*lu_solve no longer takes.*make clean"):
+        _register("flexarm.equations.kernel", "lu_solve", (types.Array(types.float64, 2, "C"),), "a_symbol",
+                  types.none)
+
+
+def test_the_pure_twin_of_a_native_call_runs_the_callees_twin():
+    """``symbolic.pure`` of a function whose native calls name their callee as a module attribute runs the callee's
+    pure twin too (the compiled callee would be handed the values a twin passes for references, and refuse them):
+    the AIM's stage solve run as Python gives the compiled s̈ and residual."""
+    from numba import njit
+
+    from flexarm.compiled import by_ref
+    from flexarm.equations import dynamics as dy
+    from flexarm.equations.symbolic import pure
+
+    aim = AIM(1).reduce(Model(seed_arm(3)))
+    ws = dy.scratch(aim.form)
+    rng = np.random.default_rng(5)
+    ws.y3[0] = rng.normal(size=ws.y3.shape[1]) * 0.01
+    ws.y3[1] = rng.normal(size=ws.y3.shape[1])
+    ws.y3[2, :2] = [0.3, -0.2]
+    sdd, F = np.zeros(ws.sv.shape[1]), np.zeros(ws.rv.shape[1])
+    twin = pure(dy._slow_and_fast)
+    assert twin((aim.form, ws), sdd, F)
+
+    @njit(_nrt=False)
+    def compiled(form, ws, sdd, F):
+        return dy._slow_and_fast(by_ref((form, ws)), sdd, F)
+
+    sdd2, F2 = np.zeros_like(sdd), np.zeros_like(F)
+    assert compiled(aim.form, ws, sdd2, F2)
+    assert np.allclose(sdd, sdd2, rtol=1e-12, atol=1e-12 * np.abs(sdd2).max())
+    assert np.allclose(F, F2, rtol=1e-12, atol=1e-12 * np.abs(F2).max())

@@ -257,7 +257,7 @@ def _condense_numpy(Js, rhs, w, Wsu, gap, Qs, dev, Rd, du0, blk, r0, nb):
 
 def test_the_condensing_agrees_with_numpys_solve_and_products():
     """The compiled condensing (loops and the kernel's LU) against NumPy's solve and matrix products on random
-    problems of an MPC's shapes: the same QP to round-off, and a singular interval named."""
+    problems of an MPC's shapes: the same QP to round-off; a singular interval, and one that is not finite, named."""
     from flexarm.control.mpc import condense
 
     rng = np.random.default_rng(3)
@@ -276,5 +276,8 @@ def test_the_condensing_agrees_with_numpys_solve_and_products():
     assert condense(Js, rhs, w, Wsu, gap, Qs, dev, Rd, du0, blk, r0, *out) == 0
     for got, want in zip(out, _condense_numpy(Js, rhs, w, Wsu, gap, Qs, dev, Rd, du0, blk, r0, nb)):
         assert np.allclose(got, want, rtol=1e-11, atol=1e-11 * np.max(np.abs(want)))
+    rhs[1, 0, 0] = np.nan
+    assert condense(Js, rhs, w, Wsu, gap, Qs, dev, Rd, du0, blk, r0, *out) == -2  # not finite, named
     Js[2] = 0.0
-    assert condense(Js, rhs, w, Wsu, gap, Qs, dev, Rd, du0, blk, r0, *out) == 3
+    rhs[1, 0, 0] = 0.0
+    assert condense(Js, rhs, w, Wsu, gap, Qs, dev, Rd, du0, blk, r0, *out) == 3  # singular, named

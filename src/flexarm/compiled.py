@@ -146,18 +146,30 @@ def _overload(dispatcher, argtys: tuple):
     return cres, address
 
 
+_STALE = ("run `make clean` (or delete numba's cache of flexarm: the .nbi and .nbc files under src/, or under "
+          "NUMBA_CACHE_DIR) and compile again")
+
+
+def _lookup(module: str, qualname: str):
+    """The object ``module.qualname``."""
+    obj = importlib.import_module(module)
+    for part in qualname.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
 def _register(module: str, qualname: str, argtys: tuple, symbol: str, restype) -> None:
     """Before a function's cached code that calls ``module.qualname`` through :func:`native` is loaded: that
     function's native code for ``argtys`` (compiled or loaded now) under the symbol the caller was compiled
     against."""
-    obj = importlib.import_module(module)
-    for part in qualname.split("."):
-        obj = getattr(obj, part)
-    cres, address = _overload(obj, argtys)
+    try:
+        cres, address = _overload(_lookup(module, qualname), argtys)
+    except Exception as exc:  # (a callee renamed, moved, or given other parameters since its caller was cached)
+        raise RuntimeError(f"flexarm's compiled cache is stale: {module}.{qualname} no longer takes the arguments "
+                           f"its cached caller passes ({exc}); {_STALE}") from exc
     if cres.signature.return_type != restype:
         raise RuntimeError(f"flexarm's compiled cache is stale: {qualname} now returns {cres.signature.return_type}, "
-                           f"where its cached caller expects {restype}; run `make clean` (or delete the .nbi and "
-                           ".nbc files under src/) and compile again")
+                           f"where its cached caller expects {restype}; {_STALE}")
     llvm.add_symbol(symbol, address)
 
 
@@ -165,18 +177,27 @@ def _register(module: str, qualname: str, argtys: tuple, symbol: str, restype) -
 def native(typingctx, fn, *args):
     """``fn(*args)`` for a compiled function ``fn``, called through its native symbol rather than linked into the
     caller (see the module's notes). ``fn`` is compiled (or loaded) for the arguments' types when the caller is
-    typed; an exception it raises propagates as from a direct call."""
+    typed; an exception it raises propagates as from a direct call. Every argument is passed, by position (no
+    defaults), and ``fn`` must be reachable as ``module.qualname`` (a module-level function, not one made inside
+    another), since later processes find it that way before its cached callers load."""
     if not isinstance(fn, types.Dispatcher):
         return None
     if len(args) == 1 and isinstance(args[0], types.StarArgTuple):
         args = tuple(args[0].types)
     argtys = tuple(types.unliteral(a) for a in args)
     dispatcher = fn.dispatcher
+    py = dispatcher.py_func
+    try:
+        found = _lookup(py.__module__, py.__qualname__)
+    except (ImportError, AttributeError):
+        found = None
+    if found is not dispatcher:
+        raise errors.TypingError(f"native: {py.__module__}.{py.__qualname__} does not name this compiled function; "
+                                 "only a module-level compiled function can be called natively")
     cres, address = _overload(dispatcher, argtys)
     restype = cres.signature.return_type
     symbol = cres.fndesc.llvm_func_name
     llvm.add_symbol(symbol, address)
-    py = dispatcher.py_func
     reload = functools.partial(_register, py.__module__, py.__qualname__, argtys, symbol, restype)
 
     def codegen(context, builder, signature, cargs):

@@ -72,8 +72,6 @@ def _condensing() -> None:
 def _compile_like(fn, *args) -> None:
     """Compile ``fn`` for the numba types of the example ``args`` (as its callers pass them), without running it;
     a :class:`Ref` stands for :func:`~flexarm.compiled.by_ref` of its value, a numba type for itself."""
-    from numba import types
-
     fn.compile(tuple(_numba_type(a) for a in args))
 
 

@@ -189,9 +189,12 @@ class RealTimeMPC:
         bad = condense(*self._out, self.S[:, r0:r0 + self.nx] - self.X[1:], self._Qs, self.X - self.x_ref, self._Rd,
                        self.U - self.u_ref, self._blk, r0, self._sol, self._G, self._e, self._H, self._g, self._Aw,
                        self._w0)
-        if bad:
+        if bad > 0:
             raise ControlError(f"MPC: the collocation equations of interval {bad - 1} are singular at the current "
                                "guess (its stage unknowns cannot be eliminated)")
+        if bad < 0:
+            raise ControlError(f"MPC: the collocation equations of interval {-bad - 1} are not finite at the current "
+                               "guess (the prediction model's residuals or Jacobians hold NaN or inf)")
 
     def iterate(self, x0: np.ndarray) -> bool:
         """One SQP (Gauss–Newton) step of the problem from ``x0``; the guess moves to its solution."""
@@ -309,8 +312,8 @@ def condense(Js, rhs, w, Wsu, gap, Qs, dev, Rd, du0, blk, r0, sol, G, e, H, gvec
     the interval's end, rows ``r0:r0+nx`` of s, is x_{k+1} = A dx_k + B du_k + c (``gap``: the guess's own
     mismatch); the tip w = w0 + Wx dx_k + Wu du_k. Then dX_k = G_k v + e_k over the blocked torques v (``blk[k]``:
     interval k's block), and the QP's H = Σ G_kᵀ Q_k G_k + blocked R, g = Σ G_kᵀ Q_k (X̄_k − x_ref + e_k) +
-    blocked R (Ū − u_ref), the tip rows Aw v + w0. Every output array is filled in place. Returns 0, or k + 1 when
-    interval k's J_s is singular.
+    blocked R (Ū − u_ref), the tip rows Aw v + w0. Every output array is filled in place. Returns 0, k + 1 when
+    interval k's J_s is singular, or −(k + 1) when its J_s or right-hand side is not finite.
 
     The products are written as loops and J_s is factored by the kernel's LU (:func:`~flexarm.equations.kernel.lu_factor`):
     the matrices are small, and numba's typing of ``np.linalg.solve`` and ``@`` for these operands took most of
@@ -335,6 +338,11 @@ def condense(Js, rhs, w, Wsu, gap, Qs, dev, Rd, du0, blk, r0, sol, G, e, H, gvec
         for i in range(ns):
             for j in range(ns):
                 LU[i, j] = Js[k, i, j]
+            for c in range(m):
+                if not np.isfinite(rhs[k, i, c]):
+                    return -(k + 1)
+        if not np.all(np.isfinite(LU)):
+            return -(k + 1)
         if not kn.lu_factor(LU, piv):
             return k + 1
         for c in range(m):

@@ -30,7 +30,7 @@ from typing import Any, Callable
 import numpy as np
 from numba.core.registry import CPUDispatcher
 
-from ..compiled import PURE
+from ..compiled import PURE, native
 from . import kernel as kn
 from .dynamics import EULER, NONE
 
@@ -54,9 +54,16 @@ def pure(fn: Callable) -> Callable:
     for name in py.__code__.co_names:
         if isinstance(glob.get(name), CPUDispatcher):
             glob[name] = pure(glob[name])
+        elif glob.get(name) is native:  # a native call: the callee made pure too, however it is named
+            glob[name] = _native_pure
         elif any(glob.get(name) is f for f in PURE):  # by_ref, deref, field_ref: the value is its own reference
             glob[name] = PURE[glob[name]]
     return out
+
+
+def _native_pure(fn: Callable, *args):
+    """:func:`~flexarm.compiled.native` in a pure twin: the callee's pure twin, called."""
+    return pure(fn)(*args) if isinstance(fn, CPUDispatcher) else fn(*args)
 
 
 def _always(_s) -> bool:
