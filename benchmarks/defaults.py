@@ -115,6 +115,7 @@ def process_pair(a: list[str], b: list[str], pairs: int) -> dict:
             "wall_difference_s": med(x[0] - y[0] for x, y in runs),
             "cpu_difference_s": med(x[1] - y[1] for x, y in runs),
             "wall_difference_quartiles_s": [float(q) for q in np.quantile([x[0] - y[0] for x, y in runs], [0.25, 0.75])],
+            "cpu_difference_quartiles_s": [float(q) for q in np.quantile([x[1] - y[1] for x, y in runs], [0.25, 0.75])],
             "pairs": pairs}
 
 
@@ -144,7 +145,8 @@ def free_arm(repeats: int) -> dict:
             "tgm1_tip_error": tip_error(tgm, ref), "ref_nfev": ref.nfev,
             "cli_s": full_s, "cli_short_s": short_s,
             "cli_pairs": cli,
-            "real_time_factor": 20.0 / diff if diff > 0.005 else None,
+            # resolved only where the middle half of the pairs' differences lies above zero
+            "real_time_factor": 20.0 / diff if diff > 0.005 and cli["cpu_difference_quartiles_s"][0] > 0 else None,
             "integration_real_time_factor": 20.0 / aim_wall,
             "omega_final": [float(v) for v in aim.omega[:, -1]]}
 
@@ -281,10 +283,10 @@ def tables(r: dict) -> str:
                 f"`flexarm simulate examples/seed000_pulse_free.toml --quiet`: {f['cli_s']:.3f} s; over 0.01 s with the "
                 f"same 2001 output rows: {f['cli_short_s']:.3f} s (medians of {f['cli_pairs']['pairs']} alternating "
                 f"pairs); the difference, pair by pair: {f['cli_pairs']['cpu_difference_s']:.3f} s of process time, "
-                f"{f['cli_pairs']['wall_difference_s']:.3f} s of wall time (quartiles "
-                + ", ".join(f"{v:.3f}" for v in f["cli_pairs"]["wall_difference_quartiles_s"]) + "); real-time factor "
-                + (f"{f['real_time_factor']:.0f}×" if f["real_time_factor"] else "not measurable (the difference is "
-                   "below 5 ms)")
+                f"{f['cli_pairs']['wall_difference_s']:.3f} s of wall time (quartiles of process time "
+                + ", ".join(f"{v:.3f}" for v in f["cli_pairs"]["cpu_difference_quartiles_s"]) + "); real-time factor "
+                + (f"{f['real_time_factor']:.0f}×" if f["real_time_factor"] else "not resolved (the difference is "
+                   "below 5 ms, or the middle half of the pairs reaches below zero: the processes' spread is larger)")
                 + f"; of the integration alone {f['integration_real_time_factor']:.0f}×. "
                 f"Joint rates at 20 s: {', '.join(f'{v:.3f}' for v in f['omega_final'])} rad/s.", ""]
     if "auto" in r:
