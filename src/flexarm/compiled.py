@@ -215,6 +215,6 @@ def native(typingctx, fn, *args):
 
 
 #: their pure-Python twins (a reference is the value itself), for compiled code run as Python on symbolic arrays
-#: (:func:`flexarm.equations.symbolic.pure`)
-PURE = {by_ref: lambda value: value, deref: lambda ref: ref, native: lambda fn, *args: fn(*args),
+#: (:func:`flexarm.equations.symbolic.pure`, which also gives :func:`native` its twin: the callee's, called)
+PURE = {by_ref: lambda value: value, deref: lambda ref: ref,
         field_ref: lambda ref, key: getattr(ref, key) if isinstance(key, str) else ref[key]}

@@ -553,7 +553,6 @@ def identify(scenario, log: Log, fit: Sequence[str], sensors: Sequence[str] | No
         """Each crossing's window from the run ``res``, held while a stage searches (so that the weights do not
         move with the parameters)."""
         for n, cr in cross.items():
-            sel = cr.k < res.t.size
             widths[n] = crossing_widths(joint_angle(res, n), cut_crossings(cr, res.t.size), steps[n])
 
     def sizes(k):
