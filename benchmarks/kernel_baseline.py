@@ -41,8 +41,10 @@ def baseline_kernel(rev: str, folder: Path):
                           capture_output=True, text=True).stdout
     path = folder / "kernel_baseline_rev.py"
     path.write_text(text)
-    spec = importlib.util.spec_from_file_location("kernel_baseline_rev", path)
+    # a module of flexarm.equations, so that its relative imports resolve to this revision's flexarm
+    spec = importlib.util.spec_from_file_location("flexarm.equations.kernel_baseline_rev", path)
     mod = importlib.util.module_from_spec(spec)
+    mod.__package__ = "flexarm.equations"
     sys.modules[spec.name] = mod
     spec.loader.exec_module(mod)
     return mod

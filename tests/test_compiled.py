@@ -327,7 +327,8 @@ def test_the_precompiled_loop_callees_have_the_loops_types():
 
     for fn in (ig._system_jacobian, ig._time_derivative, ig._locate_divergence, dy.end_step, ig._measure,
                ig._explicit_trial, ig._dense_explicit, ig._rodas_trial, dy._slow_and_fast, dy.dynamics_ref,
-               kn.forces_ref, kn.forces_c_ref, laws.torque_ref, ig.advance, ig._advance, ig.advance_batch):
+               kn.forces_ref, kn.forces_c_ref, kn._stiffening, kn._stiffening_c, laws.torque_ref, ig.advance,
+               ig._advance, ig.advance_batch):
         index = fn._cache._cache_file._load_index()  # numba's on-disk index: {(signature, target, flags): file}
         if not index:
             pytest.skip("numba's cache is not on disk here (no precompile)")

@@ -442,12 +442,147 @@ def _w3_row(k, a, n):
     return (k * n - (k * (k - 1)) // 2 + a - k) * n
 
 
+def _stiffening_sums(li, q, qd, kd_ref, w_ref, z):
+    """The geometric-stiffening part of a second-order link's sums (:func:`_second_order_link`): its rows of
+    w.lin (0–2 and 9–14), the contractions X[0], X[1] and H (into X[2]) and W3; returns the increments of
+    (s1x, s1dx, sub, Iaa, rrd, wub, uL, uLd, uLb). Compiled apart from the kernel (:func:`_stiffening`, called
+    through its symbol): inlined, its loops made the kernel's body larger than the registers it is compiled for
+    hold, and the kernel took 1.1–1.5× as long on one to five modes (``benchmarks/kernel_baseline.py``).
+    ``kd_ref`` and ``w_ref`` are the kernel's references to its data and workspace."""
+    kd, w = deref(kd_ref), deref(w_ref)
+    n = kd.ilink[li, NMODES]
+    off = kd.ilink[li, OFFSET]
+    lin, X, mat = w.lin, w.X, kd.mat
+    if n <= 0:  # (none; and from here on the compiler knows n ≥ 1, so that T's row offsets are not negative)
+        return z, z, z, z, z, z, z, z, z
+    s1x = z
+    s1dx = z
+    sub = z
+    Iaa = z
+    rrd = z
+    wub = z
+    uL = z
+    uLd = z
+    uLb = z
+    for p in range(n):
+        ge = z
+        ged = z
+        gxe = z
+        gle = z
+        gled = z
+        for r in range(n):
+            er = q[off + r]
+            edr = qd[off + r]
+            ge += mat[li, XGAM, p, r] * er
+            ged += mat[li, XGAM, p, r] * edr
+            gxe += mat[li, XGAMX, p, r] * er
+            gle += mat[li, XGL, p, r] * er
+            gled += mat[li, XGL, p, r] * edr
+        lin[0, p] = ge
+        lin[1, p] = ged
+        lin[2, p] = gxe
+        lin[9, p] = gle
+        ep = q[off + p]
+        edp = qd[off + p]
+        s1x -= 0.5 * ep * ge
+        s1dx -= ep * ged
+        sub -= edp * ged
+        Iaa -= ep * gxe
+        rrd -= edp * gxe
+        uL -= 0.5 * ep * gle
+        uLd -= ep * gled
+        uLb -= edp * gled
+    # The contractions below run their sums as updates of whole rows (the innermost loop over an output
+    # index, the tensors stored contiguous in it), not as one scalar accumulator each: no chain of
+    # dependent additions, so the loops run at the processor's throughput rather than its latency; and
+    # they use T's symmetries (k ↔ a, and H symmetric) to do each product once.
+    # Λ contractions: X[0][k, a] = Σ_b Λ[k,a,b] e_b, X[1][k, a] = Σ_b Λ[k,a,b] ė_b
+    e0 = q[off]
+    ed0 = qd[off]
+    for k in range(n):
+        for aa in range(n):
+            lam = kd.Lam[li, k, 0, aa]  # (stored Λ[k, b, a])
+            X[0, k, aa] = lam * e0
+            X[1, k, aa] = lam * ed0
+        for bb in range(1, n):
+            eb = q[off + bb]
+            edb = qd[off + bb]
+            for aa in range(n):
+                lam = kd.Lam[li, k, bb, aa]
+                X[0, k, aa] += lam * eb
+                X[1, k, aa] += lam * edb
+    # T contractions W3[k, a, l] = Σ_b T[k,a,l,b] e_b (symmetric in k, a: the pairs k ≤ a), one pass over
+    # the packed T per coordinate e_b
+    W3 = w.W3
+    m3 = n * (n * (n + 1) // 2)
+    for r in range(m3):
+        W3[r] = kd.T[li, r] * e0
+    for bb in range(1, n):
+        eb = q[off + bb]
+        o = bb * m3
+        for r in range(m3):
+            W3[r] += kd.T[li, o + r] * eb
+    # T3[k] = Σ_l Σ_a W3[l, a, k] ė_l ė_a into lin[11]: over the pairs l ≤ a (twice off the diagonal)
+    for k in range(n):
+        lin[11, k] = z
+    for l in range(n):
+        edl = qd[off + l]
+        o = _w3_row(l, l, n)
+        cla = edl * edl
+        for k in range(n):
+            lin[11, k] += W3[o + k] * cla
+        for aa in range(l + 1, n):
+            o += n
+            cla = 2.0 * edl * qd[off + aa]
+            for k in range(n):
+                lin[11, k] += W3[o + k] * cla
+    # H[k, l] = Σ_a W3[k, a, l] e_a = Σ_ab T[k,a,l,b] e_a e_b, symmetric in (k, l): its upper triangle, then
+    # mirrored, into X[2] (the modal mass block is Mee + H, completed below; M reads its upper triangle)
+    for k in range(n):
+        for l in range(k, n):
+            X[2, k, l] = z
+        for aa in range(n):
+            ea = q[off + aa]
+            o = _w3_row(k, aa, n)
+            for l in range(k, n):
+                X[2, k, l] += W3[o + l] * ea
+        for l in range(k + 1, n):
+            X[2, l, k] = X[2, k, l]
+    eT1 = z
+    edT1 = z
+    for k in range(n):
+        t1 = z
+        la = z
+        lb = z
+        lc = z
+        ldd = z
+        le = z
+        for l in range(n):
+            t1 += X[2, k, l] * q[off + l]
+            la += q[off + l] * X[0, l, k]
+            lb += X[0, k, l] * q[off + l]
+            lc += qd[off + l] * X[0, l, k]
+            ldd += X[0, k, l] * qd[off + l]
+            le += X[1, k, l] * qd[off + l]
+        lin[10, k] = t1
+        lin[12, k] = la
+        lin[13, k] = lb
+        lin[14, k] = lc - ldd
+        wub += q[off + k] * le
+        eT1 += q[off + k] * t1
+        edT1 += qd[off + k] * t1
+    Iaa += 0.25 * eT1
+    rrd += 0.5 * edT1
+    return s1x, s1dx, sub, Iaa, rrd, wub, uL, uLd, uLb
+
+
 @njit(cache=True, _nrt=False, inline="always")
-def _second_order_link(li, q, qd, kd, w, z):
+def _second_order_link(li, q, qd, kd, w, z, gs):
     """Link sums of a rigid link or a second-order beam, polynomials in e through the modal tensors.
 
     Returns (s1, s1d, sub, Iaa, rrd, wub, r(L), ṙ(L), β(L)) as 15 scalars (2-vectors flattened); the
-    per-mode sums go into rows 16–23 of w.lin, the modal block of M into w.X[2] (upper triangle).
+    per-mode sums go into rows 16–23 of w.lin, the modal block of M into w.X[2] (upper triangle). ``gs``: the
+    geometric-stiffening increments (:func:`_stiffening_sums`, already evaluated; zeros without stiffening).
     """
     n = kd.ilink[li, NMODES]
     off = kd.ilink[li, OFFSET]
@@ -488,115 +623,16 @@ def _second_order_link(li, q, qd, kd, w, z):
             Iaa += q[off + p] * lin[3, p]
             rrd += q[off + p] * lin[4, p]
         if kd.stiff:
-            for p in range(n):
-                ge = z
-                ged = z
-                gxe = z
-                gle = z
-                gled = z
-                for r in range(n):
-                    er = q[off + r]
-                    edr = qd[off + r]
-                    ge += mat[li, XGAM, p, r] * er
-                    ged += mat[li, XGAM, p, r] * edr
-                    gxe += mat[li, XGAMX, p, r] * er
-                    gle += mat[li, XGL, p, r] * er
-                    gled += mat[li, XGL, p, r] * edr
-                lin[0, p] = ge
-                lin[1, p] = ged
-                lin[2, p] = gxe
-                lin[9, p] = gle
-                ep = q[off + p]
-                edp = qd[off + p]
-                s1x -= 0.5 * ep * ge
-                s1dx -= ep * ged
-                sub -= edp * ged
-                Iaa -= ep * gxe
-                rrd -= edp * gxe
-                uL -= 0.5 * ep * gle
-                uLd -= ep * gled
-                uLb -= edp * gled
-            # The contractions below run their sums as updates of whole rows (the innermost loop over an output
-            # index, the tensors stored contiguous in it), not as one scalar accumulator each: no chain of
-            # dependent additions, so the loops run at the processor's throughput rather than its latency; and
-            # they use T's symmetries (k ↔ a, and H symmetric) to do each product once.
-            # Λ contractions: X[0][k, a] = Σ_b Λ[k,a,b] e_b, X[1][k, a] = Σ_b Λ[k,a,b] ė_b
-            e0 = q[off]
-            ed0 = qd[off]
-            for k in range(n):
-                for aa in range(n):
-                    lam = kd.Lam[li, k, 0, aa]  # (stored Λ[k, b, a])
-                    X[0, k, aa] = lam * e0
-                    X[1, k, aa] = lam * ed0
-                for bb in range(1, n):
-                    eb = q[off + bb]
-                    edb = qd[off + bb]
-                    for aa in range(n):
-                        lam = kd.Lam[li, k, bb, aa]
-                        X[0, k, aa] += lam * eb
-                        X[1, k, aa] += lam * edb
-            # T contractions W3[k, a, l] = Σ_b T[k,a,l,b] e_b (symmetric in k, a: the pairs k ≤ a), one pass over
-            # the packed T per coordinate e_b
-            W3 = w.W3
-            m3 = n * (n * (n + 1) // 2)
-            for r in range(m3):
-                W3[r] = kd.T[li, r] * e0
-            for bb in range(1, n):
-                eb = q[off + bb]
-                o = bb * m3
-                for r in range(m3):
-                    W3[r] += kd.T[li, o + r] * eb
-            # T3[k] = Σ_l Σ_a W3[l, a, k] ė_l ė_a into lin[11]: over the pairs l ≤ a (twice off the diagonal)
-            for k in range(n):
-                lin[11, k] = z
-            for l in range(n):
-                edl = qd[off + l]
-                o = _w3_row(l, l, n)
-                cla = edl * edl
-                for k in range(n):
-                    lin[11, k] += W3[o + k] * cla
-                for aa in range(l + 1, n):
-                    o += n
-                    cla = 2.0 * edl * qd[off + aa]
-                    for k in range(n):
-                        lin[11, k] += W3[o + k] * cla
-            # H[k, l] = Σ_a W3[k, a, l] e_a = Σ_ab T[k,a,l,b] e_a e_b, symmetric in (k, l): its upper triangle, then
-            # mirrored, into X[2] (the modal mass block is Mee + H, completed below; M reads its upper triangle)
-            for k in range(n):
-                for l in range(k, n):
-                    X[2, k, l] = z
-                for aa in range(n):
-                    ea = q[off + aa]
-                    o = _w3_row(k, aa, n)
-                    for l in range(k, n):
-                        X[2, k, l] += W3[o + l] * ea
-                for l in range(k + 1, n):
-                    X[2, l, k] = X[2, k, l]
-            eT1 = z
-            edT1 = z
-            for k in range(n):
-                t1 = z
-                la = z
-                lb = z
-                lc = z
-                ldd = z
-                le = z
-                for l in range(n):
-                    t1 += X[2, k, l] * q[off + l]
-                    la += q[off + l] * X[0, l, k]
-                    lb += X[0, k, l] * q[off + l]
-                    lc += qd[off + l] * X[0, l, k]
-                    ldd += X[0, k, l] * qd[off + l]
-                    le += X[1, k, l] * qd[off + l]
-                lin[10, k] = t1
-                lin[12, k] = la
-                lin[13, k] = lb
-                lin[14, k] = lc - ldd
-                wub += q[off + k] * le
-                eT1 += q[off + k] * t1
-                edT1 += qd[off + k] * t1
-            Iaa += 0.25 * eT1
-            rrd += 0.5 * edT1
+            ds1x, ds1dx, dsub, dIaa, drrd, dwub, duL, duLd, duLb = gs
+            s1x += ds1x
+            s1dx += ds1dx
+            sub += dsub
+            Iaa += dIaa
+            rrd += drrd
+            wub += dwub
+            uL += duL
+            uLd += duLd
+            uLb += duLb
     stiff = kd.stiff
     for p in range(n):
         lin[LS + 0, p] = -lin[0, p] if stiff else z
@@ -816,8 +852,12 @@ def _forces(q, qd, kd_ref, w_ref):
             s1x, s1y, s1dx, s1dy, subx, suby, Iaa, rrd, wub, rLx, rLy, rLdx, rLdy, bLx, bLy = native(
                 _exact_link, li, q, qd, kd, w, z)
         else:
+            if kd.stiff and n > 0:
+                gs = native(_stiffening, li, q, qd, kd_ref, w_ref, z)
+            else:
+                gs = (z, z, z, z, z, z, z, z, z)
             s1x, s1y, s1dx, s1dy, subx, suby, Iaa, rrd, wub, rLx, rLy, rLdx, rLdy, bLx, bLy = _second_order_link(
-                li, q, qd, kd, w, z)
+                li, q, qd, kd, w, z, gs)
         # ---- 2-vectors of the link sums
         Es1x, Es1y = -s1y, s1x
         Es1dx, Es1dy = -s1dy, s1dx
@@ -1030,11 +1070,15 @@ def _variant(fn, name: str, **names):
 #: the exact beam's link sums (the node loops are long: compiled apart, a call per link is cheap).
 _exact_link = njit(cache=True, _nrt=False, no_cpython_wrapper=True)(_variant(_exact_link_sums, "_exact_link"))
 _exact_link_c = njit(cache=True, _nrt=False, no_cpython_wrapper=True)(_variant(_exact_link_sums, "_exact_link_c"))
+#: the geometric-stiffening sums of a second-order link (:func:`_stiffening_sums`), compiled apart, real and complex
+_stiffening = njit(cache=True, _nrt=False, no_cpython_wrapper=True)(_variant(_stiffening_sums, "_stiffening"))
+_stiffening_c = njit(cache=True, _nrt=False, no_cpython_wrapper=True)(_variant(_stiffening_sums, "_stiffening_c"))
 #: the kernel (:func:`_forces`) with its data by reference: the real kernel, compiled once, which every evaluation
 #: calls (the model's, the AIM's stage solve, the energy series), and the complex one (complex steps: Rodas4's
 #: Jacobian, the linearization)
 forces_ref = njit(cache=True, _nrt=False)(_variant(_forces, "forces_ref"))
-forces_c_ref = njit(cache=True, _nrt=False)(_variant(_forces, "forces_c_ref", _exact_link=_exact_link_c))
+forces_c_ref = njit(cache=True, _nrt=False)(_variant(_forces, "forces_c_ref", _exact_link=_exact_link_c,
+                                                             _stiffening=_stiffening_c))
 
 
 @njit(cache=True, _nrt=False)
