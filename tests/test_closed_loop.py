@@ -373,8 +373,12 @@ def test_a_sampled_loop_started_late_samples_from_its_start():
 
 def test_a_kalman_observer_is_designed_under_gravity():
     """Under gravity python-control had refused B Q Bᵀ left 2e-16 unsymmetric by rounding ("QN must be a symmetric
-    matrix", reported as unobservable) at 4 of these 5 targets; the observer equals lqe's on the symmetrized noise."""
+    matrix", reported as unobservable) at 4 of these 5 targets; and at θ = (0, 0), where the design model has an
+    eigenvalue at 0, the Schur reordering of the unscaled problem (R from 1e-12 to 2e-7) fails or not by the
+    rounding of W. At every target the observer equals the dual Riccati solution of scipy's unbalanced
+    solve_continuous_are, and lqe's on the unscaled problem where lqe solves it."""
     import control
+    import scipy.linalg
 
     from flexarm import AIM, Model
     from flexarm.analysis import linearize
@@ -390,14 +394,43 @@ def test_a_kalman_observer_is_designed_under_gravity():
         assert np.max(ob.poles.real) < -5.0
         idx = [lm.output_labels.index(m) for m in cs.measurements]
         W = cs.process_noise * lm.B @ lm.B.T
-        L, _, _ = control.lqe(lm.A, np.eye(lm.A.shape[0]), lm.C[idx], 0.5 * (W + W.T),
-                              np.diag([cs.noise[m] for m in cs.measurements]))
-        # (the two W differ by rounding, which the Riccati solve amplifies: measured 1e-9 of the largest gain)
-        assert np.max(np.abs(ob.L - L)) < 1e-7 * np.max(np.abs(L))
+        W, C, R = 0.5 * (W + W.T), lm.C[idx], np.diag([cs.noise[m] for m in cs.measurements])
+        P = scipy.linalg.solve_continuous_are(lm.A.T, C.T, W, R, balanced=False)
+        gains = [np.linalg.solve(R, C @ P).T]
+        try:
+            gains.append(control.lqe(lm.A, np.eye(lm.A.shape[0]), C, W, R)[0])
+        except Exception:  # noqa: BLE001 - (the reordering, at (0, 0), by the rounding of W)
+            assert target == [0.0, 0.0]
+        # (the W differ by rounding, which the Riccati solve amplifies: measured up to 1e-10 of the largest gain)
+        for L in gains:
+            assert np.max(np.abs(ob.L - L)) < 1e-7 * np.max(np.abs(L))
     with pytest.raises(ControlError, match=r"are not allowed; expected variances > 0"):
         kalman(lm, cs.measurements, {**cs.noise, "enc1": -1e-7}, cs.process_noise)
     with pytest.raises(ControlError, match=r"noise: no variance for 'enc2'"):
         kalman(lm, ["enc1", "enc2"], {"enc1": 1e-7}, 1e-2)
+
+
+def test_a_kalman_observer_measures_only_outputs_linear_in_the_state():
+    """A tip's position is linear in the state only about the design point: the closed loop, which reads the
+    measurements through one matrix, cannot run an observer of it, so the design refuses it as the closed loop
+    does; the outputs linear in (q, q̇) are kept with the linear model and travel with a saved design."""
+    from flexarm import AIM, Model
+    from flexarm.analysis import linearize
+    from flexarm.control.design import _linear_from_dict, _linear_to_dict
+
+    sc = Scenario.from_toml(LQG)
+    cs = sc.controller
+    d = AIM(1).reduce(Model(sc.arm))
+    lm = linearize(d, [0.3, 0.3], outputs=sc.output_map(d))
+    assert "x_tip_2" in lm.output_labels and "x_tip_2" not in lm.linear_outputs
+    assert {"theta_1", "omega_2", "w_tip_2", "M_root_2", *cs.measurements} <= set(lm.linear_outputs)
+    for name in ("x_tip_2", "y_tip_1"):
+        with pytest.raises(ControlError, match=rf"measurement '{name}' is not allowed; expected joint angles"):
+            kalman(lm, [*cs.measurements, name], {**cs.noise, name: 1e-6}, cs.process_noise)
+    back = _linear_from_dict(json.loads(json.dumps(_linear_to_dict(lm))))
+    assert back.linear_outputs == lm.linear_outputs
+    old = {k: v for k, v in _linear_to_dict(lm).items() if k != "linear_outputs"}  # a file from before
+    assert _linear_from_dict(old).linear_outputs is None
 
 
 @pytest.mark.parametrize("target", [[1.0, 0.5], [0.3, 0.3]])

@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..equations import dynamics as dy
 from ..equations import kernel as kn
 from ..equations.model import DynamicsModel, Model
-from ..outputs import OutputMap, Signal
+from ..outputs import OutputMap, Signal, linear_outputs
 
 __all__ = ["linearize", "natural_frequencies", "LinearModel", "LinearizationError", "operating_point", "Mode", "output_jacobian"]
 
@@ -79,6 +79,7 @@ class LinearModel:
     A, B, C, D : first-order form over x = (δq, δq̇) (``state_labels``), inputs δτ (``input_labels``),
         outputs (``output_labels``, ``output_units``).
     Cp, Cv : the outputs' parts on δq and δq̇ (C = [Cp, Cv]).
+    linear_outputs : the outputs linear in (q, q̇), which an observer can measure (None where not known).
     theta, omega, tau : the operating point (rad, rad/s, N m); q0 : the model's coordinates there.
     joints : "free", "clamped" or "pd".
     """
@@ -105,6 +106,7 @@ class LinearModel:
     joints: str
     model: str
     exact: bool = True
+    linear_outputs: tuple[str, ...] | None = None  # the outputs linear in (q, q̇) (None: not known)
     attrs: dict[str, Any] = field(default_factory=dict)
 
     def __repr__(self) -> str:
@@ -428,6 +430,7 @@ def linearize(model: DynamicsModel, theta: ArrayLike, omega: ArrayLike | None = 
         state_labels=coords + rates, input_labels=tuple(f"tau_{i + 1}" for i in range(nu)),
         output_labels=tuple(names), output_units={k: units[k] for k in names}, theta=th, omega=om, tau=tau0,
         q0=y0[:nq].copy(), joints=mode, model=model.describe(), exact=exact,
+        linear_outputs=tuple(linear_outputs(names, omap.sensors)),
         attrs={"kp": kp.tolist(), "kd": kdd.tolist()} if mode == "pd" else {},
     )
 

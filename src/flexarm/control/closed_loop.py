@@ -24,19 +24,14 @@ from ..equations.model import DynamicsModel
 from ..inputs.expr import Expression, parse
 from ..inputs.feedback import LinearFeedback
 from ..inputs.torques import ExpressionTorque
-from ..outputs import OutputMap
+from ..outputs import LINEAR_OUTPUTS, LINEAR_SENSORS, OutputMap, linear_outputs
 from ..simulation.result import SimulationResult, state_labels
 from ..simulation.simulate import simulate
-from .design import ControlError, Observer, StateFeedback
+from .design import ControlError, Observer, StateFeedback, measurement_refusal
 
 __all__ = ["simulate_closed_loop", "closed_loop_feedback", "step_metrics", "residual_amplitude", "settling_time",
            "vibration", "LINEAR_SENSORS", "LINEAR_OUTPUTS"]
 
-#: sensor types whose output is linear in (q, q̇): they are measured exactly through one matrix.
-LINEAR_SENSORS = ("strain", "moment", "tip_deflection", "encoder")
-#: built-in output names (by prefix) linear in (q, q̇): joint angles and rates, modal coordinates, tip deflections,
-#: root moments.
-LINEAR_OUTPUTS = ("theta_", "omega_", "e_", "w_tip_", "M_root_")
 
 
 def _measurement_rows(plant: DynamicsModel, omap: OutputMap, names: Sequence[str]) -> tuple[NDArray, NDArray]:
@@ -46,11 +41,8 @@ def _measurement_rows(plant: DynamicsModel, omap: OutputMap, names: Sequence[str
     full = plant.full
     kinds = {c: s for s in omap.sensors for c in s.columns}
     for name in names:
-        s = kinds.get(name)
-        linear = name.startswith(LINEAR_OUTPUTS) or (s and s.type in LINEAR_SENSORS)
-        if name not in omap.names or not linear:
-            raise ControlError(f"measurement {name!r} is not allowed; expected joint angles or rates, modal "
-                               f"coordinates, tip deflections, root moments or sensors of type {', '.join(LINEAR_SENSORS)}")
+        if name not in omap.names or not linear_outputs([name], omap.sensors):
+            raise ControlError(measurement_refusal(name))
     nq, nj = full.n_q, full.n_joints
     G = output_jacobian(omap, list(names), np.zeros(nq), np.zeros(nq), np.zeros(nj))[:, : 2 * nq]
     basis = np.eye(plant.n_state)

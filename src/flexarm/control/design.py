@@ -138,18 +138,47 @@ def _own_index(lm: LinearModel) -> NDArray:
     return np.arange(lm.q0.size)[nj:] if lm.joints == "clamped" else np.arange(lm.q0.size)
 
 
+def measurement_refusal(name: str) -> str:
+    """Why ``name`` cannot be an observer's measurement: it is not an output linear in the state."""
+    from ..outputs import LINEAR_SENSORS
+
+    return (f"measurement {name!r} is not allowed; expected joint angles or rates, modal coordinates, tip "
+            f"deflections, root moments or sensors of type {', '.join(LINEAR_SENSORS)} (outputs linear in the state, "
+            "which the observer reads through one matrix)")
+
+
+def _steady_kalman(A: NDArray, C: NDArray, W: NDArray, R: NDArray) -> tuple[NDArray, NDArray]:
+    """The steady-state Kalman gain L and the observer's poles for ẋ = A x + w, y = C x + v (covariances W and a
+    diagonal R), by python-control's ``lqe`` on the measurements divided by their noise's standard deviations.
+
+    The scaled problem (C̃ = R^-½ C, R̃ = I, L = L̃ R^-½) has the same solution and is far better conditioned: an
+    encoder's variance of 2e-7 rad² beside a gauge's 1e-12 had put 1e12 into R⁻¹, and under gravity at θ = (0, 0),
+    where the seed arm's AIM(1 of 3) has an eigenvalue at 0, the Schur reordering of the unscaled problem then
+    failed or not by the rounding of W alone.
+    """
+    import control
+
+    s = np.sqrt(np.diag(R))
+    L, _, E = control.lqe(A, np.eye(A.shape[0]), C / s[:, None], W, np.eye(s.size))
+    return np.asarray(L) / s[None, :], np.asarray(E)
+
+
 def kalman(lm: LinearModel, measurements: Sequence[str], noise: Mapping[str, float], process: float = 1.0
            ) -> Observer:
     """A steady-state Kalman observer from ``measurements`` (output names) with their noise variances ``noise``.
 
-    Process noise enters with the torques (variance ``process``, N² m²).
+    The measurements must be outputs linear in the state (``lm.linear_outputs``), as the closed loop reads them;
+    a tip's position is linear only about the design point. Process noise enters with the torques (variance
+    ``process``, N² m²).
     """
-    import control
-
     missing = [m for m in measurements if m not in lm.output_labels]
     if missing or not measurements:
         raise ControlError(f"measurements {missing or list(measurements)!r} are not allowed; expected outputs of "
                            f"{', '.join(lm.output_labels)}")
+    if lm.linear_outputs is not None:
+        for m in measurements:
+            if m not in lm.linear_outputs:
+                raise ControlError(measurement_refusal(m))
     unvalued = [m for m in measurements if m not in noise]
     if unvalued:
         raise ControlError(f"noise: no variance for {unvalued[0]!r}; expected one per measurement "
@@ -165,15 +194,14 @@ def kalman(lm: LinearModel, measurements: Sequence[str], noise: Mapping[str, flo
     W = process * (lm.B @ lm.B.T)
     W = 0.5 * (W + W.T)
     try:
-        L, _, E = control.lqe(lm.A, np.eye(lm.A.shape[0]), Cm, W, RN)
+        L, E = _steady_kalman(lm.A, Cm, W, RN)
     except Exception as exc:  # noqa: BLE001 - as in lqr
         raise ControlError(f"controller.measurements {list(measurements)!r}: the Kalman observer's Riccati equation "
                            f"has no stabilizing solution ({' '.join(str(exc).split()) or type(exc).__name__}): the "
                            "design model's modes that do not decay by themselves (a joint's rigid motion, undamped "
                            "vibration) are not all observable from these measurements; add a sensor that sees them "
                            "(the other joint's encoder, a strain gauge on the link)") from None
-    return Observer(L=np.asarray(L), Cm=Cm, measurements=tuple(measurements), m0=np.zeros(len(idx)), design=lm,
-                    poles=np.asarray(E))
+    return Observer(L=L, Cm=Cm, measurements=tuple(measurements), m0=np.zeros(len(idx)), design=lm, poles=E)
 
 
 def gain_on(lm: LinearModel, fb: StateFeedback) -> NDArray:
@@ -304,6 +332,8 @@ def _linear_from_dict(d: Mapping[str, Any]) -> LinearModel:
         v = d[f.name] if f.name in d else None
         if f.name in ("coordinates", "state_labels", "input_labels", "output_labels"):
             v = tuple(v)
+        elif f.name == "linear_outputs":  # (None in a file written before it was kept: not known)
+            v = tuple(v) if v is not None else None
         elif f.name in ("joints", "model", "exact", "output_units", "attrs"):
             v = v if v is not None else {}
         else:

@@ -203,8 +203,7 @@ def check_signals(cs: ControllerSettings, arm: Arm, sensors, source: str = "cont
     """Refuse, when the scenario is read, weights that name neither an output nor a state, and measurements that
     name no signal an observer can read (listing those); ``source`` names where the measurements come from in the
     message."""
-    from ..outputs import builtin_names
-    from .closed_loop import LINEAR_OUTPUTS, LINEAR_SENSORS
+    from ..outputs import builtin_names, linear_outputs
 
     if cs.weights:
         weighable = _weighable(arm, sensors)
@@ -215,8 +214,7 @@ def check_signals(cs: ControllerSettings, arm: Arm, sensors, source: str = "cont
     if not cs.measurements:
         return
     plant = arm.with_modes(cs.plant_modes) if cs.plant_modes else arm
-    names = [n for n in builtin_names(plant) if n.startswith(LINEAR_OUTPUTS)]
-    names += [c for s in sensors if s.type in LINEAR_SENSORS for c in s.columns]
+    names = linear_outputs(builtin_names(plant) + [c for s in sensors for c in s.columns], sensors)
     for m in cs.measurements:
         if m not in names:
             raise ControlError(f"{source}: {m!r} is not a signal of this scenario an observer can read; "

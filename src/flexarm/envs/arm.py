@@ -201,7 +201,7 @@ class FlexibleArmEnv(gym.Env):
         self._flex_rows = [ld.index for ld in self._flex]  # their rows of the kernel's frame
         omap = sc.output_map(self.model)
         from ..analysis.linear import output_jacobian
-        from ..control.closed_loop import LINEAR_SENSORS
+        from ..outputs import LINEAR_SENSORS
 
         names = [c for s in omap.sensors if s.type in LINEAR_SENSORS and s.type != "encoder" for c in s.columns]
         G = (output_jacobian(omap, names, np.zeros(full.n_q), np.zeros(full.n_q), np.zeros(self.n))

@@ -7,7 +7,9 @@
 
 from .kinematics import arm_points
 from .sensors import SENSOR_TYPES, Sensor, SensorError, sensor_from_dict, sensors_from_list
-from .signals import SIGNALS, OutputMap, Signal, builtin_names, outputs_markdown
+from .signals import (LINEAR_OUTPUTS, LINEAR_SENSORS, SIGNALS, OutputMap, Signal, builtin_names, linear_outputs,
+                      outputs_markdown)
 
 __all__ = ["OutputMap", "Signal", "SIGNALS", "builtin_names", "outputs_markdown", "Sensor", "SensorError",
-           "SENSOR_TYPES", "sensor_from_dict", "sensors_from_list", "arm_points"]
+           "SENSOR_TYPES", "sensor_from_dict", "sensors_from_list", "arm_points", "linear_outputs", "LINEAR_SENSORS",
+           "LINEAR_OUTPUTS"]

@@ -44,7 +44,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..description import Arm
     from ..equations.model import Model
 
-__all__ = ["Signal", "OutputMap", "SIGNALS", "builtin_names", "outputs_markdown"]
+__all__ = ["Signal", "OutputMap", "SIGNALS", "builtin_names", "outputs_markdown", "linear_outputs",
+           "LINEAR_SENSORS", "LINEAR_OUTPUTS"]
 
 
 @dataclass(frozen=True)
@@ -75,6 +76,20 @@ SIGNALS: tuple[Signal, ...] = (
     Signal("work_in", "J", "∫ τ·θ̇ dt, the work of the joint torques since the start"),
     Signal("dissipated", "J", "∫ q̇ᵀDq̇ dt, the energy lost to damping since the start"),
 )
+
+
+#: sensor types whose output is linear in (q, q̇): an observer measures them exactly through one matrix.
+LINEAR_SENSORS = ("strain", "moment", "tip_deflection", "encoder")
+#: built-in output names (by prefix) linear in (q, q̇): joint angles and rates, modal coordinates, tip deflections,
+#: root moments.
+LINEAR_OUTPUTS = ("theta_", "omega_", "e_", "w_tip_", "M_root_")
+
+
+def linear_outputs(names: Sequence[str], sensors: Sequence["Sensor"] = ()) -> list[str]:
+    """Those of ``names`` (outputs of an arm with ``sensors``) that are linear in (q, q̇): what an observer can
+    read through one matrix (the others, such as a tip's position, are linear only about a point)."""
+    kinds = {c: s.type for s in sensors for c in s.columns}
+    return [n for n in names if (kinds[n] in LINEAR_SENSORS if n in kinds else n.startswith(LINEAR_OUTPUTS))]
 
 
 def builtin_names(arm: "Arm", setpoint: bool = False, modes: dict[int, int] | None = None) -> list[str]:
