@@ -72,6 +72,9 @@ LS, XD, XS = 16, 24, 28
 #: the exact beam's slope angle may turn by at most this much (rad) across one 16-node quadrature panel: the
 #: limit of the states the node set integrates to 1e-10 (``docs/conventions.md``, divergence).
 PANEL_TURN_LIMIT = 12.0
+#: the geometric-stiffening sums of a link of at most this many modes accumulate each output in a register
+#: (:func:`_stiffening_sums`).
+FEW_MODES = 3
 
 
 class KernelData(NamedTuple):
@@ -492,14 +495,29 @@ def _stiffening_sums(li, q, qd, kd_ref, w_ref, z):
         uL -= 0.5 * ep * gle
         uLd -= ep * gled
         uLb -= edp * gled
-    # The contractions below run their sums as updates of whole rows (the innermost loop over an output
-    # index, the tensors stored contiguous in it), not as one scalar accumulator each: no chain of
-    # dependent additions, so the loops run at the processor's throughput rather than its latency; and
-    # they use T's symmetries (k ↔ a, and H symmetric) to do each product once.
+    # The contractions below use T's symmetries (k ↔ a, and H symmetric) to do each product once. On a link of
+    # more than FEW_MODES modes they run their sums as updates of whole rows (the innermost loop over an output
+    # index, the tensors stored contiguous in it), not as one scalar accumulator each: no chain of dependent
+    # additions, so the loops run vectorized at the processor's throughput. On rows of one to three entries
+    # each update waits on the store of the one before it (the compiler cannot tell that w's arrays do not
+    # overlap), so there Λ, T3 and H sum each output in a register, in the same order: the same result to the
+    # bit, and the kernel 1.06–1.19× as fast on one to three modes (``benchmarks/kernel_baseline.py``).
     # Λ contractions: X[0][k, a] = Σ_b Λ[k,a,b] e_b, X[1][k, a] = Σ_b Λ[k,a,b] ė_b
     e0 = q[off]
     ed0 = qd[off]
+    few = n <= FEW_MODES
     for k in range(n):
+        if few:
+            for aa in range(n):
+                x0 = z
+                x1 = z
+                for bb in range(n):
+                    lam = kd.Lam[li, k, bb, aa]
+                    x0 += lam * q[off + bb]
+                    x1 += lam * qd[off + bb]
+                X[0, k, aa] = x0
+                X[1, k, aa] = x1
+            continue
         for aa in range(n):
             lam = kd.Lam[li, k, 0, aa]  # (stored Λ[k, b, a])
             X[0, k, aa] = lam * e0
@@ -523,29 +541,48 @@ def _stiffening_sums(li, q, qd, kd_ref, w_ref, z):
         for r in range(m3):
             W3[r] += kd.T[li, o + r] * eb
     # T3[k] = Σ_l Σ_a W3[l, a, k] ė_l ė_a into lin[11]: over the pairs l ≤ a (twice off the diagonal)
-    for k in range(n):
-        lin[11, k] = z
-    for l in range(n):
-        edl = qd[off + l]
-        o = _w3_row(l, l, n)
-        cla = edl * edl
+    if few:
         for k in range(n):
-            lin[11, k] += W3[o + k] * cla
-        for aa in range(l + 1, n):
-            o += n
-            cla = 2.0 * edl * qd[off + aa]
+            t3 = z
+            for l in range(n):
+                edl = qd[off + l]
+                o = _w3_row(l, l, n)
+                t3 += W3[o + k] * (edl * edl)
+                for aa in range(l + 1, n):
+                    o += n
+                    t3 += W3[o + k] * (2.0 * edl * qd[off + aa])
+            lin[11, k] = t3
+    else:
+        for k in range(n):
+            lin[11, k] = z
+        for l in range(n):
+            edl = qd[off + l]
+            o = _w3_row(l, l, n)
+            cla = edl * edl
             for k in range(n):
                 lin[11, k] += W3[o + k] * cla
+            for aa in range(l + 1, n):
+                o += n
+                cla = 2.0 * edl * qd[off + aa]
+                for k in range(n):
+                    lin[11, k] += W3[o + k] * cla
     # H[k, l] = Σ_a W3[k, a, l] e_a = Σ_ab T[k,a,l,b] e_a e_b, symmetric in (k, l): its upper triangle, then
     # mirrored, into X[2] (the modal mass block is Mee + H, completed below; M reads its upper triangle)
     for k in range(n):
-        for l in range(k, n):
-            X[2, k, l] = z
-        for aa in range(n):
-            ea = q[off + aa]
-            o = _w3_row(k, aa, n)
+        if few:
             for l in range(k, n):
-                X[2, k, l] += W3[o + l] * ea
+                hkl = z
+                for aa in range(n):
+                    hkl += W3[_w3_row(k, aa, n) + l] * q[off + aa]
+                X[2, k, l] = hkl
+        else:
+            for l in range(k, n):
+                X[2, k, l] = z
+            for aa in range(n):
+                ea = q[off + aa]
+                o = _w3_row(k, aa, n)
+                for l in range(k, n):
+                    X[2, k, l] += W3[o + l] * ea
         for l in range(k + 1, n):
             X[2, l, k] = X[2, k, l]
     eT1 = z
