@@ -15,7 +15,6 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.integrate import solve_ivp
 
 from ..equations import dynamics as dy
 from ..equations.model import DynamicsModel, Model, ModelError
@@ -523,11 +522,18 @@ def _bad_torque(inputs, model, y, t: float) -> str:
     return "" if np.all(np.isfinite(tau)) else f"the torque law returned {tau.tolist()} at t = {t:.6g} s"
 
 
-def _check_settings(model, t_span, y0, method, rtol, atol, t_eval):
-    """Validate the integration settings shared by forward and inverse dynamics; returns (t0, t1, y0, t_eval)."""
+def _is_ode_solver(cls: type) -> bool:
+    """Whether ``cls`` is a subclass of scipy's OdeSolver (scipy.integrate is imported only for one that may be)."""
+    if not any(c.__module__.startswith("scipy.integrate") for c in cls.__mro__):
+        return False
     from scipy.integrate import OdeSolver
 
-    if not (method in METHODS or (isinstance(method, type) and issubclass(method, OdeSolver))):
+    return issubclass(cls, OdeSolver)
+
+
+def _check_settings(model, t_span, y0, method, rtol, atol, t_eval):
+    """Validate the integration settings shared by forward and inverse dynamics; returns (t0, t1, y0, t_eval)."""
+    if not (method in METHODS or (isinstance(method, type) and _is_ode_solver(method))):
         raise SimulationError(f"method = {method!r} is not allowed; expected one of {', '.join(METHODS)} "
                               "or an OdeSolver subclass")
     for name, v in (("rtol", rtol), ("atol", atol)):
@@ -633,6 +639,9 @@ def _integrate(model, fun, z0, t_span, method, t_eval, rtol, atol, max_step, mon
     A stop request ends the run at the end of the step in progress: the stop event's function is 1
     until then, and t_stop − t once a signal arrives (zero at the step that sees it).
     """
+    from scipy.integrate import solve_ivp  # (here: scipy.integrate's import takes 0.4 s, and the compiled runs
+    #                                        do not need it)
+
     t0, t1 = t_span
     stop_at = [None]
 
