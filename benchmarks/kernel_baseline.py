@@ -44,7 +44,6 @@ def baseline_kernel(rev: str, folder: Path):
     # a module of flexarm.equations, so that its relative imports resolve to this revision's flexarm
     spec = importlib.util.spec_from_file_location("flexarm.equations.kernel_baseline_rev", path)
     mod = importlib.util.module_from_spec(spec)
-    mod.__package__ = "flexarm.equations"
     sys.modules[spec.name] = mod
     spec.loader.exec_module(mod)
     return mod

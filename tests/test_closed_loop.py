@@ -178,6 +178,16 @@ def test_design_save_load_round_trip_and_another_arm(tmp_path, setup):
     assert back.digest() == rep.saved.digest() and back.kind == "lqg"
     data = json.loads(path.read_text())
     assert data["K_units"][data["state_labels"].index("omega_2")] == "N m s/rad"
+    assert data["linear_model"]["linear_outputs"] == list(rep.saved.feedback.design.linear_outputs)
+    # a file written before the linear outputs were kept (no such key, its digest over the rest) still loads
+    lm0 = dataclasses.replace(rep.saved.feedback.design, linear_outputs=None)
+    before = dataclasses.replace(rep.saved, feedback=dataclasses.replace(rep.saved.feedback, design=lm0),
+                                 observer=dataclasses.replace(rep.saved.observer, design=lm0))
+    old_path = before.save(tmp_path / "before.json")
+    assert "linear_outputs" not in json.loads(old_path.read_text())["linear_model"]
+    loaded = Design.load(old_path)
+    assert loaded.feedback.design.linear_outputs is None and loaded.digest() == before.digest()
+    assert np.array_equal(loaded.observer.L, rep.saved.observer.L)
     again = run_controller(sc, design=back)  # the saved design reproduces the run
     assert np.max(np.abs(again.result.theta - rep.result.theta)) < 1e-12
     # NetCDF: the gains under their states' and inputs' names, the observer's under its measurements'; the same
@@ -427,6 +437,12 @@ def test_a_kalman_observer_measures_only_outputs_linear_in_the_state():
     for name in ("x_tip_2", "y_tip_1"):
         with pytest.raises(ControlError, match=rf"measurement '{name}' is not allowed; expected joint angles"):
             kalman(lm, [*cs.measurements, name], {**cs.noise, name: 1e-6}, cs.process_noise)
+    # without gravity, a joint's rigid motion that no measurement sees keeps its pole at 0: refused, not returned as
+    # an observer that never converges (the solve can return one, with a gain of 1e6)
+    for target in ([-0.7, 1.2], [0.3, 0.3]):
+        lm2 = linearize(d, target, outputs=sc.output_map(d))
+        with pytest.raises(ControlError, match=r"not all observable from these measurements"):
+            kalman(lm2, ["enc1", "sg_0"], cs.noise, cs.process_noise)
     back = _linear_from_dict(json.loads(json.dumps(_linear_to_dict(lm))))
     assert back.linear_outputs == lm.linear_outputs
     old = {k: v for k, v in _linear_to_dict(lm).items() if k != "linear_outputs"}  # a file from before

@@ -33,7 +33,6 @@ __all__ = ["simulate_closed_loop", "closed_loop_feedback", "step_metrics", "resi
            "vibration", "LINEAR_SENSORS", "LINEAR_OUTPUTS"]
 
 
-
 def _measurement_rows(plant: DynamicsModel, omap: OutputMap, names: Sequence[str]) -> tuple[NDArray, NDArray]:
     """Rows of the measured outputs on the plant's own state y, and the encoders' quantization steps (rad)."""
     from ..analysis.linear import output_jacobian

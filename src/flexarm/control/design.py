@@ -147,6 +147,10 @@ def measurement_refusal(name: str) -> str:
             "which the observer reads through one matrix)")
 
 
+#: an observer whose slowest pole's real part is above −OBSERVER_POLE_FLOOR·max(1, |λ|max) (s⁻¹) does not converge.
+OBSERVER_POLE_FLOOR = 1e-9
+
+
 def _steady_kalman(A: NDArray, C: NDArray, W: NDArray, R: NDArray) -> tuple[NDArray, NDArray]:
     """The steady-state Kalman gain L and the observer's poles for ẋ = A x + w, y = C x + v (covariances W and a
     diagonal R), by python-control's ``lqe`` on the measurements divided by their noise's standard deviations.
@@ -160,7 +164,13 @@ def _steady_kalman(A: NDArray, C: NDArray, W: NDArray, R: NDArray) -> tuple[NDAr
 
     s = np.sqrt(np.diag(R))
     L, _, E = control.lqe(A, np.eye(A.shape[0]), C / s[:, None], W, np.eye(s.size))
-    return np.asarray(L) / s[None, :], np.asarray(E)
+    L, E = np.asarray(L) / s[None, :], np.asarray(E)
+    # a mode the measurements do not see keeps its pole: at 0 for a joint's rigid motion without gravity, where
+    # the solve may return a gain of 1e6 and a pole at 0 rather than fail
+    if not np.max(E.real) < -OBSERVER_POLE_FLOOR * max(1.0, float(np.max(np.abs(E)))):
+        raise ValueError(f"the observer's slowest pole is at {complex(E[np.argmax(E.real)]):.3g} s⁻¹: it does not "
+                         "converge")
+    return L, E
 
 
 def kalman(lm: LinearModel, measurements: Sequence[str], noise: Mapping[str, float], process: float = 1.0
@@ -322,6 +332,8 @@ def _plain(v: Any) -> Any:
 
 def _linear_to_dict(lm: LinearModel) -> dict[str, Any]:
     out = {f.name: _plain(getattr(lm, f.name)) for f in dataclasses.fields(lm) if f.name != "attrs"}
+    if lm.linear_outputs is None:  # (a design loaded from a file written before it was kept: its digest stays)
+        del out["linear_outputs"]
     out["attrs"] = json.loads(json.dumps(_plain(lm.attrs), default=str))
     return out
 
