@@ -1104,9 +1104,14 @@ def _variant(fn, name: str, **names):
     return out
 
 
-#: the exact beam's link sums (the node loops are long: compiled apart, a call per link is cheap).
-_exact_link = njit(cache=True, _nrt=False, no_cpython_wrapper=True)(_variant(_exact_link_sums, "_exact_link"))
-_exact_link_c = njit(cache=True, _nrt=False, no_cpython_wrapper=True)(_variant(_exact_link_sums, "_exact_link_c"))
+#: the exact beam's link sums (the node loops are long: compiled apart, a call per link is cheap). Their sums over a
+#: panel's nodes may be reassociated and contracted into fused multiply-adds, so that they run vectorized (numba
+#: otherwise keeps each sum's IEEE order, a chain of dependent additions); NaN and infinity keep their meaning.
+EXACT_FASTMATH = {"reassoc", "contract"}
+_exact_link = njit(cache=True, _nrt=False, no_cpython_wrapper=True, fastmath=EXACT_FASTMATH)(
+    _variant(_exact_link_sums, "_exact_link"))
+_exact_link_c = njit(cache=True, _nrt=False, no_cpython_wrapper=True, fastmath=EXACT_FASTMATH)(
+    _variant(_exact_link_sums, "_exact_link_c"))
 #: the geometric-stiffening sums of a second-order link (:func:`_stiffening_sums`), compiled apart, real and complex
 _stiffening = njit(cache=True, _nrt=False, no_cpython_wrapper=True)(_variant(_stiffening_sums, "_stiffening"))
 _stiffening_c = njit(cache=True, _nrt=False, no_cpython_wrapper=True)(_variant(_stiffening_sums, "_stiffening_c"))
