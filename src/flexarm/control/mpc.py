@@ -337,12 +337,12 @@ def condense(Js, rhs, w, Wsu, gap, Qs, dev, Rd, du0, blk, r0, sol, G, e, H, gvec
     for k in range(N):
         for i in range(ns):
             for j in range(ns):
+                if not np.isfinite(Js[k, i, j]):
+                    return -(k + 1)
                 LU[i, j] = Js[k, i, j]
             for c in range(m):
                 if not np.isfinite(rhs[k, i, c]):
                     return -(k + 1)
-        if not np.all(np.isfinite(LU)):
-            return -(k + 1)
         if not kn.lu_factor(LU, piv):
             return k + 1
         for c in range(m):
