@@ -321,6 +321,22 @@ def test_complex_step_jacobian_matches_finite_differences(stiffening):
     assert np.abs(Atau - fd_tau).max() <= 1e-6 * np.abs(fd_tau).max()
 
 
+@pytest.mark.parametrize("kinematics", ["second-order", "exact"])
+def test_the_torque_jacobian_is_the_inverse_mass_matrix_on_the_joints(kinematics):
+    """∂q̈/∂τ = M⁻¹ S exactly (the torques enter linearly, S the joints' columns of the identity): the state
+    Jacobian's torque columns (the accelerations' rows) against numpy's solve with the kernel's mass matrix."""
+    rng = np.random.default_rng(11)
+    arm = mixed_arm(3, 3, rng)
+    links = tuple(dataclasses.replace(ln, kelvin_voigt=1e-3) if isinstance(ln, FlexibleLink) else ln for ln in arm.links)
+    model = Model(arm.replace(links=links, beam_kinematics=kinematics))
+    nq, nj = model.n_q, model.n_joints
+    for _ in range(4):
+        q, qd = random_state(model, rng, defl=0.05)
+        Jy, Jtau = model.state_jacobian(np.concatenate([q, qd]), rng.normal(size=nj))
+        exact = np.linalg.solve(model.mass_matrix(q), np.eye(nq)[:, :nj])
+        assert Jtau.shape == (nq, nj) and np.abs(Jtau - exact).max() <= 1e-12 * np.abs(exact).max()
+
+
 def test_stiff_solver_with_analytic_jacobian_agrees_with_differences():
     model = Model(seed000().with_modes(3))
     law = PDController(target=[0.5, 0.2], kp=5.0, kd=1.0)

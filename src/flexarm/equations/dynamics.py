@@ -466,7 +466,8 @@ def _jacobian_start(y, tau, Jy, Jtau, slow, nj, q, qd, f):
 
 @njit(cache=True, _nrt=False)
 def state_jacobian(y, tau, Jy, Jtau, form, ws):
-    """∂ẏ/∂y (at fixed τ) into Jy (2ns, 2ns) and ∂ẏ/∂τ into Jtau (2ns, nj), exact by complex steps.
+    """∂ẏ/∂y (at fixed τ) into Jy (2ns, 2ns) and ∂ẏ/∂τ into Jtau (2ns, nj), exact: Jy by complex steps (one
+    complex evaluation per column of q and q̇), Jtau = [0; M⁻¹S] by substitution with M's factor.
 
     Models without a manifold only (slow = all kernel coordinates; a slaved model's Jacobian is taken
     by :class:`flexarm.equations.model.Evaluator` from the converged manifold).
@@ -478,27 +479,30 @@ def state_jacobian(y, tau, Jy, Jtau, form, ws):
     h = 1e-30
     cq, cqd, cf = ws.cy3[0], ws.cy3[1], ws.cy3[2]
     _jacobian_start(y, tau, Jy, Jtau, slow, nj, cq, cqd, cf)
-    for col in range(2 * ns + nj):
+    for col in range(2 * ns):
         if col < ns:
             cq[slow[col]] += 1j * h
-        elif col < 2 * ns:
-            cqd[slow[col - ns]] += 1j * h
         else:
-            cf[col - 2 * ns] += 1j * h
+            cqd[slow[col - ns]] += 1j * h
         if not kn.accel_c(cq, cqd, cf, form.kd, ws.ckw, ws.csdd):
             return -2
         for i in range(ns):
-            d = ws.csdd[i].imag / h
-            if col < 2 * ns:
-                Jy[ns + i, col] = d
-            else:
-                Jtau[ns + i, col - 2 * ns] = d
+            Jy[ns + i, col] = ws.csdd[i].imag / h
         if col < ns:
             cq[slow[col]] = y[col]
-        elif col < 2 * ns:
-            cqd[slow[col - ns]] = y[col]
         else:
-            cf[col - 2 * ns] = tau[col - 2 * ns]
+            cqd[slow[col - ns]] = y[col]
+    # ∂q̈/∂τ = M⁻¹ S: the torques enter linearly, the joints' rows of the generalized forces. M depends on q alone,
+    # so the factor the last (a rate's) column left in ckw.M is that of the real M at y: its columns by substitution,
+    # without a kernel evaluation each (the complex step gave the same to round-off)
+    x = ws.csdd
+    for j in range(nj):
+        for i in range(x.size):
+            x[i] = 0.0
+        x[j] = 1.0
+        kn.chol_subst(ws.ckw.M, x)
+        for i in range(ns):
+            Jtau[ns + i, j] = x[i].real
     return 0
 
 

@@ -200,8 +200,9 @@ def has_exact_jacobian(model: DynamicsModel) -> bool:
     return model.slaved == "none"
 
 
-#: ``auto``'s stiff method is ROS34PW2 (one Jacobian for many steps) when the Jacobian costs more than this many
-#: evaluations of ẏ (3 (n_state + n_joints), about 2 per complex-step column), else RODAS4. Measured on the seed
+#: ``auto``'s stiff method is ROS34PW2 (one Jacobian for many steps) when 3 (n_state + n_joints) exceeds this: the
+#: cost in evaluations of ẏ of a complex-step Jacobian with a column per state and joint, as RODAS4's was when
+#: this was measured (its torque columns now come from M's factor), else RODAS4. Measured on the seed
 #: arm's full model, a PD step of both joints (2 s): with 10 modes (78 evaluations) ROS34PW2 takes 0.26 s against
 #: RODAS4's 0.49 s at rtol 1e-6 and 0.94 s against 1.46 s at 1e-8; with 3 modes (36) they tie at 1e-6 and RODAS4
 #: is faster at 1e-8 (0.13 s against 0.17 s). With one Jacobian for up to 100 steps (``JACOBIAN_AGE``, was 25),
@@ -220,10 +221,11 @@ def switch_ratio(model: DynamicsModel, rtol: float) -> float:
     """Cost of one step of ``auto``'s Rosenbrock method over one step of the explicit pair it starts with, in
     evaluations of ẏ.
 
-    A Rodas4 step takes 6 evaluations, a complex-step Jacobian (2 n_q + n_joints complex evaluations,
-    about 3 real ones each) and the LU of the (2 n_q + 2)² stage matrix (n³/3 multiply–adds, against
-    about 8 n_q² + Σ (10 N⁴ + 40 N²) of one evaluation, N the modes of a link); a ROS34PW2 step 4 evaluations,
-    the LU and its share of a Jacobian kept for ``JACOBIAN_AGE`` steps; an explicit step takes 12 (DOP853) or
+    A Rodas4 step takes 6 evaluations, a complex-step Jacobian (2 n_q complex evaluations, about 3 real ones
+    each; its torque columns come from M's factor) and the LU of the (2 n_q + 2)² stage matrix (n³/3
+    multiply–adds, against about 8 n_q² + Σ (10 N⁴ + 40 N²) of one evaluation, N the modes of a link); a
+    ROS34PW2 step 4 evaluations, the LU and its share of a Jacobian kept for ``JACOBIAN_AGE`` steps (counted as
+    3 (n_state + n_joints) evaluations, as this rule was measured with); an explicit step takes 12 (DOP853) or
     6 (RK45). Infinite when the model has no exact Jacobian (``auto`` stays explicit).
     """
     if not has_exact_jacobian(model):
@@ -234,11 +236,10 @@ def switch_ratio(model: DynamicsModel, rtol: float) -> float:
     work = 8.0 * kd.nq**2 + float(np.sum(10.0 * modes.astype(float) ** 4 + 40.0 * modes.astype(float) ** 2))
     if kd.exact:
         work += float(np.sum(kd.xnode.shape[2] * modes * (16 + modes) * 4.0))
-    jac = 3.0 * (model.n_state + model.n_joints)
     if stiff_method(model) == "ROS34PW2":
-        rosenbrock = 4.0 + jac / ig.JACOBIAN_AGE + n**3 / 3.0 / work
+        rosenbrock = 4.0 + 3.0 * (model.n_state + model.n_joints) / ig.JACOBIAN_AGE + n**3 / 3.0 / work
     else:
-        rosenbrock = 6.0 + jac + n**3 / 3.0 / work
+        rosenbrock = 6.0 + 3.0 * model.n_state + n**3 / 3.0 / work
     return rosenbrock / (12.0 if rtol < 1e-7 else 6.0)
 
 
