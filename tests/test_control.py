@@ -127,7 +127,8 @@ def test_lqr_joint_bandwidth_is_the_closed_loop_one():
     ({"weights": {"w_tip_2": 0.0, "theta_1": 0}}, "every weight is 0, so the lqr would apply no feedback"),
     ({"type": "pd", "weights": None, "kp": [2.0, 0.0], "kd": [0.1, 0.1]},
      "controller.kp = [2.0, 0.0] is not allowed; expected numbers > 0"),
-    ({"weights": {"edot_2_3": 1.0}}, None),
+    ({"weights": {"edot_2_3": 1.0}}, "controller.weights: 'edot_2_3' is neither an output nor a state of this "
+                                     "scenario; expected one of theta_1,"),  # (the AIM(1 of 3) design keeps edot_2_1)
     ({"target": [0.3]}, "controller.target = [0.3] is not allowed; expected 2 finite numbers"),
     ({"shaper": "zvdd"}, "controller.shaper = 'zvdd' is not allowed"),
     ({"plant_modes": 0}, "controller.plant_modes = 0 is not allowed; expected an integer 1..40"),
@@ -150,11 +151,6 @@ def _check_bad_setting(tmp_path, change, message):
     data = {k: v for k, v in data.items() if v is not None}
     body = "[controller]\n" + "\n".join(f"{k} = {_toml(v)}" for k, v in data.items())
     (tmp_path / "c.toml").write_text(text[: text.index("[controller]")] + body + "\n")
-    if message is None:  # a state of the full model that the reduced design model lacks: found at the design
-        sc = Scenario.from_toml(tmp_path / "c.toml")
-        with pytest.raises(ValueError, match="weights: 'edot_2_3' is neither an output nor a state"):
-            run_controller(sc)
-        return
     with pytest.raises(ScenarioError) as info:
         Scenario.from_toml(tmp_path / "c.toml")
     assert message in str(info.value)
@@ -237,3 +233,9 @@ def test_a_regularized_design_says_so_after_a_round_trip(tmp_path):
         back = Design.load(Design(fb).save(tmp_path / "d.json"))
         assert fb.regularized is regularized and back.feedback.regularized is regularized
         assert np.array_equal(back.feedback.K, fb.K)
+
+
+def test_a_missing_design_file_is_refused_before_the_scenario_is_read(tmp_path):
+    missing = tmp_path / "none.json"
+    res = CliRunner().invoke(app, ["control", str(tmp_path / "no_scenario.toml"), "--design", str(missing)])
+    assert res.exit_code == 2 and f"--design '{missing}': no such file" in res.output and "Traceback" not in res.output

@@ -46,3 +46,18 @@ def test_csv_and_netcdf_round_trip(tmp_path):
     assert list(ds["state"].values) == ["theta_1", "e_1_1", "e_1_2", "omega_1", "edot_1_1", "edot_1_2"]
     np.testing.assert_array_equal(ds["y"].values, res.y.T)
     ds.close()
+
+
+def test_output_paths_are_refused_before_the_run_with_their_option_named(tmp_path):
+    from flexarm.io import check_output_path
+
+    (tmp_path / "side.csv.json").mkdir()  # the CSV's run record would be written there
+    with pytest.raises(ValueError, match=r"--csv '.*side\.csv': its run record '.*side\.csv\.json' exists and is a "
+                                         r"directory"):
+        check_output_path(tmp_path / "side.csv", "csv", "--csv")
+    (tmp_path / "a.csv").mkdir()
+    with pytest.raises(ValueError, match=r"--csv '.*a\.csv': exists and is a directory"):
+        check_output_path(tmp_path / "a.csv", "csv", "--csv")
+    with pytest.raises(ValueError, match=r"--csv '.*run\.txt': the extension must be \.csv"):
+        check_output_path(tmp_path / "run.txt", "csv", "--csv")
+    assert check_output_path(tmp_path / "run.csv", "csv", "--csv") == tmp_path / "run.csv"

@@ -302,3 +302,10 @@ def test_exact_kinematics_two_flexible_links_bang_bang():
     for signal in ("theta_1", "w_tip_1", "w_tip_2"):
         assert d["exact"][signal] < 1e-4, d
         assert d["second-order"][signal] > 5 * d["exact"][signal], d
+
+
+def test_cli_validate_refuses_a_bad_out_before_the_finite_elements_run(tmp_path):
+    missing = tmp_path / "no" / "such"
+    res = CliRunner().invoke(app, ["validate", str(EXAMPLES / "spinning_beam.toml"), "--out", str(missing)])
+    assert res.exit_code == 2 and f"--out '{missing}'" in res.output and "does not exist" in res.output
+    assert not (tmp_path / "no").exists() and "Traceback" not in res.output

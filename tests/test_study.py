@@ -102,3 +102,19 @@ def test_budget_stops_slow_cases_and_reports_them():
     assert full.nfev > 0 and np.isnan(full.tip_rms)
     assert all(c.success for c in st.cases[1:])  # the cheap reduced models finish
     assert "(stopped:" in st.to_markdown()
+
+
+def test_reduce_refuses_a_rigid_arm_and_a_bad_out_before_any_run(tmp_path):
+    rigid = tmp_path / "rigid.toml"
+    rigid.write_text('[arm]\n[[arm.links]]\ntype = "rigid"\nlength = 0.3\nmass = 0.5\ncom = 0.15\ninertia = 0.02\n'
+                     '[input]\ntorque = ["0.1"]\n[simulation]\nt_end = 0.1\n')
+    res = CliRunner().invoke(app, ["reduce", str(rigid), "--out", str(tmp_path)])
+    assert res.exit_code == 2 and "Traceback" not in res.output
+    assert "the arm has no flexible link" in res.output
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    for out, match in ((afile, "exists and is not a directory"), (tmp_path / "no" / "such", "does not exist")):
+        res = CliRunner().invoke(app, ["reduce", str(EXAMPLES / "seed000_constant_torque.toml"), "--out", str(out)])
+        assert res.exit_code == 2 and f"--out '{out}'" in res.output and match in res.output
+        assert "Traceback" not in res.output and "wrote" not in res.output
+    assert not (tmp_path / "no").exists()

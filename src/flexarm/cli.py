@@ -434,9 +434,14 @@ def reduce(
     from .schema import MAX_MODES, METHODS
 
     with _user_errors():
+        from .io import check_output_directory
+
+        check_output_directory(out, "--out")
         sc = _scenario(scenario)
         if sc.is_inverse:
             raise ValueError(f"{scenario}: the reduction study needs forward dynamics ([input] torques)")
+        if not sc.arm.flexible_indices:
+            raise ValueError(f"{scenario}: the arm has no flexible link (the study reduces a flexible link's modes)")
         ms = [m.strip() for m in methods.split(",") if m.strip()]
         bad = [m for m in ms if m not in METHODS]
         if bad or not ms:
@@ -600,6 +605,8 @@ def control(
                 raise ValueError(f"--save-design {str(save_design)!r}: the extension must be .json or .nc")
             check_output_path(save_design, "netcdf" if save_design.suffix.lower() == ".nc" else "json",
                               "--save-design")
+        if design_file is not None and not design_file.is_file():  # (before the scenario is read)
+            raise ValueError(f"--design {str(design_file)!r}: no such file")
         sc = _scenario(scenario_file)
         if t_end is not None and not (math.isfinite(t_end) and t_end > sc.simulation.t_start):
             raise ValueError(f"--t-end {t_end!r} is not allowed; expected a time > t_start = "
@@ -1137,6 +1144,9 @@ def validate(
             import exudyn  # noqa: F401
         except ImportError:
             raise ValueError("flexarm validate needs the 'exudyn' package (pip install 'exudyn>=1.9,<2')") from None
+        from .io import check_output_directory
+
+        check_output_directory(out, "--out")
         sc = _scenario(scenario_file)
         if sc.is_inverse:
             raise ValueError(f"{scenario_file}: validate needs forward dynamics ([input] torques)")

@@ -58,6 +58,8 @@ def check_output_path(path: str | os.PathLike, kind: str, option: str) -> Path:
         raise ValueError(f"{option} {str(path)!r}: the extension must be {' or '.join(allowed)}")
     if p.is_dir():
         raise ValueError(f"{option} {str(path)!r}: exists and is a directory; give a file's name")
+    if kind == "csv" and sidecar_path(p).is_dir():  # (a CSV's run record is written beside it)
+        raise ValueError(f"{option} {str(path)!r}: its run record {str(sidecar_path(p))!r} exists and is a directory")
     return _check_directory(p.parent if str(p.parent) else Path("."), option, path)
 
 
