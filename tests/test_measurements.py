@@ -229,7 +229,8 @@ def test_bad_parameter_names(tmp_path):
         parse_parameters(["EI"], sc.arm)
     with pytest.raises(IdentificationError, match="the arm has links 1..2"):
         parse_parameters(["link3.EI"], sc.arm)
-    with pytest.raises(IdentificationError, match="link 2 has no numeric field 'stiffness'"):
+    with pytest.raises(IdentificationError, match="link 2 has no numeric field 'stiffness'.*EI, kelvin_voigt, "
+                                                  "damping_ratio, hub_inertia"):  # (damping_ratio is fitted too)
         parse_parameters(["link2.stiffness"], sc.arm)
     lo = parse_parameters(["link2.EI"], sc.arm)[0]
     assert lo.lo > 0 and lo.hi == np.inf  # the schema's range: EI > 0

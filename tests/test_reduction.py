@@ -149,7 +149,7 @@ def test_scenario_reduction_settings_and_errors():
         AIM(keep=6).reduce(seed000(5))
     with pytest.raises(ReductionError, match="variant"):
         AIM(keep=1, variant="slow").reduce(seed000(3))
-    with pytest.raises(ReductionError, match="one per flexible link"):
+    with pytest.raises(ReductionError, match=r"expected one number \(link 2 is the only flexible link\)"):
         TGM(keep=[1, 2]).reduce(seed000(3))
 
 

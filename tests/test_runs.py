@@ -333,7 +333,7 @@ def test_inverse_dynamics_with_aim_slaves_the_fast_modes_and_approaches_the_full
 @pytest.mark.parametrize("change, message", [
     ({"reduction": {"method": "aim"}}, "[reduction]: reduction.keep is required for method = 'aim'"),
     ({"reduction": {"method": "tgm", "keep": 4}}, "[reduction]: keep = 4 is not allowed for link 2; expected 1..3"),
-    ({"reduction": {"method": "aim", "keep": [1, 1]}}, "keep = (1, 1) is not allowed; expected one number or 1 (one per flexible link [2])"),
+    ({"reduction": {"method": "aim", "keep": [1, 1]}}, "keep = (1, 1) is not allowed; expected one number (link 2 is the only flexible link)"),
     ({"initial": {"modal": {"2": [0, 0, 0, 1e-4]}}}, "initial.modal.2 = [0, 0, 0, 0.0001] is not allowed; "
                                                      "expected at most 3 numbers"),
 ])

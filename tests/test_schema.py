@@ -709,6 +709,12 @@ def test_initial_deflection_is_an_expression_of_x(base_dir):
     data["initial"] = {"deflection": {"1": 0.001}}
     with pytest.raises(ScenarioError, match="not flexible"):
         parse(data, base_dir)
+    for text, message in (("x^", r"expression 'x\^': expected a number"),  # (as written, not the parser's t)
+                          ("0.001*y", r"unknown name 'y' at column 7; allowed names: x, pi, e"),
+                          ("sin x", r"e\.g\. sin\(x\)")):
+        data["initial"] = {"deflection": {"2": text}}
+        with pytest.raises(ScenarioError, match=message):
+            parse(data, base_dir)
 
 
 def test_gauge_and_link_rules(base_dir):

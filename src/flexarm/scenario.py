@@ -149,6 +149,14 @@ class ReductionSettings:
     variant: str = "steady"
     tau: float | None = None
 
+    def kept(self, arm: Arm) -> list[int] | None:
+        """The modes the reduced model keeps on each flexible link (its modal states), or None: the arm's."""
+        if self.method == "full" or self.keep is None:
+            return None
+        n = len(arm.flexible_indices)
+        keep = [self.keep] * n if isinstance(self.keep, int) else list(self.keep)
+        return keep if len(keep) == n else None  # (a wrong count is refused where the model is built)
+
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "ReductionSettings":
         d = _table(d, "reduction", _REDUCTION_KEYS)
@@ -267,7 +275,7 @@ class Scenario:
 
             try:
                 controller = ControllerSettings.from_dict(data["controller"], arm)
-                check_signals(controller, arm, sensors)
+                check_signals(controller, arm, sensors, kept=red.kept(arm))
             except ControlError as exc:
                 raise ScenarioError(str(exc)) from None
             if controller.t_end is not None and controller.t_end > sim.t_end:  # (its outputs are [simulation]'s)
@@ -371,8 +379,10 @@ class Scenario:
                 text = re.sub(r"\bx\b", "t", val)
                 try:
                     expr = parse(text)
-                except ExpressionError as exc:
-                    raise ScenarioError(f"initial.deflection.{link}: {exc} (the variable is x, in m)") from None
+                except ExpressionError as exc:  # (its text and names as written: x, not the parser's t)
+                    why = (str(exc).replace(f"expression {text!r}", f"expression {val!r}", 1)
+                           .replace("allowed names: t,", "allowed names: x,").replace("(t)", "(x)"))
+                    raise ScenarioError(f"initial.deflection.{link}: {why} (the variable is x, in m)") from None
                 deflection[link] = lambda x, e=expr: np.broadcast_to(np.asarray(e(x), dtype=float), np.shape(x))
             else:
                 deflection[link] = _num(val, f"initial.deflection.{link}")

@@ -83,7 +83,7 @@ def _weights(lm: LinearModel, weights: Mapping[str, float], regularize: bool = T
             c = np.eye(n)[lm.state_labels.index(name)]
         else:
             raise ControlError(f"weights: {name!r} is neither an output nor a state; expected one of "
-                               f"{', '.join(lm.output_labels + lm.state_labels)}")
+                               f"{', '.join(dict.fromkeys(lm.output_labels + lm.state_labels))}")
         if not (np.isfinite(w) and w >= 0):
             raise ControlError(f"weights.{name} = {w!r} is not allowed; expected a number >= 0")
         Q += w * np.outer(c, c)

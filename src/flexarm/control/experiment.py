@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -187,26 +187,29 @@ class ControllerSettings:
         return cls(**kw)
 
 
-def _weighable(arm: Arm, sensors) -> list[str]:
+def _weighable(arm: Arm, sensors, kept: Sequence[int] | None = None) -> list[str]:
     """The names a design's ``weights`` may give: the linearized outputs and the sensors' columns, then the
-    full model's states (a reduced design model has some of them)."""
+    design model's modal rates (``kept``: its modes per flexible link, a reduction's retained ones; None: the
+    arm's)."""
     from ..analysis.linear import linearized
     from ..outputs import builtin_names
 
     names = [n for n in builtin_names(arm) if linearized(n)]
     names += [c for s in sensors for c in s.columns]
-    names += [f"edot_{j + 1}_{k + 1}" for j in arm.flexible_indices for k in range(arm.links[j].modes)]
-    return names
+    kept = [arm.links[j].modes for j in arm.flexible_indices] if kept is None else kept
+    names += [f"edot_{j + 1}_{k + 1}" for j, n in zip(arm.flexible_indices, kept) for k in range(n)]
+    return list(dict.fromkeys(names))
 
 
-def check_signals(cs: ControllerSettings, arm: Arm, sensors, source: str = "controller.measurements") -> None:
-    """Refuse, when the scenario is read, weights that name neither an output nor a state, and measurements that
-    name no signal an observer can read (listing those); ``source`` names where the measurements come from in the
-    message."""
+def check_signals(cs: ControllerSettings, arm: Arm, sensors, source: str = "controller.measurements",
+                  kept: Sequence[int] | None = None) -> None:
+    """Refuse, when the scenario is read, weights that name neither an output nor a state of the design model
+    (``kept``: its modes per flexible link, as :func:`_weighable`), and measurements that name no signal an
+    observer can read (listing those); ``source`` names where the measurements come from in the message."""
     from ..outputs import builtin_names, linear_outputs
 
     if cs.weights:
-        weighable = _weighable(arm, sensors)
+        weighable = _weighable(arm, sensors, kept)
         for name in cs.weights:
             if name not in weighable:
                 raise ControlError(f"controller.weights: {name!r} is neither an output nor a state of this "

@@ -208,7 +208,8 @@ def parse_parameters(names: Sequence[str], arm, option: str = "--fit", start_req
         if isinstance(value, tuple) and value and len(set(value)) == 1:
             value = value[0]  # one damping ratio for every mode: fitted as one number
         if fname in ("modes", "type") or isinstance(value, bool) or not isinstance(value, (int, float)):
-            fields = [f.name for f in dataclasses.fields(link) if isinstance(getattr(link, f.name), float)]
+            fields = [f.name for f in dataclasses.fields(link) if isinstance(getattr(link, f.name), float)
+                      or f.name == "damping_ratio"]  # (None or a tuple in the link: fitted as one number)
             raise IdentificationError(f"{option} {name!r}: link {i} has no numeric field {fname!r}; its fields are "
                                       f"{', '.join(fields)}")
         kind = "flexible" if hasattr(link, "EI") else "rigid"

@@ -39,10 +39,10 @@ def _per_link(value: int | Sequence[int] | None, model: Model, name: str, defaul
             f"{[ld.index + 1 for ld in flex]}"
         )
     if len(vals) != len(flex):
-        raise ReductionError(
-            f"{name} = {value!r} is not allowed; expected one number or {len(flex)} (one per flexible link "
-            f"{[ld.index + 1 for ld in flex]})"
-        )
+        links = ", ".join(str(ld.index + 1) for ld in flex)
+        expected = (f"one number (link {links} is the only flexible link)" if len(flex) == 1 else
+                    f"one number or a list of {len(flex)}, one per flexible link (links {links})")
+        raise ReductionError(f"{name} = {value!r} is not allowed; expected {expected}")
     for v in vals:
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or not 1 <= v <= 40:
             raise ReductionError(f"{name} = {value!r} is not allowed; expected integers 1..40")
