@@ -279,11 +279,16 @@ def test_bad_actions_and_reset_options_are_refused_and_inf_is_clipped():
     env.reset(seed=0)
     _, r_one, *_ = env.step(np.array([1.0, -1.0], np.float32))
     assert r_inf == r_one  # ±inf is ±1
-    for options, message in (({"target": [0.4, 0.1, 0.0]}, r"'target'.*expected 2 finite numbers"),
+    for options, message in (({"target": [0.4, 0.1, 0.0]}, r"'target'.*expected the tip's x and y \(m\)"),
+                             ({"target": 0.3}, r"'target'.*expected the tip's x and y"),  # (not the point (0.3, 0.3))
                              ({"theta0": [np.nan, 0.0]}, r"'theta0'.*expected 2 finite numbers"),
+                             ({"theta_goal": [0.1]}, r"'theta_goal'.*expected 2 finite numbers \(rad, one per joint\)"),
                              ({"thetta0": [1.0, 1.0]}, r"'thetta0'.* is not allowed; the options are params, theta0")):
         with pytest.raises(ValueError, match=message):
             env.reset(seed=0, options=options)
+    _, info = env.reset(seed=0, options={"theta0": 0.1, "theta_goal": 0.3})  # one number: every joint
+    assert np.array_equal(info["state"][:2], [0.1, 0.1])
+    assert np.allclose(info["target"], env._rigid_tip(np.array([0.3, 0.3])), rtol=0, atol=1e-15)
     vec = flexarm.envs.FlexibleArmVectorEnv(num_envs=2)
     vec.reset(seed=0)
     with pytest.raises(ValueError, match=r"actions\[1\] = \[nan, 0.0\] is not allowed"):

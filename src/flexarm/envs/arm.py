@@ -371,16 +371,20 @@ class FlexibleArmEnv(gym.Env):
 
     @staticmethod
     def _option(options: dict, name: str, size: int, default) -> np.ndarray:
-        """A reset option of ``size`` finite numbers (one for all), or its ``default()``."""
+        """A reset option of ``size`` finite numbers (for the joint angles also one number, for every joint), or
+        its ``default()``. ``target`` is a point: its x and y."""
         if name not in options:
             return np.asarray(default(), dtype=float)
+        one = name != "target"
         try:
-            v = np.broadcast_to(np.asarray(options[name], dtype=float), (size,)).copy()
+            v = np.asarray(options[name], dtype=float)
+            v = np.full(size, float(v)) if one and v.ndim == 0 else v.copy()
         except (TypeError, ValueError):
             v = np.full(size, np.nan)
-        if not np.all(np.isfinite(v)):
-            raise ValueError(f"reset(options={{{name!r}: {options[name]!r}}}) is not allowed; expected {size} finite "
-                             "numbers")
+        if v.shape != (size,) or not np.all(np.isfinite(v)):
+            expected = ("the tip's x and y (m), two finite numbers" if not one else
+                        f"{size} finite numbers (rad, one per joint), or one for every joint")
+            raise ValueError(f"reset(options={{{name!r}: {options[name]!r}}}) is not allowed; expected {expected}")
         return v
 
     def step(self, action):
