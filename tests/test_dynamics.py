@@ -447,8 +447,11 @@ def test_a_run_whose_energy_balance_does_not_close_is_warned_about():
     o = tight.outputs
     gap = o["energy_total"] - o["energy_total"][0] - o["work_in"] + o["dissipated"]
     assert np.max(np.abs(gap)) < 1e-9 * np.max(o["work_in"]) and not tight.warnings
-    # a run that exchanges next to no energy (the pulse's torque acts at its first instant only: 5e-18 J) misses its
-    # balance by its round-off, far below the atol its work integral is resolved to: no warning
+    # a run that exchanges next to no energy (the pulse's torque acts at its first instant only: 5e-19 J) is at rest
+    # for the test (below 1e-12 J): no warning; loose tolerances on a run exchanging 0.04 J are still told
     idle = simulate(model, (5.0, 6.0), ["step(5 - t)", "step(5 - t)"], rtol=1e-8, atol=1e-10,
                     t_eval=np.linspace(5.0, 6.0, 11))
     assert idle.success and np.max(np.abs(idle.outputs["work_in"])) < 1e-12 and not idle.warnings
+    with pytest.warns(RuntimeWarning, match=r"the energy balance misses by .* of the .* J the run exchanged"):
+        small = simulate(model, (0.0, 3.0), [0.0412, 0.0412], rtol=1e-3, atol=1e-3, t_eval=np.linspace(0.0, 3.0, 31))
+    assert 0.01 < np.max(small.outputs["work_in"]) < 0.1 and small.warnings

@@ -54,7 +54,8 @@ def test_output_paths_are_refused_before_the_run_with_their_option_named(tmp_pat
     (tmp_path / "side.csv.json").mkdir()  # the CSV's run record would be written there
     with pytest.raises(ValueError, match=r"--csv '.*side\.csv': its run record '.*side\.csv\.json' exists and is a "
                                          r"directory"):
-        check_output_path(tmp_path / "side.csv", "csv", "--csv")
+        check_output_path(tmp_path / "side.csv", "csv", "--csv", record=True)
+    assert check_output_path(tmp_path / "side.csv", "csv", "--out")  # (a CSV without a run record: plan's)
     (tmp_path / "a.csv").mkdir()
     with pytest.raises(ValueError, match=r"--csv '.*a\.csv': exists and is a directory"):
         check_output_path(tmp_path / "a.csv", "csv", "--csv")

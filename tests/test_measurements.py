@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 from pathlib import Path
 
@@ -232,6 +234,12 @@ def test_bad_parameter_names(tmp_path):
     with pytest.raises(IdentificationError, match="link 2 has no numeric field 'stiffness'.*EI, kelvin_voigt, "
                                                   "damping_ratio, hub_inertia"):  # (damping_ratio is fitted too)
         parse_parameters(["link2.stiffness"], sc.arm)
+    with pytest.raises(IdentificationError, match="link 1 has no numeric field 'damping_ratio'"):  # (a rigid link)
+        parse_parameters(["link1.damping_ratio"], sc.arm, start_required=False)
+    links = list(sc.arm.links)
+    links[1] = dataclasses.replace(links[1], damping_ratio=(0.01, 0.02, 0.03)[: links[1].modes])
+    with pytest.raises(IdentificationError, match="link 2's damping_ratio is set per mode"):
+        parse_parameters(["link2.damping_ratio"], sc.arm.replace(links=tuple(links)))
     lo = parse_parameters(["link2.EI"], sc.arm)[0]
     assert lo.lo > 0 and lo.hi == np.inf  # the schema's range: EI > 0
 

@@ -305,7 +305,17 @@ def test_exact_kinematics_two_flexible_links_bang_bang():
 
 
 def test_cli_validate_refuses_a_bad_out_before_the_finite_elements_run(tmp_path):
-    missing = tmp_path / "no" / "such"
-    res = CliRunner().invoke(app, ["validate", str(EXAMPLES / "spinning_beam.toml"), "--out", str(missing)])
-    assert res.exit_code == 2 and f"--out '{missing}'" in res.output and "does not exist" in res.output
-    assert not (tmp_path / "no").exists() and "Traceback" not in res.output
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    for out in (afile, afile / "validate"):  # a file, or a file where a directory would be made
+        res = CliRunner().invoke(app, ["validate", str(EXAMPLES / "spinning_beam.toml"), "--out", str(out)])
+        assert res.exit_code == 2 and f"--out '{out}'" in res.output and "not a directory" in res.output
+        assert "Traceback" not in res.output
+
+
+def test_cli_validate_makes_its_default_out_validate_where_out_does_not_exist(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # (no out/ here)
+    res = CliRunner().invoke(app, ["validate", str(EXAMPLES / "spinning_beam.toml"), "--t-end", "0.05", "--elements",
+                                   "2", "--step", "1e-3", "--modes", "1"])
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "out" / "validate" / "validate_spinning_beam.md").stat().st_size > 0

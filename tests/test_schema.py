@@ -711,7 +711,7 @@ def test_initial_deflection_is_an_expression_of_x(base_dir):
         parse(data, base_dir)
     for text, message in (("x^", r"expression 'x\^': expected a number"),  # (as written, not the parser's t)
                           ("0.001*y", r"unknown name 'y' at column 7; allowed names: x, pi, e"),
-                          ("sin x", r"e\.g\. sin\(x\)")):
+                          ("sin x", r"e\.g\. sin\(x\)"), ("x x", r"unexpected name 'x' at column 3")):
         data["initial"] = {"deflection": {"2": text}}
         with pytest.raises(ScenarioError, match=message):
             parse(data, base_dir)

@@ -113,8 +113,7 @@ def test_reduce_refuses_a_rigid_arm_and_a_bad_out_before_any_run(tmp_path):
     assert "the arm has no flexible link" in res.output
     afile = tmp_path / "afile"
     afile.write_text("")
-    for out, match in ((afile, "exists and is not a directory"), (tmp_path / "no" / "such", "does not exist")):
+    for out, match in ((afile, "exists and is not a directory"), (afile / "v", "is not a directory")):
         res = CliRunner().invoke(app, ["reduce", str(EXAMPLES / "seed000_constant_torque.toml"), "--out", str(out)])
         assert res.exit_code == 2 and f"--out '{out}'" in res.output and match in res.output
         assert "Traceback" not in res.output and "wrote" not in res.output
-    assert not (tmp_path / "no").exists()

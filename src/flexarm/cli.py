@@ -331,7 +331,7 @@ def simulate(
             raise ValueError("--quiet and --progress cannot be combined")
         for path, kind, option in ((out, "netcdf", "--out"), (csv, "csv", "--csv"), (animate, "animation", "--animate")):
             if path is not None:
-                check_output_path(path, kind, option)
+                check_output_path(path, kind, option, record=kind == "csv")  # (write_csv writes its run record too)
         if animate is not None:
             _animation_writer(animate)
         if plot is not None:
@@ -430,13 +430,14 @@ def reduce(
     out: Path = typer.Option(Path("out"), "--out", help="Directory for the table, CSV and figures."),
 ) -> None:
     """Order-reduction study: full TGM(N), TGM(k) and AIM(k of N) against a converged reference."""
+    with _user_errors():
+        from .io import check_output_directory
+
+        check_output_directory(out, "--out", parents=True)  # (the study's writer makes the missing levels)
     import numpy as np
     from .schema import MAX_MODES, METHODS
 
     with _user_errors():
-        from .io import check_output_directory
-
-        check_output_directory(out, "--out")
         sc = _scenario(scenario)
         if sc.is_inverse:
             raise ValueError(f"{scenario}: the reduction study needs forward dynamics ([input] torques)")
@@ -605,8 +606,10 @@ def control(
                 raise ValueError(f"--save-design {str(save_design)!r}: the extension must be .json or .nc")
             check_output_path(save_design, "netcdf" if save_design.suffix.lower() == ".nc" else "json",
                               "--save-design")
-        if design_file is not None and not design_file.is_file():  # (before the scenario is read)
+        if design_file is not None and not design_file.exists():  # (before the scenario is read)
             raise ValueError(f"--design {str(design_file)!r}: no such file")
+        if design_file is not None and design_file.is_dir():
+            raise ValueError(f"--design {str(design_file)!r}: is a directory; expected a design file (.json or .nc)")
         sc = _scenario(scenario_file)
         if t_end is not None and not (math.isfinite(t_end) and t_end > sc.simulation.t_start):
             raise ValueError(f"--t-end {t_end!r} is not allowed; expected a time > t_start = "
@@ -1135,6 +1138,10 @@ def validate(
     ),
 ) -> None:
     """Compare flexarm (several mode counts) with an independent Exudyn ANCF finite-element model."""
+    with _user_errors():
+        from .io import check_output_directory
+
+        check_output_directory(out, "--out", parents=True)  # (the default out/validate: its writer makes the levels)
     import numpy as np
     from .io import atomic_path
 
@@ -1144,9 +1151,6 @@ def validate(
             import exudyn  # noqa: F401
         except ImportError:
             raise ValueError("flexarm validate needs the 'exudyn' package (pip install 'exudyn>=1.9,<2')") from None
-        from .io import check_output_directory
-
-        check_output_directory(out, "--out")
         sc = _scenario(scenario_file)
         if sc.is_inverse:
             raise ValueError(f"{scenario_file}: validate needs forward dynamics ([input] torques)")

@@ -47,8 +47,9 @@ EXTENSIONS = {"netcdf": (".nc",), "csv": (".csv",), "png": (".png",), "animation
               "toml": (".toml",), "json": (".json",), "text": (".tex", ".txt")}
 
 
-def check_output_path(path: str | os.PathLike, kind: str, option: str) -> Path:
-    """Check, before any work, that ``path`` can be written: known extension, existing writable directory.
+def check_output_path(path: str | os.PathLike, kind: str, option: str, record: bool = False) -> Path:
+    """Check, before any work, that ``path`` can be written: known extension, existing writable directory, and
+    with ``record`` its run record beside it (``<file>.csv.json``, :func:`sidecar_path`).
 
     Raises ``ValueError`` with one line naming ``option`` and the user's path.
     """
@@ -58,19 +59,24 @@ def check_output_path(path: str | os.PathLike, kind: str, option: str) -> Path:
         raise ValueError(f"{option} {str(path)!r}: the extension must be {' or '.join(allowed)}")
     if p.is_dir():
         raise ValueError(f"{option} {str(path)!r}: exists and is a directory; give a file's name")
-    if kind == "csv" and sidecar_path(p).is_dir():  # (a CSV's run record is written beside it)
+    if record and sidecar_path(p).is_dir():
         raise ValueError(f"{option} {str(path)!r}: its run record {str(sidecar_path(p))!r} exists and is a directory")
     return _check_directory(p.parent if str(p.parent) else Path("."), option, path)
 
 
-def check_output_directory(path: str | os.PathLike, option: str) -> Path:
-    """Check that directory ``path`` exists and is writable, or can be created in an existing writable parent."""
+def check_output_directory(path: str | os.PathLike, option: str, parents: bool = False) -> Path:
+    """Check that directory ``path`` exists and is writable, or can be created in an existing writable parent
+    (with ``parents``: under its nearest existing ancestor, the missing levels made as the writer makes them)."""
     p = Path(path)
     if p.exists():
         if not p.is_dir():
             raise ValueError(f"{option} {str(path)!r}: exists and is not a directory")
         return _check_directory(p, option, path)
-    _check_directory(p.parent if str(p.parent) else Path("."), option, path)
+    parent = p.parent if str(p.parent) else Path(".")
+    if parents:
+        while not parent.exists() and parent != parent.parent:
+            parent = parent.parent
+    _check_directory(parent, option, path)
     return p
 
 

@@ -381,7 +381,8 @@ class Scenario:
                     expr = parse(text)
                 except ExpressionError as exc:  # (its text and names as written: x, not the parser's t)
                     why = (str(exc).replace(f"expression {text!r}", f"expression {val!r}", 1)
-                           .replace("allowed names: t,", "allowed names: x,").replace("(t)", "(x)"))
+                           .replace("allowed names: t,", "allowed names: x,").replace("(t)", "(x)")
+                           .replace("name 't'", "name 'x'"))  # (a t of the user's own is refused above)
                     raise ScenarioError(f"initial.deflection.{link}: {why} (the variable is x, in m)") from None
                 deflection[link] = lambda x, e=expr: np.broadcast_to(np.asarray(e(x), dtype=float), np.shape(x))
             else:

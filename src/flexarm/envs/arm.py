@@ -383,7 +383,8 @@ class FlexibleArmEnv(gym.Env):
             v = np.full(size, np.nan)
         if v.shape != (size,) or not np.all(np.isfinite(v)):
             expected = ("the tip's x and y (m), two finite numbers" if not one else
-                        f"{size} finite numbers (rad, one per joint), or one for every joint")
+                        f"{size} finite numbers (rad, one per joint), or one for every joint" if size > 1 else
+                        "one finite number (rad)")
             raise ValueError(f"reset(options={{{name!r}: {options[name]!r}}}) is not allowed; expected {expected}")
         return v
 

@@ -203,10 +203,13 @@ def parse_parameters(names: Sequence[str], arm, option: str = "--fit", start_req
             raise IdentificationError(f"{option} {name!r}: the arm has links 1..{arm.n_links}")
         link = arm.links[i - 1]
         value = getattr(link, fname, None)
-        if fname == "damping_ratio" and value is None:
+        if fname == "damping_ratio" and value is None and hasattr(link, "damping_ratio"):
             value = 0.0  # no modal damping in the scenario: the fit starts from none
         if isinstance(value, tuple) and value and len(set(value)) == 1:
             value = value[0]  # one damping ratio for every mode: fitted as one number
+        if fname == "damping_ratio" and isinstance(value, tuple):
+            raise IdentificationError(f"{option} {name!r}: link {i}'s damping_ratio is set per mode, {list(value)}; "
+                                      "fitting takes one ratio for every mode (give one number in the scenario)")
         if fname in ("modes", "type") or isinstance(value, bool) or not isinstance(value, (int, float)):
             fields = [f.name for f in dataclasses.fields(link) if isinstance(getattr(link, f.name), float)
                       or f.name == "damping_ratio"]  # (None or a tuple in the link: fitted as one number)

@@ -252,10 +252,10 @@ def _peak_deflection(model: "Model", q: NDArray) -> dict[int, float]:
 #: a run of a full or truncated model whose energy balance ΔE = W_in − W_diss misses by more than this fraction of
 #: the energy it exchanged (or held as kinetic and elastic energy) gets a warning: its tolerances are too loose.
 ENERGY_BALANCE_LIMIT = 1e-3
-#: ... and by more than this many times atol (J): the work and dissipation integrals are states of the integration,
-#: resolved to atol, so a smaller miss is below what the run's tolerances claim (a run that exchanges next to no
-#: energy, 1e-17 J, had been warned about its round-off)
-ENERGY_BALANCE_ATOL = 10.0
+#: a run that exchanges and holds less energy than this (J: a kilogram at 1.4 µm/s) is at rest for the test: its
+#: balance has nothing to be a fraction of (a torque acting at the run's first instant only, 5e-19 J, had been warned
+#: about as an inaccurate integration)
+ENERGY_BALANCE_FLOOR = 1e-12
 
 
 def _check_energy_balance(res: SimulationResult) -> None:
@@ -266,10 +266,9 @@ def _check_energy_balance(res: SimulationResult) -> None:
     scale = max(float(np.max(np.abs(o["work_in"]))), float(np.max(np.abs(o["dissipated"]))),
                 float(np.max(o["energy_kinetic"] + o["energy_elastic"])))
     worst = float(np.max(np.abs(gap)))
-    rtol, atol = res.attrs.get("rtol"), res.attrs.get("atol")
-    floor = ENERGY_BALANCE_ATOL * float(atol) if isinstance(atol, (int, float)) and np.isfinite(atol) else 0.0
-    if not (scale > 0.0 and np.isfinite(worst)) or worst <= max(ENERGY_BALANCE_LIMIT * scale, floor):
+    if not (scale > ENERGY_BALANCE_FLOOR and np.isfinite(worst)) or worst <= ENERGY_BALANCE_LIMIT * scale:
         return
+    rtol, atol = res.attrs.get("rtol"), res.attrs.get("atol")
     msg = (f"the energy balance misses by {worst:.3g} J, {worst / scale:.2%} of the {scale:.3g} J the run exchanged "
            f"(ΔE = W_in − W_diss): the integration is not accurate at rtol = {rtol}, atol = {atol}; tighten them "
            "(atol is absolute, on modal coordinates of 1e-9 … 1e-4)")
