@@ -239,3 +239,19 @@ def test_a_missing_design_file_is_refused_before_the_scenario_is_read(tmp_path):
     missing = tmp_path / "none.json"
     res = CliRunner().invoke(app, ["control", str(tmp_path / "no_scenario.toml"), "--design", str(missing)])
     assert res.exit_code == 2 and f"--design '{missing}': no such file" in res.output and "Traceback" not in res.output
+
+
+def test_a_saved_lqg_runs_again_where_its_weights_name_a_mode_beyond_the_arms():
+    """A design's weights made its gains, which it keeps: running it again checks its observer's measurements, not
+    the weights (edot_2_4 is a state of the AIM(4 of 6) design model, not of the arm's own three modes)."""
+    import tomllib
+
+    d = tomllib.loads((EXAMPLES / "seed000_lqg.toml").read_text())
+    d["reduction"] = {"method": "aim", "keep": 4, "of": 6}
+    d["controller"]["weights"] = {**d["controller"]["weights"], "edot_2_4": 1.0}
+    d["controller"]["t_end"] = d["simulation"]["t_end"] = 0.2
+    sc = Scenario.from_dict(d, base_dir=EXAMPLES, name="lqg_4_of_6")
+    first = run_controller(sc, energies=False)
+    again = run_controller(sc, design=first.saved, energies=False)
+    assert "edot_2_4" in first.saved.feedback.state_labels and again.result.success
+    assert np.array_equal(again.result.theta, first.result.theta)  # the same design on the same plant

@@ -284,7 +284,9 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True,
             raise ControlError(f"a saved {design.kind} design runs in place of an lqr or lqg controller; the "
                                f"scenario's [controller] is of type {cs.type!r}")
         if design.observer is not None:
-            check_signals(dataclasses.replace(cs, measurements=design.observer.measurements), arm, scenario.sensors,
+            # (its measurements against this scenario's signals; its weights made its gains, which it keeps)
+            check_signals(dataclasses.replace(cs, measurements=design.observer.measurements, weights={}), arm,
+                          scenario.sensors,
                           source="--design: the saved design's observer reads the measurements "
                                  f"{', '.join(design.observer.measurements)}, and")
         cs = dataclasses.replace(cs, type=design.kind,
