@@ -21,6 +21,8 @@ run: $(STAMP)
 	MPLBACKEND=Agg $(PY) -m flexarm.main
 
 test: $(STAMP)
+	@# (a no-op in ~5 s when the cache is fresh; after an edit of a compiled source, the compiling on both cores)
+	$(PY) -m flexarm.precompile
 	MPLBACKEND=Agg $(PY) -m pytest -q -n auto --dist loadfile --no-loadscope-reorder
 
 bench: $(STAMP)

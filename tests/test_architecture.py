@@ -16,6 +16,7 @@ PACKAGE = Path(flexarm.__file__).parent
 #: rooms from the bottom up; a room may import any room of a lower row, and rooms of one row do not import each
 #: other. The same order is written out, with what each room holds, in docs/architecture.md.
 LAYERS: tuple[tuple[str, ...], ...] = (
+    ("numba_cache",),
     ("schema", "io", "display", "compiled"),
     ("description",),
     ("modes",),

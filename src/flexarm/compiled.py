@@ -34,6 +34,8 @@ from numba import types
 from numba.core import cgutils, errors
 from numba.extending import intrinsic
 
+from . import numba_cache  # noqa: F401  (first: the cache stamp of every compiled function, numba_cache's notes)
+
 __all__ = ["by_ref", "deref", "field_ref", "item_ref", "native", "PURE"]
 
 
