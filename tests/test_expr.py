@@ -231,7 +231,7 @@ def test_expression_constructor_and_repr():
 @pytest.mark.parametrize(
     ("text", "fragment"),
     [
-        ("0.4*stp(t)", "unknown function 'stp' at column 5; allowed: abs, cos"),
+        ("0.4*stp(t)", "unknown function 'stp' (did you mean 'step'?) at column 5; allowed: abs, cos"),
         ("x + 1", "unknown name 'x' at column 1"),
         ("T", "unknown name 'T'"),
         ("sin", "function 'sin' must be called with parentheses at column 1"),

@@ -315,7 +315,7 @@ def test_prescribed_constructor_errors():
 ERROR_CASES = [
     # top level
     ([1, 2], "input: expected a table, got list"),
-    ({"torqe": [1, 2]}, "input: unknown key 'torqe'; allowed: torque, table, pd, prescribed"),
+    ({"torqe": [1, 2]}, "input: unknown key 'torqe' (did you mean 'torque'?); allowed: torque, table, pd, prescribed"),
     ({"torque": [1, 2], "pd": {}}, "input: give only one of torque, table, pd, prescribed; got 'torque' and 'pd'"),
     ({"table": "a.csv", "prescribed": {}}, "got 'table' and 'prescribed'"),
     # torque

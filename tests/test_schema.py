@@ -397,10 +397,17 @@ def test_unknown_key_is_refused_and_the_allowed_list_is_the_registrys(sec, base_
         parse(data, base_dir)
     msg = str(info.value)
     assert f"'{BOGUS}'" in msg
-    listed = re.search(r"allowed(?: fields)?: ([A-Za-z0-9_, ]+)$", msg)
-    assert listed, msg
     pending = {s.name for s in schema.SECTIONS if s.pending} if sec.name == "" else set()
-    assert set(listed.group(1).split(", ")) == set(sec.names) - pending
+    if sec.name == "":  # the top level lists its tables and its keys apart
+        listed = re.search(r"allowed tables: ([A-Za-z0-9_, ]+); and the keys ([A-Za-z0-9_, ]+)$", msg)
+        assert listed, msg
+        names = set(listed.group(1).split(", ")) | set(listed.group(2).split(", "))
+        assert set(listed.group(2).split(", ")) == {k.name for k in sec.keys if not is_table(k)}
+    else:
+        listed = re.search(r"allowed(?: fields)?: ([A-Za-z0-9_, ]+)$", msg)
+        assert listed, msg
+        names = set(listed.group(1).split(", "))
+    assert names == set(sec.names) - pending
 
 
 # --------------------------------------------------------------------------
@@ -822,3 +829,33 @@ def test_output_times_end_at_t_end_also_where_dt_output_does_not_divide_the_span
     np.testing.assert_array_equal(t, [0.0, 0.3, 0.5])
     t = scn.SimulationSettings.from_dict({"t_end": 20.0, "dt_output": 0.01}).t_eval()
     assert t.size == 2001 and t[-1] == 20.0 and np.all(np.diff(t) > 0)
+
+
+@pytest.mark.parametrize("old, new, line_text, fragment", [
+    ("t_end = 20.0", "t_ned = 20.0", "t_ned = 20.0",
+     "[simulation]: unknown key 't_ned' (did you mean 't_end'?); allowed: t_start, t_end"),
+    ("rtol = 1e-8", "rtol = 5", "rtol = 5", "simulation.rtol = 5.0 is not allowed; expected 0 < rtol < 1"),
+    ("[input]", "[inptu]", "[inptu]", "unknown table 'inptu' (did you mean 'input'?); allowed tables: arm, input, "
+     "initial, simulation, reduction, gauges, sensors, controller, plan; and the keys name, description"),
+    ('torque = ["0.412*step(5 - t)", "0.412*step(5 - t)"]', 'torque = ["0.4*stp(t)", "0"]',
+     'torque = ["0.4*stp(t)", "0"]', "unknown function 'stp' (did you mean 'step'?) at column 5"),
+    ("x = 0.0", "x = 0.5", "x = 0.5", "sensors[0] (strain_2_0).x = 0.5 is not allowed; expected 0.0 <= x <= 0.3 (m)"),
+    ("EI = 26.055", "Ei = 26.055", "Ei = 26.055", "link 2 (flexible): unknown field 'Ei' (did you mean 'EI'?)"),
+])
+def test_a_refused_scenario_file_names_the_line_and_the_close_name(tmp_path, old, new, line_text, fragment):
+    text = (ROOT / "examples" / "seed000_pulse_realtime.toml").read_text()
+    assert text.count(old) == 1
+    path = tmp_path / "typo.toml"
+    path.write_text(text.replace(old, new))
+    with pytest.raises((ScenarioError, DescriptionError)) as info:
+        Scenario.from_toml(path)
+    m = re.match(rf"{re.escape(str(path))}:(\d+): (.*)$", str(info.value))
+    assert m, str(info.value)
+    assert path.read_text().splitlines()[int(m.group(1)) - 1].split("#")[0].strip() == line_text
+    assert fragment in m.group(2)
+
+
+def test_did_you_mean_only_for_a_close_name():
+    assert schema.did_you_mean("Ei", ("EI", "length")) == " (did you mean 'EI'?)"
+    assert schema.did_you_mean("t_ned", ("t_start", "t_end")) == " (did you mean 't_end'?)"
+    assert schema.did_you_mean("payload", ("EI", "length")) == ""

@@ -45,7 +45,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
-from .schema import BEAM_KINEMATICS, MAX_MODES, MODE_SHAPES
+from .schema import BEAM_KINEMATICS, MAX_MODES, MODE_SHAPES, did_you_mean
 
 __all__ = [
     "Arm",
@@ -439,7 +439,7 @@ def _link_from_dict(data: Any, index: int) -> Link:
     if unknown:
         label = "field" if len(unknown) == 1 else "fields"
         raise DescriptionError(
-            f"unknown {label} {', '.join(repr(str(u)) for u in unknown)}; "
+            f"unknown {label} {', '.join(repr(str(u)) for u in unknown)}{did_you_mean(str(unknown[0]), names)}; "
             f"allowed fields: type, {', '.join(names)}",
             field=str(unknown[0]),
             link=index,
@@ -591,7 +591,8 @@ class Arm:
         unknown = [k for k in changes if k not in _ARM_KEYS]
         if unknown:
             raise DescriptionError(
-                f"unknown field {unknown[0]!r}; allowed fields: {', '.join(_ARM_KEYS)}",
+                f"unknown field {unknown[0]!r}{did_you_mean(unknown[0], _ARM_KEYS)}; allowed fields: "
+                f"{', '.join(_ARM_KEYS)}",
                 field=unknown[0],
                 scope="arm",
             )
@@ -664,8 +665,8 @@ class Arm:
         if unknown:
             label = "field" if len(unknown) == 1 else "fields"
             raise DescriptionError(
-                f"unknown {label} {', '.join(repr(str(u)) for u in unknown)}; "
-                f"allowed fields: {', '.join(_ARM_KEYS)}",
+                f"unknown {label} {', '.join(repr(str(u)) for u in unknown)}"
+                f"{did_you_mean(str(unknown[0]), _ARM_KEYS)}; allowed fields: {', '.join(_ARM_KEYS)}",
                 field=str(unknown[0]),
                 scope="arm",
             )
@@ -764,6 +765,19 @@ def _block_end(lines: list[str], start: int) -> int:
         if _HEADER.match(lines[j]):
             return j
     return len(lines)
+
+
+def toml_line(text: str, table: str, key: str | None = None, index: int = 0) -> int | None:
+    """1-based line of ``key =`` in the ``index``-th ``[table]`` or ``[[table]]`` of a TOML file's ``text``, else of
+    that table's header (None when the file has no such table)."""
+    pattern = re.compile(r"^\s*\[\[?\s*" + re.escape(table) + r"\s*\]\]?\s*(#.*)?$")
+    lines = text.splitlines()
+    headers = [j for j, s in enumerate(lines) if pattern.match(s)]
+    if index >= len(headers):
+        return None
+    h = headers[index]
+    found = _find_key_line(lines, h + 1, key, _block_end(lines, h)) if key else None
+    return found or h + 1
 
 
 def _find_key_line(lines: list[str], start: int, key: str, stop: int | None = None) -> int | None:

@@ -29,7 +29,7 @@ from .description import Arm, load_toml
 from .outputs import OutputMap, Sensor, SensorError, builtin_names, sensors_from_list
 from .inputs.expr import ExpressionError, parse
 from .inputs.torques import InputError, PDController, PrescribedMotion, input_from_dict
-from .schema import AIM_VARIANTS, METHODS, REDUCTION_METHODS, section
+from .schema import AIM_VARIANTS, METHODS, REDUCTION_METHODS, did_you_mean, section
 
 #: the methods each [reduction] key applies to, from the registry
 REDUCTION_KEY_METHODS = {k.name: k.applies_to for k in section("reduction").keys if k.applies_to}
@@ -38,6 +38,7 @@ __all__ = ["Scenario", "ScenarioError", "SimulationSettings", "Gauge", "Reductio
 
 _TOP = ("arm", "input", "initial", "simulation", "reduction", "gauges", "sensors", "controller", "plan", "name",
         "description")
+_TOP_KEYS = ("name", "description")  # (the top level's keys; the rest of _TOP are tables)
 _SIM_KEYS = ("t_start", "t_end", "dt_output", "method", "rtol", "atol", "max_step")
 _INITIAL_KEYS = ("theta", "omega", "deflection", "modal")
 _REDUCTION_KEYS = ("method", "keep", "of", "variant", "tau")
@@ -58,12 +59,39 @@ def _num(value: Any, name: str, *, positive: bool = False, lo: float | None = No
     return v
 
 
+#: where a message of the validators names its table and key: "[simulation]: unknown key 'x'", "simulation.rtol = …",
+#: "input.torque[0] …", "sensors[1] (name).x = …", "[controller].kp …", "unknown table 'x'"
+_WHERE = (
+    re.compile(r"^\[(?P<table>\w+)\]: unknown key '(?P<key>[^']+)'"),
+    re.compile(r"^(?P<table>sensors|gauges)\[(?P<index>\d+)\](?: \([^)]*\))?(?:\.(?P<key>\w+))?"),
+    re.compile(r"^\[?(?P<table>\w+)\]?\.(?P<key>\w+)"),
+    re.compile(r"^\[(?P<table>\w+)\]"),
+)
+
+
+def _message_line(text: str, message: str) -> int | None:
+    """The line of a scenario file that a validator's ``message`` is about (its key, else its table), if found."""
+    from .description import toml_line
+
+    m = re.match(r"^unknown table '([^']+)'", message)
+    if m:
+        return next((j for j, s in enumerate(text.splitlines(), 1)
+                     if re.match(r"^\s*\[\[?\s*" + re.escape(m.group(1)) + r"\s*[\].]", s)), None)
+    for pattern in _WHERE:
+        m = pattern.match(message)
+        if m:
+            d = m.groupdict()
+            return toml_line(text, d["table"], d.get("key"), int(d.get("index") or 0))
+    return None
+
+
 def _table(value: Any, name: str, allowed: tuple[str, ...]) -> Mapping[str, Any]:
     if not isinstance(value, Mapping):
         raise ScenarioError(f"[{name}] must be a table, got {value!r}")
     unknown = [k for k in value if k not in allowed]
     if unknown:
-        raise ScenarioError(f"[{name}]: unknown key {unknown[0]!r}; allowed: {', '.join(allowed)}")
+        raise ScenarioError(f"[{name}]: unknown key {unknown[0]!r}{did_you_mean(unknown[0], allowed)}; allowed: "
+                            f"{', '.join(allowed)}")
     return value
 
 
@@ -227,7 +255,8 @@ class Scenario:
         try:
             return cls.from_dict(data, base_dir=path.parent, name=path.stem, arm=Arm.from_toml(path))
         except (ScenarioError, InputError, ExpressionError, SensorError) as exc:
-            raise ScenarioError(f"{path}: {exc}") from None
+            line = _message_line(path.read_text(), str(exc))
+            raise ScenarioError(f"{path}{f':{line}' if line else ''}: {exc}") from None
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], *, base_dir: Path | None = None, name: str = "scenario",
@@ -235,7 +264,9 @@ class Scenario:
         """Build from the parsed TOML content."""
         unknown = [k for k in data if k not in _TOP]
         if unknown:
-            raise ScenarioError(f"unknown table {unknown[0]!r}; allowed: {', '.join(_TOP)}")
+            tables = [k for k in _TOP if k not in _TOP_KEYS]
+            raise ScenarioError(f"unknown table {unknown[0]!r}{did_you_mean(unknown[0], _TOP)}; allowed tables: "
+                                f"{', '.join(tables)}; and the keys {', '.join(_TOP_KEYS)}")
         if arm is None:
             if "arm" not in data:
                 raise ScenarioError("missing [arm] table")

@@ -21,6 +21,7 @@ from typing import Any, Sequence
 
 __all__ = [
     "parameter_unit",
+    "did_you_mean",
     "AIM_VARIANTS",
     "BEAM_KINEMATICS",
     "COMPILED_METHODS",
@@ -791,6 +792,16 @@ SENSOR_TYPES: tuple[SensorType, ...] = (
 )
 
 
+def did_you_mean(name: str, allowed: Sequence[str]) -> str:
+    """``" (did you mean 'EI'?)"`` for a misspelled ``name`` among ``allowed`` (a case-insensitive close match),
+    else ``""``: the tail of a message that refuses an unknown key, field, table or option value."""
+    import difflib
+
+    folded = {str(a).lower(): str(a) for a in allowed}
+    close = difflib.get_close_matches(str(name).lower(), list(folded), n=1, cutoff=0.6)
+    return f" (did you mean {folded[close[0]]!r}?)" if close and folded[close[0]] != name else ""
+
+
 def section(name: str, variant: str = "") -> Section:
     """The section with dotted path ``name`` (``""``: top level) and, for ``arm.links``, ``variant``.
 
@@ -957,7 +968,7 @@ type = "tip_position"
 link = 2
 
 [controller]                         # for `flexarm control`: designed on the AIM model above
-type = "lqg"                         # "pd" | "lqr" | "lqg"
+type = "lqg"                         # "pd" | "lqr" | "lqg" | "mpc"
 target = [0.3, 0.3]                  # rad
 move_time = 0.2                      # s: a minimum-jerk move (0: a step)
 weights = {w_tip_2 = 1e6, theta_1 = 100.0, theta_2 = 100.0}   # outputs or states

@@ -29,6 +29,8 @@ from typing import Callable
 
 import numpy as np
 
+from ..schema import did_you_mean
+
 __all__ = [
     "CONSTANTS",
     "FUNCTIONS",
@@ -372,7 +374,8 @@ class _Parser:
                 raise self.error(
                     f"'{name}' is not a function", tok.pos, " (implicit multiplication is not supported; use '*')"
                 )
-            raise self.error(f"unknown function '{name}'", tok.pos, f"; allowed: {', '.join(FUNCTIONS)}")
+            raise self.error(f"unknown function '{name}'{did_you_mean(name, FUNCTIONS)}", tok.pos,
+                             f"; allowed: {', '.join(FUNCTIONS)}")
         open_tok = self.take()
         args: list[Node] = []
         if not self.at_op(")"):
