@@ -227,7 +227,7 @@ def test_noise_level_of_white_noise_on_a_smooth_signal():
 
 def test_bad_parameter_names(tmp_path):
     sc = Scenario.from_toml(_scenario(tmp_path))
-    with pytest.raises(IdentificationError, match="expected link<i>.<field>"):
+    with pytest.raises(IdentificationError, match=r"expected link<i>.<field> \(e.g. link2.EI\) or arm.gravity$"):
         parse_parameters(["EI"], sc.arm)
     with pytest.raises(IdentificationError, match="the arm has links 1..2"):
         parse_parameters(["link3.EI"], sc.arm)

@@ -160,9 +160,12 @@ def test_sweep_refuses_a_misspelled_field_and_values_out_of_range_before_it_star
     res = CliRunner().invoke(app, ["sweep", str(REALTIME), "--vary", "link2.ei=22:30:3", "--out", str(out)])
     assert res.exit_code == 2 and "--vary 'link2.ei'" in res.output and "--fit" not in res.output
     res = CliRunner().invoke(app, ["sweep", str(REALTIME), "--vary", "link2.EI=-1,0,26", "--out", str(out)])
-    assert res.exit_code == 2 and "--vary link2.EI = -1 is not allowed; expected > 0" in " ".join(res.output.split())
+    assert res.exit_code == 2 and "--vary link2.EI = -1 is not allowed; expected > 0 (N m^2)" in " ".join(res.output.split())
     res = CliRunner().invoke(app, ["sweep", str(REALTIME), "--vary", "link2.tip_mass=0.5,-0.1", "--out", str(out)])
-    assert res.exit_code == 2 and "link2.tip_mass = -0.1 is not allowed; expected >= 0" in " ".join(res.output.split())
+    assert res.exit_code == 2 and "link2.tip_mass = -0.1 is not allowed; expected >= 0 (kg)" in " ".join(res.output.split())
+    res = CliRunner().invoke(app, ["sweep", str(REALTIME), "--vary", "tip_mass=0.3:0.7:5", "--out", str(out)])
+    assert res.exit_code == 2 and ("expected link<i>.<field> (e.g. link2.EI), arm.gravity or initial.theta_<joint>"
+                                   in " ".join(res.output.split()))
     # a sweep of more cases than flexarm takes (sweep.MAX_CASES, 10⁷) is refused at once, whole or per parameter
     res = CliRunner().invoke(app, ["sweep", str(REALTIME), "--vary", "link2.EI=20:30:100000000", "--out", str(out)])
     assert res.exit_code == 2 and "(1 <= count <= 10,000,000)" in res.output

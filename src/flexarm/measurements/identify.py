@@ -181,13 +181,16 @@ def _bounds(kind: str | None, fname: str, start: float) -> tuple[float, float, s
     hi = np.inf if rng.hi is None else float(rng.hi)
     if rng.lo_open and np.isfinite(lo):
         lo = lo + 1e-9 * max(abs(start), 1.0)
-    return lo, hi, rng.text()
+    unit = sec.key(fname).unit
+    return lo, hi, rng.text() + (f" ({unit})" if unit and unit != "1" and rng.text() else "")
 
 
-def parse_parameters(names: Sequence[str], arm, option: str = "--fit", start_required: bool = True) -> list[Parameter]:
+def parse_parameters(names: Sequence[str], arm, option: str = "--fit", start_required: bool = True,
+                     also: str = "") -> list[Parameter]:
     """Validate ``link<i>.<field>`` / ``arm.gravity`` names against ``arm``; messages name ``option`` (the
     option or argument the names came from). ``start_required``: a fit starts from the scenario's value, which
-    must then not be 0 (a sweep or a randomization sets the value itself)."""
+    must then not be 0 (a sweep or a randomization sets the value itself). ``also``: the other names the caller
+    takes, for the message that refuses a name (a sweep's ``initial.theta_<joint>``)."""
     out = []
     for name in names:
         name = name.strip()
@@ -196,8 +199,8 @@ def parse_parameters(names: Sequence[str], arm, option: str = "--fit", start_req
             continue
         m = _NAME.match(name)
         if not m:
-            raise IdentificationError(f"{option} {name!r} is not allowed; expected link<i>.<field> (e.g. link2.EI) or "
-                                      "arm.gravity")
+            raise IdentificationError(f"{option} {name!r} is not allowed; expected link<i>.<field> (e.g. link2.EI)"
+                                      + (f", arm.gravity or {also}" if also else " or arm.gravity"))
         i, fname = int(m.group(1)), m.group(2)
         if not 1 <= i <= arm.n_links:
             raise IdentificationError(f"{option} {name!r}: the arm has links 1..{arm.n_links}")

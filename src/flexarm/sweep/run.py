@@ -422,7 +422,8 @@ def check_spec(scenario, spec: SweepSpec, option: str = "names", metrics_option:
         if name.startswith("initial.theta_") and not (name[14:].isdigit() and 1 <= int(name[14:]) <= n):
             raise SweepError(f"{option} {name!r}: expected initial.theta_<joint>, joints 1..{n}")
     params = {p.name: p for p in parse_parameters([m for m in spec.names if not m.startswith("initial.theta_")],
-                                                     scenario.arm, option=option, start_required=False)}
+                                                     scenario.arm, option=option, start_required=False,
+                                                     also="initial.theta_<joint>")}
     for k, name in enumerate(spec.names):  # every value against the registry's range, before a worker starts
         if name in params:
             for v in sorted(set(values[:, k].tolist())):
