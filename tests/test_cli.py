@@ -105,6 +105,7 @@ def test_modes_plot_writes_png(tmp_path):
     for j in (1, 2):
         path = tmp_path / "plots" / f"modes_link{j}.png"
         assert path.read_bytes()[:8] == PNG
+        assert f"wrote {path}" in res.stdout  # (each file named, as the other commands name theirs)
     assert not list((tmp_path / "plots").glob(".*tmp"))  # atomic writes leave no temporaries
 
 
@@ -204,6 +205,11 @@ def test_simulate_exit_and_summary(simulated):
     out = res.stdout
     assert "seed002_forward" in out and "DOP853" in out
     assert "peak |w_tip| (mm)" in out and "peak |τ| (N m)" in out
+    # the summary's largest deflection is the run record's (output rows and integration steps), the links' at the rows
+    tmp, _ = simulated
+    record = json.loads((tmp / "r.csv.json").read_text())
+    shown = float(re.search(r"max \|w\|/L\s+(\S+) \(output rows and integration steps\)", out).group(1))
+    assert shown == pytest.approx(record["max_deflection_ratio"], rel=5e-4) and "max |w|/L at the rows" in out
 
 
 def test_simulate_csv_columns(simulated):

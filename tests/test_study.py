@@ -57,9 +57,14 @@ def test_compiled_reference_agrees_with_dop853():
 
 def test_reduce_command_writes_table_and_figures(tmp_path):
     res = CliRunner().invoke(app, ["reduce", str(EXAMPLES / "seed000_constant_torque_damped.toml"), "--t-end", "0.05",
-                                   "--modes", "2", "--keep", "1", "--methods", "RK45", "--reference-modes", "3",
+                                   "--modes", "2,3", "--keep", "1,2", "--methods", "RK45", "--reference-modes", "4",
                                    "--repeats", "1", "--out", str(tmp_path)])
     assert res.exit_code == 0, res.output
+    # k = 2 with N = 2 is no reduction: not run, said before the study and again under its table
+    lines = res.output.splitlines()
+    note = "not run (k must be < N): k = 2 with N = 2"
+    assert lines[0] == note and lines.count(note) == 2
+    assert lines.index(note, 1) > max(i for i, ln in enumerate(lines) if ln.startswith("| "))
     stem = tmp_path / "reduction_seed000_constant_torque_damped"
     for suffix in (".md", ".csv", "_tip.png", "_error_cost.png"):
         assert Path(f"{stem}{suffix}").is_file()

@@ -223,12 +223,13 @@ def modes(
         from .modes.loads import link_modes
         found = link_modes(arm, th)
         from .report import mode_plot_title, modes_json, modes_tables
+        written = []
         if plot is not None:
             from .plots import plot_mode_shapes
 
             for i, bm in found.items():
-                plot_mode_shapes(bm, Path(plot) / f"modes_link{i + 1}.png",
-                                 title=mode_plot_title(arm, i, bm, Path(arm_file).stem))
+                written.append(Path(plot) / f"modes_link{i + 1}.png")
+                plot_mode_shapes(bm, written[-1], title=mode_plot_title(arm, i, bm, Path(arm_file).stem))
         if json_output:
             typer.echo(_json(modes_json(found)))
             return
@@ -237,8 +238,8 @@ def modes(
             console.print(f"joint angles θ = {', '.join(f'{v:g}' for v in th)} rad")
         for table in modes_tables(arm, found):
             console.print(table)
-        if plot is not None:
-            console.print(f"mode-shape plots written to {plot}/")
+        for p in written:
+            console.print(f"wrote {p}")
 
 
 def _payload_command(arm: Arm, arm_file: Path, spec: str, plot: Path | None, json_output: bool) -> None:
@@ -300,7 +301,8 @@ def simulate(
     ] = None,
     plot: Annotated[
         Path | None,
-        typer.Option("--plot", help="Directory for joints.png, tip_deflection.png, torques.png, snapshots.png."),
+        typer.Option("--plot", help="Directory for joints.png, tip_deflection.png, torques.png, snapshots.png and, "
+                     "with sensors, sensors.png."),
     ] = None,
     animate: Annotated[
         Path | None, typer.Option("--animate", help="Write an animation of the moving arm (.gif; .mp4 with ffmpeg).")
@@ -460,9 +462,9 @@ def reduce(
                              f"mode count --modes {max(Ns)}; expected kept modes k < N")
         console = _console()
         skipped = [(k, N) for N in Ns for k in ks if k >= N]
+        not_run = "not run (k must be < N): " + ", ".join(f"k = {k} with N = {N}" for k, N in skipped)
         if skipped:
-            console.print("not run (k must be < N): " + ", ".join(f"k = {k} with N = {N}" for k, N in skipped),
-                          style="yellow")
+            console.print(not_run, style="yellow")
         if not 0 < reference_rtol < 1e-3:
             raise ValueError(f"--reference-rtol {reference_rtol} is not allowed; expected 0 < rtol < 1e-3")
         if not 0 < rtol < 1e-3:
@@ -479,6 +481,8 @@ def reduce(
                                 atol=rtol * 1e-3, repeats=repeats,
                                 budget=budget, t_end=t_end, log=lambda m: console.print(m, style="dim"))
         console.print(study.to_markdown())
+        if skipped:  # (again under the table: the first note has scrolled away during the study)
+            console.print(not_run, style="yellow")
         from .report import write_study
         for p in write_study(study, out):
             console.print(f"wrote {p}")

@@ -153,7 +153,7 @@ def run(out_dir: str | Path = "out", console: Console | None = None) -> tuple[li
         "peak |w_tip| (mm)": [], f"w_tip at t = {result.t[-1]:g} s (mm)": [],
         # (above 1 Hz: below it the tip's spectrum is the slow, quasi-static bending of the arm's swing)
         "dominant frequency of w_tip above 1 Hz (Hz)": [], "f1 of the assumed (clamped) modes (Hz)": [],
-        "max |w|/L": [],
+        "max |w|/L at the output rows": [],
     }
     for j, s in stats.items():
         vals = [f"{1e3 * s['peak']:.4g}", f"{1e3 * s['final']:.4g}",

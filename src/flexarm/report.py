@@ -137,11 +137,13 @@ def simulation_tables(result) -> list[Table]:
     run.add_row("output times", f"{result.t.size} ({result.t[0]:g} … {result.t[-1]:g} s)" if result.t.size else "0")
     run.add_row("nfev", str(result.nfev))
     run.add_row("wall time", f"{result.wall_time:.3g} s")
+    if result.flexible_links:  # (the run record's max_deflection_ratio: the tips at every step count too)
+        run.add_row("max |w|/L", f"{result.max_deflection_ratio:.4g} (output rows and integration steps)")
     tables = [run]
     stats = link_statistics(result)
     if stats:
         links = Table(title="flexible links", title_justify="left")
-        for h in ("link", "peak |w_tip| (mm)", "final w_tip (mm)", "max |w|/L"):
+        for h in ("link", "peak |w_tip| (mm)", "final w_tip (mm)", "max |w|/L at the rows"):
             links.add_column(h, justify="right")
         for j, s in stats.items():
             links.add_row(str(j), f"{1e3 * s['peak']:.5g}", f"{1e3 * s['final']:.5g}", f"{s['ratio']:.4g}")
