@@ -30,7 +30,7 @@ from flexarm.io import atomic_path  # noqa: E402
 FLEX = dict(length=0.5, mass_per_length=0.2, EI=1.0, hub_inertia=0.1)
 
 
-@njit(cache=True)
+@njit  # (not cached: its entry would be keyed by this file alone, and it calls flexarm's compiled evaluation)
 def _loop(y, tau, out, form, ws, n):
     s = 0
     for _ in range(n):

@@ -319,7 +319,8 @@ def test_one_compiled_torque_for_all_laws():
     assert (len(torque.signatures), len(torque_rate.signatures)) == before == (1, 1)
 
 
-@njit(cache=True)
+@njit  # (not cached: numba's cache of a test's function is keyed by this file alone, and its machine code calls
+#        the laws' compiled code, which an edit of flexarm's sources recompiles: a stale entry would call the old code)
 def _loop(calls, law, theta, omega, stack, out):
     acc = 0.0
     for k in range(calls):

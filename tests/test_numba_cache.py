@@ -110,3 +110,26 @@ def test_an_edit_of_any_compiled_source_changes_the_stamp(tmp_path):
     assert edited != before
     kern.write_text(text)
     assert stamp(root) == before
+
+
+def _cached_functions(path: Path) -> list[str]:
+    """The functions of a file decorated with a ``cache=True`` numba decorator (code, not text in strings)."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.FunctionDef):
+            for dec in node.decorator_list:
+                if isinstance(dec, ast.Call) and any(k.arg == "cache" and isinstance(k.value, ast.Constant)
+                                                     and k.value.value is True for k in dec.keywords):
+                    out.append(node.name)
+    return out
+
+
+def test_no_test_or_benchmark_caches_a_function_that_calls_flexarm():
+    """numba keys the cache of a function outside the package by its own file: a test's cached function that calls
+    flexarm's compiled code would keep calling the code of an older revision after an edit (a segmentation fault,
+    seen in tests/test_laws.py). Outside the package, compiled functions are not cached."""
+    root = PACKAGE.parents[1]
+    found = {str(p.relative_to(root)): _cached_functions(p)
+             for p in [*(root / "tests").glob("*.py"), *(root / "benchmarks").glob("*.py")]}
+    assert {k: v for k, v in found.items() if v} == {}
+    assert _cached_functions(source_file("equations.kernel"))  # (the check finds cached functions where they are)
