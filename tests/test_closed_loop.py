@@ -487,3 +487,11 @@ def test_closed_loop_arguments_are_named_when_wrong():
         lqr(lm, Scenario.from_toml(LQG).controller.weights, [1, 1, 1])
     with pytest.raises(ControlError, match=r"r = nan is not allowed"):
         lqr(lm, Scenario.from_toml(LQG).controller.weights, float("nan"))
+    with pytest.raises(ControlError, match=r"^reference\[1\] \(joint 2\): expression 'foo': unknown name 'foo'"):
+        run(["0.3", "foo"])
+    from flexarm.analysis import linearize as _linearize
+
+    clamped = _linearize(plant, [0.0, 0.0], joints="clamped")  # (no torque acts on its states)
+    assert clamped.B.shape[1] == 0
+    with pytest.raises(ControlError, match=r"the design model has no inputs \(joints = 'clamped'"):
+        lqr(clamped, {"w_tip_2": 1.0})

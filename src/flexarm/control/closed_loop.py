@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..equations.model import DynamicsModel
-from ..inputs.expr import Expression, parse
+from ..inputs.expr import Expression, ExpressionError, parse
 from ..inputs.feedback import LinearFeedback
 from ..inputs.torques import ExpressionTorque
 from ..outputs import LINEAR_OUTPUTS, LINEAR_SENSORS, OutputMap, linear_outputs
@@ -100,7 +100,12 @@ def closed_loop_feedback(
                                                            for i in range(nj)]
     if len(texts) != nj:
         raise ControlError(f"reference: expected {nj} joint-angle expressions (one per joint), got {len(texts)}")
-    exprs = [e if isinstance(e, Expression) else parse(str(e)) for e in texts]
+    exprs = []
+    for i, e in enumerate(texts):
+        try:
+            exprs.append(e if isinstance(e, Expression) else parse(str(e)))
+        except ExpressionError as exc:
+            raise ControlError(f"reference[{i}] (joint {i + 1}): {exc}") from None
     cols, chans = [], []
     for i in range(nj):
         cols.append(dl.index(f"theta_{i + 1}"))

@@ -100,6 +100,9 @@ def lqr(lm: LinearModel, weights: Mapping[str, float], r: float | Sequence[float
     import control
 
     nu = lm.B.shape[1]
+    if nu == 0:
+        raise ControlError(f"the design model has no inputs (joints = {lm.joints!r}: no joint torque acts on its "
+                           "states); an LQR of the joint torques needs a linearization with joints='free' or PD gains")
     try:
         R = np.diag(np.broadcast_to(np.asarray(r, dtype=float), (nu,)))
     except (TypeError, ValueError):
