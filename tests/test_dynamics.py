@@ -361,6 +361,8 @@ def test_non_finite_torque_is_reported_not_raised(method):
     ({"inputs": lambda t, a, b: [1.0]}, "returned 1 values"),
     ({"method": "Euler"}, "method"),
     ({"rtol": 2.0}, "rtol"),
+    ({"y0": [0.0] * 3}, r"y0 has shape \(3,\); expected 10 finite numbers"),
+    ({"y0": [0.0] * 4 + [np.nan] + [0.0] * 5}, r"y0 has non-finite entries at \[4\]; expected 10 finite numbers"),
 ])
 def test_bad_simulation_settings_name_the_field(kwargs, match):
     from flexarm.simulation.simulate import SimulationError
@@ -385,6 +387,8 @@ def test_states_of_the_wrong_size_are_refused_before_the_compiled_code_reads_the
             with pytest.raises(ModelError, match="y must have shape"):
                 model.state_jacobian(y, tau)
         assert np.all(np.isfinite(model.rhs(0.0, np.zeros(n), [1.0, 1.0])))
+    with pytest.raises(ModelError, match=r"^q must have shape \(5,\) \(the coordinates of .*\); got \(3,\)$"):
+        m.mass_matrix(np.zeros(3))  # (it takes no qd: the message names q alone)
 
 
 def test_the_stiffness_and_damping_a_model_shows_cannot_be_changed():
@@ -440,9 +444,10 @@ def test_a_run_whose_energy_balance_does_not_close_is_warned_about():
 
     model = Model(Arm.from_toml(EXAMPLES / "seed000_rigid_flexible.toml"))
     t = np.linspace(0.0, 2.0, 201)
-    with pytest.warns(RuntimeWarning, match=r"the energy balance misses by .* of the .* J the run exchanged"):
+    with pytest.warns(RuntimeWarning, match=r"the energy balance misses by .* of the .* J the run exchanged") as caught:
         loose = simulate(model, (0.0, 2.0), [0.412, 0.412], method="RK45", rtol=1e-3, atol=1e-4, t_eval=t)
     assert loose.success and any("energy balance misses" in w for w in loose.warnings)
+    assert caught[0].filename == __file__  # (the warning points at the caller's line, not inside flexarm)
     tight = simulate(model, (0.0, 2.0), [0.412, 0.412], rtol=1e-8, atol=1e-11, t_eval=t)
     o = tight.outputs
     gap = o["energy_total"] - o["energy_total"][0] - o["work_in"] + o["dissipated"]

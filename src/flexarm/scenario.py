@@ -372,7 +372,8 @@ class Scenario:
             v = out[key]
             if v is not None:
                 if not isinstance(v, list) or len(v) != self.arm.n_links:
-                    raise ScenarioError(f"initial.{key} = {v!r} is not allowed; expected {self.arm.n_links} numbers")
+                    raise ScenarioError(f"initial.{key} = {v!r} is not allowed; expected {self.arm.n_links} "
+                                        f"number{'s' if self.arm.n_links != 1 else ''}, one per joint")
                 out[key] = [_num(x, f"initial.{key}") for x in v]
 
         def per_link(key: str) -> dict[int, Any]:

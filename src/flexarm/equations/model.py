@@ -507,8 +507,10 @@ class Model(ModelBase):
     def _check(self, q: ArrayLike, qd: ArrayLike | None) -> tuple[NDArray, NDArray]:
         q = np.ascontiguousarray(q, dtype=float)
         qd = np.zeros(self.n_q) if qd is None else np.ascontiguousarray(qd, dtype=float)
-        if q.shape != (self.n_q,) or qd.shape != (self.n_q,):
-            raise ModelError(f"q and qd must have shape ({self.n_q},); got {q.shape} and {qd.shape}")
+        if q.shape != (self.n_q,):
+            raise ModelError(f"q must have shape ({self.n_q},) (the coordinates of {self.describe()}); got {q.shape}")
+        if qd.shape != (self.n_q,):
+            raise ModelError(f"qd must have shape ({self.n_q},), as q; got {qd.shape}")
         return q, qd
 
     def _terms(self, q: ArrayLike, qd: ArrayLike | None) -> tuple[kn.Work, float]:

@@ -29,6 +29,9 @@ def _per_link(value: int | Sequence[int] | None, model: Model, name: str, defaul
     flex = model.flexible
     if value is None:
         return list(default)
+    if not flex:  # (nothing to keep: a count would be ignored)
+        raise ReductionError(f"{name} = {value!r} is not allowed: the arm has no flexible link, so there are no modes "
+                             "to keep or slave (simulate the model itself)")
     if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
         vals = [value] * len(flex)
     elif isinstance(value, (list, tuple)):

@@ -549,8 +549,12 @@ def _check_settings(model, t_span, y0, method, rtol, atol, t_eval):
         raise SimulationError(f"t_span = {t_span!r} is not allowed; expected finite t0 < t1")
     ns = model.n_state
     y0 = np.zeros(ns) if y0 is None else np.asarray(y0, dtype=float).reshape(-1)
-    if y0.shape != (ns,) or not np.all(np.isfinite(y0)):
+    if y0.shape != (ns,):
         raise SimulationError(f"y0 has shape {y0.shape}; expected {ns} finite numbers (q, q̇)")
+    if not np.all(np.isfinite(y0)):
+        bad = [int(i) for i in np.flatnonzero(~np.isfinite(y0))]
+        raise SimulationError(f"y0 has non-finite entries at {bad[:5]}{' …' if len(bad) > 5 else ''}; expected "
+                              f"{ns} finite numbers (q, q̇)")
     if t_eval is not None:
         t_eval = np.asarray(t_eval, dtype=float)
         if (t_eval.ndim != 1 or t_eval.size == 0 or not np.all(np.isfinite(t_eval))
