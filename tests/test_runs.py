@@ -424,6 +424,7 @@ def test_the_deflection_limit_is_tested_between_sparse_output_rows(tmp_path):
         with pytest.warns(RuntimeWarning, match="small-deflection limit") as caught:
             res = Scenario.from_toml(path).run(energies=False)
         ratios[dt] = (res.max_deflection_ratio, float(np.max(np.abs(res.tip_deflection(1)))) / 0.5, str(caught[0].message))
+        assert caught[0].filename == __file__  # (Scenario.run's caller: the warning points outside flexarm)
     dense, sparse = ratios[0.0005], ratios[0.25]
     assert dense[1] > 0.05 and sparse[1] < 1e-4  # the rows: 5.9 % densely, nothing at 0.25 s
     assert sparse[0] == pytest.approx(dense[1], rel=2e-3)  # the steps' peak is the dense rows' (0.5 ms apart)

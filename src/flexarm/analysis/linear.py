@@ -113,7 +113,7 @@ class LinearModel:
         f = ", ".join(f"{v:.4g}" for v in self.frequencies_hz[:4]) + (" …" if len(self.frequencies_hz) > 4 else "")
         return (f"<LinearModel of {self.model} at θ = ({', '.join(f'{v:g}' for v in self.theta)}) rad, joints "
                 f"{self.joints}: {self.A.shape[0]} states, {len(self.input_labels)} inputs, "
-                f"{len(self.output_labels)} outputs; flexible modes {f or 'none'} Hz>")
+                f"{len(self.output_labels)} outputs; vibration modes {f or 'none'} Hz>")
 
     def _repr_html_(self) -> str:
         from ..display import html_table
@@ -155,7 +155,8 @@ class LinearModel:
 
     @property
     def frequencies_hz(self) -> list[float]:
-        """Flexible-mode frequencies (Hz), ascending; rigid-body modes excluded; NaN for a divergent mode."""
+        """Frequencies (Hz), ascending, of the modes that are not rigid-body modes: the flexible modes and, under
+        gravity, the joints' pendulum modes; NaN for a divergent mode (an inverted link)."""
         return [m.frequency_hz for m in self.modes() if not m.rigid]
 
     @property

@@ -9,8 +9,10 @@ built; nothing is re-solved on access.
 
 from __future__ import annotations
 
+import sys
 import warnings
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
@@ -258,6 +260,18 @@ ENERGY_BALANCE_LIMIT = 1e-3
 ENERGY_BALANCE_FLOOR = 1e-12
 
 
+_PACKAGE = str(Path(__file__).resolve().parents[1])
+
+
+def _user_stacklevel() -> int:
+    """The ``stacklevel`` of a warning that points at the first caller outside flexarm (the user's line that ran
+    ``simulate``, ``Scenario.run``, …), however deep in flexarm it is raised."""
+    frame, level = sys._getframe(1), 1
+    while frame is not None and frame.f_code.co_filename.startswith(_PACKAGE):
+        frame, level = frame.f_back, level + 1
+    return level
+
+
 def _check_energy_balance(res: SimulationResult) -> None:
     """Warn when the run's energy balance does not close: a tolerance that lets the run pass its own error test
     (atol is absolute, on modal coordinates of 1e-9 … 1e-4) and still says something physically wrong."""
@@ -273,7 +287,7 @@ def _check_energy_balance(res: SimulationResult) -> None:
            f"(ΔE = W_in − W_diss): the integration is not accurate at rtol = {rtol}, atol = {atol}; tighten them "
            "(atol is absolute, on modal coordinates of 1e-9 … 1e-4)")
     res.warnings.append(msg)
-    warnings.warn(msg, RuntimeWarning, stacklevel=4)
+    warnings.warn(msg, RuntimeWarning, stacklevel=_user_stacklevel())
 
 
 def build_result(model: "DynamicsModel", outputs: OutputMap | None, t: NDArray, y: NDArray, tau: NDArray,
@@ -330,5 +344,5 @@ def build_result(model: "DynamicsModel", outputs: OutputMap | None, t: NDArray, 
                    else "")
             )
             res.warnings.append(msg)
-            warnings.warn(msg, RuntimeWarning, stacklevel=3)
+            warnings.warn(msg, RuntimeWarning, stacklevel=_user_stacklevel())
     return res
