@@ -9,6 +9,7 @@ built; nothing is re-solved on access.
 
 from __future__ import annotations
 
+import os
 import sys
 import warnings
 from dataclasses import dataclass, field
@@ -260,7 +261,7 @@ ENERGY_BALANCE_LIMIT = 1e-3
 ENERGY_BALANCE_FLOOR = 1e-12
 
 
-_PACKAGE = str(Path(__file__).resolve().parents[1])
+_PACKAGE = str(Path(__file__).resolve().parents[1]) + os.sep  # (flexarm's folder, so that flexarm_x/ is not in it)
 
 
 def _user_stacklevel() -> int:
