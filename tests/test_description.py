@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from pathlib import Path
 
 import pytest
@@ -268,7 +269,7 @@ def test_python_messages_exact() -> None:
         assert allowed in str(info.value)
 
 
-RIGID = RigidLink(length=0.33)
+RIGID = RigidLink(length=0.33, inertia=0.08)
 
 ARM_PY_CASES = [
     ({"links": []}, r"^arm: field 'links' = \[\] is not allowed"),
@@ -279,6 +280,10 @@ ARM_PY_CASES = [
     ({"links": [RIGID], "gravity": "9.81"}, r"^arm: field 'gravity' = '9.81'"),
     ({"links": [RIGID], "geometric_stiffening": 1}, r"^arm: field 'geometric_stiffening' = 1 is not allowed; expected true or false"),
     ({"links": [RIGID], "tip_slope_coupling": "yes"}, r"^arm: field 'tip_slope_coupling' = 'yes'"),
+    # a joint that turns nothing (no inertia of its own, nothing beyond it): M singular in every configuration
+    ({"links": [RigidLink(length=0.3)]}, r"^link 1 \(rigid\): its joint turns no inertia: .* the mass matrix is "
+     r"singular"),
+    ({"links": [RIGID, RigidLink(length=0.3, mass=1.0, com=0.0)]}, r"^link 2 \(rigid\): its joint turns no inertia"),
 ]
 
 
@@ -544,3 +549,14 @@ def test_the_rigid_arm_is_the_flexible_arms_undeformed_body():
         q[:2] = theta
         np.testing.assert_allclose(bar.mass_matrix(np.array(theta)), flex.mass_matrix(q)[:2, :2], rtol=1e-12,
                                    atol=1e-15)
+
+
+def test_a_massless_arm_end_is_refused_when_read_and_a_mass_beyond_it_is_enough(tmp_path) -> None:
+    # nothing beyond the first joint but a massless rigid link: refused at the link's inertia line
+    assert Arm(links=(RigidLink(length=0.3), RigidLink(length=0.3, mass=0.1))).n_links == 2  # (link 2's mass turns
+    # with joint 1 and joint 2 alike: com = L/2 by default)
+    path = tmp_path / "arm.toml"
+    path.write_text("[arm]\n\n[[arm.links]]\ntype = \"rigid\"\nlength = 0.3\ninertia = 0.0\n")
+    with pytest.raises(DescriptionError, match=rf"^{re.escape(str(path))}:6: link 1 \(rigid\): its joint turns no "
+                                               "inertia"):
+        Arm.from_toml(path)

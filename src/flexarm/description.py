@@ -520,6 +520,18 @@ class Arm:
             raise _bad("beam_kinematics", self.beam_kinematics,
                        "the exact centreline includes the foreshortening; it needs geometric_stiffening = true "
                        "(geometric_stiffening = false is the linear beam)").with_context(scope="arm")
+        carried = False  # (whether a link beyond the joint has mass or inertia)
+        for i in reversed(range(len(links))):
+            link = links[i]
+            own = isinstance(link, FlexibleLink) or any(
+                v > 0.0 for v in (link.inertia, link.hub_inertia, link.tip_mass, link.tip_inertia))
+            if not (own or carried):
+                raise DescriptionError(
+                    "its joint turns no inertia: inertia, hub_inertia, tip_mass and tip_inertia are all 0 and no "
+                    "link beyond it has mass, so the mass matrix is singular; give an inertia about the joint "
+                    "(kg m^2), a mass off the joint (mass and com) or a tip_mass (kg)",
+                    field="inertia", link=i, kind="rigid")
+            carried = carried or own or link.mass > 0.0
 
     # ---- derived ---------------------------------------------------------
 
