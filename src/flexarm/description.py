@@ -734,8 +734,6 @@ def _arm_number(name: str, value: Any) -> float:
 
 _TOML_LINE = re.compile(r"at line (\d+)")
 _HEADER = re.compile(r"^\s*\[\[?\s*[A-Za-z0-9_\-\"'. ]+\s*\]\]?\s*(#.*)?$")
-_ARM_HEADER = re.compile(r"^\s*\[\s*arm\s*\]\s*(#.*)?$")
-_LINKS_HEADER = re.compile(r"^\s*\[\[\s*arm\s*\.\s*links\s*\]\]\s*(#.*)?$")
 
 
 def _read_toml(path: str | os.PathLike[str]) -> tuple[dict[str, Any], str]:
@@ -782,7 +780,8 @@ def _block_end(lines: list[str], start: int) -> int:
 def toml_line(text: str, table: str, key: str | None = None, index: int = 0) -> int | None:
     """1-based line of ``key =`` in the ``index``-th ``[table]`` or ``[[table]]`` of a TOML file's ``text``, else of
     that table's header (None when the file has no such table)."""
-    pattern = re.compile(r"^\s*\[\[?\s*" + re.escape(table) + r"\s*\]\]?\s*(#.*)?$")
+    name = r"\s*\.\s*".join(re.escape(part) for part in table.split("."))
+    pattern = re.compile(r"^\s*\[\[?\s*" + name + r"\s*\]\]?\s*(#.*)?$")
     lines = text.splitlines()
     headers = [j for j, s in enumerate(lines) if pattern.match(s)]
     if index >= len(headers):
@@ -803,28 +802,6 @@ def _find_key_line(lines: list[str], start: int, key: str, stop: int | None = No
 
 def _error_line(text: str, err: DescriptionError) -> int | None:
     """Line of the key an error is about (see :meth:`Arm.from_toml`)."""
-    lines = text.splitlines()
-    arm_header = next((j for j, s in enumerate(lines) if _ARM_HEADER.match(s)), None)
-    arm_line = None if arm_header is None else arm_header + 1
-    if err.link is not None:
-        headers = [j for j, s in enumerate(lines) if _LINKS_HEADER.match(s)]
-        if err.link < len(headers):
-            h = headers[err.link]
-            if err.field is not None:
-                found = _find_key_line(lines, h + 1, err.field, _block_end(lines, h))
-                if found is not None:
-                    return found
-            return h + 1
-        # links written inline (links = [...]): point at the 'links' key
-        if arm_header is not None:
-            found = _find_key_line(lines, arm_header + 1, "links", _block_end(lines, arm_header))
-            return found or arm_line
-        return None
-    if arm_header is not None:
-        if err.field is not None:
-            found = _find_key_line(lines, arm_header + 1, err.field, _block_end(lines, arm_header))
-            if found is not None:
-                return found
-        return arm_line
-    headers = [j for j, s in enumerate(lines) if _LINKS_HEADER.match(s)]
-    return headers[0] + 1 if headers else None
+    if err.link is not None:  # its [[arm.links]] entry, else (links written inline, links = [...]) the 'links' key
+        return toml_line(text, "arm.links", err.field, err.link) or toml_line(text, "arm", "links")
+    return toml_line(text, "arm", err.field) or toml_line(text, "arm.links")

@@ -29,7 +29,7 @@ from .description import Arm, load_toml
 from .outputs import OutputMap, Sensor, SensorError, builtin_names, sensors_from_list
 from .inputs.expr import ExpressionError, parse
 from .inputs.torques import InputError, PDController, PrescribedMotion, input_from_dict
-from .schema import AIM_VARIANTS, METHODS, REDUCTION_METHODS, did_you_mean, section
+from .schema import AIM_VARIANTS, METHODS, REDUCTION_METHODS, did_you_mean, section, unknown_key
 
 #: the methods each [reduction] key applies to, from the registry
 REDUCTION_KEY_METHODS = {k.name: k.applies_to for k in section("reduction").keys if k.applies_to}
@@ -38,7 +38,8 @@ __all__ = ["Scenario", "ScenarioError", "SimulationSettings", "Gauge", "Reductio
 
 _TOP = ("arm", "input", "initial", "simulation", "reduction", "gauges", "sensors", "controller", "plan", "name",
         "description")
-_TOP_KEYS = ("name", "description")  # (the top level's keys; the rest of _TOP are tables)
+#: the top level's keys that are values, not tables (the registry's: name, description)
+_TOP_KEYS = tuple(k.name for k in section("").keys if k.type not in ("table", "array of tables"))
 _SIM_KEYS = ("t_start", "t_end", "dt_output", "method", "rtol", "atol", "max_step")
 _INITIAL_KEYS = ("theta", "omega", "deflection", "modal")
 _REDUCTION_KEYS = ("method", "keep", "of", "variant", "tau")
@@ -90,8 +91,7 @@ def _table(value: Any, name: str, allowed: tuple[str, ...]) -> Mapping[str, Any]
         raise ScenarioError(f"[{name}] must be a table, got {value!r}")
     unknown = [k for k in value if k not in allowed]
     if unknown:
-        raise ScenarioError(f"[{name}]: unknown key {unknown[0]!r}{did_you_mean(unknown[0], allowed)}; allowed: "
-                            f"{', '.join(allowed)}")
+        raise ScenarioError(f"[{name}]: {unknown_key(unknown[0], allowed)}")
     return value
 
 

@@ -21,7 +21,9 @@ from typing import Any, Sequence
 
 __all__ = [
     "parameter_unit",
+    "close_name",
     "did_you_mean",
+    "unknown_key",
     "AIM_VARIANTS",
     "BEAM_KINEMATICS",
     "COMPILED_METHODS",
@@ -792,14 +794,25 @@ SENSOR_TYPES: tuple[SensorType, ...] = (
 )
 
 
-def did_you_mean(name: str, allowed: Sequence[str]) -> str:
-    """``" (did you mean 'EI'?)"`` for a misspelled ``name`` among ``allowed`` (a case-insensitive close match),
-    else ``""``: the tail of a message that refuses an unknown key, field, table or option value."""
+def close_name(name: str, allowed: Sequence[str]) -> str | None:
+    """The name of ``allowed`` closest to a misspelled ``name`` (a case-insensitive close match), if one is close."""
     import difflib
 
     folded = {str(a).lower(): str(a) for a in allowed}
     close = difflib.get_close_matches(str(name).lower(), list(folded), n=1, cutoff=0.6)
-    return f" (did you mean {folded[close[0]]!r}?)" if close and folded[close[0]] != name else ""
+    return folded[close[0]] if close and folded[close[0]] != name else None
+
+
+def did_you_mean(name: str, allowed: Sequence[str]) -> str:
+    """``" (did you mean 'EI'?)"`` for a misspelled ``name`` among ``allowed`` (:func:`close_name`), else ``""``:
+    the tail of a message that refuses an unknown key, field, table or function."""
+    close = close_name(name, allowed)
+    return f" (did you mean {close!r}?)" if close else ""
+
+
+def unknown_key(key: str, allowed: Sequence[str]) -> str:
+    """``"unknown key 'x' (did you mean …?); allowed: a, b"``: how a table's validator refuses a key."""
+    return f"unknown key {key!r}{did_you_mean(key, allowed)}; allowed: {', '.join(allowed)}"
 
 
 def section(name: str, variant: str = "") -> Section:

@@ -34,7 +34,7 @@ import numpy as np
 
 from ..description import Arm
 from ..inputs.expr import parse
-from ..schema import CONTROLLER_TYPES, did_you_mean
+from ..schema import CONTROLLER_TYPES, unknown_key
 from .design import ControlError
 
 __all__ = ["ControllerSettings", "CONTROLLER_KEYS", "CONTROLLER_TYPES", "run_controller", "ControlReport",
@@ -111,8 +111,7 @@ class ControllerSettings:
             raise ControlError(f"[controller] must be a table, got {d!r}")
         unknown = [k for k in d if k not in CONTROLLER_KEYS]
         if unknown:
-            raise ControlError(f"[controller]: unknown key {unknown[0]!r}{did_you_mean(unknown[0], CONTROLLER_KEYS)}; "
-                               f"allowed: {', '.join(CONTROLLER_KEYS)}")
+            raise ControlError(f"[controller]: {unknown_key(unknown[0], CONTROLLER_KEYS)}")
         kind = d.get("type")
         if kind not in CONTROLLER_TYPES:
             raise ControlError(f"controller.type = {kind!r} is not allowed; expected one of {', '.join(CONTROLLER_TYPES)}")

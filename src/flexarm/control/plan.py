@@ -41,7 +41,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ..schema import MAX_MODES, PLAN_KEYS, PLAN_OBJECTIVES, did_you_mean
+from ..schema import MAX_MODES, PLAN_KEYS, PLAN_OBJECTIVES, unknown_key
 from .design import ControlError
 
 __all__ = ["PlanSettings", "PlanReport", "plan_motion", "rigid_min_time", "collocation_plan", "radau_interval",
@@ -106,8 +106,7 @@ class PlanSettings:
             raise ControlError(f"[plan] must be a table, got {d!r}")
         unknown = [k for k in d if k not in PLAN_KEYS]
         if unknown:
-            raise ControlError(f"[plan]: unknown key {unknown[0]!r}{did_you_mean(unknown[0], PLAN_KEYS)}; allowed: "
-                               f"{', '.join(PLAN_KEYS)}")
+            raise ControlError(f"[plan]: {unknown_key(unknown[0], PLAN_KEYS)}")
         n = arm.n_links
         for key in ("target", "torque_limit"):
             if key not in d:

@@ -23,7 +23,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..schema import did_you_mean
+from ..schema import unknown_key
 from .expr import Expression, ExpressionError, as_function
 
 __all__ = [
@@ -556,8 +556,7 @@ def _mapping(value: Any, field: str, allowed: Sequence[str]) -> Mapping:
         raise InputError(f"{field}: expected a table, got {_type_name(value)} {_show(value)}")
     unknown = [str(k) for k in value if k not in allowed]
     if unknown:
-        raise InputError(f"{field}: unknown key {unknown[0]!r}{did_you_mean(unknown[0], allowed)}; allowed: "
-                         f"{', '.join(allowed)}")
+        raise InputError(f"{field}: {unknown_key(unknown[0], allowed)}")
     return value
 
 

@@ -172,17 +172,17 @@ def _bounds(kind: str | None, fname: str, start: float) -> tuple[float, float, s
 
     sec = schema.section("arm.links", kind) if kind else schema.section("arm")
     try:
-        rng = sec.key(fname).range
+        key = sec.key(fname)
     except KeyError:
         return -np.inf, np.inf, ""
+    rng = key.range
     if rng is None:
         return -np.inf, np.inf, ""
     lo = -np.inf if rng.lo is None else float(rng.lo)
     hi = np.inf if rng.hi is None else float(rng.hi)
     if rng.lo_open and np.isfinite(lo):
         lo = lo + 1e-9 * max(abs(start), 1.0)
-    unit = sec.key(fname).unit
-    return lo, hi, rng.text() + (f" ({unit})" if unit and unit != "1" and rng.text() else "")
+    return lo, hi, rng.text() + (f" ({key.unit})" if key.unit and key.unit != "1" and rng.text() else "")
 
 
 def parse_parameters(names: Sequence[str], arm, option: str = "--fit", start_required: bool = True,

@@ -248,7 +248,7 @@ def column_warnings(log: Log, expected: Sequence[str], available: Sequence[str],
     """One line for each log column that matches no name of ``available`` (the model's outputs, its sensors
     among them), with the closest name when one is close, and for each ``expected`` sensor the log lacks.
     Columns in ``used_as_input`` (the model's input) are neither."""
-    import difflib
+    from ..schema import close_name
 
     avail = list(dict.fromkeys(available))
     known = set(avail)
@@ -257,9 +257,9 @@ def column_warnings(log: Log, expected: Sequence[str], available: Sequence[str],
     for name in log.names:
         if name in known or name in skip:
             continue
-        close = difflib.get_close_matches(name, avail, n=1)
+        close = close_name(name, avail)
         out.append(f"log column {name!r} matches no sensor or output of the model"
-                   + (f"; did you mean {close[0]!r}?" if close else ""))
+                   + (f"; did you mean {close!r}?" if close else ""))
     for name in dict.fromkeys(expected):
         if name not in log.columns and name not in skip:
             out.append(f"sensor {name!r} of the scenario has no column in the log {log.path}")

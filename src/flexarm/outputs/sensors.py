@@ -21,7 +21,7 @@ import re
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Mapping
 
-from ..schema import did_you_mean
+from ..schema import unknown_key
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..description import Arm
@@ -117,8 +117,7 @@ def _bridge(b: Any, where: str) -> dict[str, Any]:
                           "excitation = 5.0, gain = 1000.0, offset = 0.0}")
     unknown = [k for k in b if k not in BRIDGE_KEYS]
     if unknown:
-        raise SensorError(f"{where}: unknown key {unknown[0]!r}{did_you_mean(unknown[0], BRIDGE_KEYS)}; allowed: "
-                          f"{', '.join(BRIDGE_KEYS)}")
+        raise SensorError(f"{where}: {unknown_key(unknown[0], BRIDGE_KEYS)}")
     if b.get("type") not in BRIDGES:
         raise SensorError(f"{where}.type = {b.get('type')!r} is not allowed; expected one of {', '.join(BRIDGES)}")
     out: dict[str, Any] = {"type": b["type"], "gain": 1.0, "offset": 0.0}
@@ -146,8 +145,7 @@ def sensor_from_dict(d: Mapping[str, Any], arm: "Arm", k: int = 0, reserved: fro
         raise SensorError(f"{where} must be a table, got {d!r}")
     unknown = [key for key in d if key not in SENSOR_KEYS]
     if unknown:
-        raise SensorError(f"{where}: unknown key {unknown[0]!r}{did_you_mean(unknown[0], SENSOR_KEYS)}; allowed: "
-                          f"{', '.join(SENSOR_KEYS)}")
+        raise SensorError(f"{where}: {unknown_key(unknown[0], SENSOR_KEYS)}")
     name = d.get("name")
     if not isinstance(name, str) or not _NAME.fullmatch(name):
         raise SensorError(f"{where}.name = {name!r} is not allowed; expected a name of letters, digits and _ "
