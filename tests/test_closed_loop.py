@@ -161,9 +161,46 @@ def test_a_run_too_short_to_settle_reports_null_metrics_with_a_reason():
     short = dataclasses.replace(sc, controller=dataclasses.replace(sc.controller, t_end=0.05))
     tip = run_controller(short).metrics["tip_2"]  # shorter than one period of the first mode: no vibration
     assert tip["vibration_peak_m"] is None and "shorter than one period of the first mode" in tip["reason"]
+    lqr = Scenario.from_toml(ROOT / "examples" / "seed000_lqr.toml")
+    lqr = dataclasses.replace(lqr, controller=dataclasses.replace(lqr.controller, compare_pd=False, t_end=0.1,
+                                                                  plant_modes=3))
+    tip = run_controller(lqr).metrics["tip_2"]  # 0.1 s: the vibration inside its band over too short a time
+    assert tip["vibration_peak_m"] > 0 and tip["vibration_settling_time_s"] is None
+    assert "inside 2 % of its peak for less than one period of the first mode" in tip["reason"]
     t = np.linspace(0, 1, 101)
     assert step_metrics(t, 1 - np.exp(-t), final=1.0)["settling_time"] is None  # 37 % short at the end
+    short = step_metrics(t, 1 - np.exp(-3 * t), final=1.0)  # past 90 %, still 5 % short at the end
+    assert short["settling_time"] is None and short["rise_time"] > 0
+    assert short["reason"] == "not settled within 2% of the step (1) around the target (1) by the run's end (t = 1 s)"
     assert step_metrics(t, 1 - np.exp(-20 * t), final=1.0)["settling_time"] == pytest.approx(np.log(50) / 20, abs=0.01)
+
+
+def test_a_settling_time_needs_the_signal_seen_inside_its_band_for_the_hold():
+    from flexarm.control.closed_loop import settling_time
+
+    t = np.linspace(0.0, 1.0, 1001)
+    w = np.exp(-10 * t) * np.cos(60 * t)  # inside ±0.02 for good from the last excursion near t = 0.37 s
+    last = t[np.flatnonzero(np.abs(w) > 0.02)[-1]]
+    assert settling_time(t, w, 0.02) == pytest.approx(last)
+    assert 0.35 < last < 0.45
+    assert settling_time(t, w, 0.02, hold=0.5) == pytest.approx(last)  # seen inside for the 1 − last s after it
+    assert settling_time(t, w, 0.02, hold=0.7) is None  # not seen inside that long: too short to tell
+    w[-300:] = np.nan  # the signal defined only to t = 0.7 s (a vibration's ends)
+    assert settling_time(t, w, 0.02, hold=0.7 - last + 0.01) is None
+    assert settling_time(t, w, 0.02, hold=0.7 - last - 0.01) == pytest.approx(last)
+    assert settling_time(t, np.full(t.size, 0.01), 0.02, hold=0.5) == 0.0  # never outside, seen for 1 s
+
+
+def test_missing_measurements_are_all_named(tmp_path):
+    text = LQG.read_text().replace('measurements = ["enc1", "enc2", "sg_0"]',
+                                   'measurements = ["enc9", "enc1", "sg_9"]')
+    text = text.replace("noise = { enc1 = 2e-7, enc2 = 2e-7, sg_0 = 1e-12 }", "noise = { enc9 = 2e-7, enc1 = 2e-7, "
+                        "sg_9 = 1e-12 }")
+    assert "sg_9 = 1e-12" in text
+    (tmp_path / "m.toml").write_text(text)
+    with pytest.raises(ScenarioError, match=r"controller.measurements: 'enc9' and 'sg_9' are not signals of this "
+                                            r"scenario an observer can read; available: .*enc1"):
+        Scenario.from_toml(tmp_path / "m.toml")
 
 
 def test_design_save_load_round_trip_and_another_arm(tmp_path, setup):
@@ -237,7 +274,8 @@ def test_design_save_load_round_trip_and_another_arm(tmp_path, setup):
     assert t[-1] == 1.2345 and t[-2] < 1.2345 < t[-2] + rig.simulation.dt_output
     # on a scenario without the observer's sensors: refused, saying the design reads them
     with pytest.raises(ControlError, match="--design: the saved design's observer reads the measurements enc1, "
-                                           "enc2, sg_0, and: 'enc1' is not a signal of this scenario"):
+                                           "enc2, sg_0: 'enc1', 'enc2' and 'sg_0' are not signals of this scenario "
+                                           "an observer can read; available: theta_1, "):
         run_controller(Scenario.from_toml(ROOT / "examples" / "seed000_pulse.toml"), design=back)
     # on an arm of other links: refused, naming them
     rigid = dataclasses.replace(sc, arm=sc.arm.replace(links=(links[0], links[0])))
@@ -329,7 +367,8 @@ def test_ctrl_c_stops_flexarm_control_with_a_line_and_status_130(tmp_path):
     text = LQG.read_text().replace("plant_modes = 10", "plant_modes = 3\ncompare_pd = false")
     text = text.replace("t_end = 3.0", "t_end = 1e4").replace("dt_output = 0.001", "dt_output = 0.1")
     (tmp_path / "long.toml").write_text(text)
-    proc = subprocess.Popen([sys.executable, "-m", "flexarm.cli", "control", str(tmp_path / "long.toml")],
+    proc = subprocess.Popen([sys.executable, "-m", "flexarm.cli", "control", str(tmp_path / "long.toml"), "--json",
+                             "--save-design", str(tmp_path / "d.json")],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
     for _ in range(200):  # until the closed loop runs (its first progress line)
         line = proc.stderr.readline()
@@ -338,8 +377,43 @@ def test_ctrl_c_stops_flexarm_control_with_a_line_and_status_130(tmp_path):
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
-    assert "stopped: interrupted at t = " in err and "Traceback" not in err
+    assert "stopped: the lqg's closed loop was interrupted at t = " in err and "Traceback" not in err
+    # what was computed is kept: the metrics of the run up to there, and the design (made before the loop)
+    got = json.loads(out)
+    assert got["metrics"]["success"] is False and got["metrics"]["message"].startswith("interrupted at t = ")
+    assert got["metrics"]["message"].endswith("(SIGINT)") and 0.0 <= got["metrics"]["final_theta_1"] <= 0.31
+    assert Design.load(tmp_path / "d.json").feedback.K.shape == (2, 6)
 
+
+def test_a_library_run_stopped_by_a_signal_raises_or_returns_what_it_computed(monkeypatch):
+    """run_controller follows simulate's on_signal: a Ctrl-C during the closed loop raises Interrupted with the
+    run up to there ("raise"), or returns the report of that run, marked interrupted, its PD baseline not run
+    ("return"). The signal is the handler's effect (stop_signal set) once the loop has passed 0.5 s."""
+    import flexarm.simulation.simulate as simulation
+    from flexarm.simulation.monitor import Interrupted, RunMonitor
+
+    update = RunMonitor.update
+
+    def signalled(self, t):
+        if t >= 0.5:
+            self.stop_signal = "SIGINT"
+        update(self, t)
+
+    monkeypatch.setattr(RunMonitor, "update", signalled)
+    monkeypatch.setattr(simulation, "CHUNK_STEPS", 20)  # (the run checks for a stop between chunks of steps)
+    sc = Scenario.from_toml(LQG)
+    sc = dataclasses.replace(sc, controller=dataclasses.replace(sc.controller, plant_modes=3))
+    with pytest.raises(Interrupted) as info:
+        run_controller(sc, energies=False)
+    res = info.value.result
+    assert res.interrupted and res.message.startswith("interrupted at t = ") and 0.5 <= res.t[-1] < 3.0
+    rep = run_controller(sc, energies=False, on_signal="return")
+    assert rep.interrupted == "SIGINT" and rep.result.interrupted and rep.baseline is None
+    assert rep.metrics["success"] is False and rep.metrics["message"] == rep.result.message
+    assert rep.metrics["final_theta_1"] == rep.result.theta[0][-1] and 0.5 <= rep.result.t[-1] < 3.0
+    assert rep.info["pd_equal_bandwidth"].startswith("not run: the lqg's closed loop was interrupted at t = ")
+    with pytest.raises(ValueError, match="on_signal = 'ignore' is not allowed; expected one of raise, return"):
+        run_controller(sc, on_signal="ignore")
 
 def test_a_controller_period_or_end_outside_the_run_is_refused_when_read(tmp_path):
     mpc = (ROOT / "examples" / "seed000_mpc.toml").read_text()

@@ -201,7 +201,9 @@ def test_ctrl_c_during_the_pd_baseline_keeps_the_designs_complete_run(tmp_path, 
     text = (EXAMPLES / "seed000_lqr.toml").read_text().replace("plant_modes = 10", "plant_modes = 3\nt_end = 1.0")
     (tmp_path / "lqr.toml").write_text(text)
     monkeypatch.setattr(design, "pd_equal_bandwidth", interrupted)
-    rep = run_controller(Scenario.from_toml(tmp_path / "lqr.toml"), energies=False)
+    with pytest.raises(KeyboardInterrupt):  # the library's default: the signal goes on to its caller
+        run_controller(Scenario.from_toml(tmp_path / "lqr.toml"), energies=False)
+    rep = run_controller(Scenario.from_toml(tmp_path / "lqr.toml"), energies=False, on_signal="return")
     assert rep.interrupted == "SIGINT" and rep.baseline_metrics is None and rep.result.success
     assert rep.metrics["final_theta_1"] == pytest.approx(0.3, abs=0.05)
     assert rep.info["pd_equal_bandwidth"] == "the PD baseline was interrupted (SIGINT) before its run, not compared"

@@ -281,3 +281,37 @@ def test_the_condensing_agrees_with_numpys_solve_and_products():
     Js[2] = 0.0
     rhs[1, 0, 0] = 0.0
     assert condense(Js, rhs, w, Wsu, gap, Qs, dev, Rd, du0, blk, r0, *out) == 3  # singular, named
+
+
+def test_ctrl_c_during_the_loop_keeps_the_samples_run(tmp_path, monkeypatch):
+    """A Ctrl-C during the MPC's loop (here sent at its 50th sample, through the real signal handler) stops it at
+    the next sample: with on_signal="return" the report holds the run up to there, marked interrupted; the
+    default raises Interrupted with that run."""
+    import os
+    import signal
+
+    from flexarm.control import mpc
+    from flexarm.simulation.monitor import Interrupted
+
+    step = mpc.RealTimeMPC.step
+    calls = []
+
+    def interrupted_at_50(self, x):
+        calls.append(1)
+        if len(calls) == 50:
+            os.kill(os.getpid(), signal.SIGINT)
+        return step(self, x)
+
+    monkeypatch.setattr(mpc.RealTimeMPC, "step", interrupted_at_50)
+    sc = Scenario.from_toml(_scenario(tmp_path))
+    rep = run_controller(sc, on_signal="return")
+    res = rep.result
+    assert rep.interrupted == "SIGINT" and res.interrupted and not res.success
+    assert res.message == "interrupted at t = 0.5 s (SIGINT)" and res.t[-1] == pytest.approx(0.5)
+    assert rep.metrics["success"] is False and rep.metrics["peak_tau"] == [pytest.approx(0.5)]
+    assert rep.info["mpc"]["iterations"] == 50  # the samples solved, one each
+    calls.clear()
+    with pytest.raises(Interrupted) as info:
+        run_controller(sc)
+    assert info.value.result.message == "interrupted at t = 0.5 s (SIGINT)"
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handler is given back

@@ -631,7 +631,9 @@ def control(
         _progress_logging(quiet)
         from .control.experiment import run_controller
         # the command reports metrics and plots angles, torques and deflections: no energy outputs
-        report = run_controller(sc, progress=False if quiet else True, design=design, energies=False, t_end=t_end)
+        # (a run stopped by Ctrl-C or SIGTERM is kept: its tables, design and figure, then exit 130 or 143)
+        report = run_controller(sc, progress=False if quiet else True, design=design, energies=False, t_end=t_end,
+                                on_signal="return")
         report.result.attrs["scenario"] = sc.name
         written = []
         if save_design is not None:
@@ -652,6 +654,10 @@ def control(
             console.print(table)
         for path in written:
             console.print(f"wrote {path}")
+    if report.interrupted and report.result.interrupted:
+        typer.echo(f"stopped: the {report.settings.type}'s closed loop was {report.result.message}; what it computed "
+                   "is above", err=True)
+        raise typer.Exit(STOP_EXIT.get(report.interrupted, 130))
     if report.interrupted:
         typer.echo(f"stopped: {report.info['pd_equal_bandwidth']}; the {report.settings.type}'s closed loop above "
                    "is complete", err=True)

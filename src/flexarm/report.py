@@ -257,7 +257,15 @@ def control_tables(report) -> list[Table]:
         head.add_row("MPC solve (ms)", f"median {sm['median']:.3g}, p95 {sm['p95']:.3g}, max {sm['max']:.3g}; "
                      f"{mp['failures']} failed, {mp['over_period']} over the period, of {mp['iterations']}")
         head.add_row("peak torque (N m)", ", ".join(f"{v:.3g}" for v in report.metrics.get("peak_tau") or []))
-    head.add_row("success", "yes" if report.result.success else Text("no", style="red"))
+    if "design_file" in info:  # a saved design run on this scenario's arm
+        df = info["design_file"]
+        differs = df.get("arm_differs") or []
+        head.add_row("design file", f"made on {df.get('scenario')!s}; "
+                     + ("the same arm" if not differs else "this arm differs in " + ", ".join(differs)))
+    final = [report.metrics[k] for k in sorted(report.metrics) if k.startswith("final_theta_")]
+    if final:
+        head.add_row("final θ (rad)", ", ".join(f"{v:.6g}" for v in final))
+    head.add_row("success", "yes" if report.result.success else Text(f"no: {report.result.message}", style="red"))
     rows = Table(title="closed loop on the plant", title_justify="left")
     cols = [("", report.metrics)] + ([("PD, equal bandwidth", report.baseline_metrics)] if report.baseline_metrics else [])
     rows.add_column("quantity")

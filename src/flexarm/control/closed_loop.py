@@ -276,21 +276,26 @@ def step_metrics(t: NDArray, y: NDArray, final: float | None = None, threshold: 
     info = control.step_info(y - y[0], T=t - t[0], yfinal=step, SettlingTimeThreshold=threshold)
     out.update({"rise_time": float(info["RiseTime"]), "overshoot_percent": float(info["Overshoot"])})
     if abs(y[-1] - yf) > threshold * abs(step):
-        out["reason"] = (f"not settled within {threshold:.0%} of the final value by the run's end "
-                         f"(t = {t[-1]:g} s)")
+        of = f"the target ({yf:g})" if final is not None else f"the final value ({yf:g})"
+        out["reason"] = (f"not settled within {threshold:.0%} of the step ({abs(step):g}) around {of} by the run's "
+                         f"end (t = {t[-1]:g} s)")
     else:
         out["settling_time"] = float(info["SettlingTime"])
     return out
 
 
-def settling_time(t: NDArray, w: NDArray, band: float) -> float | None:
+def settling_time(t: NDArray, w: NDArray, band: float, hold: float = 0.0) -> float | None:
     """The time after t[0] from which |w| stays inside ±``band``: the last output time it is outside (0 when it
-    never is). ``None`` when it is still outside at the last defined (not NaN) output: not settled by the run's
-    end."""
+    never is). ``None`` when it is still outside at the last defined (not NaN) output, not settled by the run's
+    end, or when it has been inside for less than ``hold`` seconds there (too short to tell that it stays)."""
+    t = np.asarray(t, dtype=float)
     a = np.abs(np.asarray(w, dtype=float))
     defined = np.flatnonzero(np.isfinite(a))
     out = np.flatnonzero(a > band)
     if not defined.size or out.size and out[-1] == defined[-1]:
+        return None
+    since = t[out[-1]] if out.size else t[defined[0]]
+    if t[defined[-1]] - since < hold:
         return None
     return float(t[out[-1]] - t[0]) if out.size else 0.0
 
@@ -303,9 +308,11 @@ def vibration(t: NDArray, w: NDArray, period: float) -> NDArray:
     a period of either end the centred window does not fit: there it is NaN.
     """
     w = np.asarray(w, dtype=float)
+    v = np.full(w.shape, np.nan)
+    if w.size < 2:  # (a run stopped at its start)
+        return v
     dt = float(np.mean(np.diff(t)))
     n = max(1, int(round(period / dt)))
-    v = np.full(w.shape, np.nan)
     if n > w.size:
         return v
     avg = np.convolve(w, np.ones(n) / n, mode="valid")  # avg[k]: the mean of w[k : k + n]

@@ -218,10 +218,11 @@ def check_signals(cs: ControllerSettings, arm: Arm, sensors, source: str = "cont
         return
     plant = arm.with_modes(cs.plant_modes) if cs.plant_modes else arm
     names = linear_outputs(builtin_names(plant) + [c for s in sensors for c in s.columns], sensors)
-    for m in cs.measurements:
-        if m not in names:
-            raise ControlError(f"{source}: {m!r} is not a signal of this scenario an observer can read; "
-                               f"available: {', '.join(names)}")
+    missing = [repr(m) for m in cs.measurements if m not in names]
+    if missing:
+        what = (f"{missing[0]} is not a signal" if len(missing) == 1 else
+                f"{', '.join(missing[:-1])} and {missing[-1]} are not signals")
+        raise ControlError(f"{source}: {what} of this scenario an observer can read; available: {', '.join(names)}")
 
 
 @dataclass
@@ -238,7 +239,7 @@ class ControlReport:
     saved: Any = None  # the lqr/lqg design as a travelling Design (control.design)
     reference: Any = None  # (n_joints, nt) θ_ref at the result's output times (rad)
     unshaped_reference: Any = None  # the same move before the shaper, when there is one
-    interrupted: str | None = None  # "SIGINT" or "SIGTERM" when a signal stopped the PD baseline's run
+    interrupted: str | None = None  # "SIGINT" or "SIGTERM" when a signal stopped a run (``on_signal="return"``)
 
     def to_json(self) -> dict:
         out = {"type": self.settings.type, "metrics": self.metrics, **self.info}
@@ -255,7 +256,8 @@ def _reference_text(theta0: float, target: float, move_time: float) -> str:
 
 
 def run_controller(scenario, progress=False, design=None, energies: bool = True,
-                   t_end: float | None = None, time_limit: float | None = None) -> ControlReport:
+                   t_end: float | None = None, time_limit: float | None = None,
+                   on_signal: str = "raise") -> ControlReport:
     """Design the scenario's controller and run it, and its PD baseline, on the full plant.
 
     With ``design`` (a :class:`~flexarm.control.design.Design`, e.g. loaded from a file) that design runs instead of
@@ -264,15 +266,23 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True,
     the plant and the run. ``energies=False`` leaves the energy outputs out (a sweep's cases). ``t_end`` (s) ends
     the closed loop there instead of at ``controller.t_end`` or the scenario's ``[simulation] t_end``;
     ``time_limit`` (s of wall time) limits each run, as for :func:`~flexarm.simulation.simulate.simulate`.
+
+    ``on_signal``: after Ctrl-C or SIGTERM stopped a run, ``"raise"`` (default) :class:`~flexarm.simulation.monitor.
+    Interrupted` or :class:`~flexarm.simulation.monitor.Terminated` with what that run computed, as ``simulate``
+    does; ``"return"`` the report up to there, its :attr:`ControlReport.interrupted` set: the closed loop's
+    partial run and its metrics, or the complete closed loop when the PD baseline was stopped.
     """
     from ..analysis import linearize
     from ..equations.model import Model
     from ..inputs.torques import PDController
+    from ..simulation.monitor import SIGNAL_POLICIES, Interrupted, Terminated, raise_if_stopped
     from ..simulation.simulate import simulate
     from .closed_loop import settling_time, simulate_closed_loop, step_metrics, vibration
     from .design import gain_units, pd_equal_bandwidth
     from .shaping import make, shape_expression
 
+    if on_signal not in SIGNAL_POLICIES:
+        raise ControlError(f"on_signal = {on_signal!r} is not allowed; expected one of {', '.join(SIGNAL_POLICIES)}")
     arm = scenario.arm
     cs: ControllerSettings = scenario.controller
     differs: list[str] = []
@@ -288,7 +298,7 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True,
             check_signals(dataclasses.replace(cs, measurements=design.observer.measurements, weights={}), arm,
                           scenario.sensors,
                           source="--design: the saved design's observer reads the measurements "
-                                 f"{', '.join(design.observer.measurements)}, and")
+                                 f"{', '.join(design.observer.measurements)}")
         cs = dataclasses.replace(cs, type=design.kind,
                                  sample_time=design.sample_time if design.sample_time > 0 else cs.sample_time)
     elif cs is None:
@@ -361,14 +371,21 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True,
             tip = {"peak_m": float(np.max(np.abs(w))),
                    "settling_time_s": settling_time(res.t, w, 0.02 * float(np.max(np.abs(w)))),
                    "vibration_peak_m": vmax,
-                   "vibration_settling_time_s": None if vmax is None else settling_time(res.t, v, 0.02 * vmax)}
+                   # settled: inside its band for at least one period of the mode where it is defined
+                   "vibration_settling_time_s": None if vmax is None else settling_time(res.t, v, 0.02 * vmax,
+                                                                                        hold=period)}
             why = []
             if tip["settling_time_s"] is None:
                 why.append(f"the tip deflection is outside 2 % of its peak at the run's end (t = {res.t[-1]:g} s)")
             if vmax is None:
                 why.append(f"the run is shorter than one period of the first mode ({period:.3g} s): no vibration")
             elif tip["vibration_settling_time_s"] is None:
-                why.append("the tip vibration is outside 2 % of its peak half a period before the run's end")
+                if abs(v[np.flatnonzero(np.isfinite(v))[-1]]) > 0.02 * vmax:
+                    why.append("the tip vibration is outside 2 % of its peak half a period before the run's end")
+                else:
+                    why.append(f"the tip vibration has been inside 2 % of its peak for less than one period of the "
+                               f"first mode ({period:.3g} s) where it is defined, to half a period before the run's "
+                               "end: too short to tell")
             if why:
                 tip["reason"] = "; ".join(why)
             out[f"tip_{j}"] = tip
@@ -381,18 +398,28 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True,
             out["unshaped_reference"] = np.array([np.broadcast_to(parse(x)(res.t), res.t.shape) for x in unshaped])
         return out
 
-    def run_pd(kp, kd):
+    def run_pd(kp, kd, on_signal="raise"):
         law = PDController(texts, kp, kd)
         return simulate(plant, (sim.t_start, t1), law, y0=y0, t_eval=t, rtol=sim.rtol, atol=sim.atol,
-                        progress=progress, outputs=plant_map, time_limit=time_limit)
+                        progress=progress, outputs=plant_map, time_limit=time_limit, on_signal=on_signal)
+
+    def stopped(report):
+        """The report of a closed loop that a signal stopped: kept ("return") or raised with its run."""
+        report.interrupted = report.result.attrs.get("stop_signal", "SIGINT")
+        if cs.type in ("lqr", "lqg") and cs.compare_pd:
+            report.info["pd_equal_bandwidth"] = f"not run: the {cs.type}'s closed loop was {report.result.message}"
+        raise_if_stopped(report.result, on_signal)
+        return report
 
     if cs.type == "mpc":
         if time_limit is not None:
             raise ControlError("time_limit does not apply to an mpc controller (its loop runs one solve a sample)")
-        return _run_mpc(cs, design_model, lm, plant, y0, (sim.t_start, t1), t, plant_map, sim, info, metrics)
+        report = _run_mpc(cs, design_model, lm, plant, y0, (sim.t_start, t1), t, plant_map, sim, info, metrics)
+        return stopped(report) if report.result.interrupted else report
     if cs.type == "pd":
-        res = run_pd(cs.kp, cs.kd)
-        return ControlReport(cs, lm, res, metrics(res), info=info, **references(res))
+        res = run_pd(cs.kp, cs.kd, on_signal="return")
+        report = ControlReport(cs, lm, res, metrics(res), info=info, **references(res))
+        return stopped(report) if res.interrupted else report
     observer = None
     if cs.type == "lqg":
         observer = design.observer
@@ -402,15 +429,17 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True,
                                outputs=plant_map, rtol=min(sim.rtol, 1e-7), atol=sim.atol, progress=progress,
                                reference_rates=cs.move_time > 0, sample_time=cs.sample_time,
                                quantize=cs.sample_time > 0 and observer is not None, torque_limit=cs.torque_limit,
-                               discretization=design.method, time_limit=time_limit)
+                               discretization=design.method, time_limit=time_limit, on_signal="return")
     report = ControlReport(cs, lm, res, metrics(res), info=info, saved=design, **references(res))
+    if res.interrupted:
+        return stopped(report)
     if cs.compare_pd:
-        from ..simulation.monitor import Interrupted, Terminated
-
         try:
             kp, kd = pd_equal_bandwidth(plant, cs.target, bw)
             base = run_pd(kp, kd)
-        except (KeyboardInterrupt, Terminated) as exc:  # the design's own run is complete: it is kept
+        except (KeyboardInterrupt, Terminated) as exc:  # the design's own run is complete: kept with "return"
+            if on_signal == "raise":
+                raise
             report.interrupted = "SIGTERM" if isinstance(exc, Terminated) else "SIGINT"
             what = (f"the PD baseline's run was {exc.result.message}" if isinstance(exc, (Interrupted, Terminated))
                     else "the PD baseline was interrupted (SIGINT) before its run")

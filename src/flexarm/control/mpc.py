@@ -494,7 +494,8 @@ def run_mpc(plant, mpc: RealTimeMPC, y0: np.ndarray, t_span: tuple[float, float]
     from ..inputs.torques import HeldTorque
     from ..schema import SMALL_DEFLECTION_LIMIT
     from ..simulation import integrators as ig
-    from ..simulation.result import FAILED, SUCCESS, build_result
+    from ..simulation.monitor import StopSignals
+    from ..simulation.result import FAILED, INTERRUPTED, SUCCESS, build_result
     from ..simulation.simulate import stiff_method, switch_ratio
 
     t0, t1 = t_span
@@ -517,12 +518,16 @@ def run_mpc(plant, mpc: RealTimeMPC, y0: np.ndarray, t_span: tuple[float, float]
     gc.collect()
     gc.disable()  # a real-time loop: no collector pause inside a sample (the loop allocates only small arrays)
     try:
-        status, message, reached = _loop(run, mpc, plant, select, te, t0, t1, dt, n, T, U, S, OK, z0, progress,
-                                         observer)
+        with StopSignals() as stops:  # Ctrl-C or SIGTERM: the loop stops at the next sample, keeping its run
+            status, message, reached = _loop(run, mpc, plant, select, te, t0, t1, dt, n, T, U, S, OK, z0, progress,
+                                             observer, stops)
     finally:
         if collecting:
             gc.enable()
-    if status < 0 or status == 2:
+    if status == STOPPED:  # the samples solved before the stop
+        k = int(round((reached - t0) / dt))
+        T, U, S, OK = T[:k], U[:k], S[:k], OK[:k]
+    elif status < 0 or status == 2:
         k = int(np.searchsorted(T, reached, side="right"))
         T, U, S, OK = T[:k], U[:k], S[:k], OK[:k]
     wall = time.perf_counter() - start
@@ -531,17 +536,25 @@ def run_mpc(plant, mpc: RealTimeMPC, y0: np.ndarray, t_span: tuple[float, float]
     Y = buf.Y[:m].T
     st = run.stats()
     res = build_result(plant, outputs, buf.TT[:m].copy(), Y[:ns], buf.Tau[:, :m].copy(), Y[ns], Y[ns + 1],
-                       status=SUCCESS if status == 0 else FAILED, message=message, nfev=int(st["nfev"]),
+                       status=SUCCESS if status == 0 else INTERRUPTED if status == STOPPED else FAILED,
+                       message=message, nfev=int(st["nfev"]),
                        njev=int(st["njev"]), nlu=int(st["nlu"]), wall=wall,
                        method=("DOP853-compiled" if run.method.explicit else "RK45-compiled")
                        + (f" + {stiff_method(plant)}" if st["switches"] > 0 else ""),
                        attrs={"rtol": rtol, "atol": atol, "t_span": (t0, t1), "controller": "mpc",
-                              "steps": int(st["steps"])}, deflection_limit=SMALL_DEFLECTION_LIMIT)
+                              "steps": int(st["steps"]),
+                              **({"stop_signal": stops.stop_signal} if status == STOPPED else {})},
+                       deflection_limit=SMALL_DEFLECTION_LIMIT)
     return MPCRun(res, T, U, S, OK)
 
 
-def _loop(run, mpc, plant, select, te, t0, t1, dt, n, T, U, S, OK, z0, progress, observer):
-    """The samples of :func:`run_mpc`: solve, hold, integrate to the next sample; (status, message, t reached)."""
+#: the status of :func:`_loop` stopped by a signal (``stops``) at a sample.
+STOPPED = 3
+
+
+def _loop(run, mpc, plant, select, te, t0, t1, dt, n, T, U, S, OK, z0, progress, observer, stops=None):
+    """The samples of :func:`run_mpc`: solve, hold, integrate to the next sample; (status, message, t reached).
+    Once ``stops`` (a StopSignals) has caught a signal, the loop ends at the next sample (status STOPPED)."""
     from ..simulation import integrators as ig
 
     ns = plant.n_state
@@ -550,6 +563,8 @@ def _loop(run, mpc, plant, select, te, t0, t1, dt, n, T, U, S, OK, z0, progress,
     status, message, reached = 0, "The solver successfully reached the end of the integration interval.", t0
     u_held = run.buf.hold.copy()
     for k in range(n):
+        if k > 0 and stops is not None and stops.stopped:  # (after the first sample, which writes the first rows)
+            return STOPPED, f"interrupted at t = {reached:.6g} s ({stops.stop_signal})", reached
         if observer is None:
             st = mpc.step(run.carry.z[:ns][select])
             seconds = st.seconds
