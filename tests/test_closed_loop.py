@@ -201,6 +201,11 @@ def test_missing_measurements_are_all_named(tmp_path):
     with pytest.raises(ScenarioError, match=r"controller.measurements: 'enc9' and 'sg_9' are not signals of this "
                                             r"scenario an observer can read; available: .*enc1"):
         Scenario.from_toml(tmp_path / "m.toml")
+    (tmp_path / "y.toml").write_text(text.replace('"enc9", "enc1", "sg_9"', '"y_tip_2", "enc1", "sg_9"')
+                                     .replace("enc9 = 2e-7", "y_tip_2 = 2e-7"))
+    with pytest.raises(ScenarioError, match=r"controller.measurements: 'y_tip_2' \(an output of this scenario, but "
+                                            r"not linear in the state\) and 'sg_9' are not signals"):
+        Scenario.from_toml(tmp_path / "y.toml")
 
 
 def test_design_save_load_round_trip_and_another_arm(tmp_path, setup):

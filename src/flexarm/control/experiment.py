@@ -217,8 +217,11 @@ def check_signals(cs: ControllerSettings, arm: Arm, sensors, source: str = "cont
     if not cs.measurements:
         return
     plant = arm.with_modes(cs.plant_modes) if cs.plant_modes else arm
-    names = linear_outputs(builtin_names(plant) + [c for s in sensors for c in s.columns], sensors)
-    missing = [repr(m) for m in cs.measurements if m not in names]
+    every = builtin_names(plant) + [c for s in sensors for c in s.columns]
+    names = linear_outputs(every, sensors)
+    # (an output not linear in (q, q̇), such as a tip's position, is linear only about a point: no observer row)
+    missing = [repr(m) + (" (an output of this scenario, but not linear in the state)" if m in every else "")
+               for m in cs.measurements if m not in names]
     if missing:
         what = (f"{missing[0]} is not a signal" if len(missing) == 1 else
                 f"{', '.join(missing[:-1])} and {missing[-1]} are not signals")
