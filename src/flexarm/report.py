@@ -262,7 +262,7 @@ def control_tables(report) -> list[Table]:
         differs = df.get("arm_differs") or []
         head.add_row("design file", f"made on {df.get('scenario')!s}; "
                      + ("the same arm" if not differs else "this arm differs in " + ", ".join(differs)))
-    final = [report.metrics[k] for k in sorted(report.metrics) if k.startswith("final_theta_")]
+    final = [v for k, v in report.metrics.items() if k.startswith("final_theta_")]  # (in joint order)
     if final:
         head.add_row("final θ (rad)", ", ".join(f"{v:.6g}" for v in final))
     head.add_row("success", "yes" if report.result.success else Text(f"no: {report.result.message}", style="red"))
