@@ -259,6 +259,11 @@ def test_design_save_load_round_trip_and_another_arm(tmp_path, setup):
     rep2 = run_controller(other, design=back)
     assert rep2.info["design_file"]["arm_differs"] == ["link2.tip_mass: 0.5 → 0.6"]
     assert rep2.result.success and abs(rep2.metrics["final_theta_2"] - 0.3) < 1e-3
+    from flexarm.report import control_tables
+
+    head = dict(zip(*(list(c.cells) for c in control_tables(rep2)[0].columns)))
+    assert head["design file"] == f"made on {sc.name}; this arm differs in link2.tip_mass: 0.5 → 0.6"
+    assert head["final θ (rad)"] == ", ".join(f"{rep2.metrics[f'final_theta_{j}']:.6g}" for j in (1, 2))
     # on the rig that `flexarm identify` fits (its root gauge has the design's name), with a fitted EI: reported
     # under the name --fit uses
     rig = Scenario.from_toml(ROOT / "examples" / "seed000_rig.toml")
