@@ -450,3 +450,75 @@ def test_a_time_limit_stops_a_run_with_what_it_computed(method, limit):
     inv = Scenario.from_toml(EXAMPLES / "seed002_inverse.toml")
     got = inverse_dynamics(inv.model(), (0.0, 2.0), inv.torque_law(), time_limit=0.02)
     assert not got.success and "its time limit of 0.02 s" in got.message and "stop_signal" not in got.attrs
+
+
+def test_nested_stop_requests_keep_a_signal_that_falls_between_or_after_runs():
+    """A run's monitor inside a command's StopSignals: a signal caught before the run starts stops it at once, and
+    one the run catches is the command's too after it (through the real handler, in this process)."""
+    from flexarm.simulation.monitor import StopSignals
+
+    with StopSignals() as outer:
+        os.kill(os.getpid(), signal.SIGINT)  # between two runs: the outer handler sets the request, no exception
+        with StopSignals() as inner:
+            assert inner.stopped and inner.stop_signal == "SIGINT"
+    assert outer.stop_signal == "SIGINT"
+    with StopSignals() as outer:
+        with StopSignals() as inner:
+            assert not inner.stopped
+            os.kill(os.getpid(), signal.SIGTERM)
+            assert inner.stop_signal == "SIGTERM"
+        assert outer.stop_signal == "SIGTERM"
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handlers are given back
+
+
+def test_a_signal_in_a_runs_last_stretch_is_not_lost(tmp_path, monkeypatch):
+    """The signal lands while the last chunk of steps runs, so the run reaches its end: the result is complete,
+    and the signal still goes on to the caller (Interrupted by default; attrs['stop_signal'] with "return"), and
+    `flexarm simulate` writes the results, then exits 130 saying so."""
+    from flexarm.simulation.monitor import Interrupted, RunMonitor
+
+    update = RunMonitor.update
+
+    def at_the_end(self, t):
+        if t >= self.t1:
+            self.stop_signal = "SIGINT"  # what the handler does for a Ctrl-C during the last chunk
+        update(self, t)
+
+    monkeypatch.setattr(RunMonitor, "update", at_the_end)
+    path = tmp_path / "s.toml"
+    path.write_text((EXAMPLES / "seed000_pulse_short.toml").read_text().replace("t_end = 1.5", "t_end = 0.2"))
+    sc = Scenario.from_toml(path)
+    with pytest.raises(Interrupted) as info:
+        sc.run()
+    assert info.value.result.success and info.value.result.t[-1] == 0.2
+    res = sc.run(on_signal="return")
+    assert res.success and res.attrs["stop_signal"] == "SIGINT" and res.t[-1] == 0.2
+    out = runner.invoke(app, ["simulate", str(path), "-q", "--csv", str(tmp_path / "r.csv")])
+    assert out.exit_code == 130, out.output
+    assert f"stopped (SIGINT) as the run reached its end; its results are written to {tmp_path / 'r.csv'}" in out.output
+    assert (tmp_path / "r.csv").exists()
+
+
+def test_a_signal_while_the_results_are_written_stops_the_command_after_them(tmp_path, monkeypatch):
+    """Ctrl-C after the run, while its files are written: they are all written, then the command exits 130
+    (before, the KeyboardInterrupt lost the whole run: 'nothing written')."""
+    import flexarm.io as io
+
+    write = io.write_netcdf
+
+    def interrupted(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGINT)  # through the command's handler
+        return write(*args, **kwargs)
+
+    monkeypatch.setattr(io, "write_netcdf", interrupted)
+    path = tmp_path / "s.toml"
+    path.write_text((EXAMPLES / "seed000_pulse_short.toml").read_text().replace("t_end = 1.5", "t_end = 0.2"))
+    out = runner.invoke(app, ["simulate", str(path), "-q", "--out", str(tmp_path / "r.nc"), "--csv",
+                              str(tmp_path / "r.csv")])
+    assert out.exit_code == 130, out.output
+    assert (tmp_path / "r.nc").exists() and (tmp_path / "r.csv").exists()
+    assert "stopped (SIGINT) as the run reached its end; its results are written to" in out.output
+    import xarray as xr
+
+    with xr.open_dataset(tmp_path / "r.nc") as ds:
+        assert ds.attrs["success"] == 1 and float(ds["t"][-1]) == 0.2

@@ -68,7 +68,8 @@ def _user_errors() -> Iterator[None]:
     except BaseException as exc:
         monitor = sys.modules.get("flexarm.simulation.monitor")  # only a run that started can be stopped
         if monitor is not None and isinstance(exc, (monitor.Interrupted, monitor.Terminated)):
-            typer.echo(f"stopped: {exc.result.message}; nothing more was computed", err=True)
+            what = exc.result.message if exc.result.interrupted else "a run reached its end as the signal came"
+            typer.echo(f"stopped: {what}; nothing more was computed", err=True)
             raise typer.Exit(143 if isinstance(exc, monitor.Terminated) else 130) from None
         if isinstance(exc, KeyboardInterrupt):  # outside a run's own handling (a design, a model being built)
             typer.echo("stopped: interrupted (SIGINT); nothing written", err=True)
@@ -321,9 +322,12 @@ def simulate(
     """
     from rich.text import Text
     from .io import check_output_directory, check_output_path, write_csv, write_netcdf
+    from .simulation.monitor import StopSignals
 
     console = _console()
-    with _user_errors():
+    # a signal after the run (while its results are written) or in its last stretch stops the command once they
+    # are written, as one during the run does
+    with _user_errors(), StopSignals() as stop:
         if frames is not None and animate is None:
             raise ValueError(f"--frames {frames}: it sets the frames of --animate, which is not given")
         frames = 100 if frames is None else frames
@@ -395,6 +399,11 @@ def simulate(
         where = f"; results up to t = {result.t[-1]:.6g} s written to {', '.join(map(str, written))}" if written else ""
         typer.echo(f"simulation {result.message}{where}", err=True)
         raise typer.Exit(STOP_EXIT.get(result.attrs.get("stop_signal"), 130))
+    late = result.attrs.get("stop_signal") or stop.stop_signal
+    if late:
+        where = f"; its results are written to {', '.join(map(str, written))}" if written else ""
+        typer.echo(f"stopped ({late}) as the run reached its end{where}", err=True)
+        raise typer.Exit(STOP_EXIT.get(late, 130))
     if not result.success:
         typer.echo(f"simulation failed: {' '.join(str(result.message).split())}", err=True)
         raise typer.Exit(1)
@@ -601,8 +610,9 @@ def control(
 ) -> None:
     """Design the scenario's [controller] on its model and check it on the full nonlinear arm."""
     from .io import check_output_directory, check_output_path
+    from .simulation.monitor import StopSignals
 
-    with _user_errors():
+    with _user_errors(), StopSignals() as stop:  # (a signal between or after the runs is kept, as in simulate)
         if plot is not None:
             check_output_directory(plot, "--plot")
         if save_design is not None:
@@ -654,14 +664,17 @@ def control(
             console.print(table)
         for path in written:
             console.print(f"wrote {path}")
-    if report.interrupted and report.result.interrupted:
-        typer.echo(f"stopped: the {report.settings.type}'s closed loop was {report.result.message}; what it computed "
-                   "is above", err=True)
-        raise typer.Exit(STOP_EXIT.get(report.interrupted, 130))
-    if report.interrupted:
-        typer.echo(f"stopped: {report.info['pd_equal_bandwidth']}; the {report.settings.type}'s closed loop above "
-                   "is complete", err=True)
-        raise typer.Exit(STOP_EXIT.get(report.interrupted, 130))
+    sig = report.interrupted or stop.stop_signal
+    if sig:
+        kind = report.settings.type
+        if report.result.interrupted:
+            line = f"the {kind}'s closed loop was {report.result.message}; what it computed is above"
+        elif isinstance(report.info.get("pd_equal_bandwidth"), str):  # (the PD baseline was stopped or not run)
+            line = f"{report.info['pd_equal_bandwidth']}; the {kind}'s closed loop above is complete"
+        else:
+            line = f"the signal ({sig}) came as the {kind}'s closed loop reached its end; it is complete above"
+        typer.echo(f"stopped: {line}", err=True)
+        raise typer.Exit(STOP_EXIT.get(sig, 130))
     if not report.result.success:
         typer.echo(f"closed-loop simulation failed: {report.result.message}", err=True)
         raise typer.Exit(1)

@@ -410,7 +410,9 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True,
         """The report of a closed loop that a signal stopped: kept ("return") or raised with its run."""
         report.interrupted = report.result.attrs.get("stop_signal", "SIGINT")
         if cs.type in ("lqr", "lqg") and cs.compare_pd:
-            report.info["pd_equal_bandwidth"] = f"not run: the {cs.type}'s closed loop was {report.result.message}"
+            report.info["pd_equal_bandwidth"] = (
+                f"not run: the {cs.type}'s closed loop was {report.result.message}" if report.result.interrupted
+                else f"not run: the signal ({report.interrupted}) came as the {cs.type}'s closed loop reached its end")
         raise_if_stopped(report.result, on_signal)
         return report
 
@@ -418,11 +420,11 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True,
         if time_limit is not None:
             raise ControlError("time_limit does not apply to an mpc controller (its loop runs one solve a sample)")
         report = _run_mpc(cs, design_model, lm, plant, y0, (sim.t_start, t1), t, plant_map, sim, info, metrics)
-        return stopped(report) if report.result.interrupted else report
+        return stopped(report) if "stop_signal" in report.result.attrs else report
     if cs.type == "pd":
         res = run_pd(cs.kp, cs.kd, on_signal="return")
         report = ControlReport(cs, lm, res, metrics(res), info=info, **references(res))
-        return stopped(report) if res.interrupted else report
+        return stopped(report) if "stop_signal" in res.attrs else report
     observer = None
     if cs.type == "lqg":
         observer = design.observer
@@ -434,7 +436,7 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True,
                                quantize=cs.sample_time > 0 and observer is not None, torque_limit=cs.torque_limit,
                                discretization=design.method, time_limit=time_limit, on_signal="return")
     report = ControlReport(cs, lm, res, metrics(res), info=info, saved=design, **references(res))
-    if res.interrupted:
+    if "stop_signal" in res.attrs:  # (stopped, or it came in the run's last stretch)
         return stopped(report)
     if cs.compare_pd:
         try:

@@ -55,10 +55,12 @@ class Terminated(SystemExit):
 
 def raise_if_stopped(result, on_signal: str):
     """Return ``result``, or with ``on_signal = "raise"`` raise :class:`Interrupted` / :class:`Terminated` with it
-    when a signal stopped the run: a library never keeps a signal its caller expects to end the process."""
+    when a signal came during the run (``result.attrs["stop_signal"]``): it stopped the run, which is then marked
+    interrupted, or it came in the run's last stretch, which had already reached the end. A library never keeps
+    a signal its caller expects to end the process."""
     if on_signal not in SIGNAL_POLICIES:
         raise ValueError(f"on_signal = {on_signal!r} is not allowed; expected one of {', '.join(SIGNAL_POLICIES)}")
-    stop = result.attrs.get("stop_signal") if result.interrupted else None
+    stop = result.attrs.get("stop_signal")
     if stop is None or on_signal == "return":
         return result
     raise Terminated(result) if stop == "SIGTERM" else Interrupted(result)
@@ -71,12 +73,17 @@ class StopSignals:
 
     The work checks :attr:`stopped` at places where it can stop cleanly: an exception raised by the handler
     would land wherever the main thread is (inside a library's own event loop, say).
+
+    Nested inside another (a run inside a command that writes its results afterwards), one entered after the
+    outer one has caught a signal starts stopped, and a signal it catches is the outer one's too once it exits:
+    a Ctrl-C between two runs, or in a run's last stretch, is not lost.
     """
 
     def __init__(self, signals: tuple[int, ...] = (signal.SIGINT, signal.SIGTERM)) -> None:
         self.signals = tuple(signals)
         self.stop_signal: str | None = None
         self._old: dict[int, object] = {}
+        self._outer: StopSignals | None = None
 
     @property
     def stopped(self) -> bool:
@@ -95,12 +102,19 @@ class StopSignals:
                     self._old[sig] = signal.signal(sig, self._handler)
                 except (ValueError, OSError):  # pragma: no cover - e.g. an embedded interpreter
                     pass
+            outer = getattr(self._old.get(signal.SIGINT), "__self__", None)
+            self._outer = outer if isinstance(outer, StopSignals) else None
+            if self._outer is not None and self.stop_signal is None:
+                self.stop_signal = self._outer.stop_signal  # (a signal the outer one caught before this started)
         return self
 
     def __exit__(self, *exc) -> None:
         for sig, old in self._old.items():
             signal.signal(sig, old)
         self._old.clear()
+        if self._outer is not None and self._outer.stop_signal is None:
+            self._outer.stop_signal = self.stop_signal
+        self._outer = None
 
 
 class RunMonitor(StopSignals):

@@ -286,7 +286,9 @@ def simulate(
         finite differences).
     outputs : the output map (sensors, PD setpoint) for ``model.full``; default the built-in signals.
     on_signal : after Ctrl-C or SIGTERM stopped the run, "raise" (default) :class:`~.monitor.Interrupted` or
-        :class:`~.monitor.Terminated` with the partial result as ``exc.result``, or "return" it.
+        :class:`~.monitor.Terminated` with the partial result as ``exc.result``, or "return" it. A signal in the
+        run's last stretch finds it at its end: the result is complete, and ``attrs["stop_signal"]`` names the
+        signal, raised or returned alike.
     feedback : a :class:`~flexarm.inputs.feedback.LinearFeedback` on the model's state added to ``inputs`` (a
         closed loop, compiled methods only; :func:`flexarm.control.simulate_closed_loop` builds it from a design).
     time_limit : seconds of wall time the integration may take; past them it stops at the step in progress and
@@ -341,6 +343,8 @@ def simulate(
     else:
         res = _simulate_scipy(model, (t0, t1), _compiled_torque(inputs, model.n_joints) or law, y0, method, rtol,
                               atol, t_eval, max_step, monitor, jacobian, attrs, finish)
+    if monitor.stop_signal is not None and "stop_signal" not in res.attrs:
+        res.attrs["stop_signal"] = monitor.stop_signal  # (it came in the last stretch: the run had reached its end)
     return raise_if_stopped(res, on_signal)
 
 
