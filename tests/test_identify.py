@@ -350,6 +350,8 @@ def test_a_log_of_every_output_fits_the_sensors_and_a_fit_that_fails_writes_no_s
     assert res.exit_code == 0, res.output
     assert "energy_total" in (tmp_path / "log.csv").read_text().splitlines()[0]
     args = ["identify", str(tmp_path / "rig.toml"), str(tmp_path / "log.csv"), "--fit", "link2.EI", "--quiet"]
+    empty = CliRunner().invoke(app, [*args[:3], "--fit", "link2.EI,", "--quiet"])  # refused before any work
+    assert empty.exit_code == 2 and "--fit 'link2.EI,' is not allowed: an empty name" in empty.output
     res = CliRunner().invoke(app, [*args, "--json"])
     assert res.exit_code == 0, res.output
     out = json.loads(res.stdout)

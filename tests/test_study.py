@@ -88,6 +88,8 @@ def test_reduce_command_writes_table_and_figures(tmp_path):
     (["--rtol", "0"], "--rtol 0.0 is not allowed; expected 0 < rtol < 1e-3"),
     (["--modes", "3,5", "--keep", "1,5"], "--keep '1,5' is not allowed: k = 5 is not smaller than the largest"),
     (["--keep", "0"], "--keep"),
+    (["--modes", "5,5"], "--modes '5,5' is not allowed: the values repeat; give each once"),
+    (["--keep", "1,2,1"], "--keep '1,2,1' is not allowed: the values repeat; give each once"),
     (["--reference-method", "Euler"], "--reference-method"),
 ])
 def test_reduce_command_rejects_bad_options(args, match):

@@ -166,6 +166,15 @@ def test_sweep_refuses_a_misspelled_field_and_values_out_of_range_before_it_star
     res = CliRunner().invoke(app, ["sweep", str(REALTIME), "--vary", "tip_mass=0.3:0.7:5", "--out", str(out)])
     assert res.exit_code == 2 and ("expected link<i>.<field> (e.g. link2.EI), arm.gravity or initial.theta_<joint>"
                                    in " ".join(res.output.split()))
+    import warnings
+
+    from flexarm.sweep.run import parse_vary
+
+    for text in ("link2.EI=inf:30:3", "link2.EI=1e400:1e401:2", "link2.EI=22,nan"):  # refused, no numpy warning
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            with pytest.raises(SweepError, match=r"the values must be finite"):
+                parse_vary(text)
     # a sweep of more cases than flexarm takes (sweep.MAX_CASES, 10⁷) is refused at once, whole or per parameter
     res = CliRunner().invoke(app, ["sweep", str(REALTIME), "--vary", "link2.EI=20:30:100000000", "--out", str(out)])
     assert res.exit_code == 2 and "(1 <= count <= 10,000,000)" in res.output

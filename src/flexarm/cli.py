@@ -419,6 +419,8 @@ def _int_list(text: str, name: str) -> list[int]:
         raise ValueError(f"--{name} {text!r} is not allowed; expected comma-separated integers 1..40") from None
     if not vals or any(not 1 <= v <= 40 for v in vals):
         raise ValueError(f"--{name} {text!r} is not allowed; expected comma-separated integers 1..40")
+    if len(set(vals)) != len(vals):  # (each case would run twice, its rows written twice)
+        raise ValueError(f"--{name} {text!r} is not allowed: the values repeat; give each once")
     return vals
 
 
@@ -917,6 +919,9 @@ def identify(
 
         if encoders not in ENCODER_FITS:
             raise ValueError(f"--encoders {encoders!r} is not allowed; expected one of {', '.join(ENCODER_FITS)}")
+        if any(not p.strip() for p in fit.split(",")):
+            raise ValueError(f"--fit {fit!r} is not allowed: an empty name; expected comma-separated "
+                             "link<i>.<field> or arm.gravity")
         if plot is not None:
             check_output_directory(plot, "--plot")
         if out is not None:
@@ -952,7 +957,7 @@ def identify(
         _progress_logging(quiet)
         with warnings.catch_warnings(record=True) as caught:  # (a run's warnings, once each, as warning lines)
             warnings.simplefilter("always")
-            res = fit_fn(sc, log, [p for p in fit.split(",") if p.strip()], offset=offset, noise=sig or None,
+            res = fit_fn(sc, log, [p.strip() for p in fit.split(",")], offset=offset, noise=sig or None,
                          progress=not quiet, encoders=encoders)
         for w in dict.fromkeys(str(c.message) for c in caught):
             res.warnings.append(f"a run of the fit: {w}")

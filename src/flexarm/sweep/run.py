@@ -117,7 +117,9 @@ def parse_vary(text: str) -> tuple[str, np.ndarray]:
             count = int(n)
             if not 1 <= count <= MAX_CASES:
                 raise ValueError
-            vals = np.linspace(float(a), float(b), count)
+            start, stop = float(a), float(b)
+            # (an infinite end is refused below, without numpy's warnings from spacing it)
+            vals = np.linspace(start, stop, count) if np.isfinite(start) and np.isfinite(stop) else np.array([np.inf])
         else:
             vals = np.array([float(v) for v in rng.split(",")])
     except ValueError:
