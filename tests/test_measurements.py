@@ -381,3 +381,19 @@ def test_the_fit_of_a_signal_that_does_not_vary_is_not_a_number():
     t = np.linspace(0.0, 1.0, 1000)
     assert fit_percent(np.sin(7 * t), np.sin(7 * t) + 0.01) == pytest.approx(
         100 * (1 - 0.01 * np.sqrt(1000) / np.linalg.norm(np.sin(7 * t) - np.sin(7 * t).mean())), rel=1e-12)
+
+
+def test_a_gap_leaves_out_only_the_model_times_inside_it():
+    """A gap of k empty rows longer than 5 sample intervals masks the k model times inside it, and keeps the
+    valid samples on both of its edges (the first one after it had been left out too)."""
+    t = np.round(np.arange(0, 1.0005, 0.001), 12)
+    for k in (5, 6, 20):
+        y = np.sin(7 * t)
+        y[300 : 300 + k] = np.nan
+        log = Log(path="gappy.csv", t=t, columns={"sg_0": y})
+        values, masks = log.resample(t, ["sg_0"])
+        assert np.flatnonzero(~masks["sg_0"]).tolist() == list(range(300, 300 + k))
+        assert values["sg_0"][299] == y[299] and values["sg_0"][300 + k] == y[300 + k]
+    y = np.sin(7 * t)
+    y[300:304] = np.nan  # 4 rows: a span of 5 intervals, within the default 5, interpolated
+    assert Log(path="g.csv", t=t, columns={"sg_0": y}).resample(t, ["sg_0"])[1]["sg_0"].all()

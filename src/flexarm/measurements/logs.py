@@ -90,7 +90,9 @@ class Log:
             v = np.interp(t, ts, ys)
             idx = np.clip(np.searchsorted(ts, t), 1, ts.size - 1)
             span = ts[idx] - ts[idx - 1]
-            mask = (t >= ts[0] - 1e-12) & (t <= ts[-1] + 1e-12) & (span <= gap + 1e-12)
+            # a model time on a valid sample keeps it, the first one after a gap included (the gap lies before it)
+            on = (np.abs(ts[idx] - t) <= 1e-12) | (np.abs(ts[idx - 1] - t) <= 1e-12)
+            mask = (t >= ts[0] - 1e-12) & (t <= ts[-1] + 1e-12) & ((span <= gap + 1e-12) | on)
             if int(mask.sum()) < 2:
                 t0, t1 = float(t[0]), float(t[-1])
                 raise LogError(f"{self.path}: column {name!r} covers fewer than 2 model times (with the offset "
