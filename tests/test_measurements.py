@@ -131,6 +131,8 @@ def test_offset_jitter_and_gaps_are_resampled_and_reported(tmp_path):
     ("# two comment lines\n#\nt,a\n" + "".join(f"{k},1\n" for k in (0, 1, 2, 3, 2, 5, 6, 7, 8, 9, 10)),
      "the time column is not increasing at line 8 (t = 2 after 3 s)"),  # the file's own line, comments counted
     ("t,a\n" + "".join(f"{k},x\n" for k in range(12)), "line 2, column 'a': 'x' is not a number"),
+    ("t,a\n" + "".join(f"{k},{'-inf' if k == 3 else 1}\n" for k in range(12)),
+     "line 5, column 'a': '-inf' is not a finite number (an empty cell or nan marks a missing sample)"),
     ("t,a,b\n" + "".join(f"{k},1,2\n" for k in range(5)) + "5,1\n", "line 7 has 2 fields; the header has 3"),
     ("t,a\n" + "".join(f"{'nan' if k == 4 else k},1\n" for k in range(12)),
      "column 't' has 1 missing or non-finite times, the first at line 6"),

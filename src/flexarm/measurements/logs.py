@@ -142,6 +142,9 @@ def _read_table(path: Path) -> tuple[list[str], NDArray]:
                 data[i, j] = float(cell) if cell.strip() else np.nan
             except ValueError:
                 raise LogError(f"{path}: line {line}, column {names[j]!r}: {cell!r} is not a number") from None
+            if np.isinf(data[i, j]):  # (a reading, not a missing sample)
+                raise LogError(f"{path}: line {line}, column {names[j]!r}: {cell!r} is not a finite number (an "
+                               "empty cell or nan marks a missing sample)")
     return names, data, [k for k, _ in rows[1:]]
 
 
