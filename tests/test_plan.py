@@ -228,3 +228,24 @@ def test_a_plan_whose_check_was_stopped_is_written_marked_not_checked(flexible_p
     assert text[1] == "# NOT CHECKED ON THE PLANT: the check on the plant was interrupted at t = 0.5 s (SIGINT)"
     t, v = report.table()
     assert np.array_equal(np.loadtxt(tmp_path / "p.csv", delimiter=",", comments="#", skiprows=3), np.column_stack([t, v]))
+
+
+def test_a_signal_as_the_check_ends_keeps_the_checked_plan_and_runs_nothing_more(monkeypatch):
+    """A Ctrl-C in the check's last stretch (the handler's effect: the run's stop request set as it reaches its
+    end): the plan is solved and checked, so it is kept, marked interrupted, and no PD comparison runs."""
+    from flexarm.simulation.monitor import RunMonitor
+
+    update = RunMonitor.update
+
+    def at_the_end(self, t):
+        if t >= self.t1:
+            self.stop_signal = "SIGINT"
+        update(self, t)
+
+    monkeypatch.setattr(RunMonitor, "update", at_the_end)
+    d = copy.deepcopy(FLEXIBLE)
+    d["plan"]["compare_kp"] = [2.0]
+    rep = plan_motion(Scenario.from_dict(d, base_dir=ROOT))
+    assert rep.interrupted == "SIGINT" and rep.result.success and not rep.result.interrupted
+    assert rep.message.endswith("; stopped (SIGINT) as the check ended: no ZVD-shaped PD comparison")
+    assert "zvd_pd" not in rep.info and rep.pd_result is None

@@ -527,6 +527,11 @@ def plan_motion(scenario) -> PlanReport:
     report.success = not problems
     report.message = "; ".join(problems) if problems else (
         f"{ps.objective}-optimal plan of {sol.T:.4g} s, checked on the plant")
+    if "stop_signal" in res.attrs:  # a signal as the check reached its end: the checked plan is kept, no more runs
+        report.interrupted = res.attrs["stop_signal"]
+        report.message += f"; stopped ({report.interrupted}) as the check ended: no ZVD-shaped PD comparison"
+        report.info = info
+        return report
     if ps.compare_kp is not None:
         try:
             pd = _zvd_pd(scenario, ps, own, plant_modes, rigid.T if rigid.success else sol.T)
