@@ -222,7 +222,7 @@ def test_ctrl_c_before_any_run_says_so(tmp_path, monkeypatch):
 
     monkeypatch.setattr(experiment, "make_design", interrupted)
     out = CliRunner().invoke(app, ["control", str(EXAMPLES / "seed000_lqr.toml"), "-q"])
-    assert out.exit_code == 130 and "stopped: interrupted (SIGINT); nothing written" in out.output
+    assert out.exit_code == 130 and "stopped: interrupted (SIGINT); nothing more written" in out.output
 
 
 def test_a_regularized_design_says_so_after_a_round_trip(tmp_path):
@@ -257,3 +257,31 @@ def test_a_saved_lqg_runs_again_where_its_weights_name_a_mode_beyond_the_arms():
     again = run_controller(sc, design=first.saved, energies=False)
     assert "edot_2_4" in first.saved.feedback.state_labels and again.result.success
     assert np.array_equal(again.result.theta, first.result.theta)  # the same design on the same plant
+
+
+def test_a_pd_baseline_that_ends_as_a_signal_comes_is_kept(tmp_path, monkeypatch):
+    """A Ctrl-C in the last stretch of the PD baseline's run: its run is complete, so with on_signal="return" the
+    comparison is kept and the report marked interrupted; the default raises with that complete run."""
+    from flexarm.simulation.monitor import Interrupted, RunMonitor
+
+    update = RunMonitor.update
+    monitors: list[int] = []
+
+    def at_the_baselines_end(self, t):
+        if id(self) not in monitors:
+            monitors.append(id(self))
+        if monitors.index(id(self)) == 1 and t >= self.t1:  # the second run: the PD baseline
+            self.stop_signal = "SIGINT"
+        update(self, t)
+
+    monkeypatch.setattr(RunMonitor, "update", at_the_baselines_end)
+    text = (EXAMPLES / "seed000_lqr.toml").read_text().replace("plant_modes = 10", "plant_modes = 3\nt_end = 1.0")
+    (tmp_path / "lqr.toml").write_text(text)
+    sc = Scenario.from_toml(tmp_path / "lqr.toml")
+    rep = run_controller(sc, energies=False, on_signal="return")
+    assert rep.interrupted == "SIGINT" and rep.result.success and rep.baseline.success
+    assert rep.baseline_metrics["final_theta_1"] == rep.baseline.theta[0][-1] and "kp" in rep.baseline_metrics
+    monitors.clear()
+    with pytest.raises(Interrupted) as info:
+        run_controller(sc, energies=False)
+    assert info.value.result.success and info.value.result.t[-1] == 1.0

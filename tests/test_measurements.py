@@ -132,7 +132,7 @@ def test_offset_jitter_and_gaps_are_resampled_and_reported(tmp_path):
      "the time column is not increasing at line 8 (t = 2 after 3 s)"),  # the file's own line, comments counted
     ("t,a\n" + "".join(f"{k},x\n" for k in range(12)), "line 2, column 'a': 'x' is not a number"),
     ("t,a\n" + "".join(f"{k},{'-inf' if k == 3 else 1}\n" for k in range(12)),
-     "line 5, column 'a': '-inf' is not a finite number (an empty cell or nan marks a missing sample)"),
+     "line 5, column 'a': -inf is not a finite number (an empty cell or nan marks a missing sample)"),
     ("t,a,b\n" + "".join(f"{k},1,2\n" for k in range(5)) + "5,1\n", "line 7 has 2 fields; the header has 3"),
     ("t,a\n" + "".join(f"{'nan' if k == 4 else k},1\n" for k in range(12)),
      "column 't' has 1 missing or non-finite times, the first at line 6"),
@@ -396,6 +396,12 @@ def test_a_gap_leaves_out_only_the_model_times_inside_it():
         values, masks = log.resample(t, ["sg_0"])
         assert np.flatnonzero(~masks["sg_0"]).tolist() == list(range(300, 300 + k))
         assert values["sg_0"][299] == y[299] and values["sg_0"][300 + k] == y[300 + k]
+    epoch = 1.7e9 + t  # a logger's epoch-second clock, read with the offset: its times round by up to ~1e-7 s
+    y = np.sin(7 * t)
+    y[302:308] = np.nan
+    assert (epoch - 1.7e9)[308] > t[308]  # (the sample after the gap reads a little late: the rounding meant)
+    shifted = Log(path="epoch.csv", t=epoch, columns={"sg_0": y}).resample(t, ["sg_0"], offset=1.7e9)[1]["sg_0"]
+    assert np.flatnonzero(~shifted).tolist() == list(range(302, 308))
     y = np.sin(7 * t)
     y[300:304] = np.nan  # 4 rows: a span of 5 intervals, within the default 5, interpolated
     assert Log(path="g.csv", t=t, columns={"sg_0": y}).resample(t, ["sg_0"])[1]["sg_0"].all()

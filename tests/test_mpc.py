@@ -4,6 +4,7 @@ bound), the soft tip bound, and the run's report."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -225,7 +226,7 @@ def test_ctrl_c_while_the_linearization_compiles_stops_the_command(tmp_path, mon
 
     monkeypatch.setattr(subprocess, "run", interrupted)
     r = CliRunner().invoke(app, ["control", str(_scenario(tmp_path)), "--json", "--quiet"])
-    assert r.exit_code == 130 and "stopped: interrupted (SIGINT); nothing written" in r.output
+    assert r.exit_code == 130 and "stopped: interrupted (SIGINT); nothing more written" in r.output
 
 
 def _condense_numpy(Js, rhs, w, Wsu, gap, Qs, dev, Rd, du0, blk, r0, nb):
@@ -315,3 +316,29 @@ def test_ctrl_c_during_the_loop_keeps_the_samples_run(tmp_path, monkeypatch):
         run_controller(sc)
     assert info.value.result.message == "interrupted at t = 0.5 s (SIGINT)"
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handler is given back
+
+
+def test_a_signal_in_the_last_sample_still_goes_to_the_caller(tmp_path, monkeypatch):
+    """A Ctrl-C during the loop's last sample finds the loop at its end: the run is complete, and the signal is
+    raised (the default) or kept on the report ("return"), not lost."""
+    import os
+    import signal
+
+    from flexarm.control import mpc
+    from flexarm.simulation.monitor import Interrupted
+
+    loop = mpc._loop
+
+    def signalled_at_the_end(*args, **kwargs):
+        out = loop(*args, **kwargs)
+        os.kill(os.getpid(), signal.SIGINT)  # through the loop's handler, after its last check
+        return out
+
+    monkeypatch.setattr(mpc, "_loop", signalled_at_the_end)
+    d = Scenario.from_toml(_scenario(tmp_path))
+    d = dataclasses.replace(d, controller=dataclasses.replace(d.controller, t_end=0.1))
+    with pytest.raises(Interrupted) as info:
+        run_controller(d)
+    assert info.value.result.success and info.value.result.t[-1] == pytest.approx(0.1)
+    rep = run_controller(d, on_signal="return")
+    assert rep.interrupted == "SIGINT" and rep.result.success and rep.result.attrs["stop_signal"] == "SIGINT"

@@ -468,6 +468,10 @@ def test_nested_stop_requests_keep_a_signal_that_falls_between_or_after_runs():
             os.kill(os.getpid(), signal.SIGTERM)
             assert inner.stop_signal == "SIGTERM"
         assert outer.stop_signal == "SIGTERM"
+        with pytest.raises(SystemExit) as info:  # a second SIGTERM (a supervisor insisting): exit now, 143
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.01)
+        assert info.value.code == 143
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # the handlers are given back
 
 
@@ -495,7 +499,7 @@ def test_a_signal_in_a_runs_last_stretch_is_not_lost(tmp_path, monkeypatch):
     assert res.success and res.attrs["stop_signal"] == "SIGINT" and res.t[-1] == 0.2
     out = runner.invoke(app, ["simulate", str(path), "-q", "--csv", str(tmp_path / "r.csv")])
     assert out.exit_code == 130, out.output
-    assert f"stopped (SIGINT) as the run reached its end; its results are written to {tmp_path / 'r.csv'}" in out.output
+    assert f"stopped (SIGINT) after the run had reached its end; its results are written to {tmp_path / 'r.csv'}" in out.output
     assert (tmp_path / "r.csv").exists()
 
 
@@ -517,7 +521,7 @@ def test_a_signal_while_the_results_are_written_stops_the_command_after_them(tmp
                               str(tmp_path / "r.csv")])
     assert out.exit_code == 130, out.output
     assert (tmp_path / "r.nc").exists() and (tmp_path / "r.csv").exists()
-    assert "stopped (SIGINT) as the run reached its end; its results are written to" in out.output
+    assert "stopped (SIGINT) after the run had reached its end; its results are written to" in out.output
     import xarray as xr
 
     with xr.open_dataset(tmp_path / "r.nc") as ds:

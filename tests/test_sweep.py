@@ -170,7 +170,7 @@ def test_sweep_refuses_a_misspelled_field_and_values_out_of_range_before_it_star
 
     from flexarm.sweep.run import parse_vary
 
-    for text in ("link2.EI=inf:30:3", "link2.EI=1e400:1e401:2", "link2.EI=22,nan"):  # refused, no numpy warning
+    for text in ("link2.EI=inf:30:3", "link2.EI=1e400:1e401:2", "link2.EI=22,nan", "link2.EI=-1e308:1e308:3"):
         with warnings.catch_warnings():
             warnings.simplefilter("error")
             with pytest.raises(SweepError, match=r"the values must be finite"):

@@ -72,7 +72,8 @@ def _user_errors() -> Iterator[None]:
             typer.echo(f"stopped: {what}; nothing more was computed", err=True)
             raise typer.Exit(143 if isinstance(exc, monitor.Terminated) else 130) from None
         if isinstance(exc, KeyboardInterrupt):  # outside a run's own handling (a design, a model being built)
-            typer.echo("stopped: interrupted (SIGINT); nothing written", err=True)
+            # (before any run, or a second Ctrl-C: what was written before it is whole, each file written atomically)
+            typer.echo("stopped: interrupted (SIGINT); nothing more written", err=True)
             raise typer.Exit(130) from None
         raise
 
@@ -399,14 +400,14 @@ def simulate(
         where = f"; results up to t = {result.t[-1]:.6g} s written to {', '.join(map(str, written))}" if written else ""
         typer.echo(f"simulation {result.message}{where}", err=True)
         raise typer.Exit(STOP_EXIT.get(result.attrs.get("stop_signal"), 130))
-    late = result.attrs.get("stop_signal") or stop.stop_signal
-    if late:
-        where = f"; its results are written to {', '.join(map(str, written))}" if written else ""
-        typer.echo(f"stopped ({late}) as the run reached its end{where}", err=True)
-        raise typer.Exit(STOP_EXIT.get(late, 130))
+    late = result.attrs.get("stop_signal") or stop.stop_signal  # (the run had ended: it came at its end, or after)
     if not result.success:
         typer.echo(f"simulation failed: {' '.join(str(result.message).split())}", err=True)
-        raise typer.Exit(1)
+        raise typer.Exit(STOP_EXIT.get(late, 130) if late else 1)
+    if late:
+        where = f"; its results are written to {', '.join(map(str, written))}" if written else ""
+        typer.echo(f"stopped ({late}) after the run had reached its end{where}", err=True)
+        raise typer.Exit(STOP_EXIT.get(late, 130))
 
 
 # =========================================================================== reduce
@@ -673,8 +674,10 @@ def control(
             line = f"the {kind}'s closed loop was {report.result.message}; what it computed is above"
         elif isinstance(report.info.get("pd_equal_bandwidth"), str):  # (the PD baseline was stopped or not run)
             line = f"{report.info['pd_equal_bandwidth']}; the {kind}'s closed loop above is complete"
+        elif not report.result.success:
+            line = f"the {kind}'s closed loop failed: {report.result.message}"
         else:
-            line = f"the signal ({sig}) came as the {kind}'s closed loop reached its end; it is complete above"
+            line = f"the signal ({sig}) came after the runs had reached their end; they are complete above"
         typer.echo(f"stopped: {line}", err=True)
         raise typer.Exit(STOP_EXIT.get(sig, 130))
     if not report.result.success:
@@ -724,8 +727,8 @@ def plan(
         written = []
         if out is not None:
             written.append(report.write_csv(out))
-        if report.interrupted:  # the solved plan is written; its check was stopped, so no figure or table of it
-            for path in written:
+        if report.interrupted and report.result.interrupted:  # the solved plan is written; its check was stopped,
+            for path in written:  # so no figure or table of it
                 typer.echo(f"wrote {path}", err=True)
             typer.echo(f"stopped: {report.message}", err=True)
             raise typer.Exit(STOP_EXIT.get(report.interrupted, 130))
@@ -744,6 +747,9 @@ def plan(
         console.print(plan_table(report))
         for path in written:
             console.print(f"wrote {path}")
+    if report.interrupted:  # checked on the plant; stopped after the check (its last stretch, or the PD comparison)
+        typer.echo(f"stopped: {report.message}", err=True)
+        raise typer.Exit(STOP_EXIT.get(report.interrupted, 130))
     if not report.success:
         typer.echo(f"plan not accepted: {report.message}", err=True)
         raise typer.Exit(1)

@@ -278,7 +278,7 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True,
     from ..analysis import linearize
     from ..equations.model import Model
     from ..inputs.torques import PDController
-    from ..simulation.monitor import SIGNAL_POLICIES, Interrupted, Terminated, raise_if_stopped
+    from ..simulation.monitor import SIGNAL_POLICIES, raise_if_stopped
     from ..simulation.simulate import simulate
     from .closed_loop import settling_time, simulate_closed_loop, step_metrics, vibration
     from .design import gain_units, pd_equal_bandwidth
@@ -412,7 +412,8 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True,
         if cs.type in ("lqr", "lqg") and cs.compare_pd:
             report.info["pd_equal_bandwidth"] = (
                 f"not run: the {cs.type}'s closed loop was {report.result.message}" if report.result.interrupted
-                else f"not run: the signal ({report.interrupted}) came as the {cs.type}'s closed loop reached its end")
+                else f"not run: the signal ({report.interrupted}) came as the {cs.type}'s closed loop ended"
+                + ("" if report.result.success else f" (it failed: {report.result.message})"))
         raise_if_stopped(report.result, on_signal)
         return report
 
@@ -439,19 +440,28 @@ def run_controller(scenario, progress=False, design=None, energies: bool = True,
     if "stop_signal" in res.attrs:  # (stopped, or it came in the run's last stretch)
         return stopped(report)
     if cs.compare_pd:
+        where = "before its run"
         try:
             kp, kd = pd_equal_bandwidth(plant, cs.target, bw)
-            base = run_pd(kp, kd)
-        except (KeyboardInterrupt, Terminated) as exc:  # the design's own run is complete: kept with "return"
+            where = "in its run (a second SIGINT)"
+            base = run_pd(kp, kd, on_signal="return")
+        except KeyboardInterrupt:  # (outside a run's handling) the design's own run is complete: kept with "return"
             if on_signal == "raise":
                 raise
-            report.interrupted = "SIGTERM" if isinstance(exc, Terminated) else "SIGINT"
-            what = (f"the PD baseline's run was {exc.result.message}" if isinstance(exc, (Interrupted, Terminated))
-                    else "the PD baseline was interrupted (SIGINT) before its run")
-            report.info["pd_equal_bandwidth"] = f"{what}, not compared"
+            report.interrupted = "SIGINT"
+            report.info["pd_equal_bandwidth"] = f"the PD baseline was interrupted (SIGINT) {where}, not compared"
+            return report
+        sig = base.attrs.get("stop_signal")
+        if sig is not None and base.interrupted:  # the baseline's partial run is not a comparison
+            report.interrupted = sig
+            report.info["pd_equal_bandwidth"] = f"the PD baseline's run was {base.message}, not compared"
+            raise_if_stopped(base, on_signal)
             return report
         report.baseline, report.baseline_metrics = base, metrics(base)
         report.baseline_metrics["kp"], report.baseline_metrics["kd"] = kp.tolist(), kd.tolist()
+        if sig is not None:  # complete, the signal in its last stretch: kept, and the signal goes on
+            report.interrupted = sig
+            raise_if_stopped(base, on_signal)
     return report
 
 

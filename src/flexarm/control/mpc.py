@@ -543,7 +543,8 @@ def run_mpc(plant, mpc: RealTimeMPC, y0: np.ndarray, t_span: tuple[float, float]
                        + (f" + {stiff_method(plant)}" if st["switches"] > 0 else ""),
                        attrs={"rtol": rtol, "atol": atol, "t_span": (t0, t1), "controller": "mpc",
                               "steps": int(st["steps"]),
-                              **({"stop_signal": stops.stop_signal} if status == STOPPED else {})},
+                              # (also a signal in the last sample, which found the loop at its end)
+                              **({"stop_signal": stops.stop_signal} if stops.stop_signal is not None else {})},
                        deflection_limit=SMALL_DEFLECTION_LIMIT)
     return MPCRun(res, T, U, S, OK)
 

@@ -90,8 +90,10 @@ class Log:
             v = np.interp(t, ts, ys)
             idx = np.clip(np.searchsorted(ts, t), 1, ts.size - 1)
             span = ts[idx] - ts[idx - 1]
-            # a model time on a valid sample keeps it, the first one after a gap included (the gap lies before it)
-            on = (np.abs(ts[idx] - t) <= 1e-12) | (np.abs(ts[idx - 1] - t) <= 1e-12)
+            # a model time on a valid sample keeps it, the first one after a gap included (the gap lies before it);
+            # "on" within a thousandth of the sample interval (epoch-second times, or an offset, round to ~1e-7 s)
+            near = max(1e-12, 1e-3 * dt)
+            on = (np.abs(ts[idx] - t) <= near) | (np.abs(ts[idx - 1] - t) <= near)
             mask = (t >= ts[0] - 1e-12) & (t <= ts[-1] + 1e-12) & ((span <= gap + 1e-12) | on)
             if int(mask.sum()) < 2:
                 t0, t1 = float(t[0]), float(t[-1])
@@ -142,9 +144,6 @@ def _read_table(path: Path) -> tuple[list[str], NDArray]:
                 data[i, j] = float(cell) if cell.strip() else np.nan
             except ValueError:
                 raise LogError(f"{path}: line {line}, column {names[j]!r}: {cell!r} is not a number") from None
-            if np.isinf(data[i, j]):  # (a reading, not a missing sample)
-                raise LogError(f"{path}: line {line}, column {names[j]!r}: {cell!r} is not a finite number (an "
-                               "empty cell or nan marks a missing sample)")
     return names, data, [k for k, _ in rows[1:]]
 
 
@@ -176,6 +175,11 @@ def read_log(path: str | Path, required: Sequence[str] = ()) -> Log:
     missing = [c for c in required if c not in names]
     if missing:
         raise LogError(f"{path}: no column {missing[0]!r} (columns: {', '.join(names)})")
+    for j, n in enumerate(names):  # an infinite reading is not a missing sample (CSV and NetCDF alike)
+        inf = np.flatnonzero(np.isinf(data[:, j]))
+        if n != "t" and inf.size:
+            raise LogError(f"{path}: {where(int(inf[0]))}, column {n!r}: {data[inf[0], j]:g} is not a finite number "
+                           "(an empty cell or nan marks a missing sample)")
     cols = {n: data[:, j] for j, n in enumerate(names) if n != "t"}
     dropped = {}
     for n, y in cols.items():

@@ -5,9 +5,11 @@ stderr is a terminal, else a line every :data:`LINE_EVERY` seconds on the ``flex
 when nothing else handles it) — and turns the first SIGINT (Ctrl-C) or SIGTERM into a request to stop:
 the integrators finish the step they are in and the run returns what it has computed, marked
 interrupted. A second Ctrl-C aborts at once (KeyboardInterrupt). Signals are only caught in the main
-thread, and only during the integration: afterwards :func:`raise_if_stopped` hands the stop to the caller
-(the library raises :class:`Interrupted` or :class:`Terminated` carrying the partial result; the command
-line asks for the result and exits with 130 or 143 once it is written).
+thread, and by the library only during the integration: afterwards :func:`raise_if_stopped` hands the stop
+to the caller (the library raises :class:`Interrupted` or :class:`Terminated` carrying the result, partial or,
+for a signal in the run's last stretch, complete). The command line holds a :class:`StopSignals` over the
+whole command, so a signal between runs or while the results are written is kept too: it asks for the
+results and exits with 130 or 143 once they are written.
 """
 
 from __future__ import annotations
@@ -68,8 +70,8 @@ def raise_if_stopped(result, on_signal: str):
 
 class StopSignals:
     """While entered (a context manager), SIGINT and SIGTERM (or ``signals``) are a request to stop: the first
-    sets :attr:`stop_signal` ("SIGINT" or "SIGTERM"), a second Ctrl-C raises KeyboardInterrupt. The previous
-    handlers come back on exit. Signals are only caught in the main thread.
+    sets :attr:`stop_signal` ("SIGINT" or "SIGTERM"), a second Ctrl-C raises KeyboardInterrupt and a second
+    SIGTERM SystemExit(143). The previous handlers come back on exit. Signals are only caught in the main thread.
 
     The work checks :attr:`stopped` at places where it can stop cleanly: an exception raised by the handler
     would land wherever the main thread is (inside a library's own event loop, say).
@@ -93,6 +95,8 @@ class StopSignals:
     def _handler(self, signum: int, frame: FrameType | None) -> None:
         if self.stop_signal is not None and signum == signal.SIGINT:
             raise KeyboardInterrupt  # the second Ctrl-C: abort now
+        if self.stop_signal is not None and signum == signal.SIGTERM:
+            raise SystemExit(128 + signal.SIGTERM)  # a second SIGTERM (a supervisor insisting): exit now
         self.stop_signal = signal.Signals(signum).name
 
     def __enter__(self) -> "StopSignals":

@@ -118,8 +118,10 @@ def parse_vary(text: str) -> tuple[str, np.ndarray]:
             if not 1 <= count <= MAX_CASES:
                 raise ValueError
             start, stop = float(a), float(b)
-            # (an infinite end is refused below, without numpy's warnings from spacing it)
-            vals = np.linspace(start, stop, count) if np.isfinite(start) and np.isfinite(stop) else np.array([np.inf])
+            # (an infinite end, or a span past the largest float, is refused below without numpy's warnings)
+            with np.errstate(over="ignore", invalid="ignore"):
+                vals = np.linspace(start, stop, count) if np.isfinite(start) and np.isfinite(stop) \
+                    else np.array([np.inf])
         else:
             vals = np.array([float(v) for v in rng.split(",")])
     except ValueError:
