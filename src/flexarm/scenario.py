@@ -36,10 +36,10 @@ REDUCTION_KEY_METHODS = {k.name: k.applies_to for k in section("reduction").keys
 
 __all__ = ["Scenario", "ScenarioError", "SimulationSettings", "Gauge", "ReductionSettings"]
 
-_TOP = ("arm", "input", "initial", "simulation", "reduction", "gauges", "sensors", "controller", "plan", "name",
-        "description")
-#: the top level's keys that are values, not tables (the registry's: name, description)
-_TOP_KEYS = tuple(k.name for k in section("").keys if k.type not in ("table", "array of tables"))
+#: the top level's tables and its keys that are values (name, description), from the registry
+_TOP_TABLES = tuple(k.name for k in section("").keys if k.type in ("table", "array of tables"))
+_TOP_KEYS = tuple(k.name for k in section("").keys if k.name not in _TOP_TABLES)
+_TOP = _TOP_TABLES + _TOP_KEYS
 _SIM_KEYS = ("t_start", "t_end", "dt_output", "method", "rtol", "atol", "max_step")
 _INITIAL_KEYS = ("theta", "omega", "deflection", "modal")
 _REDUCTION_KEYS = ("method", "keep", "of", "variant", "tau")
@@ -264,9 +264,8 @@ class Scenario:
         """Build from the parsed TOML content."""
         unknown = [k for k in data if k not in _TOP]
         if unknown:
-            tables = [k for k in _TOP if k not in _TOP_KEYS]
             raise ScenarioError(f"unknown table {unknown[0]!r}{did_you_mean(unknown[0], _TOP)}; allowed tables: "
-                                f"{', '.join(tables)}; and the keys {', '.join(_TOP_KEYS)}")
+                                f"{', '.join(_TOP_TABLES)}; and the keys {', '.join(_TOP_KEYS)}")
         if arm is None:
             if "arm" not in data:
                 raise ScenarioError("missing [arm] table")

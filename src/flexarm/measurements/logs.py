@@ -79,6 +79,9 @@ class Log:
         tl = self.t - offset
         dt = float(np.median(np.diff(self.t))) if self.t.size > 1 else 0.0
         gap = 5 * dt if max_gap is None else max_gap
+        # a model time "on" a sample: within a thousandth of the sample interval (epoch-second times, or an
+        # offset, round to ~1e-7 s)
+        near = max(1e-12, 1e-3 * dt)
         values, masks = {}, {}
         for name in names:
             y = self.columns[name]
@@ -90,9 +93,7 @@ class Log:
             v = np.interp(t, ts, ys)
             idx = np.clip(np.searchsorted(ts, t), 1, ts.size - 1)
             span = ts[idx] - ts[idx - 1]
-            # a model time on a valid sample keeps it, the first one after a gap included (the gap lies before it);
-            # "on" within a thousandth of the sample interval (epoch-second times, or an offset, round to ~1e-7 s)
-            near = max(1e-12, 1e-3 * dt)
+            # a model time on a valid sample keeps it, the first one after a gap included (the gap lies before it)
             on = (np.abs(ts[idx] - t) <= near) | (np.abs(ts[idx - 1] - t) <= near)
             mask = (t >= ts[0] - 1e-12) & (t <= ts[-1] + 1e-12) & ((span <= gap + 1e-12) | on)
             if int(mask.sum()) < 2:

@@ -117,11 +117,8 @@ def parse_vary(text: str) -> tuple[str, np.ndarray]:
             count = int(n)
             if not 1 <= count <= MAX_CASES:
                 raise ValueError
-            start, stop = float(a), float(b)
-            # (an infinite end, or a span past the largest float, is refused below without numpy's warnings)
-            with np.errstate(over="ignore", invalid="ignore"):
-                vals = np.linspace(start, stop, count) if np.isfinite(start) and np.isfinite(stop) \
-                    else np.array([np.inf])
+            with np.errstate(all="ignore"):  # (an infinite end or span is refused below, without numpy's warnings)
+                vals = np.linspace(float(a), float(b), count)
         else:
             vals = np.array([float(v) for v in rng.split(",")])
     except ValueError:
